@@ -1,0 +1,37 @@
+# nerftwin: two commands. `make demo` runs the main job; `make test` runs the whole suite.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+# The CPU build of PyTorch; on this team's machines it installs from local disk in seconds.
+# For a CUDA build: `make setup TORCH_SPEC="torch"` (or install torch yourself first).
+TORCH_SPEC ?= torch==2.13.0
+DEMO_OUT ?= demo_out
+
+.PHONY: setup demo test clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+	@if command -v nvidia-smi >/dev/null 2>&1 && nvidia-smi >/dev/null 2>&1; then \
+		echo "CUDA GPU found: installing the default (CUDA) PyTorch build"; \
+		$(PIP) install --quiet torch; \
+	elif $(PY) -c "import torch" >/dev/null 2>&1; then \
+		echo "PyTorch already installed: $$($(PY) -c 'import torch; print(torch.__version__)')"; \
+	else \
+		echo "No CUDA GPU: installing the CPU build of PyTorch ($(TORCH_SPEC))"; \
+		$(PIP) install --quiet "$(TORCH_SPEC)"; \
+	fi
+	$(PIP) install --quiet -e ".[dev]"
+	@touch $@
+
+setup: $(VENV)/.installed
+
+demo: setup
+	$(VENV)/bin/nerftwin demo -o $(DEMO_OUT)
+
+test: setup
+	$(PY) -m pytest -q
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT) build src/*.egg-info

@@ -1,0 +1,107 @@
+"""Image files: read as float RGB(A) in [0, 1], write PNG atomically (OpenCV)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from nerftwin.errors import FormatError, InputError
+from nerftwin.io.atomic import atomic_path
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".exr")
+
+
+def read_image(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read an image as float32 in [0, 1].
+
+    Returns:
+        (H, W, 3) RGB, or (H, W, 4) RGBA when the file has an alpha channel. 16-bit files keep
+        their precision.
+    """
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"image not found: {path}")
+    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if raw is None:
+        raise FormatError(f"{path} is not a readable image")
+    scale = 65535.0 if raw.dtype == np.uint16 else (1.0 if np.issubdtype(raw.dtype, np.floating) else 255.0)
+    image = raw.astype(np.float32) / scale
+    if image.ndim == 2:
+        image = np.repeat(image[:, :, None], 3, axis=2)
+    elif image.shape[2] == 4:
+        image = image[:, :, [2, 1, 0, 3]]
+    else:
+        image = image[:, :, 2::-1]
+    return np.ascontiguousarray(image)
+
+
+def read_mask(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a mask image as (H, W) bool: True where the pixel is used (non-zero)."""
+    image = read_image(path)
+    return image[:, :, :3].max(axis=2) > 0.5 / 255.0
+
+
+def read_image_size(path: str | os.PathLike[str]) -> tuple[int, int]:
+    """(width, height) of an image file, read from its header where possible."""
+    from PIL import Image
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"image not found: {path}")
+    try:
+        with Image.open(path) as im:
+            return int(im.width), int(im.height)
+    except Exception as exc:
+        raise FormatError(f"{path} is not a readable image ({exc})") from exc
+
+
+def composite(image: np.ndarray, background: np.ndarray | tuple[float, float, float]) -> np.ndarray:
+    """Composite straight-alpha RGBA over a background colour.
+
+    Args:
+        image: (H, W, 4) RGBA or (H, W, 3) RGB float in [0, 1] (RGB is returned unchanged).
+        background: (3,) RGB in [0, 1].
+
+    Returns:
+        (H, W, 3) float32 RGB.
+    """
+    if image.shape[-1] == 3:
+        return image
+    alpha = image[..., 3:4]
+    bg = np.asarray(background, dtype=np.float32).reshape(1, 1, 3)
+    return (image[..., :3] * alpha + bg * (1.0 - alpha)).astype(np.float32)
+
+
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    """Float [0, 1] image to uint8 with rounding; uint8 input passes through."""
+    if image.dtype == np.uint8:
+        return image
+    return np.clip(np.rint(np.asarray(image, dtype=np.float64) * 255.0), 0, 255).astype(np.uint8)
+
+
+def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
+    """Write an image atomically (format from the suffix; PNG recommended).
+
+    Args:
+        image: (H, W), (H, W, 3) RGB or (H, W, 4) RGBA; float in [0, 1], uint8, or uint16
+            (written as 16-bit where the format allows).
+    """
+    import cv2
+
+    array = np.asarray(image)
+    if array.dtype != np.uint16:
+        array = to_uint8(array)
+    if array.ndim == 3 and array.shape[2] == 3:
+        array = array[:, :, ::-1]
+    elif array.ndim == 3 and array.shape[2] == 4:
+        array = array[:, :, [2, 1, 0, 3]]
+    elif array.ndim != 2:
+        raise InputError(f"cannot write an image of shape {array.shape}")
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), np.ascontiguousarray(array)):
+            raise InputError(f"could not write image {path} (unsupported suffix?)")
+    return Path(path)

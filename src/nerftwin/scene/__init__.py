@@ -1,0 +1,1 @@
+"""The in-memory scene: cameras, the data set and ray generation."""

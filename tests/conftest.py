@@ -1,0 +1,27 @@
+"""Shared test fixtures: the real captures in ../shared/data (skipped cleanly when absent)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("NERFTWIN_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    """The folder of real captures; skips the test when it is not there."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"real captures not found at {SHARED_DATA} (set NERFTWIN_SHARED_DATA)")
+    return SHARED_DATA
+
+
+def shared_capture(name: str) -> Path:
+    """Path of one real capture, skipping the test when it is absent."""
+    path = SHARED_DATA / name
+    if not path.is_dir():
+        pytest.skip(f"real capture {name!r} not found at {path}")
+    return path
