@@ -9,6 +9,7 @@ import traceback
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -163,6 +164,98 @@ def demo(
 # ------------------------------------------------------------------------- compare (issue 10)
 
 
+# ------------------------------------------------------------------ plan: contact, capture (issue 11)
+def parse_floats(text: str, count: int, what: str) -> list[float]:
+    """Parse ``count`` comma-separated numbers (e.g. a bbox), raising InputError naming ``what``."""
+    from nerftwin.errors import InputError
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"{what} must be {count} comma-separated numbers, got {text!r}") from None
+    if len(values) != count:
+        raise InputError(f"{what} must be {count} comma-separated numbers, got {len(values)}")
+    return values
+
+
+def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # noqa: ANN202
+    """A density grid from a density.npz (cropped to --bbox) or from a run folder's field."""
+    from nerftwin.errors import InputError
+    from nerftwin.io.grid import DensityGrid, read_density_grid
+
+    npz = source if source.suffix == ".npz" else source / "density.npz"
+    if not npz.is_file():
+        raise InputError(f"{source} is neither a density grid (.npz) nor a folder holding density.npz; run `nerftwin export grid` first")
+    grid = read_density_grid(npz)
+    if bbox is None:
+        return grid
+    values = parse_floats(bbox, 6, "--bbox")
+    lo, hi = np.array(values[:3]), np.array(values[3:])
+    if not (lo < hi).all():
+        raise InputError(f"--bbox min {lo.tolist()} must be below max {hi.tolist()} on every axis")
+    first = np.ceil((lo - grid.bbox_min) / grid.spacing - 1e-9).astype(int).clip(0, np.array(grid.density.shape) - 1)
+    last = np.floor((hi - grid.bbox_min) / grid.spacing + 1e-9).astype(int).clip(0, np.array(grid.density.shape) - 1)
+    if ((last - first) < 1).any():
+        raise InputError(f"--bbox {values} does not overlap the grid's box {grid.bbox_min.tolist()}..{grid.bbox_max.tolist()} by two samples")
+    crop = tuple(slice(a, b + 1) for a, b in zip(first, last))
+    return DensityGrid(grid.density[crop], grid.points(first[None])[0], grid.points(last[None])[0], None if grid.rgb is None else grid.rgb[crop])
+
+
+@plan_app.command("contact")
+def plan_contact_command(
+    source: Path = typer.Argument(..., help="A density grid (density.npz from `nerftwin export grid`) or a folder holding one."),
+    output: Path = typer.Option(Path("waypoints.json"), "--output", "-o", help="waypoints.json to write (a PNG figure is written beside it)."),
+    resolution: int = typer.Option(256, help="Grid samples along the longest box side when sampling a field."),
+    bbox: Optional[str] = typer.Option(None, help="Crop box xmin,ymin,zmin,xmax,ymax,zmax in world units."),
+    threshold: float = typer.Option(10.0, help="Density above which a grid point is occupied (003: 10)."),
+    step: float = typer.Option(0.5, help="Distance from the centroid to each waypoint along the axis (world units)."),
+    principal_axis: int = typer.Option(0, help="0 = line of best fit; 1, 2 = the minor axes."),
+    max_variance: Optional[float] = typer.Option(None, help="Largest acceptable variance of the occupied points (world units²); default 0.25 × that of a uniform box."),
+    force: bool = typer.Option(False, "--force", help="Write the plan even when the variance check fails."),
+) -> None:
+    """Contact waypoints from density: threshold → variance check → PCA line → two waypoints (003 §3.4)."""
+    from nerftwin.io.atomic import write_json_atomic
+    from nerftwin.plan.trajectory import ContactConfig, occupied_points, plan_contact
+    from nerftwin.report.plots import plot_contact_plan
+
+    grid = _load_density_grid(source, bbox, resolution)
+    config = ContactConfig(threshold=threshold, step=step, principal_axis=principal_axis, max_variance=max_variance)
+    plan = plan_contact(grid, config, force=force)
+    write_json_atomic(output, plan)
+    figure = plot_contact_plan(occupied_points(grid, threshold), plan, output.with_suffix(".png"))
+    clearance = plan["clearance"]["max_density_before_target"]
+    out.print(f"{plan['n_points']} occupied points, variance {plan['variance']:.4g}, direction {np.round(plan['direction'], 4).tolist()}")
+    out.print(f"waypoints {np.round(plan['waypoints'], 4).tolist()}; highest density before the target {clearance:.3g}")
+    out.print(f"wrote {output} and {figure}")
+
+
+@plan_app.command("capture")
+def plan_capture_command(
+    bbox: str = typer.Option(..., help="Object box xmin,ymin,zmin,xmax,ymax,zmax in world units."),
+    output: Path = typer.Option(Path("poses.json"), "--output", "-o", help="poses.json to write."),
+    longitudes: int = typer.Option(12, help="Positions around the vertical axis (002: 12 × 30°)."),
+    latitudes: int = typer.Option(9, help="Elevation rings (002: 9 × 20°)."),
+    lat_range: str = typer.Option("-80,80", help="Lowest,highest elevation in degrees."),
+    radius: Optional[float] = typer.Option(None, help="Camera distance from the box centre (default: from --fov and --fill)."),
+    fov: float = typer.Option(60.0, help="Camera field of view in degrees, to choose the radius."),
+    fill: float = typer.Option(0.8, help="Fraction of the view the box's bounding sphere should fill."),
+    csv: Optional[Path] = typer.Option(None, help="Also write the poses as a CSV that `nerftwin poses --from-csv` reads."),
+) -> None:
+    """A structured capture plan: camera poses on longitude × latitude rings looking at the box (002 §3)."""
+    from nerftwin.io.atomic import write_json_atomic, write_text_atomic
+    from nerftwin.plan.capture import CaptureConfig, capture_csv, plan_capture
+
+    values = parse_floats(bbox, 6, "--bbox")
+    lat = parse_floats(lat_range, 2, "--lat-range")
+    config = CaptureConfig(longitudes=longitudes, latitudes=latitudes, lat_range=(lat[0], lat[1]), radius=radius, fov_deg=fov, fill=fill)
+    plan = plan_capture(np.array(values[:3]), np.array(values[3:]), config)
+    write_json_atomic(output, plan)
+    out.print(f"{len(plan['poses'])} poses at radius {plan['radius']:.4g} around {np.round(plan['center'], 4).tolist()}: wrote {output}")
+    if csv is not None:
+        write_text_atomic(csv, capture_csv(plan))
+        out.print(f"wrote {csv}")
+
+
 # ------------------------------------------------------------------- stages not yet available
 _NOT_BUILT = [
     ("frames", "video → frames with quality filtering (issue: Capture)"),
@@ -184,10 +277,7 @@ _NOT_BUILT_EXPORT = [
     ("grid", "density grid over a box (issue: Export)"),
     ("mesh", "marching-cubes mesh, textured, simplified (issue: Export)"),
 ]
-_NOT_BUILT_PLAN = [
-    ("contact", "density → contact waypoints (issue: Plan)"),
-    ("capture", "structured capture poses around a box (issue: Plan)"),
-]
+_NOT_BUILT_PLAN: list[tuple[str, str]] = []
 
 
 def _not_built(group: typer.Typer, name: str, what: str, prefix: str = "") -> None:

@@ -1,0 +1,1 @@
+"""Geometry out of a trained field: point clouds, density grids, meshes."""
