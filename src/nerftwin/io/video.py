@@ -20,6 +20,8 @@ def write_video(
     fps: float = 30.0,
     crf: int = 18,
     codec: str = "libx264",
+    preset: str = "medium",
+    rotation: int = 0,
 ) -> Path:
     """Encode RGB frames to a video file (H.264 in MP4 by default), atomically.
 
@@ -28,6 +30,9 @@ def write_video(
             H.264 with yuv420p needs even sizes: odd sizes are padded by one edge pixel.
         fps: frame rate.
         crf: constant rate factor (lower is better quality; 18 is visually lossless).
+        preset: libx264 speed preset ("ultrafast" ... "veryslow").
+        rotation: display rotation in degrees counter-clockwise (FFmpeg's display matrix, as
+            phones write it); players rotate the stored frames by this angle. 0 writes none.
     """
     import av
 
@@ -44,7 +49,9 @@ def write_video(
                     stream.width, stream.height = rgb.shape[1], rgb.shape[0]
                     stream.pix_fmt = "yuv420p"
                     if codec == "libx264":
-                        stream.options = {"crf": str(crf), "preset": "medium"}
+                        stream.options = {"crf": str(crf), "preset": preset}
+                    if rotation:
+                        stream.set_display_rotation(float(rotation))
                 for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(rgb), format="rgb24")):
                     container.mux(packet)
             if stream is None:

@@ -1,0 +1,1 @@
+"""Capture: video and photos to posed frames (frames and quality, image masks, structure from motion, poses)."""
