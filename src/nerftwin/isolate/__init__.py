@@ -1,0 +1,1 @@
+"""Isolate objects in a coloured point cloud: HSV backdrop removal, DBSCAN clustering, recovery."""

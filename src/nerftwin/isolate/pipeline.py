@@ -1,0 +1,197 @@
+"""The isolate stage: HSV backdrop removal → DBSCAN → objects → recovery, on numpy arrays.
+
+``isolate_objects`` composes the pure steps of ``colour``, ``cluster`` and ``recover`` with one
+flat ``IsolateConfig``; ``nerftwin isolate`` (cli.py) reads the cloud, calls it and writes the
+outputs with ``nerftwin.isolate.outputs``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from nerftwin.errors import InputError
+from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, select_objects
+from nerftwin.isolate.colour import HSVRange, auto_hsv_range, hsv_mask, rgb_to_hsv
+from nerftwin.isolate.recover import Plane, fit_backdrop_planes, recover_off_planes, recover_radius
+
+RECOVER_METHODS = ("plane", "radius", "none")
+
+
+@dataclass
+class IsolateConfig:
+    """Settings of ``nerftwin isolate`` (same names as its options and summary.json)."""
+
+    hsv_lower: tuple[int, int, int] | None = None
+    """Lower (H, S, V) bound of the backdrop colour in OpenCV's 8-bit scale; None (with hsv_upper None) = auto."""
+    hsv_upper: tuple[int, int, int] | None = None
+    """Upper (H, S, V) bound of the backdrop colour (OpenCV 8-bit scale: H 0–179, S and V 0–255)."""
+    eps: float = 0.02
+    """DBSCAN neighbourhood radius ε in the cloud's units (the paper: 0.02 m)."""
+    min_points: int = 10
+    """DBSCAN MinPts, the point itself included (the paper: 10)."""
+    outlier_factor: float = 2.0
+    """Points whose Local Outlier Factor exceeds this are kept out of DBSCAN (lone floaters that would bridge two objects); 0 = off."""
+    outlier_neighbours: int = 10
+    """k of the Local Outlier Factor."""
+    voxel: float = 0.0
+    """Voxel edge for fast, memory-safe DBSCAN; 0 = exact DBSCAN on sparse clouds that fit in memory, else ε/4."""
+    objects: str = "all"
+    """Which clusters are objects: 'all' (every one above min_object_points), 'largest' (the paper) or a number N."""
+    min_object_points: int = 0
+    """Smallest cluster that counts as an object; 0 = 5 % of the largest cluster."""
+    recover: str = "plane"
+    """Recovery: 'plane' (radius rule, but never points on the backdrop's RANSAC planes), 'radius' (the paper's rule) or 'none'."""
+    recover_radius: float = 0.02
+    """Recovery radius τ: a point this close to an object is re-added to it (the paper: 0.02 m)."""
+    recover_steps: int = 1
+    """Recovery rounds, each growing from the points the last re-added (1 = the paper; 0 = until none is added)."""
+    plane_threshold: float = 0.0
+    """RANSAC inlier distance for the backdrop planes; 0 = ε / 2."""
+    max_planes: int = 4
+    """Most backdrop planes to fit (floor, back wall, side walls)."""
+    seed: int = 0
+    """Random seed (RANSAC sampling)."""
+
+    def validate(self) -> None:
+        """Raise ``InputError`` with what to change when a setting is out of range."""
+        if (self.hsv_lower is None) != (self.hsv_upper is None):
+            raise InputError("give both --hsv-lower and --hsv-upper (H,S,V each), or neither for --hsv auto")
+        if self.hsv_lower is not None:
+            HSVRange.from_bounds(self.hsv_lower, self.hsv_upper)  # type: ignore[arg-type]
+        if not self.eps > 0:
+            raise InputError(f"--eps must be positive (in the cloud's units, e.g. 0.02 for 2 cm), got {self.eps}")
+        if self.min_points < 1:
+            raise InputError(f"--min-points must be at least 1, got {self.min_points}")
+        if self.outlier_factor < 0:
+            raise InputError(f"--outlier-factor must be positive, or 0 to switch the test off, got {self.outlier_factor}")
+        if self.outlier_neighbours < 1:
+            raise InputError(f"--outlier-neighbours must be at least 1, got {self.outlier_neighbours}")
+        if self.voxel < 0:
+            raise InputError(f"--voxel must be positive, or 0 to choose it, got {self.voxel}")
+        if self.recover not in RECOVER_METHODS:
+            raise InputError(f"--recover must be one of {', '.join(RECOVER_METHODS)}, got {self.recover!r}")
+        if self.recover != "none" and not self.recover_radius > 0:
+            raise InputError(f"--recover-radius must be positive, got {self.recover_radius}")
+        if self.recover_steps < 0:
+            raise InputError(f"--recover-steps must be 0 (until nothing is added) or positive, got {self.recover_steps}")
+        if self.plane_threshold < 0:
+            raise InputError(f"--plane-threshold must be positive, or 0 for eps / 2, got {self.plane_threshold}")
+        if self.max_planes < 0:
+            raise InputError(f"--max-planes must be 0 or more, got {self.max_planes}")
+        if self.min_object_points < 0:
+            raise InputError(f"--min-object-points must be 0 (automatic) or positive, got {self.min_object_points}")
+        select_objects(np.zeros(0, dtype=np.int64), objects=self.objects)  # validates 'objects'
+
+    def to_json(self) -> dict:
+        """All settings by name (summary.json's ``config``)."""
+        return asdict(self)
+
+
+@dataclass
+class IsolateResult:
+    """What ``isolate_objects`` found, per point of the input cloud.
+
+    Attributes:
+        objects: (N,) int64 object index (0 = the largest), ``NOISE`` (-1) for points in no object.
+        background: (N,) bool, the point has the backdrop colour (removed by the HSV filter).
+        outliers: (N,) bool, passed the colour filter but kept out of DBSCAN as local outliers.
+        clusters: (N,) int64 DBSCAN label of the points clustered, ``NOISE`` otherwise.
+        recovered: (N,) bool, put back into an object by the recovery.
+        hsv: (N, 3) uint8 HSV colours (OpenCV scale).
+        thresholds: the backdrop ranges used.
+        planes: backdrop planes (``recover="plane"`` only).
+    """
+
+    objects: np.ndarray
+    background: np.ndarray
+    outliers: np.ndarray
+    clusters: np.ndarray
+    recovered: np.ndarray
+    hsv: np.ndarray
+    thresholds: HSVRange
+    planes: list[Plane] = field(default_factory=list)
+
+    @property
+    def n_objects(self) -> int:
+        return int(self.objects.max(initial=-1)) + 1
+
+    def counts(self) -> dict[str, int]:
+        """``background``: backdrop-coloured points left out; ``noise``: other points in no object."""
+        out = self.objects == NOISE
+        return {"background": int((out & self.background).sum()), "noise": int((out & ~self.background).sum())}
+
+
+def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConfig | None = None, on_step: Callable[[str], None] | None = None) -> IsolateResult:
+    """Find every object in a coloured cloud.
+
+    Args:
+        xyz: (N, 3) positions.
+        rgb: (N, 3) uint8 colours.
+        config: settings (defaults: the paper's numbers, auto HSV ranges, plane-aware recovery).
+        on_step: called with the name of each step as it starts (progress display).
+
+    Returns:
+        The per-point result.
+
+    Raises:
+        InputError: empty cloud, no colours, bad settings, everything filtered away, no cluster.
+    """
+    config = config or IsolateConfig()
+    config.validate()
+    step = on_step or (lambda name: None)
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise InputError(f"points must have shape (N, 3), got {xyz.shape}")
+    if len(xyz) == 0:
+        raise InputError("the point cloud is empty; nothing to isolate")
+    if rgb is None:
+        raise InputError("the point cloud has no colours (red, green, blue); HSV isolation needs a coloured cloud")
+    if len(rgb) != len(xyz):
+        raise InputError(f"{len(rgb)} colours for {len(xyz)} points")
+    if not np.isfinite(xyz).all():
+        raise InputError("the point cloud has NaN or infinite coordinates; remove those points first")
+
+    step("HSV analysis")
+    hsv = rgb_to_hsv(rgb)
+    if config.hsv_lower is None:
+        thresholds = auto_hsv_range(rgb)
+    else:
+        thresholds = HSVRange.from_bounds(config.hsv_lower, config.hsv_upper)  # type: ignore[arg-type]
+    background = hsv_mask(hsv, thresholds)
+    kept = np.flatnonzero(~background)
+    if len(kept) == 0:
+        raise InputError(
+            f"the HSV ranges H {list(thresholds.h)}, S {list(thresholds.s)}, V {list(thresholds.v)} remove all {len(xyz)} points; "
+            "narrow them (--hsv-lower/--hsv-upper) or check that the cloud is not only backdrop"
+        )
+
+    step("DBSCAN")
+    outliers = np.zeros(len(xyz), dtype=bool)
+    outliers[kept] = local_outliers(xyz[kept], config.outlier_neighbours, config.outlier_factor)
+    clustered = np.flatnonzero(~background & ~outliers)
+    clusters = np.full(len(xyz), NOISE, dtype=np.int64)
+    clusters[clustered] = dbscan(xyz[clustered], config.eps, config.min_points, voxel=config.voxel)
+    objects = select_objects(clusters, config.min_object_points, config.objects)
+    if objects.max(initial=-1) < 0:
+        raise InputError(
+            f"DBSCAN (eps {config.eps}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
+            "raise --eps (the cloud's units) or lower --min-points"
+        )
+
+    planes: list[Plane] = []
+    before = objects
+    if config.recover != "none":
+        step("recovery")
+        if config.recover == "plane":
+            if background.any() and config.max_planes > 0:
+                threshold = config.plane_threshold or config.eps / 2.0
+                planes = fit_backdrop_planes(xyz[background], threshold, max_planes=config.max_planes, seed=config.seed)
+            objects = recover_off_planes(xyz, objects, config.recover_radius, planes, steps=config.recover_steps)
+        else:
+            objects = recover_radius(xyz, objects, config.recover_radius, steps=config.recover_steps)
+    recovered = (objects != NOISE) & (before == NOISE)
+    objects = select_objects(objects, min_object_points=1)  # renumber: 0 is still the largest after recovery
+    return IsolateResult(objects=objects, background=background, outliers=outliers, clusters=clusters, recovered=recovered, hsv=hsv, thresholds=thresholds, planes=planes)

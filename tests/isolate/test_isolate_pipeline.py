@@ -1,0 +1,144 @@
+"""The isolate stage end to end on synthetic NeRF-like clouds: the issue's quality bar and errors."""
+
+import numpy as np
+import pytest
+
+from nerftwin.errors import InputError
+from nerftwin.isolate.cluster import NOISE
+from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
+from nerftwin.synthetic.clouds import SyntheticCloud, tabletop_cloud
+
+
+def _scores(truth: SyntheticCloud, objects: np.ndarray) -> dict[str, tuple[float, float]]:
+    """Per found object: (precision, recall) against the ground-truth object it mostly holds.
+
+    Asserts the matching is one to one (no object found twice, none merged into another).
+    """
+    found = {}
+    for k in range(int(objects.max()) + 1):
+        sel = objects == k
+        labels, counts = np.unique(truth.label[sel], return_counts=True)
+        major = int(labels[np.argmax(counts)])
+        name = truth.name(major)
+        assert name not in found, f"{name} was found twice"
+        gt = truth.label == major
+        tp = int((sel & gt).sum())
+        found[name] = (tp / int(sel.sum()), tp / int(gt.sum()))
+    return found
+
+
+def _assert_quality_bar(truth: SyntheticCloud, objects: np.ndarray) -> None:
+    scores = _scores(truth, objects)
+    expected = {truth.name(k) for k in truth.object_labels}
+    assert set(scores) == expected, f"found {sorted(scores)}, expected {sorted(expected)}"  # all found, no extras
+    for name, (precision, recall) in scores.items():
+        assert precision >= 0.98 and recall >= 0.98, (name, precision, recall)
+
+
+@pytest.fixture(scope="module")
+def tabletop():
+    return tabletop_cloud(n_points=100_000, seed=0)
+
+
+@pytest.fixture(scope="module")
+def default_result(tabletop):
+    return isolate_objects(tabletop.cloud.xyz, tabletop.cloud.rgb)
+
+
+def test_quality_bar_with_auto_hsv(tabletop, default_result):
+    assert default_result.thresholds.auto
+    _assert_quality_bar(tabletop, default_result.objects)
+
+
+def test_the_green_stripe_is_recovered(tabletop, default_result):
+    cylinder = tabletop.label == next(k for k in tabletop.object_labels if tabletop.name(k) == "blue_cylinder")
+    stripe = cylinder & default_result.background
+    assert stripe.sum() > 50  # the colour filter did remove it …
+    assert (default_result.objects[stripe] != NOISE).mean() >= 0.98  # … and recovery brought it back
+    assert default_result.recovered[stripe].mean() >= 0.98
+
+
+@pytest.mark.parametrize("seed, n_points", [(1, 60_000), pytest.param(3, 300_000, marks=pytest.mark.slow)])
+def test_quality_bar_other_clouds(seed, n_points):
+    # seed 3 at 300 k points puts a floater between the sphere and the bracket: without the
+    # outlier test DBSCAN merges them
+    truth = tabletop_cloud(n_points=n_points, seed=seed)
+    _assert_quality_bar(truth, isolate_objects(truth.cloud.xyz, truth.cloud.rgb).objects)
+
+
+def test_quality_bar_on_a_pale_green_screen_like_the_papers():
+    truth = tabletop_cloud(n_points=60_000, seed=2, backdrop_colour=(0.55, 0.75, 0.60))
+    _assert_quality_bar(truth, isolate_objects(truth.cloud.xyz, truth.cloud.rgb).objects)
+
+
+def test_the_papers_radius_rule_swallows_the_floor(tabletop, default_result):
+    paper = isolate_objects(tabletop.cloud.xyz, tabletop.cloud.rgb, IsolateConfig(recover="radius"))
+    scores = _scores(tabletop, paper.objects)
+    assert min(p for p, _ in scores.values()) < 0.95  # a ring of floor joins every object
+    assert min(r for _, r in scores.values()) >= 0.98
+    floor = tabletop.label == 1
+    assert (paper.objects[floor] != NOISE).sum() > 10 * (default_result.objects[floor] != NOISE).sum()
+
+
+def test_without_recovery_the_stripe_is_lost(tabletop):
+    bare = isolate_objects(tabletop.cloud.xyz, tabletop.cloud.rgb, IsolateConfig(recover="none"))
+    scores = _scores(tabletop, bare.objects)
+    assert scores["blue_cylinder"][1] < 0.95 and not bare.recovered.any()
+
+
+def test_largest_and_n_objects(tabletop, default_result):
+    sizes = [int((default_result.objects == k).sum()) for k in range(default_result.n_objects)]
+    assert sizes == sorted(sizes, reverse=True)
+    largest = isolate_objects(tabletop.cloud.xyz, tabletop.cloud.rgb, IsolateConfig(objects="largest"))
+    assert largest.n_objects == 1
+    two = isolate_objects(tabletop.cloud.xyz, tabletop.cloud.rgb, IsolateConfig(objects="2"))
+    assert two.n_objects == 2
+
+
+def test_given_paper_thresholds_are_used_as_written(tabletop):
+    config = IsolateConfig(hsv_lower=(66, 24, 141), hsv_upper=(101, 67, 206), recover="none")
+    part = tabletop.cloud.subset(slice(0, 20_000))
+    result = isolate_objects(part.xyz, part.rgb, config)
+    assert result.thresholds.to_json() == {"h": [66, 101], "s": [24, 67], "v": [141, 206], "auto": False}
+    # this screen's green is far more saturated (S ≈ 160): the paper's ranges keep it all
+    assert result.background.mean() < 0.01
+
+
+def _two_plates() -> tuple[np.ndarray, np.ndarray]:
+    g = np.arange(0.0, 0.1, 0.002)
+    plate = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    xyz = np.concatenate([np.column_stack([plate, np.zeros(len(plate))]), np.column_stack([plate, np.full(len(plate), 0.03)]), [[0.05, 0.05, 0.015]]])
+    rgb = np.tile(np.array([[200, 30, 30]], dtype=np.uint8), (len(xyz), 1))
+    return xyz, rgb
+
+
+def test_a_lone_floater_does_not_merge_two_objects():
+    xyz, rgb = _two_plates()
+    config = IsolateConfig(hsv_lower=(60, 200, 200), hsv_upper=(61, 201, 201), recover="none")
+    assert isolate_objects(xyz, rgb, config).n_objects == 2
+    config.outlier_factor = 0.0  # the plain DBSCAN of the paper
+    assert isolate_objects(xyz, rgb, config).n_objects == 1
+
+
+def test_errors(tabletop):
+    xyz, rgb = tabletop.cloud.xyz[:2000], tabletop.cloud.rgb[:2000]
+    with pytest.raises(InputError, match="empty"):
+        isolate_objects(np.zeros((0, 3)), np.zeros((0, 3), np.uint8))
+    with pytest.raises(InputError, match="no colours"):
+        isolate_objects(xyz, None)
+    with pytest.raises(InputError, match="remove all"):
+        isolate_objects(xyz, rgb, IsolateConfig(hsv_lower=(0, 0, 0), hsv_upper=(179, 255, 255)))
+    with pytest.raises(InputError, match="eps must be positive"):
+        isolate_objects(xyz, rgb, IsolateConfig(eps=0.0))
+    with pytest.raises(InputError, match="eps must be positive"):
+        isolate_objects(xyz, rgb, IsolateConfig(eps=-0.02))
+    with pytest.raises(InputError, match="found no cluster"):
+        isolate_objects(xyz, rgb, IsolateConfig(min_points=100_000))
+    with pytest.raises(InputError, match="both"):
+        isolate_objects(xyz, rgb, IsolateConfig(hsv_lower=(66, 24, 141)))
+    with pytest.raises(InputError, match="outside"):
+        isolate_objects(xyz, rgb, IsolateConfig(hsv_lower=(66, 24, 141), hsv_upper=(190, 67, 206)))
+    with pytest.raises(InputError, match="--recover must be"):
+        isolate_objects(xyz, rgb, IsolateConfig(recover="kdtree"))
+    with pytest.raises(InputError, match="NaN"):
+        isolate_objects(np.full((3, 3), np.nan), np.zeros((3, 3), np.uint8))

@@ -1,0 +1,120 @@
+"""Backdrop planes and recovery (nerftwin.isolate.recover)."""
+
+import numpy as np
+import pytest
+
+from nerftwin.errors import InputError
+from nerftwin.isolate.cluster import NOISE
+from nerftwin.isolate.recover import Plane, fit_backdrop_planes, on_planes, recover_off_planes, recover_radius
+
+
+def _floor_and_wall(seed: int = 0, sigma: float = 0.001) -> tuple[np.ndarray, np.ndarray]:
+    """A 1 × 1 m floor at z = 0 and a 1 × 0.5 m wall at y = 0.5 (σ noise), plus 300 random points."""
+    rng = np.random.default_rng(seed)
+    floor = np.column_stack([rng.uniform(-0.5, 0.5, 6000), rng.uniform(-0.5, 0.5, 6000), rng.normal(0, sigma, 6000)])
+    wall = np.column_stack([rng.uniform(-0.5, 0.5, 3000), rng.normal(0.5, sigma, 3000), rng.uniform(0, 0.5, 3000)])
+    air = rng.uniform([-0.5, -0.5, 0.05], [0.5, 0.45, 0.5], size=(300, 3))
+    return np.concatenate([floor, wall, air]), np.repeat([0, 1, 2], [6000, 3000, 300])
+
+
+def test_planes_of_a_floor_and_a_wall():
+    xyz, which = _floor_and_wall()
+    planes = fit_backdrop_planes(xyz, threshold=0.01)
+    assert len(planes) == 2
+    floor, wall = planes  # largest first
+    assert abs(abs(floor.normal[2]) - 1) < 1e-3 and abs(floor.offset) < 5e-4
+    assert abs(abs(wall.normal[1]) - 1) < 1e-3 and abs(abs(wall.offset) - 0.5) < 5e-4
+    for plane in planes:
+        assert 0.003 < plane.band < 0.005  # 4 σ with σ = 1 mm
+    inside = on_planes(xyz, planes)
+    assert inside[which < 2].mean() > 0.999 and inside[which == 2].mean() < 0.05
+
+
+def test_plane_distance_and_json():
+    plane = Plane(normal=(0.0, 0.0, 1.0), offset=-0.1, band=0.01, n_inliers=5)
+    np.testing.assert_allclose(plane.distance(np.array([[0, 0, 0.1], [0, 0, 0.0], [5, 5, 0.3]])), [0.0, 0.1, 0.2])
+    assert plane.to_json() == {"normal": [0.0, 0.0, 1.0], "offset": -0.1, "band": 0.01, "n_inliers": 5}
+
+
+def test_no_plane_in_scattered_points_or_a_small_ring():
+    rng = np.random.default_rng(1)
+    assert fit_backdrop_planes(rng.uniform(-0.5, 0.5, size=(5000, 3)), threshold=0.01) == []
+    # a green stripe around a cylinder is nearly flat but holds < 5 % of the backdrop colour
+    xyz, _ = _floor_and_wall()
+    angle = rng.uniform(0, 2 * np.pi, 300)
+    ring = np.column_stack([0.035 * np.cos(angle), 0.035 * np.sin(angle), rng.uniform(0.05, 0.07, 300)])
+    planes = fit_backdrop_planes(np.concatenate([xyz, ring]), threshold=0.01)
+    assert len(planes) == 2 and not on_planes(ring, planes).any()
+
+
+def test_plane_errors():
+    with pytest.raises(InputError, match="threshold"):
+        fit_backdrop_planes(np.zeros((10, 3)), threshold=0.0)
+
+
+def _brute_force_recovery(xyz, objects, tau, candidates):
+    """One round of the paper's rule by pairwise distances (the reference for the KD-tree)."""
+    out = objects.copy()
+    seeds = np.flatnonzero(objects != NOISE)
+    for i in np.flatnonzero(candidates & (objects == NOISE)):
+        d = np.linalg.norm(xyz[seeds] - xyz[i], axis=1)
+        if d.min() <= tau:
+            out[i] = objects[seeds[np.argmin(d)]]
+    return out
+
+
+def test_radius_rule_agrees_with_brute_force():
+    rng = np.random.default_rng(2)
+    xyz = rng.uniform(0, 0.3, size=(1500, 3))
+    objects = np.full(len(xyz), NOISE)
+    objects[:200] = rng.integers(0, 3, 200)
+    candidates = rng.uniform(size=len(xyz)) < 0.7
+    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02, candidates), _brute_force_recovery(xyz, objects, 0.02, candidates))
+    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.03), _brute_force_recovery(xyz, objects, 0.03, np.ones(len(xyz), bool)))
+
+
+def test_radius_rule_hand_example():
+    # object points at x = 0 and 0.01; a chain of free points at 0.025, 0.04, 0.055 and one at 0.2
+    xyz = np.array([[0, 0, 0], [0.01, 0, 0], [0.025, 0, 0], [0.04, 0, 0], [0.055, 0, 0], [0.2, 0, 0]], dtype=float)
+    objects = np.array([0, 0, NOISE, NOISE, NOISE, NOISE])
+    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02), [0, 0, 0, NOISE, NOISE, NOISE])  # the paper: one round
+    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02, steps=2), [0, 0, 0, 0, NOISE, NOISE])
+    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02, steps=0), [0, 0, 0, 0, 0, NOISE])  # until stable
+    # a recovered point joins the nearest object: objects 0 at x = 0 and 1 at x = 0.06
+    two = np.array([0, NOISE, NOISE, NOISE, NOISE, 1])
+    xyz2 = xyz.copy()
+    xyz2[5] = [0.06, 0, 0]
+    # 0.01 → 0 (0.01 away); 0.025 is 0.025 and 0.035 away: stays out; 0.04 and 0.055 → 1
+    np.testing.assert_array_equal(recover_radius(xyz2, two, 0.02), [0, 0, NOISE, 1, 1, 1])
+
+
+def test_plane_rule_recovers_a_stripe_but_not_the_floor():
+    rng = np.random.default_rng(3)
+    xyz_bg, which = _floor_and_wall(seed=3)
+    # a cylinder (r 3.5 cm, 12 cm tall) on the floor; its band z ∈ [5, 7] cm is backdrop-coloured
+    n = 3000
+    angle = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(0, 0.12, n)
+    cylinder = np.column_stack([0.035 * np.cos(angle), 0.035 * np.sin(angle), z]) + rng.normal(0, 0.001, (n, 3))
+    stripe = (z >= 0.05) & (z < 0.07)
+    xyz = np.concatenate([xyz_bg, cylinder])
+    objects = np.concatenate([np.full(len(xyz_bg), NOISE), np.where(stripe, NOISE, 0)])
+    backdrop_coloured = np.concatenate([which < 2, stripe])
+    planes = fit_backdrop_planes(xyz[backdrop_coloured], threshold=0.01)
+    ours = recover_off_planes(xyz, objects, 0.02, planes)
+    paper = recover_radius(xyz, objects, 0.02)
+    on_cylinder = np.arange(len(xyz)) >= len(xyz_bg)
+    floor = np.concatenate([which == 0, np.zeros(n, bool)])
+    assert (ours[on_cylinder] == 0).all()  # the whole stripe is back
+    assert (ours[floor] == NOISE).all()  # and no floor point
+    assert (paper[on_cylinder] == 0).all() and (paper[floor] == 0).sum() > 20  # the paper's rule takes the floor ring within τ (about 6000 × π (5.5² − 3.5²) cm² ≈ 34 points)
+
+
+def test_recovery_errors():
+    xyz, objects = np.zeros((3, 3)), np.array([0, NOISE, NOISE])
+    with pytest.raises(InputError, match="tau"):
+        recover_radius(xyz, objects, 0.0)
+    with pytest.raises(InputError, match="steps"):
+        recover_radius(xyz, objects, 0.02, steps=-1)
+    # nothing to grow from: unchanged
+    np.testing.assert_array_equal(recover_radius(xyz, np.full(3, NOISE), 0.02), np.full(3, NOISE))
