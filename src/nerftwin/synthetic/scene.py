@@ -37,6 +37,7 @@ class SceneObject:
         primitives: the solids it is made of.
         bands: colour bands painted over the base colour (e.g. a backdrop-coloured stripe).
         architectural: True for walls, floors, ceilings, doors and windows (kept by removal).
+        textured: False keeps the scene's solid noise texture off this object (printed decals).
     """
 
     name: str
@@ -45,6 +46,7 @@ class SceneObject:
     primitives: list[Primitive]
     bands: list[ColourBand] = field(default_factory=list)
     architectural: bool = False
+    textured: bool = True
 
     def albedo(self, points: np.ndarray) -> np.ndarray:
         """(M, 3) albedo at surface points (M, 3)."""
@@ -148,7 +150,7 @@ class Scene:
             if sel.any():
                 colour[sel] = obj.albedo(points[sel])
         if self._noise is not None:
-            hit = label > 0
+            hit = np.isin(label, [k + 1 for k, obj in enumerate(self.objects) if obj.textured])
             colour[hit] *= (1.0 + self.texture_strength * (2.0 * self._noise(points[hit]) - 1.0))[:, None]
         return colour
 

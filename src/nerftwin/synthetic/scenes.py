@@ -37,8 +37,17 @@ class CameraPath:
     elevation_deg: tuple[float, float]
 
 
-def tabletop_scene(texture: bool = False) -> Scene:
-    """Objects on a green screen (metres). Label order: floor, wall, red_box, blue_cylinder, yellow_sphere, grey_bracket."""
+MARKER_CENTER = (-0.03, 0.12, 0.0)
+"""Where ``tabletop_scene(marker=...)`` lays its ArUco marker on the floor (clear of the objects)."""
+
+
+def tabletop_scene(texture: bool = False, marker: float | None = None, marker_id: int = 0) -> Scene:
+    """Objects on a green screen (metres). Label order: floor, wall, red_box, blue_cylinder, yellow_sphere, grey_bracket.
+
+    Args:
+        marker: edge in metres of an ArUco marker (DICT_4X4_50, id ``marker_id``) laid on the floor
+            at ``MARKER_CENTER``, appended as a last object "marker"; None (default) for none.
+    """
     green = BACKDROP_GREEN
     objects = [
         SceneObject("floor", "backdrop", green, [Box((0.0, 0.0, -0.01), (0.6, 0.6, 0.01), faces=("+z",))]),
@@ -59,6 +68,10 @@ def tabletop_scene(texture: bool = False) -> Scene:
             [Box((0.14, -0.14, 0.01), (0.05, 0.025, 0.01)), Box((0.175, -0.14, 0.05), (0.015, 0.025, 0.03))],
         ),
     ]
+    if marker is not None:
+        from nerftwin.synthetic.decal import aruco_decal
+
+        objects.append(aruco_decal(marker, MARKER_CENTER, marker_id=marker_id))
     box = np.array([[-0.6, -0.6, -0.02], [0.6, 0.62, 0.6]])
     return Scene("tabletop", objects, background=(0.82, 0.82, 0.84), scene_box=box, texture_cell=0.02 if texture else None)
 
@@ -118,10 +131,12 @@ def object_scene(texture: bool = False) -> Scene:
     return Scene("object", objects, background=(1.0, 1.0, 1.0), scene_box=box, texture_cell=0.02 if texture else None)
 
 
-def build_scene(name: str, texture: bool = False) -> Scene:
-    """The scene called ``name`` (one of ``SCENES``)."""
+def build_scene(name: str, texture: bool = False, marker: float | None = None) -> Scene:
+    """The scene called ``name`` (one of ``SCENES``); ``marker`` (metres) adds an ArUco marker (tabletop only)."""
+    if marker is not None and name != "tabletop":
+        raise InputError(f"only the tabletop scene can carry an ArUco marker, not {name!r}")
     if name == "tabletop":
-        return tabletop_scene(texture)
+        return tabletop_scene(texture, marker=marker)
     if name == "room":
         return room_scene(texture)
     if name == "room_empty":

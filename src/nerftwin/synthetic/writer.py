@@ -50,7 +50,7 @@ class SyntheticResult:
 
 def foreground_labels(scene: Scene) -> np.ndarray:
     """Labels (1-based) of the scene's foreground: objects, furniture or the part."""
-    return np.array([k + 1 for k, obj in enumerate(scene.objects) if obj.category != "backdrop" and not obj.architectural], dtype=np.int64)
+    return np.array([k + 1 for k, obj in enumerate(scene.objects) if obj.category not in ("backdrop", "marker") and not obj.architectural], dtype=np.int64)
 
 
 def write_synthetic(
@@ -64,6 +64,7 @@ def write_synthetic(
     supersample: int = 2,
     fps: float = 24.0,
     on_view: Callable[[int, int], None] | None = None,
+    marker: float | None = None,
 ) -> SyntheticResult:
     """Render scene ``name`` from ``views`` cameras of ``size``×``size`` pixels into ``out``.
 
@@ -72,10 +73,12 @@ def write_synthetic(
         texture: add a solid value-noise texture (needed for structure from motion).
         seed: seed of the ground-truth surface sampling.
         on_view: called after each rendered view with (done, total), for progress display.
+        marker: edge in metres of an ArUco marker laid on the tabletop's floor (tabletop only);
+            its id, dictionary and world corners go into ``gt/scene.json`` under ``marker``.
     """
     if supersample < 1:
         raise InputError(f"supersample must be at least 1, got {supersample}")
-    scene = build_scene(name, texture=texture)
+    scene = build_scene(name, texture=texture, marker=marker)
     cameras = camera_path(name, views, size)
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
@@ -112,6 +115,12 @@ def write_synthetic(
     write_ply(root / "gt" / "points.ply", PointCloud(samples["xyz"], samples["rgb"], samples["normal"], {"label": samples["label"].astype(np.int32)}))
     description = scene.describe()
     description.update({"n_views": views, "size": size, "seed": seed, "foreground_labels": foreground.tolist(), "gt_density_per_m2": density})
+    if marker is not None:
+        from nerftwin.synthetic.decal import marker_corners
+
+        decal = scene.objects[-1]
+        description["marker"] = {"id": 0, "dictionary": "DICT_4X4_50", "size": marker, "label": len(scene.objects),
+                                 "corners": marker_corners(decal, marker).tolist()}  # type: ignore[arg-type]
     if name == "object":
         description["principal_axis"] = OBJECT_AXIS.tolist()
     if name == "room":

@@ -1,0 +1,445 @@
+"""Turn a data folder of frames into a posed data set.
+
+``DATA/images/`` (+ ``DATA/frames.json`` for a video) → ``DATA/transforms.json`` (nerfstudio),
+``DATA/sparse_pc.ply`` and ``DATA/sparse/0`` (the COLMAP model, in COLMAP's own frame), with
+unregistered frames marked in ``frames.json``. Known poses come from a CSV instead; metric scale
+is applied afterwards by ``rescale_dataset``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from nerftwin.capture.poses import (
+    apply_transform,
+    convert_convention,
+    opencv_w2c_to_opengl_c2w,
+    orient_and_centre,
+    read_pose_csv,
+    relative_poses,
+    scale_transform,
+    transform_points,
+)
+from nerftwin.capture.sfm import WARN_REGISTERED_FRACTION, SfmConfig, SfmResult, check_config, remove_tree, run_sfm, temporary_work_dir
+from nerftwin.errors import DatasetError, FormatError, InputError
+from nerftwin.io.atomic import atomic_path, write_json_atomic
+from nerftwin.io.colmap import ColmapModel, copy_model, read_colmap_model
+from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
+from nerftwin.io.paths import resolve_inside
+from nerftwin.io.ply import PointCloud, read_ply, write_ply
+from nerftwin.io.transforms import write_transforms
+from nerftwin.scene.cameras import Cameras, focal_from_fov
+
+NOT_REGISTERED = "not registered"
+"""frames.json ``reason`` of a frame that structure from motion could not place."""
+
+
+@dataclass
+class PoseReport:
+    """What a posing run did.
+
+    Attributes:
+        transforms: the transforms.json written.
+        n_images: frames given.
+        n_registered: frames with a pose.
+        unregistered: file paths (relative to the data folder) of frames without a pose.
+        method: "colmap" or "csv".
+        warnings: human-readable warnings (e.g. few registered frames).
+        sfm: the structure-from-motion result, when SfM ran.
+        details: the ``nerftwin_poses`` block written into transforms.json.
+    """
+
+    transforms: Path
+    n_images: int
+    n_registered: int
+    unregistered: list[str]
+    method: str
+    warnings: list[str] = field(default_factory=list)
+    sfm: SfmResult | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def registered_fraction(self) -> float:
+        return self.n_registered / max(self.n_images, 1)
+
+
+# ---------------------------------------------------------------------------------- the frames
+def read_frames_json(data: Path) -> dict[str, Any] | None:
+    """``DATA/frames.json`` (issue 3's layout) or None when absent."""
+    path = data / "frames.json"
+    if not path.is_file():
+        return None
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FormatError(f"{path} is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("frames"), list):
+        raise FormatError(f"{path} has no 'frames' list")
+    for i, frame in enumerate(meta["frames"]):
+        if not isinstance(frame, dict) or "file" not in frame:
+            raise FormatError(f"{path}: frame {i} has no 'file'")
+    return meta
+
+
+def list_frames(data: Path) -> tuple[list[str], bool]:
+    """The frames to pose, as paths relative to ``data`` under ``images/``, and whether they are a video.
+
+    With ``frames.json``, its kept frames (and those marked "not registered" by an earlier run) in
+    its order, a video when its ``kind`` is "video" (or, without ``kind``, when frames carry a
+    ``video_frame``); else every image in ``images/``, sorted by name, as photos.
+    """
+    images_dir = data / "images"
+    meta = read_frames_json(data)
+    if meta is not None:
+        images_abs = Path(os.path.normpath(os.path.abspath(images_dir)))
+        files = []
+        for frame in meta["frames"]:
+            if frame.get("kept", True) or frame.get("reason") == NOT_REGISTERED:
+                rel = Path(str(frame["file"])).as_posix()
+                path = resolve_inside(data, rel, what="frames.json file")
+                if not path.is_file():
+                    raise DatasetError(f"frames.json lists {rel}, which does not exist in {data}")
+                if path.parent != images_abs:
+                    raise DatasetError(f"frames.json lists {rel}; frames must be in {images_dir}")
+                files.append(rel)
+        kind = meta.get("kind")
+        is_video = kind == "video" if kind is not None else any(f.get("video_frame") is not None for f in meta["frames"])
+        return files, is_video
+    if not images_dir.is_dir():
+        raise InputError(f"{data} has no images/ folder; put the photos in {images_dir} (or extract video frames with `nerftwin frames`)")
+    files = sorted(f"images/{p.name}" for p in images_dir.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    return files, False
+
+
+def check_images(data: Path, files: list[str]) -> tuple[int, int]:
+    """Decode every image; all must be readable and of one size (one shared camera).
+
+    Returns:
+        (width, height).
+
+    Raises:
+        FormatError: an image is corrupt (named); DatasetError: sizes differ.
+    """
+    import cv2
+
+    size = None
+    first = None
+    for rel in files:
+        path = data / rel
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if image is None or image.size == 0:
+            raise FormatError(f"{path} is not a readable image (corrupt or truncated); delete it or re-extract it")
+        this = (int(image.shape[1]), int(image.shape[0]))
+        if size is None:
+            size, first = this, rel
+        elif this != size:
+            raise DatasetError(f"{rel} is {this[0]}×{this[1]} but {first} is {size[0]}×{size[1]}; one shared camera needs images of one size")
+    assert size is not None
+    return size
+
+
+def update_frames_json(data: Path, registered: set[str]) -> list[str]:
+    """Mark frames without a pose ``kept: false, reason: "not registered"`` (atomically); return them.
+
+    Frames an earlier run marked so and that now have a pose are kept again.
+    """
+    meta = read_frames_json(data)
+    if meta is None:
+        return []
+    unregistered = []
+    for frame in meta["frames"]:
+        candidate = frame.get("kept", True) or frame.get("reason") == NOT_REGISTERED
+        if not candidate:
+            continue
+        rel = Path(str(frame["file"])).as_posix()
+        if rel in registered:
+            frame["kept"] = True
+            frame["reason"] = None
+        else:
+            frame["kept"] = False
+            frame["reason"] = NOT_REGISTERED
+            unregistered.append(rel)
+    write_json_atomic(data / "frames.json", meta)
+    return unregistered
+
+
+def _mask_path(data: Path, rel: str) -> str | None:
+    """``masks/<stem>.png`` when a mask for the frame exists."""
+    mask = data / "masks" / (Path(rel).stem + ".png")
+    return f"masks/{mask.name}" if mask.is_file() else None
+
+
+# ----------------------------------------------------------------------------- COLMAP → dataset
+def model_to_dataset(data: Path, model: ColmapModel, files: list[str] | None, details: dict[str, Any]) -> tuple[Path, list[str], dict[str, Any]]:
+    """Write transforms.json and sparse_pc.ply from a COLMAP model (oriented z up, centred).
+
+    Args:
+        files: the frames given to SfM (relative to ``data``), or None to take the model's images.
+        details: the ``nerftwin_poses`` block (registration counts are added).
+
+    Returns:
+        The transforms.json path, the frames without a pose and the ``nerftwin_poses`` block written.
+    """
+    by_name = {}
+    for i, name in enumerate(model.names):
+        rel = f"images/{name}"
+        if not (data / rel).is_file():
+            if (data / name).is_file():
+                rel = Path(name).as_posix()
+            else:
+                raise DatasetError(f"the COLMAP model registers {name}, which is neither {data / 'images' / name} nor {data / name}")
+        by_name[rel] = i
+    order = [by_name[f] for f in files if f in by_name] if files is not None else list(range(len(model)))
+    rels = {i: rel for rel, i in by_name.items()}
+    rel_paths = [rels[i] for i in order]
+    unregistered = [f for f in files if f not in by_name] if files is not None else []
+    sel = np.asarray(order, dtype=np.int64)
+    c2w = opencv_w2c_to_opengl_c2w(model.w2c[sel])
+    transform = orient_and_centre(c2w)
+    c2w = apply_transform(transform, c2w)
+    cameras = Cameras(c2w, model.fx[sel], model.fy[sel], model.cx[sel], model.cy[sel], model.width[sel], model.height[sel], model.distortion[sel], model.camera_model)
+    points = transform_points(transform, model.points_xyz)
+    cloud = PointCloud(points, model.points_rgb, extra={"error": model.points_error.astype(np.float32), "track_length": model.points_track_length.astype(np.int32)})
+    details = {**details, "n_images": len(files) if files is not None else len(model), "n_registered": len(order), "n_points": len(points),
+               "mean_reprojection_error_px": model.mean_reprojection_error, "colmap_camera_model": model.colmap_camera_model}
+    extra = {
+        "metric": False,
+        "applied_transform": transform[:3].tolist(),
+        "ply_file_path": "sparse_pc.ply",
+        "nerftwin_poses": details,
+    }
+    write_ply(data / "sparse_pc.ply", cloud)
+    if (data / "frames.json").is_file():
+        unregistered = update_frames_json(data, set(rel_paths))
+    masks = [_mask_path(data, r) for r in rel_paths]
+    path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra,
+                            frame_extras=[{"colmap_im_id": int(model.image_ids[i])} for i in order])
+    return path, unregistered, details
+
+
+def pose_with_sfm(
+    data: str | os.PathLike[str],
+    config: SfmConfig,
+    on_step: Callable[[str], None] | None = None,
+    on_registered: Callable[[int], None] | None = None,
+) -> PoseReport:
+    """Run COLMAP on ``DATA/images`` and write the posed data set (see the module docstring).
+
+    The database and the chosen model replace ``DATA/sparse/`` only when the run succeeds.
+    """
+    data = Path(data)
+    check_config(config)
+    files, is_video = list_frames(data)
+    if len(files) < 3:
+        raise InputError(f"{data / 'images'} holds {len(files)} usable image(s); structure from motion needs at least 3 overlapping images")
+    check_images(data, files)
+    work = temporary_work_dir(data)
+    try:
+        names = [Path(f).name for f in files]
+        result = run_sfm(data / "images", names, work, config, is_video=is_video, on_step=on_step, on_registered=on_registered)
+        model = read_colmap_model(result.model_path)
+        staged = work / "staged"
+        staged.mkdir()
+        shutil.move(str(result.model_path), str(staged / "0"))
+        shutil.move(str(result.database_path), str(staged / "database.db"))
+        _replace_dir(staged, data / "sparse")
+        result.model_path = data / "sparse" / "0"
+        result.database_path = data / "sparse" / "database.db"
+        model.path = result.model_path
+    finally:
+        remove_tree(work)
+    details = {"method": "colmap", "matcher": result.matcher, "camera_model": config.camera_model.upper(), "max_features": config.max_features,
+               "device": result.device, "model_sizes": result.model_sizes, "median_features": result.median_features,
+               "timings_s": {k: round(v, 3) for k, v in result.timings.items()}}
+    path, unregistered, details = model_to_dataset(data, model, files, details)
+    report = PoseReport(path, len(files), len(files) - len(unregistered), unregistered, "colmap", sfm=result, details=details)
+    _warn_registration(report)
+    return report
+
+
+def pose_from_model(data: str | os.PathLike[str], colmap_model: str | os.PathLike[str]) -> PoseReport:
+    """Reuse an existing COLMAP model (binary or text; the largest under a ``sparse/`` folder).
+
+    A model from outside ``DATA/sparse/`` is copied (binary) into ``DATA/sparse/0``; one already
+    inside it is left where it is.
+    """
+    data = Path(data)
+    model = read_colmap_model(colmap_model)
+    sparse = (data / "sparse").resolve()
+    if sparse not in model.path.resolve().parents:
+        copy_model(model.path, data / "sparse" / "0")
+    try:
+        files: list[str] | None = list_frames(data)[0]
+    except InputError:
+        files = None
+    known = {f"images/{n}" for n in model.names} | set(model.names)
+    if files is not None and not any(f in known for f in files):
+        files = None  # the model names its images differently: take the model's own list
+    details = {"method": "colmap", "source_model": str(colmap_model), "model_sizes": [len(model)]}
+    path, unregistered, details = model_to_dataset(data, model, files, details)
+    n_images = len(files) if files is not None else len(model)
+    report = PoseReport(path, n_images, n_images - len(unregistered), unregistered, "colmap", details=details)
+    _warn_registration(report)
+    return report
+
+
+def _warn_registration(report: PoseReport) -> None:
+    if report.registered_fraction < WARN_REGISTERED_FRACTION:
+        report.warnings.append(f"only {report.n_registered} of {report.n_images} frames ({100 * report.registered_fraction:.0f} %) registered; "
+                               "the twin will cover part of the scene. Try --matcher exhaustive or more --max-features")
+
+
+def _replace_dir(source: Path, target: Path) -> None:
+    """Move folder ``source`` to ``target``, replacing an existing ``target`` with two renames."""
+    if target.exists():
+        old = target.with_name(f".{target.name}.old")
+        if old.exists():
+            shutil.rmtree(old)
+        target.rename(old)
+        source.rename(target)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        source.rename(target)
+
+
+# ------------------------------------------------------------------------------- known poses
+def pose_from_csv(
+    data: str | os.PathLike[str],
+    csv_path: str | os.PathLike[str],
+    convention: str = "opencv",
+    target_csv: str | os.PathLike[str] | None = None,
+    focal_px: float | None = None,
+    fov_deg: float | None = None,
+) -> PoseReport:
+    """Write transforms.json from known camera poses (robot arm, phone tracking, motion capture).
+
+    Args:
+        csv_path: rows ``file, tx, ty, tz, qx, qy, qz, qw`` (camera-to-world, metres); ``file`` is
+            relative to ``data`` or to ``data/images``. Optional ``fl_x, fl_y, cx, cy`` columns.
+        convention: the camera axes of the CSV poses ("opencv", "opengl" or "ros").
+        target_csv: the target's world poses for the same files: the poses written are then
+            relative to the target, M_c→t = M_t→w⁻¹ · M_c→w.
+        focal_px: focal length in pixels when the CSV has no intrinsics columns.
+        fov_deg: horizontal field of view in degrees, instead of ``focal_px``.
+    """
+    data = Path(data)
+    csv_path = Path(csv_path)
+    table = read_pose_csv(csv_path)
+    rel_paths = []
+    sizes = []
+    for name, line in zip(table.files, table.lines):
+        rel = _resolve_image(data, name)
+        if rel is None:
+            raise DatasetError(f"{csv_path}:{line}: image {name} is neither in {data} nor in {data / 'images'}")
+        rel_paths.append(rel)
+        sizes.append(read_image_size(data / rel))
+    size = np.array(sizes, dtype=np.float64)
+    if table.intrinsics is not None:
+        fx, fy, cx, cy = table.intrinsics.T
+    else:
+        if (focal_px is None) == (fov_deg is None):
+            raise InputError(f"{csv_path.name} has no fl_x, fl_y, cx, cy columns: give the focal length with --focal-px or --fov-deg (one of them)")
+        if focal_px is not None:
+            if focal_px <= 0:
+                raise InputError(f"--focal-px must be positive, got {focal_px}")
+            fx = np.full(len(size), float(focal_px))
+        else:
+            fx = np.array([focal_from_fov(np.deg2rad(float(fov_deg)), w) for w in size[:, 0]])
+        fy = fx.copy()
+        cx, cy = size[:, 0] / 2.0, size[:, 1] / 2.0
+    c2w = convert_convention(table.c2w, convention, "opengl")
+    details: dict[str, Any] = {"method": "csv", "source": csv_path.name, "convention": convention, "relative_to": None}
+    if target_csv is not None:
+        target_csv = Path(target_csv)
+        target = read_pose_csv(target_csv)
+        index = {name: k for k, name in enumerate(target.files)}
+        missing = [(n, line) for n, line in zip(table.files, table.lines) if n not in index]
+        if missing:
+            name, line = missing[0]
+            raise DatasetError(f"{target_csv} has no pose for {name} ({csv_path.name} line {line}); the target CSV needs a row per camera row")
+        target_c2w = target.c2w[[index[n] for n in table.files]]
+        c2w = relative_poses(c2w, target_c2w)
+        details["relative_to"] = target_csv.name
+    cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
+    details.update({"n_images": len(rel_paths), "n_registered": len(rel_paths)})
+    extra = {"metric": True, "applied_transform": np.eye(4)[:3].tolist(), "nerftwin_poses": details}
+    masks = [_mask_path(data, r) for r in rel_paths]
+    path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra)
+    return PoseReport(path, len(rel_paths), len(rel_paths), [], "csv", details=details)
+
+
+def _resolve_image(data: Path, name: str) -> str | None:
+    for rel in (Path(name).as_posix(), f"images/{Path(name).as_posix()}"):
+        path = resolve_inside(data, rel, what="CSV file name")
+        if path.is_file():
+            return rel
+    return None
+
+
+# ------------------------------------------------------------------------------------- scale
+def rescale_dataset(data: str | os.PathLike[str], factor: float, info: dict[str, Any]) -> Path:
+    """Scale a posed data set about its world origin so that its units become metres.
+
+    Camera positions, ``scene_box``, ``applied_transform`` and the sparse point cloud are scaled;
+    ``metric`` becomes true and ``nerftwin_scale`` records how (``info`` plus the factor). Every
+    file is written atomically, the point cloud before transforms.json.
+
+    Returns:
+        The transforms.json path.
+    """
+    data = Path(data)
+    path = data / "transforms.json" if data.is_dir() else data
+    root = path.parent
+    if not path.is_file():
+        raise InputError(f"{path} not found; run `nerftwin poses` first")
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FormatError(f"{path} is not valid JSON ({exc})") from exc
+    if not isinstance(meta.get("frames"), list) or not meta["frames"]:
+        raise FormatError(f"{path} lists no frames")
+    scale = scale_transform(factor)
+    for frame in meta["frames"]:
+        matrix = np.asarray(frame["transform_matrix"], dtype=np.float64)
+        matrix[:3, 3] *= factor
+        frame["transform_matrix"] = matrix.tolist()
+    applied = np.eye(4)
+    if "applied_transform" in meta:
+        applied[:3] = np.asarray(meta["applied_transform"], dtype=np.float64)[:3]
+    meta["applied_transform"] = (scale @ applied)[:3].tolist()
+    if "scene_box" in meta:
+        meta["scene_box"] = {k: (np.asarray(meta["scene_box"][k]) * factor).tolist() for k in ("min", "max")}
+    previous = meta.get("nerftwin_scale", {}).get("total_factor", 1.0)
+    meta["nerftwin_scale"] = {**info, "factor": factor, "total_factor": previous * factor}
+    meta["metric"] = True
+    ply_rel = meta.get("ply_file_path")
+    ply_path = resolve_inside(root, str(ply_rel), what="ply_file_path") if ply_rel else None
+    with contextlib.ExitStack() as stack:
+        if ply_path is not None and ply_path.is_file():
+            cloud = read_ply(ply_path)
+            cloud.xyz = (cloud.xyz.astype(np.float64) * factor).astype(np.float32)
+            write_ply(stack.enter_context(atomic_path(ply_path)), cloud)
+        # transforms.json is renamed into place first (inner context), then the point cloud
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    return path
+
+
+def camera_index(names: list[str], key: str) -> int:
+    """Index of a camera given as a number or a file name (relative path or bare name)."""
+    try:
+        return int(key)
+    except ValueError:
+        pass
+    for i, name in enumerate(names):
+        if name == key or Path(name).name == key or Path(name).stem == key:
+            return i
+    raise InputError(f"no frame called {key!r}; give a frame index (0..{len(names) - 1}) or a file name from transforms.json")

@@ -1,0 +1,318 @@
+"""Structure from motion with COLMAP through pycolmap: SIFT features with one shared camera,
+sequential (with loop detection) or exhaustive matching, incremental mapping, largest model.
+
+Loop detection needs a visual vocabulary; none is downloaded: a small one is trained on the
+capture's own descriptors (COLMAP's ``VisualIndex``), which is what loop detection needs to
+recognise places seen earlier in the same video.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from nerftwin.errors import InputError, NotAvailableError, PoseError
+
+MATCHERS = ("auto", "sequential", "exhaustive")
+SFM_CAMERA_MODELS = ("OPENCV", "PINHOLE", "SIMPLE_RADIAL", "SIMPLE_PINHOLE", "RADIAL")
+DEVICES = ("auto", "cpu", "cuda")
+MIN_REGISTERED = 3
+"""Fewer registered images than this is a failure."""
+WARN_REGISTERED_FRACTION = 0.4
+"""Below this fraction of registered images, a warning is given."""
+MIN_FEATURES_PER_IMAGE = 30
+"""A median below this many SIFT features per image means the images are (nearly) textureless."""
+
+
+@dataclass
+class SfmConfig:
+    """Options of the COLMAP structure-from-motion stage."""
+
+    matcher: str = "auto"
+    """Image pairs to match: "sequential" (video order, with loop detection), "exhaustive" (all
+    pairs, photo sets) or "auto" (sequential when frames.json says the frames come from a video)."""
+    camera_model: str = "OPENCV"
+    """COLMAP camera model shared by all images: OPENCV (k1, k2, p1, p2), PINHOLE or SIMPLE_RADIAL."""
+    max_features: int = 8192
+    """Most SIFT features kept per image."""
+    max_image_size: int = 3200
+    """Images are downscaled to this longest side for feature extraction (poses stay full size)."""
+    device: str = "auto"
+    """"cuda" for GPU SIFT (needs a CUDA build of pycolmap), "cpu", or "auto"."""
+    overlap: int = 10
+    """Sequential matching: each frame is matched with this many following frames (plus
+    frames 2^k ahead, COLMAP's quadratic overlap)."""
+    loop_detection: bool = True
+    """Sequential matching: also match frames that look alike (vocabulary-tree retrieval)."""
+    loop_detection_period: int = 10
+    """Sequential matching: every this many frames, look for loops."""
+    loop_detection_num_images: int = 50
+    """Sequential matching: frames retrieved per loop query."""
+    vocab_words: int = 4096
+    """Largest number of visual words of the capture's own vocabulary (loop detection)."""
+    vocab_train_descriptors: int = 100_000
+    """Most descriptors the vocabulary is trained on (a random subset)."""
+    num_threads: int = -1
+    """CPU threads for COLMAP (-1: all)."""
+    seed: int = 0
+    """Random seed of COLMAP's RANSAC and mapper, for repeatable runs."""
+
+
+@dataclass
+class SfmResult:
+    """What a structure-from-motion run produced.
+
+    Attributes:
+        model_path: folder of the chosen (largest) model.
+        database_path: the COLMAP database.
+        model_sizes: registered images per model, in COLMAP's order.
+        n_images: images given to COLMAP.
+        matcher: the matcher used ("sequential" or "exhaustive").
+        device: the device used ("cpu" or "cuda").
+        median_features: median SIFT features per image.
+        timings: seconds per step ("extract", "match", "map").
+    """
+
+    model_path: Path
+    database_path: Path
+    model_sizes: list[int]
+    n_images: int
+    matcher: str
+    device: str
+    median_features: float
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def check_config(config: SfmConfig) -> None:
+    """Raise InputError for out-of-range options."""
+    if config.matcher not in MATCHERS:
+        raise InputError(f"--matcher must be one of {', '.join(MATCHERS)}, got {config.matcher!r}")
+    if config.camera_model.upper() not in SFM_CAMERA_MODELS:
+        raise InputError(f"--camera-model must be one of {', '.join(SFM_CAMERA_MODELS)}, got {config.camera_model!r}")
+    if config.device not in DEVICES:
+        raise InputError(f"--device must be one of {', '.join(DEVICES)}, got {config.device!r}")
+    if config.max_features < 64:
+        raise InputError(f"--max-features must be at least 64, got {config.max_features}")
+    if config.overlap < 1 or config.loop_detection_period < 1 or config.loop_detection_num_images < 1:
+        raise InputError("overlap, loop_detection_period and loop_detection_num_images must be at least 1")
+
+
+def resolve_device(device: str) -> str:
+    """"cpu" or "cuda" for a requested device; "cuda" needs a CUDA build of pycolmap."""
+    import pycolmap
+
+    if device == "auto":
+        return "cuda" if pycolmap.has_cuda else "cpu"
+    if device == "cuda" and not pycolmap.has_cuda:
+        raise NotAvailableError("this pycolmap build has no CUDA support; use --device cpu (or auto), or install a CUDA build of pycolmap")
+    return device
+
+
+def resolve_matcher(matcher: str, is_video: bool) -> str:
+    """The matcher "auto" stands for: sequential for a video's frames, exhaustive for photos."""
+    if matcher == "auto":
+        return "sequential" if is_video else "exhaustive"
+    return matcher
+
+
+@contextlib.contextmanager
+def quiet_colmap(level: int = 2) -> Iterator[None]:
+    """Silence COLMAP's INFO / WARNING log lines (glog) for the duration."""
+    import pycolmap
+
+    old = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = level
+    try:
+        yield
+    finally:
+        pycolmap.logging.minloglevel = old
+
+
+@contextlib.contextmanager
+def _stderr_to_devnull() -> Iterator[None]:
+    """Redirect the process's C-level stderr (faiss prints clustering advice there)."""
+    try:
+        fd = os.dup(2)
+    except OSError:
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            try:
+                yield
+            finally:
+                os.dup2(fd, 2)
+    finally:
+        os.close(fd)
+
+
+def build_vocabulary(database_path: Path, out_path: Path, config: SfmConfig) -> Path:
+    """Train a visual vocabulary on the database's SIFT descriptors and write it (for loop detection).
+
+    Returns:
+        ``out_path``.
+    """
+    import pycolmap
+
+    rng = np.random.default_rng(config.seed)
+    with pycolmap.Database.open(str(database_path)) as db:
+        descriptors = [db.read_descriptors(im.image_id).data for im in db.read_all_images()]
+    data = np.concatenate([d for d in descriptors if len(d)], axis=0) if any(len(d) for d in descriptors) else np.zeros((0, 128), np.uint8)
+    if len(data) > config.vocab_train_descriptors:
+        data = data[rng.choice(len(data), config.vocab_train_descriptors, replace=False)]
+    words = int(np.clip(len(data) // 40, 16, config.vocab_words))
+    if len(data) < 2 * words:
+        raise PoseError("too few SIFT features to build a vocabulary for loop detection; use --matcher exhaustive")
+    index = pycolmap.VisualIndex.create(128, 64)
+    options = pycolmap.VisualIndex.BuildOptions()
+    options.num_visual_words = words
+    options.num_iterations = 20
+    options.num_rounds = 1
+    options.num_checks = min(256, words)
+    options.num_threads = config.num_threads
+    pycolmap.set_random_seed(config.seed)
+    with _stderr_to_devnull():
+        index.build(options, pycolmap.FeatureDescriptorsFloat(pycolmap.FeatureExtractorType.SIFT, data.astype(np.float32)))
+    index.write(str(out_path))
+    return out_path
+
+
+def run_sfm(
+    image_dir: str | os.PathLike[str],
+    image_names: list[str],
+    work_dir: str | os.PathLike[str],
+    config: SfmConfig,
+    is_video: bool = False,
+    on_step: Callable[[str], None] | None = None,
+    on_registered: Callable[[int], None] | None = None,
+) -> SfmResult:
+    """Run feature extraction, matching and incremental mapping; return the largest model.
+
+    Args:
+        image_dir: folder the image names are relative to.
+        image_names: (N) images to use, in filming order for a video.
+        work_dir: folder for the database and the models (created; must be empty or absent).
+        is_video: the images are a video's frames (``matcher="auto"`` then matches sequentially).
+        on_step: called with "extract", "match", "map" as each step starts.
+        on_registered: called with the number of images registered so far while mapping.
+
+    Raises:
+        PoseError: the images are (nearly) textureless, nothing could be reconstructed, or fewer
+            than ``MIN_REGISTERED`` images registered; the message says what to try.
+    """
+    import pycolmap
+
+    check_config(config)
+    if len(image_names) < MIN_REGISTERED:
+        raise InputError(f"structure from motion needs at least {MIN_REGISTERED} images, got {len(image_names)}")
+    device_name = resolve_device(config.device)
+    device = pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu
+    matcher = resolve_matcher(config.matcher, is_video)
+    work = Path(work_dir)
+    work.mkdir(parents=True, exist_ok=True)
+    database = work / "database.db"
+    timings: dict[str, float] = {}
+    pycolmap.set_random_seed(config.seed)
+
+    with quiet_colmap():
+        start = time.perf_counter()
+        if on_step:
+            on_step("extract")
+        reader = pycolmap.ImageReaderOptions()
+        reader.camera_model = config.camera_model.upper()
+        extraction = pycolmap.FeatureExtractionOptions()
+        extraction.sift.max_num_features = config.max_features
+        extraction.max_image_size = config.max_image_size
+        extraction.num_threads = config.num_threads
+        extraction.use_gpu = device_name == "cuda"
+        pycolmap.extract_features(str(database), str(image_dir), image_names=list(image_names), camera_mode=pycolmap.CameraMode.SINGLE,
+                                  reader_options=reader, extraction_options=extraction, device=device)
+        with pycolmap.Database.open(str(database)) as db:
+            counts = {im.name: db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()}
+        skipped = [n for n in image_names if n not in counts]
+        if skipped:
+            raise PoseError(f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; check or remove them")
+        median_features = float(np.median(list(counts.values())))
+        if median_features < MIN_FEATURES_PER_IMAGE:
+            raise PoseError(f"the images have only {median_features:.0f} SIFT features each (median); they look textureless or blurred. "
+                            "Film a textured scene (or add texture), use sharper or larger frames, or give known poses with --from-csv")
+        timings["extract"] = time.perf_counter() - start
+
+        start = time.perf_counter()
+        if on_step:
+            on_step("match")
+        matching = pycolmap.FeatureMatchingOptions()
+        matching.num_threads = config.num_threads
+        matching.use_gpu = device_name == "cuda"
+        verification = pycolmap.TwoViewGeometryOptions()
+        verification.ransac.random_seed = config.seed
+        if matcher == "sequential":
+            pairing = pycolmap.SequentialPairingOptions()
+            pairing.overlap = config.overlap
+            pairing.quadratic_overlap = True
+            pairing.num_threads = config.num_threads
+            if config.loop_detection and len(image_names) > config.overlap + 1:
+                pairing.loop_detection = True
+                pairing.vocab_tree_path = str(build_vocabulary(database, work / "vocabulary.bin", config))
+                pairing.loop_detection_period = config.loop_detection_period
+                pairing.loop_detection_num_images = config.loop_detection_num_images
+                pairing.loop_detection_num_checks = min(64, config.vocab_words)
+            pycolmap.match_sequential(str(database), matching_options=matching, pairing_options=pairing, verification_options=verification, device=device)
+        else:
+            pycolmap.match_exhaustive(str(database), matching_options=matching, verification_options=verification, device=device)
+        timings["match"] = time.perf_counter() - start
+
+        start = time.perf_counter()
+        if on_step:
+            on_step("map")
+        options = pycolmap.IncrementalPipelineOptions()
+        options.num_threads = config.num_threads
+        options.random_seed = config.seed
+        options.min_model_size = MIN_REGISTERED
+        options.multiple_models = True
+        registered = [0]
+
+        def next_image() -> None:
+            registered[0] += 1
+            if on_registered:
+                on_registered(registered[0])
+
+        models = pycolmap.incremental_mapping(str(database), str(image_dir), str(work / "sparse"), options=options, next_image_callback=next_image)
+        timings["map"] = time.perf_counter() - start
+
+    sizes = [models[k].num_reg_images() for k in sorted(models)]
+    if not sizes or max(sizes) < MIN_REGISTERED:
+        best = max(sizes) if sizes else 0
+        raise PoseError(f"structure from motion registered only {best} of {len(image_names)} images; "
+                        "try --matcher exhaustive, more --max-features, more overlap between frames, a textured scene, or known poses (--from-csv)")
+    best_key = sorted(models)[int(np.argmax(sizes))]
+    return SfmResult(
+        model_path=work / "sparse" / str(best_key),
+        database_path=database,
+        model_sizes=sizes,
+        n_images=len(image_names),
+        matcher=matcher,
+        device=device_name,
+        median_features=median_features,
+        timings=timings,
+    )
+
+
+def temporary_work_dir(parent: str | os.PathLike[str]) -> Path:
+    """A fresh hidden work folder inside ``parent`` (same file system, so results can be renamed in)."""
+    Path(parent).mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=".nerftwin_sfm_", dir=parent))
+
+
+def remove_tree(path: str | os.PathLike[str]) -> None:
+    """Remove a work folder, ignoring errors."""
+    shutil.rmtree(path, ignore_errors=True)
