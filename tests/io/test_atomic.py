@@ -21,3 +21,13 @@ def test_json_numpy_values(tmp_path):
 
     write_json_atomic(tmp_path / "n.json", {"x": np.float32(1.5), "v": np.arange(3)})
     assert json.loads((tmp_path / "n.json").read_text()) == {"x": 1.5, "v": [0, 1, 2]}
+
+
+def test_written_files_get_umask_permissions(tmp_path):
+    import os
+    import stat
+
+    path = write_json_atomic(tmp_path / "p.json", {})
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
