@@ -1,0 +1,482 @@
+"""The fast default model: explicit voxel grids with an occupancy grid, made for CPUs.
+
+A density grid (one value per grid point, softplus after trilinear interpolation, as DVGO) and a
+colour grid (spherical-harmonic coefficients per grid point, degree 0–2, sigmoid after evaluation,
+as Plenoxels) over the scene box, with:
+
+- **empty-space skipping**: samples are only taken where an occupancy grid, refreshed from the
+  density every few steps and dilated by one cell, says something may be;
+- **early ray termination**: a cheap no-gradient density pass finds where each ray's
+  transmittance falls below ``termination``; only samples before that are evaluated with gradients;
+- **coarse-to-fine**: the grids start coarse and are upsampled (trilinearly) at chosen steps;
+- **sparse updates**: grid look-ups (``field.sparse_grid.gather_trilinear``) return sparse
+  gradients and ``LazyAdam`` updates only the grid points a batch touched;
+- **total-variation** regularisation of the density on a random subset of grid points, and an
+  L1 sparsity penalty on the samples' optical thickness.
+
+Samples are *packed* (a flat list with their ray index), so a ray costs what it crosses, not a
+fixed sample count. Points are in the trainer's normalised frame; with scene contraction the grid
+covers the contracted cube [−2, 2]³ and samples are spaced evenly in contracted space.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from nerftwin.errors import InputError
+from nerftwin.field.base import RadianceModel
+from nerftwin.field.contraction import contract
+from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear
+
+SH_C0 = 0.28209479177387814
+SH_C1 = 0.4886025119029199
+SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
+
+
+def sh_basis(d: torch.Tensor, degree: int) -> torch.Tensor:
+    """Real spherical harmonics up to ``degree`` (0, 1 or 2) at unit directions d (N, 3) → (N, (degree+1)²)."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    out = [torch.full_like(x, SH_C0)]
+    if degree >= 1:
+        out += [-SH_C1 * y, SH_C1 * z, -SH_C1 * x]
+    if degree >= 2:
+        out += [SH_C2[0] * x * y, SH_C2[1] * y * z, SH_C2[2] * (2 * z * z - x * x - y * y), SH_C2[3] * x * z, SH_C2[4] * (x * x - y * y)]
+    return torch.stack(out, dim=-1)
+
+
+@dataclass
+class FastConfig:
+    """Configuration of the fast grid model (defaults tuned on 2 CPU cores)."""
+
+    resolution: int = 160
+    """Final grid points along the longest side of the box."""
+    resolution_start: int = 48
+    """Grid points along the longest side at the start (coarse-to-fine)."""
+    upsample_steps: tuple[int, ...] = (200, 500, 1000)
+    """Steps at which the grid grows; the sizes are geometric from start to final."""
+    sh_degree: int = 1
+    """Spherical-harmonic degree of the colour (0: view-independent; 1 or 2: view-dependent)."""
+    step_ratio: float = 0.5
+    """Sample spacing along rays as a fraction of the grid spacing."""
+    init_alpha: float = 0.01
+    """Opacity of one sample step everywhere at the start."""
+    occupancy_alpha: float = 1e-3
+    """A grid point is occupied while one sample step there is at least this opaque."""
+    occupancy_every: int = 16
+    """Refresh the occupancy grid every this many steps."""
+    termination: float = 1e-3
+    """Samples behind the point where transmittance drops below this are skipped."""
+    density_lr: float = 0.1
+    """Learning rate of the density grid."""
+    colour_lr: float = 0.05
+    """Learning rate of the colour grid."""
+    tv_density: float = 1e-6
+    """Weight of the density total-variation loss."""
+    tv_points: int = 16384
+    """Grid points per step on which the total variation is evaluated."""
+    sparsity: float = 1e-4
+    """Weight of an L1 penalty on each sample's optical thickness σδ: empties space the images do
+    not need (without it, free space in front of a same-coloured background never clears)."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.upsample_steps, (list, str)):
+            steps = self.upsample_steps.split(",") if isinstance(self.upsample_steps, str) else self.upsample_steps
+            self.upsample_steps = tuple(int(s) for s in steps if str(s).strip())
+        if not 4 <= self.resolution_start <= self.resolution:
+            raise InputError(f"need 4 ≤ resolution_start ≤ resolution, got {self.resolution_start} and {self.resolution}")
+        if self.sh_degree not in (0, 1, 2):
+            raise InputError(f"sh_degree must be 0, 1 or 2, got {self.sh_degree}")
+        if not 0 < self.step_ratio <= 2:
+            raise InputError(f"step_ratio must be in (0, 2], got {self.step_ratio}")
+        if not 0 < self.init_alpha < 1 or not 0 <= self.occupancy_alpha < 1 or not 0 <= self.termination < 1:
+            raise InputError("init_alpha, occupancy_alpha and termination must lie in [0, 1)")
+        if self.occupancy_every < 1:
+            raise InputError("occupancy_every must be at least 1")
+
+
+def _shape_for(box_min: torch.Tensor, box_max: torch.Tensor, resolution: int) -> tuple[int, int, int]:
+    size = (box_max - box_min).tolist()
+    spacing = max(size) / (resolution - 1)
+    return tuple(max(4, int(round(s / spacing)) + 1) for s in size)  # type: ignore[return-value]
+
+
+def _resolution_schedule(config: FastConfig) -> list[int]:
+    """Grid resolution after each upsampling step (geometric from start to final)."""
+    n = len(config.upsample_steps)
+    if n == 0:
+        return [config.resolution]
+    ratio = (config.resolution / config.resolution_start) ** (1.0 / n)
+    return [int(round(config.resolution_start * ratio**k)) for k in range(n)] + [config.resolution]
+
+
+class MultiOptimizer(torch.optim.Optimizer):
+    """Several optimisers stepped together (SparseAdam for grids, Adam for dense parameters)."""
+
+    def __init__(self, optimizers: list[torch.optim.Optimizer]) -> None:  # noqa: D107 - no super().__init__ on purpose
+        self.optimizers = optimizers
+        self.defaults: dict[str, Any] = {}
+        self.state = {}  # type: ignore[assignment]
+
+    @property
+    def param_groups(self) -> list[dict[str, Any]]:  # type: ignore[override]
+        return [group for opt in self.optimizers for group in opt.param_groups]
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        for opt in self.optimizers:
+            opt.zero_grad(set_to_none=set_to_none)
+
+    def step(self, closure: Any = None) -> None:  # type: ignore[override]
+        for opt in self.optimizers:
+            opt.step()
+
+    def state_dict(self) -> dict[str, Any]:  # type: ignore[override]
+        return {"optimizers": [opt.state_dict() for opt in self.optimizers]}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:  # type: ignore[override]
+        for opt, state in zip(self.optimizers, state_dict["optimizers"]):
+            opt.load_state_dict(state)
+
+
+class FastField(nn.Module):
+    """Density and SH-colour grids over a box; answers ``density(x)`` and ``(rgb, sigma) = field(x, d)``."""
+
+    def __init__(self, config: FastConfig, contraction: str = "none") -> None:
+        super().__init__()
+        self.config = config
+        self.contraction = contraction
+        extent = 2.0 if contraction != "none" else 1.0
+        self.register_buffer("box_min", torch.full((3,), -extent))
+        self.register_buffer("box_max", torch.full((3,), extent))
+        self.register_buffer("shape", torch.tensor(_shape_for(self.box_min, self.box_max, config.resolution_start)))
+        self.n_sh = (config.sh_degree + 1) ** 2
+        n = int(self.shape.prod())
+        self.density_grid = nn.Parameter(torch.zeros(n, 1))
+        self.colour_grid = nn.Parameter(torch.zeros(n, 3 * self.n_sh))
+        self.register_buffer("occupancy", torch.ones(tuple(self.shape.tolist()), dtype=torch.bool))
+        self.register_buffer("occupied_box", torch.stack([self.box_min.clone(), self.box_max.clone()]))
+
+    # ------------------------------------------------------------------ geometry of the grid
+    def set_box(self, box_min: torch.Tensor, box_max: torch.Tensor) -> None:
+        """Fit the grid to a tighter box (bounded scenes; before training)."""
+        if self.contraction != "none":
+            return
+        self.box_min.copy_(torch.as_tensor(box_min, dtype=torch.float32))
+        self.box_max.copy_(torch.as_tensor(box_max, dtype=torch.float32))
+        self._resize(_shape_for(self.box_min, self.box_max, int(round(self._longest_resolution()))), interpolate=False)
+        self.occupied_box.copy_(torch.stack([self.box_min, self.box_max]))
+
+    def _longest_resolution(self) -> int:
+        return int(self.shape.max())
+
+    @property
+    def spacing(self) -> float:
+        """Distance between neighbouring grid points (in grid coordinates: model or contracted frame)."""
+        return float(((self.box_max - self.box_min) / (self.shape - 1)).max())
+
+    @property
+    def step_size(self) -> float:
+        """Sample spacing in grid coordinates."""
+        return self.config.step_ratio * self.spacing
+
+    def _shift(self) -> float:
+        """Density offset so that a zero grid value has opacity ``init_alpha`` per step."""
+        sigma0 = -math.log(1.0 - self.config.init_alpha) / self.step_size
+        return math.log(math.expm1(sigma0))
+
+    def to_grid(self, x: torch.Tensor) -> torch.Tensor:
+        """Points (N, 3) in the normalised frame → contracted (if any) grid-frame points (N, 3)."""
+        return contract(x, self.contraction) if self.contraction != "none" else x
+
+    def _corners(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flat indices (N, 8) and trilinear weights (N, 8) of grid-frame points g (N, 3)."""
+        shape = self.shape.to(g.device)
+        u = (g - self.box_min) / (self.box_max - self.box_min) * (shape - 1)
+        u = torch.minimum(torch.maximum(u, torch.zeros_like(u)), (shape - 1).to(u.dtype))
+        i0 = torch.minimum(u.floor().long(), shape - 2)
+        f = u - i0
+        sy, sz = int(shape[1]), int(shape[2])
+        base = (i0[:, 0] * sy + i0[:, 1]) * sz + i0[:, 2]
+        offsets = torch.tensor([(dx * sy + dy) * sz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], device=g.device)
+        index = base[:, None] + offsets[None, :]
+        fx, fy, fz = f[:, 0:1], f[:, 1:2], f[:, 2:3]
+        wx = torch.cat([1 - fx, fx], dim=1)
+        wy = torch.cat([1 - fy, fy], dim=1)
+        wz = torch.cat([1 - fz, fz], dim=1)
+        weights = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
+        return index, weights
+
+    def _interp(self, table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        return gather_trilinear(table, index, weights)
+
+    # ------------------------------------------------------------------------- the field
+    def density(self, x: torch.Tensor) -> torch.Tensor:
+        """(N, 3) normalised-frame points → (N,) density (per unit of the grid frame)."""
+        index, weights = self._corners(self.to_grid(x))
+        return F.softplus(self._interp(self.density_grid, index, weights)[:, 0] + self._shift())
+
+    def forward(self, x: torch.Tensor, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 3) points and unit directions → rgb (N, 3), sigma (N,)."""
+        index, weights = self._corners(self.to_grid(x))
+        sigma = F.softplus(self._interp(self.density_grid, index, weights)[:, 0] + self._shift())
+        return self._colour(index, weights, d), sigma
+
+    def _colour(self, index: torch.Tensor, weights: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        coeffs = self._interp(self.colour_grid, index, weights).view(-1, 3, self.n_sh)
+        return torch.sigmoid((coeffs * sh_basis(d, self.config.sh_degree)[:, None, :]).sum(dim=-1))
+
+    # ------------------------------------------------------------------ occupancy and growth
+    @torch.no_grad()
+    def update_occupancy(self) -> None:
+        """Occupied = a step at the grid point is ≥ ``occupancy_alpha`` opaque, dilated by one point."""
+        sigma = F.softplus(self.density_grid[:, 0] + self._shift())
+        alpha = 1.0 - torch.exp(-sigma * self.step_size)
+        occ = (alpha >= self.config.occupancy_alpha).view(tuple(self.shape.tolist()))
+        occ = F.max_pool3d(occ[None, None].float(), kernel_size=3, stride=1, padding=1)[0, 0] > 0
+        self.occupancy = occ
+        if occ.any():
+            idx = occ.nonzero()
+            spacing = (self.box_max - self.box_min) / (self.shape - 1)
+            lo = self.box_min + (idx.min(dim=0).values - 1).clamp_min(0) * spacing
+            hi = self.box_min + torch.minimum(idx.max(dim=0).values + 1, self.shape - 1) * spacing
+            self.occupied_box = torch.stack([lo, hi])
+        else:
+            self.occupied_box = torch.stack([self.box_min, self.box_min])
+
+    @torch.no_grad()
+    def _resize(self, shape: tuple[int, int, int], interpolate: bool = True) -> None:
+        old = tuple(self.shape.tolist())
+        if tuple(shape) == old:
+            return
+        def grow(table: torch.Tensor) -> torch.Tensor:
+            c = table.shape[1]
+            if not interpolate:
+                return torch.zeros(int(torch.tensor(shape).prod()), c, device=table.device)
+            volume = table.T.reshape(1, c, *old)
+            bigger = F.interpolate(volume, size=tuple(shape), mode="trilinear", align_corners=True)
+            return bigger.reshape(c, -1).T.contiguous()
+        self.density_grid = nn.Parameter(grow(self.density_grid.data))
+        self.colour_grid = nn.Parameter(grow(self.colour_grid.data))
+        self.shape = torch.tensor(shape, device=self.shape.device)
+        self.occupancy = torch.ones(tuple(shape), dtype=torch.bool, device=self.occupancy.device)
+
+    def upsample(self, resolution: int) -> None:
+        """Grow the grids to ``resolution`` points along the longest side (trilinear), keeping the field."""
+        old_step = self.step_size
+        old_shift = self._shift()
+        self._resize(_shape_for(self.box_min, self.box_max, resolution))
+        # keep σ (per unit length) unchanged: the density offset depends on the step size
+        with torch.no_grad():
+            sigma = F.softplus(self.density_grid[:, 0] + old_shift)
+            self.density_grid[:, 0] = torch.log(torch.expm1(sigma.clamp_min(1e-8))) - self._shift()
+        del old_step
+        self.update_occupancy()
+
+    def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
+        # a checkpoint may hold grown grids: take its shape before copying the values
+        key = prefix + "shape"
+        if key in state_dict and tuple(state_dict[key].tolist()) != tuple(self.shape.tolist()):
+            self._resize(tuple(int(v) for v in state_dict[key].tolist()), interpolate=False)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def total_variation(self, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Mean squared difference of the raw density with its +x, +y, +z neighbours at random grid points."""
+        shape = self.shape
+        device = self.density_grid.device
+        n = self.config.tv_points
+        i = torch.randint(0, int(shape[0]) - 1, (n,), generator=generator, device=device)
+        j = torch.randint(0, int(shape[1]) - 1, (n,), generator=generator, device=device)
+        k = torch.randint(0, int(shape[2]) - 1, (n,), generator=generator, device=device)
+        sy, sz = int(shape[1]), int(shape[2])
+        base = (i * sy + j) * sz + k
+        pairs = torch.cat([torch.stack([base, base + step], dim=1) for step in (sy * sz, sz, 1)])
+        signs = torch.tensor([[-1.0, 1.0]], device=device).expand(len(pairs), 2)
+        differences = gather_trilinear(self.density_grid, pairs, signs)
+        return (differences**2).mean() * 3.0
+
+
+def _segment_exclusive_cumsum(values: torch.Tensor, ray: torch.Tensor, n_rays: int) -> torch.Tensor:
+    """Per-ray exclusive cumulative sum of packed ``values`` (M,) whose rays ``ray`` (M,) are contiguous.
+
+    Summed in float64 so long packed lists keep their precision.
+    """
+    v = values.double()
+    before = torch.cumsum(v, dim=0) - v  # running total before each sample
+    first = torch.ones_like(ray, dtype=torch.bool)
+    first[1:] = ray[1:] != ray[:-1]
+    start = torch.zeros(n_rays, dtype=v.dtype, device=v.device)
+    start = start.index_put((ray[first],), before[first])
+    return (before - start[ray]).to(values.dtype)
+
+
+class FastModel(RadianceModel):
+    """The fast grid model as a ``RadianceModel`` (see the module docstring)."""
+
+    name = "fast"
+
+    def __init__(self, config: FastConfig, contraction: str = "none") -> None:
+        super().__init__()
+        self.config = config
+        self.grid = FastField(config, contraction)
+        self.schedule = _resolution_schedule(config)
+
+    @property
+    def field(self) -> FastField:
+        return self.grid
+
+    def set_box(self, box_min: Any, box_max: Any) -> None:
+        """Fit the grid to the scene box in the normalised frame (called by the trainer before training)."""
+        self.grid.set_box(torch.as_tensor(box_min), torch.as_tensor(box_max))
+
+    # ----------------------------------------------------------------------- training hooks
+    def make_optimizer(self, lr: float) -> torch.optim.Optimizer:
+        """SparseAdam for the grids at their own rates and Adam for the rest.
+
+        Each group's ``base_lr`` is its rate at step 0; the trainer multiplies it by the schedule's
+        decay, so ``lr`` (the trainer's base rate) is not used here.
+        """
+        grids = [
+            {"params": [self.grid.density_grid], "lr": self.config.density_lr, "base_lr": self.config.density_lr},
+            {"params": [self.grid.colour_grid], "lr": self.config.colour_lr, "base_lr": self.config.colour_lr},
+        ]
+        dense = [p for n, p in self.named_parameters() if not n.startswith("grid.") and p.requires_grad]
+        opts: list[torch.optim.Optimizer] = [LazyAdam(grids, betas=(0.9, 0.99), eps=1e-15)]
+        if dense:
+            opts.append(torch.optim.Adam([{"params": dense, "lr": 1e-2, "base_lr": 1e-2}]))
+        return MultiOptimizer(opts)
+
+    def before_step(self, step: int) -> bool:
+        """Grow the grid and refresh occupancy on schedule; True when parameters were replaced."""
+        changed = False
+        for k, at in enumerate(self.config.upsample_steps):
+            if step == at:
+                self.grid.upsample(self.schedule[k + 1])
+                changed = True
+        if step > 0 and step % self.config.occupancy_every == 0 and not changed:
+            self.grid.update_occupancy()
+        return changed
+
+    def grid_for_step(self, step: int) -> int:
+        """Grid resolution in effect at ``step`` (for rebuilding a model at a given step)."""
+        k = sum(1 for at in self.config.upsample_steps if step >= at)
+        return self.schedule[k]
+
+    # ---------------------------------------------------------------------------- sampling
+    def _march(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
+               perturb: bool, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Packed samples in occupied space: ray index (M,), t (M,), delta (M,), points (M, 3)."""
+        grid = self.grid
+        step = grid.step_size
+        device = origins.device
+        if grid.contraction == "none":
+            box = grid.occupied_box
+            inv = 1.0 / torch.where(directions.abs() < 1e-12, torch.full_like(directions, 1e-12), directions)
+            t0 = (box[0] - origins) * inv
+            t1 = (box[1] - origins) * inv
+            lo = torch.maximum(near, torch.minimum(t0, t1).amax(dim=1))
+            hi = torch.minimum(far, torch.maximum(t0, t1).amin(dim=1))
+            if perturb:
+                jitter = torch.rand(len(origins), generator=generator, device=device)
+            else:
+                jitter = torch.full((len(origins),), 0.5, device=device)
+            # samples lo + (k + jitter) · step < hi, packed ray after ray without an (R, S) array
+            counts = torch.ceil((hi - lo) / step - jitter).clamp_min(0).long()
+            ray = torch.repeat_interleave(torch.arange(len(origins), device=device), counts)
+            first = torch.cumsum(counts, 0) - counts
+            k = torch.arange(len(ray), device=device) - first[ray]
+            t = lo[ray] + (k.to(origins.dtype) + jitter[ray]) * step
+            delta = torch.full_like(t, step)
+        else:
+            t2, delta2, valid = self._contracted_samples(origins, directions, near, far, perturb, generator)
+            flat = valid.reshape(-1).nonzero().squeeze(1)
+            ray = flat // t2.shape[1]
+            t, delta = t2.reshape(-1)[flat], delta2.reshape(-1)[flat]
+        points = torch.addcmul(origins[ray], directions[ray], t[:, None])
+        g = grid.to_grid(points)
+        shape = grid.shape.to(device)
+        cell = ((g - grid.box_min) / (grid.box_max - grid.box_min) * (shape - 1)).round().long()
+        cell = torch.minimum(cell.clamp_min(0), shape - 1)
+        flat_cell = (cell[:, 0] * shape[1] + cell[:, 1]) * shape[2] + cell[:, 2]
+        keep = grid.occupancy.reshape(-1)[flat_cell].nonzero().squeeze(1)
+        return ray[keep], t[keep], delta[keep], points[keep]
+
+    def _contracted_samples(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
+                            perturb: bool, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Samples spaced evenly in contracted space: uniform in t up to distance 1, then in 1/t."""
+        step = self.grid.step_size
+        n_inner = int(math.ceil(2.0 / step))
+        n_outer = int(math.ceil(1.0 / step))
+        s = torch.linspace(0.0, 1.0, n_inner + n_outer + 1, device=origins.device)
+        split = n_inner / (n_inner + n_outer)
+        far_c = far.clamp_min(near + 1e-6)
+        inner_end = torch.minimum(near + 2.0, far_c)
+        # piecewise map s ∈ [0, 1] → t: linear to inner_end, then linear in disparity to far
+        def to_t(u: torch.Tensor) -> torch.Tensor:
+            a = (u / split).clamp(max=1.0)
+            b = ((u - split) / (1 - split)).clamp(min=0.0)
+            t_in = near[:, None] + a * (inner_end - near)[:, None]
+            inv = 1.0 / inner_end[:, None] * (1 - b) + 1.0 / far_c[:, None] * b
+            return torch.where(u <= split, t_in, 1.0 / inv)
+        if perturb:
+            u = torch.rand(len(origins), len(s) - 1, generator=generator, device=origins.device)
+        else:
+            u = torch.full((len(origins), len(s) - 1), 0.5, device=origins.device)
+        mids = s[None, :-1] + u * (s[1] - s[0])
+        edges = to_t(s[None, :].expand(len(origins), -1))
+        t = to_t(mids)
+        delta = edges[:, 1:] - edges[:, :-1]
+        valid = delta > 0
+        return t, delta, valid
+
+    # --------------------------------------------------------------------------- rendering
+    def render_rays(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
+                    background: torch.Tensor, spacing: str = "linear", perturb: bool = False,
+                    generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """See ``RadianceModel.render_rays``; adds "n_samples" (samples evaluated) and, in training, "loss_tv"."""
+        n_rays = len(origins)
+        grid = self.grid
+        ray, t, delta, points = self._march(origins, directions, near, far, perturb, generator)
+        # pass 1 (no gradient, density only): transmittance, to drop samples behind opaque surfaces
+        if len(ray):
+            with torch.no_grad():
+                index, weights = grid._corners(grid.to_grid(points))
+                sigma = F.softplus(grid._interp(grid.density_grid.detach(), index, weights)[:, 0] + grid._shift())
+                optical = sigma * delta
+                trans = torch.exp(-_segment_exclusive_cumsum(optical, ray, n_rays))
+                alive = ((trans > self.config.termination) & (optical > 1e-7)).nonzero().squeeze(1)
+            ray, t, delta, index, weights = ray[alive], t[alive], delta[alive], index[alive], weights[alive]
+        else:
+            index = torch.zeros(0, 8, dtype=torch.long, device=origins.device)
+            weights = torch.zeros(0, 8, device=origins.device)
+        # pass 2 (with gradient) on the surviving samples
+        raw = grid._interp(grid.density_grid, index, weights)[:, 0]
+        sigma = F.softplus(raw + grid._shift())
+        optical = sigma * delta
+        trans = torch.exp(-_segment_exclusive_cumsum(optical, ray, n_rays))
+        w = trans * (1.0 - torch.exp(-optical))
+        rgb_samples = grid._colour(index, weights, directions[ray])
+        acc = torch.zeros(n_rays, device=origins.device).index_add(0, ray, w)
+        rgb = torch.zeros(n_rays, 3, device=origins.device).index_add(0, ray, w[:, None] * rgb_samples)
+        rgb = rgb + (1.0 - acc)[:, None] * background
+        depth_sum = torch.zeros(n_rays, device=origins.device).index_add(0, ray, w * t)
+        depth = torch.where(acc > 1e-6, depth_sum / acc.clamp_min(1e-6), far)
+        depth = torch.minimum(torch.maximum(depth, near), far)
+        with torch.no_grad():
+            cum = _segment_exclusive_cumsum(w.detach(), ray, n_rays) + w.detach()
+            crossed = cum >= 0.5
+            median = torch.full((n_rays,), float("inf"), device=origins.device)
+            if crossed.any():
+                median = median.scatter_reduce(0, ray[crossed], t[crossed], reduce="amin")
+            median = torch.where(torch.isfinite(median), median, far)
+        out = {"rgb": rgb, "accumulation": acc, "depth": depth, "depth_median": median,
+               "n_samples": torch.tensor(float(len(ray)))}
+        if self.training and self.config.sparsity > 0 and len(optical):
+            out["loss_sparsity"] = self.config.sparsity * optical.mean()
+        if self.training and self.config.tv_density > 0:
+            out["loss_tv"] = self.config.tv_density * grid.total_variation(generator if generator is not None and generator.device == origins.device else None)
+        return out

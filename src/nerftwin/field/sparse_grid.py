@@ -1,0 +1,115 @@
+"""Grid look-ups whose gradients touch only the rows a batch used, and the Adam that updates only those.
+
+``gather_trilinear(table, index, weights)`` interpolates rows of a (V, C) table; its backward pass
+returns an *uncoalesced* sparse gradient (the 8·N rows looked up, no sorting). ``LazyAdam`` sums
+such gradients into a dense scratch buffer, finds the touched rows with a boolean mask (no sort)
+and applies the Adam update to those rows only, with the global step's bias correction — on rows
+that are touched every step it equals ``torch.optim.Adam``. Reference: ``gather_trilinear_reference``
+(plain indexing, dense autograd) and ``torch.optim.Adam``; tests check that they agree.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+
+class _GatherTrilinear(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx: Any, table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        ctx.save_for_backward(index, weights)
+        ctx.table_shape = table.shape
+        return _weighted_rows(table, index, weights)
+
+    @staticmethod
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor | None, None, None]:  # noqa: D102
+        index, weights = ctx.saved_tensors
+        if not ctx.needs_input_grad[0]:
+            return None, None, None
+        values = (weights[:, :, None] * grad_out[:, None, :]).reshape(-1, grad_out.shape[1])
+        grad = torch.sparse_coo_tensor(index.reshape(1, -1), values, ctx.table_shape, is_coalesced=False, check_invariants=False)
+        return grad, None, None
+
+
+def gather_trilinear(table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Σ_k weights[n, k] · table[index[n, k]].
+
+    Args:
+        table: (V, C) values (a parameter; its gradient comes back sparse).
+        index: (N, K) row indices (K = 8 corners for trilinear interpolation).
+        weights: (N, K) interpolation weights (no gradient is returned for them).
+
+    Returns:
+        (N, C).
+    """
+    if not table.requires_grad or not torch.is_grad_enabled():
+        return _weighted_rows(table, index, weights)
+    return _GatherTrilinear.apply(table, index, weights)
+
+
+def _weighted_rows(table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Σ_k w[n, k] · table[index[n, k]] with one ``index_select`` (much faster than advanced indexing)."""
+    n, k = index.shape
+    rows = torch.index_select(table, 0, index.reshape(-1)).view(n, k, table.shape[1])
+    return torch.bmm(weights.view(n, 1, k), rows).view(n, table.shape[1])
+
+
+def gather_trilinear_reference(table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """The same with plain indexing (dense gradient) — the slow, obvious reference."""
+    return (table[index] * weights[:, :, None]).sum(dim=1)
+
+
+class LazyAdam(torch.optim.Optimizer):
+    """Adam for (V, C) tables with sparse, uncoalesced gradients; updates only the touched rows.
+
+    Args:
+        params: parameter groups (each parameter a 2-D table); groups may set ``lr``.
+        betas, eps: as ``torch.optim.Adam``.
+    """
+
+    def __init__(self, params: Any, lr: float = 1e-2, betas: tuple[float, float] = (0.9, 0.99), eps: float = 1e-15) -> None:
+        super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
+
+    @torch.no_grad()
+    def step(self, closure: Any = None) -> None:  # type: ignore[override]
+        for group in self.param_groups:
+            beta1, beta2 = group["betas"]
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                state = self.state[p]
+                if not state:
+                    state["step"] = torch.zeros((), dtype=torch.float64)
+                    state["exp_avg"] = torch.zeros_like(p)
+                    state["exp_avg_sq"] = torch.zeros_like(p)
+                state["step"] += 1
+                step = float(state["step"])
+                grad = p.grad
+                if grad.is_sparse:
+                    dense = torch.zeros_like(p) if "scratch" not in state else state.pop("scratch")
+                    rows_grad = grad._indices()[0]
+                    dense.index_add_(0, rows_grad, grad._values())
+                    touched = torch.zeros(p.shape[0], dtype=torch.bool, device=p.device)
+                    touched[rows_grad] = True
+                    rows = touched.nonzero().squeeze(1)
+                    g = dense[rows]
+                    dense[rows] = 0.0
+                    state["scratch"] = dense  # kept all-zero for the next step (not checkpointed)
+                else:
+                    rows = torch.arange(p.shape[0], device=p.device)
+                    g = grad
+                m = state["exp_avg"][rows].mul_(beta1).add_(g, alpha=1 - beta1)
+                v = state["exp_avg_sq"][rows].mul_(beta2).addcmul_(g, g, value=1 - beta2)
+                state["exp_avg"][rows] = m
+                state["exp_avg_sq"][rows] = v
+                bias1 = 1 - beta1**step
+                bias2 = 1 - beta2**step
+                update = (m / bias1) / ((v / bias2).sqrt() + group["eps"])
+                p[rows] -= group["lr"] * update
+
+    def state_dict(self) -> dict[str, Any]:  # the scratch buffer is always zero: do not save it
+        state = super().state_dict()
+        for entry in state["state"].values():
+            entry.pop("scratch", None)
+        return state

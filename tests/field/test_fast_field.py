@@ -1,0 +1,132 @@
+"""The fast grid model against slow, obvious references."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from nerftwin.errors import InputError
+from nerftwin.field.fast import FastConfig, FastModel, _segment_exclusive_cumsum, sh_basis
+from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear, gather_trilinear_reference
+from nerftwin.render.volume import volume_render
+
+
+def test_gather_matches_the_dense_reference():
+    torch.manual_seed(0)
+    table = torch.randn(500, 4, requires_grad=True)
+    ref_table = table.detach().clone().requires_grad_(True)
+    index, weights = torch.randint(0, 500, (200, 8)), torch.rand(200, 8)
+    upstream = torch.randn(200, 4)
+    out = gather_trilinear(table, index, weights)
+    ref = gather_trilinear_reference(ref_table, index, weights)
+    torch.testing.assert_close(out, ref)
+    (out * upstream).sum().backward()
+    (ref * upstream).sum().backward()
+    assert table.grad.is_sparse
+    torch.testing.assert_close(table.grad.to_dense(), ref_table.grad)
+
+
+def test_lazy_adam_equals_adam_on_touched_rows_and_leaves_the_rest():
+    torch.manual_seed(0)
+    a = torch.randn(40, 3, requires_grad=True)
+    b = a.detach().clone().requires_grad_(True)
+    lazy, adam = LazyAdam([a], lr=0.05), torch.optim.Adam([b], lr=0.05, betas=(0.9, 0.99), eps=1e-15)
+    every_row = torch.arange(40)[:, None].repeat(1, 8)
+    for _ in range(4):
+        w, g = torch.rand(40, 8), torch.randn(40, 3)
+        for opt, p, fn in ((lazy, a, gather_trilinear), (adam, b, gather_trilinear_reference)):
+            opt.zero_grad()
+            (fn(p, every_row, w) * g).sum().backward()
+            opt.step()
+    torch.testing.assert_close(a, b)
+    before = a.detach().clone()
+    lazy.zero_grad()
+    (gather_trilinear(a, torch.tensor([[3] * 8]), torch.ones(1, 8)) * torch.ones(1, 3)).sum().backward()
+    lazy.step()
+    changed = (a.detach() != before).any(dim=1)
+    assert changed.tolist() == [i == 3 for i in range(40)]
+
+
+def test_segment_cumsum_against_a_loop():
+    ray = torch.tensor([0, 0, 0, 2, 2, 5])
+    values = torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    np.testing.assert_allclose(_segment_exclusive_cumsum(values, ray, 6).numpy(), [0, 1, 3, 0, 4, 0])
+
+
+def test_sh_basis_values():
+    d = torch.tensor([[0.0, 0.0, 1.0]])
+    np.testing.assert_allclose(sh_basis(d, 1)[0].numpy(), [0.28209479, 0.0, 0.48860251, 0.0], rtol=1e-6)
+    assert sh_basis(d, 2).shape == (1, 9)
+
+
+def _model(**kw) -> FastModel:
+    config = FastConfig(resolution_start=12, resolution=12, upsample_steps=(), **kw)
+    return FastModel(config, "none")
+
+
+def test_interpolation_is_exact_on_a_linear_grid():
+    model = _model()
+    grid = model.grid
+    axes = [torch.linspace(-1, 1, int(n)) for n in grid.shape]
+    x, y, z = torch.meshgrid(*axes, indexing="ij")
+    with torch.no_grad():
+        grid.density_grid[:, 0] = (0.3 * x + 0.2 * y - 0.5 * z).reshape(-1)
+    points = torch.rand(100, 3) * 2 - 1
+    expected = torch.nn.functional.softplus(0.3 * points[:, 0] + 0.2 * points[:, 1] - 0.5 * points[:, 2] + grid._shift())
+    torch.testing.assert_close(grid.density(points), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_packed_rendering_equals_dense_compositing():
+    torch.manual_seed(0)
+    model = _model(termination=0.0, init_alpha=0.05)
+    with torch.no_grad():
+        model.grid.density_grid.normal_(0, 2)
+        model.grid.colour_grid.normal_(0, 1)
+    origins = torch.tensor([[0.0, 0.0, 3.0], [0.2, -0.1, 3.0], [3.0, 3.0, 3.0]])
+    directions = torch.nn.functional.normalize(torch.tensor([[0.0, 0.0, -1.0], [0.1, 0.05, -1.0], [1.0, 0.0, 0.0]]), dim=1)
+    near, far = torch.full((3,), 0.0), torch.full((3,), 6.0)
+    background = torch.tensor([[1.0, 1.0, 1.0]] * 3)
+    out = model.render_rays(origins, directions, near, far, background)
+    # reference: the same evenly spaced samples through the box, composited densely (R, S)
+    step = model.grid.step_size
+    refs = []
+    for r in range(3):
+        inv = 1.0 / torch.where(directions[r].abs() < 1e-12, torch.full((3,), 1e-12), directions[r])
+        t0, t1 = (-1 - origins[r]) * inv, (1 - origins[r]) * inv
+        lo, hi = max(0.0, float(torch.minimum(t0, t1).max())), min(6.0, float(torch.maximum(t0, t1).min()))
+        n = max(0, math.ceil((hi - lo) / step - 0.5))
+        if n == 0:
+            refs.append(background[r])
+            continue
+        t = lo + (torch.arange(n, dtype=torch.float32) + 0.5) * step
+        pts = origins[r] + directions[r] * t[:, None]
+        rgb, sigma = model.grid(pts, directions[r].expand(n, 3))
+        ref = volume_render(rgb[None], sigma[None], t[None], torch.full((1, n), step), near[:1], far[:1], background[:1])
+        refs.append(ref["rgb"][0])
+    torch.testing.assert_close(out["rgb"], torch.stack(refs), rtol=1e-4, atol=1e-5)
+    assert out["accumulation"][2] == 0  # misses the box: background only
+
+
+def test_upsampling_keeps_the_field_and_checkpoints_reload():
+    torch.manual_seed(0)
+    config = FastConfig(resolution_start=10, resolution=19, upsample_steps=(5,))
+    model = FastModel(config, "none")
+    with torch.no_grad():
+        model.grid.density_grid.normal_(0, 1)
+    points = torch.rand(200, 3) * 1.6 - 0.8
+    before = model.grid.density(points)
+    assert model.before_step(5) is True
+    assert model.grid.shape.max() == 19
+    after = model.grid.density(points)
+    assert (after - before).abs().median() < 0.15 * before.abs().median()
+    fresh = FastModel(config, "none")
+    fresh.load_state_dict(model.state_dict())
+    torch.testing.assert_close(fresh.grid.density(points), after)
+
+
+def test_config_errors():
+    with pytest.raises(InputError):
+        FastConfig(resolution_start=200, resolution=100)
+    with pytest.raises(InputError):
+        FastConfig(sh_degree=3)
