@@ -1,0 +1,190 @@
+"""Dense coloured point clouds from rendered depth, with crops and outlier removal that work.
+
+Points come from the median depth of each pixel of the chosen cameras where the rendered
+accumulation is at least ``min_accumulation``, coloured by the rendered colour, in world units.
+The filters are pure functions returning masks, composed by ``cloud_from_views``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from nerftwin.errors import InputError
+from nerftwin.io.ply import PointCloud
+from nerftwin.scene.cameras import Cameras
+from nerftwin.scene.rays import camera_rays
+
+OUTLIER_METHODS = ("std", "radius", "none")
+
+
+@dataclass
+class CloudConfig:
+    """Options of ``nerftwin export cloud``."""
+
+    num_points: int = 1_000_000
+    """At most this many points (a seeded random subset when more survive)."""
+    min_accumulation: float = 0.5
+    """Keep pixels whose rendered opacity is at least this (rejects background and haze)."""
+    depth: str = "median"
+    """"median" (robust to floaters in front of a surface) or "expected" depth."""
+    outliers: str = "std"
+    """std (statistical: mean neighbour distance above mean + ratio·std), radius, or none."""
+    neighbours: int = 16
+    """Neighbours for the statistical filter and normal estimation."""
+    std_ratio: float = 2.0
+    """Statistical filter: a point is an outlier above mean + ``std_ratio``·std (nerfstudio uses 10)."""
+    radius: float | None = None
+    """Radius filter: neighbourhood radius (default: the median distance to the 2·min_neighbours-th neighbour)."""
+    min_neighbours: int = 8
+    """Radius filter: fewer neighbours within ``radius`` makes a point an outlier."""
+    seed: int = 0
+    """Seed of the subsampling."""
+
+    def __post_init__(self) -> None:
+        if self.num_points < 1:
+            raise InputError(f"--num-points must be at least 1, got {self.num_points}")
+        if not 0.0 <= self.min_accumulation <= 1.0:
+            raise InputError(f"--min-accumulation must be in [0, 1], got {self.min_accumulation}")
+        if self.depth not in ("median", "expected"):
+            raise InputError(f"depth must be median or expected, got {self.depth!r}")
+        if self.outliers not in OUTLIER_METHODS:
+            raise InputError(f"--outliers must be one of {', '.join(OUTLIER_METHODS)}, got {self.outliers!r}")
+
+
+def bbox_mask(xyz: np.ndarray, bbox_min: np.ndarray, bbox_max: np.ndarray) -> np.ndarray:
+    """(N,) True inside the axis-aligned box (inclusive)."""
+    bbox_min, bbox_max = np.asarray(bbox_min, float), np.asarray(bbox_max, float)
+    if not (bbox_min < bbox_max).all():
+        raise InputError(f"bbox min {bbox_min.tolist()} must be below max {bbox_max.tolist()} on every axis")
+    return ((xyz >= bbox_min) & (xyz <= bbox_max)).all(axis=1)
+
+
+def obb_mask(xyz: np.ndarray, center: np.ndarray, rpy_deg: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """(N,) True inside an oriented box: centre, roll-pitch-yaw in degrees (extrinsic x, y, z), full size."""
+    from scipy.spatial.transform import Rotation
+
+    size = np.asarray(size, float)
+    if not (size > 0).all():
+        raise InputError(f"oriented box size must be positive, got {size.tolist()}")
+    rotation = Rotation.from_euler("xyz", rpy_deg, degrees=True).as_matrix()
+    local = (np.asarray(xyz, float) - np.asarray(center, float)) @ rotation
+    return (np.abs(local) <= size / 2.0).all(axis=1)
+
+
+def statistical_inliers(xyz: np.ndarray, neighbours: int = 16, std_ratio: float = 2.0) -> np.ndarray:
+    """(N,) True for points whose mean distance to their neighbours is ≤ mean + std_ratio · std."""
+    from scipy.spatial import cKDTree
+
+    if len(xyz) <= neighbours:
+        return np.ones(len(xyz), dtype=bool)
+    dist, _ = cKDTree(xyz).query(xyz, k=neighbours + 1, workers=-1)
+    mean = dist[:, 1:].mean(axis=1)
+    return mean <= mean.mean() + std_ratio * mean.std()
+
+
+def radius_inliers(xyz: np.ndarray, radius: float | None = None, min_neighbours: int = 8) -> np.ndarray:
+    """(N,) True for points with at least ``min_neighbours`` others within ``radius``.
+
+    ``radius`` defaults to the median distance to the (2 · min_neighbours)-th neighbour, so a typical
+    point has twice the neighbours it needs and a point half as dense as usual is an outlier.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(xyz) == 0:
+        return np.zeros(0, dtype=bool)
+    tree = cKDTree(xyz)
+    if radius is None:
+        k = min(2 * min_neighbours + 1, len(xyz))
+        radius = float(np.median(tree.query(xyz, k=k, workers=-1)[0][:, -1]))
+    if radius <= 0:
+        raise InputError(f"outlier radius must be positive, got {radius}")
+    counts = tree.query_ball_point(xyz, r=radius, return_length=True, workers=-1) - 1
+    return counts >= min_neighbours
+
+
+def estimate_normals(xyz: np.ndarray, viewpoints: np.ndarray, neighbours: int = 16) -> np.ndarray:
+    """(N, 3) unit normals by PCA of each point's neighbourhood, flipped towards ``viewpoints`` (N, 3)."""
+    from scipy.spatial import cKDTree
+
+    k = min(neighbours, len(xyz))
+    _, index = cKDTree(xyz).query(xyz, k=k, workers=-1)
+    nbrs = xyz[index] - xyz[index].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nbrs, nbrs)
+    normals = np.linalg.eigh(cov)[1][:, :, 0]
+    flip = np.einsum("ij,ij->i", normals, viewpoints - xyz) < 0
+    normals[flip] *= -1
+    return normals
+
+
+RenderFn = Callable[[int], dict[str, np.ndarray]]
+"""Renders camera i: "rgb" (H, W, 3), "depth" / "depth_median" (H, W) world distances along unit
+rays, "accumulation" (H, W)."""
+
+
+def cloud_from_views(
+    render: RenderFn,
+    cameras: Cameras,
+    indices: np.ndarray,
+    config: CloudConfig = CloudConfig(),
+    bbox: tuple[np.ndarray, np.ndarray] | None = None,
+    keep_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+    on_view: Callable[[int, int], None] | None = None,
+) -> tuple[PointCloud, np.ndarray, dict[str, int]]:
+    """Back-project rendered depth of cameras ``indices`` into a filtered world-space cloud.
+
+    Args:
+        render: renders one camera (see ``RenderFn``).
+        bbox: optional axis-aligned crop (min, max); ``keep_fn`` any further crop mask (e.g. an OBB).
+
+    Returns:
+        the cloud, each point's camera centre (N, 3) (for orienting normals) and counts per stage.
+
+    Raises:
+        InputError: no point survives.
+    """
+    xyz_parts, rgb_parts, eye_parts = [], [], []
+    counts = {"pixels": 0, "accumulated": 0}
+    key = "depth_median" if config.depth == "median" else "depth"
+    for n, i in enumerate(indices):
+        out = render(int(i))
+        origins, directions = camera_rays(cameras, int(i))
+        acc = out["accumulation"].reshape(-1)
+        depth = out[key].reshape(-1)
+        keep = (acc >= config.min_accumulation) & np.isfinite(depth)
+        counts["pixels"] += len(acc)
+        counts["accumulated"] += int(keep.sum())
+        xyz_parts.append((origins[keep] + directions[keep] * depth[keep, None]).astype(np.float32))
+        rgb_parts.append(out["rgb"].reshape(-1, 3)[keep])
+        eye_parts.append(np.broadcast_to(cameras.c2w[int(i), :3, 3], (int(keep.sum()), 3)).astype(np.float32))
+        if on_view is not None:
+            on_view(n + 1, len(indices))
+    xyz = np.concatenate(xyz_parts) if xyz_parts else np.zeros((0, 3), np.float32)
+    rgb = np.concatenate(rgb_parts) if rgb_parts else np.zeros((0, 3), np.float32)
+    eyes = np.concatenate(eye_parts) if eye_parts else np.zeros((0, 3), np.float32)
+    mask = np.ones(len(xyz), dtype=bool)
+    if bbox is not None:
+        mask &= bbox_mask(xyz, *bbox)
+    if keep_fn is not None:
+        mask &= keep_fn(xyz)
+    counts["cropped"] = int(mask.sum())
+    xyz, rgb, eyes = xyz[mask], rgb[mask], eyes[mask]
+    if len(xyz) > config.num_points:
+        pick = np.sort(np.random.default_rng(config.seed).choice(len(xyz), config.num_points, replace=False))
+        xyz, rgb, eyes = xyz[pick], rgb[pick], eyes[pick]
+    counts["sampled"] = len(xyz)
+    if config.outliers == "std":
+        inliers = statistical_inliers(xyz, config.neighbours, config.std_ratio)
+    elif config.outliers == "radius":
+        inliers = radius_inliers(xyz, config.radius, config.min_neighbours)
+    else:
+        inliers = np.ones(len(xyz), dtype=bool)
+    xyz, rgb, eyes = xyz[inliers], rgb[inliers], eyes[inliers]
+    counts["kept"] = len(xyz)
+    if len(xyz) == 0:
+        raise InputError(
+            f"no point survived the filters ({counts}); lower --min-accumulation, widen --bbox or use --outliers none"
+        )
+    return PointCloud(xyz, rgb), eyes, counts

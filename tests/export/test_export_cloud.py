@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from nerftwin.errors import InputError
+from nerftwin.export.pointcloud import (CloudConfig, bbox_mask, cloud_from_views, estimate_normals, obb_mask, radius_inliers,
+                                        statistical_inliers)
+from nerftwin.scene.rays import camera_rays
+from nerftwin.synthetic import build_scene, camera_path
+
+
+def _exact_render(scene, cameras):
+    """A perfect 'field': exact distances along unit rays, opacity 1 where a surface is hit."""
+    def render(i):
+        o, d = camera_rays(cameras, i)
+        t, label, _ = scene.cast(o, d)
+        h, w = int(cameras.height[i]), int(cameras.width[i])
+        hit = label > 0
+        rgb = np.zeros((len(t), 3))
+        rgb[hit] = scene.albedo(o[hit] + d[hit] * t[hit, None], label[hit])
+        depth = np.where(hit, t, np.inf)
+        return {"rgb": rgb.reshape(h, w, 3), "depth": depth.reshape(h, w), "depth_median": depth.reshape(h, w),
+                "accumulation": hit.astype(float).reshape(h, w)}
+    return render
+
+
+def test_cloud_from_exact_depth_lies_on_the_surfaces():
+    scene = build_scene("object")
+    cams = camera_path("object", 6, 48)
+    cloud, eyes, counts = cloud_from_views(_exact_render(scene, cams), cams, np.arange(6), CloudConfig(outliers="none"))
+    truth = scene.sample_surfaces(1_000_000.0, np.random.default_rng(0))["xyz"]
+    dist, _ = cKDTree(truth).query(cloud.xyz)
+    assert np.quantile(dist, 0.99) < 0.002
+    assert counts["kept"] == counts["accumulated"] > 500
+    normals = estimate_normals(cloud.xyz.astype(float), eyes.astype(float))
+    towards = np.einsum("ij,ij->i", normals, eyes - cloud.xyz) > 0
+    assert towards.all()
+
+
+def test_crops_and_caps():
+    scene = build_scene("object")
+    cams = camera_path("object", 4, 40)
+    render = _exact_render(scene, cams)
+    box = (np.array([0.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0]))
+    cloud, _, _ = cloud_from_views(render, cams, np.arange(4), CloudConfig(outliers="none", num_points=100), bbox=box)
+    assert len(cloud) == 100 and (cloud.xyz[:, 0] >= 0).all()
+    with pytest.raises(InputError, match="no point survived"):
+        cloud_from_views(render, cams, np.arange(4), CloudConfig(outliers="none"), bbox=(np.full(3, 5.0), np.full(3, 6.0)))
+
+
+def test_masks_hand_checked():
+    xyz = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [0.9, 0.1, 0.0]])
+    assert bbox_mask(xyz, np.full(3, -1.0), np.full(3, 1.0)).tolist() == [True, False, True]
+    with pytest.raises(InputError):
+        bbox_mask(xyz, np.ones(3), np.zeros(3))
+    # a 2 × 0.2 × 0.2 box turned 90° about z covers the y axis, not the x axis
+    inside = obb_mask(np.array([[0.0, 0.9, 0.0], [0.9, 0.0, 0.0]]), np.zeros(3), np.array([0.0, 0.0, 90.0]), np.array([2.0, 0.2, 0.2]))
+    assert inside.tolist() == [True, False]
+
+
+def test_outlier_filters_remove_floaters_and_keep_the_surface():
+    rng = np.random.default_rng(0)
+    surface = np.c_[rng.uniform(0, 1, (5000, 2)), np.zeros(5000)]
+    floaters = rng.uniform(-1, 2, (50, 3)) + np.array([0, 0, 0.5])
+    xyz = np.concatenate([surface, floaters])
+    for keep in (statistical_inliers(xyz, 16, 2.0), radius_inliers(xyz, None, 8)):
+        assert keep[:5000].mean() > 0.95  # the radius filter trims a little of the square's rim
+        assert keep[5000:].mean() < 0.1
