@@ -73,6 +73,7 @@ def synth(
     texture: bool = typer.Option(False, "--texture/--no-texture", help="Add a solid noise texture so structure from motion can match features."),
     seed: int = typer.Option(0, help="Seed of the ground-truth surface sampling."),
     supersample: int = typer.Option(2, help="s×s samples per pixel (anti-aliasing)."),
+    marker: Optional[float] = typer.Option(None, help="tabletop only: lay an ArUco marker (DICT_4X4_50, id 0) of this edge in metres on the floor."),
 ) -> None:
     """Render a synthetic scene with exact ground truth (posed images, masks, labels, depth, surface points)."""
     from nerftwin.synthetic import write_synthetic
@@ -81,7 +82,7 @@ def synth(
     with _progress() as progress:
         task = progress.add_task(f"rendering {scene}", total=views)
         result = write_synthetic(scene, output, size=size, views=views, video=video, texture=texture, seed=seed, supersample=supersample,
-                                 on_view=lambda done, total: progress.update(task, completed=done))
+                                 marker=marker, on_view=lambda done, total: progress.update(task, completed=done))
     out.print(f"wrote {result.n_views} views ({size}×{size}) and {result.n_gt_points} ground-truth points to {result.root} in {time.perf_counter() - start:.1f} s")
     if result.video is not None:
         out.print(f"video: {result.video}")
@@ -150,18 +151,594 @@ def demo(
 
 
 # ------------------------------------------------------------ capture: frames, masks (issue 3)
+@app.command()
+def frames(
+    source: Path = typer.Argument(..., help="A video (any container / codec FFmpeg reads) or a folder of photos."),
+    output: Path = typer.Option(..., "--output", "-o", help="Data folder: receives images/frame_NNNNN.png, frames.json, frames.png."),
+    num_frames: int = typer.Option(120, help="Windows spread over the video, one candidate (its sharpest frame) each; 0 = every frame."),
+    max_size: int = typer.Option(1600, help="Longest side of the written frames in pixels (area downscaling; 0 = keep)."),
+    drop_blurry: bool = typer.Option(True, "--drop-blurry/--keep-blurry", help="Drop candidates far less sharp than their neighbours' median."),
+    drop_misaligned: bool = typer.Option(True, "--drop-misaligned/--keep-misaligned", help="Drop candidates whose colour channels are displaced against each other."),
+    drop_exposure: bool = typer.Option(True, "--drop-exposure/--keep-exposure", help="Drop candidates with too many clipped (black or white) pixels."),
+    sharpness_window: Optional[int] = typer.Option(None, help="Compare only the N frames nearest each window's centre (default: the whole window)."),
+    blur_ratio: float = typer.Option(0.4, help="Blurry: sharpness (variance of the Laplacian) below this × the running median."),
+    blur_context: int = typer.Option(15, help="Candidates in that running median (0 = all candidates)."),
+    max_misalignment: float = typer.Option(1.5, help="Largest colour-channel displacement kept, in pixels of the source frame."),
+    max_clipped: float = typer.Option(0.5, help="Largest fraction of clipped pixels kept."),
+    plot: bool = typer.Option(True, "--plot/--no-plot", help="Draw frames.png (sharpness and misalignment over time)."),
+) -> None:
+    """Video (or photos) → the frames worth reconstructing from: sharpest per window, blurry / misaligned / badly exposed ones dropped."""
+    from nerftwin.capture.frames import REASONS, FramesConfig, extract_frames
+
+    config = FramesConfig(num_frames=num_frames, max_size=max_size, drop_blurry=drop_blurry, drop_misaligned=drop_misaligned,
+                          drop_exposure=drop_exposure, sharpness_window=sharpness_window, blur_ratio=blur_ratio,
+                          blur_context=blur_context, max_misalignment=max_misalignment, max_clipped=max_clipped, plot=plot)
+    start = time.perf_counter()
+    with _progress() as progress:
+        task = progress.add_task(f"reading {source.name}", total=None)
+        result = extract_frames(source, output, config, on_progress=lambda done, total: progress.update(task, completed=done, total=total))
+    for warning in result.warnings:
+        console.print(f"[yellow]warning:[/yellow] {warning}", highlight=False)
+    table = Table(title=f"frames from {source.name}", show_header=False)
+    table.add_row("candidates", str(result.n_candidates))
+    table.add_row("kept", str(result.n_kept))
+    for reason in REASONS:
+        n = sum(r["reason"] == reason for r in result.frames)
+        if n:
+            table.add_row(f"dropped: {reason}", str(n))
+    out.print(table)
+    out.print(f"wrote {result.n_kept} frames to {result.root / 'images'} and {result.frames_json} in {time.perf_counter() - start:.1f} s")
+
+
+@app.command()
+def masks(
+    data: Path = typer.Argument(..., help="Data folder with transforms.json or images/."),
+    hsv_lower: str = typer.Option("auto", help="Lower H,S,V of the colour range, OpenCV scale (H 0–179, S and V 0–255), e.g. 66,24,141; or auto."),
+    hsv_upper: str = typer.Option("auto", help="Upper H,S,V (inclusive), e.g. 101,67,206; or auto (the dominant hue peak of the images)."),
+    invert: bool = typer.Option(True, "--invert/--no-invert", help="The range is the backdrop: keep what is outside it (default); --no-invert: the range is the target."),
+    dilate: int = typer.Option(2, help="Grow the kept region by PX pixels (square kernel); 0 = off."),
+    background: str = typer.Option("black", help="Background-filled copies in masked/: black (trains better, 003), white, or keep (none)."),
+    plot: bool = typer.Option(True, "--plot/--no-plot", help="Draw masks_hsv.png (hue histogram, range, one masked image)."),
+) -> None:
+    """HSV image masks: threshold the backdrop colour, invert, dilate; write masks/ and mask_path (003 §3.2.2)."""
+    from nerftwin.capture.masking import write_masks
+    from nerftwin.capture.masks import MasksConfig, parse_hsv
+
+    lower, upper = parse_hsv(hsv_lower, "--hsv-lower"), parse_hsv(hsv_upper, "--hsv-upper")
+    if (lower is None) != (upper is None):
+        raise typer.BadParameter("give both --hsv-lower and --hsv-upper as H,S,V, or both as auto")
+    config = MasksConfig(hsv_lower=lower, hsv_upper=upper, invert=invert, dilate=dilate, background=background, plot=plot)
+    with _progress() as progress:
+        task = progress.add_task("masking", total=None)
+        result = write_masks(data, config, on_progress=lambda done, total: progress.update(task, completed=done, total=total))
+    how = "auto" if result.auto else "given"
+    out.print(f"HSV range ({how}): H {result.lower[0]}–{result.upper[0]}, S {result.lower[1]}–{result.upper[1]}, V {result.lower[2]}–{result.upper[2]}")
+    where = f"mask_path in {result.transforms}" if result.transforms else f"index {result.index} (no transforms.json yet)"
+    out.print(f"wrote {result.n_images} masks to {data / 'masks'} (mean kept fraction {result.kept_fraction:.3f}); {where}")
 
 
 # ------------------------------------------------------------------ poses: poses, scale (issue 4)
+@app.command()
+def poses(
+    data: Path = typer.Argument(..., help="Data folder with images/ (and frames.json for a video's frames)."),
+    matcher: str = typer.Option("auto", help="sequential (video order, loop detection), exhaustive (photo sets) or auto (sequential when frames.json comes from a video)."),
+    camera_model: str = typer.Option("OPENCV", "--camera-model", help="COLMAP camera model shared by all frames: OPENCV, PINHOLE or SIMPLE_RADIAL."),
+    max_features: int = typer.Option(8192, "--max-features", help="Most SIFT features per image."),
+    max_image_size: int = typer.Option(3200, "--max-image-size", help="Longest image side for feature extraction (larger images are downscaled)."),
+    device: str = typer.Option("auto", help="auto, cpu or cuda (GPU SIFT needs a CUDA build of pycolmap)."),
+    seed: int = typer.Option(0, help="Random seed of COLMAP's RANSAC and mapper."),
+    skip_sfm: bool = typer.Option(False, "--skip-sfm", help="Reuse an existing COLMAP model (give --colmap-model)."),
+    colmap_model: Optional[Path] = typer.Option(None, "--colmap-model", help="COLMAP model folder (binary or text) or a sparse/ folder of models (the largest is used)."),
+    from_csv: Optional[Path] = typer.Option(None, "--from-csv", help="Known poses: CSV with file,tx,ty,tz,qx,qy,qz,qw (camera-to-world, metres)."),
+    target_csv: Optional[Path] = typer.Option(None, "--target-csv", help="The target's world poses (same columns and files): write poses relative to the target."),
+    convention: str = typer.Option("opencv", help="Camera axes of the CSV poses: opencv (x right, y down, z forward), opengl (x right, y up, z back) or ros (x forward, y left, z up)."),
+    focal_px: Optional[float] = typer.Option(None, "--focal-px", help="Known poses: focal length in pixels (when the CSV has no fl_x, fl_y, cx, cy columns)."),
+    fov_deg: Optional[float] = typer.Option(None, "--fov-deg", help="Known poses: horizontal field of view in degrees, instead of --focal-px."),
+) -> None:
+    """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV."""
+    from nerftwin.capture.posing import list_frames, pose_from_csv, pose_from_model, pose_with_sfm
+    from nerftwin.capture.sfm import SfmConfig, check_config
+    from nerftwin.errors import InputError
+
+    start = time.perf_counter()
+    if from_csv is not None:
+        if skip_sfm or colmap_model is not None:
+            raise InputError("--from-csv and --skip-sfm / --colmap-model are alternatives; give one")
+        report = pose_from_csv(data, from_csv, convention=convention, target_csv=target_csv, focal_px=focal_px, fov_deg=fov_deg)
+    elif target_csv is not None:
+        raise InputError("--target-csv needs --from-csv (the cameras' own poses)")
+    elif skip_sfm or colmap_model is not None:
+        if colmap_model is None:
+            raise InputError("--skip-sfm needs --colmap-model PATH (a COLMAP model folder or a sparse/ folder)")
+        report = pose_from_model(data, colmap_model)
+    else:
+        config = SfmConfig(matcher=matcher, camera_model=camera_model, max_features=max_features, max_image_size=max_image_size, device=device, seed=seed)
+        check_config(config)
+        list_frames(data)  # fail on a bad folder before the progress display starts
+        with _progress() as progress:
+            steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "incremental mapping"}
+            task = progress.add_task("structure from motion", total=None)
+
+            def on_step(step: str) -> None:
+                progress.update(task, description=steps[step], completed=0, total=None)
+
+            def on_registered(n: int) -> None:
+                progress.update(task, description=f"incremental mapping ({n} images registered)")
+
+            report = pose_with_sfm(data, config, on_step=on_step, on_registered=on_registered)
+            progress.update(task, description="structure from motion done", total=1, completed=1)
+    for warning in report.warnings:
+        console.print(f"[yellow]warning:[/yellow] {warning}")
+    table = Table(title=f"poses ({report.method})", show_header=False)
+    table.add_row("registered", f"{report.n_registered} of {report.n_images} frames ({100 * report.registered_fraction:.0f} %)")
+    if report.unregistered:
+        shown = ", ".join(report.unregistered[:5]) + (" …" if len(report.unregistered) > 5 else "")
+        table.add_row("not registered", shown)
+    for key in ("matcher", "camera_model", "device", "model_sizes", "n_points", "mean_reprojection_error_px", "convention", "relative_to"):
+        if report.details.get(key) is not None:
+            value = report.details[key]
+            table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
+    table.add_row("metric", "yes" if report.method == "csv" else "no (run `nerftwin scale` for metres)")
+    out.print(table)
+    out.print(f"wrote {report.transforms} in {time.perf_counter() - start:.1f} s")
+
+
+@app.command()
+def scale(
+    data: Path = typer.Argument(..., help="A posed data folder (transforms.json)."),
+    marker_size: Optional[float] = typer.Option(None, "--marker-size", help="Edge of the ArUco marker's black square, in metres."),
+    dictionary: str = typer.Option("DICT_4X4_50", help="OpenCV ArUco dictionary of the marker."),
+    marker_id: Optional[int] = typer.Option(None, "--marker-id", help="Marker id to use (default: the one seen in the most frames)."),
+    distance: Optional[tuple[str, str, float]] = typer.Option(None, "--distance", help="I J METRES: a known distance between the centres of cameras I and J (frame index or file name)."),
+) -> None:
+    """Metric scale: rescale a posed data set to metres from an ArUco marker or a known camera distance."""
+    from nerftwin.capture.marker import marker_scale
+    from nerftwin.capture.posing import camera_index, rescale_dataset
+    from nerftwin.capture.poses import scale_from_distance
+    from nerftwin.errors import InputError
+    from nerftwin.io.transforms import read_transforms
+    from nerftwin.io.paths import relative_to_root
+
+    if (marker_size is None) == (distance is None):
+        raise InputError("give either --marker-size METRES or --distance I J METRES")
+    path = data / "transforms.json" if data.is_dir() else data
+    if not path.is_file():
+        raise InputError(f"{path} not found; run `nerftwin poses {data}` first")
+    posed = read_transforms(path)
+    names = [relative_to_root(posed.root, p) for p in posed.image_paths]
+    if distance is not None:
+        i, j = camera_index(names, distance[0]), camera_index(names, distance[1])
+        factor = scale_from_distance(posed.cameras.centers, i, j, float(distance[2]))
+        info = {"method": "distance", "cameras": [names[i], names[j]], "metres": float(distance[2])}
+    else:
+        from nerftwin.scene.dataset import load_dataset
+
+        dataset = load_dataset(path)
+        with _progress() as progress:
+            task = progress.add_task("finding the ArUco marker", total=len(dataset))
+
+            def images():
+                for k in range(len(dataset)):
+                    yield dataset.image(k)
+                    progress.update(task, completed=k + 1)
+
+            result = marker_scale(dataset.cameras, images(), float(marker_size), dictionary=dictionary, marker_id=marker_id)
+        factor = result.factor
+        info = {"method": "marker", "marker_size": float(marker_size), "dictionary": dictionary, "marker_id": result.marker_id,
+                "n_views": len(result.views), "edge_spread": result.edge_spread, "reprojection_error_px": result.reprojection_error_px}
+        if result.edge_spread > 0.05:
+            console.print(f"[yellow]warning:[/yellow] the triangulated marker's edges differ by {100 * result.edge_spread:.0f} %; the scale may be off (poses or detections are poor)")
+    rescale_dataset(path, factor, info)
+    out.print(f"scaled {path} by {factor:.6g} to metres ({info['method']}); metric: true")
+
+
 
 
 # --------------------------------------------------------- engine: train, eval, render (issue 5)
+def _model_options(options: list[str]) -> dict[str, str]:
+    from nerftwin.errors import InputError
+
+    parsed = {}
+    for item in options:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise InputError(f"--model-option takes KEY=VALUE, got {item!r}")
+        parsed[key.strip().replace("-", "_")] = value.strip()
+    return parsed
+
+
+@app.command()
+def train(
+    data: Path = typer.Argument(..., help="Data folder or transforms file (nerfstudio, Blender, LLFF)."),
+    output: Path = typer.Option(..., "--output", "-o", help="Run folder: checkpoint.pt, config.json, train_log.jsonl, curves.png."),
+    model: str = typer.Option("vanilla", help="Model kind: vanilla (reference NeRF)."),
+    max_steps: int = typer.Option(50_000, help="Stop after this many steps."),
+    max_seconds: float = typer.Option(0.0, help="Also stop after this many seconds of training (0: no limit)."),
+    device: str = typer.Option("auto", help="auto, cpu or cuda."),
+    seed: int = typer.Option(0, help="Seed of weights, ray batches and sample jitter."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run in OUTPUT from its last checkpoint."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Start again even if OUTPUT holds a checkpoint."),
+    batch_size: int = typer.Option(1024, help="Rays per step, drawn across all training images."),
+    lr: float = typer.Option(5e-4, help="Initial Adam learning rate (decays ×0.1 over --lr-decay-steps)."),
+    lr_decay_steps: int = typer.Option(250_000, help="Steps over which the learning rate falls by 10×."),
+    background: str = typer.Option("white", help="white, black, random (needs alpha or masks) or learned."),
+    mask_mode: str = typer.Option("loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."),
+    contraction: str = typer.Option("auto", help="Scene contraction: auto, none, l2 or linf."),
+    downscale: int = typer.Option(1, help="Shrink training images by this whole factor."),
+    precrop_steps: int = typer.Option(500, help="Draw rays from the images' central crop for the first N steps (NeRF's warm-up)."),
+    precrop_fraction: float = typer.Option(0.5, help="Side of that central crop as a fraction of the image."),
+    near_plane: float = typer.Option(0.05, help="Closest sample distance in the normalised frame (scene box half-size = 1)."),
+    far_plane: float = typer.Option(1000.0, help="Farthest sample distance for unbounded (contracted) scenes, normalised frame."),
+    checkpoint_every: int = typer.Option(1000, help="Write a checkpoint every N steps."),
+    log_every: int = typer.Option(10, help="Log a line to train_log.jsonl every N steps."),
+    model_option: list[str] = typer.Option([], "--model-option", help="Model setting KEY=VALUE (repeatable), e.g. n_layers=4, width=128, n_coarse=32."),
+) -> None:
+    """Train a radiance field on a posed data set (progress, checkpoints, --resume)."""
+    from rich.progress import TextColumn as _Text
+
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.train.trainer import TrainConfig, train as run_training
+
+    config = TrainConfig(model=model, max_steps=max_steps, max_seconds=max_seconds, batch_size=batch_size, lr=lr, lr_decay_steps=lr_decay_steps,
+                         seed=seed, device=device, background=background, mask_mode=mask_mode, contraction=contraction, downscale=downscale,
+                         checkpoint_every=checkpoint_every, log_every=log_every, precrop_steps=precrop_steps, precrop_fraction=precrop_fraction,
+                         near_plane=near_plane, far_plane=far_plane)
+    dataset = load_dataset(data)
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), _Text("loss {task.fields[loss]:.5f}  PSNR {task.fields[psnr]:.2f} dB"),
+                        TimeElapsedColumn(), TimeRemainingColumn(), console=console)
+    with progress:
+        task = progress.add_task("training", total=max_steps, loss=float("nan"), psnr=float("nan"))
+        result = run_training(dataset, output, config, _model_options(model_option), resume=resume, overwrite=overwrite,
+                              on_step=lambda step, total, m: progress.update(task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]),
+                              on_status=lambda message: progress.console.log(message) if _state["verbose"] else None)
+    out.print(f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR {result.psnr:.2f} dB; run in {result.run}")
+
+
+@app.command("eval")
+def eval_command(
+    run: Path = typer.Argument(..., help="Run folder (with checkpoint.pt)."),
+    data: Optional[Path] = typer.Option(None, help="Data set with the images (default: the one the run was trained on)."),
+    split: str = typer.Option("test", help="test, val or train."),
+    lpips_weights: Optional[Path] = typer.Option(None, help="LPIPS weights .pt (python -m nerftwin.evaluate.lpips_weights); default $NERFTWIN_LPIPS_WEIGHTS."),
+    device: str = typer.Option("auto", help="auto, cpu or cuda."),
+    images: bool = typer.Option(True, "--images/--no-images", help="Write truth | render | error PNGs into RUN/eval/."),
+) -> None:
+    """PSNR, SSIM and LPIPS (mean ± std) of held-out views; writes RUN/eval.json and RUN/eval/*.png."""
+    from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.train.checkpoint import load_checkpoint
+    from nerftwin.train.trainer import resolve_device
+
+    checkpoint = load_checkpoint(run, resolve_device(device))
+    dataset = load_dataset(data if data is not None else checkpoint.data_root)
+    config = EvalConfig(split=split, lpips_weights=str(lpips_weights) if lpips_weights else None, write_images=images)
+    with _progress() as progress:
+        task = progress.add_task(f"evaluating {split}", total=len(dataset.split(split)))
+        result = evaluate_run(checkpoint, dataset, run, config, on_image=lambda done, total: progress.update(task, completed=done))
+    lp = result["lpips"]
+    lpips_text = f"LPIPS {lp['mean']:.3f} ± {lp['std']:.3f}" if lp else f"LPIPS null ({result['lpips_reason']})"
+    out.print(f"{split}: {result['n_images']} images  PSNR {result['psnr']['mean']:.2f} ± {result['psnr']['std']:.2f} dB  "
+              f"SSIM {result['ssim']['mean']:.3f} ± {result['ssim']['std']:.3f}  {lpips_text}")
+    out.print(f"wrote {run / 'eval.json'}")
+
+
+@app.command()
+def render(
+    run: Path = typer.Argument(..., help="Run folder (with checkpoint.pt)."),
+    output: Path = typer.Option(..., "--output", "-o", help="OUT.mp4 (video; depth as OUT_depth.mp4) or a folder for PNG frames."),
+    orbit: int = typer.Option(0, help="Render N views on an orbit around the scene centre (default 60 when --cameras is not given)."),
+    cameras: Optional[str] = typer.Option(None, help="Render at the data set's cameras of this split instead: train, val or test."),
+    depth: bool = typer.Option(False, "--depth", help="Also write colour-mapped depth."),
+    elevation: Optional[float] = typer.Option(None, help="Orbit elevation in degrees (default: the cameras' mean)."),
+    radius: Optional[float] = typer.Option(None, help="Orbit radius in world units (default: the cameras' mean distance)."),
+    scale: float = typer.Option(1.0, help="Resolution factor relative to the training images."),
+    fps: float = typer.Option(24.0, help="Frame rate of the video."),
+    device: str = typer.Option("auto", help="auto, cpu or cuda."),
+) -> None:
+    """Novel views (RGB, optional depth) along an orbit or at the data set's cameras, as MP4 or PNGs."""
+    from nerftwin.errors import InputError
+    from nerftwin.render.views import orbit_cameras, render_views, write_views
+    from nerftwin.train.checkpoint import load_checkpoint
+    from nerftwin.train.rays import training_cameras
+    from nerftwin.train.trainer import resolve_device
+
+    if orbit and cameras:
+        raise InputError("give either --orbit N or --cameras SPLIT, not both")
+    if scale <= 0:
+        raise InputError(f"--scale must be positive, got {scale}")
+    checkpoint = load_checkpoint(run, resolve_device(device))
+    base = training_cameras(checkpoint.cameras, int(checkpoint.train_config.get("downscale", 1)))
+    if cameras:
+        if cameras not in checkpoint.splits or len(checkpoint.splits[cameras]) == 0:
+            raise InputError(f"the run has no {cameras!r} cameras; use one of {', '.join(k for k, v in checkpoint.splits.items() if len(v))}")
+        views = base[checkpoint.splits[cameras]]
+    else:
+        centre = checkpoint.frame.scene_box_world.mean(axis=0)
+        views = orbit_cameras(base, centre, orbit or 60, elevation, radius)
+    if scale != 1.0:
+        views = views.scaled(scale)
+    with _progress() as progress:
+        task = progress.add_task("rendering", total=len(views))
+        frames = render_views(checkpoint, views, on_view=lambda done, total: progress.update(task, completed=done))
+    written = write_views(output, frames, depth=depth, fps=fps)
+    out.print(f"wrote {written.n_views} views to {written.rgb}" + (f" (depth: {written.depth})" if written.depth else ""))
+
 
 
 # ------------------------------------------------------------------------- isolate (issue 8)
+@app.command()
+def isolate(
+    cloud: Path = typer.Argument(..., help="Coloured point cloud (PLY: nerftwin's export, or any NeRF / photogrammetry export)."),
+    output: Path = typer.Option(..., "--output", "-o", help="Folder for object_NNN.ply, summary.json, hsv.png and clusters.png."),
+    hsv: str = typer.Option("auto", "--hsv", help="'auto': find the backdrop colour from the H, S, V histograms. Ignored when --hsv-lower/--hsv-upper are given."),
+    hsv_lower: Optional[str] = typer.Option(None, "--hsv-lower", help="Lower backdrop bound H,S,V in OpenCV's 8-bit scale (H 0–179, S and V 0–255), e.g. 66,24,141."),
+    hsv_upper: Optional[str] = typer.Option(None, "--hsv-upper", help="Upper backdrop bound H,S,V in OpenCV's 8-bit scale, e.g. 101,67,206. H lower > upper wraps (red)."),
+    eps: float = typer.Option(0.02, "--eps", help="DBSCAN radius ε in the cloud's units (paper: 0.02 m)."),
+    min_points: int = typer.Option(10, "--min-points", help="DBSCAN MinPts, the point itself included (paper: 10)."),
+    recover: str = typer.Option("plane", "--recover", help="Recovery: 'plane' (τ rule, never on the backdrop's RANSAC planes), 'radius' (the paper's τ rule), 'none'."),
+    recover_radius: float = typer.Option(0.02, "--recover-radius", help="Recovery radius τ in the cloud's units (paper: 0.02 m)."),
+    recover_steps: int = typer.Option(1, "--recover-steps", help="Recovery rounds, each growing from the last (1 = the paper; 0 = until nothing is added)."),
+    objects: str = typer.Option("all", "--objects", help="'all' clusters above --min-object-points, 'largest' (the paper), or N (the N largest)."),
+    min_object_points: int = typer.Option(0, "--min-object-points", help="Smallest cluster that is an object; 0 = 5 % of the largest cluster."),
+    outlier_factor: float = typer.Option(2.0, "--outlier-factor", help="Keep points whose Local Outlier Factor exceeds this out of DBSCAN (lone floaters that would bridge two objects); 0 = off."),
+    outlier_neighbours: int = typer.Option(10, "--outlier-neighbours", help="k of the Local Outlier Factor."),
+    voxel: float = typer.Option(0.0, "--voxel", help="Voxel edge for fast, memory-safe DBSCAN; 0 = exact on sparse clouds that fit in memory, else ε/4."),
+    plane_threshold: float = typer.Option(0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."),
+    max_planes: int = typer.Option(4, "--max-planes", help="Most backdrop planes to fit for --recover plane."),
+    seed: int = typer.Option(0, "--seed", help="Random seed (RANSAC)."),
+) -> None:
+    """Isolate every object of a coloured cloud: HSV backdrop removal → DBSCAN → recovery."""
+    from nerftwin.errors import InputError
+    from nerftwin.io.ply import read_ply
+    from nerftwin.isolate.colour import parse_hsv_triplet
+    from nerftwin.isolate.outputs import write_isolation
+    from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
+
+    if hsv.strip().lower() != "auto" and (hsv_lower is None or hsv_upper is None):
+        raise InputError(f"--hsv must be 'auto' (or give --hsv-lower and --hsv-upper), got {hsv!r}")
+    config = IsolateConfig(
+        hsv_lower=None if hsv_lower is None else parse_hsv_triplet(hsv_lower),
+        hsv_upper=None if hsv_upper is None else parse_hsv_triplet(hsv_upper),
+        eps=eps, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours, voxel=voxel,
+        objects=objects, min_object_points=min_object_points,
+        recover=recover, recover_radius=recover_radius, recover_steps=recover_steps,
+        plane_threshold=plane_threshold, max_planes=max_planes, seed=seed,
+    )
+    config.validate()
+    start = time.perf_counter()
+    with _progress() as progress:
+        task = progress.add_task("reading the cloud", total=5)
+        points = read_ply(cloud)
+
+        def on_step(name: str) -> None:
+            progress.update(task, advance=1, description=name)
+
+        result = isolate_objects(points.xyz, points.rgb, config, on_step=on_step)
+        progress.update(task, completed=4, description="writing")
+        summary = write_isolation(output, points, result, config, source=str(cloud))
+        progress.update(task, completed=5, description="done")
+    thresholds = summary["hsv"]
+    out.print(f"HSV backdrop ({'auto' if thresholds['auto'] else 'given'}): H {thresholds['h']}, S {thresholds['s']}, V {thresholds['v']} → {thresholds['n_background']:,} of {len(points):,} points")
+    if thresholds["auto"] and thresholds["n_background"] < 0.3 * len(points):
+        console.print("[yellow]warning:[/yellow] the automatic backdrop colour covers under 30 % of the points; if the cloud has no backdrop, give --hsv-lower/--hsv-upper")
+    rec = summary["recover"]
+    if rec["method"] != "none":
+        planes = f", {len(rec['planes'])} backdrop plane(s) spared" if rec["method"] == "plane" else ""
+        out.print(f"recovery ({rec['method']}, τ = {rec['tau']}{planes}): {rec['n_recovered']:,} points put back")
+    table = Table(title=f"{len(summary['objects'])} object(s) in {output}")
+    for column in ("file", "points", "recovered", "centroid"):
+        table.add_column(column)
+    for item in summary["objects"]:
+        table.add_row(item["file"], f"{item['n_points']:,}", f"{item['n_recovered']:,}", ", ".join(f"{c:.3f}" for c in item["centroid"]))
+    out.print(table)
+    removed = summary["removed"]
+    out.print(f"left out: {removed['background']:,} backdrop-coloured, {removed['noise']:,} noise/fragment points; {time.perf_counter() - start:.1f} s")
 
 
 # ------------------------------------------------------------------------- compare (issue 10)
+@app.command()
+def compare(
+    a: Path = typer.Argument(..., help="Cloud or mesh under test (.ply cloud or mesh, .glb, .gltf, .obj, .stl, .off)."),
+    b: Path = typer.Argument(..., help="Reference cloud or mesh (ground truth, emptied room, CAD model)."),
+    normalize: str = typer.Option("none", "--normalize", help="Per-cloud normalisation: none, center (subtract the centroid) or unit (centre, farthest point at 1; 001)."),
+    trim_to_equal: bool = typer.Option(False, "--trim-to-equal/--no-trim-to-equal", help="Drop the larger cloud's points farthest from the origin until both are the same size (001)."),
+    samples: int = typer.Option(100_000, "--samples", help="Points sampled uniformly by area on a mesh input."),
+    emd: str = typer.Option("auto", "--emd", help="EMD method: auto (exact up to --emd-exact-max-points, else grid), exact, grid, sinkhorn, sliced, none."),
+    emd_exact_max_points: int = typer.Option(3000, "--emd-exact-max-points", help="Largest cloud --emd auto solves exactly."),
+    emd_cells: int = typer.Option(4096, "--emd-cells", help="Most occupied grid cells per cloud for --emd grid (more: closer, slower)."),
+    sinkhorn_cells: int = typer.Option(2048, "--sinkhorn-cells", help="Most occupied grid cells per cloud for --emd sinkhorn."),
+    sinkhorn_reg: float = typer.Option(0.01, "--sinkhorn-reg", help="Sinkhorn regularisation, as a fraction of the mean centroid distance."),
+    sliced_projections: int = typer.Option(200, "--sliced-projections", help="Random directions of --emd sliced."),
+    fscore_tau: float = typer.Option(0.01, "--fscore-tau", help="F-score threshold τ in the clouds' units (after normalisation)."),
+    align: str = typer.Option("none", "--align", help="Align A onto B first: none, icp (rigid) or sim3 (rigid + uniform scale)."),
+    align_init: str = typer.Option("auto", "--align-init", help="ICP start: identity, pca (principal axes, frames differ) or auto (best of both)."),
+    icp_max_iterations: int = typer.Option(60, "--icp-max-iterations", help="ICP iterations at most."),
+    icp_max_points: int = typer.Option(20_000, "--icp-max-points", help="Points of A used to estimate the alignment."),
+    icp_trim: float = typer.Option(0.0, "--icp-trim", help="Fraction of the worst ICP pairs ignored each iteration (partial overlap)."),
+    heatmap: Optional[Path] = typer.Option(None, "--heatmap", help="Write A coloured by its distance to B (.ply, property 'deviation') and <stem>_histogram.png beside it."),
+    heatmap_max: Optional[float] = typer.Option(None, "--heatmap-max", help="Deviation shown as the top heatmap colour (default: 99th percentile)."),
+    drop_nonfinite: bool = typer.Option(False, "--drop-nonfinite", help="Drop points with NaN or infinite coordinates instead of failing."),
+    seed: int = typer.Option(0, "--seed", help="Seed of mesh sampling and subsampling."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Also write the JSON to this file."),
+) -> None:
+    """Compare two clouds or meshes: Chamfer (001), EMD, F-score; optional ICP alignment and deviation heatmap. Prints JSON."""
+    from nerftwin.evaluate.compare import CompareConfig, compare_files
+    from nerftwin.io.atomic import _json_default, write_json_atomic
+
+    config = CompareConfig(
+        normalize=normalize, trim_to_equal=trim_to_equal, samples=samples, seed=seed, emd=emd,
+        emd_exact_max_points=emd_exact_max_points, emd_cells=emd_cells, sinkhorn_cells=sinkhorn_cells, sinkhorn_reg=sinkhorn_reg,
+        sliced_projections=sliced_projections, fscore_tau=fscore_tau, align=align, align_init=align_init,
+        icp_max_iterations=icp_max_iterations, icp_max_points=icp_max_points, icp_trim=icp_trim, heatmap_max=heatmap_max,
+        drop_nonfinite=drop_nonfinite,
+    )
+    config.validate()
+    start = time.perf_counter()
+    with console.status("comparing") as status:
+        result = compare_files(a, b, config, heatmap=heatmap, on_step=lambda text: status.update(text))
+    summary = result.summary
+    summary["seconds"] = round(time.perf_counter() - start, 3)
+    if output is not None:
+        write_json_atomic(output, summary)
+    typer.echo(json.dumps(summary, indent=2, default=_json_default))
+    bound = summary["emd_error_bound"]
+    emd_text = "skipped" if summary["emd"] is None else f"{summary['emd']:.6g} ({summary['emd_method']}{'' if not bound else f', ±{bound:.3g}'})"
+    console.print(f"Chamfer {summary['chamfer']:.6g} · EMD {emd_text} · F-score@{config.fscore_tau:g} {summary['fscore']['f']:.4f} · "
+                  f"{summary['n_a']:,} vs {summary['n_b']:,} points · {summary['seconds']:.1f} s", highlight=False)
+    if heatmap is not None:
+        console.print(f"wrote {summary['heatmap']} and {summary['histogram']}", highlight=False)
+
+
+
+# ------------------------------------------------------------------ export: cloud, grid, mesh (issue 7)
+def _box_option(bbox: Optional[str], default: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """--bbox as (min, max), or ``default`` (2, 3)."""
+    from nerftwin.errors import InputError
+
+    if bbox is None:
+        return np.asarray(default[0], float), np.asarray(default[1], float)
+    values = parse_floats(bbox, 6, "--bbox")
+    lo, hi = np.array(values[:3]), np.array(values[3:])
+    if not (lo < hi).all():
+        raise InputError(f"--bbox min {lo.tolist()} must be below max {hi.tolist()} on every axis")
+    return lo, hi
+
+
+def _field_grid(run: Path, bbox: Optional[str], resolution: int, with_rgb: bool = False):  # noqa: ANN202
+    """Sample a run's field on a grid over --bbox (default: the scene box), with a progress bar."""
+    from nerftwin.export.grid import GridConfig, sample_grid
+    from nerftwin.train.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(run)
+    lo, hi = _box_option(bbox, ckpt.frame.scene_box_world)
+    box = ckpt.frame.scene_box_world
+    if (hi <= box[0]).any() or (lo >= box[1]).any():
+        from nerftwin.errors import InputError
+
+        raise InputError(f"--bbox {lo.tolist()}..{hi.tolist()} lies outside the scene box {box[0].tolist()}..{box[1].tolist()}")
+    rgb_fn = _field_colour(ckpt) if with_rgb else None
+    with _progress() as progress:
+        task = progress.add_task("sampling the field", total=1)
+        grid = sample_grid(ckpt.density_world, lo, hi, GridConfig(resolution=resolution),
+                           rgb_fn=None if rgb_fn is None else (lambda p: rgb_fn(p, np.tile([0.0, 0.0, 1.0], (len(p), 1)))),
+                           on_chunk=lambda done, total: progress.update(task, completed=done, total=total))
+    return ckpt, grid
+
+
+def _field_colour(ckpt):  # noqa: ANN001, ANN202
+    """Colour function (points, outward normals) → rgb from a checkpoint's field, seen from outside."""
+    import torch
+
+    def colour(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        out = []
+        with torch.no_grad():
+            for s in range(0, len(points), 65536):
+                x = torch.as_tensor(ckpt.frame.points_to_model(points[s : s + 65536]), dtype=torch.float32, device=ckpt.device)
+                d = torch.as_tensor(-normals[s : s + 65536], dtype=torch.float32, device=ckpt.device)
+                d = torch.nn.functional.normalize(d, dim=1)
+                out.append(ckpt.model.field(x, d)[0].cpu().numpy())
+        return np.concatenate(out) if out else np.zeros((0, 3))
+
+    return colour
+
+
+@export_app.command("cloud")
+def export_cloud_command(
+    run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
+    output: Path = typer.Option(Path("cloud.ply"), "--output", "-o", help="PLY to write."),
+    num_points: int = typer.Option(1_000_000, help="At most this many points."),
+    min_accumulation: float = typer.Option(0.5, help="Keep pixels whose rendered opacity is at least this."),
+    bbox: Optional[str] = typer.Option(None, help="Crop box xmin,ymin,zmin,xmax,ymax,zmax (world units)."),
+    obb: Optional[str] = typer.Option(None, help="Oriented crop box cx,cy,cz,roll,pitch,yaw,sx,sy,sz (degrees, full sizes)."),
+    outliers: str = typer.Option("std", help="Outlier removal: std (mean + 2 std of neighbour distance), radius or none."),
+    std_ratio: float = typer.Option(2.0, help="std filter: ratio (nerfstudio's default of 10 keeps nearly everything)."),
+    normals: bool = typer.Option(False, "--normals/--no-normals", help="Also write normals (from the density gradient's direction, estimated by PCA)."),
+    split: str = typer.Option("train", help="Cameras whose views are back-projected: train, val, test or all."),
+    downscale: int = typer.Option(1, help="Render the views this many times smaller (faster, fewer points)."),
+) -> None:
+    """A dense coloured point cloud from rendered median depth, in the world frame of transforms.json."""
+    from nerftwin.errors import InputError
+    from nerftwin.export.pointcloud import CloudConfig, cloud_from_views, estimate_normals, obb_mask
+    from nerftwin.io.ply import write_ply
+    from nerftwin.render.renderer import render_camera
+    from nerftwin.train.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(run)
+    config = CloudConfig(num_points=num_points, min_accumulation=min_accumulation, outliers=outliers, std_ratio=std_ratio)
+    if split == "all":
+        indices = np.arange(len(ckpt.cameras))
+    elif split in ckpt.splits and len(ckpt.splits[split]):
+        indices = np.asarray(ckpt.splits[split])
+    else:
+        raise InputError(f"--split must be train, val, test or all (and not empty), got {split!r}")
+    if downscale < 1:
+        raise InputError(f"--downscale must be at least 1, got {downscale}")
+    cameras = ckpt.cameras.scaled(1.0 / downscale)
+    background = ckpt.render_background()
+    box = None if bbox is None else _box_option(bbox, ckpt.frame.scene_box_world)
+    keep_fn = None
+    if obb is not None:
+        v = parse_floats(obb, 9, "--obb")
+        keep_fn = lambda xyz: obb_mask(xyz, v[0:3], v[3:6], v[6:9])  # noqa: E731
+    with _progress() as progress:
+        task = progress.add_task("back-projecting views", total=len(indices))
+        cloud, eyes, counts = cloud_from_views(lambda i: render_camera(ckpt.model, ckpt.frame, cameras, i, background), cameras, indices,
+                                               config, box, keep_fn, on_view=lambda done, total: progress.update(task, completed=done))
+    if normals:
+        cloud.normals = estimate_normals(cloud.xyz.astype(np.float64), eyes.astype(np.float64)).astype(np.float32)
+    write_ply(output, cloud)
+    out.print(f"{counts['kept']} points ({counts['accumulated']} opaque pixels, {counts['sampled'] - counts['kept']} outliers removed) → {output}")
+
+
+@export_app.command("grid")
+def export_grid_command(
+    run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
+    output: Path = typer.Option(Path("density.npz"), "--output", "-o", help="density.npz to write."),
+    resolution: int = typer.Option(256, help="Grid samples along the longest box side (003: 256 over a 2.4 m cube)."),
+    bbox: Optional[str] = typer.Option(None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."),
+    rgb: bool = typer.Option(False, "--rgb/--no-rgb", help="Also store the colour seen from above at each grid point."),
+) -> None:
+    """The density (world units) sampled on a regular grid over a world box: density.npz (DESIGN.md)."""
+    from nerftwin.io.grid import write_density_grid
+
+    _, grid = _field_grid(run, bbox, resolution, with_rgb=rgb)
+    write_density_grid(output, grid)
+    out.print(f"grid {list(grid.density.shape)} over {np.round(grid.bbox_min, 4).tolist()}..{np.round(grid.bbox_max, 4).tolist()}, "
+              f"density up to {float(grid.density.max()):.4g} → {output}")
+
+
+@export_app.command("mesh")
+def export_mesh_command(
+    run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
+    output: Path = typer.Option(Path("mesh.glb"), "--output", "-o", help="Mesh to write: .glb, .obj, .ply or .stl."),
+    resolution: int = typer.Option(256, help="Grid samples along the longest box side."),
+    threshold: str = typer.Option("auto", help="Iso-level of the density (world units), or auto (Otsu on log density)."),
+    bbox: Optional[str] = typer.Option(None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."),
+    texture: bool = typer.Option(False, "--texture/--no-texture", help="UV-unwrap (xatlas) and bake a texture from the field."),
+    texture_size: int = typer.Option(1024, help="Texture width and height in pixels."),
+    target_faces: Optional[int] = typer.Option(None, help="Decimate to about this many faces (quadric error)."),
+    largest_component: bool = typer.Option(False, "--largest-component", help="Keep only the largest connected piece."),
+) -> None:
+    """Marching cubes on the field's density, coloured (or textured) by the field: a CAD-ready mesh."""
+    from nerftwin.errors import InputError
+    from nerftwin.export.mesh import MESH_SUFFIXES, MeshConfig, mesh_from_grid, write_mesh
+
+    if output.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"mesh format {output.suffix or '(none)'} is not supported; use one of {', '.join(MESH_SUFFIXES)}")
+    try:
+        level = None if threshold == "auto" else float(threshold)
+    except ValueError:
+        raise InputError(f"--threshold must be auto or a number, got {threshold!r}") from None
+    ckpt, grid = _field_grid(run, bbox, resolution)
+    config = MeshConfig(resolution=resolution, threshold=level, largest_component=largest_component, target_faces=target_faces,
+                        texture=texture, texture_size=texture_size)
+    mesh, used = mesh_from_grid(grid, config, colour_fn=_field_colour(ckpt))
+    write_mesh(output, mesh)
+    import trimesh
+
+    closed = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True).is_watertight
+    out.print(f"{len(mesh.faces)} faces at density {used:.4g}{' (auto)' if level is None else ''}, "
+              f"{'watertight' if closed else 'open'} → {output}")
 
 
 # ------------------------------------------------------------------ plan: contact, capture (issue 11)
@@ -185,7 +762,11 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
 
     npz = source if source.suffix == ".npz" else source / "density.npz"
     if not npz.is_file():
-        raise InputError(f"{source} is neither a density grid (.npz) nor a folder holding density.npz; run `nerftwin export grid` first")
+        from nerftwin.train.checkpoint import checkpoint_path
+
+        if checkpoint_path(source).is_file():
+            return _field_grid(source, bbox, resolution)[1]
+        raise InputError(f"{source} is neither a density grid (.npz), a folder holding density.npz, nor a run folder with a checkpoint")
     grid = read_density_grid(npz)
     if bbox is None:
         return grid
@@ -258,25 +839,12 @@ def plan_capture_command(
 
 # ------------------------------------------------------------------- stages not yet available
 _NOT_BUILT = [
-    ("frames", "video → frames with quality filtering (issue: Capture)"),
-    ("masks", "HSV image masks (issue: Capture)"),
-    ("poses", "COLMAP / known poses → transforms.json (issue: Poses)"),
-    ("scale", "metric scale from a marker or a known distance (issue: Poses)"),
-    ("train", "train a radiance field (issue: Radiance-field engine)"),
-    ("eval", "PSNR / SSIM / LPIPS on held-out views (issue: Radiance-field engine)"),
-    ("render", "novel views along an orbit (issue: Radiance-field engine)"),
-    ("isolate", "HSV → DBSCAN → recovery: one cloud per object (issue: Isolate objects)"),
     ("remove", "language-query removal of furniture and clutter (issue: Remove by words)"),
-    ("compare", "Chamfer / EMD / F-score between clouds and meshes (issue: Compare)"),
     ("run", "video → twin in one command (issue: One command)"),
     ("report", "HTML report of a run (issue: One command)"),
     ("view", "browser viewer (issue: One command)"),
 ]
-_NOT_BUILT_EXPORT = [
-    ("cloud", "dense coloured point cloud from a trained field (issue: Export)"),
-    ("grid", "density grid over a box (issue: Export)"),
-    ("mesh", "marching-cubes mesh, textured, simplified (issue: Export)"),
-]
+_NOT_BUILT_EXPORT: list[tuple[str, str]] = []
 _NOT_BUILT_PLAN: list[tuple[str, str]] = []
 
 

@@ -1,0 +1,1 @@
+"""Quality measures: image metrics (PSNR, SSIM, LPIPS) and held-out-view evaluation of a run."""

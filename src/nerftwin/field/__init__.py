@@ -1,0 +1,12 @@
+"""Radiance fields: encodings, scene contraction, the reference NeRF and the model registry.
+
+A *field* answers ``density(x) -> (N,)`` and ``field(x, d) -> (rgb (N, 3), sigma (N,))`` for points
+``x`` in the trainer's normalised frame; a *model* (``RadianceModel``) owns one or more fields and
+turns rays into colours with ``render_rays``. Samplers, renderer, exporters and planners depend on
+these two interfaces only.
+"""
+
+from nerftwin.field.base import Field, RadianceModel
+from nerftwin.field.registry import MODELS, build_model, model_config
+
+__all__ = ["Field", "RadianceModel", "MODELS", "build_model", "model_config"]

@@ -1,0 +1,79 @@
+"""Chunked rendering of whole images from a trained model (deterministic: no jitter)."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+
+from nerftwin.field.base import RadianceModel
+from nerftwin.render.frame import SceneFrame
+from nerftwin.scene.cameras import Cameras
+from nerftwin.scene.rays import camera_rays
+
+IMAGE_KEYS = ("rgb", "depth", "depth_median", "accumulation")
+
+
+@torch.no_grad()
+def render_rays_chunked(
+    model: RadianceModel,
+    frame: SceneFrame,
+    origins: torch.Tensor,
+    directions: torch.Tensor,
+    background: torch.Tensor,
+    chunk: int = 8192,
+    keys: tuple[str, ...] = IMAGE_KEYS,
+) -> dict[str, torch.Tensor]:
+    """Render model-frame rays in chunks of ``chunk``.
+
+    Args:
+        origins, directions: (R, 3) model-frame rays, unit directions, on the model's device.
+        background: (3,) colour behind the scene.
+
+    Returns:
+        ``keys`` → (R, ...) tensors; depths in model-frame units.
+    """
+    was_training = model.training
+    model.eval()
+    parts: dict[str, list[torch.Tensor]] = {k: [] for k in keys}
+    try:
+        for start in range(0, len(origins), chunk):
+            o, d = origins[start : start + chunk], directions[start : start + chunk]
+            near, far = frame.near_far(o, d)
+            out = model.render_rays(o, d, near, far, background[None, :].expand(len(o), 3), spacing=frame.spacing, perturb=False)
+            for k in keys:
+                parts[k].append(out[k])
+    finally:
+        model.train(was_training)
+    return {k: torch.cat(v) for k, v in parts.items()}
+
+
+def render_camera(
+    model: RadianceModel,
+    frame: SceneFrame,
+    cameras: Cameras,
+    index: int,
+    background: torch.Tensor,
+    chunk: int = 8192,
+    on_chunk: Callable[[int, int], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """Render one full image of world-frame camera ``index``.
+
+    Returns:
+        "rgb" (H, W, 3) float32 in [0, 1], "depth" (H, W) expected distance along the ray in world
+        units, "depth_median" (H, W) world units, "accumulation" (H, W) in [0, 1].
+    """
+    device = background.device
+    h, w = int(cameras.height[index]), int(cameras.width[index])
+    origins, directions = frame.rays_to_model(*camera_rays(cameras, index))
+    o = torch.as_tensor(origins, dtype=torch.float32, device=device)
+    d = torch.as_tensor(directions, dtype=torch.float32, device=device)
+    out = render_rays_chunked(model, frame, o, d, background, chunk)
+    result = {k: v.cpu().numpy().astype(np.float32) for k, v in out.items()}
+    return {
+        "rgb": np.clip(result["rgb"].reshape(h, w, 3), 0.0, 1.0),
+        "depth": result["depth"].reshape(h, w) / frame.scale,
+        "depth_median": result["depth_median"].reshape(h, w) / frame.scale,
+        "accumulation": result["accumulation"].reshape(h, w),
+    }

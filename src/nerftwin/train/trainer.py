@@ -1,0 +1,339 @@
+"""The training loop: random ray batches across images, Adam with exponential decay, budgets,
+checkpoints every N steps, an exact ``resume`` and a JSON-lines log.
+
+The loop is model-agnostic: it builds a model from the registry, asks it to ``render_rays`` a
+batch and minimises ``losses.radiance_loss`` of the result. On the CPU, a run from a seed is
+reproducible bit for bit, including across an interruption and ``resume``: the optimiser and both
+random generators are checkpointed with the weights.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+
+from nerftwin.errors import CheckpointError, InputError
+from nerftwin.field.registry import MODELS, build_model, model_config
+from nerftwin.io.atomic import write_text_atomic
+from nerftwin.render.frame import SceneFrame, make_frame
+from nerftwin.render.volume import BACKGROUNDS, background_colours
+from nerftwin.scene.dataset import Dataset
+from nerftwin.train.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+from nerftwin.train.losses import psnr_from_mse, radiance_loss
+from nerftwin.train.rays import MASK_MODES, RayPool, build_ray_pool
+
+LOG_NAME = "train_log.jsonl"
+CURVES_NAME = "curves.png"
+
+
+@dataclass
+class TrainConfig:
+    """Training configuration (defaults: the original NeRF / 003's settings)."""
+
+    model: str = "vanilla"
+    """Model kind from the registry (``field.registry.MODELS``)."""
+    max_steps: int = 50_000
+    """Stop after this many optimisation steps (003 trains 50 k)."""
+    max_seconds: float = 0.0
+    """Also stop after this much training time in seconds (0: no time limit)."""
+    batch_size: int = 1024
+    """Rays per step, drawn at random across all training images."""
+    lr: float = 5e-4
+    """Initial Adam learning rate."""
+    lr_decay_steps: int = 250_000
+    """Steps over which the learning rate falls by ``lr_decay_factor`` (exponentially)."""
+    lr_decay_factor: float = 0.1
+    """Learning-rate factor reached after ``lr_decay_steps`` steps."""
+    seed: int = 0
+    """Seed of the weights, the ray batches and the sample jitter."""
+    device: str = "auto"
+    """auto (CUDA when available), cpu or cuda."""
+    background: str = "white"
+    """Colour behind the scene: white, black, random (per ray; needs alpha or masks) or learned."""
+    mask_mode: str = "loss"
+    """Masks: loss (train on mask pixels only), alpha (mask as alpha over the background), ignore."""
+    contraction: str = "auto"
+    """Scene contraction: auto (none with a scene box, L∞ otherwise), none, l2 or linf."""
+    near_plane: float = 0.05
+    """Closest sample distance, in the normalised frame."""
+    far_plane: float = 1000.0
+    """Farthest sample distance for unbounded (contracted) scenes, in the normalised frame."""
+    downscale: int = 1
+    """Shrink training images by this whole factor (cameras follow)."""
+    precrop_steps: int = 500
+    """For the first N steps draw rays only from the images' central crop (original NeRF's warm-up
+    for object captures: a mostly empty background otherwise drives the density to zero)."""
+    precrop_fraction: float = 0.5
+    """Side of that central crop as a fraction of the image side."""
+    checkpoint_every: int = 1000
+    """Write ``checkpoint.pt`` every this many steps (and at the end)."""
+    log_every: int = 10
+    """Append a line to ``train_log.jsonl`` every this many steps."""
+    chunk: int = 8192
+    """Rays per forward pass when rendering whole images (memory, not results)."""
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise InputError(f"unknown model {self.model!r}; choose one of {', '.join(sorted(MODELS))}")
+        if self.max_steps < 0 or self.batch_size < 1 or self.checkpoint_every < 1 or self.log_every < 1 or self.chunk < 1:
+            raise InputError("max_steps must be ≥ 0 and batch_size, checkpoint_every, log_every, chunk ≥ 1")
+        if self.max_seconds < 0:
+            raise InputError(f"max_seconds must be ≥ 0, got {self.max_seconds}")
+        if self.lr <= 0 or self.lr_decay_steps < 1 or not 0 < self.lr_decay_factor <= 1:
+            raise InputError("need lr > 0, lr_decay_steps ≥ 1 and 0 < lr_decay_factor ≤ 1")
+        if self.background not in BACKGROUNDS:
+            raise InputError(f"background must be one of {', '.join(BACKGROUNDS)}, got {self.background!r}")
+        if self.mask_mode not in MASK_MODES:
+            raise InputError(f"mask_mode must be one of {', '.join(MASK_MODES)}, got {self.mask_mode!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise InputError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        if self.downscale < 1:
+            raise InputError(f"downscale must be ≥ 1, got {self.downscale}")
+        if self.precrop_steps < 0 or not 0 < self.precrop_fraction <= 1:
+            raise InputError("need precrop_steps ≥ 0 and 0 < precrop_fraction ≤ 1")
+
+
+RESUME_OVERRIDES = ("max_steps", "max_seconds", "device", "checkpoint_every", "log_every", "chunk")
+"""Settings a resumed run takes from the new call; everything else comes from the checkpoint."""
+
+
+@dataclass
+class TrainResult:
+    """What a training run did."""
+
+    run: Path
+    step: int
+    elapsed_s: float
+    loss: float
+    psnr: float
+    stopped: str
+    """"max_steps", "max_seconds" or "interrupted"."""
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device for "auto", "cpu" or "cuda" (raises when CUDA is asked for but absent)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise InputError("--device cuda: no CUDA GPU is available to PyTorch here; use --device cpu or auto")
+    if name not in ("cpu", "cuda"):
+        raise InputError(f"device must be auto, cpu or cuda, got {name!r}")
+    return torch.device(name)
+
+
+def learning_rate(config: TrainConfig, step: int) -> float:
+    """lr · factor^(step / decay_steps) (NeRF's exponential decay)."""
+    return config.lr * config.lr_decay_factor ** (step / config.lr_decay_steps)
+
+
+def _image_names(dataset: Dataset) -> list[str]:
+    names = []
+    for path in dataset.image_paths:
+        try:
+            names.append(str(Path(path).resolve().relative_to(Path(dataset.root).resolve())))
+        except ValueError:
+            names.append(str(path))
+    return names
+
+
+def _read_log(path: Path, upto_step: int) -> list[str]:
+    """Log lines with step ≤ ``upto_step`` (a torn last line is dropped)."""
+    if not path.is_file():
+        return []
+    lines = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line)["step"] <= upto_step:
+                lines.append(line)
+        except (ValueError, KeyError, TypeError):
+            continue
+    return lines
+
+
+def train(
+    dataset: Dataset,
+    run: str | os.PathLike[str],
+    config: TrainConfig | None = None,
+    model_overrides: dict[str, Any] | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    on_step: Callable[[int, int, dict[str, float]], None] | None = None,
+    on_status: Callable[[str], None] | None = None,
+) -> TrainResult:
+    """Train a radiance model on ``dataset``'s train split; write checkpoint, config, log and curves into ``run``.
+
+    Args:
+        dataset: the posed images (``scene.dataset.load_dataset``).
+        run: output folder (``checkpoint.pt``, ``config.json``, ``train_log.jsonl``, ``curves.png``).
+        config: training settings (defaults: ``TrainConfig()``).
+        model_overrides: model config values (e.g. {"n_layers": 4}); see the model's config class.
+        resume: continue from ``run/checkpoint.pt`` with its settings (``RESUME_OVERRIDES`` come
+            from ``config``); the result equals an uninterrupted run on the CPU.
+        overwrite: start afresh even if ``run`` already holds a checkpoint.
+        on_step: called after every step with (step, max_steps, {"loss", "psnr", "lr", "time"}).
+        on_status: called with short status messages (loading, checkpoints).
+
+    Raises:
+        DatasetError / PoseError: missing or mis-sized images, NaN poses, an empty train split.
+        CheckpointError: ``resume`` without a usable checkpoint.
+    """
+    config = config or TrainConfig()
+    run = Path(run)
+    status = on_status or (lambda message: None)
+    ckpt_file = run / CHECKPOINT_NAME
+    previous = None
+    if resume:
+        if not ckpt_file.is_file():
+            raise CheckpointError(f"nothing to resume: {ckpt_file} does not exist; run without --resume")
+        previous = load_checkpoint(ckpt_file)
+        saved = {k: v for k, v in previous.train_config.items() if k in {f.name for f in dataclasses.fields(TrainConfig)}}
+        saved.update({k: getattr(config, k) for k in RESUME_OVERRIDES})
+        config = TrainConfig(**saved)
+    elif ckpt_file.is_file() and not overwrite:
+        raise InputError(f"{run} already holds a checkpoint; pass --resume to continue it or --overwrite to start again")
+    device = resolve_device(config.device)
+
+    train_index = dataset.split("train")
+    dataset.check_images()
+    if previous is not None:
+        frame: SceneFrame = previous.frame
+        if len(previous.cameras) != len(dataset):
+            raise CheckpointError(f"{ckpt_file} was trained on {len(previous.cameras)} images but the data set has {len(dataset)}; resume on the same data")
+        mconfig = previous.model_config
+    else:
+        frame = make_frame(dataset.cameras.c2w, dataset.scene_box, dataset.near_far, config.contraction, config.near_plane, config.far_plane)
+        mconfig = model_config(config.model, model_overrides)
+    if config.background == "random" and not _has_alpha(dataset, config.mask_mode):
+        raise InputError("background 'random' needs images with alpha or masks with mask_mode 'alpha'; use white, black or learned")
+
+    status(f"loading {len(train_index)} training images")
+    pool = build_ray_pool(dataset, train_index, frame, config.downscale, config.mask_mode, device)
+
+    torch.manual_seed(config.seed)
+    model = build_model(config.model, mconfig, frame.contraction)
+    model.set_box(frame.box_min, frame.box_max)
+    model = model.to(device)
+    optimizer = model.make_optimizer(config.lr)
+    batch_gen = torch.Generator().manual_seed(config.seed)
+    sample_gen = torch.Generator(device=device).manual_seed(config.seed + 1)
+    start_step, elapsed0 = 0, 0.0
+    if previous is not None:
+        model.load_state_dict(previous.model.state_dict())
+        if previous.optimizer_state is not None:
+            optimizer.load_state_dict(previous.optimizer_state)
+        if "batch" in previous.rng_state:
+            batch_gen.set_state(previous.rng_state["batch"])
+        if f"sample_{device.type}" in previous.rng_state:
+            sample_gen.set_state(previous.rng_state[f"sample_{device.type}"])
+        start_step, elapsed0 = previous.step, previous.elapsed_s
+    model.train()
+
+    run.mkdir(parents=True, exist_ok=True)
+    log_path = run / LOG_NAME
+    log_lines = _read_log(log_path, start_step) if previous is not None else []
+    write_text_atomic(log_path, "".join(line + "\n" for line in log_lines))
+    log_file = open(log_path, "a", encoding="utf-8")
+
+    cfg_dict = dataclasses.asdict(config)
+    image_names = _image_names(dataset)
+
+    def checkpoint(step: int, elapsed: float) -> None:
+        rng = {"batch": batch_gen.get_state(), f"sample_{device.type}": sample_gen.get_state()}
+        save_checkpoint(ckpt_file, model=model, model_name=config.model, model_config_obj=mconfig, train_config=cfg_dict, frame=frame,
+                        cameras=dataset.cameras, image_names=image_names, splits=dataset.splits, data_root=str(dataset.root), step=step,
+                        elapsed_s=elapsed, dataset_background=dataset.background, optimizer_state=optimizer.state_dict(), rng_state=rng)
+        status(f"checkpoint at step {step}")
+
+    central = torch.nonzero(pool.centrality <= config.precrop_fraction)[:, 0]
+    if len(central) == 0:
+        central = None
+    step, loss_value, psnr_value, stopped = start_step, float("nan"), float("nan"), "max_steps"
+    clock = time.perf_counter()
+    elapsed = elapsed0
+    try:
+        while step < config.max_steps:
+            if config.max_seconds and elapsed >= config.max_seconds:
+                stopped = "max_seconds"
+                break
+            if model.before_step(step):
+                optimizer = model.make_optimizer(config.lr)
+            lr = learning_rate(config, step)
+            for group in optimizer.param_groups:
+                group["lr"] = group.get("base_lr", config.lr) * lr / config.lr
+            candidates = central if step < config.precrop_steps else None
+            loss, terms = _train_step(model, optimizer, pool, candidates, config, frame, batch_gen, sample_gen, device)
+            step += 1
+            elapsed = elapsed0 + time.perf_counter() - clock
+            loss_value, psnr_value = float(loss), psnr_from_mse(terms["rgb"])
+            metrics = {"loss": loss_value, "psnr": psnr_value, "lr": lr, "time": elapsed}
+            if step % config.log_every == 0 or step == config.max_steps:
+                log_file.write(json.dumps({"step": step, **metrics}) + "\n")
+                log_file.flush()
+            if on_step is not None:
+                on_step(step, config.max_steps, metrics)
+            if step % config.checkpoint_every == 0 and step < config.max_steps:
+                checkpoint(step, elapsed)
+    except KeyboardInterrupt:
+        stopped = "interrupted"
+        log_file.close()
+        checkpoint(step, elapsed)
+        _plot(run)
+        raise
+    finally:
+        if not log_file.closed:
+            log_file.close()
+    checkpoint(step, elapsed)
+    _plot(run)
+    return TrainResult(run, step, elapsed, loss_value, psnr_value, stopped)
+
+
+def _has_alpha(dataset: Dataset, mask_mode: str) -> bool:
+    index = dataset.split("train")
+    if mask_mode == "alpha" and any(dataset.mask_paths[i] is not None for i in index):
+        return True
+    return dataset.alpha(int(index[0])) is not None
+
+
+def _train_step(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    pool: RayPool,
+    candidates: torch.Tensor | None,
+    config: TrainConfig,
+    frame: SceneFrame,
+    batch_gen: torch.Generator,
+    sample_gen: torch.Generator,
+    device: torch.device,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """One optimisation step on a random batch of rays (drawn from ``candidates`` when given)."""
+    if candidates is None:
+        index = torch.randint(len(pool), (config.batch_size,), generator=batch_gen).to(device)
+    else:
+        index = candidates[torch.randint(len(candidates), (config.batch_size,), generator=batch_gen).to(device)]
+    n = len(index)
+    learned = model.learned_background() if config.background == "learned" else None
+    background = background_colours(config.background, n, device, sample_gen, learned)
+    # a learned background is the model's business: the target keeps the images' own background
+    behind = pool.dataset_background.expand(n, 3) if config.background == "learned" else background
+    target = pool.target(index, behind)
+    outputs = model.render_rays(pool.origins[index], pool.directions[index], pool.near[index], pool.far[index], background,
+                                spacing=frame.spacing, perturb=True, generator=sample_gen)
+    loss, terms = radiance_loss(outputs, target)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return loss.detach(), terms
+
+
+def _plot(run: Path) -> None:
+    """Write ``curves.png`` from the log (nothing when the log is empty)."""
+    from nerftwin.train.curves import plot_curves
+
+    plot_curves(run / LOG_NAME, run / CURVES_NAME)
