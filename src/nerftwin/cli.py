@@ -351,21 +351,21 @@ def _model_options(options: list[str]) -> dict[str, str]:
 def train(
     data: Path = typer.Argument(..., help="Data folder or transforms file (nerfstudio, Blender, LLFF)."),
     output: Path = typer.Option(..., "--output", "-o", help="Run folder: checkpoint.pt, config.json, train_log.jsonl, curves.png."),
-    model: str = typer.Option("vanilla", help="Model kind: vanilla (reference NeRF)."),
-    max_steps: int = typer.Option(50_000, help="Stop after this many steps."),
+    model: str = typer.Option("fast", help="Model kind: fast (voxel grids, minutes on a CPU) or vanilla (reference NeRF)."),
+    max_steps: Optional[int] = typer.Option(None, help="Stop after this many steps (default: fast 5000, vanilla 50000)."),
     max_seconds: float = typer.Option(0.0, help="Also stop after this many seconds of training (0: no limit)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     seed: int = typer.Option(0, help="Seed of weights, ray batches and sample jitter."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in OUTPUT from its last checkpoint."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Start again even if OUTPUT holds a checkpoint."),
-    batch_size: int = typer.Option(1024, help="Rays per step, drawn across all training images."),
+    batch_size: Optional[int] = typer.Option(None, help="Rays per step, drawn across all training images (default: fast 4096, vanilla 1024)."),
     lr: float = typer.Option(5e-4, help="Initial Adam learning rate (decays ×0.1 over --lr-decay-steps)."),
-    lr_decay_steps: int = typer.Option(250_000, help="Steps over which the learning rate falls by 10×."),
+    lr_decay_steps: Optional[int] = typer.Option(None, help="Steps over which the learning rate falls by 10× (default: fast 10000, vanilla 250000)."),
     background: str = typer.Option("white", help="white, black, random (needs alpha or masks) or learned."),
     mask_mode: str = typer.Option("loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."),
     contraction: str = typer.Option("auto", help="Scene contraction: auto, none, l2 or linf."),
     downscale: int = typer.Option(1, help="Shrink training images by this whole factor."),
-    precrop_steps: int = typer.Option(500, help="Draw rays from the images' central crop for the first N steps (NeRF's warm-up)."),
+    precrop_steps: Optional[int] = typer.Option(None, help="Draw rays from the images' central crop for the first N steps (NeRF's warm-up; default: fast 0, vanilla 500)."),
     precrop_fraction: float = typer.Option(0.5, help="Side of that central crop as a fraction of the image."),
     near_plane: float = typer.Option(0.05, help="Closest sample distance in the normalised frame (scene box half-size = 1)."),
     far_plane: float = typer.Option(1000.0, help="Farthest sample distance for unbounded (contracted) scenes, normalised frame."),
@@ -379,10 +379,14 @@ def train(
     from nerftwin.scene.dataset import load_dataset
     from nerftwin.train.trainer import TrainConfig, train as run_training
 
-    config = TrainConfig(model=model, max_steps=max_steps, max_seconds=max_seconds, batch_size=batch_size, lr=lr, lr_decay_steps=lr_decay_steps,
-                         seed=seed, device=device, background=background, mask_mode=mask_mode, contraction=contraction, downscale=downscale,
-                         checkpoint_every=checkpoint_every, log_every=log_every, precrop_steps=precrop_steps, precrop_fraction=precrop_fraction,
-                         near_plane=near_plane, far_plane=far_plane)
+    from nerftwin.field.registry import train_defaults
+
+    chosen = {"max_steps": max_steps, "batch_size": batch_size, "lr_decay_steps": lr_decay_steps, "precrop_steps": precrop_steps}
+    defaults = {**train_defaults(model), **{k: v for k, v in chosen.items() if v is not None}}
+    config = TrainConfig(model=model, max_seconds=max_seconds, lr=lr, seed=seed, device=device, background=background, mask_mode=mask_mode,
+                         contraction=contraction, downscale=downscale, checkpoint_every=checkpoint_every, log_every=log_every,
+                         precrop_fraction=precrop_fraction, near_plane=near_plane, far_plane=far_plane, **defaults)
+    max_steps = config.max_steps
     dataset = load_dataset(data)
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), _Text("loss {task.fields[loss]:.5f}  PSNR {task.fields[psnr]:.2f} dB"),
                         TimeElapsedColumn(), TimeRemainingColumn(), console=console)

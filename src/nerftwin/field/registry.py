@@ -23,6 +23,8 @@ class ModelSpec:
     build: Callable[[Any, str], RadianceModel]
     """(config, contraction) → model."""
     description: str = ""
+    train_defaults: dict[str, Any] = dataclasses.field(default_factory=dict)
+    """Training settings this model wants unless the user says otherwise (e.g. batch_size)."""
 
 
 MODELS: dict[str, ModelSpec] = {}
@@ -43,6 +45,8 @@ def _coerce(value: Any, kind: Any, key: str) -> Any:
     if not isinstance(value, str):
         return value
     kind = {"int": int, "float": float, "bool": bool, "str": str}.get(kind, kind)
+    if isinstance(kind, str):  # another annotation (e.g. "tuple[int, ...]"): the config parses the text itself
+        return value
     try:
         if kind is bool:
             if value.lower() not in ("1", "0", "true", "false", "yes", "no"):
@@ -65,6 +69,11 @@ def model_config(name: str, overrides: dict[str, Any] | None = None) -> Any:
     return spec.config_class(**values)
 
 
+def train_defaults(name: str) -> dict[str, Any]:
+    """The training settings model ``name`` overrides by default (``TrainConfig`` field → value)."""
+    return dict(_spec(name).train_defaults)
+
+
 def build_model(name: str, config: Any = None, contraction: str = "none") -> RadianceModel:
     """A new, untrained model of kind ``name``."""
     spec = _spec(name)
@@ -74,8 +83,12 @@ def build_model(name: str, config: Any = None, contraction: str = "none") -> Rad
 
 
 def _register_builtin() -> None:
+    from nerftwin.field.fast import FastConfig, FastModel
     from nerftwin.field.vanilla import VanillaConfig, VanillaNeRF
 
+    register_model(ModelSpec("fast", FastConfig, lambda config, contraction: FastModel(config, contraction),
+                             "voxel grids + occupancy grid, coarse-to-fine, sparse updates: minutes on a CPU",
+                             train_defaults={"batch_size": 4096, "max_steps": 5000, "lr_decay_steps": 10_000, "precrop_steps": 0}))
     register_model(ModelSpec("vanilla", VanillaConfig, lambda config, contraction: VanillaNeRF(config, contraction), "reference NeRF: 8×256 coarse + fine MLPs"))
 
 

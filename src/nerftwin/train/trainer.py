@@ -226,6 +226,7 @@ def train(
     start_step, elapsed0 = 0, 0.0
     if previous is not None:
         model.load_state_dict(previous.model.state_dict())
+        optimizer = model.make_optimizer(config.lr)  # loading may replace parameters (grids grown coarse-to-fine)
         if previous.optimizer_state is not None:
             optimizer.load_state_dict(previous.optimizer_state)
         if "batch" in previous.rng_state:
