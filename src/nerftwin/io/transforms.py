@@ -25,6 +25,8 @@ from nerftwin.io.paths import relative_to_root, resolve_inside
 from nerftwin.scene.cameras import DISTORTION_KEYS, Cameras, focal_from_fov
 
 SPLITS = ("train", "val", "test")
+BLENDER_SCENE_BOX = np.array([[-1.5, -1.5, -1.5], [1.5, 1.5, 1.5]])
+"""The NeRF-synthetic scenes lie inside this box (nerfstudio's Blender parser uses the same)."""
 _FRAME_KEYS = {"file_path", "transform_matrix", "mask_path", "w", "h", "fl_x", "fl_y", "cx", "cy", "camera_angle_x", "camera_angle_y", *DISTORTION_KEYS}
 
 
@@ -204,7 +206,8 @@ def read_blender(root: str | os.PathLike[str]) -> TransformsData:
     """Read a Blender / NeRF-synthetic folder (``transforms_{train,val,test}.json``).
 
     Frames are concatenated train, val, test; the splits come from the files. The focal length is
-    computed from ``camera_angle_x`` and the image width (read from the first image's header).
+    computed from ``camera_angle_x`` and the image width (read from the first image's header); the
+    scene box is ``BLENDER_SCENE_BOX`` (the format has none of its own).
     """
     root = Path(root)
     files = {s: root / f"transforms_{s}.json" for s in SPLITS if (root / f"transforms_{s}.json").is_file()}
@@ -249,6 +252,7 @@ def read_blender(root: str | os.PathLike[str]) -> TransformsData:
         image_paths=image_paths,
         mask_paths=[None] * len(image_paths),
         splits=splits,
+        scene_box=BLENDER_SCENE_BOX.copy(),
         metadata={"camera_angle_x": angle_x},
         frame_extras=extras,
         format="blender",
