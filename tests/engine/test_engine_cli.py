@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 from engine_fixtures import TINY_MODEL, one_thread, tiny_object  # noqa: F401 (autouse fixture)
 from nerftwin.cli import app
 
-OPTIONS = [arg for key, value in TINY_MODEL.items() for arg in ("--model-option", f"{key}={value}")]
+OPTIONS = ["--model", "vanilla"] + [arg for key, value in TINY_MODEL.items() for arg in ("--model-option", f"{key}={value}")]
 
 
 def test_train_eval_render(tmp_path):

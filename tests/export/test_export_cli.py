@@ -1,0 +1,67 @@
+"""`nerftwin export cloud|grid|mesh` and `plan contact` on a real (briefly trained) run folder."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from nerftwin.io.grid import read_density_grid
+from nerftwin.io.ply import read_ply
+from nerftwin.scene.dataset import load_dataset
+from nerftwin.synthetic import write_synthetic
+from nerftwin.train.trainer import TrainConfig, train
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    write_synthetic("object", root / "data", size=32, views=17, supersample=1)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        train(load_dataset(root / "data"), root / "run",
+              TrainConfig(model="fast", max_steps=150, batch_size=2048, precrop_steps=0, lr_decay_steps=10_000),
+              {"resolution_start": 24, "resolution": 40, "upsample_steps": "80"})
+    finally:
+        torch.set_num_threads(threads)
+    return root / "run"
+
+
+def nerftwin(*args):
+    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_grid_mesh_cloud_and_plan(run, tmp_path):
+    grid = nerftwin("export", "grid", run, "-o", tmp_path / "density.npz", "--resolution", "40")
+    assert grid.returncode == 0, grid.stderr
+    g = read_density_grid(tmp_path / "density.npz")
+    np.testing.assert_allclose(g.bbox_min, [-0.3, -0.3, -0.3]) and np.testing.assert_allclose(g.bbox_max, [0.3, 0.3, 0.3])  # the scene box, world units
+    mesh = nerftwin("export", "mesh", run, "-o", tmp_path / "part.glb", "--resolution", "40", "--largest-component")
+    assert mesh.returncode == 0, mesh.stderr
+    part = trimesh.load(tmp_path / "part.glb", force="mesh")
+    extent = part.bounds[1] - part.bounds[0]
+    assert 0.3 < extent.max() < 0.6  # the bar with its ball ends is 0.49 m long
+    cloud = nerftwin("export", "cloud", run, "-o", tmp_path / "cloud.ply", "--normals", "--bbox", "-0.3,-0.3,-0.3,0.3,0.3,0.3")
+    assert cloud.returncode == 0, cloud.stderr
+    points = read_ply(tmp_path / "cloud.ply")
+    assert len(points) > 100 and points.normals is not None and (np.abs(points.xyz) <= 0.3 + 1e-6).all()
+    plan = nerftwin("plan", "contact", run, "-o", tmp_path / "waypoints.json", "--resolution", "40", "--step", "0.3")
+    assert plan.returncode == 0, plan.stderr
+    direction = np.array(json.loads((tmp_path / "waypoints.json").read_text())["direction"])
+    assert abs(direction @ np.array([np.cos(np.pi / 6), np.sin(np.pi / 6), 0.0])) > np.cos(np.deg2rad(5))
+
+
+def test_export_errors(run, tmp_path):
+    missing = nerftwin("export", "grid", tmp_path, "-o", tmp_path / "d.npz")
+    assert missing.returncode == 1 and "no checkpoint" in missing.stderr
+    outside = nerftwin("export", "mesh", run, "-o", tmp_path / "m.glb", "--bbox", "5,5,5,6,6,6")
+    assert outside.returncode == 1 and "outside the scene box" in outside.stderr
+    inverted = nerftwin("export", "cloud", run, "-o", tmp_path / "c.ply", "--bbox", "1,1,1,0,0,0")
+    assert inverted.returncode == 1 and "below max" in inverted.stderr
+    nothing = nerftwin("export", "cloud", run, "-o", tmp_path / "c.ply", "--bbox", "0.29,0.29,0.29,0.3,0.3,0.3")
+    assert nothing.returncode == 1 and "no point survived" in nothing.stderr
+    assert not list(tmp_path.iterdir())
