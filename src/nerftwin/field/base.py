@@ -7,6 +7,7 @@ Densities are per unit length of that frame; ``SceneFrame.scale`` converts them 
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import Protocol, runtime_checkable
 
 import torch
@@ -24,7 +25,7 @@ class Field(Protocol):
         """x: (N, 3) points, d: (N, 3) unit view directions → rgb (N, 3) in [0, 1], sigma (N,)."""
 
 
-class RadianceModel(nn.Module):
+class RadianceModel(nn.Module, ABC):
     """A trainable model: one or more fields plus the sampling that turns rays into pixels.
 
     Subclasses set ``name`` and ``config``, expose the field used for export as ``field`` and
@@ -43,14 +44,15 @@ class RadianceModel(nn.Module):
         self.background_logit = nn.Parameter(torch.zeros(3))
 
     @property
+    @abstractmethod
     def field(self) -> Field:
         """The field that exporters and planners query (the fine network for NeRF)."""
-        raise NotImplementedError
 
     def learned_background(self) -> torch.Tensor:
         """(3,) learned background colour in [0, 1]."""
         return torch.sigmoid(self.background_logit)
 
+    @abstractmethod
     def render_rays(
         self,
         origins: torch.Tensor,
@@ -78,7 +80,6 @@ class RadianceModel(nn.Module):
             ``rgb_<stage>`` (e.g. "rgb_coarse") are supervised too, and entries named
             ``loss_<name>`` (scalars) are added to the training loss as they are.
         """
-        raise NotImplementedError
 
     def param_groups(self, lr: float) -> list[dict]:
         """Optimiser parameter groups (one group at ``lr`` unless a model needs several)."""
