@@ -827,8 +827,8 @@ def plan_capture_command(
     csv: Optional[Path] = typer.Option(None, help="Also write the poses as a CSV that `nerftwin poses --from-csv` reads."),
 ) -> None:
     """A structured capture plan: camera poses on longitude × latitude rings looking at the box (002 §3)."""
-    from nerftwin.io.atomic import write_json_atomic, write_text_atomic
-    from nerftwin.plan.capture import CaptureConfig, capture_csv, plan_capture
+    from nerftwin.io.atomic import write_json_atomic
+    from nerftwin.plan.capture import CaptureConfig, plan_capture, write_capture_csv
 
     values = parse_floats(bbox, 6, "--bbox")
     lat = parse_floats(lat_range, 2, "--lat-range")
@@ -837,7 +837,7 @@ def plan_capture_command(
     write_json_atomic(output, plan)
     out.print(f"{len(plan['poses'])} poses at radius {plan['radius']:.4g} around {np.round(plan['center'], 4).tolist()}: wrote {output}")
     if csv is not None:
-        write_text_atomic(csv, capture_csv(plan))
+        write_capture_csv(csv, plan)
         out.print(f"wrote {csv}")
 
 

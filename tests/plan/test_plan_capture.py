@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from nerftwin.errors import InputError
-from nerftwin.plan.capture import CaptureConfig, capture_csv, capture_radius, plan_capture
+from nerftwin.plan.capture import CaptureConfig, capture_radius, plan_capture, write_capture_csv
 
 
 def test_structured_plan_of_002():
@@ -36,8 +36,11 @@ def test_radius_from_fov_fills_the_view():
 
 
 def test_csv_round_trip(tmp_path):
+    from nerftwin.capture.poses import read_pose_csv
+
     plan = plan_capture(np.zeros(3), np.ones(3), CaptureConfig(longitudes=4, latitudes=2, radius=2.0))
-    rows = capture_csv(plan).strip().splitlines()
+    path = write_capture_csv(tmp_path / "poses.csv", plan)
+    rows = path.read_text().strip().splitlines()
     assert rows[0] == "file,tx,ty,tz,qx,qy,qz,qw" and len(rows) == 9
     for row, pose in zip(rows[1:], plan["poses"]):
         name, *values = row.split(",")
@@ -46,6 +49,9 @@ def test_csv_round_trip(tmp_path):
         assert name == pose["name"] + ".png"
         np.testing.assert_allclose(values[:3], m[:3, 3], atol=1e-8)
         np.testing.assert_allclose(Rotation.from_quat(values[3:]).as_matrix(), m[:3, :3], atol=1e-7)
+    table = read_pose_csv(path)  # what `nerftwin poses --from-csv` reads
+    assert len(table.files) == 8
+    np.testing.assert_allclose(table.c2w, [p["transform_matrix"] for p in plan["poses"]], atol=1e-9)
 
 
 def test_errors():

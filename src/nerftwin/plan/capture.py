@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -80,20 +82,10 @@ def plan_capture(bbox_min: np.ndarray, bbox_max: np.ndarray, config: CaptureConf
     }
 
 
-def rotation_to_quaternion(rotation: np.ndarray) -> np.ndarray:
-    """(4,) unit quaternion (qx, qy, qz, qw), qw >= 0, of a 3×3 rotation matrix."""
-    from scipy.spatial.transform import Rotation
+def write_capture_csv(path: str | os.PathLike[str], plan: dict[str, Any], suffix: str = ".png") -> Path:
+    """Write the plan as the pose CSV ``nerftwin poses --from-csv --convention opengl`` reads
+    (``file, tx, ty, tz, qx, qy, qz, qw``, camera-to-world; ``capture.poses.write_pose_csv``)."""
+    from nerftwin.capture.poses import write_pose_csv
 
-    q = Rotation.from_matrix(rotation).as_quat()
-    return q if q[3] >= 0 else -q
-
-
-def capture_csv(plan: dict[str, Any], suffix: str = ".png") -> str:
-    """The plan as a CSV of ``file, tx, ty, tz, qx, qy, qz, qw`` (camera-to-world, OpenGL convention)."""
-    lines = ["file,tx,ty,tz,qx,qy,qz,qw"]
-    for pose in plan["poses"]:
-        m = np.asarray(pose["transform_matrix"])
-        q = rotation_to_quaternion(m[:3, :3])
-        values = [*m[:3, 3], *q]
-        lines.append(pose["name"] + suffix + "," + ",".join(f"{v:.9g}" for v in values))
-    return "\n".join(lines) + "\n"
+    files = [pose["name"] + suffix for pose in plan["poses"]]
+    return write_pose_csv(path, files, np.array([pose["transform_matrix"] for pose in plan["poses"]]))
