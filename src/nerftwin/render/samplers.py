@@ -52,6 +52,17 @@ def _spaced(near: torch.Tensor, far: torch.Tensor, u: torch.Tensor, spacing: str
     raise InputError(f"spacing must be one of {', '.join(SPACINGS)}, got {spacing!r}")
 
 
+def _stratified_unit(r: int, n_samples: int, like: torch.Tensor, perturb: bool, generator: torch.Generator | None) -> torch.Tensor:
+    """(r, n_samples) positions in [0, 1): bin k's centre, or a uniform draw in bin k when ``perturb``."""
+    base = torch.arange(n_samples, dtype=like.dtype, device=like.device)
+    if perturb:
+        gen_device = generator.device if generator is not None else like.device
+        jitter = torch.rand(r, n_samples, generator=generator, device=gen_device, dtype=like.dtype).to(like.device)
+    else:
+        jitter = torch.full((r, n_samples), 0.5, dtype=like.dtype, device=like.device)
+    return (base + jitter) / n_samples
+
+
 def stratified_samples(
     near: torch.Tensor,
     far: torch.Tensor,
@@ -73,14 +84,7 @@ def stratified_samples(
     """
     if n_samples < 1:
         raise InputError(f"the number of samples must be at least 1, got {n_samples}")
-    r = len(near)
-    base = torch.arange(n_samples, dtype=near.dtype, device=near.device)
-    if perturb:
-        gen_device = generator.device if generator is not None else near.device
-        jitter = torch.rand(r, n_samples, generator=generator, device=gen_device, dtype=near.dtype).to(near.device)
-    else:
-        jitter = torch.full((r, n_samples), 0.5, dtype=near.dtype, device=near.device)
-    return _spaced(near, far, (base + jitter) / n_samples, spacing)
+    return _spaced(near, far, _stratified_unit(len(near), n_samples, near, perturb, generator), spacing)
 
 
 def sample_deltas(t: torch.Tensor, far: torch.Tensor) -> torch.Tensor:
@@ -115,14 +119,7 @@ def sample_pdf(
     Returns:
         (R, n_samples) sorted distances, without gradient.
     """
-    r = len(edges)
-    base = torch.arange(n_samples, dtype=edges.dtype, device=edges.device)
-    if perturb:
-        gen_device = generator.device if generator is not None else edges.device
-        jitter = torch.rand(r, n_samples, generator=generator, device=gen_device, dtype=edges.dtype).to(edges.device)
-    else:
-        jitter = torch.full((r, n_samples), 0.5, dtype=edges.dtype, device=edges.device)
-    return invert_cdf(edges, weights, (base + jitter) / n_samples, padding)
+    return invert_cdf(edges, weights, _stratified_unit(len(edges), n_samples, edges, perturb, generator), padding)
 
 
 def invert_cdf(edges: torch.Tensor, weights: torch.Tensor, u: torch.Tensor, padding: float = 1e-5) -> torch.Tensor:
