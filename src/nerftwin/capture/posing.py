@@ -33,6 +33,7 @@ from nerftwin.errors import DatasetError, FormatError, InputError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.colmap import ColmapModel, copy_model, read_colmap_model
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
+from nerftwin.io.jsonfile import read_frames_document
 from nerftwin.io.paths import resolve_inside
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
 from nerftwin.io.transforms import write_transforms
@@ -77,12 +78,7 @@ def read_frames_json(data: Path) -> dict[str, Any] | None:
     path = data / "frames.json"
     if not path.is_file():
         return None
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FormatError(f"{path} is not valid JSON ({exc})") from exc
-    if not isinstance(meta, dict) or not isinstance(meta.get("frames"), list):
-        raise FormatError(f"{path} has no 'frames' list")
+    meta = read_frames_document(path)
     for i, frame in enumerate(meta["frames"]):
         if not isinstance(frame, dict) or "file" not in frame:
             raise FormatError(f"{path}: frame {i} has no 'file'")

@@ -10,7 +10,6 @@ without extension. nerftwin adds ``metric`` (bool) and ``scene_box`` (``{"min": 
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 from nerftwin.errors import FormatError, InputError
 from nerftwin.io.atomic import write_json_atomic
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
+from nerftwin.io.jsonfile import read_frames_document
 from nerftwin.io.paths import relative_to_root, resolve_inside
 from nerftwin.scene.cameras import DISTORTION_KEYS, Cameras, focal_from_fov
 
@@ -62,12 +62,7 @@ class TransformsData:
 def _load_json(path: Path, allow_empty: bool = False) -> dict[str, Any]:
     if not path.is_file():
         raise InputError(f"transforms file not found: {path}")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FormatError(f"{path} is not valid JSON ({exc})") from exc
-    if not isinstance(data, dict) or not isinstance(data.get("frames"), list):
-        raise FormatError(f"{path} has no 'frames' list; is it a nerfstudio / instant-ngp / Blender transforms file?")
+    data = read_frames_document(path, "; is it a nerfstudio / instant-ngp / Blender transforms file?")
     if not data["frames"] and not allow_empty:
         raise FormatError(f"{path} lists no frames")
     return data
