@@ -52,7 +52,7 @@ def main() -> None:
     parser.add_argument("--data", help="a real data set instead of a synthetic scene")
     parser.add_argument("--model", default="fast")
     parser.add_argument("--budgets", default="120,300", help="comma-separated seconds")
-    parser.add_argument("--background", default=None, help="training background (default: learned for tabletop/room, else white)")
+    parser.add_argument("--background", default="auto", help="training background (default: auto, as `nerftwin train`)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--peer-venv", help="nerfstudio venv prefix (see ../shared/peers/nerfstudio); runs nerfacto on the same data")
     parser.add_argument("--_child", action="store_true", help=argparse.SUPPRESS)
@@ -63,7 +63,7 @@ def main() -> None:
     if args._child:
         child(args)
         return
-    background = args.background or ("learned" if args.scene in ("tabletop", "room") and not args.data else "white")
+    background = args.background
     with tempfile.TemporaryDirectory() as tmp:
         if args.data:
             data, scene = args.data, Path(args.data).name

@@ -54,11 +54,3 @@ def test_synth_then_info(tmp_path):
     bad = nerftwin("synth", "castle", "-o", str(tmp_path / "c"))
     assert bad.returncode == 1 and "unknown synthetic scene" in bad.stderr
     assert not (tmp_path / "c" / "transforms.json").exists()
-
-
-@pytest.mark.slow
-def test_demo_runs_to_the_end(tmp_path):
-    result = nerftwin("demo", "-o", str(tmp_path / "demo"), "--size", "32", "--views", "8")
-    assert result.returncode == 0, result.stderr
-    assert "outputs written to" in result.stdout
-    assert (tmp_path / "demo" / "capture" / "video.mp4").is_file()

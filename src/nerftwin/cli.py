@@ -6,17 +6,19 @@ import json
 import sys
 import time
 import traceback
+import warnings
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape as _escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from nerftwin import __version__
-from nerftwin.errors import NerftwinError, NotAvailableError
+from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 
 app = typer.Typer(
     name="nerftwin",
@@ -116,38 +118,35 @@ def info(
 # ---------------------------------------------------------------------------------------- demo
 @app.command()
 def demo(
-    output: Path = typer.Option(Path("demo_out"), "--output", "-o", help="Folder for the demo's outputs."),
-    size: int = typer.Option(96, help="Image size of the synthetic capture."),
-    views: int = typer.Option(40, help="Number of views of the synthetic capture."),
+    output: Path = typer.Option(Path("demo_out"), "--output", "-o", help="Folder for the demo's outputs (the capture goes to OUTPUT/capture)."),
+    size: int = typer.Option(160, help="Width and height of the synthetic video's frames."),
+    views: int = typer.Option(100, help="Frames of the synthetic video."),
+    train_seconds: float = typer.Option(150.0, help="Training budget in seconds."),
+    train_steps: Optional[int] = typer.Option(None, help="Training steps (default: the model's, cut by --train-seconds)."),
+    tau: float = typer.Option(0.005, help="F-score threshold in metres."),
 ) -> None:
-    """Run the pipeline stages built so far on a synthetic green-screen tabletop capture."""
-    from nerftwin.io.ply import read_ply
-    from nerftwin.io.video import count_video_frames
-    from nerftwin.scene.dataset import load_dataset
-    from nerftwin.synthetic import write_synthetic
+    """Film a synthetic green-screen tabletop, run `nerftwin run` on the video, and score every object against the truth."""
+    from nerftwin.pipeline.demo import DemoConfig, capture_complete, render_capture, run_demo
 
-    data = output / "capture"
-    with _progress() as progress:
-        task = progress.add_task("rendering the tabletop capture", total=views)
-        result = write_synthetic("tabletop", data, size=size, views=views, video=True, texture=True,
-                                 on_view=lambda done, total: progress.update(task, completed=done))
-    nerfstudio = load_dataset(data / "transforms.json")
-    blender = load_dataset(data / "transforms_train.json")
-    assert result.video is not None
-    n_video = count_video_frames(result.video)
-    gt = read_ply(data / "gt" / "points.ply")
-    table = Table(title="nerftwin demo (stages built so far)")
-    table.add_column("step")
-    table.add_column("result")
-    table.add_row("synthetic capture", f"{result.n_views} views {size}×{size}, video {result.video}")
-    table.add_row("video decoded (PyAV)", f"{n_video} frames")
-    table.add_row("nerfstudio transforms.json", f"{len(nerfstudio)} images, splits {nerfstudio.summary()['splits']}")
-    table.add_row("Blender transforms_*.json", f"{len(blender)} images, splits {blender.summary()['splits']}")
-    table.add_row("ground truth", f"{len(gt)} surface points, {len(set(gt.extra['label'].tolist()))} labels")
+    config = DemoConfig(size=size, views=views, train_seconds=train_seconds, train_steps=train_steps, tau=tau)
+    start = time.perf_counter()
+    if not capture_complete(output / "capture"):
+        with _progress() as progress:
+            task = progress.add_task("filming the synthetic tabletop", total=views)
+            render_capture(output / "capture", config, on_view=lambda done, total: progress.update(task, completed=done, total=total))
+    result = run_demo(output, config, run_pipeline_fn=_run_with_progress)
+    table = Table(title=f"nerftwin demo: {len(result.objects)} objects found of {result.n_true_objects}; "
+                        f"test PSNR {result.psnr:.2f} dB" if result.psnr is not None else "nerftwin demo")
+    for column in ("object", "matches", "points", f"F-score@{tau * 1000:g} mm", "precision", "recall", "Chamfer (mm)"):
+        table.add_column(column)
+    for item in result.objects:
+        table.add_row(item.file, item.truth, f"{item.n_points:,}", f"{item.fscore:.3f}", f"{item.precision:.3f}", f"{item.recall:.3f}",
+                      f"{1000 * item.chamfer:.2f}")
     out.print(table)
-    missing = ", ".join(name for name, _ in _NOT_BUILT)
-    out.print(f"[dim]not built yet: {missing}[/dim]")
-    out.print(f"outputs written to {output.resolve()}")
+    if result.missing:
+        console.print(f"[yellow]warning:[/yellow] not found: {', '.join(result.missing)}")
+    out.print(f"{result.n_registered} cameras posed by COLMAP, aligned to the true ones within {1000 * result.camera_alignment_rmse:.1f} mm RMS; "
+              f"{time.perf_counter() - start:.0f} s in all; outputs in {output.resolve()} (demo.json, report.html)")
 
 
 # ------------------------------------------------------------ capture: frames, masks (issue 3)
@@ -292,7 +291,6 @@ def scale(
     distance: Optional[tuple[str, str, float]] = typer.Option(None, "--distance", help="I J METRES: a known distance between the centres of cameras I and J (frame index or file name)."),
 ) -> None:
     """Metric scale: rescale a posed data set to metres from an ArUco marker or a known camera distance."""
-    from nerftwin.capture.marker import marker_scale
     from nerftwin.capture.posing import camera_index, rescale_dataset
     from nerftwin.capture.poses import scale_from_distance
     from nerftwin.errors import InputError
@@ -311,23 +309,16 @@ def scale(
         factor = scale_from_distance(posed.cameras.centers, i, j, float(distance[2]))
         info = {"method": "distance", "cameras": [names[i], names[j]], "metres": float(distance[2])}
     else:
-        from nerftwin.scene.dataset import load_dataset
+        from nerftwin.capture.scaling import scale_by_marker
 
-        dataset = load_dataset(path)
         with _progress() as progress:
-            task = progress.add_task("finding the ArUco marker", total=len(dataset))
-
-            def images():
-                for k in range(len(dataset)):
-                    yield dataset.image(k)
-                    progress.update(task, completed=k + 1)
-
-            result = marker_scale(dataset.cameras, images(), float(marker_size), dictionary=dictionary, marker_id=marker_id)
-        factor = result.factor
-        info = {"method": "marker", "marker_size": float(marker_size), "dictionary": dictionary, "marker_id": result.marker_id,
-                "n_views": len(result.views), "edge_spread": result.edge_spread, "reprojection_error_px": result.reprojection_error_px}
-        if result.edge_spread > 0.05:
-            console.print(f"[yellow]warning:[/yellow] the triangulated marker's edges differ by {100 * result.edge_spread:.0f} %; the scale may be off (poses or detections are poor)")
+            task = progress.add_task("finding the ArUco marker", total=None)
+            factor, info, warnings = scale_by_marker(path, float(marker_size), dictionary=dictionary, marker_id=marker_id,
+                                                     on_view=lambda done, total: progress.update(task, completed=done, total=total))
+        for warning in warnings:
+            console.print(f"[yellow]warning:[/yellow] {warning}")
+        out.print(f"scaled {path} by {factor:.6g} to metres (marker); metric: true")
+        return
     rescale_dataset(path, factor, info)
     out.print(f"scaled {path} by {factor:.6g} to metres ({info['method']}); metric: true")
 
@@ -361,7 +352,7 @@ def train(
     batch_size: Optional[int] = typer.Option(None, help="Rays per step, drawn across all training images (default: fast 4096, vanilla 1024)."),
     lr: float = typer.Option(5e-4, help="Initial Adam learning rate (decays ×0.1 over --lr-decay-steps)."),
     lr_decay_steps: Optional[int] = typer.Option(None, help="Steps over which the learning rate falls by 10× (default: fast 10000, vanilla 250000)."),
-    background: str = typer.Option("white", help="white, black, random (needs alpha or masks) or learned."),
+    background: str = typer.Option("auto", help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images (a green screen and the room beyond it are part of the capture), white for images with alpha."),
     mask_mode: str = typer.Option("loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."),
     contraction: str = typer.Option("auto", help="Scene contraction: auto, none, l2 or linf."),
     downscale: int = typer.Option(1, help="Shrink training images by this whole factor."),
@@ -372,12 +363,16 @@ def train(
     checkpoint_every: int = typer.Option(1000, help="Write a checkpoint every N steps."),
     log_every: int = typer.Option(10, help="Log a line to train_log.jsonl every N steps."),
     model_option: list[str] = typer.Option([], "--model-option", help="Model setting KEY=VALUE (repeatable), e.g. n_layers=4, width=128, n_coarse=32."),
+    ddp: bool = typer.Option(False, "--ddp", help="Data-parallel training in --nproc-per-node processes started here (NCCL on GPUs, gloo on the CPU); --batch-size is the total over them. Under torchrun this is automatic."),
+    nproc_per_node: int = typer.Option(0, "--nproc-per-node", help="Processes for --ddp (0: one per GPU, 2 on the CPU)."),
+    language: bool = typer.Option(False, "--language", help="Then train a language head (LERF) on the crop pyramid, for `nerftwin remove --mode field`."),
+    encoder: str = typer.Option("openclip", "--encoder", help="--language: openclip (local weights) or test (synthetic scenes)."),
+    encoder_weights: Optional[Path] = typer.Option(None, "--encoder-weights", help="--language: local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."),
+    encoder_arch: str = typer.Option("ViT-B-16", "--encoder-arch", help="--language: OpenCLIP architecture of the weights."),
+    language_steps: int = typer.Option(2000, "--language-steps", help="--language: optimisation steps of the language head."),
 ) -> None:
-    """Train a radiance field on a posed data set (progress, checkpoints, --resume)."""
-    from rich.progress import TextColumn as _Text
-
-    from nerftwin.scene.dataset import load_dataset
-    from nerftwin.train.trainer import TrainConfig, train as run_training
+    """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several GPUs)."""
+    from nerftwin.train.trainer import TrainConfig
 
     from nerftwin.field.registry import train_defaults
 
@@ -386,16 +381,44 @@ def train(
     config = TrainConfig(model=model, max_seconds=max_seconds, lr=lr, seed=seed, device=device, background=background, mask_mode=mask_mode,
                          contraction=contraction, downscale=downscale, checkpoint_every=checkpoint_every, log_every=log_every,
                          precrop_fraction=precrop_fraction, near_plane=near_plane, far_plane=far_plane, **defaults)
-    max_steps = config.max_steps
-    dataset = load_dataset(data)
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), _Text("loss {task.fields[loss]:.5f}  PSNR {task.fields[psnr]:.2f} dB"),
-                        TimeElapsedColumn(), TimeRemainingColumn(), console=console)
-    with progress:
-        task = progress.add_task("training", total=max_steps, loss=float("nan"), psnr=float("nan"))
-        result = run_training(dataset, output, config, _model_options(model_option), resume=resume, overwrite=overwrite,
-                              on_step=lambda step, total, m: progress.update(task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]),
-                              on_status=lambda message: progress.console.log(message) if _state["verbose"] else None)
-    out.print(f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR {result.psnr:.2f} dB; run in {result.run}")
+    args = (data, output, config, _model_options(model_option), resume, overwrite, _state["verbose"])
+    language_encoder = _language_encoder(encoder, encoder_weights, encoder_arch, device) if language else None  # issue 9: fail before training
+    from nerftwin.train import distributed
+
+    if ddp and not distributed.launched_by_torchrun():  # scale out (issue 14): start the ranks here
+        nproc = nproc_per_node or distributed.default_nproc(device)
+        distributed.spawn(nproc, _train_process, args, device=device)
+        out.print(f"trained with {nproc} processes; run in {output}")
+    else:
+        _train_process(*args)
+    if language_encoder is not None:
+        _train_language(data, output, language_encoder, encoder, language_steps, device)
+
+
+def _train_process(data: Path, output: Path, config, overrides: dict, resume: bool, overwrite: bool, verbose: bool) -> None:  # noqa: ANN001
+    """Train in this process: alone, or as one rank of a torchrun / --ddp launch (rank 0 reports)."""
+    from rich.progress import TextColumn as _Text
+
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.train import distributed
+    from nerftwin.train.trainer import train as run_training
+
+    _state["verbose"] = verbose
+    ctx = distributed.context_from_env(config.device)
+    try:
+        dataset = load_dataset(data)
+        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), _Text("loss {task.fields[loss]:.5f}  PSNR {task.fields[psnr]:.2f} dB"),
+                            TimeElapsedColumn(), TimeRemainingColumn(), console=console, disable=not ctx.is_main)
+        with progress:
+            task = progress.add_task("training" if not ctx.active else f"training ({ctx.world_size} × {ctx.backend})", total=config.max_steps, loss=float("nan"), psnr=float("nan"))
+            result = run_training(dataset, output, config, overrides, resume=resume, overwrite=overwrite,
+                                  on_step=lambda step, total, m: progress.update(task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]),
+                                  on_status=lambda message: progress.console.log(message) if _state["verbose"] and ctx.is_main else None,
+                                  distributed=ctx)
+    finally:
+        distributed.shutdown(ctx)
+    if ctx.is_main:
+        out.print(f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR {result.psnr:.2f} dB; run in {result.run}")
 
 
 @app.command("eval")
@@ -490,6 +513,7 @@ def isolate(
     plane_threshold: float = typer.Option(0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."),
     max_planes: int = typer.Option(4, "--max-planes", help="Most backdrop planes to fit for --recover plane."),
     seed: int = typer.Option(0, "--seed", help="Random seed (RANSAC)."),
+    max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the available memory)."),
 ) -> None:
     """Isolate every object of a coloured cloud: HSV backdrop removal → DBSCAN → recovery."""
     from nerftwin.errors import InputError
@@ -512,12 +536,17 @@ def isolate(
     start = time.perf_counter()
     with _progress() as progress:
         task = progress.add_task("reading the cloud", total=5)
-        points = read_ply(cloud)
+        from nerftwin.resources import ISOLATE_BYTES_PER_POINT, max_points
+
+        points = read_ply(cloud, max_points=max_points(max_memory, ISOLATE_BYTES_PER_POINT), seed=seed)
 
         def on_step(name: str) -> None:
             progress.update(task, advance=1, description=name)
 
-        result = isolate_objects(points.xyz, points.rgb, config, on_step=on_step)
+        try:
+            result = isolate_objects(points.xyz, points.rgb, config, on_step=on_step)
+        except InputError as exc:  # name the file the problem is in
+            raise InputError(f"{cloud}: {exc}") from exc
         progress.update(task, completed=4, description="writing")
         summary = write_isolation(output, points, result, config, source=str(cloud))
         progress.update(task, completed=5, description="done")
@@ -609,41 +638,16 @@ def _box_option(bbox: Optional[str], default: np.ndarray) -> tuple[np.ndarray, n
 
 
 def _field_grid(run: Path, bbox: Optional[str], resolution: int, with_rgb: bool = False):  # noqa: ANN202
-    """Sample a run's field on a grid over --bbox (default: the scene box), with a progress bar."""
-    from nerftwin.export.grid import GridConfig, sample_grid
+    """Load a run and sample its field on a grid over --bbox (default: the scene box), with a progress bar."""
+    from nerftwin.export.fromrun import field_grid
     from nerftwin.train.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(run)
-    lo, hi = _box_option(bbox, ckpt.frame.scene_box_world)
-    box = ckpt.frame.scene_box_world
-    if (hi <= box[0]).any() or (lo >= box[1]).any():
-        from nerftwin.errors import InputError
-
-        raise InputError(f"--bbox {lo.tolist()}..{hi.tolist()} lies outside the scene box {box[0].tolist()}..{box[1].tolist()}")
-    rgb_fn = _field_colour(ckpt) if with_rgb else None
+    box = _box_option(bbox, ckpt.frame.scene_box_world)
     with _progress() as progress:
         task = progress.add_task("sampling the field", total=1)
-        grid = sample_grid(ckpt.density_world, lo, hi, GridConfig(resolution=resolution),
-                           rgb_fn=None if rgb_fn is None else (lambda p: rgb_fn(p, np.tile([0.0, 0.0, 1.0], (len(p), 1)))),
-                           on_chunk=lambda done, total: progress.update(task, completed=done, total=total))
+        grid = field_grid(ckpt, box, resolution, with_rgb, on_chunk=lambda done, total: progress.update(task, completed=done, total=total))
     return ckpt, grid
-
-
-def _field_colour(ckpt):  # noqa: ANN001, ANN202
-    """Colour function (points, outward normals) → rgb from a checkpoint's field, seen from outside."""
-    import torch
-
-    def colour(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        out = []
-        with torch.no_grad():
-            for s in range(0, len(points), 65536):
-                x = torch.as_tensor(ckpt.frame.points_to_model(points[s : s + 65536]), dtype=torch.float32, device=ckpt.device)
-                d = torch.as_tensor(-normals[s : s + 65536], dtype=torch.float32, device=ckpt.device)
-                d = torch.nn.functional.normalize(d, dim=1)
-                out.append(ckpt.model.field(x, d)[0].cpu().numpy())
-        return np.concatenate(out) if out else np.zeros((0, 3))
-
-    return colour
 
 
 @export_app.command("cloud")
@@ -659,37 +663,25 @@ def export_cloud_command(
     normals: bool = typer.Option(False, "--normals/--no-normals", help="Also write normals (from the density gradient's direction, estimated by PCA)."),
     split: str = typer.Option("train", help="Cameras whose views are back-projected: train, val, test or all."),
     downscale: int = typer.Option(1, help="Render the views this many times smaller (faster, fewer points)."),
+    max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a warning (0 = half the available memory)."),
 ) -> None:
     """A dense coloured point cloud from rendered median depth, in the world frame of transforms.json."""
-    from nerftwin.errors import InputError
-    from nerftwin.export.pointcloud import CloudConfig, cloud_from_views, estimate_normals, obb_mask
+    from nerftwin.export.fromrun import export_cloud
+    from nerftwin.export.pointcloud import CloudConfig
     from nerftwin.io.ply import write_ply
-    from nerftwin.render.renderer import render_camera
     from nerftwin.train.checkpoint import load_checkpoint
 
+    from nerftwin.resources import CLOUD_BYTES_PER_CANDIDATE, max_points
+
+    candidates = max_points(max_memory, CLOUD_BYTES_PER_CANDIDATE)
     ckpt = load_checkpoint(run)
-    config = CloudConfig(num_points=num_points, min_accumulation=min_accumulation, outliers=outliers, std_ratio=std_ratio)
-    if split == "all":
-        indices = np.arange(len(ckpt.cameras))
-    elif split in ckpt.splits and len(ckpt.splits[split]):
-        indices = np.asarray(ckpt.splits[split])
-    else:
-        raise InputError(f"--split must be train, val, test or all (and not empty), got {split!r}")
-    if downscale < 1:
-        raise InputError(f"--downscale must be at least 1, got {downscale}")
-    cameras = ckpt.cameras.scaled(1.0 / downscale)
-    background = ckpt.render_background()
+    config = CloudConfig(num_points=num_points, min_accumulation=min_accumulation, outliers=outliers, std_ratio=std_ratio, max_candidates=candidates)
     box = None if bbox is None else _box_option(bbox, ckpt.frame.scene_box_world)
-    keep_fn = None
-    if obb is not None:
-        v = parse_floats(obb, 9, "--obb")
-        keep_fn = lambda xyz: obb_mask(xyz, v[0:3], v[3:6], v[6:9])  # noqa: E731
+    oriented = None if obb is None else parse_floats(obb, 9, "--obb")
     with _progress() as progress:
-        task = progress.add_task("back-projecting views", total=len(indices))
-        cloud, eyes, counts = cloud_from_views(lambda i: render_camera(ckpt.model, ckpt.frame, cameras, i, background), cameras, indices,
-                                               config, box, keep_fn, on_view=lambda done, total: progress.update(task, completed=done))
-    if normals:
-        cloud.normals = estimate_normals(cloud.xyz.astype(np.float64), eyes.astype(np.float64)).astype(np.float32)
+        task = progress.add_task("back-projecting views", total=None)
+        cloud, counts = export_cloud(ckpt, config, split=split, downscale=downscale, box=box, obb=oriented, normals=normals,
+                                     on_view=lambda done, total: progress.update(task, completed=done, total=total))
     write_ply(output, cloud)
     out.print(f"{counts['kept']} points ({counts['accumulated']} opaque pixels, {counts['sampled'] - counts['kept']} outliers removed) → {output}")
 
@@ -705,7 +697,7 @@ def export_grid_command(
     """The density (world units) sampled on a regular grid over a world box: density.npz (DESIGN.md)."""
     from nerftwin.io.grid import write_density_grid
 
-    _, grid = _field_grid(run, bbox, resolution, with_rgb=rgb)
+    grid = _field_grid(run, bbox, resolution, with_rgb=rgb)[1]
     write_density_grid(output, grid)
     out.print(f"grid {list(grid.density.shape)} over {np.round(grid.bbox_min, 4).tolist()}..{np.round(grid.bbox_max, 4).tolist()}, "
               f"density up to {float(grid.density.max()):.4g} → {output}")
@@ -725,6 +717,7 @@ def export_mesh_command(
 ) -> None:
     """Marching cubes on the field's density, coloured (or textured) by the field: a CAD-ready mesh."""
     from nerftwin.errors import InputError
+    from nerftwin.export.fromrun import field_colour
     from nerftwin.export.mesh import MESH_SUFFIXES, MeshConfig, mesh_from_grid, write_mesh
 
     if output.suffix.lower() not in MESH_SUFFIXES:
@@ -736,7 +729,7 @@ def export_mesh_command(
     ckpt, grid = _field_grid(run, bbox, resolution)
     config = MeshConfig(resolution=resolution, threshold=level, largest_component=largest_component, target_faces=target_faces,
                         texture=texture, texture_size=texture_size)
-    mesh, used = mesh_from_grid(grid, config, colour_fn=_field_colour(ckpt))
+    mesh, used = mesh_from_grid(grid, config, colour_fn=field_colour(ckpt))
     write_mesh(output, mesh)
     import trimesh
 
@@ -841,12 +834,308 @@ def plan_capture_command(
         out.print(f"wrote {csv}")
 
 
+# ------------------------------------------------------------------ run: video → twin (issue 12)
+@app.command("run")
+def run_command(
+    source: Path = typer.Argument(..., help="A video, a folder of photos, or a posed data set (folder with transforms.json, or the file)."),
+    output: Path = typer.Option(..., "--output", "-o", help="Run folder (layout in DESIGN.md); rerunning continues it."),
+    preset: str = typer.Option("tabletop", help="object (one product, textured mesh), tabletop (green-screen parts), room (furniture removed by words), endoscope."),
+    until: Optional[str] = typer.Option(None, "--until", help="Stop after this stage: frames, poses, scale, masks, train, eval, cloud, isolate, remove, meshes, report."),
+    from_stage: Optional[str] = typer.Option(None, "--from", help="Rerun from this stage on, even where complete."),
+    num_frames: int = typer.Option(120, help="frames: candidate frames spread over a video."),
+    max_size: int = typer.Option(1600, help="frames: longest side of the extracted frames (pixels)."),
+    drop_misaligned: bool = typer.Option(True, "--drop-misaligned/--keep-misaligned", help="frames: drop frames with displaced colour channels."),
+    matcher: str = typer.Option("auto", help="poses: COLMAP matcher sequential, exhaustive or auto."),
+    camera_model: str = typer.Option("OPENCV", "--camera-model", help="poses: COLMAP camera model."),
+    max_features: int = typer.Option(8192, "--max-features", help="poses: most SIFT features per image."),
+    marker_size: Optional[float] = typer.Option(None, "--marker-size", help="scale: edge in metres of an ArUco marker (DICT_4X4_50) in view → metric poses."),
+    masks: bool = typer.Option(False, "--masks/--no-masks", help="masks: HSV masks of the backdrop, trained on (003)."),
+    model: str = typer.Option("fast", help="train: model kind, fast or vanilla."),
+    train_steps: Optional[int] = typer.Option(None, help="train: steps (default: the model's)."),
+    train_seconds: float = typer.Option(0.0, help="train: also stop after this many seconds (0: no limit)."),
+    background: str = typer.Option("white", help="train: background white, black, random or learned."),
+    downscale: int = typer.Option(1, help="train: shrink images by this whole factor."),
+    device: str = typer.Option("auto", help="auto, cpu or cuda."),
+    checkpoint_every: int = typer.Option(500, help="train: checkpoint every N steps (a killed run resumes from the last)."),
+    seed: int = typer.Option(0, help="Seed of training, RANSAC and sampling."),
+    lpips_weights: Optional[Path] = typer.Option(None, help="eval: LPIPS weights .pt (default $NERFTWIN_LPIPS_WEIGHTS)."),
+    num_points: int = typer.Option(1_000_000, help="cloud: most points of the whole-scene cloud."),
+    min_accumulation: float = typer.Option(0.5, help="cloud: rendered opacity a pixel needs to become a point."),
+    objects_step: Optional[str] = typer.Option(None, "--objects-step", help="isolate, remove or none (default: the preset's)."),
+    eps: Optional[float] = typer.Option(None, help="isolate: DBSCAN radius (default 0.02 m when metric, else 1.2 % of the scene diagonal)."),
+    min_points: int = typer.Option(10, help="isolate: DBSCAN MinPts."),
+    objects: Optional[str] = typer.Option(None, help="isolate: all, largest or N (default: the preset's)."),
+    keep: Optional[str] = typer.Option(None, help="remove: phrases to keep, ';'-separated."),
+    remove: Optional[str] = typer.Option(None, help="remove: phrases to remove, ';'-separated."),
+    mesh_resolution: int = typer.Option(192, help="meshes: grid samples along each object box's longest side."),
+    mesh_format: str = typer.Option("glb", help="meshes: glb, obj, ply or stl."),
+    texture: Optional[bool] = typer.Option(None, "--texture/--no-texture", help="meshes: bake a texture (default: the preset's)."),
+    target_faces: Optional[int] = typer.Option(None, help="meshes: decimate to about this many faces."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write OUT/report.html."),
+) -> None:
+    """Video (or photos, or a posed data set) → frames → poses → field → clouds → objects → meshes → report, in one run folder.
+
+    Stages whose inputs and options did not change are skipped (OUT/manifest.json); an interrupted
+    run continues where it stopped (training from its last checkpoint).
+    """
+    from nerftwin.pipeline.config import RunConfig
+
+    config = RunConfig(preset=preset, num_frames=num_frames, max_size=max_size, drop_misaligned=drop_misaligned, matcher=matcher,
+                       camera_model=camera_model, max_features=max_features, marker_size=marker_size, masks=masks, model=model,
+                       train_steps=train_steps, train_seconds=train_seconds, background=background, downscale=downscale, device=device,
+                       checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,
+                       min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, min_points=min_points, objects=objects,
+                       keep=keep, remove=remove, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,
+                       target_faces=target_faces, report=report)
+    result = _run_with_progress(source, output, config, until, from_stage)
+    _print_run(result)
+
+
+def _run_with_progress(source: Path, output: Path, config, until: Optional[str] = None, from_stage: Optional[str] = None):  # noqa: ANN001, ANN202
+    """run_pipeline with one progress display: the stages overall and the running stage."""
+    from nerftwin.pipeline.runner import run_pipeline
+
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
+    with progress:
+        overall = progress.add_task("stages", total=None)
+        current = progress.add_task("", total=None)
+
+        def on_stage(name: str, index: int, total: int) -> None:
+            progress.update(overall, completed=index, total=total, description=f"stage {index + 1}/{total}: {name}")
+            progress.reset(current, total=None, description=name)
+
+        def on_progress(done, total, text: str) -> None:  # noqa: ANN001
+            progress.update(current, completed=done or 0, total=total, description=_escape(text))
+
+        def on_done(report) -> None:  # noqa: ANN001
+            seconds = f" in {report.seconds:.1f} s" if report.status == "ran" else " (complete already)"
+            progress.console.log(f"{report.name}: {report.status}{seconds}")
+            progress.update(overall, advance=1)
+
+        return run_pipeline(source, output, config, until=until, from_stage=from_stage, on_stage=on_stage, on_progress=on_progress,
+                            on_done=on_done, on_warning=lambda message: progress.console.print(f"[yellow]warning:[/yellow] {_escape(message)}"))
+
+
+def _print_run(result) -> None:  # noqa: ANN001
+    table = Table(title=f"nerftwin run → {result.out}")
+    for column in ("stage", "status", "seconds", "result"):
+        table.add_column(column)
+    for stage in result.stages:
+        shown = {k: v for k, v in stage.summary.items() if not isinstance(v, (list, dict))}
+        text = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in shown.items())
+        table.add_row(stage.name, stage.status, f"{stage.seconds:.1f}", _escape(text))
+    out.print(table)
+
+
+# ------------------------------------------------------------------ remove by words (issue 9)
+def _stage_updater(progress: Progress):  # noqa: ANN202
+    """A (stage, done, total) callback that shows one bar per stage."""
+    tasks: dict[str, int] = {}
+
+    def update(stage: str, done: int, total: int) -> None:
+        if stage not in tasks:
+            tasks[stage] = progress.add_task(stage, total=total)
+        progress.update(tasks[stage], completed=done, total=total)
+
+    return update
+
+
+def _language_encoder(kind: str, weights: Optional[Path], arch: str, device: str):  # noqa: ANN202
+    """The image-text encoder for `train --language` (built before training so missing weights fail fast)."""
+    from nerftwin.semantic.encoders import build_encoder
+    from nerftwin.train.trainer import resolve_device
+
+    return build_encoder(kind, weights, arch, str(resolve_device(device)))
+
+
+def _train_language(data: Path, run: Path, encoder, kind: str, steps: int, device: str) -> None:  # noqa: ANN001
+    """`train --language`: the crop pyramid (cached with the data set), then the language head → RUN/language.pt."""
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.train.language import LanguageTrainConfig, train_language
+    from nerftwin.train.trainer import resolve_device
+
+    with _progress() as progress:
+        update = _stage_updater(progress)
+        head = train_language(run, load_dataset(data), encoder, kind, LanguageTrainConfig(steps=steps), str(resolve_device(device)),
+                              on_step=lambda step, total, loss: update("language head", step, total), on_progress=update,
+                              on_status=lambda message: progress.console.log(message) if _state["verbose"] else None)
+    out.print(f"language head: {steps} steps, final loss {head.info['loss']:.4f} (1 − cosine) → {run / 'language.pt'}")
+
+
+@app.command()
+def remove(
+    run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train` (with --language for --mode field)."),
+    output: Path = typer.Option(Path("cleaned.ply"), "--output", "-o", help="Cleaned cloud to write; removal.json and <stem>_relevancy.ply go beside it."),
+    cloud: Optional[Path] = typer.Option(None, "--cloud", help="Cloud to clean (default: RUN/../cloud.ply if present, else exported from the run now)."),
+    keep: Optional[str] = typer.Option(None, "--keep", help="Phrases to keep, ';'-separated, e.g. \"wall;floor;door\" (replaces the preset's)."),
+    remove_words: Optional[str] = typer.Option(None, "--remove", help="Phrases to remove, ';'-separated, e.g. \"chair;table\" (replaces the preset's)."),
+    preset: str = typer.Option("heritage", "--preset", help="Dictionaries: heritage (001 Table 1) or none (then give --keep and --remove)."),
+    scale: str = typer.Option("auto", "--scale", help="Crop scale in world units, or auto (per phrase, the scale of highest relevancy)."),
+    mode: str = typer.Option("field", "--mode", help="field (the run's language head) or project (vote with training-image crops; no language training)."),
+    margin: float = typer.Option(0.0, "--margin", help="Remove only when the best remove relevancy beats the best keep relevancy by more than this."),
+    save_removed: bool = typer.Option(False, "--save-removed", help="Also write the removed points (<stem>_removed.ply); off by default for privacy."),
+    encoder: Optional[str] = typer.Option(None, "--encoder", help="openclip or test (synthetic scenes); default: the head's (field) or openclip (project)."),
+    encoder_weights: Optional[Path] = typer.Option(None, "--encoder-weights", help="Local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."),
+    encoder_arch: str = typer.Option("ViT-B-16", "--encoder-arch", help="OpenCLIP architecture of the weights (LERF: ViT-B-16)."),
+    data: Optional[Path] = typer.Option(None, "--data", help="--mode project: the data set (default: the folder the run was trained on)."),
+    device: str = typer.Option("cpu", help="cpu or cuda."),
+) -> None:
+    """Remove furniture and clutter from a room's cloud by words (LERF relevancy, 001's keep/remove dictionaries)."""
+    from nerftwin.semantic.pipeline import input_cloud, output_paths, remove_from_run, write_removal
+    from nerftwin.semantic.relevancy import dictionaries
+    from nerftwin.semantic.removal import RemovalConfig, parse_scale
+    from nerftwin.train.checkpoint import load_checkpoint
+
+    words = dictionaries(preset, keep, remove_words)
+    config = RemovalConfig(mode=mode, scale=parse_scale(scale), margin=margin)
+    output_paths(output)
+    ckpt = load_checkpoint(run, device=device)
+    if mode == "field":
+        from nerftwin.train.language import load_language
+
+        load_language(run)  # fail before any work on a run trained without --language
+    with _progress() as progress:
+        update = _stage_updater(progress)
+        points, source = input_cloud(ckpt, run, cloud, on_progress=update)
+        result = remove_from_run(run, points, words, config, encoder, encoder_weights, encoder_arch, data, device, ckpt=ckpt,
+                                 on_progress=update, on_status=lambda message: progress.console.log(message) if _state["verbose"] else None)
+    summary = write_removal(output, points, result, source, save_removed)
+    top = sorted(summary["remove"].items(), key=lambda kv: -kv[1])[:3]
+    said = ", ".join(f"{k} {v}" for k, v in top if v)
+    out.print(f"kept {summary['n_kept']} of {summary['n_points']} points, removed {summary['n_removed']}"
+              f"{f' ({said})' if said else ''} → {output}; details in {output_paths(output)['removal']}")
+
+
+# ------------------------------------------------------------------ report and viewer (issue 12)
+@app.command()
+def report(
+    out_dir: Path = typer.Argument(..., help="Run folder (the -o folder of `nerftwin run`, or one holding the stages' outputs)."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="HTML file to write (default OUT/report.html)."),
+    video_thumbnails: bool = typer.Option(True, "--video-thumbnails/--no-video-thumbnails", help="Decode dropped frames from the source video to show them."),
+) -> None:
+    """A self-contained HTML page about a run: frames, poses, training, test views, metrics, objects, figures of merit."""
+    from nerftwin.report.page import ReportConfig, write_report
+
+    path = write_report(out_dir, output, ReportConfig(video_thumbnails=video_thumbnails))
+    out.print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+
+
+@app.command()
+def view(
+    out_dir: Path = typer.Argument(..., help="Run folder: cameras (transforms.json), sparse_pc.ply, cloud.ply, objects/, meshes."),
+    port: int = typer.Option(8080, help="Port to serve on (the next free one if it is taken; 0 = any free port)."),
+    host: str = typer.Option("127.0.0.1", help="Address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the scene."),
+    max_points: int = typer.Option(500_000, help="Most points sent per cloud (a random subset of bigger clouds)."),
+    thumbnails: int = typer.Option(96, help="Longest side of the image shown in each camera frustum, in pixels; 0 = none."),
+) -> None:
+    """A browser viewer (viser) of a run: camera frustums, point clouds, one toggle per object, meshes. Ctrl-C stops it."""
+    from nerftwin.viewer.scene import ViewerConfig
+    from nerftwin.viewer.server import start_viewer
+
+    viewer = start_viewer(out_dir, host=host, port=port, config=ViewerConfig(max_points=max_points, thumbnail_side=thumbnails))
+    counts = ", ".join(f"{len(names)} {layer}" for layer, names in viewer.layers.layers.items())
+    out.print(f"viewing {out_dir} ({counts}) at {viewer.url}  (Ctrl-C to stop)")
+    try:
+        while True:
+            time.sleep(3600)
+    finally:
+        viewer.stop()
+
+
+# ------------------------------------------------------------------------ batch (issue 14)
+_BATCH_REFUSED = ("-o", "--output", "--help")
+
+
+def split_batch_args(tokens: list[str]) -> tuple[list[str], list[str]]:
+    """Split ``nerftwin batch``'s free arguments into captures and ``nerftwin run`` options
+    (checked against the run command's own options; a value follows an option unless it is a flag)."""
+    run_command = typer.main.get_command(app).commands["run"]  # type: ignore[attr-defined]
+    takes_value: dict[str, bool] = {}
+    for param in run_command.params:
+        if param.param_type_name == "option":
+            for name in (*param.opts, *param.secondary_opts):
+                takes_value[name] = not (param.is_flag or param.count)
+    captures: list[str] = []
+    run_args: list[str] = []
+    i = 0
+    while i < len(tokens):
+        token = tokens[i]
+        if token.startswith("-") and token != "-":
+            name, eq, _ = token.partition("=")
+            if name in _BATCH_REFUSED or name not in takes_value:
+                raise typer.BadParameter(f"{name} is not a `nerftwin run` option (see nerftwin run --help); batch writes each run to OUT/<capture name>")
+            run_args.append(token)
+            if takes_value[name] and not eq:
+                if i + 1 >= len(tokens):
+                    raise typer.BadParameter(f"{name} needs a value")
+                run_args.append(tokens[i + 1])
+                i += 1
+        else:
+            captures.append(token)
+        i += 1
+    return captures, run_args
+
+
+def _batch_table(rows: dict) -> Table:  # noqa: ANN001
+    table = Table(title="nerftwin batch")
+    for column in ("capture", "status", "attempt", "stage", "seconds", "PSNR", "objects"):
+        table.add_column(column)
+    table.add_column("error", no_wrap=True, overflow="ellipsis", max_width=60)
+    colours = {"done": "green", "failed": "red", "running": "cyan", "queued": "dim"}
+    for name, row in rows.items():
+        status = str(row.get("status", "?"))
+        psnr = row.get("psnr")
+        seconds = row.get("seconds")
+        table.add_row(name, f"[{colours.get(status, 'white')}]{status}[/]", str(row.get("attempt") or "-"), str(row.get("stage") or "-"),
+                      f"{seconds:.0f}" if isinstance(seconds, (int, float)) else "-", f"{psnr:.2f}" if isinstance(psnr, (int, float)) else "-",
+                      str(row.get("n_objects", "-")), _escape(str(row.get("error") or ""))[:80])
+    return table
+
+
+@app.command("batch", context_settings={"allow_extra_args": True, "ignore_unknown_options": True}, options_metavar="CAPTURES... -o OUT [OPTIONS] [RUN OPTIONS]")
+def batch_command(
+    ctx: typer.Context,
+    output: Path = typer.Option(..., "--output", "-o", help="Batch folder: OUT/<capture name>/ per capture, OUT/batch_summary.json."),
+    address: str = typer.Option("local", help="local (start Ray on this machine, all cores), auto (the cluster `ray start --head` runs here) or ray://HOST:PORT."),
+    gpus_per_job: float = typer.Option(0.0, help="GPUs each job reserves (fractions share a GPU)."),
+    cpus_per_job: float = typer.Option(1.0, help="CPU cores each job reserves."),
+    max_retries: int = typer.Option(2, help="Reruns of a job whose process crashed (it resumes; nerftwin errors are not retried)."),
+) -> None:
+    """Run `nerftwin run` on many captures as Ray tasks: a progress table, retries, OUT/batch_summary.json.
+
+    Every argument that is not a batch option is a capture (video, photo folder or posed data set)
+    or a `nerftwin run` option passed on to every job (e.g. --preset object --train-steps 2000).
+    Exits 1 listing the captures that failed; the others finish.
+    """
+    from rich.live import Live
+
+    from nerftwin.batch.cluster import run_batch
+
+    captures, run_args = split_batch_args(list(ctx.args))
+    live = Live(console=console, refresh_per_second=2, transient=False)
+
+    def show(rows: dict) -> None:  # the table appears once Ray is up and the jobs are submitted
+        if not live.is_started:
+            live.start()
+        live.update(_batch_table(rows))
+
+    try:
+        results = run_batch(captures, output, run_args, address=address, cpus_per_job=cpus_per_job, gpus_per_job=gpus_per_job,
+                            max_retries=max_retries, on_update=show)
+    finally:
+        if live.is_started:
+            live.stop()
+    failed = [r for r in results if r.status != "done"]
+    out.print(f"{len(results) - len(failed)} of {len(results)} captures done; summary in {output / 'batch_summary.json'}")
+    if failed:
+        console.print(f"[red]{len(failed)} failed:[/red]")
+        for result in failed:
+            console.print(f"  {_escape(result.name)}: {_escape(str(result.error))} (log: {_escape(result.run)}/batch_log.txt)", highlight=False, soft_wrap=True)
+        raise typer.Exit(1)
+
+
 # ------------------------------------------------------------------- stages not yet available
 _NOT_BUILT = [
-    ("remove", "language-query removal of furniture and clutter (issue: Remove by words)"),
-    ("run", "video → twin in one command (issue: One command)"),
-    ("report", "HTML report of a run (issue: One command)"),
-    ("view", "browser viewer (issue: One command)"),
 ]
 _NOT_BUILT_EXPORT: list[tuple[str, str]] = []
 _NOT_BUILT_PLAN: list[tuple[str, str]] = []
@@ -870,20 +1159,39 @@ for _name, _what in _NOT_BUILT_PLAN:
     _not_built(plan_app, _name, _what, "plan ")
 
 
+_default_showwarning = warnings.showwarning
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+    """nerftwin's own warnings (fallbacks, downsampling) as one ``warning:`` line; others as Python prints them."""
+    if issubclass(category, NerftwinWarning):
+        console.print(f"[yellow]warning:[/yellow] {_escape(str(message))}", highlight=False, soft_wrap=True)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
 def main() -> None:
     """Console entry point: run the app, turning nerftwin errors into one line and an exit code.
 
     Exit codes: 0 success, 1 error, 2 usage error or a stage that is not available yet, 130 interrupted.
     """
+    warnings.showwarning = _show_warning
     try:
         app()
     except NotAvailableError as exc:
-        console.print(f"[yellow]not available:[/yellow] {exc}")
+        console.print(f"[yellow]not available:[/yellow] {_escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except NerftwinError as exc:
         if _state["verbose"]:
             traceback.print_exc()
-        console.print(f"[red]error:[/red] {exc}", highlight=False)
+        console.print(f"[red]error:[/red] {_escape(str(exc))}", highlight=False, soft_wrap=True)
+        sys.exit(1)
+    except OSError as exc:  # the machine's fault (disk full, permissions) rather than nerftwin's: one line too
+        if _state["verbose"]:
+            traceback.print_exc()
+        where = f" ({exc.filename})" if exc.filename else ""
+        console.print(f"[red]error:[/red] {_escape(str(exc.strerror or exc))}{_escape(where)}; free disk space or check permissions and run again",
+                      highlight=False, soft_wrap=True)
         sys.exit(1)
     except KeyboardInterrupt:
         console.print("[red]interrupted[/red]")

@@ -33,5 +33,13 @@ class CheckpointError(NerftwinError):
     """A checkpoint is missing, corrupt or from an incompatible version."""
 
 
+class OutputError(NerftwinError):
+    """An output could not be written (disk full, no permission, read-only folder); nothing partial is left."""
+
+
 class NotAvailableError(NerftwinError):
     """A pipeline stage that is not built yet, or an optional dependency that is not installed."""
+
+
+class NerftwinWarning(UserWarning):
+    """Something was done differently from what was asked (a fallback, a downsampling); the CLI shows it as one line."""

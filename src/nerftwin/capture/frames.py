@@ -291,6 +291,9 @@ def extract_frames(
         over = np.array([v["over"] for v in measured])
         if not records:
             raise DatasetError(f"{source} gave no frames; is the video empty?")
+        if not is_folder and n_read[0] < 2:
+            raise DatasetError(f"{source} has only {n_read[0]} decodable frame; a reconstruction needs at least 2 views, "
+                               "so pass a longer video (or a folder of photos)")
         reference = decide(records, under, over, config)
 
         warnings: list[str] = []

@@ -15,7 +15,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from nerftwin.errors import FormatError, InputError
+from nerftwin.errors import DatasetError, FormatError, InputError
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image, to_uint8
 
 _EXIF_ORIENTATION = 0x0112
@@ -129,11 +129,17 @@ def select_sharpest_photos(
     windows = photo_windows(len(paths), num_frames)
     best: PhotoCandidate | None = None
     best_score = -1.0
+    first: tuple[Path, tuple[int, ...]] | None = None
     for i, path in enumerate(paths):
         try:
             image = read_photo(path)
         except FormatError as exc:
             raise FormatError(f"{exc}; remove it from the folder or replace it") from exc
+        if first is None:
+            first = (path, image.shape[:2])
+        elif image.shape[:2] != first[1]:  # one shared camera: structure from motion and training need one size
+            raise DatasetError(f"{path} is {image.shape[1]}×{image.shape[0]} but {first[0].name} is {first[1][1]}×{first[1][0]}; "
+                               "photos of one capture must all be the same size: resize or remove the odd ones")
         if best is not None and windows[i] != best.window:
             yield best
             best = None

@@ -187,8 +187,9 @@ def model_to_dataset(data: Path, model: ColmapModel, files: list[str] | None, de
     by_name = {}
     for i, name in enumerate(model.names):
         rel = f"images/{name}"
+        resolve_inside(data / "images", name, what=f"COLMAP image name in {model.path}")  # refuse ../ and absolute names
         if not (data / rel).is_file():
-            if (data / name).is_file():
+            if resolve_inside(data, name, what=f"COLMAP image name in {model.path}").is_file():
                 rel = Path(name).as_posix()
             else:
                 raise DatasetError(f"the COLMAP model registers {name}, which is neither {data / 'images' / name} nor {data / name}")
@@ -348,6 +349,8 @@ def pose_from_csv(
                 raise InputError(f"--focal-px must be positive, got {focal_px}")
             fx = np.full(len(size), float(focal_px))
         else:
+            if not 0.0 < float(fov_deg) < 180.0:
+                raise InputError(f"--fov-deg must be between 0 and 180 degrees (horizontal field of view), got {fov_deg}")
             fx = np.array([focal_from_fov(np.deg2rad(float(fov_deg)), w) for w in size[:, 0]])
         fy = fx.copy()
         cx, cy = size[:, 0] / 2.0, size[:, 1] / 2.0

@@ -96,8 +96,9 @@ def _stream_rotation(container, stream) -> int:
         for frame in container.decode(stream):
             return normalise_rotation(frame.rotation)
     except Exception as exc:
-        raise FormatError(f"{container.name} could not be decoded ({type(exc).__name__}: {exc})") from exc
-    raise FormatError(f"{container.name} has a video stream but no decodable frames")
+        raise FormatError(f"{container.name} has no decodable video frame ({type(exc).__name__}: {exc}); "
+                          "the file is damaged or incomplete: copy or export it again") from exc
+    raise FormatError(f"{container.name} has a video stream but no decodable frames; copy or export the video again")
 
 
 def normalise_rotation(angle: float | None) -> int:
@@ -282,7 +283,7 @@ def select_sharpest(
 
             if not isinstance(exc, av.FFmpegError):
                 raise
-            raise FormatError(f"{info.path} could not be decoded past frame {index + 1} ({exc})") from exc
+            raise FormatError(f"{info.path} could not be decoded past frame {index + 1} ({exc}); the file is damaged: copy or export it again") from exc
         if best is not None:
             yield _emit(best, info.rotation)
         if on_progress is not None:

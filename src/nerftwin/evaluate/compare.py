@@ -124,7 +124,7 @@ def _stats(values: np.ndarray) -> dict[str, float]:
 
 
 def compare_clouds(a: np.ndarray, b: np.ndarray, config: CompareConfig | None = None, b_normals: np.ndarray | None = None,
-                   on_step: Callable[[str], None] | None = None) -> CompareResult:
+                   on_step: Callable[[str], None] | None = None, labels: tuple[str, str] = ("A", "B")) -> CompareResult:
     """Compare cloud ``a`` (under test) with reference ``b``.
 
     Args:
@@ -133,6 +133,7 @@ def compare_clouds(a: np.ndarray, b: np.ndarray, config: CompareConfig | None = 
         config: options (defaults: no normalisation, no alignment, EMD ``auto``, τ = 0.01).
         b_normals: optional (M, 3) normals of B (for the signed deviation).
         on_step: called with a short description before each long step (progress display).
+        labels: how error messages name the two clouds (e.g. with their files).
 
     Returns:
         The summary and the per-point distances.
@@ -144,8 +145,8 @@ def compare_clouds(a: np.ndarray, b: np.ndarray, config: CompareConfig | None = 
     b_raw = np.asarray(b, dtype=np.float64)
     finite_a = np.isfinite(a_raw).all(axis=1) if a_raw.ndim == 2 else None
     finite_b = np.isfinite(b_raw).all(axis=1) if b_raw.ndim == 2 else None
-    a_pts = check_points(a_raw, "A", config.drop_nonfinite)
-    b_pts = check_points(b_raw, "B", config.drop_nonfinite)
+    a_pts = check_points(a_raw, labels[0], config.drop_nonfinite)
+    b_pts = check_points(b_raw, labels[1], config.drop_nonfinite)
     index_a = np.flatnonzero(finite_a)
     if b_normals is not None:
         b_normals = np.asarray(b_normals, dtype=np.float64)[finite_b]
@@ -238,7 +239,8 @@ def compare_files(path_a: str | os.PathLike[str], path_b: str | os.PathLike[str]
     geo_a = load_geometry(path_a, config.samples, config.seed)
     step(f"loading {Path(path_b).name}")
     geo_b = load_geometry(path_b, config.samples, config.seed + 1)
-    result = compare_clouds(geo_a.cloud.xyz, geo_b.cloud.xyz, config, b_normals=geo_b.cloud.normals, on_step=on_step)
+    result = compare_clouds(geo_a.cloud.xyz, geo_b.cloud.xyz, config, b_normals=geo_b.cloud.normals, on_step=on_step,
+                            labels=(f"A ({path_a})", f"B ({path_b})"))
     result.summary["inputs"] = {"a": geo_a.as_dict(), "b": geo_b.as_dict()}
     result.summary["heatmap"] = None
     result.summary["histogram"] = None

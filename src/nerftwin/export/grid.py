@@ -14,6 +14,10 @@ DensityFn = Callable[[np.ndarray], np.ndarray]
 """Maps world points (M, 3) float64 to densities (M,)."""
 
 
+MAX_GRID_POINTS = 2**31
+"""Most grid samples (8 GB of float32 density, 32 GB with colour); a larger grid is refused."""
+
+
 @dataclass
 class GridConfig:
     """Options of ``nerftwin export grid``."""
@@ -27,12 +31,16 @@ class GridConfig:
 def grid_shape(bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: int) -> tuple[int, int, int]:
     """Grid shape with ``resolution`` samples along the longest side and equal spacing elsewhere."""
     if resolution < 2:
-        raise InputError(f"grid resolution must be at least 2, got {resolution}")
+        raise InputError(f"--resolution (grid samples along the longest side) must be at least 2, got {resolution}")
     size = np.asarray(bbox_max, float) - np.asarray(bbox_min, float)
     if not (size > 0).all():
         raise InputError(f"the box has zero or negative size {size.tolist()}: bbox min must be below max on every axis")
     spacing = size.max() / (resolution - 1)
-    return tuple(int(max(2, round(s / spacing) + 1)) for s in size)  # type: ignore[return-value]
+    shape = tuple(int(max(2, round(s / spacing) + 1)) for s in size)
+    if int(np.prod(shape, dtype=np.float64)) > MAX_GRID_POINTS:
+        raise InputError(f"--resolution {resolution} gives a {shape[0]}×{shape[1]}×{shape[2]} grid ({np.prod(shape, dtype=np.float64):.3g} samples, "
+                         f"over the {MAX_GRID_POINTS:.3g} that fit in memory); lower --resolution or crop with --bbox")
+    return shape  # type: ignore[return-value]
 
 
 def sample_grid(

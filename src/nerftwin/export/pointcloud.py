@@ -42,8 +42,13 @@ class CloudConfig:
     """Radius filter: fewer neighbours within ``radius`` makes a point an outlier."""
     seed: int = 0
     """Seed of the subsampling."""
+    max_candidates: int = 0
+    """Most back-projected pixels held at once (memory limit); beyond it each view's opaque pixels are
+    randomly thinned to fit, with a warning. 0 = no limit."""
 
     def __post_init__(self) -> None:
+        if self.max_candidates < 0:
+            raise InputError(f"max_candidates must be 0 (no limit) or positive, got {self.max_candidates}")
         if self.num_points < 1:
             raise InputError(f"--num-points must be at least 1, got {self.num_points}")
         if not 0.0 <= self.min_accumulation <= 1.0:
@@ -148,12 +153,24 @@ def cloud_from_views(
     xyz_parts, rgb_parts, eye_parts = [], [], []
     counts = {"pixels": 0, "accumulated": 0}
     key = "depth_median" if config.depth == "median" else "depth"
+    total_pixels = int(sum(int(cameras.width[int(i)]) * int(cameras.height[int(i)]) for i in indices))
+    thin = config.max_candidates / total_pixels if config.max_candidates and total_pixels > config.max_candidates else 1.0
+    if thin < 1.0:
+        import warnings
+
+        from nerftwin.errors import NerftwinWarning
+
+        warnings.warn(f"{len(indices)} views of {total_pixels:,} pixels exceed the memory limit ({config.max_candidates:,} points); "
+                      f"keeping a random {100 * thin:.1f} % of each view's pixels (raise --max-memory or --downscale)", NerftwinWarning, stacklevel=2)
+    thin_rng = np.random.default_rng(config.seed + 1)
     for n, i in enumerate(indices):
         out = render(int(i))
         origins, directions = camera_rays(cameras, int(i))
         acc = out["accumulation"].reshape(-1)
         depth = out[key].reshape(-1)
         keep = (acc >= config.min_accumulation) & np.isfinite(depth)
+        if thin < 1.0:
+            keep &= thin_rng.random(len(keep)) < thin
         counts["pixels"] += len(acc)
         counts["accumulated"] += int(keep.sum())
         xyz_parts.append((origins[keep] + directions[keep] * depth[keep, None]).astype(np.float32))

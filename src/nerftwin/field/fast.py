@@ -34,6 +34,8 @@ from nerftwin.field.base import RadianceModel
 from nerftwin.field.contraction import contract
 from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear
 
+SEGMENT = 4
+"""Samples per segment of the two-level march (a segment is skipped when its neighbourhood is empty)."""
 SH_C0 = 0.28209479177387814
 SH_C1 = 0.4886025119029199
 SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
@@ -70,6 +72,11 @@ class FastConfig:
     """A grid point is occupied while one sample step there is at least this opaque."""
     occupancy_every: int = 16
     """Refresh the occupancy grid every this many steps."""
+    occupancy_start: int = 0
+    """No occupancy refresh before this step (everything is sampled while the geometry forms)."""
+    clear_empty: bool = False
+    """At each refresh, lower the density of grid points left out of the occupancy to a tenth of
+    ``occupancy_alpha`` per step, so ``density()`` (exports) agrees with what rendering samples."""
     termination: float = 1e-3
     """Samples behind the point where transmittance drops below this are skipped."""
     density_lr: float = 0.1
@@ -83,6 +90,10 @@ class FastConfig:
     sparsity: float = 1e-4
     """Weight of an L1 penalty on each sample's optical thickness σδ: empties space the images do
     not need (without it, free space in front of a same-coloured background never clears)."""
+    sparsity_mean: str = "sample"
+    """How the sparsity penalty averages σδ: over samples ("sample") or each ray's sum over rays ("ray")."""
+    background_lr: float = 0.01
+    """Learning rate of the learned background colour (its logit), when training with one."""
 
     def __post_init__(self) -> None:
         if isinstance(self.upsample_steps, (list, str)):
@@ -98,6 +109,8 @@ class FastConfig:
             raise InputError("init_alpha, occupancy_alpha and termination must lie in [0, 1)")
         if self.occupancy_every < 1:
             raise InputError("occupancy_every must be at least 1")
+        if self.sparsity_mean not in ("sample", "ray"):
+            raise InputError(f"sparsity_mean must be sample or ray, got {self.sparsity_mean!r}")
 
 
 def _shape_for(box_min: torch.Tensor, box_max: torch.Tensor, resolution: int) -> tuple[int, int, int]:
@@ -239,6 +252,11 @@ class FastField(nn.Module):
         occ = (alpha >= self.config.occupancy_alpha).view(tuple(self.shape.tolist()))
         occ = F.max_pool3d(occ[None, None].float(), kernel_size=3, stride=1, padding=1)[0, 0] > 0
         self.occupancy = occ
+        if self.config.clear_empty and self.config.occupancy_alpha > 0:
+            empty_sigma = -math.log(1.0 - 0.1 * self.config.occupancy_alpha) / self.step_size
+            raw = math.log(math.expm1(empty_sigma)) - self._shift()
+            flat = self.density_grid.data[:, 0]
+            flat[~occ.reshape(-1)] = flat[~occ.reshape(-1)].clamp_max(raw)
         if occ.any():
             idx = occ.nonzero()
             spacing = (self.box_max - self.box_min) / (self.shape - 1)
@@ -265,8 +283,9 @@ class FastField(nn.Module):
         self.shape = torch.tensor(shape, device=self.shape.device)
         self.occupancy = torch.ones(tuple(shape), dtype=torch.bool, device=self.occupancy.device)
 
-    def upsample(self, resolution: int) -> None:
-        """Grow the grids to ``resolution`` points along the longest side (trilinear), keeping the field."""
+    def upsample(self, resolution: int, occupancy: bool = True) -> None:
+        """Grow the grids to ``resolution`` points along the longest side (trilinear), keeping the field;
+        then refresh the occupancy (``occupancy``) or leave everything occupied."""
         old_step = self.step_size
         old_shift = self._shift()
         self._resize(_shape_for(self.box_min, self.box_max, resolution))
@@ -275,7 +294,8 @@ class FastField(nn.Module):
             sigma = F.softplus(self.density_grid[:, 0] + old_shift)
             self.density_grid[:, 0] = torch.log(torch.expm1(sigma.clamp_min(1e-8))) - self._shift()
         del old_step
-        self.update_occupancy()
+        if occupancy:
+            self.update_occupancy()
 
     def _load_from_state_dict(self, state_dict: dict[str, Any], prefix: str, *args: Any, **kwargs: Any) -> None:
         # a checkpoint may hold grown grids: take its shape before copying the values
@@ -286,6 +306,11 @@ class FastField(nn.Module):
 
     def total_variation(self, generator: torch.Generator | None = None) -> torch.Tensor:
         """Mean squared difference of the raw density with its +x, +y, +z neighbours at random grid points."""
+        pairs, signs = self.tv_pairs(generator)
+        return (gather_trilinear(self.density_grid, pairs, signs) ** 2).mean() * 3.0
+
+    def tv_pairs(self, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Flat indices (3n, 2) of ``tv_points`` random grid points and their +x, +y, +z neighbours, and signs (3n, 2) = (−1, 1)."""
         shape = self.shape
         device = self.density_grid.device
         n = self.config.tv_points
@@ -296,8 +321,7 @@ class FastField(nn.Module):
         base = (i * sy + j) * sz + k
         pairs = torch.cat([torch.stack([base, base + step], dim=1) for step in (sy * sz, sz, 1)])
         signs = torch.tensor([[-1.0, 1.0]], device=device).expand(len(pairs), 2)
-        differences = gather_trilinear(self.density_grid, pairs, signs)
-        return (differences**2).mean() * 3.0
+        return pairs, signs
 
 
 def _segment_exclusive_cumsum(values: torch.Tensor, ray: torch.Tensor, n_rays: int) -> torch.Tensor:
@@ -347,7 +371,7 @@ class FastModel(RadianceModel):
         dense = [p for n, p in self.named_parameters() if not n.startswith("grid.") and p.requires_grad]
         opts: list[torch.optim.Optimizer] = [LazyAdam(grids, betas=(0.9, 0.99), eps=1e-15)]
         if dense:
-            opts.append(torch.optim.Adam([{"params": dense, "lr": 1e-2, "base_lr": 1e-2}]))
+            opts.append(torch.optim.Adam([{"params": dense, "lr": self.config.background_lr, "base_lr": self.config.background_lr}]))
         return MultiOptimizer(opts)
 
     def before_step(self, step: int) -> bool:
@@ -355,9 +379,9 @@ class FastModel(RadianceModel):
         changed = False
         for k, at in enumerate(self.config.upsample_steps):
             if step == at:
-                self.grid.upsample(self.schedule[k + 1])
+                self.grid.upsample(self.schedule[k + 1], occupancy=step >= self.config.occupancy_start)
                 changed = True
-        if step > 0 and step % self.config.occupancy_every == 0 and not changed:
+        if step > 0 and step >= self.config.occupancy_start and step % self.config.occupancy_every == 0 and not changed:
             self.grid.update_occupancy()
         return changed
 
@@ -368,8 +392,14 @@ class FastModel(RadianceModel):
 
     # ---------------------------------------------------------------------------- sampling
     def _march(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
-               perturb: bool, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Packed samples in occupied space: ray index (M,), t (M,), delta (M,), points (M, 3)."""
+               perturb: bool, generator: torch.Generator | None, skip: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Packed samples in occupied space: ray index (M,), t (M,), delta (M,), points (M, 3).
+
+        With ``skip`` (bounded scenes, mostly empty occupancy) rays are first cut into segments of
+        ``SEGMENT`` samples and a segment is only expanded where the occupancy, dilated to cover
+        the whole segment, holds something at its midpoint; the samples are exactly those of
+        ``skip=False`` (every sample is generated and tested), in the same order.
+        """
         grid = self.grid
         step = grid.step_size
         device = origins.device
@@ -386,9 +416,13 @@ class FastModel(RadianceModel):
                 jitter = torch.full((len(origins),), 0.5, device=device)
             # samples lo + (k + jitter) · step < hi, packed ray after ray without an (R, S) array
             counts = torch.ceil((hi - lo) / step - jitter).clamp_min(0).long()
-            ray = torch.repeat_interleave(torch.arange(len(origins), device=device), counts)
-            first = torch.cumsum(counts, 0) - counts
-            k = torch.arange(len(ray), device=device) - first[ray]
+            coarse = self._segment_occupancy() if skip else None
+            if coarse is None:
+                ray = torch.repeat_interleave(torch.arange(len(origins), device=device), counts)
+                first = torch.cumsum(counts, 0) - counts
+                k = torch.arange(len(ray), device=device) - first[ray]
+            else:
+                ray, k = self._occupied_segments(origins, directions, lo, jitter, counts, coarse)
             t = lo[ray] + (k.to(origins.dtype) + jitter[ray]) * step
             delta = torch.full_like(t, step)
         else:
@@ -397,13 +431,53 @@ class FastModel(RadianceModel):
             ray = flat // t2.shape[1]
             t, delta = t2.reshape(-1)[flat], delta2.reshape(-1)[flat]
         points = torch.addcmul(origins[ray], directions[ray], t[:, None])
+        keep = self._lookup(grid.occupancy, points).nonzero().squeeze(1)
+        return ray[keep], t[keep], delta[keep], points[keep]
+
+    def _lookup(self, occupancy: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """(M,) bool: ``occupancy`` (grid shape) at the grid point nearest each normalised-frame point (M, 3)."""
+        grid = self.grid
         g = grid.to_grid(points)
-        shape = grid.shape.to(device)
+        shape = grid.shape.to(points.device)
         cell = ((g - grid.box_min) / (grid.box_max - grid.box_min) * (shape - 1)).round().long()
         cell = torch.minimum(cell.clamp_min(0), shape - 1)
         flat_cell = (cell[:, 0] * shape[1] + cell[:, 1]) * shape[2] + cell[:, 2]
-        keep = grid.occupancy.reshape(-1)[flat_cell].nonzero().squeeze(1)
-        return ray[keep], t[keep], delta[keep], points[keep]
+        return occupancy.reshape(-1)[flat_cell]
+
+    def _segment_occupancy(self) -> torch.Tensor | None:
+        """The occupancy dilated so that its value at a segment's midpoint covers all the segment's
+        samples, or None when skipping would not pay (contracted scenes, occupancy mostly full).
+
+        A segment's samples lie within h = (SEGMENT − 1)/2 · step_ratio grid spacings of its
+        midpoint on every axis, so their nearest grid points differ from the midpoint's by at most
+        ⌊h⌋ + 1: dilating by that many points is exact (conservative) for the midpoint test.
+        """
+        occ = self.grid.occupancy
+        key = (id(occ), occ._version, tuple(occ.shape))
+        if getattr(self, "_segment_cache", (None,))[0] != key:
+            reach = int(math.floor((SEGMENT - 1) / 2 * self.config.step_ratio)) + 1
+            dilated = None
+            if self.grid.contraction == "none" and float(occ.float().mean()) < 0.5:
+                dilated = F.max_pool3d(occ[None, None].float(), kernel_size=2 * reach + 1, stride=1, padding=reach)[0, 0] > 0
+            self._segment_cache = (key, dilated)
+        return self._segment_cache[1]
+
+    def _occupied_segments(self, origins: torch.Tensor, directions: torch.Tensor, lo: torch.Tensor, jitter: torch.Tensor,
+                           counts: torch.Tensor, coarse: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Ray index (M,) and sample number k (M,) of the samples in segments whose midpoint ``coarse`` marks."""
+        device = origins.device
+        step = self.grid.step_size
+        n_seg = (counts + SEGMENT - 1) // SEGMENT
+        seg_ray = torch.repeat_interleave(torch.arange(len(origins), device=device), n_seg)
+        seg = torch.arange(len(seg_ray), device=device) - (torch.cumsum(n_seg, 0) - n_seg)[seg_ray]
+        t_mid = lo[seg_ray] + (seg.to(origins.dtype) * SEGMENT + (SEGMENT - 1) / 2 + jitter[seg_ray]) * step
+        mid = torch.addcmul(origins[seg_ray], directions[seg_ray], t_mid[:, None])
+        kept = self._lookup(coarse, mid).nonzero().squeeze(1)
+        seg_ray, seg = seg_ray[kept], seg[kept]
+        n_in = torch.clamp(counts[seg_ray] - seg * SEGMENT, max=SEGMENT)
+        owner = torch.repeat_interleave(torch.arange(len(seg_ray), device=device), n_in)
+        within = torch.arange(len(owner), device=device) - (torch.cumsum(n_in, 0) - n_in)[owner]
+        return seg_ray[owner], seg[owner] * SEGMENT + within
 
     def _contracted_samples(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
                             perturb: bool, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -453,8 +527,17 @@ class FastModel(RadianceModel):
         else:
             index = torch.zeros(0, 8, dtype=torch.long, device=origins.device)
             weights = torch.zeros(0, 8, device=origins.device)
-        # pass 2 (with gradient) on the surviving samples
-        raw = grid._interp(grid.density_grid, index, weights)[:, 0]
+        # pass 2 (with gradient) on the surviving samples; the total variation's grid pairs are looked
+        # up in the same call, so the density grid gets one sparse gradient (adding two costs a sort)
+        tv = self.training and self.config.tv_density > 0
+        if tv:
+            pairs, signs = grid.tv_pairs(generator if generator is not None and generator.device == origins.device else None)
+            pad = index.shape[1] - 2  # zero-weight corners on a row the pair already touches
+            lookup = grid._interp(grid.density_grid, torch.cat([index, torch.cat([pairs, pairs[:, :1].expand(-1, pad)], dim=1)]),
+                                  torch.cat([weights, torch.cat([signs, signs.new_zeros(len(pairs), pad)], dim=1)]))[:, 0]
+            raw, differences = lookup[: len(index)], lookup[len(index):]
+        else:
+            raw = grid._interp(grid.density_grid, index, weights)[:, 0]
         sigma = F.softplus(raw + grid._shift())
         optical = sigma * delta
         trans = torch.exp(-_segment_exclusive_cumsum(optical, ray, n_rays))
@@ -471,12 +554,17 @@ class FastModel(RadianceModel):
             crossed = cum >= 0.5
             median = torch.full((n_rays,), float("inf"), device=origins.device)
             if crossed.any():
-                median = median.scatter_reduce(0, ray[crossed], t[crossed], reduce="amin")
+                # where inside the first crossing sample's interval [t − δ/2, t + δ/2] the weight reaches
+                # 0.5, for a constant σ there: T (1 − exp(−σ x)) = 0.5 − (1 − T) → x = ln(2T) / σ
+                inside = torch.log(2.0 * trans.detach()[crossed]) / sigma.detach()[crossed].clamp_min(1e-10)
+                at = t[crossed] - 0.5 * delta[crossed] + torch.minimum(inside.clamp_min(0.0), delta[crossed])
+                median = median.scatter_reduce(0, ray[crossed], at, reduce="amin")
             median = torch.where(torch.isfinite(median), median, far)
         out = {"rgb": rgb, "accumulation": acc, "depth": depth, "depth_median": median,
                "n_samples": torch.tensor(float(len(ray)))}
+        self.last_samples_per_ray = len(ray) / max(n_rays, 1)  # diagnostics (benchmarks)
         if self.training and self.config.sparsity > 0 and len(optical):
-            out["loss_sparsity"] = self.config.sparsity * optical.mean()
-        if self.training and self.config.tv_density > 0:
-            out["loss_tv"] = self.config.tv_density * grid.total_variation(generator if generator is not None and generator.device == origins.device else None)
+            out["loss_sparsity"] = self.config.sparsity * (optical.sum() / n_rays if self.config.sparsity_mean == "ray" else optical.mean())
+        if tv:
+            out["loss_tv"] = self.config.tv_density * (differences**2).mean() * 3.0
         return out

@@ -6,11 +6,14 @@ An interrupted write never leaves a half-written file under the final name.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
+
+from nerftwin.errors import OutputError
 
 
 @contextlib.contextmanager
@@ -22,8 +25,11 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     and the target is left untouched.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+    except OSError as exc:
+        raise _output_error(target, exc) from exc
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -31,9 +37,23 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         if tmp.exists():  # mkstemp makes 0600 files; give the result the usual umask permissions
             os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
+    except OSError as exc:  # disk full, quota, permissions: one clear error, the target untouched
+        raise _output_error(target, exc) from exc
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _output_error(target: Path, exc: OSError) -> OutputError:
+    """An ``OutputError`` naming the file and what to do (free space for ENOSPC / EDQUOT)."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        hint = "free disk space (or choose another output folder) and run the command again"
+    elif exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        hint = "choose an output folder you can write to"
+    else:
+        hint = "check the output folder and run the command again"
+    return OutputError(f"could not write {target}: {reason}; nothing was written under that name; {hint}")
 
 
 def _umask() -> int:

@@ -128,31 +128,95 @@ def _ply_scalar_dtype(dtype: np.dtype) -> str:
     raise InputError(f"extra PLY property of dtype {dtype} is not a scalar number")
 
 
-def read_ply(path: str | os.PathLike[str]) -> PointCloud:
+_SCALAR_BYTES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
+                 "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _header_count(path: Path) -> str:
+    """The vertex count a PLY header states (for messages), or "more"."""
+    with open(path, "rb") as f:
+        head = f.read(65536)
+    for line in head.split(b"end_header")[0].splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[:2] == [b"element", b"vertex"]:
+            return parts[2].decode("ascii", "replace")
+    return "more"
+
+
+def _check_size(path: Path) -> None:
+    """Refuse a file whose header promises more rows than its body can hold, before parsing it.
+
+    Each row needs at least its scalar properties' bytes (binary; a list at least its count) or
+    two characters per property (ASCII), so a header claiming 50 M points on a short body is
+    refused at once instead of being parsed row by row.
+    """
+    with open(path, "rb") as f:
+        head = f.read(65536)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return  # plyfile reports what is wrong
+    body = path.stat().st_size - (head.find(b"\n", end) + 1)
+    fmt, need, count, row = b"", 0, 0, 0
+    for line in head[:end].splitlines():
+        parts = line.split()
+        if len(parts) >= 2 and parts[0] == b"format":
+            fmt = parts[1]
+        elif len(parts) == 3 and parts[0] == b"element":
+            need += count * row
+            count, row = (int(parts[2]) if parts[2].isdigit() else 0), 0
+        elif len(parts) >= 3 and parts[0] == b"property":
+            kind = parts[2] if parts[1] == b"list" else parts[1]
+            row += 2 if fmt == b"ascii" else _SCALAR_BYTES.get(kind.decode("ascii", "replace"), 1)
+    need += count * row
+    if need > body:
+        raise FormatError(f"{path} is truncated: its header promises {_header_count(path)} points ({need:,} bytes or more), "
+                          f"but the file holds {max(body, 0):,} bytes after the header; export or copy it again")
+
+
+def read_ply(path: str | os.PathLike[str], max_points: int | None = None, seed: int = 0) -> PointCloud:
     """Read the ``vertex`` element of a PLY file (binary or ASCII).
 
     Colours named ``red/green/blue``, ``r/g/b`` or ``diffuse_*`` are read as uint8 (float colours in
-    [0, 1] are converted). Faces, if any, are ignored: use ``trimesh`` for meshes.
+    [0, 1] are converted). Faces, if any, are ignored: use ``trimesh`` for meshes. Binary files are
+    memory-mapped (plyfile), so a cloud larger than ``max_points`` is downsampled to a seeded random
+    ``max_points`` subset, with a ``NerftwinWarning``, without reading all of it into memory.
 
     Raises:
         InputError: the file does not exist.
-        FormatError: it is not a PLY file, or has no vertex positions.
+        FormatError: it is not a PLY file, is truncated, or has no vertex positions.
     """
     from plyfile import PlyData
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"point cloud not found: {path}")
+    if path.stat().st_size == 0:
+        raise FormatError(f"{path} is empty (0 bytes); export or copy the point cloud again")
+    if max_points is not None and max_points < 1:
+        raise InputError(f"max_points must be at least 1, got {max_points}")
+    _check_size(path)
     try:
         ply = PlyData.read(str(path))
     except Exception as exc:  # plyfile raises several types on malformed input
-        raise FormatError(f"{path} is not a readable PLY file ({exc})") from exc
+        if "early end-of-file" in str(exc):
+            raise FormatError(f"{path} is truncated: its header promises {_header_count(path)} points, more than the file holds ({exc}); "
+                              "export or copy it again") from exc
+        raise FormatError(f"{path} is not a readable PLY file ({exc}); check that it is a point cloud PLY") from exc
     if "vertex" not in ply:
         raise FormatError(f"{path} has no 'vertex' element")
     vertex = ply["vertex"].data
     names = vertex.dtype.names or ()
     if not all(k in names for k in _XYZ):
         raise FormatError(f"{path} has no x, y, z vertex properties (found {', '.join(names)})")
+    if max_points is not None and len(vertex) > max_points:
+        import warnings
+
+        from nerftwin.errors import NerftwinWarning
+
+        warnings.warn(f"{path} has {len(vertex):,} points, more than the {max_points:,} that fit the memory limit; "
+                      f"using a random {max_points:,} of them (raise --max-memory to use more)", NerftwinWarning, stacklevel=2)
+        pick = np.sort(np.random.default_rng(seed).choice(len(vertex), max_points, replace=False))
+        vertex = vertex[pick]
     xyz = np.stack([vertex[k] for k in _XYZ], axis=1).astype(np.float32)
     used = set(_XYZ)
     rgb = None

@@ -27,6 +27,8 @@ from nerftwin.scene.cameras import DISTORTION_KEYS, Cameras, focal_from_fov
 SPLITS = ("train", "val", "test")
 BLENDER_SCENE_BOX = np.array([[-1.5, -1.5, -1.5], [1.5, 1.5, 1.5]])
 """The NeRF-synthetic scenes lie inside this box (nerfstudio's Blender parser uses the same)."""
+RIGID_TOLERANCE = 1e-2
+"""Largest |RᵀR − I| entry of a frame's rotation still accepted (float rounding of real files is ~1e-6)."""
 _FRAME_KEYS = {"file_path", "transform_matrix", "mask_path", "w", "h", "fl_x", "fl_y", "cx", "cy", "camera_angle_x", "camera_angle_y", *DISTORTION_KEYS}
 
 
@@ -87,7 +89,21 @@ def _matrix(frame: dict[str, Any], source: Path, index: int) -> np.ndarray:
         raise FormatError(f"{source}: frame {index} transform_matrix has shape {matrix.shape}, expected 4×4")
     if not np.isfinite(matrix).all():
         raise FormatError(f"{source}: frame {index} transform_matrix contains NaN or inf")
+    rotation = matrix[:3, :3]
+    error = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
+    if error > RIGID_TOLERANCE or np.linalg.det(rotation) <= 0:
+        raise FormatError(f"{source}: frame {index} transform_matrix is not a rigid camera-to-world pose (its 3×3 part is not a rotation: "
+                          f"|RᵀR − I| = {error:.3g}, det {np.linalg.det(rotation):.3g}); write poses without scale, shear or mirroring")
     return matrix[:3]
+
+
+_MALFORMED = (TypeError, ValueError, KeyError, AttributeError, IndexError)
+"""What a value of the wrong kind (a list for a number, a string for a list) raises while parsing."""
+
+
+def _malformed(path: Path, exc: Exception) -> FormatError:
+    return FormatError(f"{path} is malformed: a value has the wrong type or shape ({type(exc).__name__}: {exc}); "
+                       "numbers must be numbers and frames a list of objects, as in nerfstudio's transforms.json")
 
 
 def read_transforms(path: str | os.PathLike[str]) -> TransformsData:
@@ -95,8 +111,19 @@ def read_transforms(path: str | os.PathLike[str]) -> TransformsData:
 
     Intrinsics come from each frame, else the top level; ``fl_x`` may be replaced by
     ``camera_angle_x``; missing ``w``/``h`` are read from the image header.
+
+    Raises:
+        InputError: the file is missing; FormatError (or PoseError / UnsafePathError): its contents
+            are malformed, with the file named.
     """
     path = Path(path)
+    try:
+        return _read_transforms(path)
+    except _MALFORMED as exc:
+        raise _malformed(path, exc) from exc
+
+
+def _read_transforms(path: Path) -> TransformsData:
     data = _load_json(path)
     root = path.parent
     frames = data["frames"]
@@ -112,7 +139,7 @@ def read_transforms(path: str | os.PathLike[str]) -> TransformsData:
             raise FormatError(f"{path}: frame {i} has no file_path")
         image_paths.append(_image_path(root, str(frame["file_path"]), path, i))
         mask = frame.get("mask_path")
-        mask_paths.append(None if mask is None else resolve_inside(root, str(mask), what=f"frame {i} mask_path"))
+        mask_paths.append(None if mask is None else resolve_inside(root, str(mask), what=f"frame {i} mask_path in {path.name}"))
         c2w[i] = _matrix(frame, path, i)
         get = lambda key: frame.get(key, data.get(key))  # noqa: E731 - per-frame overrides the top level
         w, h = get("w"), get("h")
@@ -205,6 +232,13 @@ def read_blender(root: str | os.PathLike[str]) -> TransformsData:
     scene box is ``BLENDER_SCENE_BOX`` (the format has none of its own).
     """
     root = Path(root)
+    try:
+        return _read_blender(root)
+    except _MALFORMED as exc:
+        raise _malformed(root / "transforms_train.json", exc) from exc
+
+
+def _read_blender(root: Path) -> TransformsData:
     files = {s: root / f"transforms_{s}.json" for s in SPLITS if (root / f"transforms_{s}.json").is_file()}
     if not files:
         raise InputError(f"{root} has no transforms_train.json / transforms_val.json / transforms_test.json")

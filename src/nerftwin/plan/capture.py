@@ -52,7 +52,7 @@ def plan_capture(bbox_min: np.ndarray, bbox_max: np.ndarray, config: CaptureConf
     if not (bbox_min < bbox_max).all():
         raise InputError("bbox min must be below max on every axis")
     if config.longitudes < 1 or config.latitudes < 1:
-        raise InputError("need at least one longitude and one latitude")
+        raise InputError(f"--longitudes and --latitudes must each be at least 1, got {config.longitudes} and {config.latitudes}")
     lo, hi = config.lat_range
     if not -90 < lo <= hi < 90:
         raise InputError(f"latitude range must lie strictly inside (-90, 90) with low <= high, got {config.lat_range}")

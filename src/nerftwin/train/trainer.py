@@ -26,6 +26,8 @@ from nerftwin.render.frame import SceneFrame, make_frame
 from nerftwin.render.volume import BACKGROUNDS, background_colours
 from nerftwin.scene.dataset import Dataset
 from nerftwin.train.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+from nerftwin.train.distributed import SINGLE, DistContext
+from nerftwin.train.interrupt import DeferredInterrupt
 from nerftwin.train.losses import psnr_from_mse, radiance_loss
 from nerftwin.train.rays import MASK_MODES, RayPool, build_ray_pool
 
@@ -56,7 +58,9 @@ class TrainConfig:
     device: str = "auto"
     """auto (CUDA when available), cpu or cuda."""
     background: str = "white"
-    """Colour behind the scene: white, black, random (per ray; needs alpha or masks) or learned."""
+    """Colour behind the scene: white, black, random (per ray; needs alpha or masks), learned, or
+    auto (learned for opaque images, whose background is part of the capture, e.g. a green screen
+    and the room beyond it; white for images with alpha or masks used as alpha)."""
     mask_mode: str = "loss"
     """Masks: loss (train on mask pixels only), alpha (mask as alpha over the background), ignore."""
     contraction: str = "auto"
@@ -88,8 +92,8 @@ class TrainConfig:
             raise InputError(f"max_seconds must be ≥ 0, got {self.max_seconds}")
         if self.lr <= 0 or self.lr_decay_steps < 1 or not 0 < self.lr_decay_factor <= 1:
             raise InputError("need lr > 0, lr_decay_steps ≥ 1 and 0 < lr_decay_factor ≤ 1")
-        if self.background not in BACKGROUNDS:
-            raise InputError(f"background must be one of {', '.join(BACKGROUNDS)}, got {self.background!r}")
+        if self.background not in BACKGROUNDS + ("auto",):
+            raise InputError(f"background must be one of {', '.join(BACKGROUNDS)} or auto, got {self.background!r}")
         if self.mask_mode not in MASK_MODES:
             raise InputError(f"mask_mode must be one of {', '.join(MASK_MODES)}, got {self.mask_mode!r}")
         if self.device not in ("auto", "cpu", "cuda"):
@@ -166,6 +170,7 @@ def train(
     overwrite: bool = False,
     on_step: Callable[[int, int, dict[str, float]], None] | None = None,
     on_status: Callable[[str], None] | None = None,
+    distributed: DistContext | None = None,
 ) -> TrainResult:
     """Train a radiance model on ``dataset``'s train split; write checkpoint, config, log and curves into ``run``.
 
@@ -179,12 +184,15 @@ def train(
         overwrite: start afresh even if ``run`` already holds a checkpoint.
         on_step: called after every step with (step, max_steps, {"loss", "psnr", "lr", "time"}).
         on_status: called with short status messages (loading, checkpoints).
+        distributed: this process's rank in a data-parallel run (``train.distributed``); each rank
+            draws its share of ``batch_size``, gradients are all-reduced, rank 0 writes the run.
 
     Raises:
         DatasetError / PoseError: missing or mis-sized images, NaN poses, an empty train split.
         CheckpointError: ``resume`` without a usable checkpoint.
     """
     config = config or TrainConfig()
+    ctx = distributed or SINGLE
     run = Path(run)
     status = on_status or (lambda message: None)
     ckpt_file = run / CHECKPOINT_NAME
@@ -210,6 +218,8 @@ def train(
     else:
         frame = make_frame(dataset.cameras.c2w, dataset.scene_box, dataset.near_far, config.contraction, config.near_plane, config.far_plane)
         mconfig = model_config(config.model, model_overrides)
+    if config.background == "auto":  # resolved once; the checkpoint keeps the choice (and a resume reuses it)
+        config = dataclasses.replace(config, background=auto_background(dataset, config.mask_mode))
     if config.background == "random" and not _has_alpha(dataset, config.mask_mode):
         raise InputError("background 'random' needs images with alpha or masks with mask_mode 'alpha'; use white, black or learned")
 
@@ -221,32 +231,38 @@ def train(
     model.set_box(frame.box_min, frame.box_max)
     model = model.to(device)
     optimizer = model.make_optimizer(config.lr)
-    batch_gen = torch.Generator().manual_seed(config.seed)
-    sample_gen = torch.Generator(device=device).manual_seed(config.seed + 1)
+    batch_gen = torch.Generator().manual_seed(ctx.rank_seed(config.seed))
+    sample_gen = torch.Generator(device=device).manual_seed(ctx.rank_seed(config.seed) + 1)
     start_step, elapsed0 = 0, 0.0
     if previous is not None:
         model.load_state_dict(previous.model.state_dict())
         optimizer = model.make_optimizer(config.lr)  # loading may replace parameters (grids grown coarse-to-fine)
         if previous.optimizer_state is not None:
             optimizer.load_state_dict(previous.optimizer_state)
-        if "batch" in previous.rng_state:
-            batch_gen.set_state(previous.rng_state["batch"])
-        if f"sample_{device.type}" in previous.rng_state:
-            sample_gen.set_state(previous.rng_state[f"sample_{device.type}"])
+        ctx.restore_rng(batch_gen, previous.rng_state, "batch", config.seed, previous.step)
+        ctx.restore_rng(sample_gen, previous.rng_state, f"sample_{device.type}", config.seed, previous.step)
         start_step, elapsed0 = previous.step, previous.elapsed_s
     model.train()
+    ctx.broadcast_model(model)
 
-    run.mkdir(parents=True, exist_ok=True)
     log_path = run / LOG_NAME
-    log_lines = _read_log(log_path, start_step) if previous is not None else []
-    write_text_atomic(log_path, "".join(line + "\n" for line in log_lines))
-    log_file = open(log_path, "a", encoding="utf-8")
+    if ctx.is_main:  # other ranks of a distributed run write nothing
+        run.mkdir(parents=True, exist_ok=True)
+        log_lines = _read_log(log_path, start_step) if previous is not None else []
+        write_text_atomic(log_path, "".join(line + "\n" for line in log_lines))
+    log_file = open(log_path if ctx.is_main else os.devnull, "a", encoding="utf-8")
 
     cfg_dict = dataclasses.asdict(config)
     image_names = _image_names(dataset)
 
-    def checkpoint(step: int, elapsed: float) -> None:
+    def checkpoint(step: int, elapsed: float, collective: bool = True) -> None:
         rng = {"batch": batch_gen.get_state(), f"sample_{device.type}": sample_gen.get_state()}
+        if collective:  # every rank's generators; rank 0's weights (re-broadcast if the ranks drifted)
+            rng = ctx.gather_rng(rng)
+            if not ctx.check_in_sync(model):
+                status("training processes had drifted apart; continuing from rank 0's weights")
+        if not ctx.is_main:
+            return
         save_checkpoint(ckpt_file, model=model, model_name=config.model, model_config_obj=mconfig, train_config=cfg_dict, frame=frame,
                         cameras=dataset.cameras, image_names=image_names, splits=dataset.splits, data_root=str(dataset.root), step=step,
                         elapsed_s=elapsed, dataset_background=dataset.background, optimizer_state=optimizer.state_dict(), rng_state=rng)
@@ -258,9 +274,14 @@ def train(
     step, loss_value, psnr_value, stopped = start_step, float("nan"), float("nan"), "max_steps"
     clock = time.perf_counter()
     elapsed = elapsed0
+    agreed_stop = False
+    interrupt = DeferredInterrupt().install()  # Ctrl-C stops between steps, so the last checkpoint is consistent
     try:
         while step < config.max_steps:
-            if config.max_seconds and elapsed >= config.max_seconds:
+            if ctx.agree(interrupt.requested):  # every rank stops at the same step
+                agreed_stop = True
+                raise KeyboardInterrupt
+            if config.max_seconds and ctx.agree(elapsed >= config.max_seconds):
                 stopped = "max_seconds"
                 break
             if model.before_step(step):
@@ -269,10 +290,11 @@ def train(
             for group in optimizer.param_groups:
                 group["lr"] = group.get("base_lr", config.lr) * lr / config.lr
             candidates = central if step < config.precrop_steps else None
-            loss, terms = _train_step(model, optimizer, pool, candidates, config, frame, batch_gen, sample_gen, device)
+            loss, terms = _train_step(model, optimizer, pool, candidates, config, frame, batch_gen, sample_gen, device, ctx)
             step += 1
             elapsed = elapsed0 + time.perf_counter() - clock
-            loss_value, psnr_value = float(loss), psnr_from_mse(terms["rgb"])
+            loss_value, rgb_mse = ctx.average((float(loss), terms["rgb"]), ctx.local_batch(config.batch_size) / config.batch_size)
+            psnr_value = psnr_from_mse(rgb_mse)
             metrics = {"loss": loss_value, "psnr": psnr_value, "lr": lr, "time": elapsed}
             if step % config.log_every == 0 or step == config.max_steps:
                 log_file.write(json.dumps({"step": step, **metrics}) + "\n")
@@ -284,15 +306,25 @@ def train(
     except KeyboardInterrupt:
         stopped = "interrupted"
         log_file.close()
-        checkpoint(step, elapsed)
-        _plot(run)
+        if not interrupt.forced:  # a second Ctrl-C may have cut a step short: keep the last good checkpoint
+            checkpoint(step, elapsed, collective=agreed_stop or not ctx.active)
+        if ctx.is_main:
+            _plot(run)
         raise
     finally:
+        interrupt.restore()
         if not log_file.closed:
             log_file.close()
     checkpoint(step, elapsed)
-    _plot(run)
+    if ctx.is_main:
+        _plot(run)
     return TrainResult(run, step, elapsed, loss_value, psnr_value, stopped)
+
+
+def auto_background(dataset: Dataset, mask_mode: str) -> str:
+    """``background="auto"``: "white" when the training images carry alpha (or masks used as alpha),
+    else "learned" (an opaque capture's background is whatever lies beyond the scene box)."""
+    return "white" if _has_alpha(dataset, mask_mode) else "learned"
 
 
 def _has_alpha(dataset: Dataset, mask_mode: str) -> bool:
@@ -312,12 +344,17 @@ def _train_step(
     batch_gen: torch.Generator,
     sample_gen: torch.Generator,
     device: torch.device,
+    ctx: DistContext = SINGLE,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """One optimisation step on a random batch of rays (drawn from ``candidates`` when given)."""
+    """One optimisation step on a random batch of rays (drawn from ``candidates`` when given).
+
+    In a distributed run this rank draws its share of the batch and the gradients are all-reduced.
+    """
+    n_local = ctx.local_batch(config.batch_size)
     if candidates is None:
-        index = torch.randint(len(pool), (config.batch_size,), generator=batch_gen).to(device)
+        index = torch.randint(len(pool), (n_local,), generator=batch_gen).to(device)
     else:
-        index = candidates[torch.randint(len(candidates), (config.batch_size,), generator=batch_gen).to(device)]
+        index = candidates[torch.randint(len(candidates), (n_local,), generator=batch_gen).to(device)]
     n = len(index)
     learned = model.learned_background() if config.background == "learned" else None
     background = background_colours(config.background, n, device, sample_gen, learned)
@@ -329,6 +366,7 @@ def _train_step(
     loss, terms = radiance_loss(outputs, target)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
+    ctx.reduce_gradients(model, n_local / config.batch_size)
     optimizer.step()
     return loss.detach(), terms
 

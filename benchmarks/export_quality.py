@@ -1,0 +1,149 @@
+"""Export quality on the synthetic tabletop after the default fast training (issue 7's bars); prints JSON.
+
+Synthetic tabletop → ``nerftwin train`` defaults (fast model, background auto) for a budget → the cloud export with
+its default options (``export.fromrun.export_cloud``) and one mesh per object cropped by the
+object's box (``export.fromrun.export_mesh``), scored against the exact surfaces in ``gt/``:
+
+- cloud: F-score at τ (default 5 mm) against the true surfaces the training cameras see (points
+  of ``gt/points.ply`` whose depth matches ``gt/depth.npz`` in at least one training view,
+  ``evaluate.visibility.visible_mask``) and,
+  for reference, against all true surfaces; the fraction of exported points within 2 cm of a true
+  surface (few floaters);
+- mesh: the object's box, widened by ``--pad`` sideways and on top and lifted ``--lift`` above its
+  base (so the floor it stands on stays out), is meshed with the default settings; the faces of
+  the caps that close the mesh at the box (they lie outside the box) are dropped; Chamfer
+  distance (mean both ways, 001's definition) between the mesh's surface samples and the
+  object's true surface inside the same box.
+
+Usage:
+    python benchmarks/export_quality.py --steps 1500            # a step budget (contention-proof)
+    python benchmarks/export_quality.py --seconds 120           # a wall-clock budget
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def mesh_samples(mesh: object, lo: np.ndarray, hi: np.ndarray, count: int) -> np.ndarray:
+    """(count, 3) area-uniform samples of the faces lying inside [lo, hi] (drops the crop's caps)."""
+    import trimesh
+
+    vertices, faces = mesh.vertices, mesh.faces  # type: ignore[attr-defined]
+    eps = 1e-9
+    inside = ((vertices >= lo - eps) & (vertices <= hi + eps)).all(axis=1)
+    faces = faces[inside[faces].all(axis=1)]
+    if len(faces) == 0:
+        return np.zeros((0, 3))
+    points, _ = trimesh.sample.sample_surface(trimesh.Trimesh(vertices, faces, process=False), count, seed=0)
+    return np.asarray(points)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--size", type=int, default=100)
+    parser.add_argument("--views", type=int, default=69, help="69 views: 60 train, every 8th held out")
+    parser.add_argument("--steps", type=int, default=0, help="training steps (0: the fast model's default max_steps)")
+    parser.add_argument("--seconds", type=float, default=0.0, help="also stop training after this many seconds (0: none)")
+    parser.add_argument("--tau", type=float, default=0.005, help="F-score threshold in metres")
+    parser.add_argument("--floater-distance", type=float, default=0.02)
+    parser.add_argument("--resolution", type=int, default=256, help="mesh grid resolution (the export default)")
+    parser.add_argument("--pad", type=float, default=0.01, help="object box widening (m), sideways and on top")
+    parser.add_argument("--lift", type=float, default=0.01, help="object box bottom above the object's base (m)")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--keep", help="keep the data, run and exports in this folder")
+    args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from nerftwin.evaluate.clouds import chamfer, fscore_from_distances, nearest_distances
+    from nerftwin.evaluate.visibility import visible_mask
+    from nerftwin.export.fromrun import export_cloud, export_mesh
+    from nerftwin.export.mesh import MeshConfig
+    from nerftwin.field.registry import train_defaults
+    from nerftwin.io.ply import read_ply, write_ply
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.synthetic import write_synthetic
+    from nerftwin.train.checkpoint import load_checkpoint
+    from nerftwin.train.trainer import TrainConfig, train
+
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(args.keep or tmp)
+        data, run = base / "data", base / "run"
+        write_synthetic("tabletop", data, size=args.size, views=args.views, texture=True)
+        dataset = load_dataset(data)
+        defaults = train_defaults("fast")
+        if args.steps:
+            defaults["max_steps"] = args.steps
+        config = TrainConfig(model="fast", background="auto", max_seconds=args.seconds, checkpoint_every=10**9, **defaults)
+        result = train(dataset, run, config, overwrite=True)
+        ckpt = load_checkpoint(run)
+
+        start = time.perf_counter()
+        cloud, counts = export_cloud(ckpt)
+        cloud_s = time.perf_counter() - start
+        write_ply(base / "cloud.ply", cloud)
+
+        truth = read_ply(data / "gt" / "points.ply")
+        gt_xyz, gt_label = truth.xyz.astype(np.float64), truth.extra["label"]
+        train_views = dataset.split("train")
+        depth_maps = np.load(data / "gt" / "depth.npz")["depth"][train_views]
+        seen = visible_mask(gt_xyz, dataset.cameras[train_views], depth_maps)
+        xyz = cloud.xyz.astype(np.float64)
+        d_cloud, _ = nearest_distances(xyz, gt_xyz)
+        d_seen, _ = nearest_distances(gt_xyz[seen], xyz)
+        d_all, _ = nearest_distances(gt_xyz, xyz)
+        f_seen = fscore_from_distances(nearest_distances(xyz, gt_xyz[seen])[0], d_seen, args.tau)
+        f_all = fscore_from_distances(d_cloud, d_all, args.tau)
+
+        scene = json.loads((data / "gt" / "scene.json").read_text())
+        meshes = {}
+        for obj in scene["objects"]:
+            if obj["category"] != "object":
+                continue
+            lo = np.array(obj["bbox_min"]) - [args.pad, args.pad, 0.0]
+            lo[2] = obj["bbox_min"][2] + args.lift
+            hi = np.array(obj["bbox_max"]) + args.pad
+            entry: dict = {"box": [np.round(lo, 4).tolist(), np.round(hi, 4).tolist()]}
+            try:
+                mesh, level = export_mesh(ckpt, MeshConfig(resolution=args.resolution), box=(lo, hi))
+            except Exception as exc:  # noqa: BLE001 - report, do not stop the benchmark
+                entry["error"] = str(exc)
+                meshes[obj["name"]] = entry
+                continue
+            target = gt_xyz[(gt_label == obj["label"]) & ((gt_xyz >= lo) & (gt_xyz <= hi)).all(axis=1)]
+            samples = mesh_samples(mesh, lo, hi, max(len(target), 20_000))
+            if len(samples) == 0 or len(target) == 0:
+                entry["error"] = "no mesh surface or no true surface inside the box"
+            else:
+                ch = chamfer(samples, target)
+                entry.update({"iso_level": round(level, 3), "faces": int(len(mesh.faces)), "chamfer_mm": round(1000 * ch.chamfer, 3),
+                              "mesh_to_truth_mm": round(1000 * ch.a_to_b, 3), "truth_to_mesh_mm": round(1000 * ch.b_to_a, 3)})
+            meshes[obj["name"]] = entry
+
+        report = {
+            "scene": "tabletop", "size": args.size, "views": args.views, "train_steps": result.step, "train_s": round(result.elapsed_s, 1),
+            "background": ckpt.train_config.get("background"), "threads": args.threads,
+            "cloud": {"points": len(xyz), **counts, "export_s": round(cloud_s, 1),
+                      "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},
+                      "fscore_all": {k: round(v, 4) for k, v in f_all.as_dict().items()},
+                      "within_2cm": round(float(np.mean(d_cloud <= args.floater_distance)), 5),
+                      "median_error_mm": round(1000 * float(np.median(d_cloud)), 3),
+                      "truth_points": int(len(gt_xyz)), "truth_seen": int(seen.sum())},
+            "meshes": meshes,
+            "load_avg": round(os.getloadavg()[0], 1),
+            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        }
+        print(json.dumps(report))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""Fuzz nerftwin's parsers (PLY, transforms.json, COLMAP text, pose CSV) with hypothesis and print JSON.
+
+For each parser: examples run, failures (any exception other than NerftwinError, or an example
+slower than the deadline), the slowest example and the seconds taken. The strategies are the test
+suite's (``tests/robustness/fuzz_targets.py``); the suite runs 150 examples each, this 2,000.
+
+    python benchmarks/fuzz_parsers.py [--examples 2000] [--deadline-ms 10000] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "robustness"))
+
+
+def fuzz(name: str, examples: int, deadline_ms: int, seed: int) -> dict:
+    from hypothesis import HealthCheck, given, seed as hseed, settings
+
+    from fuzz_targets import TARGETS, run_target
+
+    stats = {"examples_run": 0, "slowest_example_s": 0.0}
+
+    @hseed(seed)
+    @settings(max_examples=examples, deadline=deadline_ms, database=None, suppress_health_check=list(HealthCheck))
+    @given(TARGETS[name][0])
+    def check(value: object) -> None:
+        start = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            run_target(name, value)
+        stats["examples_run"] += 1
+        stats["slowest_example_s"] = max(stats["slowest_example_s"], time.perf_counter() - start)
+
+    start = time.perf_counter()
+    failures = []
+    try:
+        check()
+    except Exception as exc:  # hypothesis re-raises the (shrunk) failing example's exception
+        failures.append(f"{type(exc).__name__}: {str(exc)[:300]}")
+    return {"parser": name, **stats, "slowest_example_s": round(stats["slowest_example_s"], 3), "failures": len(failures),
+            "failure_messages": failures, "seconds": round(time.perf_counter() - start, 1)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--examples", type=int, default=2000)
+    parser.add_argument("--deadline-ms", type=int, default=10_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--parsers", default="ply,transforms,colmap_text,pose_csv")
+    args = parser.parse_args()
+    results = [fuzz(name, args.examples, args.deadline_ms, args.seed) for name in args.parsers.split(",")]
+    print(json.dumps({"benchmark": "fuzz_parsers", "examples_per_parser": args.examples, "deadline_ms": args.deadline_ms,
+                      "load_average_1min": round(os.getloadavg()[0], 1), "parsers": results,
+                      "total_failures": sum(r["failures"] for r in results)}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

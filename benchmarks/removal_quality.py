@@ -1,0 +1,76 @@
+"""Remove by words on the synthetic room with the test encoder, through the real pipeline; prints JSON.
+
+synth room (textured) → nerftwin train --language --encoder test → nerftwin export cloud →
+nerftwin remove (--mode field and --mode project), each a CLI call. The removal is scored against
+the scene's exact ground truth (``nerftwin.semantic.scoring``): furniture precision and recall,
+share of wall/floor/door/window points kept, and 001's Chamfer / EMD to the emptied room (unit
+normalisation, trimmed to equal size) for the filled and the cleaned cloud (Tables 2–3).
+
+Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 1000] [--work DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def cli(*args: object) -> float:
+    """Run one nerftwin command; returns its wall time."""
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"nerftwin {' '.join(map(str, args))} failed:\n{done.stderr}")
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--size", type=int, default=64)
+    parser.add_argument("--views", type=int, default=48)
+    parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--batch-size", type=int, default=2048)
+    parser.add_argument("--language-steps", type=int, default=1000)
+    parser.add_argument("--modes", default="field,project")
+    parser.add_argument("--work", default=None, help="folder to keep the data, run and clouds in (default: a temporary one)")
+    parser.add_argument("--model-option", action="append", default=[], help="passed to nerftwin train")
+    args = parser.parse_args()
+
+    from nerftwin.io.ply import read_ply
+    from nerftwin.semantic.scoring import removal_scores
+
+    work = Path(args.work or tempfile.mkdtemp(prefix="nerftwin_removal_"))
+    data, run = work / "room", work / "run"
+    times = {"synth": cli("synth", "room", "-o", data, "--size", args.size, "--views", args.views, "--texture")}
+    options = [x for kv in args.model_option for x in ("--model-option", kv)]
+    times["train_and_language"] = cli("train", data, "-o", run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size,
+                                      "--background", "black", "--language", "--encoder", "test", "--language-steps", args.language_steps, *options)
+    times["export"] = cli("export", "cloud", run, "-o", work / "cloud.ply")
+    cloud = read_ply(work / "cloud.ply")
+    results = {}
+    for mode in args.modes.split(","):
+        out = work / mode / "cleaned.ply"
+        times[f"remove_{mode}"] = cli("remove", run, "-o", out, "--mode", mode, "--encoder", "test")
+        kept = {tuple(p) for p in read_ply(out).xyz.tolist()}
+        removed = np.array([tuple(p) not in kept for p in cloud.xyz.tolist()])
+        scores = removal_scores(cloud.xyz, removed, data / "gt")
+        scores["bar"] = {"precision>=0.95": scores["precision"] >= 0.95, "recall>=0.90": scores["recall"] >= 0.90,
+                         "architecture_kept>=0.97": scores["architecture_kept"] >= 0.97, "emd_drop>=0.30": scores["emd_drop"] >= 0.30}
+        results[mode] = scores
+    language = json.loads((run / "language.json").read_text())
+    print(json.dumps({"benchmark": "removal_quality", "size": args.size, "views": args.views, "steps": args.steps,
+                      "language_steps": args.language_steps, "n_points": len(cloud), "seconds": times,
+                      "language_loss": language["info"]["loss"], "threads": os.environ.get("OMP_NUM_THREADS"), "modes": results,
+                      "work": str(work)}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

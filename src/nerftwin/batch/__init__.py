@@ -1,0 +1,1 @@
+"""Many captures at once: ``nerftwin batch`` runs ``nerftwin run`` per capture as Ray tasks."""

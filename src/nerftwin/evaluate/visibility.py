@@ -1,0 +1,56 @@
+"""Which ground-truth surface points any camera saw: the fair reference for a reconstruction.
+
+A surface nobody filmed (the underside of a part standing on the table) cannot be reconstructed;
+scoring recall against it measures the capture, not the method. A point is visible in a view when it
+projects inside the image in front of the camera and its depth matches the view's depth map there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nerftwin.errors import InputError
+from nerftwin.scene.cameras import Cameras
+
+
+def project(cameras: Cameras, i: int, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel coordinates and depth of world points in camera ``i`` (OpenGL camera, image y down).
+
+    Args:
+        xyz: (N, 3) world points.
+    Returns:
+        u (N,), v (N,) in pixels (0 at the image's left / top edge), depth (N,) along the optical axis.
+    """
+    w2c = np.linalg.inv(cameras.c2w[i])
+    pc = xyz @ w2c[:3, :3].T + w2c[:3, 3]
+    depth = -pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = cameras.fx[i] * pc[:, 0] / depth + cameras.cx[i]
+        v = cameras.cy[i] - cameras.fy[i] * pc[:, 1] / depth
+    return u, v, depth
+
+
+def visible_mask(xyz: np.ndarray, cameras: Cameras, depth_maps: np.ndarray, tolerance: float = 0.003, pixels: float = 2.0) -> np.ndarray:
+    """(N,) True for points seen by at least one camera.
+
+    Args:
+        xyz: (N, 3) world points on the true surfaces.
+        depth_maps: (V, H, W) depth along each camera's optical axis (inf where nothing is hit).
+        tolerance: depth agreement needed, in world units, plus ``pixels`` pixel footprints at the
+            point's depth (grazing surfaces change depth quickly across a pixel).
+    """
+    xyz = np.asarray(xyz, dtype=np.float64)
+    if depth_maps.ndim != 3 or len(depth_maps) != len(cameras):
+        raise InputError(f"need one depth map per camera, got {depth_maps.shape} for {len(cameras)} cameras")
+    seen = np.zeros(len(xyz), dtype=bool)
+    height, width = depth_maps.shape[1:]
+    for i in range(len(cameras)):
+        u, v, depth = project(cameras, i, xyz)
+        inside = (depth > 0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
+        idx = np.flatnonzero(inside & ~seen)
+        if len(idx) == 0:
+            continue
+        rendered = depth_maps[i, v[idx].astype(int), u[idx].astype(int)]
+        allowed = tolerance + pixels * depth[idx] / cameras.fx[i]
+        seen[idx[np.abs(rendered - depth[idx]) <= allowed]] = True
+    return seen

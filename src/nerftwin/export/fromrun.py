@@ -1,0 +1,117 @@
+"""Exports straight from a trained run's checkpoint: the density grid, field colours, cloud and mesh.
+
+The CLI (`nerftwin export ...`) and the pipeline (`nerftwin run`) both call these, so a run folder's
+exports are the same whichever way they were made. Everything returned is in the world frame of
+the data set's transforms.json.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from nerftwin.errors import InputError
+from nerftwin.export.grid import GridConfig, sample_grid
+from nerftwin.export.mesh import Mesh, MeshConfig, mesh_from_grid
+from nerftwin.export.pointcloud import CloudConfig, cloud_from_views, estimate_normals, obb_mask
+from nerftwin.io.grid import DensityGrid
+from nerftwin.io.ply import PointCloud
+from nerftwin.train.checkpoint import Checkpoint
+
+Progress = Callable[[int, int], None]
+CHUNK = 65536
+
+
+def check_box(lo: np.ndarray, hi: np.ndarray, scene_box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a world box (lo, hi: (3,)) against the scene box (2, 3); returns it as float arrays.
+
+    Raises:
+        InputError: min not below max on some axis, or the box lies wholly outside the scene box.
+    """
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    if not (lo < hi).all():
+        raise InputError(f"--bbox min {lo.tolist()} must be below max {hi.tolist()} on every axis")
+    if (hi <= scene_box[0]).any() or (lo >= scene_box[1]).any():
+        raise InputError(f"--bbox {lo.tolist()}..{hi.tolist()} lies outside the scene box {scene_box[0].tolist()}..{scene_box[1].tolist()}")
+    return lo, hi
+
+
+def field_colour(ckpt: Checkpoint) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """Colour function (points (N, 3), outward normals (N, 3)) → rgb (N, 3) of the field, seen from outside."""
+    import torch
+
+    def colour(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        out = []
+        with torch.no_grad():
+            for s in range(0, len(points), CHUNK):
+                x = torch.as_tensor(ckpt.frame.points_to_model(points[s : s + CHUNK]), dtype=torch.float32, device=ckpt.device)
+                d = torch.as_tensor(-normals[s : s + CHUNK], dtype=torch.float32, device=ckpt.device)
+                d = torch.nn.functional.normalize(d, dim=1)
+                out.append(ckpt.model.field(x, d)[0].cpu().numpy())
+        return np.concatenate(out) if out else np.zeros((0, 3))
+
+    return colour
+
+
+def field_grid(ckpt: Checkpoint, box: tuple[np.ndarray, np.ndarray] | None, resolution: int, with_rgb: bool = False,
+               on_chunk: Progress | None = None) -> DensityGrid:
+    """The field's world density (and optionally colour seen from above) on a grid over ``box`` (default: scene box)."""
+    lo, hi = check_box(*(box if box is not None else ckpt.frame.scene_box_world), ckpt.frame.scene_box_world)
+    rgb_fn = None
+    if with_rgb:
+        colour = field_colour(ckpt)
+        rgb_fn = lambda p: colour(p, np.tile([0.0, 0.0, 1.0], (len(p), 1)))  # noqa: E731
+    return sample_grid(ckpt.density_world, lo, hi, GridConfig(resolution=resolution), rgb_fn=rgb_fn, on_chunk=on_chunk)
+
+
+def split_indices(ckpt: Checkpoint, split: str) -> np.ndarray:
+    """Camera indices of a split (train, val, test) or of all cameras ("all")."""
+    if split == "all":
+        return np.arange(len(ckpt.cameras))
+    if split in ckpt.splits and len(ckpt.splits[split]):
+        return np.asarray(ckpt.splits[split])
+    raise InputError(f"--split must be train, val, test or all (and not empty), got {split!r}")
+
+
+def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: str = "train", downscale: int = 1,
+                 box: tuple[np.ndarray, np.ndarray] | None = None, obb: list[float] | None = None, normals: bool = False,
+                 on_view: Progress | None = None) -> tuple[PointCloud, dict]:
+    """Back-project rendered median depth of a split's cameras into a coloured world cloud.
+
+    Args:
+        box: axis-aligned crop (min (3,), max (3,)) in world units, or None.
+        obb: oriented crop cx, cy, cz, roll, pitch, yaw (degrees), sx, sy, sz (full sizes), or None.
+    Returns:
+        The cloud and counts {"accumulated", "sampled", "kept"}.
+    """
+    from nerftwin.render.renderer import render_camera
+
+    indices = split_indices(ckpt, split)
+    if downscale < 1:
+        raise InputError(f"--downscale must be at least 1, got {downscale}")
+    if box is not None:
+        box = check_box(box[0], box[1], ckpt.frame.scene_box_world)
+    keep_fn = None
+    if obb is not None:
+        if len(obb) != 9:
+            raise InputError(f"--obb takes 9 numbers (centre, roll pitch yaw, size), got {len(obb)}")
+        keep_fn = lambda xyz: obb_mask(xyz, obb[0:3], obb[3:6], obb[6:9])  # noqa: E731
+    cameras = ckpt.cameras.scaled(1.0 / downscale)
+    background = ckpt.render_background()
+    cloud, eyes, counts = cloud_from_views(lambda i: render_camera(ckpt.model, ckpt.frame, cameras, i, background), cameras, indices,
+                                           config, box, keep_fn, on_view=on_view)
+    if normals:
+        cloud.normals = estimate_normals(cloud.xyz.astype(np.float64), eyes.astype(np.float64)).astype(np.float32)
+    return cloud, counts
+
+
+def export_mesh(ckpt: Checkpoint, config: MeshConfig = MeshConfig(), box: tuple[np.ndarray, np.ndarray] | None = None,
+                on_chunk: Progress | None = None) -> tuple[Mesh, float]:
+    """Marching cubes on the field's density over ``box`` (default: scene box), coloured by the field.
+
+    Returns:
+        The mesh (world units) and the iso-level used.
+    """
+    grid = field_grid(ckpt, box, config.resolution, on_chunk=on_chunk)
+    return mesh_from_grid(grid, config, colour_fn=field_colour(ckpt))

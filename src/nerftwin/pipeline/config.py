@@ -1,0 +1,135 @@
+"""Settings of ``nerftwin run`` (one flat dataclass) and the presets per use case."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from nerftwin.errors import InputError
+
+STAGES = ("frames", "poses", "scale", "masks", "train", "eval", "cloud", "isolate", "remove", "meshes", "report")
+"""Every stage of a run, in order (a run uses those its input and preset need)."""
+
+OBJECT_STEPS = ("isolate", "remove", "none")
+
+
+@dataclass
+class RunConfig:
+    """Options of ``nerftwin run``; ``None`` means "the preset's value" (see ``PRESETS``)."""
+
+    preset: str = "tabletop"
+    """object (one product), tabletop (green-screen parts), room (furniture removed), endoscope."""
+    # frames
+    num_frames: int = 120
+    """Candidate frames spread over a video (the papers use ~120)."""
+    max_size: int = 1600
+    """Longest side of the extracted frames in pixels."""
+    drop_misaligned: bool = True
+    """Drop frames whose colour channels are displaced (004)."""
+    # poses
+    matcher: str = "auto"
+    """COLMAP matcher: sequential, exhaustive or auto."""
+    camera_model: str = "OPENCV"
+    """COLMAP camera model shared by all frames."""
+    max_features: int = 8192
+    """Most SIFT features per image."""
+    marker_size: float | None = None
+    """Edge in metres of an ArUco marker (DICT_4X4_50) in view: scales the poses to metres."""
+    masks: bool = False
+    """Write HSV masks of the backdrop colour (003) and train on them."""
+    # train
+    model: str = "fast"
+    """Radiance model kind (fast, vanilla)."""
+    train_steps: int | None = None
+    """Training steps (None: the model's default)."""
+    train_seconds: float = 0.0
+    """Also stop training after this many seconds (0: no limit)."""
+    background: str = "white"
+    """Training background: white, black, random or learned."""
+    downscale: int = 1
+    """Train on images shrunk by this whole factor."""
+    device: str = "auto"
+    """auto, cpu or cuda."""
+    checkpoint_every: int = 500
+    """Write the training checkpoint every N steps (an interrupted run resumes from the last one)."""
+    seed: int = 0
+    """Seed of training, RANSAC and sampling."""
+    lpips_weights: str | None = None
+    """LPIPS weights file for eval (default $NERFTWIN_LPIPS_WEIGHTS; null LPIPS without)."""
+    # export cloud
+    num_points: int = 1_000_000
+    """Points of the exported whole-scene cloud at most."""
+    min_accumulation: float = 0.5
+    """Rendered opacity a pixel needs to become a point."""
+    # objects
+    objects_step: str | None = None
+    """isolate (HSV → DBSCAN → recovery), remove (language query) or none."""
+    eps: float | None = None
+    """DBSCAN radius in world units (None: 0.02 m when metric, else 1.2 % of the scene box diagonal)."""
+    min_points: int = 10
+    """DBSCAN MinPts."""
+    objects: str | None = None
+    """Which clusters are objects: all, largest or N."""
+    keep: str | None = None
+    """remove: phrases to keep, separated by ';' (None: the heritage preset)."""
+    remove: str | None = None
+    """remove: phrases to remove, separated by ';' (None: the heritage preset)."""
+    # meshes
+    mesh_resolution: int = 192
+    """Grid samples along the longest side of each object's box for marching cubes."""
+    mesh_format: str = "glb"
+    """glb, obj, ply or stl."""
+    texture: bool | None = None
+    """UV-unwrap and bake a texture (002) instead of vertex colours."""
+    target_faces: int | None = None
+    """Decimate each mesh to about this many faces."""
+    report: bool = True
+    """Write OUT/report.html."""
+
+    def validate(self) -> None:
+        """Raise InputError on values no stage could use."""
+        if self.preset not in PRESETS:
+            raise InputError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        if self.objects_step is not None and self.objects_step not in OBJECT_STEPS:
+            raise InputError(f"objects step must be one of {', '.join(OBJECT_STEPS)}, got {self.objects_step!r}")
+        if self.num_frames < 0 or self.max_size < 0:
+            raise InputError("--num-frames and --max-size must be ≥ 0")
+        if self.marker_size is not None and self.marker_size <= 0:
+            raise InputError(f"--marker-size must be positive (metres), got {self.marker_size}")
+        if self.train_steps is not None and self.train_steps < 1:
+            raise InputError(f"--train-steps must be at least 1, got {self.train_steps}")
+        if self.checkpoint_every < 1:
+            raise InputError(f"--checkpoint-every must be at least 1, got {self.checkpoint_every}")
+        if self.train_seconds < 0:
+            raise InputError(f"--train-seconds must be ≥ 0, got {self.train_seconds}")
+        if self.eps is not None and self.eps <= 0:
+            raise InputError(f"--eps must be positive, got {self.eps}")
+        if self.mesh_resolution < 8:
+            raise InputError(f"--mesh-resolution must be at least 8, got {self.mesh_resolution}")
+        if self.mesh_format not in ("glb", "obj", "ply", "stl"):
+            raise InputError(f"--mesh-format must be glb, obj, ply or stl, got {self.mesh_format!r}")
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False},
+    "object": {"objects_step": "isolate", "objects": "largest", "texture": True},
+    "room": {"objects_step": "remove", "objects": "all", "texture": False},
+    "endoscope": {"objects_step": "none", "objects": "all", "texture": False},
+}
+"""Per-use-case values of the options left at ``None``: a green-screen tabletop of parts (000), one
+product (002, textured mesh), a room whose furniture is removed by words (001), an endoscope video
+with misaligned frames dropped (004)."""
+
+
+def resolve(config: RunConfig) -> RunConfig:
+    """A copy of ``config`` with every ``None`` option the preset sets filled in, validated."""
+    config.validate()
+    preset = PRESETS[config.preset]
+    values = dataclasses.asdict(config)
+    for key, value in preset.items():
+        if values.get(key) is None:
+            values[key] = value
+    resolved = RunConfig(**values)
+    resolved.validate()
+    return resolved

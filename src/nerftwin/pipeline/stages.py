@@ -1,0 +1,351 @@
+"""The stages of ``nerftwin run``: each calls the library function of its own command.
+
+Every stage is a ``Stage``: its name, the stages it depends on (their keys enter its own key), the
+options that enter its key, the outputs it leaves (relative to the run folder) and the function that
+does the work. The runner (``pipeline.runner``) decides what to run; the stages only do their job.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from nerftwin.errors import InputError, NotAvailableError
+from nerftwin.pipeline.config import RunConfig
+
+Progress = Callable[[int | None, int | None, str], None]
+"""(done, total, description) of the running stage; None for unknown."""
+
+RUN_FOLDER = "run"
+OBJECTS_FOLDER = "objects"
+METRIC_EPS = 0.02
+"""DBSCAN radius and recovery radius in metres (000's 0.02 m)."""
+RELATIVE_EPS = 0.012
+"""Without metric poses: DBSCAN radius as a fraction of the scene box diagonal."""
+
+
+@dataclass
+class RunContext:
+    """What every stage of one run sees."""
+
+    input: Path
+    """What the user gave: a video, a folder of photos, or a posed data set."""
+    out: Path
+    """The run folder."""
+    kind: str
+    """video, photos or posed."""
+    data: Path
+    """The posed data folder (OUT for videos and photos; the input folder for posed data sets)."""
+    transforms: Path
+    """Its transforms file."""
+    config: RunConfig
+    progress: Progress = lambda done, total, text: None  # noqa: E731
+    warn: Callable[[str], None] = lambda message: None  # noqa: E731
+    results: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Summaries of the stages run or skipped so far (by name)."""
+    resume: set[str] = field(default_factory=set)
+    """Stages to continue from their own partial outputs (an interrupted training)."""
+
+
+@dataclass
+class StageResult:
+    """What a stage leaves: its outputs (relative to OUT) and a JSON-able summary."""
+
+    outputs: list[str]
+    summary: dict[str, Any]
+
+
+@dataclass
+class Stage:
+    name: str
+    """Stage name (``config.STAGES``), as in ``--from`` / ``--until`` and manifest.json."""
+    depends: tuple[str, ...]
+    """Stages whose keys enter this stage's key (those that ran in this run)."""
+    options: Callable[[RunContext], dict[str, Any]]
+    """The options that change this stage's outputs."""
+    enabled: Callable[[RunContext], bool]
+    run: Callable[[RunContext], StageResult]
+    external: Callable[[RunContext], list[Path]] = lambda ctx: []  # noqa: E731
+    """Files from outside the run's stages whose content enters the key (the user's input)."""
+
+
+# ------------------------------------------------------------------------------------------ frames
+def _frames(ctx: RunContext) -> StageResult:
+    from nerftwin.capture.frames import FramesConfig, extract_frames
+
+    c = ctx.config
+    images = ctx.out / "images"
+    if images.is_dir():
+        shutil.rmtree(images)  # a rerun with other options must not leave stale frames behind
+    config = FramesConfig(num_frames=c.num_frames, max_size=c.max_size, drop_misaligned=c.drop_misaligned)
+    result = extract_frames(ctx.input, ctx.out, config, on_progress=lambda done, total: ctx.progress(done, total, f"reading {ctx.input.name}"))
+    for warning in result.warnings:
+        ctx.warn(warning)
+    reasons: dict[str, int] = {}
+    for frame in result.frames:
+        if frame.get("reason"):
+            reasons[frame["reason"]] = reasons.get(frame["reason"], 0) + 1
+    return StageResult(["images", "frames.json"], {"n_candidates": result.n_candidates, "n_kept": result.n_kept, "dropped": reasons})
+
+
+# ------------------------------------------------------------------------------------------- poses
+def _poses(ctx: RunContext) -> StageResult:
+    from nerftwin.capture.posing import pose_with_sfm
+    from nerftwin.capture.sfm import SfmConfig, check_config
+
+    c = ctx.config
+    config = SfmConfig(matcher=c.matcher, camera_model=c.camera_model, max_features=c.max_features, device=c.device, seed=c.seed)
+    check_config(config)
+    steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "incremental mapping"}
+    report = pose_with_sfm(ctx.out, config, on_step=lambda step: ctx.progress(None, None, steps.get(step, step)),
+                           on_registered=lambda n: ctx.progress(None, None, f"incremental mapping ({n} images registered)"))
+    for warning in report.warnings:
+        ctx.warn(warning)
+    outputs = ["transforms.json"] + [name for name in ("sparse", "sparse_pc.ply") if (ctx.out / name).exists()]
+    return StageResult(outputs, {"n_images": report.n_images, "n_registered": report.n_registered, "unregistered": report.unregistered})
+
+
+def _scale(ctx: RunContext) -> StageResult:
+    from nerftwin.capture.scaling import scale_by_marker
+
+    factor, info, warnings = scale_by_marker(ctx.transforms, float(ctx.config.marker_size),  # type: ignore[arg-type]
+                                             on_view=lambda done, total: ctx.progress(done, total, "finding the ArUco marker"))
+    for warning in warnings:
+        ctx.warn(warning)
+    return StageResult(["transforms.json"], {"factor": factor, **info})
+
+
+def _masks(ctx: RunContext) -> StageResult:
+    from nerftwin.capture.masking import write_masks
+    from nerftwin.capture.masks import MasksConfig
+
+    result = write_masks(ctx.data, MasksConfig(), on_progress=lambda done, total: ctx.progress(done, total, "masking the backdrop"))
+    return StageResult(["masks"], {"n_images": result.n_images, "kept_fraction": result.kept_fraction,
+                                   "hsv_lower": list(result.lower), "hsv_upper": list(result.upper)})
+
+
+# ------------------------------------------------------------------------------------------- train
+def _train_config(ctx: RunContext):  # noqa: ANN202
+    from nerftwin.field.registry import train_defaults
+    from nerftwin.train.trainer import TrainConfig
+
+    c = ctx.config
+    defaults = train_defaults(c.model)
+    if c.train_steps is not None:
+        defaults["max_steps"] = c.train_steps
+    return TrainConfig(model=c.model, max_seconds=c.train_seconds, seed=c.seed, device=c.device, background=c.background,
+                       mask_mode="loss" if c.masks else "ignore", downscale=c.downscale, checkpoint_every=c.checkpoint_every, **defaults)
+
+
+def _train(ctx: RunContext) -> StageResult:
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.train.checkpoint import CHECKPOINT_NAME
+    from nerftwin.train.trainer import train
+
+    run = ctx.out / RUN_FOLDER
+    resume = "train" in ctx.resume and (run / CHECKPOINT_NAME).is_file()
+    dataset = load_dataset(ctx.transforms, missing_images="drop")
+    result = train(dataset, run, _train_config(ctx), resume=resume, overwrite=not resume,
+                   on_step=lambda step, total, m: ctx.progress(step, total, f"training  loss {m['loss']:.5f}  PSNR {m['psnr']:.2f} dB"))
+    if result.stopped == "interrupted":
+        raise KeyboardInterrupt
+    return StageResult([f"{RUN_FOLDER}/{CHECKPOINT_NAME}", f"{RUN_FOLDER}/config.json"],
+                       {"steps": result.step, "seconds": result.elapsed_s, "stopped": result.stopped, "train_psnr": result.psnr,
+                        "resumed": resume})
+
+
+def _train_options(ctx: RunContext) -> dict[str, Any]:
+    options = asdict(_train_config(ctx))
+    for key in ("max_steps", "max_seconds", "device", "checkpoint_every", "log_every", "chunk"):
+        options.pop(key, None)  # a longer budget or another device continues the same run
+    return options
+
+
+# -------------------------------------------------------------------------------------------- eval
+def _checkpoint(ctx: RunContext):  # noqa: ANN202
+    from nerftwin.train.checkpoint import load_checkpoint
+    from nerftwin.train.trainer import resolve_device
+
+    return load_checkpoint(ctx.out / RUN_FOLDER, resolve_device(ctx.config.device))
+
+
+def _eval(ctx: RunContext) -> StageResult:
+    from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
+    from nerftwin.scene.dataset import load_dataset
+
+    ckpt = _checkpoint(ctx)
+    dataset = load_dataset(ctx.transforms, missing_images="drop")
+    split = "test" if len(dataset.split("test")) else "train"
+    result = evaluate_run(ckpt, dataset, ctx.out / RUN_FOLDER, EvalConfig(split=split, lpips_weights=ctx.config.lpips_weights),
+                          on_image=lambda done, total: ctx.progress(done, total, f"evaluating {split} views"))
+    lpips = result["lpips"]["mean"] if result["lpips"] else None
+    return StageResult([f"{RUN_FOLDER}/eval.json"], {"split": split, "n_images": result["n_images"], "psnr": result["psnr"]["mean"],
+                                                     "ssim": result["ssim"]["mean"], "lpips": lpips})
+
+
+# ------------------------------------------------------------------------------------------- cloud
+def _cloud(ctx: RunContext) -> StageResult:
+    from nerftwin.export.fromrun import export_cloud
+    from nerftwin.export.pointcloud import CloudConfig
+    from nerftwin.io.ply import write_ply
+
+    ckpt = _checkpoint(ctx)
+    config = CloudConfig(num_points=ctx.config.num_points, min_accumulation=ctx.config.min_accumulation, seed=ctx.config.seed)
+    cloud, counts = export_cloud(ckpt, config, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"))
+    if len(cloud) == 0:
+        raise InputError("no point survived the export filters; train longer or lower --min-accumulation")
+    write_ply(ctx.out / "cloud.ply", cloud)
+    return StageResult(["cloud.ply"], {"n_points": len(cloud), **counts})
+
+
+# ------------------------------------------------------------------------------------------ isolate
+def scene_eps(ctx: RunContext) -> float:
+    """DBSCAN / recovery radius: the option, else 0.02 m when metric, else a fraction of the scene diagonal."""
+    if ctx.config.eps is not None:
+        return float(ctx.config.eps)
+    meta = json.loads(ctx.transforms.read_text()) if ctx.transforms.suffix == ".json" else {}
+    if meta.get("metric"):
+        return METRIC_EPS
+    ckpt = _checkpoint(ctx)
+    diagonal = float(np.linalg.norm(np.diff(ckpt.frame.scene_box_world, axis=0)))
+    return RELATIVE_EPS * diagonal
+
+
+def _isolate(ctx: RunContext) -> StageResult:
+    from nerftwin.io.ply import read_ply
+    from nerftwin.isolate.outputs import write_isolation
+    from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
+
+    eps = scene_eps(ctx)
+    config = IsolateConfig(eps=eps, recover_radius=eps, min_points=ctx.config.min_points, objects=str(ctx.config.objects), seed=ctx.config.seed)
+    config.validate()
+    folder = ctx.out / OBJECTS_FOLDER
+    if folder.is_dir():
+        shutil.rmtree(folder)  # objects of an earlier run with other options would look like this run's
+    points = read_ply(ctx.out / "cloud.ply")
+    result = isolate_objects(points.xyz, points.rgb, config, on_step=lambda name: ctx.progress(None, None, name))
+    summary = write_isolation(folder, points, result, config, source="cloud.ply")
+    return StageResult([f"{OBJECTS_FOLDER}/summary.json"], {"eps": eps, "n_objects": len(summary["objects"]),
+                                                            "objects": [o["file"] for o in summary["objects"]]})
+
+
+def _remove(ctx: RunContext) -> StageResult:
+    raise NotAvailableError("language removal (`nerftwin remove`) is not available yet; run with --objects-step none or isolate")
+
+
+# ------------------------------------------------------------------------------------------- meshes
+def _mesh_config(ctx: RunContext):  # noqa: ANN202
+    from nerftwin.export.mesh import MeshConfig
+
+    c = ctx.config
+    return MeshConfig(resolution=c.mesh_resolution, texture=bool(c.texture), target_faces=c.target_faces, largest_component=True)
+
+
+def object_density(ckpt, xyz: np.ndarray, margin: float, radius: float):  # noqa: ANN001, ANN201
+    """Density restricted to the neighbourhood of an object's points: zero farther than ``radius`` from them.
+
+    Args:
+        xyz: (N, 3) the object's points (world units).
+    Returns:
+        A density function (M, 3) → (M,) of world points, and the box (min (3,), max (3,)) to mesh over.
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(xyz)
+    box = ckpt.frame.scene_box_world
+    lo = np.maximum(xyz.min(axis=0) - margin, box[0])
+    hi = np.minimum(xyz.max(axis=0) + margin, box[1])
+
+    def density(points: np.ndarray) -> np.ndarray:
+        sigma = ckpt.density_world(points)
+        near = tree.query(points, k=1, distance_upper_bound=radius)[0] <= radius
+        return np.where(near, sigma, 0.0)
+
+    return density, (lo, hi)
+
+
+def _meshes(ctx: RunContext) -> StageResult:
+    from nerftwin.export.fromrun import export_mesh, field_colour
+    from nerftwin.export.grid import GridConfig, sample_grid
+    from nerftwin.export.mesh import mesh_from_grid, write_mesh
+    from nerftwin.io.ply import read_ply
+
+    ckpt = _checkpoint(ctx)
+    config = _mesh_config(ctx)
+    suffix = ctx.config.mesh_format
+    ctx.progress(None, None, "meshing the whole scene")
+    scene_config = dataclasses.replace(config, resolution=max(config.resolution, 256), texture=False, largest_component=False)
+    mesh, level = export_mesh(ckpt, scene_config)
+    write_mesh(ctx.out / f"mesh.{suffix}", mesh)
+    outputs = [f"mesh.{suffix}"]
+    meshes = [{"file": f"mesh.{suffix}", "n_faces": int(len(mesh.faces)), "threshold": float(level)}]
+    summary_path = ctx.out / OBJECTS_FOLDER / "summary.json"
+    if ctx.config.objects_step == "isolate" and summary_path.is_file():
+        objects = json.loads(summary_path.read_text())["objects"]
+        eps = scene_eps(ctx)
+        object_config = dataclasses.replace(config, threshold=level)  # the scene's iso-level: one surface for all
+        for k, item in enumerate(objects):
+            ctx.progress(k, len(objects), f"meshing {item['file']}")
+            xyz = read_ply(ctx.out / OBJECTS_FOLDER / item["file"]).xyz.astype(np.float64)
+            extent = float(np.max(xyz.max(axis=0) - xyz.min(axis=0)))
+            density, (lo, hi) = object_density(ckpt, xyz, margin=0.5 * eps, radius=max(0.5 * eps, 3 * extent / config.resolution))
+            grid = sample_grid(density, lo, hi, GridConfig(resolution=config.resolution))
+            try:
+                mesh, _ = mesh_from_grid(grid, object_config, colour_fn=field_colour(ckpt))
+            except InputError as exc:
+                ctx.warn(f"no mesh for {item['file']}: {exc}")
+                continue
+            rel = f"{OBJECTS_FOLDER}/{Path(item['file']).stem}.{suffix}"
+            write_mesh(ctx.out / rel, mesh)
+            outputs.append(rel)
+            meshes.append({"file": rel, "n_faces": int(len(mesh.faces)), "threshold": float(level)})
+    ctx.progress(len(meshes), len(meshes), "meshes written")
+    return StageResult(outputs, {"n_meshes": len(meshes), "meshes": meshes})
+
+
+# ------------------------------------------------------------------------------------------- report
+def _report(ctx: RunContext) -> StageResult:
+    from nerftwin.report.page import write_report
+
+    ctx.progress(None, None, "writing report.html")
+    path = write_report(ctx.out)
+    return StageResult([str(Path(path).relative_to(ctx.out))], {"report": str(path)})
+
+
+def _has_images_to_pose(ctx: RunContext) -> bool:
+    return ctx.kind in ("video", "photos")
+
+
+def _config_subset(*names: str) -> Callable[[RunContext], dict[str, Any]]:
+    return lambda ctx: {name: getattr(ctx.config, name) for name in names}
+
+
+def _posed_input(ctx: RunContext) -> list[Path]:
+    if ctx.kind != "posed":
+        return []
+    return [ctx.transforms, ctx.data / "images"] if (ctx.data / "images").is_dir() else [ctx.transforms]
+
+
+STAGE_LIST: tuple[Stage, ...] = (
+    Stage("frames", (), _config_subset("num_frames", "max_size", "drop_misaligned"), _has_images_to_pose, _frames,
+          external=lambda ctx: [ctx.input]),
+    Stage("poses", ("frames",), _config_subset("matcher", "camera_model", "max_features", "seed"), _has_images_to_pose, _poses),
+    Stage("scale", ("poses",), _config_subset("marker_size"), lambda ctx: ctx.config.marker_size is not None, _scale,
+          external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else []),
+    Stage("masks", ("poses", "scale"), _config_subset("masks"), lambda ctx: ctx.config.masks, _masks),
+    Stage("train", ("poses", "scale", "masks"), _train_options, lambda ctx: True, _train, external=_posed_input),
+    Stage("eval", ("train",), _config_subset("lpips_weights"), lambda ctx: True, _eval),
+    Stage("cloud", ("train",), _config_subset("num_points", "min_accumulation", "seed"), lambda ctx: True, _cloud),
+    Stage("isolate", ("cloud",), _config_subset("eps", "min_points", "objects", "seed"), lambda ctx: ctx.config.objects_step == "isolate", _isolate),
+    Stage("remove", ("cloud",), _config_subset("keep", "remove"), lambda ctx: ctx.config.objects_step == "remove", _remove),
+    Stage("meshes", ("train", "isolate"), _config_subset("mesh_resolution", "mesh_format", "texture", "target_faces", "objects_step"),
+          lambda ctx: True, _meshes),
+    Stage("report", ("frames", "poses", "train", "eval", "cloud", "isolate", "remove", "meshes"), lambda ctx: {},
+          lambda ctx: ctx.config.report, _report),
+)

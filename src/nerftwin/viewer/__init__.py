@@ -1,0 +1,1 @@
+"""Browser viewer of a run folder (viser): cameras, point clouds, objects and meshes."""

@@ -1,0 +1,34 @@
+"""Training defaults of the fast model: the background chosen from the data ("auto")."""
+
+import pytest
+import torch
+
+from nerftwin.scene.dataset import load_dataset
+from nerftwin.synthetic import write_synthetic
+from nerftwin.train.checkpoint import load_checkpoint
+from nerftwin.train.trainer import TrainConfig, auto_background, train
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tabletop")
+    write_synthetic("tabletop", root, size=16, views=9, supersample=1)
+    return root
+
+
+def test_auto_background_is_learned_for_opaque_images_and_white_with_alpha(data):
+    dataset = load_dataset(data)  # RGB renders: the green screen and the grey beyond it are in the images
+    assert dataset.alpha(0) is None
+    assert auto_background(dataset, "loss") == "learned"
+    dataset.mask_paths = [data / "gt" / "masks" / p.name for p in dataset.image_paths]
+    assert auto_background(dataset, "alpha") == "white"  # masks as alpha: composited on white
+    assert auto_background(dataset, "loss") == "learned"  # masks only restrict the loss
+
+
+def test_training_with_auto_stores_the_resolved_background(data, tmp_path):
+    torch.set_num_threads(1)
+    config = TrainConfig(model="fast", background="auto", max_steps=2, batch_size=64, checkpoint_every=10, precrop_steps=0)
+    train(load_dataset(data), tmp_path / "run", config, {"resolution_start": 8, "resolution": 8, "upsample_steps": ""})
+    ckpt = load_checkpoint(tmp_path / "run")
+    assert ckpt.train_config["background"] == "learned"
+    torch.testing.assert_close(ckpt.render_background(), torch.sigmoid(ckpt.model.background_logit.detach()))

@@ -1,0 +1,59 @@
+"""Killing `nerftwin run` during training and running it again resumes the training, not restarts it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from nerftwin.synthetic import write_synthetic
+
+STEPS = 200
+EVERY = 20
+
+
+def _run_command(capture: Path, out: Path) -> list[str]:
+    return [sys.executable, "-m", "nerftwin.cli", "run", str(capture), "-o", str(out), "--until", "train", "--train-steps", str(STEPS),
+            "--checkpoint-every", str(EVERY), "--device", "cpu", "--no-report"]
+
+
+def _logged_steps(out: Path) -> list[int]:
+    return [json.loads(line)["step"] for line in (out / "run" / "train_log.jsonl").read_text().splitlines() if line.strip()]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_killed_run_resumes_training(tmp_path: Path, sig: signal.Signals) -> None:
+    capture = tmp_path / "capture"
+    write_synthetic("tabletop", capture, size=32, views=12, texture=True)
+    out = tmp_path / "out"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    process = subprocess.Popen(_run_command(capture, out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    checkpoint = out / "run" / "checkpoint.pt"
+    deadline = time.monotonic() + 600
+    while not checkpoint.is_file() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert process.poll() is None, f"the run ended before its first checkpoint: {process.stderr.read() if process.stderr else ''}"
+    process.send_signal(sig)
+    _, stderr = process.communicate(timeout=300)
+    assert process.returncode != 0
+    if sig == signal.SIGINT:
+        assert process.returncode == 130 and "interrupted" in stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["stages"]["train"]["status"] == "running"  # not marked done
+    steps_before = max(_logged_steps(out))
+    assert 0 < steps_before < STEPS
+
+    again = subprocess.run(_run_command(capture, out), env=env, capture_output=True, text=True, timeout=900)
+    assert again.returncode == 0, again.stderr
+    manifest = json.loads((out / "manifest.json").read_text())
+    train = manifest["stages"]["train"]
+    assert train["status"] == "done" and train["summary"]["resumed"] is True and train["summary"]["steps"] == STEPS
+    steps = _logged_steps(out)
+    assert steps == sorted(steps) and len(steps) == len(set(steps)), "the log restarted instead of continuing"
+    assert steps[-1] == STEPS

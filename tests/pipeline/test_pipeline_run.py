@@ -1,0 +1,108 @@
+"""`nerftwin run` on a tiny posed synthetic tabletop: stages, outputs, skipping, reruns, errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from nerftwin.errors import InputError
+from nerftwin.pipeline.config import RunConfig
+from nerftwin.pipeline.runner import detect_input, run_pipeline
+from nerftwin.synthetic import write_synthetic
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("capture")
+    write_synthetic("tabletop", root, size=40, views=16, texture=True)
+    return root
+
+
+def _config(**changes) -> RunConfig:  # noqa: ANN003
+    base = {"train_steps": 40, "mesh_resolution": 32, "num_points": 20_000, "report": False, "device": "cpu"}
+    return RunConfig(**{**base, **changes})
+
+
+def _statuses(report) -> dict[str, str]:  # noqa: ANN001
+    return {stage.name: stage.status for stage in report.stages}
+
+
+@pytest.fixture(scope="module")
+def first_run(capture: Path, tmp_path_factory: pytest.TempPathFactory):  # noqa: ANN201
+    out = tmp_path_factory.mktemp("run")
+    return out, run_pipeline(capture, out, _config())
+
+
+def test_posed_input_runs_every_stage_after_poses(first_run) -> None:  # noqa: ANN001
+    out, report = first_run
+    assert _statuses(report) == {name: "ran" for name in ("train", "eval", "cloud", "isolate", "meshes")}
+    for rel in ("run/checkpoint.pt", "run/eval.json", "cloud.ply", "objects/summary.json", "mesh.glb", "manifest.json"):
+        assert (out / rel).is_file(), rel
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["kind"] == "posed"
+    assert {s["status"] for s in manifest["stages"].values()} == {"done"}
+    assert report.summary("train")["steps"] == 40
+    # the synthetic tabletop is metric: DBSCAN used the paper's 0.02 m
+    assert report.summary("isolate")["eps"] == pytest.approx(0.02)
+
+
+def test_rerun_skips_complete_stages(first_run, capture: Path) -> None:  # noqa: ANN001
+    out, _ = first_run
+    checkpoint = (out / "run" / "checkpoint.pt").stat().st_mtime_ns
+    again = run_pipeline(capture, out, _config())
+    assert set(_statuses(again).values()) == {"skipped"}
+    assert (out / "run" / "checkpoint.pt").stat().st_mtime_ns == checkpoint
+    assert again.summary("train")["steps"] == 40  # summaries come back from the manifest
+
+
+def test_changed_option_reruns_that_stage_and_downstream_only(first_run, capture: Path) -> None:  # noqa: ANN001
+    out, _ = first_run
+    changed = run_pipeline(capture, out, _config(min_accumulation=0.6))
+    assert _statuses(changed) == {"train": "skipped", "eval": "skipped", "cloud": "ran", "isolate": "ran", "meshes": "ran"}
+
+
+def test_from_stage_forces_a_rerun(first_run, capture: Path) -> None:  # noqa: ANN001
+    out, _ = first_run
+    forced = run_pipeline(capture, out, _config(min_accumulation=0.6), from_stage="isolate")
+    assert _statuses(forced) == {"train": "skipped", "eval": "skipped", "cloud": "skipped", "isolate": "ran", "meshes": "ran"}
+
+
+def test_until_stops_after_the_stage(capture: Path, tmp_path: Path) -> None:
+    report = run_pipeline(capture, tmp_path / "out", _config(train_steps=5), until="train")
+    assert _statuses(report) == {"train": "ran"}
+    assert not (tmp_path / "out" / "cloud.ply").exists()
+
+
+def test_detect_input_kinds(capture: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert detect_input(capture, out)[0] == "posed"
+    assert detect_input(capture / "transforms.json", out)[0] == "posed"
+    assert detect_input(capture / "images", out) == ("photos", out, out / "transforms.json")
+    video = tmp_path / "clip.mp4"
+    video.write_bytes(b"")
+    assert detect_input(video, out)[0] == "video"
+
+
+@pytest.mark.parametrize(
+    ("changes", "until", "message"),
+    [
+        ({}, "bogus", "--until must be one of"),
+        ({}, "frames", "has no frames stage"),
+        ({"marker_size": 0.1}, None, "already posed"),
+        ({"preset": "garden"}, None, "unknown preset"),
+        ({"eps": -1.0}, None, "--eps must be positive"),
+    ],
+)
+def test_bad_requests_fail_before_any_work(capture: Path, tmp_path: Path, changes: dict, until: str | None, message: str) -> None:
+    with pytest.raises(InputError, match=message):
+        run_pipeline(capture, tmp_path / "out", _config(**changes), until=until)
+    assert not (tmp_path / "out" / "run").exists()
+
+
+def test_missing_input_names_what_to_give(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="does not exist; give a video"):
+        run_pipeline(tmp_path / "nothing.mp4", tmp_path / "out", _config())

@@ -1,0 +1,94 @@
+"""`nerftwin remove` end to end on the synthetic room: synth → train --language → export cloud → remove.
+
+Tiny images and few steps (the full-size measurement is ``benchmarks/removal_quality.py``); the
+furniture is scored against the scene's exact ground truth, with lower bars than the benchmark's.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from nerftwin.io.ply import read_ply
+from nerftwin.semantic.scoring import removal_scores
+from nerftwin.synthetic import write_synthetic
+
+GRID = ["--model-option", "resolution_start=32", "--model-option", "resolution=48", "--model-option", "upsample_steps=60"]
+
+
+def nerftwin(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True,
+                          env={**os.environ, "OMP_NUM_THREADS": "1", **(env or {})})
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    root = tmp_path_factory.mktemp("remove")
+    write_synthetic("room", root / "data", size=32, views=24, texture=True, supersample=1)
+    done = nerftwin("train", root / "data", "-o", root / "run", "--max-steps", 120, "--batch-size", 2048, "--background", "black",
+                    "--language", "--encoder", "test", "--language-steps", 200, *GRID)
+    assert done.returncode == 0, done.stderr
+    plain = nerftwin("train", root / "data", "-o", root / "plain", "--max-steps", 1, "--batch-size", 64, "--background", "black", *GRID)
+    assert plain.returncode == 0, plain.stderr
+    cloud = nerftwin("export", "cloud", root / "run", "-o", root / "cloud.ply")
+    assert cloud.returncode == 0, cloud.stderr
+    return root
+
+
+@pytest.mark.parametrize("mode", ["field", "project"])
+def test_remove_furniture_from_the_room(room, tmp_path, mode):
+    out = tmp_path / "cleaned.ply"
+    done = nerftwin("remove", room / "run", "-o", out, "--mode", mode, "--encoder", "test")
+    assert done.returncode == 0, done.stderr
+    cloud = read_ply(room / "cloud.ply")  # RUN/../cloud.ply is the default input
+    summary = json.loads((tmp_path / "removal.json").read_text())
+    cleaned = read_ply(out)
+    assert summary["n_points"] == len(cloud) and summary["n_kept"] == len(cleaned) and summary["n_removed"] == len(cloud) - len(cleaned)
+    assert sum(summary["remove"].values()) == summary["n_removed"] and sum(summary["keep"].values()) == summary["n_kept"]
+    assert summary["mode"] == mode and summary["thresholds"]["margin"] == 0.0 and summary["preset"] == "heritage"
+    assert not (tmp_path / "cleaned_removed.ply").exists()  # privacy: removed points only on request
+    preview = read_ply(tmp_path / "cleaned_relevancy.ply")
+    assert len(preview) == len(cleaned) and {"relevancy_keep", "relevancy_remove"} <= set(preview.extra)
+    # which points went, scored against the exact ground truth
+    kept = {tuple(p) for p in cleaned.xyz.tolist()}
+    removed = np.array([tuple(p) not in kept for p in cloud.xyz.tolist()])
+    scores = removal_scores(cloud.xyz, removed, room / "data" / "gt", emd=False)
+    assert scores["n_furniture"] > 100
+    assert scores["precision_of_labelled"] >= 0.85, scores
+    assert scores["recall"] >= 0.7, scores
+    assert scores["architecture_kept"] >= 0.93, scores
+
+
+def test_save_removed_and_phrase_lists(room, tmp_path):
+    out = tmp_path / "c.ply"
+    done = nerftwin("remove", room / "run", "-o", out, "--cloud", room / "cloud.ply", "--preset", "none", "--keep", "wall;floor;door;window;ceiling",
+                    "--remove", "chair", "--scale", "0.3", "--save-removed")
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "removal.json").read_text())
+    assert list(summary["remove"]) == ["chair"] and summary["scale_candidates"] == [0.3]
+    removed = read_ply(tmp_path / "c_removed.ply")
+    assert len(removed) == summary["n_removed"] > 0
+    assert len(read_ply(tmp_path / "c_relevancy.ply")) == summary["n_points"]
+    # the chair is blue: the removed points are mostly blue
+    rgb = removed.rgb.astype(float)
+    assert np.mean(rgb[:, 2] > rgb[:, 0]) > 0.8
+
+
+def test_remove_errors_say_what_to_do(room, tmp_path):
+    out = tmp_path / "c.ply"
+    no_head = nerftwin("remove", room / "plain", "-o", out, "--cloud", room / "cloud.ply", "--encoder", "test")
+    assert no_head.returncode == 1 and "trained without --language" in no_head.stderr and "--mode project" in no_head.stderr
+    preset = nerftwin("remove", room / "run", "-o", out, "--preset", "museum")
+    assert preset.returncode == 1 and "unknown phrase preset 'museum'" in preset.stderr
+    empty = nerftwin("remove", room / "run", "-o", out, "--keep", " ; ")
+    assert empty.returncode == 1 and "holds no phrase" in empty.stderr
+    weights = nerftwin("remove", room / "run", "-o", out, "--mode", "project", env={"NERFTWIN_CLIP_WEIGHTS": ""})
+    assert weights.returncode == 1 and "--encoder-weights" in weights.stderr and "huggingface" in weights.stderr
+    other = nerftwin("remove", room / "run", "-o", out, "--encoder", "openclip", "--encoder-weights", tmp_path / "none.bin")
+    assert other.returncode == 1 and "does not exist" in other.stderr
+    train = nerftwin("train", room / "data", "-o", tmp_path / "r", "--language", "--encoder-weights", tmp_path / "none.bin")
+    assert train.returncode == 1 and "does not exist" in train.stderr and not (tmp_path / "r").exists()
+    assert not out.exists()
