@@ -1,6 +1,6 @@
 """Export quality on the synthetic tabletop after the default fast training (issue 7's bars); prints JSON.
 
-Synthetic tabletop → ``nerftwin train`` defaults (fast model, background auto) for a budget → the cloud export with
+Synthetic tabletop → ``nerftwin train`` defaults (fast model, ``--background``) for a budget → the cloud export with
 its default options (``export.fromrun.export_cloud``) and one mesh per object cropped by the
 object's box (``export.fromrun.export_mesh``), scored against the exact surfaces in ``gt/``:
 
@@ -59,6 +59,8 @@ def main() -> None:
     parser.add_argument("--pad", type=float, default=0.01, help="object box widening (m), sideways and on top")
     parser.add_argument("--lift", type=float, default=0.01, help="object box bottom above the object's base (m)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--background", default="auto", help="training background (default: auto, as `nerftwin train`)")
+    parser.add_argument("--model-option", action="append", default=[], help="fast model setting KEY=VALUE (repeatable; default: the model's defaults)")
     parser.add_argument("--keep", help="keep the data, run and exports in this folder")
     args = parser.parse_args()
     import torch
@@ -83,8 +85,9 @@ def main() -> None:
         defaults = train_defaults("fast")
         if args.steps:
             defaults["max_steps"] = args.steps
-        config = TrainConfig(model="fast", background="auto", max_seconds=args.seconds, checkpoint_every=10**9, **defaults)
-        result = train(dataset, run, config, overwrite=True)
+        config = TrainConfig(model="fast", background=args.background, max_seconds=args.seconds, checkpoint_every=10**9, **defaults)
+        overrides = dict(item.split("=", 1) for item in args.model_option)
+        result = train(dataset, run, config, overrides, overwrite=True)
         ckpt = load_checkpoint(run)
 
         start = time.perf_counter()
@@ -131,7 +134,7 @@ def main() -> None:
 
         report = {
             "scene": "tabletop", "size": args.size, "views": args.views, "train_steps": result.step, "train_s": round(result.elapsed_s, 1),
-            "background": ckpt.train_config.get("background"), "threads": args.threads,
+            "background": ckpt.train_config.get("background"), "model_options": overrides, "threads": args.threads,
             "cloud": {"points": len(xyz), **counts, "export_s": round(cloud_s, 1),
                       "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},
                       "fscore_all": {k: round(v, 4) for k, v in f_all.as_dict().items()},

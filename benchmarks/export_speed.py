@@ -34,11 +34,12 @@ def main() -> None:
     parser.add_argument("--num-points", type=int, default=1_000_000)
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--threads", type=int, default=2, help="torch threads of the export process (OMP_NUM_THREADS)")
+    parser.add_argument("--train-threads", type=int, default=1, help="torch threads of the (untimed) training")
     parser.add_argument("--keep", help="keep data and run in this folder")
     args = parser.parse_args()
     import torch
 
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.train_threads)
     from nerftwin.field.registry import train_defaults
     from nerftwin.io.ply import read_ply
     from nerftwin.scene.dataset import load_dataset

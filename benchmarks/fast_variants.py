@@ -51,7 +51,7 @@ class Variant:
         from nerftwin.field.registry import build_model, model_config, train_defaults
         from nerftwin.render.frame import make_frame
         from nerftwin.train.rays import build_ray_pool
-        from nerftwin.train.trainer import TrainConfig, auto_background
+        from nerftwin.train.trainer import TrainConfig, auto_background, border_colour
 
         fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
         values: dict[str, Any] = {**train_defaults("fast"), "model": "fast", "background": default_background, "checkpoint_every": 10**9}
@@ -69,6 +69,9 @@ class Variant:
         torch.manual_seed(self.config.seed)
         self.model = build_model("fast", self.mconfig, self.frame.contraction)
         self.model.set_box(self.frame.box_min, self.frame.box_max)
+        if self.config.background == "learned":  # as train() starts it
+            with torch.no_grad():
+                self.model.background_logit.copy_(torch.logit(border_colour(self.pool).clamp(0.02, 0.98)))
         self.model.train()
         self.optimizer = self.model.make_optimizer(self.config.lr)
         self.batch_gen = torch.Generator().manual_seed(self.config.seed)

@@ -6,7 +6,7 @@ the scene's exact ground truth (``nerftwin.semantic.scoring``): furniture precis
 share of wall/floor/door/window points kept, and 001's Chamfer / EMD to the emptied room (unit
 normalisation, trimmed to equal size) for the filled and the cleaned cloud (Tables 2–3).
 
-Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 1000] [--work DIR]
+Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 800] [--work DIR [--reuse]]
 """
 
 from __future__ import annotations
@@ -38,10 +38,11 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=48)
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--batch-size", type=int, default=2048)
-    parser.add_argument("--language-steps", type=int, default=1000)
+    parser.add_argument("--language-steps", type=int, default=800)
     parser.add_argument("--modes", default="field,project")
     parser.add_argument("--work", default=None, help="folder to keep the data, run and clouds in (default: a temporary one)")
     parser.add_argument("--model-option", action="append", default=[], help="passed to nerftwin train")
+    parser.add_argument("--reuse", action="store_true", help="keep the data, run and cloud already in --work (made by this script)")
     args = parser.parse_args()
 
     from nerftwin.io.ply import read_ply
@@ -49,11 +50,13 @@ def main() -> None:
 
     work = Path(args.work or tempfile.mkdtemp(prefix="nerftwin_removal_"))
     data, run = work / "room", work / "run"
-    times = {"synth": cli("synth", "room", "-o", data, "--size", args.size, "--views", args.views, "--texture")}
-    options = [x for kv in args.model_option for x in ("--model-option", kv)]
-    times["train_and_language"] = cli("train", data, "-o", run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size,
-                                      "--background", "black", "--language", "--encoder", "test", "--language-steps", args.language_steps, *options)
-    times["export"] = cli("export", "cloud", run, "-o", work / "cloud.ply")
+    times: dict[str, float] = {}
+    if not (args.reuse and (work / "cloud.ply").is_file() and (run / "language.pt").is_file()):
+        times["synth"] = cli("synth", "room", "-o", data, "--size", args.size, "--views", args.views, "--texture")
+        options = [x for kv in args.model_option for x in ("--model-option", kv)]
+        times["train_and_language"] = cli("train", data, "-o", run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size,
+                                          "--background", "black", "--language", "--encoder", "test", "--language-steps", args.language_steps, *options)
+        times["export"] = cli("export", "cloud", run, "-o", work / "cloud.ply")
     cloud = read_ply(work / "cloud.ply")
     results = {}
     for mode in args.modes.split(","):
@@ -61,14 +64,15 @@ def main() -> None:
         times[f"remove_{mode}"] = cli("remove", run, "-o", out, "--mode", mode, "--encoder", "test")
         kept = {tuple(p) for p in read_ply(out).xyz.tolist()}
         removed = np.array([tuple(p) not in kept for p in cloud.xyz.tolist()])
-        scores = removal_scores(cloud.xyz, removed, data / "gt")
+        scores = removal_scores(cloud.xyz, removed, data)
         scores["bar"] = {"precision>=0.95": scores["precision"] >= 0.95, "recall>=0.90": scores["recall"] >= 0.90,
                          "architecture_kept>=0.97": scores["architecture_kept"] >= 0.97, "emd_drop>=0.30": scores["emd_drop"] >= 0.30}
         results[mode] = scores
     language = json.loads((run / "language.json").read_text())
+    train = json.loads((run / "config.json").read_text())
     print(json.dumps({"benchmark": "removal_quality", "size": args.size, "views": args.views, "steps": args.steps,
                       "language_steps": args.language_steps, "n_points": len(cloud), "seconds": times,
-                      "language_loss": language["info"]["loss"], "threads": os.environ.get("OMP_NUM_THREADS"), "modes": results,
+                      "language_loss": language["info"]["loss"], "trained_steps": train["step"], "threads": os.environ.get("OMP_NUM_THREADS"), "modes": results,
                       "work": str(work)}, indent=2))
 
 

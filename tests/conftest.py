@@ -25,3 +25,15 @@ def shared_capture(name: str) -> Path:
     if not path.is_dir():
         pytest.skip(f"real capture {name!r} not found at {path}")
     return path
+
+
+@pytest.fixture
+def one_thread():
+    """Run a test on one CPU thread: on a shared 2-core machine, torch's two threads contending with
+    other jobs are several times slower than one. Use with ``pytestmark = pytest.mark.usefixtures("one_thread")``."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)

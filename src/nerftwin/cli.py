@@ -853,7 +853,7 @@ def run_command(
     model: str = typer.Option("fast", help="train: model kind, fast or vanilla."),
     train_steps: Optional[int] = typer.Option(None, help="train: steps (default: the model's)."),
     train_seconds: float = typer.Option(0.0, help="train: also stop after this many seconds (0: no limit)."),
-    background: str = typer.Option("white", help="train: background white, black, random or learned."),
+    background: str = typer.Option("auto", help="train: background auto (white with alpha, else learned), white, black, random or learned."),
     downscale: int = typer.Option(1, help="train: shrink images by this whole factor."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     checkpoint_every: int = typer.Option(500, help="train: checkpoint every N steps (a killed run resumes from the last)."),
@@ -867,6 +867,8 @@ def run_command(
     objects: Optional[str] = typer.Option(None, help="isolate: all, largest or N (default: the preset's)."),
     keep: Optional[str] = typer.Option(None, help="remove: phrases to keep, ';'-separated."),
     remove: Optional[str] = typer.Option(None, help="remove: phrases to remove, ';'-separated."),
+    encoder: str = typer.Option("openclip", help="remove: image-text encoder, openclip or test (the synthetic scenes' calibration encoder)."),
+    encoder_weights: Optional[Path] = typer.Option(None, help="remove: local OpenCLIP weights (default $NERFTWIN_CLIP_WEIGHTS)."),
     mesh_resolution: int = typer.Option(192, help="meshes: grid samples along each object box's longest side."),
     mesh_format: str = typer.Option("glb", help="meshes: glb, obj, ply or stl."),
     texture: Optional[bool] = typer.Option(None, "--texture/--no-texture", help="meshes: bake a texture (default: the preset's)."),
@@ -885,7 +887,7 @@ def run_command(
                        train_steps=train_steps, train_seconds=train_seconds, background=background, downscale=downscale, device=device,
                        checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,
                        min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, min_points=min_points, objects=objects,
-                       keep=keep, remove=remove, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,
+                       keep=keep, remove=remove, encoder=encoder, encoder_weights=str(encoder_weights) if encoder_weights else None, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,
                        target_faces=target_faces, report=report)
     result = _run_with_progress(source, output, config, until, from_stage)
     _print_run(result)
@@ -970,7 +972,7 @@ def remove(
     keep: Optional[str] = typer.Option(None, "--keep", help="Phrases to keep, ';'-separated, e.g. \"wall;floor;door\" (replaces the preset's)."),
     remove_words: Optional[str] = typer.Option(None, "--remove", help="Phrases to remove, ';'-separated, e.g. \"chair;table\" (replaces the preset's)."),
     preset: str = typer.Option("heritage", "--preset", help="Dictionaries: heritage (001 Table 1) or none (then give --keep and --remove)."),
-    scale: str = typer.Option("auto", "--scale", help="Crop scale in world units, or auto (per phrase, the scale of highest relevancy)."),
+    scale: str = typer.Option("auto", "--scale", help="Crop scale in world units, or auto (each point and phrase at its best of 8 scales)."),
     mode: str = typer.Option("field", "--mode", help="field (the run's language head) or project (vote with training-image crops; no language training)."),
     margin: float = typer.Option(0.0, "--margin", help="Remove only when the best remove relevancy beats the best keep relevancy by more than this."),
     save_removed: bool = typer.Option(False, "--save-removed", help="Also write the removed points (<stem>_removed.ply); off by default for privacy."),

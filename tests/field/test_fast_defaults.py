@@ -32,3 +32,22 @@ def test_training_with_auto_stores_the_resolved_background(data, tmp_path):
     ckpt = load_checkpoint(tmp_path / "run")
     assert ckpt.train_config["background"] == "learned"
     torch.testing.assert_close(ckpt.render_background(), torch.sigmoid(ckpt.model.background_logit.detach()))
+
+
+def test_a_learned_background_starts_from_the_border_colour(data, tmp_path):
+    import numpy as np
+
+    torch.set_num_threads(1)
+    dataset = load_dataset(data)
+    ring = []
+    for i in dataset.split("train"):  # pixels whose centre is at least 0.9 of the half-size from the image centre
+        image = dataset.image(int(i))
+        h, w = image.shape[:2]
+        rows, cols = np.meshgrid(np.arange(h) + 0.5, np.arange(w) + 0.5, indexing="ij")
+        centrality = np.maximum(np.abs(cols - w / 2) / (w / 2), np.abs(rows - h / 2) / (h / 2))
+        ring.append(image[centrality >= 0.9])
+    expected = np.median(np.concatenate(ring), axis=0)
+    config = TrainConfig(model="fast", background="learned", max_steps=0, batch_size=64, checkpoint_every=10, precrop_steps=0)
+    train(dataset, tmp_path / "run", config, {"resolution_start": 8, "resolution": 8, "upsample_steps": ""})
+    start = load_checkpoint(tmp_path / "run").model.learned_background()
+    np.testing.assert_allclose(start.detach().numpy(), expected, atol=2e-3)

@@ -1,4 +1,4 @@
-"""The fast model's regularisers in training mode: total variation merged into the render's look-up, sparsity."""
+"""The fast model's training-time pieces: total variation merged into the look-up, sparsity, two-level march, median depth, pruning."""
 
 import math
 

@@ -15,12 +15,7 @@ from nerftwin.train.trainer import TrainConfig, train
 SMALL = {"resolution_start": 24, "resolution": 48, "upsample_steps": "60,120"}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

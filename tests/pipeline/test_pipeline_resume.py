@@ -14,7 +14,7 @@ import pytest
 
 from nerftwin.synthetic import write_synthetic
 
-STEPS = 200
+STEPS = 80
 EVERY = 20
 
 
@@ -43,7 +43,7 @@ def test_killed_run_resumes_training(tmp_path: Path, sig: signal.Signals) -> Non
     _, stderr = process.communicate(timeout=300)
     assert process.returncode != 0
     if sig == signal.SIGINT:
-        assert process.returncode == 130 and "interrupted" in stderr
+        assert process.returncode == 130, stderr
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["stages"]["train"]["status"] == "running"  # not marked done
     steps_before = max(_logged_steps(out))

@@ -106,3 +106,33 @@ def test_bad_requests_fail_before_any_work(capture: Path, tmp_path: Path, change
 def test_missing_input_names_what_to_give(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="does not exist; give a video"):
         run_pipeline(tmp_path / "nothing.mp4", tmp_path / "out", _config())
+
+
+def test_sparse_scene_box_leaves_out_stray_points() -> None:
+    import numpy as np
+
+    from nerftwin.pipeline.stages import sparse_scene_box
+
+    rng = np.random.default_rng(0)
+    xyz = rng.uniform([-1, -2, 0], [1, 2, 0.5], size=(10_000, 3))
+    xyz[:20] = 100.0  # 0.2 % wild triangulations
+    box = sparse_scene_box(xyz, percentile=1.0, margin=0.1)
+    # 1st..99th percentiles of a uniform box are 1 % of each side in; then 10 % of the longest side out
+    longest = 4.0 * 0.98
+    expected_lo = np.array([-1, -2, 0]) + 0.01 * np.array([2.0, 4.0, 0.5]) - 0.1 * longest
+    np.testing.assert_allclose(box[0], expected_lo, atol=0.02)
+    assert (box[1] < 10).all()
+    with pytest.raises(InputError, match="sparse points"):
+        sparse_scene_box(xyz[:3])
+
+
+def test_room_preset_removes_by_words(tmp_path: Path) -> None:
+    """The room preset ends with 001's removal (project mode, the test encoder): cleaned.ply + removal.json."""
+    room = tmp_path / "room"
+    write_synthetic("room", room, size=32, views=12, texture=True)
+    report = run_pipeline(room, tmp_path / "out", _config(preset="room", encoder="test", train_steps=30))
+    assert [s.name for s in report.stages] == ["train", "eval", "cloud", "remove", "meshes"]
+    removal = json.loads((tmp_path / "out" / "removal.json").read_text())
+    assert removal["n_points"] == report.summary("cloud")["n_points"]
+    assert removal["n_kept"] + removal["n_removed"] == removal["n_points"]
+    assert (tmp_path / "out" / "cleaned.ply").is_file()

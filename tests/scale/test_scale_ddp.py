@@ -18,19 +18,13 @@ from nerftwin.train.distributed import DistContext
 from nerftwin.train.losses import radiance_loss
 from nerftwin.train.trainer import TrainConfig, train
 
-pytestmark = pytest.mark.skipif(not torch.distributed.is_available() or not torch.distributed.is_gloo_available(), reason="torch built without gloo")
+pytestmark = [pytest.mark.skipif(not torch.distributed.is_available() or not torch.distributed.is_gloo_available(), reason="torch built without gloo"),
+              pytest.mark.usefixtures("one_thread")]
 
 TOTAL = 63  # rays in the gradient test's batch: 32 on rank 0, 31 on rank 1 (an uneven split)
 OPTIONS = {"resolution_start": 16, "resolution": 24, "upsample_steps": "12"}
 STEPS = 40
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 # ------------------------------------------------------------------------------------ units

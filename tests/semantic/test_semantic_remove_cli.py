@@ -6,6 +6,7 @@ furniture is scored against the scene's exact ground truth, with lower bars than
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -16,7 +17,7 @@ from nerftwin.io.ply import read_ply
 from nerftwin.semantic.scoring import removal_scores
 from nerftwin.synthetic import write_synthetic
 
-GRID = ["--model-option", "resolution_start=32", "--model-option", "resolution=48", "--model-option", "upsample_steps=60"]
+GRID = ["--model-option", "resolution_start=32", "--model-option", "resolution=48", "--model-option", "upsample_steps=40"]
 
 
 def nerftwin(*args, env=None):
@@ -27,12 +28,12 @@ def nerftwin(*args, env=None):
 @pytest.fixture(scope="module")
 def room(tmp_path_factory):
     root = tmp_path_factory.mktemp("remove")
-    write_synthetic("room", root / "data", size=32, views=24, texture=True, supersample=1)
-    done = nerftwin("train", root / "data", "-o", root / "run", "--max-steps", 120, "--batch-size", 2048, "--background", "black",
-                    "--language", "--encoder", "test", "--language-steps", 200, *GRID)
+    write_synthetic("room", root / "data", size=32, views=16, texture=True, supersample=1)
+    done = nerftwin("train", root / "data", "-o", root / "run", "--max-steps", 80, "--batch-size", 2048, "--background", "black",
+                    "--language", "--encoder", "test", "--language-steps", 120, "--checkpoint-every", 1000, *GRID)
     assert done.returncode == 0, done.stderr
-    plain = nerftwin("train", root / "data", "-o", root / "plain", "--max-steps", 1, "--batch-size", 64, "--background", "black", *GRID)
-    assert plain.returncode == 0, plain.stderr
+    shutil.copytree(root / "run", root / "plain")  # the same run without its language head
+    (root / "plain" / "language.pt").unlink()
     cloud = nerftwin("export", "cloud", root / "run", "-o", root / "cloud.ply")
     assert cloud.returncode == 0, cloud.stderr
     return root
@@ -55,11 +56,12 @@ def test_remove_furniture_from_the_room(room, tmp_path, mode):
     # which points went, scored against the exact ground truth
     kept = {tuple(p) for p in cleaned.xyz.tolist()}
     removed = np.array([tuple(p) not in kept for p in cloud.xyz.tolist()])
-    scores = removal_scores(cloud.xyz, removed, room / "data" / "gt", emd=False)
+    scores = removal_scores(cloud.xyz, removed, room / "data", emd=False)
     assert scores["n_furniture"] > 100
-    assert scores["precision_of_labelled"] >= 0.85, scores
-    assert scores["recall"] >= 0.7, scores
-    assert scores["architecture_kept"] >= 0.93, scores
+    # measured at this size: field P 0.927 R 0.851 kept 0.994, project P 0.949 R 0.888 kept 0.996
+    assert scores["precision"] >= 0.90, scores
+    assert scores["recall"] >= 0.75, scores
+    assert scores["architecture_kept"] >= 0.98, scores
 
 
 def test_save_removed_and_phrase_lists(room, tmp_path):
@@ -75,6 +77,14 @@ def test_save_removed_and_phrase_lists(room, tmp_path):
     # the chair is blue: the removed points are mostly blue
     rgb = removed.rgb.astype(float)
     assert np.mean(rgb[:, 2] > rgb[:, 0]) > 0.8
+
+
+def test_a_run_without_a_cloud_beside_it_is_exported(room, tmp_path):
+    shutil.copytree(room / "run", tmp_path / "solo" / "run")
+    done = nerftwin("remove", tmp_path / "solo" / "run", "-o", tmp_path / "c.ply", "--scale", "0.2")
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "removal.json").read_text())
+    assert summary["input"].startswith("exported from") and summary["n_points"] == len(read_ply(room / "cloud.ply"))
 
 
 def test_remove_errors_say_what_to_do(room, tmp_path):

@@ -58,8 +58,9 @@ class FastConfig:
 
     resolution: int = 160
     """Final grid points along the longest side of the box."""
-    resolution_start: int = 48
-    """Grid points along the longest side at the start (coarse-to-fine)."""
+    resolution_start: int = 32
+    """Grid points along the longest side at the start (coarse-to-fine; 32 rather than 48: a third
+    fewer samples per ray while the occupancy is still full, and better PSNR per step)."""
     upsample_steps: tuple[int, ...] = (200, 500, 1000)
     """Steps at which the grid grows; the sizes are geometric from start to final."""
     sh_degree: int = 1
@@ -68,13 +69,15 @@ class FastConfig:
     """Sample spacing along rays as a fraction of the grid spacing."""
     init_alpha: float = 0.01
     """Opacity of one sample step everywhere at the start."""
-    occupancy_alpha: float = 1e-3
-    """A grid point is occupied while one sample step there is at least this opaque."""
+    occupancy_alpha: float = 0.05
+    """A grid point is occupied while one sample step there is at least this opaque (from
+    ``occupancy_start`` on): five times ``init_alpha``, so what has not grown since the start is
+    pruned (a threshold below the initial opacity never clears the fog in front of a green screen)."""
     occupancy_every: int = 16
     """Refresh the occupancy grid every this many steps."""
-    occupancy_start: int = 0
+    occupancy_start: int = 48
     """No occupancy refresh before this step (everything is sampled while the geometry forms)."""
-    clear_empty: bool = False
+    clear_empty: bool = True
     """At each refresh, lower the density of grid points left out of the occupancy to a tenth of
     ``occupancy_alpha`` per step, so ``density()`` (exports) agrees with what rendering samples."""
     termination: float = 1e-3

@@ -45,8 +45,8 @@ class RunConfig:
     """Training steps (None: the model's default)."""
     train_seconds: float = 0.0
     """Also stop training after this many seconds (0: no limit)."""
-    background: str = "white"
-    """Training background: white, black, random or learned."""
+    background: str = "auto"
+    """Training background: auto (white for images with alpha, else learned), white, black, random or learned."""
     downscale: int = 1
     """Train on images shrunk by this whole factor."""
     device: str = "auto"
@@ -75,6 +75,10 @@ class RunConfig:
     """remove: phrases to keep, separated by ';' (None: the heritage preset)."""
     remove: str | None = None
     """remove: phrases to remove, separated by ';' (None: the heritage preset)."""
+    encoder: str = "openclip"
+    """remove: image-text encoder, openclip (weights from --encoder-weights / $NERFTWIN_CLIP_WEIGHTS) or test."""
+    encoder_weights: str | None = None
+    """remove: local OpenCLIP weights file."""
     # meshes
     mesh_resolution: int = 192
     """Grid samples along the longest side of each object's box for marching cubes."""

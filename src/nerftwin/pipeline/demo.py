@@ -106,7 +106,7 @@ def camera_alignment(run: Path, capture: Path) -> tuple[np.ndarray, float, int]:
 
     estimated = read_transforms(run / "transforms.json")
     truth = read_transforms(capture / "transforms.json")
-    frames = {Path(f["file"]).name: f for f in json.loads((run / "frames.json").read_text())["frames"]}
+    frames = {Path(f["file"]).name: f for f in json.loads((run / "frames.json").read_text())["frames"] if f.get("file")}
     pairs = []
     for k, path in enumerate(estimated.image_paths):
         frame = frames.get(Path(path).name)

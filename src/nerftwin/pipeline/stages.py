@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from nerftwin.errors import InputError, NotAvailableError
+from nerftwin.errors import InputError
 from nerftwin.pipeline.config import RunConfig
 
 Progress = Callable[[int | None, int | None, str], None]
@@ -108,7 +108,49 @@ def _poses(ctx: RunContext) -> StageResult:
     for warning in report.warnings:
         ctx.warn(warning)
     outputs = ["transforms.json"] + [name for name in ("sparse", "sparse_pc.ply") if (ctx.out / name).exists()]
-    return StageResult(outputs, {"n_images": report.n_images, "n_registered": report.n_registered, "unregistered": report.unregistered})
+    summary = {"n_images": report.n_images, "n_registered": report.n_registered, "unregistered": report.unregistered}
+    if c.preset in BOUNDED_PRESETS and (ctx.out / "sparse_pc.ply").is_file():
+        summary["scene_box"] = write_sparse_scene_box(ctx.transforms, ctx.out / "sparse_pc.ply").tolist()
+    return StageResult(outputs, summary)
+
+
+BOUNDED_PRESETS = ("tabletop", "object", "room")
+"""Captures of a bounded scene: the field's box is the extent of COLMAP's sparse points, not of the cameras."""
+BOX_INSET = 0.01
+"""Bounded presets: the exported cloud leaves out this fraction of the box's longest side along each face."""
+SPARSE_BOX_PERCENTILE = 1.0
+SPARSE_BOX_MARGIN = 0.1
+
+
+def sparse_scene_box(xyz: np.ndarray, percentile: float = SPARSE_BOX_PERCENTILE, margin: float = SPARSE_BOX_MARGIN) -> np.ndarray:
+    """(2, 3) box holding the sparse points between the ``percentile``-th and (100 − it)-th on each
+    axis (stray triangulations left out), widened on every side by ``margin`` of its longest side
+    (a flat table seen from above still gets room for the parts standing on it).
+
+    Args:
+        xyz: (N, 3) sparse points, N ≥ 4.
+    """
+    if len(xyz) < 4:
+        raise InputError(f"only {len(xyz)} sparse points: cannot bound the scene; run `nerftwin poses` with more frames")
+    lo, hi = np.percentile(xyz, percentile, axis=0), np.percentile(xyz, 100.0 - percentile, axis=0)
+    pad = margin * max(float((hi - lo).max()), 1e-6)
+    return np.stack([lo - pad, hi + pad])
+
+
+def write_sparse_scene_box(transforms: Path, sparse_ply: Path) -> np.ndarray:
+    """Set transforms.json's ``scene_box`` to the sparse points' box (``sparse_scene_box``); returns it.
+
+    Without a box the trainer bounds the scene by the cameras and contracts the rest, which for a
+    tabletop filmed from above leaves the parts themselves in the contracted, coarse region.
+    """
+    from nerftwin.io.atomic import write_json_atomic
+    from nerftwin.io.ply import read_ply
+
+    box = sparse_scene_box(read_ply(sparse_ply).xyz.astype(np.float64))
+    meta = json.loads(transforms.read_text())
+    meta["scene_box"] = {"min": box[0].tolist(), "max": box[1].tolist()}
+    write_json_atomic(transforms, meta)
+    return box
 
 
 def _scale(ctx: RunContext) -> StageResult:
@@ -197,7 +239,13 @@ def _cloud(ctx: RunContext) -> StageResult:
 
     ckpt = _checkpoint(ctx)
     config = CloudConfig(num_points=ctx.config.num_points, min_accumulation=ctx.config.min_accumulation, seed=ctx.config.seed)
-    cloud, counts = export_cloud(ckpt, config, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"))
+    box = None
+    if ctx.config.preset in BOUNDED_PRESETS:
+        # what lies beyond a bounded scene's box is painted on its faces: leave a thin shell out
+        scene = ckpt.frame.scene_box_world
+        inset = BOX_INSET * float((scene[1] - scene[0]).max())
+        box = (scene[0] + inset, scene[1] - inset)
+    cloud, counts = export_cloud(ckpt, config, box=box, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"))
     if len(cloud) == 0:
         raise InputError("no point survived the export filters; train longer or lower --min-accumulation")
     write_ply(ctx.out / "cloud.ply", cloud)
@@ -236,7 +284,21 @@ def _isolate(ctx: RunContext) -> StageResult:
 
 
 def _remove(ctx: RunContext) -> StageResult:
-    raise NotAvailableError("language removal (`nerftwin remove`) is not available yet; run with --objects-step none or isolate")
+    """001's removal by words, ConceptFusion-style (``--mode project``): no language head to train."""
+    from nerftwin.io.ply import read_ply
+    from nerftwin.semantic.pipeline import remove_from_run, write_removal
+    from nerftwin.semantic.relevancy import dictionaries
+    from nerftwin.semantic.removal import RemovalConfig
+    from nerftwin.train.trainer import resolve_device
+
+    c = ctx.config
+    words = dictionaries("heritage", keep=c.keep, remove=c.remove)
+    cloud = read_ply(ctx.out / "cloud.ply")
+    result = remove_from_run(ctx.out / RUN_FOLDER, cloud, words, RemovalConfig(mode="project"), encoder_kind=c.encoder,
+                             encoder_weights=c.encoder_weights, data=ctx.data, device=resolve_device(c.device).type,
+                             on_progress=lambda stage, done, total: ctx.progress(done, total, stage))
+    summary = write_removal(ctx.out / "cleaned.ply", cloud, result, source="cloud.ply")
+    return StageResult(["cleaned.ply", "removal.json"], {k: summary[k] for k in ("n_points", "n_kept", "n_removed", "n_unseen")})
 
 
 # ------------------------------------------------------------------------------------------- meshes
@@ -295,8 +357,10 @@ def _meshes(ctx: RunContext) -> StageResult:
             xyz = read_ply(ctx.out / OBJECTS_FOLDER / item["file"]).xyz.astype(np.float64)
             extent = float(np.max(xyz.max(axis=0) - xyz.min(axis=0)))
             density, (lo, hi) = object_density(ckpt, xyz, margin=0.5 * eps, radius=max(0.5 * eps, 3 * extent / config.resolution))
-            grid = sample_grid(density, lo, hi, GridConfig(resolution=config.resolution))
             try:
+                if not (lo < hi).all():
+                    raise InputError("the object lies outside the scene box the field was trained in")
+                grid = sample_grid(density, lo, hi, GridConfig(resolution=config.resolution))
                 mesh, _ = mesh_from_grid(grid, object_config, colour_fn=field_colour(ckpt))
             except InputError as exc:
                 ctx.warn(f"no mesh for {item['file']}: {exc}")
@@ -335,7 +399,7 @@ def _posed_input(ctx: RunContext) -> list[Path]:
 STAGE_LIST: tuple[Stage, ...] = (
     Stage("frames", (), _config_subset("num_frames", "max_size", "drop_misaligned"), _has_images_to_pose, _frames,
           external=lambda ctx: [ctx.input]),
-    Stage("poses", ("frames",), _config_subset("matcher", "camera_model", "max_features", "seed"), _has_images_to_pose, _poses),
+    Stage("poses", ("frames",), _config_subset("matcher", "camera_model", "max_features", "seed", "preset"), _has_images_to_pose, _poses),
     Stage("scale", ("poses",), _config_subset("marker_size"), lambda ctx: ctx.config.marker_size is not None, _scale,
           external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else []),
     Stage("masks", ("poses", "scale"), _config_subset("masks"), lambda ctx: ctx.config.masks, _masks),
@@ -343,7 +407,7 @@ STAGE_LIST: tuple[Stage, ...] = (
     Stage("eval", ("train",), _config_subset("lpips_weights"), lambda ctx: True, _eval),
     Stage("cloud", ("train",), _config_subset("num_points", "min_accumulation", "seed"), lambda ctx: True, _cloud),
     Stage("isolate", ("cloud",), _config_subset("eps", "min_points", "objects", "seed"), lambda ctx: ctx.config.objects_step == "isolate", _isolate),
-    Stage("remove", ("cloud",), _config_subset("keep", "remove"), lambda ctx: ctx.config.objects_step == "remove", _remove),
+    Stage("remove", ("cloud",), _config_subset("keep", "remove", "encoder", "encoder_weights"), lambda ctx: ctx.config.objects_step == "remove", _remove),
     Stage("meshes", ("train", "isolate"), _config_subset("mesh_resolution", "mesh_format", "texture", "target_faces", "objects_step"),
           lambda ctx: True, _meshes),
     Stage("report", ("frames", "poses", "train", "eval", "cloud", "isolate", "remove", "meshes"), lambda ctx: {},

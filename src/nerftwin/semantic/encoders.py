@@ -147,7 +147,8 @@ class OpenClipEncoder:
         self.tokenizer = open_clip.get_tokenizer(arch)
         size = model.visual.image_size
         self.image_size = tuple(size) if isinstance(size, (tuple, list)) else (int(size), int(size))
-        cfg = getattr(model.visual, "preprocess_cfg", {}) or {}
+        getter = getattr(open_clip, "get_model_preprocess_cfg", None)  # open_clip ≥ 2.24; older: CLIP's constants
+        cfg = (getter(model) if getter is not None else None) or {}
         self.mean = torch.tensor(cfg.get("mean", open_clip.OPENAI_DATASET_MEAN), dtype=torch.float32).view(1, 3, 1, 1)
         self.std = torch.tensor(cfg.get("std", open_clip.OPENAI_DATASET_STD), dtype=torch.float32).view(1, 3, 1, 1)
         with torch.no_grad():

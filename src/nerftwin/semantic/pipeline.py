@@ -121,6 +121,8 @@ def remove_from_run(
 
         kind = encoder_kind or "openclip"
         encoder = encoder or build_encoder(kind, encoder_weights, encoder_arch, device)
+        if data is None and not Path(ckpt.data_root).exists():
+            raise InputError(f"--mode project needs the run's images: its data set {ckpt.data_root} is not found from here; pass --data DATA")
         dataset = load_dataset(data if data is not None else ckpt.data_root)
         if len(dataset) != len(ckpt.cameras):
             raise InputError(f"the data set has {len(dataset)} images but the run was trained on {len(ckpt.cameras)}; pass --data with the run's data set")

@@ -186,7 +186,13 @@ def build_pyramid(images: Sequence[np.ndarray] | Callable[[int], np.ndarray], im
     ids = [int(i) for i in image_ids]
     if not ids:
         raise InputError("no images to build a crop pyramid from")
-    get = images if callable(images) else (lambda k, _imgs=list(images), _pos={i: n for n, i in enumerate(ids)}: _imgs[_pos[k]])
+    if callable(images):
+        get = images
+    else:
+        listed, position = list(images), {i: n for n, i in enumerate(ids)}
+        if len(listed) != len(ids):
+            raise InputError(f"{len(listed)} images but {len(ids)} frame indices")
+        get = lambda k: listed[position[k]]  # noqa: E731
     per_image, sizes = [], []
     for done, i in enumerate(ids):
         image = np.asarray(get(i))

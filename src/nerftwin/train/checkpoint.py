@@ -289,7 +289,7 @@ def _load_file(path: Path, device: torch.device | str) -> Checkpoint:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
-        if "weights only" not in str(exc).lower():
+        if "unsupported global" not in str(exc).lower():  # a refused class, not a damaged byte stream
             raise CheckpointError(f"{path} is corrupt, truncated or not a PyTorch file (UnpicklingError); retrain or restore it") from exc
         raise CheckpointError(f"{path} was refused: it holds Python objects other than tensors and plain values, which could run code; "
                               "nerftwin never unpickles those, so use a checkpoint written by nerftwin train") from exc

@@ -230,6 +230,9 @@ def train(
     model = build_model(config.model, mconfig, frame.contraction)
     model.set_box(frame.box_min, frame.box_max)
     model = model.to(device)
+    if previous is None and config.background == "learned":  # start from the images' border colour, not grey
+        with torch.no_grad():
+            model.background_logit.copy_(torch.logit(border_colour(pool).clamp(0.02, 0.98)))
     optimizer = model.make_optimizer(config.lr)
     batch_gen = torch.Generator().manual_seed(ctx.rank_seed(config.seed))
     sample_gen = torch.Generator(device=device).manual_seed(ctx.rank_seed(config.seed) + 1)
@@ -319,6 +322,16 @@ def train(
     if ctx.is_main:
         _plot(run)
     return TrainResult(run, step, elapsed, loss_value, psnr_value, stopped)
+
+
+def border_colour(pool: RayPool) -> torch.Tensor:
+    """(3,) per-channel median colour of the pixels near the images' border (``centrality`` ≥ 0.9):
+    the first guess of a learned background (white for an object on a white backdrop)."""
+    ring = pool.centrality >= 0.9
+    if not bool(ring.any()):
+        ring = torch.ones_like(ring)
+    colours = pool.premultiplied[ring] + (1.0 - pool.alpha[ring])[:, None] * pool.dataset_background
+    return colours.median(dim=0).values
 
 
 def auto_background(dataset: Dataset, mask_mode: str) -> str:

@@ -1,0 +1,53 @@
+"""End to end, small: `nerftwin demo` films the tabletop, runs the whole pipeline on the video, scores it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nerftwin.evaluate.visibility import project, visible_mask
+from nerftwin.scene.cameras import Cameras
+
+
+def test_projection_matches_a_hand_computed_pixel() -> None:
+    # camera at z = 2 looking down -z (OpenGL), f = 100, principal point (50, 40)
+    c2w = np.eye(4)
+    c2w[2, 3] = 2.0
+    cameras = Cameras(c2w[None], np.array([100.0]), np.array([100.0]), np.array([50.0]), np.array([40.0]), 100, 80)
+    u, v, depth = project(cameras, 0, np.array([[0.2, 0.1, 0.0]]))
+    # depth 2; u = 100·0.2/2 + 50 = 60; v = 40 − 100·0.1/2 = 35 (image y points down)
+    assert depth[0] == pytest.approx(2.0) and u[0] == pytest.approx(60.0) and v[0] == pytest.approx(35.0)
+
+
+def test_visibility_keeps_points_the_depth_map_sees() -> None:
+    c2w = np.eye(4)
+    c2w[2, 3] = 2.0
+    cameras = Cameras(c2w[None], np.array([100.0]), np.array([100.0]), np.array([50.0]), np.array([40.0]), 100, 80)
+    depth = np.full((1, 80, 100), 2.0, dtype=np.float32)  # a wall at z = 0
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.5], [5.0, 0.0, 0.0], [0.0, 0.0, 3.0]])
+    # on the wall; hidden behind it; outside the image; behind the camera
+    assert visible_mask(points, cameras, depth).tolist() == [True, False, False, False]
+
+
+@pytest.mark.slow
+def test_demo_finds_and_scores_every_object(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    result = subprocess.run([sys.executable, "-m", "nerftwin.cli", "demo", "-o", str(out), "--size", "128", "--views", "60",
+                             "--train-steps", "600", "--train-seconds", "0"], capture_output=True, text=True, timeout=1200)
+    assert result.returncode == 0, result.stderr[-3000:]
+    demo = json.loads((out / "demo.json").read_text())
+    assert demo["n_registered"] >= 50  # COLMAP posed most of the video's frames
+    assert demo["camera_alignment_rmse"] < 0.01  # metres, after a similarity: the poses are right
+    names = {item["truth"] for item in demo["objects"]}
+    assert names == {"red_box", "blue_cylinder", "yellow_sphere", "grey_bracket"}, demo["objects"]
+    assert not demo["missing"]
+    for item in demo["objects"]:
+        assert item["fscore"] > 0.5, item
+    assert (out / "report.html").is_file() and "demo" in (out / "report.html").read_text().lower()
+    for rel in ("cloud.ply", "mesh.glb", "objects/summary.json", "run/eval.json", "manifest.json"):
+        assert (out / rel).is_file(), rel
