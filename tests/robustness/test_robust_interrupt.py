@@ -18,7 +18,7 @@ from nerftwin.synthetic import write_synthetic
 from nerftwin.train.checkpoint import CHECKSUM_KEY, load_checkpoint, payload_digest
 from nerftwin.train.trainer import TrainConfig, train
 
-ARGS = ["--model", "vanilla", "--batch-size", "32", "--device", "cpu", "--log-every", "1", "--seed", "3",
+ARGS = ["--model", "vanilla", "--batch-size", "32", "--device", "cpu", "--log-every", "1", "--seed", "3", "--background", "white",
         *[f"--model-option={k}={v}" for k, v in TINY_MODEL.items()]]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "COLUMNS": "100"}
 

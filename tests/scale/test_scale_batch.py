@@ -21,7 +21,7 @@ from nerftwin.synthetic import write_synthetic
 
 # tiny runs: 12 training steps of the fast model (1-2 s a step on a busy 2-core machine), no meshes; a
 # wide DBSCAN radius so the barely trained part still makes one object
-RUN_ARGS = ["--preset", "object", "--train-steps", "12", "--until", "isolate", "--num-points", "4000", "--eps", "0.05", "--min-points", "3",
+RUN_ARGS = ["--preset", "object", "--background", "white", "--train-steps", "30", "--until", "isolate", "--num-points", "4000", "--eps", "0.05", "--min-points", "3",
             "--device", "cpu", "--seed", "0"]
 
 
