@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nerftwin.evaluate.visibility import project, visible_mask
+from nerftwin.evaluate.visibility import visible_mask
 from nerftwin.scene.cameras import Cameras
+from nerftwin.scene.rays import project_points
 
 
 def test_projection_matches_a_hand_computed_pixel() -> None:
@@ -19,7 +20,8 @@ def test_projection_matches_a_hand_computed_pixel() -> None:
     c2w = np.eye(4)
     c2w[2, 3] = 2.0
     cameras = Cameras(c2w[None], np.array([100.0]), np.array([100.0]), np.array([50.0]), np.array([40.0]), 100, 80)
-    u, v, depth = project(cameras, 0, np.array([[0.2, 0.1, 0.0]]))
+    pixels, depth = project_points(cameras, 0, np.array([[0.2, 0.1, 0.0]]))
+    u, v = pixels[:, 0], pixels[:, 1]
     # depth 2; u = 100·0.2/2 + 50 = 60; v = 40 − 100·0.1/2 = 35 (image y points down)
     assert depth[0] == pytest.approx(2.0) and u[0] == pytest.approx(60.0) and v[0] == pytest.approx(35.0)
 

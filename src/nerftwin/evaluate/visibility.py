@@ -11,23 +11,7 @@ import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.scene.cameras import Cameras
-
-
-def project(cameras: Cameras, i: int, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixel coordinates and depth of world points in camera ``i`` (OpenGL camera, image y down).
-
-    Args:
-        xyz: (N, 3) world points.
-    Returns:
-        u (N,), v (N,) in pixels (0 at the image's left / top edge), depth (N,) along the optical axis.
-    """
-    w2c = np.linalg.inv(cameras.c2w[i])
-    pc = xyz @ w2c[:3, :3].T + w2c[:3, 3]
-    depth = -pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = cameras.fx[i] * pc[:, 0] / depth + cameras.cx[i]
-        v = cameras.cy[i] - cameras.fy[i] * pc[:, 1] / depth
-    return u, v, depth
+from nerftwin.scene.rays import project_points
 
 
 def visible_mask(xyz: np.ndarray, cameras: Cameras, depth_maps: np.ndarray, tolerance: float = 0.003, pixels: float = 2.0) -> np.ndarray:
@@ -45,7 +29,8 @@ def visible_mask(xyz: np.ndarray, cameras: Cameras, depth_maps: np.ndarray, tole
     seen = np.zeros(len(xyz), dtype=bool)
     height, width = depth_maps.shape[1:]
     for i in range(len(cameras)):
-        u, v, depth = project(cameras, i, xyz)
+        uv, depth = project_points(cameras, i, xyz)
+        u, v = uv[:, 0], uv[:, 1]
         inside = (depth > 0) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
         idx = np.flatnonzero(inside & ~seen)
         if len(idx) == 0:

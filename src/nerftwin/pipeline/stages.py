@@ -203,9 +203,11 @@ def _train(ctx: RunContext) -> StageResult:
 
 
 def _train_options(ctx: RunContext) -> dict[str, Any]:
+    from nerftwin.train.trainer import RESUME_OVERRIDES
+
     options = asdict(_train_config(ctx))
-    for key in ("max_steps", "max_seconds", "device", "checkpoint_every", "log_every", "chunk"):
-        options.pop(key, None)  # a longer budget or another device continues the same run
+    for key in RESUME_OVERRIDES:
+        options.pop(key, None)  # what a resumed training takes from the new call: a longer budget continues the same run
     return options
 
 
@@ -253,14 +255,15 @@ def _cloud(ctx: RunContext) -> StageResult:
 
 
 # ------------------------------------------------------------------------------------------ isolate
-def scene_eps(ctx: RunContext) -> float:
-    """DBSCAN / recovery radius: the option, else 0.02 m when metric, else a fraction of the scene diagonal."""
+def scene_eps(ctx: RunContext, ckpt=None) -> float:  # noqa: ANN001
+    """DBSCAN / recovery radius: the option, else 0.02 m when metric, else a fraction of the scene
+    diagonal (from ``ckpt``, loaded when not given)."""
     if ctx.config.eps is not None:
         return float(ctx.config.eps)
     meta = json.loads(ctx.transforms.read_text()) if ctx.transforms.suffix == ".json" else {}
     if meta.get("metric"):
         return METRIC_EPS
-    ckpt = _checkpoint(ctx)
+    ckpt = ckpt or _checkpoint(ctx)
     diagonal = float(np.linalg.norm(np.diff(ckpt.frame.scene_box_world, axis=0)))
     return RELATIVE_EPS * diagonal
 
@@ -350,7 +353,7 @@ def _meshes(ctx: RunContext) -> StageResult:
     summary_path = ctx.out / OBJECTS_FOLDER / "summary.json"
     if ctx.config.objects_step == "isolate" and summary_path.is_file():
         objects = json.loads(summary_path.read_text())["objects"]
-        eps = scene_eps(ctx)
+        eps = scene_eps(ctx, ckpt)
         object_config = dataclasses.replace(config, threshold=level)  # the scene's iso-level: one surface for all
         for k, item in enumerate(objects):
             ctx.progress(k, len(objects), f"meshing {item['file']}")
