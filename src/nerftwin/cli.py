@@ -352,7 +352,7 @@ def train(
     batch_size: Optional[int] = typer.Option(None, help="Rays per step, drawn across all training images (default: fast 4096, vanilla 1024)."),
     lr: float = typer.Option(5e-4, help="Initial Adam learning rate (decays ×0.1 over --lr-decay-steps)."),
     lr_decay_steps: Optional[int] = typer.Option(None, help="Steps over which the learning rate falls by 10× (default: fast 10000, vanilla 250000)."),
-    background: str = typer.Option("auto", help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images (a green screen and the room beyond it are part of the capture), white for images with alpha."),
+    background: str = typer.Option("auto", help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images of an unbounded (contracted) scene, white otherwise (a learned colour in a box takes the floor colour of a green screen and leaves the floor transparent)."),
     mask_mode: str = typer.Option("loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."),
     contraction: str = typer.Option("auto", help="Scene contraction: auto, none, l2 or linf."),
     downscale: int = typer.Option(1, help="Shrink training images by this whole factor."),
@@ -415,6 +415,7 @@ def _train_process(data: Path, output: Path, config, overrides: dict, resume: bo
                                   on_step=lambda step, total, m: progress.update(task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]),
                                   on_status=lambda message: progress.console.log(message) if _state["verbose"] and ctx.is_main else None,
                                   distributed=ctx)
+        ctx.barrier()  # no rank leaves the group while another is still writing or in a collective (gloo aborts)
     finally:
         distributed.shutdown(ctx)
     if ctx.is_main:
@@ -512,6 +513,7 @@ def isolate(
     voxel: float = typer.Option(0.0, "--voxel", help="Voxel edge for fast, memory-safe DBSCAN; 0 = exact on sparse clouds that fit in memory, else ε/4."),
     plane_threshold: float = typer.Option(0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."),
     max_planes: int = typer.Option(4, "--max-planes", help="Most backdrop planes to fit for --recover plane."),
+    drop_on_planes: bool = typer.Option(False, "--drop-on-planes/--keep-on-planes", help="Keep every point on a backdrop plane out of DBSCAN, whatever its colour (shadows, markers, off-colour floor)."),
     seed: int = typer.Option(0, "--seed", help="Random seed (RANSAC)."),
     max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the available memory)."),
 ) -> None:
@@ -530,7 +532,7 @@ def isolate(
         eps=eps, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours, voxel=voxel,
         objects=objects, min_object_points=min_object_points,
         recover=recover, recover_radius=recover_radius, recover_steps=recover_steps,
-        plane_threshold=plane_threshold, max_planes=max_planes, seed=seed,
+        plane_threshold=plane_threshold, max_planes=max_planes, drop_on_planes=drop_on_planes, seed=seed,
     )
     config.validate()
     start = time.perf_counter()
@@ -714,10 +716,13 @@ def export_mesh_command(
     texture_size: int = typer.Option(1024, help="Texture width and height in pixels."),
     target_faces: Optional[int] = typer.Option(None, help="Decimate to about this many faces (quadric error)."),
     largest_component: bool = typer.Option(False, "--largest-component", help="Keep only the largest connected piece."),
+    method: str = typer.Option("marching-cubes", help="marching-cubes (on the density) or poisson (on the exported cloud; needs Open3D)."),
+    poisson_depth: int = typer.Option(9, help="Poisson: octree depth."),
+    poisson_trim: float = typer.Option(0.05, help="Poisson: drop vertices in this lowest quantile of sample density."),
 ) -> None:
-    """Marching cubes on the field's density, coloured (or textured) by the field: a CAD-ready mesh."""
+    """Marching cubes on the field's density (or Poisson on its cloud), coloured or textured by the field: a CAD-ready mesh."""
     from nerftwin.errors import InputError
-    from nerftwin.export.fromrun import field_colour
+    from nerftwin.export.fromrun import export_mesh, field_colour
     from nerftwin.export.mesh import MESH_SUFFIXES, MeshConfig, mesh_from_grid, write_mesh
 
     if output.suffix.lower() not in MESH_SUFFIXES:
@@ -726,16 +731,24 @@ def export_mesh_command(
         level = None if threshold == "auto" else float(threshold)
     except ValueError:
         raise InputError(f"--threshold must be auto or a number, got {threshold!r}") from None
-    ckpt, grid = _field_grid(run, bbox, resolution)
     config = MeshConfig(resolution=resolution, threshold=level, largest_component=largest_component, target_faces=target_faces,
-                        texture=texture, texture_size=texture_size)
-    mesh, used = mesh_from_grid(grid, config, colour_fn=field_colour(ckpt))
+                        texture=texture, texture_size=texture_size, method=method, poisson_depth=poisson_depth, poisson_trim=poisson_trim)
+    if method == "poisson":
+        from nerftwin.train.checkpoint import load_checkpoint
+
+        ckpt = load_checkpoint(run)
+        with out.status("rendering the cloud and solving Poisson"):
+            mesh, _ = export_mesh(ckpt, config, _box_option(bbox, ckpt.frame.scene_box_world))
+        at = "Poisson"
+    else:
+        ckpt, grid = _field_grid(run, bbox, resolution)
+        mesh, used = mesh_from_grid(grid, config, colour_fn=field_colour(ckpt))
+        at = f"density {used:.4g}{' (auto)' if level is None else ''}"
     write_mesh(output, mesh)
     import trimesh
 
     closed = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True).is_watertight
-    out.print(f"{len(mesh.faces)} faces at density {used:.4g}{' (auto)' if level is None else ''}, "
-              f"{'watertight' if closed else 'open'} → {output}")
+    out.print(f"{len(mesh.faces)} faces at {at}, {'watertight' if closed else 'open'} → {output}")
 
 
 # ------------------------------------------------------------------ plan: contact, capture (issue 11)
@@ -865,6 +878,7 @@ def run_command(
     eps: Optional[float] = typer.Option(None, help="isolate: DBSCAN radius (default 0.02 m when metric, else 1.2 % of the scene diagonal)."),
     min_points: int = typer.Option(10, help="isolate: DBSCAN MinPts."),
     objects: Optional[str] = typer.Option(None, help="isolate: all, largest or N (default: the preset's)."),
+    drop_on_planes: Optional[bool] = typer.Option(None, "--drop-on-planes/--keep-on-planes", help="isolate: keep points on the backdrop's planes out of DBSCAN (default: the preset's; on for tabletop)."),
     keep: Optional[str] = typer.Option(None, help="remove: phrases to keep, ';'-separated."),
     remove: Optional[str] = typer.Option(None, help="remove: phrases to remove, ';'-separated."),
     encoder: str = typer.Option("openclip", help="remove: image-text encoder, openclip or test (the synthetic scenes' calibration encoder)."),
@@ -887,7 +901,7 @@ def run_command(
                        train_steps=train_steps, train_seconds=train_seconds, background=background, downscale=downscale, device=device,
                        checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,
                        min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, min_points=min_points, objects=objects,
-                       keep=keep, remove=remove, encoder=encoder, encoder_weights=str(encoder_weights) if encoder_weights else None, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,
+                       drop_on_planes=drop_on_planes, keep=keep, remove=remove, encoder=encoder, encoder_weights=str(encoder_weights) if encoder_weights else None, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,
                        target_faces=target_faces, report=report)
     result = _run_with_progress(source, output, config, until, from_stage)
     _print_run(result)

@@ -65,3 +65,24 @@ def test_export_errors(run, tmp_path):
     nothing = nerftwin("export", "cloud", run, "-o", tmp_path / "c.ply", "--bbox", "0.29,0.29,0.29,0.3,0.3,0.3")
     assert nothing.returncode == 1 and "no point survived" in nothing.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_poisson_mesh_from_the_cli(run, tmp_path):
+    pytest.importorskip("open3d")
+    made = nerftwin("export", "mesh", run, "-o", tmp_path / "part.ply", "--method", "poisson", "--poisson-depth", "7", "--largest-component")
+    assert made.returncode == 0, made.stderr
+    assert "Poisson" in made.stdout
+    part = trimesh.load(tmp_path / "part.ply", force="mesh")
+    assert (part.bounds[0] >= -0.3 - 1e-6).all() and (part.bounds[1] <= 0.3 + 1e-6).all()  # cropped to the scene box
+    assert 0.3 < (part.bounds[1] - part.bounds[0]).max() < 0.6
+
+
+def test_cloud_leaves_out_the_box_faces(run, tmp_path):
+    """A bounded scene's faces carry the painted world beyond the box: the default cloud stays 1 % of
+    the box's longest side (0.6 m → 6 mm) inside them, and --bbox cannot bring them back."""
+    made = nerftwin("export", "cloud", run, "-o", tmp_path / "cloud.ply", "--outliers", "none")
+    assert made.returncode == 0, made.stderr
+    xyz = read_ply(tmp_path / "cloud.ply").xyz
+    assert len(xyz) > 100 and (np.abs(xyz) <= 0.3 - 0.006 + 1e-6).all()
+    thin = nerftwin("export", "cloud", run, "-o", tmp_path / "thin.ply", "--bbox", "0.296,-0.3,-0.3,0.3,0.3,0.3")
+    assert thin.returncode == 1 and "faces" in thin.stderr and not (tmp_path / "thin.ply").exists()

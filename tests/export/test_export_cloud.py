@@ -5,22 +5,20 @@ from scipy.spatial import cKDTree
 from nerftwin.errors import InputError
 from nerftwin.export.pointcloud import (CloudConfig, bbox_mask, cloud_from_views, estimate_normals, obb_mask, radius_inliers,
                                         statistical_inliers)
-from nerftwin.scene.rays import camera_rays
+from nerftwin.scene.rays import camera_rays, pixel_grid
 from nerftwin.synthetic import build_scene, camera_path
 
 
 def _exact_render(scene, cameras):
     """A perfect 'field': exact distances along unit rays, opacity 1 where a surface is hit."""
-    def render(i):
-        o, d = camera_rays(cameras, i)
+    def render(i, pixels):
+        o, d = camera_rays(cameras, i, None if pixels is None else pixel_grid(int(cameras.width[i]), int(cameras.height[i]))[pixels])
         t, label, _ = scene.cast(o, d)
-        h, w = int(cameras.height[i]), int(cameras.width[i])
         hit = label > 0
         rgb = np.zeros((len(t), 3))
         rgb[hit] = scene.albedo(o[hit] + d[hit] * t[hit, None], label[hit])
         depth = np.where(hit, t, np.inf)
-        return {"rgb": rgb.reshape(h, w, 3), "depth": depth.reshape(h, w), "depth_median": depth.reshape(h, w),
-                "accumulation": hit.astype(float).reshape(h, w)}
+        return {"rgb": rgb, "depth": depth, "depth_median": depth, "accumulation": hit.astype(float)}
     return render
 
 
@@ -66,3 +64,25 @@ def test_outlier_filters_remove_floaters_and_keep_the_surface():
     for keep in (statistical_inliers(xyz, 16, 2.0), radius_inliers(xyz, None, 8)):
         assert keep[:5000].mean() > 0.95  # the radius filter trims a little of the square's rim
         assert keep[5000:].mean() < 0.1
+
+
+def test_few_points_render_a_share_of_the_pixels():
+    """Asking for fewer points than the views hold renders only a random share of the pixels,
+    sized by a probe so that about OVERSAMPLE · num_points survive, and the points stay exact."""
+    from nerftwin.export.pointcloud import OVERSAMPLE, PROBE_RAYS
+
+    scene = build_scene("object")
+    cams = camera_path("object", 12, 96)
+    render = _exact_render(scene, cams)
+    calls = []
+    counting = lambda i, pixels: calls.append(96 * 96 if pixels is None else len(pixels)) or render(i, pixels)  # noqa: E731
+    full, _, full_counts = cloud_from_views(render, cams, np.arange(12), CloudConfig(outliers="none"))
+    opaque = full_counts["accumulated"] / full_counts["pixels"]
+    cloud, _, counts = cloud_from_views(counting, cams, np.arange(12), CloudConfig(outliers="none", num_points=5000))
+    assert counts["pixels"] == 12 * 96 * 96
+    expected = OVERSAMPLE * 5000 / opaque  # pixels the probe should ask for
+    assert 0.7 * expected < counts["rendered"] < 1.3 * expected
+    assert sum(calls) - counts["rendered"] == pytest.approx(PROBE_RAYS, rel=0.01)
+    assert len(cloud) == 5000
+    truth = scene.sample_surfaces(1_000_000.0, np.random.default_rng(0))["xyz"]
+    assert np.quantile(cKDTree(truth).query(cloud.xyz)[0], 0.99) < 0.002

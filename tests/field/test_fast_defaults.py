@@ -16,22 +16,26 @@ def data(tmp_path_factory):
     return root
 
 
-def test_auto_background_is_learned_for_opaque_images_and_white_with_alpha(data):
+def test_auto_background_is_learned_only_for_opaque_images_of_unbounded_scenes(data):
     dataset = load_dataset(data)  # RGB renders: the green screen and the grey beyond it are in the images
     assert dataset.alpha(0) is None
-    assert auto_background(dataset, "loss") == "learned"
+    assert auto_background(dataset, "loss", "linf") == "learned"
+    assert auto_background(dataset, "loss", "none") == "white"  # a box: the world beyond is painted on its faces
     dataset.mask_paths = [data / "gt" / "masks" / p.name for p in dataset.image_paths]
-    assert auto_background(dataset, "alpha") == "white"  # masks as alpha: composited on white
-    assert auto_background(dataset, "loss") == "learned"  # masks only restrict the loss
+    assert auto_background(dataset, "alpha", "linf") == "white"  # masks as alpha: composited on white
+    assert auto_background(dataset, "loss", "linf") == "learned"  # masks only restrict the loss
 
 
 def test_training_with_auto_stores_the_resolved_background(data, tmp_path):
     torch.set_num_threads(1)
-    config = TrainConfig(model="fast", background="auto", max_steps=2, batch_size=64, checkpoint_every=10, precrop_steps=0)
-    train(load_dataset(data), tmp_path / "run", config, {"resolution_start": 8, "resolution": 8, "upsample_steps": ""})
-    ckpt = load_checkpoint(tmp_path / "run")
-    assert ckpt.train_config["background"] == "learned"
-    torch.testing.assert_close(ckpt.render_background(), torch.sigmoid(ckpt.model.background_logit.detach()))
+    for contraction, resolved in (("none", "white"), ("linf", "learned")):
+        config = TrainConfig(model="fast", background="auto", max_steps=2, batch_size=64, checkpoint_every=10, precrop_steps=0,
+                             contraction=contraction)
+        train(load_dataset(data), tmp_path / contraction, config, {"resolution_start": 8, "resolution": 8, "upsample_steps": ""})
+        ckpt = load_checkpoint(tmp_path / contraction)
+        assert ckpt.train_config["background"] == resolved
+        expected = torch.sigmoid(ckpt.model.background_logit.detach()) if resolved == "learned" else torch.ones(3)
+        torch.testing.assert_close(ckpt.render_background(), expected)
 
 
 def test_a_learned_background_starts_from_the_border_colour(data, tmp_path):

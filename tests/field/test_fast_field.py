@@ -73,8 +73,11 @@ def test_interpolation_is_exact_on_a_linear_grid():
     with torch.no_grad():
         grid.density_grid[:, 0] = (0.3 * x + 0.2 * y - 0.5 * z).reshape(-1)
     points = torch.rand(100, 3) * 2 - 1
-    expected = torch.nn.functional.softplus(0.3 * points[:, 0] + 0.2 * points[:, 1] - 0.5 * points[:, 2] + grid._shift())
-    torch.testing.assert_close(grid.density(points), expected, rtol=1e-5, atol=1e-6)
+    # σ = softplus(raw + shift) / final grid spacing (voxel units: 11 spacings over the box's side of 2)
+    expected = torch.nn.functional.softplus(0.3 * points[:, 0] + 0.2 * points[:, 1] - 0.5 * points[:, 2] + grid._shift()) * 11 / 2.0
+    torch.testing.assert_close(grid.density(points), expected, rtol=1e-5, atol=1e-5)
+    frame_units = _model(density_per_voxel=False).grid
+    assert frame_units._unit() == 1.0
 
 
 def test_packed_rendering_equals_dense_compositing():
@@ -130,3 +133,23 @@ def test_config_errors():
         FastConfig(resolution_start=200, resolution=100)
     with pytest.raises(InputError):
         FastConfig(sh_degree=3)
+
+
+def test_distortion_loss_against_the_double_sum():
+    from nerftwin.field.fast import distortion_loss
+
+    gen = torch.Generator().manual_seed(3)
+    counts = [5, 1, 0, 9]
+    ray = torch.repeat_interleave(torch.arange(4), torch.tensor(counts))
+    delta = torch.rand(len(ray), generator=gen) * 0.1 + 0.01
+    t = torch.cat([torch.cumsum(delta[ray == r], 0) for r in range(4)])
+    w = torch.rand(len(ray), generator=gen) * 0.3
+    expected = 0.0
+    for r in range(4):
+        wr, tr, dr = w[ray == r].double(), t[ray == r].double(), delta[ray == r].double()
+        expected += float((wr[:, None] * wr[None, :] * (tr[:, None] - tr[None, :]).abs()).sum() + (wr * wr * dr).sum() / 3)
+    assert float(distortion_loss(w, t, delta, ray, 4)) == pytest.approx(expected / 4, rel=1e-5)
+    # a thin opaque surface costs less than the same weight spread over a slab
+    thin = distortion_loss(torch.tensor([0.9]), torch.tensor([1.0]), torch.tensor([0.01]), torch.zeros(1, dtype=torch.long), 1)
+    slab = distortion_loss(torch.full((9,), 0.1), torch.linspace(0.9, 1.1, 9), torch.full((9,), 0.025), torch.zeros(9, dtype=torch.long), 1)
+    assert float(thin) < float(slab)

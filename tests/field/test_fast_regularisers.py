@@ -2,6 +2,8 @@
 
 import math
 
+import pytest
+
 import torch
 
 from nerftwin.field.fast import FastConfig, FastModel
@@ -81,7 +83,8 @@ def test_median_depth_is_exact_inside_a_sample_for_a_uniform_medium():
     model.eval()
     sigma = 0.6931471805599453 / 0.3  # the weight reaches 0.5 at ln 2 / σ = 0.3 past the entry
     with torch.no_grad():
-        model.grid.density_grid.fill_(math.log(math.expm1(sigma)) - model.grid._shift())
+        model.grid.density_grid.fill_(model.grid.raw_for(sigma))
+    assert float(model.grid.sigma(model.grid.density_grid[:1, 0])) == pytest.approx(sigma, rel=1e-5)
     origins = torch.tensor([[0.0, 0.0, 3.0], [0.3, -0.2, 3.0]])
     directions = torch.tensor([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
     out = model.render_rays(origins, directions, torch.zeros(2), torch.full((2,), 6.0), torch.ones(2, 3))
@@ -90,7 +93,7 @@ def test_median_depth_is_exact_inside_a_sample_for_a_uniform_medium():
 
 
 def test_occupancy_waits_for_its_start_and_clears_what_it_leaves_out():
-    model = _model(occupancy_start=20, occupancy_every=4, occupancy_alpha=0.05, clear_empty=True)
+    model = _model(occupancy_start=20, occupancy_every=4, occupancy_alpha=0.05, clear_empty=True, keep_faces=False)
     grid = model.grid
     with torch.no_grad():
         grid.density_grid.fill_(-20.0)  # empty everywhere …
@@ -101,7 +104,22 @@ def test_occupancy_waits_for_its_start_and_clears_what_it_leaves_out():
     model.before_step(20)
     occ = grid.occupancy.reshape(-1)
     assert int(occ.sum()) == 27  # the opaque point and its 26 neighbours
-    sigma = torch.nn.functional.softplus(grid.density_grid.detach()[:, 0] + grid._shift())
+    sigma = grid.sigma(grid.density_grid.detach()[:, 0])
     alpha = 1.0 - torch.exp(-sigma * grid.step_size)
     assert float(alpha[~occ].max()) <= 0.1 * 0.05 + 1e-6  # left-out points hold at most a tenth of the threshold
     assert float(alpha.max()) > 0.99  # the opaque point is untouched
+
+
+def test_keep_faces_never_prunes_the_box_faces():
+    model = _model(occupancy_start=0, occupancy_alpha=0.05, keep_faces=True)
+    grid = model.grid
+    with torch.no_grad():
+        grid.density_grid.fill_(-20.0)  # empty everywhere
+    grid.update_occupancy()
+    occ = grid.occupancy
+    n = int(grid.shape[0])
+    inner = torch.zeros_like(occ)
+    inner[2:-2, 2:-2, 2:-2] = True  # two layers in: the faces, dilated by one point, stop short of it
+    assert bool(occ[0].all() and occ[-1].all() and occ[:, 0].all() and occ[:, :, -1].all() and occ[1].all())
+    assert not bool(occ[inner].any())
+    assert int(occ.sum()) == n**3 - (n - 4) ** 3

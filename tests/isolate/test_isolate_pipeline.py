@@ -142,3 +142,33 @@ def test_errors(tabletop):
         isolate_objects(xyz, rgb, IsolateConfig(recover="kdtree"))
     with pytest.raises(InputError, match="NaN"):
         isolate_objects(np.full((3, 3), np.nan), np.zeros((3, 3), np.uint8))
+
+
+def _with_floor_bridge_and_leak(truth: SyntheticCloud) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tabletop cloud plus a dark 'shadow' strip on the floor joining the red box to the yellow
+    sphere, and a grey patch 4 cm under the floor (a NeRF depth running on through a thin floor)."""
+    rng = np.random.default_rng(5)
+    xyz, rgb = truth.cloud.xyz.astype(np.float64), truth.cloud.rgb
+    a, b = np.array([-0.12, -0.05]), np.array([0.02, -0.15])  # the two parts' centres on the floor (scenes.py)
+    u = rng.random(4000)
+    strip = np.column_stack([a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1]) + rng.normal(0, 0.01, 4000), rng.normal(0, 0.001, 4000)])
+    leak = np.column_stack([rng.uniform(-0.3, 0.3, 3000), rng.uniform(-0.3, 0.3, 3000), -0.04 + rng.normal(0, 0.002, 3000)])
+    extra = np.concatenate([strip, leak])
+    colours = np.concatenate([np.full((4000, 3), 40), np.full((3000, 3), 150)]).astype(np.uint8)
+    added = np.zeros(len(xyz) + len(extra), dtype=bool)
+    added[len(xyz):] = True
+    return np.concatenate([xyz, extra]), np.concatenate([rgb, colours]), added
+
+
+def test_drop_on_planes_keeps_shadows_and_leaks_out_of_the_objects(tabletop):
+    xyz, rgb, added = _with_floor_bridge_and_leak(tabletop)
+    plain = isolate_objects(xyz, rgb, IsolateConfig())
+    assert plain.n_objects != 4 or (plain.objects[added] != NOISE).any()  # the strip bridges two parts or the leak is an object
+    dropped = isolate_objects(xyz, rgb, IsolateConfig(drop_on_planes=True))
+    assert (dropped.objects[added] == NOISE).all()
+    assert dropped.on_plane[added].mean() > 0.99 and dropped.counts()["on_plane"] >= added.sum()
+    n = len(tabletop.cloud.xyz)
+    scores = _scores(tabletop, dropped.objects[:n])
+    assert set(scores) == {tabletop.name(k) for k in tabletop.object_labels}
+    for name, (precision, recall) in scores.items():
+        assert precision >= 0.98 and recall >= 0.85, (name, precision, recall)  # the band along the floor costs some recall

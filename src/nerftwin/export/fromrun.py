@@ -13,7 +13,7 @@ import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.export.grid import GridConfig, sample_grid
-from nerftwin.export.mesh import Mesh, MeshConfig, mesh_from_grid
+from nerftwin.export.mesh import Mesh, MeshConfig, finish_mesh, mesh_from_grid
 from nerftwin.export.pointcloud import CloudConfig, cloud_from_views, estimate_normals, obb_mask
 from nerftwin.io.grid import DensityGrid
 from nerftwin.io.ply import PointCloud
@@ -85,13 +85,20 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
     Returns:
         The cloud and counts {"accumulated", "sampled", "kept"}.
     """
-    from nerftwin.render.renderer import render_camera
+    from nerftwin.render.renderer import render_pixels
 
     indices = split_indices(ckpt, split)
     if downscale < 1:
         raise InputError(f"--downscale must be at least 1, got {downscale}")
     if box is not None:
         box = check_box(box[0], box[1], ckpt.frame.scene_box_world)
+    if ckpt.frame.contraction == "none" and config.face_inset > 0:  # the world beyond the box is painted on its faces
+        scene = ckpt.frame.scene_box_world
+        inset = config.face_inset * float((scene[1] - scene[0]).max())
+        lo, hi = scene[0] + inset, scene[1] - inset
+        box = (lo, hi) if box is None else (np.maximum(box[0], lo), np.minimum(box[1], hi))
+        if not (box[0] < box[1]).all():
+            raise InputError(f"--bbox lies within {inset:.3g} of the scene box's faces, which are left out (face_inset)")
     keep_fn = None
     if obb is not None:
         if len(obb) != 9:
@@ -99,7 +106,7 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
         keep_fn = lambda xyz: obb_mask(xyz, obb[0:3], obb[3:6], obb[6:9])  # noqa: E731
     cameras = ckpt.cameras.scaled(1.0 / downscale)
     background = ckpt.render_background()
-    cloud, eyes, counts = cloud_from_views(lambda i: render_camera(ckpt.model, ckpt.frame, cameras, i, background), cameras, indices,
+    cloud, eyes, counts = cloud_from_views(lambda i, pixels: render_pixels(ckpt.model, ckpt.frame, cameras, i, background, pixels), cameras, indices,
                                            config, box, keep_fn, on_view=on_view)
     if normals:
         cloud.normals = estimate_normals(cloud.xyz.astype(np.float64), eyes.astype(np.float64)).astype(np.float32)
@@ -108,10 +115,20 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
 
 def export_mesh(ckpt: Checkpoint, config: MeshConfig = MeshConfig(), box: tuple[np.ndarray, np.ndarray] | None = None,
                 on_chunk: Progress | None = None) -> tuple[Mesh, float]:
-    """Marching cubes on the field's density over ``box`` (default: scene box), coloured by the field.
+    """Marching cubes on the field's density over ``box`` (default: scene box), coloured by the field;
+    or, with ``config.method == "poisson"``, Poisson on the exported cloud (with normals) cropped to the box.
 
     Returns:
-        The mesh (world units) and the iso-level used.
+        The mesh (world units) and the iso-level used (NaN for Poisson, which has none).
     """
+    if config.method == "poisson":
+        from nerftwin.export.poisson import open3d_module, poisson_mesh
+
+        open3d_module()  # fail before rendering when Open3D is missing
+        lo, hi = check_box(*(box if box is not None else ckpt.frame.scene_box_world), ckpt.frame.scene_box_world)
+        cloud, _ = export_cloud(ckpt, CloudConfig(), box=(lo, hi), normals=True)
+        vertices, faces = poisson_mesh(cloud.xyz.astype(np.float64), cloud.normals.astype(np.float64), config.poisson_depth,
+                                       config.poisson_trim, (lo, hi))
+        return finish_mesh(vertices, faces, config, field_colour(ckpt)), float("nan")
     grid = field_grid(ckpt, box, config.resolution, on_chunk=on_chunk)
     return mesh_from_grid(grid, config, colour_fn=field_colour(ckpt))

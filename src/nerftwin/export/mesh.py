@@ -21,6 +21,7 @@ ColourFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """Maps surface points (M, 3) and outward normals (M, 3) to RGB (M, 3) in [0, 1]."""
 
 MESH_SUFFIXES = (".glb", ".obj", ".ply", ".stl")
+MESH_METHODS = ("marching-cubes", "poisson")
 
 
 @dataclass
@@ -39,6 +40,21 @@ class MeshConfig:
     """Unwrap UVs (xatlas) and bake a texture image from the field instead of vertex colours."""
     texture_size: int = 1024
     """Texture image width and height in pixels."""
+    method: str = "marching-cubes"
+    """marching-cubes (on the density grid) or poisson (screened Poisson on the exported cloud; Open3D)."""
+    poisson_depth: int = 9
+    """Poisson: octree depth (2^depth cells along the longest side)."""
+    poisson_trim: float = 0.05
+    """Poisson: drop vertices whose sample density is in this lowest quantile (the surface Poisson
+    invents far from any point, e.g. nerfstudio's background hemisphere)."""
+
+    def __post_init__(self) -> None:
+        if self.method not in MESH_METHODS:
+            raise InputError(f"--method must be one of {', '.join(MESH_METHODS)}, got {self.method!r}")
+        if not 4 <= self.poisson_depth <= 12:
+            raise InputError(f"--poisson-depth must be between 4 and 12, got {self.poisson_depth}")
+        if not 0.0 <= self.poisson_trim < 1.0:
+            raise InputError(f"--poisson-trim must be in [0, 1), got {self.poisson_trim}")
 
 
 @dataclass
@@ -209,20 +225,25 @@ def mesh_from_grid(grid: DensityGrid, config: MeshConfig = MeshConfig(), colour_
     vertices, faces, _ = marching_cubes(grid, level)
     if len(faces) == 0:
         raise InputError(f"no surface at density {level:.4g} in the box; lower --threshold or widen --bbox")
+    if colour_fn is None and grid.rgb is not None:
+        colour_fn = _grid_colour(grid)
+    return finish_mesh(vertices, faces, config, colour_fn), level
+
+
+def finish_mesh(vertices: np.ndarray, faces: np.ndarray, config: MeshConfig, colour_fn: ColourFn | None) -> Mesh:
+    """Islands, decimation, then vertex colours or a baked texture: vertices (V, 3), faces (F, 3) → ``Mesh``."""
     if config.largest_component:
         faces = faces[largest_component(vertices, faces)]
         vertices, faces, _ = remove_unused_vertices(vertices, faces)
     if config.target_faces is not None:
         vertices, faces = decimate(vertices, faces, config.target_faces)
-    if colour_fn is None and grid.rgb is not None:
-        colour_fn = _grid_colour(grid)
     if config.texture:
         if colour_fn is None:
             raise InputError("--texture needs colours: the grid has no rgb and no field was given")
         v, f, uv, texture = bake_texture(vertices, faces, colour_fn, config.texture_size)
-        return Mesh(v, f, uv=uv, texture=texture), level
+        return Mesh(v, f, uv=uv, texture=texture)
     colours = None if colour_fn is None else np.clip(colour_fn(vertices, vertex_normals(vertices, faces)), 0, 1)
-    return Mesh(vertices, faces, vertex_colors=colours), level
+    return Mesh(vertices, faces, vertex_colors=colours)
 
 
 def _grid_colour(grid: DensityGrid) -> ColourFn:

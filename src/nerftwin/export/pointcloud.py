@@ -15,7 +15,7 @@ import numpy as np
 from nerftwin.errors import InputError
 from nerftwin.io.ply import PointCloud
 from nerftwin.scene.cameras import Cameras
-from nerftwin.scene.rays import camera_rays
+from nerftwin.scene.rays import camera_rays, pixel_grid
 
 OUTLIER_METHODS = ("std", "radius", "none")
 
@@ -42,11 +42,16 @@ class CloudConfig:
     """Radius filter: fewer neighbours within ``radius`` makes a point an outlier."""
     seed: int = 0
     """Seed of the subsampling."""
+    face_inset: float = 0.01
+    """Bounded scenes: leave out this fraction of the box's longest side along each face of the scene
+    box, where a fixed background makes the field paint the world beyond the box (0 keeps it)."""
     max_candidates: int = 0
     """Most back-projected pixels held at once (memory limit); beyond it each view's opaque pixels are
     randomly thinned to fit, with a warning. 0 = no limit."""
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.face_inset < 0.5:
+            raise InputError(f"face_inset must be in [0, 0.5), got {self.face_inset}")
         if self.max_candidates < 0:
             raise InputError(f"max_candidates must be 0 (no limit) or positive, got {self.max_candidates}")
         if self.num_points < 1:
@@ -124,9 +129,57 @@ def estimate_normals(xyz: np.ndarray, viewpoints: np.ndarray, neighbours: int = 
     return normals
 
 
-RenderFn = Callable[[int], dict[str, np.ndarray]]
-"""Renders camera i: "rgb" (H, W, 3), "depth" / "depth_median" (H, W) world distances along unit
-rays, "accumulation" (H, W)."""
+RenderFn = Callable[[int, "np.ndarray | None"], dict[str, np.ndarray]]
+"""Renders pixels of camera i: ``pixels`` (M,) row-major pixel numbers, or None for all of them →
+"rgb" (M, 3), "depth" / "depth_median" (M,) world distances along unit rays, "accumulation" (M,)."""
+
+PROBE_RAYS = 8192
+"""Rays rendered first, spread over the views, to estimate how many pixels survive the filters."""
+OVERSAMPLE = 1.3
+"""Render this many times the pixels the probe predicts ``num_points`` needs (crops and outliers lose some)."""
+
+
+def _view_pixels(cameras: Cameras, indices: np.ndarray) -> np.ndarray:
+    return np.array([int(cameras.width[int(i)]) * int(cameras.height[int(i)]) for i in indices], dtype=np.int64)
+
+
+def _survivors(out: dict[str, np.ndarray], origins: np.ndarray, directions: np.ndarray, key: str,
+               config: CloudConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) mask of rendered pixels that are opaque enough, and their back-projected points (M, 3)."""
+    acc, depth = out["accumulation"].reshape(-1), out[key].reshape(-1)
+    keep = (acc >= config.min_accumulation) & np.isfinite(depth)
+    xyz = origins + directions * np.where(keep, depth, 0.0)[:, None]
+    return keep, xyz
+
+
+def pixel_fraction(render: RenderFn, cameras: Cameras, indices: np.ndarray, config: CloudConfig,
+                   bbox: tuple[np.ndarray, np.ndarray] | None = None, keep_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> float:
+    """Fraction (0, 1] of each view's pixels to render so that about ``OVERSAMPLE`` · num_points survive.
+
+    A probe of ``PROBE_RAYS`` random pixels, spread over the views, measures the share that passes
+    the opacity test and the crops; 1.0 (every pixel) when the views hold too few for that.
+    """
+    pixels = _view_pixels(cameras, indices)
+    total = int(pixels.sum())
+    if total <= OVERSAMPLE * config.num_points or total <= 4 * PROBE_RAYS:
+        return 1.0
+    rng = np.random.default_rng(config.seed + 2)
+    per_view = np.maximum(1, np.round(PROBE_RAYS * pixels / total)).astype(int)
+    key = "depth_median" if config.depth == "median" else "depth"
+    probed = passed = 0
+    for i, n_pix, n in zip(indices, pixels, per_view):
+        pick = np.sort(rng.choice(n_pix, size=min(n, n_pix), replace=False))
+        origins, directions = camera_rays(cameras, int(i), pixel_grid(int(cameras.width[int(i)]), int(cameras.height[int(i)]))[pick])
+        keep, xyz = _survivors(render(int(i), pick), origins, directions, key, config)
+        if bbox is not None:
+            keep &= bbox_mask(xyz, *bbox)
+        if keep_fn is not None:
+            keep &= keep_fn(xyz)
+        probed += len(pick)
+        passed += int(keep.sum())
+    if passed == 0:
+        return 1.0
+    return float(min(1.0, OVERSAMPLE * config.num_points / (passed / probed * total)))
 
 
 def cloud_from_views(
@@ -140,8 +193,11 @@ def cloud_from_views(
 ) -> tuple[PointCloud, np.ndarray, dict[str, int]]:
     """Back-project rendered depth of cameras ``indices`` into a filtered world-space cloud.
 
+    Only a random share of each view's pixels is rendered when fewer give ``num_points``
+    (``pixel_fraction``), and at most ``max_candidates`` in all (memory).
+
     Args:
-        render: renders one camera (see ``RenderFn``).
+        render: renders pixels of one camera (see ``RenderFn``).
         bbox: optional axis-aligned crop (min, max); ``keep_fn`` any further crop mask (e.g. an OBB).
 
     Returns:
@@ -151,9 +207,10 @@ def cloud_from_views(
         InputError: no point survives.
     """
     xyz_parts, rgb_parts, eye_parts = [], [], []
-    counts = {"pixels": 0, "accumulated": 0}
+    counts = {"pixels": 0, "rendered": 0, "accumulated": 0}
     key = "depth_median" if config.depth == "median" else "depth"
-    total_pixels = int(sum(int(cameras.width[int(i)]) * int(cameras.height[int(i)]) for i in indices))
+    pixels = _view_pixels(cameras, indices)
+    total_pixels = int(pixels.sum())
     thin = config.max_candidates / total_pixels if config.max_candidates and total_pixels > config.max_candidates else 1.0
     if thin < 1.0:
         import warnings
@@ -162,18 +219,18 @@ def cloud_from_views(
 
         warnings.warn(f"{len(indices)} views of {total_pixels:,} pixels exceed the memory limit ({config.max_candidates:,} points); "
                       f"keeping a random {100 * thin:.1f} % of each view's pixels (raise --max-memory or --downscale)", NerftwinWarning, stacklevel=2)
-    thin_rng = np.random.default_rng(config.seed + 1)
-    for n, i in enumerate(indices):
-        out = render(int(i))
-        origins, directions = camera_rays(cameras, int(i))
-        acc = out["accumulation"].reshape(-1)
-        depth = out[key].reshape(-1)
-        keep = (acc >= config.min_accumulation) & np.isfinite(depth)
-        if thin < 1.0:
-            keep &= thin_rng.random(len(keep)) < thin
-        counts["pixels"] += len(acc)
+    share = min(thin, pixel_fraction(render, cameras, indices, config, bbox, keep_fn))
+    rng = np.random.default_rng(config.seed + 1)
+    for n, (i, n_pix) in enumerate(zip(indices, pixels)):
+        pick = None if share >= 1.0 else np.sort(rng.choice(n_pix, size=max(1, int(round(share * n_pix))), replace=False))
+        out = render(int(i), pick)
+        grid = None if pick is None else pixel_grid(int(cameras.width[int(i)]), int(cameras.height[int(i)]))[pick]
+        origins, directions = camera_rays(cameras, int(i), grid)
+        keep, xyz_all = _survivors(out, origins, directions, key, config)
+        counts["pixels"] += int(n_pix)
+        counts["rendered"] += len(keep)
         counts["accumulated"] += int(keep.sum())
-        xyz_parts.append((origins[keep] + directions[keep] * depth[keep, None]).astype(np.float32))
+        xyz_parts.append(xyz_all[keep].astype(np.float32))
         rgb_parts.append(out["rgb"].reshape(-1, 3)[keep])
         eye_parts.append(np.broadcast_to(cameras.c2w[int(i), :3, 3], (int(keep.sum()), 3)).astype(np.float32))
         if on_view is not None:

@@ -36,6 +36,8 @@ from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear
 
 SEGMENT = 4
 """Samples per segment of the two-level march (a segment is skipped when its neighbourhood is empty)."""
+COLOUR_MIN_WEIGHT = 1e-4
+"""Without gradients, samples of smaller weight skip the colour look-up (their share of a pixel is below it)."""
 SH_C0 = 0.28209479177387814
 SH_C1 = 0.4886025119029199
 SH_C2 = (1.0925484305920792, -1.0925484305920792, 0.31539156525252005, -1.0925484305920792, 0.5462742152960396)
@@ -97,6 +99,15 @@ class FastConfig:
     """How the sparsity penalty averages σδ: over samples ("sample") or each ray's sum over rays ("ray")."""
     background_lr: float = 0.01
     """Learning rate of the learned background colour (its logit), when training with one."""
+    distortion: float = 0.0
+    """Weight of mip-NeRF 360's distortion loss (``distortion_loss``): pulls each ray's weight into
+    a thin surface instead of a semi-transparent slab (0: off)."""
+    keep_faces: bool = True
+    """Never prune the grid points on the box's faces (bounded scenes): a fixed background leaves
+    the world beyond the box to be painted there, which needs time to grow past ``occupancy_alpha``."""
+    density_per_voxel: bool = True
+    """Measure the raw density in units of the final grid spacing (σ = softplus(raw + shift) /
+    spacing), so surfaces become opaque in ~100 steps; False: per unit of the normalised frame."""
 
     def __post_init__(self) -> None:
         if isinstance(self.upsample_steps, (list, str)):
@@ -200,10 +211,31 @@ class FastField(nn.Module):
         """Sample spacing in grid coordinates."""
         return self.config.step_ratio * self.spacing
 
+    def _unit(self) -> float:
+        """σ per unit of softplus: one over the final grid spacing (``density_per_voxel``), else 1.
+
+        In voxel units a raw value of about 10 is opaque at every resolution, so Adam at
+        ``density_lr`` 0.1 makes a surface in ~100 steps; per unit of the normalised frame the
+        same surface needs raw values in the hundreds (thousands of steps: the hazy tabletop).
+        """
+        if not self.config.density_per_voxel:
+            return 1.0
+        return (self.config.resolution - 1) / float((self.box_max - self.box_min).max())
+
     def _shift(self) -> float:
         """Density offset so that a zero grid value has opacity ``init_alpha`` per step."""
         sigma0 = -math.log(1.0 - self.config.init_alpha) / self.step_size
-        return math.log(math.expm1(sigma0))
+        return math.log(math.expm1(sigma0 / self._unit()))
+
+    def sigma(self, raw: torch.Tensor, shift: float | None = None) -> torch.Tensor:
+        """Density (per unit of the grid frame) of interpolated raw grid values (any shape)."""
+        return F.softplus(raw + (self._shift() if shift is None else shift)) * self._unit()
+
+    def raw_for(self, sigma: torch.Tensor | float) -> torch.Tensor | float:
+        """The raw grid value whose density is ``sigma`` (inverse of ``sigma``)."""
+        if isinstance(sigma, torch.Tensor):
+            return torch.log(torch.expm1((sigma / self._unit()).clamp_min(1e-12))) - self._shift()
+        return math.log(math.expm1(max(sigma / self._unit(), 1e-12))) - self._shift()
 
     def to_grid(self, x: torch.Tensor) -> torch.Tensor:
         """Points (N, 3) in the normalised frame → contracted (if any) grid-frame points (N, 3)."""
@@ -234,12 +266,12 @@ class FastField(nn.Module):
     def density(self, x: torch.Tensor) -> torch.Tensor:
         """(N, 3) normalised-frame points → (N,) density (per unit of the grid frame)."""
         index, weights = self._corners(self.to_grid(x))
-        return F.softplus(self._interp(self.density_grid, index, weights)[:, 0] + self._shift())
+        return self.sigma(self._interp(self.density_grid, index, weights)[:, 0])
 
     def forward(self, x: torch.Tensor, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, 3) points and unit directions → rgb (N, 3), sigma (N,)."""
         index, weights = self._corners(self.to_grid(x))
-        sigma = F.softplus(self._interp(self.density_grid, index, weights)[:, 0] + self._shift())
+        sigma = self.sigma(self._interp(self.density_grid, index, weights)[:, 0])
         return self._colour(index, weights, d), sigma
 
     def _colour(self, index: torch.Tensor, weights: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
@@ -250,14 +282,16 @@ class FastField(nn.Module):
     @torch.no_grad()
     def update_occupancy(self) -> None:
         """Occupied = a step at the grid point is ≥ ``occupancy_alpha`` opaque, dilated by one point."""
-        sigma = F.softplus(self.density_grid[:, 0] + self._shift())
+        sigma = self.sigma(self.density_grid[:, 0])
         alpha = 1.0 - torch.exp(-sigma * self.step_size)
         occ = (alpha >= self.config.occupancy_alpha).view(tuple(self.shape.tolist()))
+        if self.config.keep_faces and self.contraction == "none":  # the box's faces: where the world beyond is painted
+            occ[0], occ[-1], occ[:, 0], occ[:, -1], occ[:, :, 0], occ[:, :, -1] = True, True, True, True, True, True
         occ = F.max_pool3d(occ[None, None].float(), kernel_size=3, stride=1, padding=1)[0, 0] > 0
         self.occupancy = occ
         if self.config.clear_empty and self.config.occupancy_alpha > 0:
             empty_sigma = -math.log(1.0 - 0.1 * self.config.occupancy_alpha) / self.step_size
-            raw = math.log(math.expm1(empty_sigma)) - self._shift()
+            raw = self.raw_for(empty_sigma)
             flat = self.density_grid.data[:, 0]
             flat[~occ.reshape(-1)] = flat[~occ.reshape(-1)].clamp_max(raw)
         if occ.any():
@@ -294,8 +328,8 @@ class FastField(nn.Module):
         self._resize(_shape_for(self.box_min, self.box_max, resolution))
         # keep σ (per unit length) unchanged: the density offset depends on the step size
         with torch.no_grad():
-            sigma = F.softplus(self.density_grid[:, 0] + old_shift)
-            self.density_grid[:, 0] = torch.log(torch.expm1(sigma.clamp_min(1e-8))) - self._shift()
+            sigma = self.sigma(self.density_grid[:, 0], old_shift)
+            self.density_grid[:, 0] = self.raw_for(sigma.clamp_min(1e-8))
         del old_step
         if occupancy:
             self.update_occupancy()
@@ -522,7 +556,7 @@ class FastModel(RadianceModel):
         if len(ray):
             with torch.no_grad():
                 index, weights = grid._corners(grid.to_grid(points))
-                sigma = F.softplus(grid._interp(grid.density_grid.detach(), index, weights)[:, 0] + grid._shift())
+                sigma = grid.sigma(grid._interp(grid.density_grid.detach(), index, weights)[:, 0])
                 optical = sigma * delta
                 trans = torch.exp(-_segment_exclusive_cumsum(optical, ray, n_rays))
                 alive = ((trans > self.config.termination) & (optical > 1e-7)).nonzero().squeeze(1)
@@ -541,13 +575,18 @@ class FastModel(RadianceModel):
             raw, differences = lookup[: len(index)], lookup[len(index):]
         else:
             raw = grid._interp(grid.density_grid, index, weights)[:, 0]
-        sigma = F.softplus(raw + grid._shift())
+        sigma = grid.sigma(raw)
         optical = sigma * delta
         trans = torch.exp(-_segment_exclusive_cumsum(optical, ray, n_rays))
         w = trans * (1.0 - torch.exp(-optical))
-        rgb_samples = grid._colour(index, weights, directions[ray])
         acc = torch.zeros(n_rays, device=origins.device).index_add(0, ray, w)
-        rgb = torch.zeros(n_rays, 3, device=origins.device).index_add(0, ray, w[:, None] * rgb_samples)
+        if torch.is_grad_enabled():
+            rgb_samples = grid._colour(index, weights, directions[ray])
+            rgb = torch.zeros(n_rays, 3, device=origins.device).index_add(0, ray, w[:, None] * rgb_samples)
+        else:  # rendering only: samples of negligible weight cannot change the colour (< 1e-4 · samples)
+            seen = (w > COLOUR_MIN_WEIGHT).nonzero().squeeze(1)
+            rgb_samples = grid._colour(index[seen], weights[seen], directions[ray[seen]])
+            rgb = torch.zeros(n_rays, 3, device=origins.device).index_add(0, ray[seen], w[seen, None] * rgb_samples)
         rgb = rgb + (1.0 - acc)[:, None] * background
         depth_sum = torch.zeros(n_rays, device=origins.device).index_add(0, ray, w * t)
         depth = torch.where(acc > 1e-6, depth_sum / acc.clamp_min(1e-6), far)
@@ -570,4 +609,24 @@ class FastModel(RadianceModel):
             out["loss_sparsity"] = self.config.sparsity * (optical.sum() / n_rays if self.config.sparsity_mean == "ray" else optical.mean())
         if tv:
             out["loss_tv"] = self.config.tv_density * (differences**2).mean() * 3.0
+        if self.training and self.config.distortion > 0 and len(w):
+            out["loss_distortion"] = self.config.distortion * distortion_loss(w, t, delta, ray, n_rays)
         return out
+
+
+def distortion_loss(w: torch.Tensor, t: torch.Tensor, delta: torch.Tensor, ray: torch.Tensor, n_rays: int) -> torch.Tensor:
+    """mip-NeRF 360's distortion loss of packed samples, averaged over rays (scalar).
+
+    Per ray: Σ_ij w_i w_j |t_i − t_j| + ⅓ Σ_i w_i² δ_i, in O(samples) as
+    2 Σ_i w_i (t_i W_<i − S_<i) + ⅓ Σ_i w_i² δ_i with W_<i = Σ_{j<i} w_j and S_<i = Σ_{j<i} w_j t_j
+    (samples of a ray contiguous and in increasing t). It pulls each ray's weight together:
+    a semi-transparent slab in front of a surface costs, a thin opaque surface does not.
+
+    Args:
+        w, t, delta, ray: (M,) weights, sample distances, sample lengths and ray indices.
+    """
+    before_w = _segment_exclusive_cumsum(w, ray, n_rays)
+    before_wt = _segment_exclusive_cumsum(w * t, ray, n_rays)
+    pairs = 2.0 * (w * (t * before_w - before_wt)).sum()
+    own = (w * w * delta).sum() / 3.0
+    return (pairs + own) / n_rays

@@ -15,7 +15,7 @@ import numpy as np
 from nerftwin.errors import InputError
 from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, select_objects
 from nerftwin.isolate.colour import HSVRange, auto_hsv_range, hsv_mask, rgb_to_hsv
-from nerftwin.isolate.recover import Plane, fit_backdrop_planes, recover_off_planes, recover_radius
+from nerftwin.isolate.recover import Plane, fit_backdrop_planes, on_planes, recover_off_planes, recover_radius
 
 RECOVER_METHODS = ("plane", "radius", "none")
 
@@ -52,6 +52,9 @@ class IsolateConfig:
     """RANSAC inlier distance for the backdrop planes; 0 = ε / 2."""
     max_planes: int = 4
     """Most backdrop planes to fit (floor, back wall, side walls)."""
+    drop_on_planes: bool = False
+    """Also keep out of DBSCAN every point within a backdrop plane's band whatever its colour: shadows,
+    a marker or off-colour texture on the floor, which otherwise bridge the objects standing on it."""
     seed: int = 0
     """Random seed (RANSAC sampling)."""
 
@@ -113,6 +116,8 @@ class IsolateResult:
     hsv: np.ndarray
     thresholds: HSVRange
     planes: list[Plane] = field(default_factory=list)
+    on_plane: np.ndarray | None = None
+    """(N,) bool, not backdrop-coloured but on a backdrop plane, kept out (``drop_on_planes``); None when off."""
 
     @property
     def n_objects(self) -> int:
@@ -121,7 +126,19 @@ class IsolateResult:
     def counts(self) -> dict[str, int]:
         """``background``: backdrop-coloured points left out; ``noise``: other points in no object."""
         out = self.objects == NOISE
-        return {"background": int((out & self.background).sum()), "noise": int((out & ~self.background).sum())}
+        flat = np.zeros_like(out) if self.on_plane is None else self.on_plane
+        return {"background": int((out & self.background).sum()), "on_plane": int((out & flat).sum()), "noise": int((out & ~self.background & ~flat).sum())}
+
+
+def behind_plane(xyz: np.ndarray, plane: Plane, candidates: np.ndarray) -> np.ndarray:
+    """(N,) bool: beyond ``plane``'s band on its far side — the side holding fewer of the ``candidates`` (N,) bool.
+
+    Nothing can be seen through an opaque backdrop; points behind the floor come from pixels where
+    the field's floor is thin and the depth runs on past it.
+    """
+    signed = np.asarray(xyz, dtype=np.float64) @ np.asarray(plane.normal) + plane.offset
+    front = 1.0 if (signed[candidates] > plane.band).sum() >= (signed[candidates] < -plane.band).sum() else -1.0
+    return front * signed < -plane.band
 
 
 def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConfig | None = None, on_step: Callable[[str], None] | None = None) -> IsolateResult:
@@ -168,10 +185,18 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
             "narrow them (--hsv-lower/--hsv-upper) or check that the cloud is not only backdrop"
         )
 
+    planes: list[Plane] = []
+    if (config.recover == "plane" or config.drop_on_planes) and background.any() and config.max_planes > 0:
+        threshold = config.plane_threshold or config.eps / 2.0
+        planes = fit_backdrop_planes(xyz[background], threshold, max_planes=config.max_planes, seed=config.seed)
+    flat = np.zeros(len(xyz), dtype=bool)
+    if config.drop_on_planes and planes:
+        flat = (on_planes(xyz, planes) | behind_plane(xyz, planes[0], ~background)) & ~background
+
     step("DBSCAN")
     outliers = np.zeros(len(xyz), dtype=bool)
     outliers[kept] = local_outliers(xyz[kept], config.outlier_neighbours, config.outlier_factor)
-    clustered = np.flatnonzero(~background & ~outliers)
+    clustered = np.flatnonzero(~background & ~outliers & ~flat)
     clusters = np.full(len(xyz), NOISE, dtype=np.int64)
     clusters[clustered] = dbscan(xyz[clustered], config.eps, config.min_points, voxel=config.voxel)
     objects = select_objects(clusters, config.min_object_points, config.objects)
@@ -181,17 +206,14 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
             "raise --eps (the cloud's units) or lower --min-points"
         )
 
-    planes: list[Plane] = []
     before = objects
     if config.recover != "none":
         step("recovery")
         if config.recover == "plane":
-            if background.any() and config.max_planes > 0:
-                threshold = config.plane_threshold or config.eps / 2.0
-                planes = fit_backdrop_planes(xyz[background], threshold, max_planes=config.max_planes, seed=config.seed)
             objects = recover_off_planes(xyz, objects, config.recover_radius, planes, steps=config.recover_steps)
         else:
             objects = recover_radius(xyz, objects, config.recover_radius, steps=config.recover_steps)
     recovered = (objects != NOISE) & (before == NOISE)
     objects = select_objects(objects, min_object_points=1)  # renumber: 0 is still the largest after recovery
-    return IsolateResult(objects=objects, background=background, outliers=outliers, clusters=clusters, recovered=recovered, hsv=hsv, thresholds=thresholds, planes=planes)
+    return IsolateResult(objects=objects, background=background, outliers=outliers, clusters=clusters, recovered=recovered, hsv=hsv, thresholds=thresholds,
+                         planes=planes if config.recover == "plane" or config.drop_on_planes else [], on_plane=flat)

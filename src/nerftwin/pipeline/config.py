@@ -46,7 +46,7 @@ class RunConfig:
     train_seconds: float = 0.0
     """Also stop training after this many seconds (0: no limit)."""
     background: str = "auto"
-    """Training background: auto (white for images with alpha, else learned), white, black, random or learned."""
+    """Training background: auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned."""
     downscale: int = 1
     """Train on images shrunk by this whole factor."""
     device: str = "auto"
@@ -71,6 +71,8 @@ class RunConfig:
     """DBSCAN MinPts."""
     objects: str | None = None
     """Which clusters are objects: all, largest or N."""
+    drop_on_planes: bool | None = None
+    """isolate: keep points on the backdrop's planes out of DBSCAN whatever their colour (shadows, the marker)."""
     keep: str | None = None
     """remove: phrases to keep, separated by ';' (None: the heritage preset)."""
     remove: str | None = None
@@ -116,10 +118,10 @@ class RunConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False},
-    "object": {"objects_step": "isolate", "objects": "largest", "texture": True},
-    "room": {"objects_step": "remove", "objects": "all", "texture": False},
-    "endoscope": {"objects_step": "none", "objects": "all", "texture": False},
+    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False, "drop_on_planes": True},
+    "object": {"objects_step": "isolate", "objects": "largest", "texture": True, "drop_on_planes": False},
+    "room": {"objects_step": "remove", "objects": "all", "texture": False, "drop_on_planes": False},
+    "endoscope": {"objects_step": "none", "objects": "all", "texture": False, "drop_on_planes": False},
 }
 """Per-use-case values of the options left at ``None``: a green-screen tabletop of parts (000), one
 product (002, textured mesh), a room whose furniture is removed by words (001), an endoscope video

@@ -116,8 +116,6 @@ def _poses(ctx: RunContext) -> StageResult:
 
 BOUNDED_PRESETS = ("tabletop", "object", "room")
 """Captures of a bounded scene: the field's box is the extent of COLMAP's sparse points, not of the cameras."""
-BOX_INSET = 0.01
-"""Bounded presets: the exported cloud leaves out this fraction of the box's longest side along each face."""
 SPARSE_BOX_PERCENTILE = 1.0
 SPARSE_BOX_MARGIN = 0.1
 
@@ -240,14 +238,11 @@ def _cloud(ctx: RunContext) -> StageResult:
     from nerftwin.io.ply import write_ply
 
     ckpt = _checkpoint(ctx)
-    config = CloudConfig(num_points=ctx.config.num_points, min_accumulation=ctx.config.min_accumulation, seed=ctx.config.seed)
-    box = None
-    if ctx.config.preset in BOUNDED_PRESETS:
-        # what lies beyond a bounded scene's box is painted on its faces: leave a thin shell out
-        scene = ckpt.frame.scene_box_world
-        inset = BOX_INSET * float((scene[1] - scene[0]).max())
-        box = (scene[0] + inset, scene[1] - inset)
-    cloud, counts = export_cloud(ckpt, config, box=box, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"))
+    inset = CloudConfig.face_inset
+    if ctx.results.get("poses", {}).get("scene_box") is not None:  # the box is the sparse points' widened by a margin:
+        inset = SPARSE_BOX_MARGIN / 2.0 / (1.0 + 2.0 * SPARSE_BOX_MARGIN)  # leave out the outer half of that margin
+    config = CloudConfig(num_points=ctx.config.num_points, min_accumulation=ctx.config.min_accumulation, seed=ctx.config.seed, face_inset=inset)
+    cloud, counts = export_cloud(ckpt, config, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"))
     if len(cloud) == 0:
         raise InputError("no point survived the export filters; train longer or lower --min-accumulation")
     write_ply(ctx.out / "cloud.ply", cloud)
@@ -274,7 +269,8 @@ def _isolate(ctx: RunContext) -> StageResult:
     from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
 
     eps = scene_eps(ctx)
-    config = IsolateConfig(eps=eps, recover_radius=eps, min_points=ctx.config.min_points, objects=str(ctx.config.objects), seed=ctx.config.seed)
+    config = IsolateConfig(eps=eps, recover_radius=eps, min_points=ctx.config.min_points, objects=str(ctx.config.objects), seed=ctx.config.seed,
+                           drop_on_planes=bool(ctx.config.drop_on_planes))
     config.validate()
     folder = ctx.out / OBJECTS_FOLDER
     if folder.is_dir():
@@ -409,7 +405,7 @@ STAGE_LIST: tuple[Stage, ...] = (
     Stage("train", ("poses", "scale", "masks"), _train_options, lambda ctx: True, _train, external=_posed_input),
     Stage("eval", ("train",), _config_subset("lpips_weights"), lambda ctx: True, _eval),
     Stage("cloud", ("train",), _config_subset("num_points", "min_accumulation", "seed"), lambda ctx: True, _cloud),
-    Stage("isolate", ("cloud",), _config_subset("eps", "min_points", "objects", "seed"), lambda ctx: ctx.config.objects_step == "isolate", _isolate),
+    Stage("isolate", ("cloud",), _config_subset("eps", "min_points", "objects", "drop_on_planes", "seed"), lambda ctx: ctx.config.objects_step == "isolate", _isolate),
     Stage("remove", ("cloud",), _config_subset("keep", "remove", "encoder", "encoder_weights"), lambda ctx: ctx.config.objects_step == "remove", _remove),
     Stage("meshes", ("train", "isolate"), _config_subset("mesh_resolution", "mesh_format", "texture", "target_faces", "objects_step"),
           lambda ctx: True, _meshes),

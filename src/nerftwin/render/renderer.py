@@ -10,7 +10,7 @@ import torch
 from nerftwin.field.base import RadianceModel
 from nerftwin.render.frame import SceneFrame
 from nerftwin.scene.cameras import Cameras
-from nerftwin.scene.rays import camera_rays
+from nerftwin.scene.rays import camera_rays, pixel_grid
 
 IMAGE_KEYS = ("rgb", "depth", "depth_median", "accumulation")
 
@@ -64,16 +64,34 @@ def render_camera(
         "rgb" (H, W, 3) float32 in [0, 1], "depth" (H, W) expected distance along the ray in world
         units, "depth_median" (H, W) world units, "accumulation" (H, W) in [0, 1].
     """
-    device = background.device
     h, w = int(cameras.height[index]), int(cameras.width[index])
-    origins, directions = frame.rays_to_model(*camera_rays(cameras, index))
+    out = render_pixels(model, frame, cameras, index, background, None, chunk)
+    return {"rgb": out["rgb"].reshape(h, w, 3), "depth": out["depth"].reshape(h, w), "depth_median": out["depth_median"].reshape(h, w),
+            "accumulation": out["accumulation"].reshape(h, w)}
+
+
+def render_pixels(
+    model: RadianceModel,
+    frame: SceneFrame,
+    cameras: Cameras,
+    index: int,
+    background: torch.Tensor,
+    pixels: np.ndarray | None = None,
+    chunk: int = 8192,
+) -> dict[str, np.ndarray]:
+    """Render some pixels of world-frame camera ``index``: ``pixels`` (M,) row-major pixel numbers
+    (None: all of them, row-major).
+
+    Returns:
+        "rgb" (M, 3), "depth" and "depth_median" (M,) world distances along unit rays, "accumulation" (M,).
+    """
+    device = background.device
+    grid = None
+    if pixels is not None:
+        grid = pixel_grid(int(cameras.width[index]), int(cameras.height[index]))[np.asarray(pixels, dtype=np.int64)]
+    origins, directions = frame.rays_to_model(*camera_rays(cameras, index, grid))
     o = torch.as_tensor(origins, dtype=torch.float32, device=device)
     d = torch.as_tensor(directions, dtype=torch.float32, device=device)
-    out = render_rays_chunked(model, frame, o, d, background, chunk)
-    result = {k: v.cpu().numpy().astype(np.float32) for k, v in out.items()}
-    return {
-        "rgb": np.clip(result["rgb"].reshape(h, w, 3), 0.0, 1.0),
-        "depth": result["depth"].reshape(h, w) / frame.scale,
-        "depth_median": result["depth_median"].reshape(h, w) / frame.scale,
-        "accumulation": result["accumulation"].reshape(h, w),
-    }
+    out = {k: v.cpu().numpy().astype(np.float32) for k, v in render_rays_chunked(model, frame, o, d, background, chunk).items()}
+    return {"rgb": np.clip(out["rgb"], 0.0, 1.0), "depth": out["depth"] / frame.scale, "depth_median": out["depth_median"] / frame.scale,
+            "accumulation": out["accumulation"]}

@@ -59,8 +59,7 @@ class TrainConfig:
     """auto (CUDA when available), cpu or cuda."""
     background: str = "white"
     """Colour behind the scene: white, black, random (per ray; needs alpha or masks), learned, or
-    auto (learned for opaque images, whose background is part of the capture, e.g. a green screen
-    and the room beyond it; white for images with alpha or masks used as alpha)."""
+    auto (learned for opaque images of an unbounded scene, white otherwise: ``auto_background``)."""
     mask_mode: str = "loss"
     """Masks: loss (train on mask pixels only), alpha (mask as alpha over the background), ignore."""
     contraction: str = "auto"
@@ -219,7 +218,7 @@ def train(
         frame = make_frame(dataset.cameras.c2w, dataset.scene_box, dataset.near_far, config.contraction, config.near_plane, config.far_plane)
         mconfig = model_config(config.model, model_overrides)
     if config.background == "auto":  # resolved once; the checkpoint keeps the choice (and a resume reuses it)
-        config = dataclasses.replace(config, background=auto_background(dataset, config.mask_mode))
+        config = dataclasses.replace(config, background=auto_background(dataset, config.mask_mode, frame.contraction))
     if config.background == "random" and not _has_alpha(dataset, config.mask_mode):
         raise InputError("background 'random' needs images with alpha or masks with mask_mode 'alpha'; use white, black or learned")
 
@@ -334,10 +333,18 @@ def border_colour(pool: RayPool) -> torch.Tensor:
     return colours.median(dim=0).values
 
 
-def auto_background(dataset: Dataset, mask_mode: str) -> str:
-    """``background="auto"``: "white" when the training images carry alpha (or masks used as alpha),
-    else "learned" (an opaque capture's background is whatever lies beyond the scene box)."""
-    return "white" if _has_alpha(dataset, mask_mode) else "learned"
+def auto_background(dataset: Dataset, mask_mode: str, contraction: str = "none") -> str:
+    """``background="auto"``: "learned" for opaque images of an unbounded (contracted) scene, whose
+    background lies at infinity; "white" otherwise — images with alpha (or masks used as alpha), and
+    opaque images of a bounded scene, where the world beyond the box is painted on its faces.
+
+    A learned colour in a bounded scene takes the colour of its largest surface (a green screen's
+    floor), which then goes transparent: measured on the synthetic tabletop, the floor's opacity
+    stays below 0.5 over most of it while the test PSNR looks good (34.4 dB against 30.1 dB white).
+    """
+    if _has_alpha(dataset, mask_mode) or contraction == "none":
+        return "white"
+    return "learned"
 
 
 def _has_alpha(dataset: Dataset, mask_mode: str) -> bool:
