@@ -136,3 +136,11 @@ def test_room_preset_removes_by_words(tmp_path: Path) -> None:
     assert removal["n_points"] == report.summary("cloud")["n_points"]
     assert removal["n_kept"] + removal["n_removed"] == removal["n_points"]
     assert (tmp_path / "out" / "cleaned.ply").is_file()
+
+
+def test_presets_fill_drop_on_planes() -> None:
+    from nerftwin.pipeline.config import RunConfig, resolve
+
+    assert resolve(RunConfig(preset="tabletop")).drop_on_planes is True  # a green screen: shadows and the marker lie on the floor
+    assert resolve(RunConfig(preset="object")).drop_on_planes is False
+    assert resolve(RunConfig(preset="tabletop", drop_on_planes=False)).drop_on_planes is False  # the user's word wins
