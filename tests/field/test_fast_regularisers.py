@@ -84,7 +84,7 @@ def test_median_depth_is_exact_inside_a_sample_for_a_uniform_medium():
     sigma = 0.6931471805599453 / 0.3  # the weight reaches 0.5 at ln 2 / σ = 0.3 past the entry
     with torch.no_grad():
         model.grid.density_grid.fill_(model.grid.raw_for(sigma))
-    assert float(model.grid.sigma(model.grid.density_grid[:1, 0])) == pytest.approx(sigma, rel=1e-5)
+    assert float(model.grid.sigma(model.grid.density_grid.detach()[:1, 0])) == pytest.approx(sigma, rel=1e-5)
     origins = torch.tensor([[0.0, 0.0, 3.0], [0.3, -0.2, 3.0]])
     directions = torch.tensor([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
     out = model.render_rays(origins, directions, torch.zeros(2), torch.full((2,), 6.0), torch.ones(2, 3))
