@@ -866,7 +866,7 @@ def run_command(
     model: str = typer.Option("fast", help="train: model kind, fast or vanilla."),
     train_steps: Optional[int] = typer.Option(None, help="train: steps (default: the model's)."),
     train_seconds: float = typer.Option(0.0, help="train: also stop after this many seconds (0: no limit)."),
-    background: str = typer.Option("auto", help="train: background auto (white with alpha, else learned), white, black, random or learned."),
+    background: str = typer.Option("auto", help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned."),
     downscale: int = typer.Option(1, help="train: shrink images by this whole factor."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     checkpoint_every: int = typer.Option(500, help="train: checkpoint every N steps (a killed run resumes from the last)."),

@@ -5,14 +5,14 @@ from scipy.spatial import cKDTree
 from nerftwin.errors import InputError
 from nerftwin.export.pointcloud import (CloudConfig, bbox_mask, cloud_from_views, estimate_normals, obb_mask, radius_inliers,
                                         statistical_inliers)
-from nerftwin.scene.rays import camera_rays, pixel_grid
+from nerftwin.scene.rays import camera_rays, pixel_centres, pixel_grid
 from nerftwin.synthetic import build_scene, camera_path
 
 
 def _exact_render(scene, cameras):
     """A perfect 'field': exact distances along unit rays, opacity 1 where a surface is hit."""
     def render(i, pixels):
-        o, d = camera_rays(cameras, i, None if pixels is None else pixel_grid(int(cameras.width[i]), int(cameras.height[i]))[pixels])
+        o, d = camera_rays(cameras, i, None if pixels is None else pixel_centres(int(cameras.width[i]), int(cameras.height[i]), pixels))
         t, label, _ = scene.cast(o, d)
         hit = label > 0
         rgb = np.zeros((len(t), 3))
@@ -44,6 +44,12 @@ def test_crops_and_caps():
     assert len(cloud) == 100 and (cloud.xyz[:, 0] >= 0).all()
     with pytest.raises(InputError, match="no point survived"):
         cloud_from_views(render, cams, np.arange(4), CloudConfig(outliers="none"), bbox=(np.full(3, 5.0), np.full(3, 6.0)))
+
+
+def test_pixel_centres_are_the_grid_rows():
+    numbers = np.array([0, 4, 5, 19, 7])
+    np.testing.assert_array_equal(pixel_centres(5, 4, numbers), pixel_grid(5, 4)[numbers])
+    np.testing.assert_array_equal(pixel_centres(5, 4, np.array([6])), [[1.5, 1.5]])  # row 1, column 1
 
 
 def test_masks_hand_checked():

@@ -15,7 +15,7 @@ import numpy as np
 from nerftwin.errors import InputError
 from nerftwin.io.ply import PointCloud
 from nerftwin.scene.cameras import Cameras
-from nerftwin.scene.rays import camera_rays, pixel_grid
+from nerftwin.scene.rays import camera_rays, pixel_centres
 
 OUTLIER_METHODS = ("std", "radius", "none")
 
@@ -169,7 +169,7 @@ def pixel_fraction(render: RenderFn, cameras: Cameras, indices: np.ndarray, conf
     probed = passed = 0
     for i, n_pix, n in zip(indices, pixels, per_view):
         pick = np.sort(rng.choice(n_pix, size=min(n, n_pix), replace=False))
-        origins, directions = camera_rays(cameras, int(i), pixel_grid(int(cameras.width[int(i)]), int(cameras.height[int(i)]))[pick])
+        origins, directions = camera_rays(cameras, int(i), pixel_centres(int(cameras.width[int(i)]), int(cameras.height[int(i)]), pick))
         keep, xyz = _survivors(render(int(i), pick), origins, directions, key, config)
         if bbox is not None:
             keep &= bbox_mask(xyz, *bbox)
@@ -224,7 +224,7 @@ def cloud_from_views(
     for n, (i, n_pix) in enumerate(zip(indices, pixels)):
         pick = None if share >= 1.0 else np.sort(rng.choice(n_pix, size=max(1, int(round(share * n_pix))), replace=False))
         out = render(int(i), pick)
-        grid = None if pick is None else pixel_grid(int(cameras.width[int(i)]), int(cameras.height[int(i)]))[pick]
+        grid = None if pick is None else pixel_centres(int(cameras.width[int(i)]), int(cameras.height[int(i)]), pick)
         origins, directions = camera_rays(cameras, int(i), grid)
         keep, xyz_all = _survivors(out, origins, directions, key, config)
         counts["pixels"] += int(n_pix)

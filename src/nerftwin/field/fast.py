@@ -231,11 +231,10 @@ class FastField(nn.Module):
         """Density (per unit of the grid frame) of interpolated raw grid values (any shape)."""
         return F.softplus(raw + (self._shift() if shift is None else shift)) * self._unit()
 
-    def raw_for(self, sigma: torch.Tensor | float) -> torch.Tensor | float:
-        """The raw grid value whose density is ``sigma`` (inverse of ``sigma``)."""
-        if isinstance(sigma, torch.Tensor):
-            return torch.log(torch.expm1((sigma / self._unit()).clamp_min(1e-12))) - self._shift()
-        return math.log(math.expm1(max(sigma / self._unit(), 1e-12))) - self._shift()
+    def raw_for(self, sigma: torch.Tensor | float) -> torch.Tensor:
+        """The raw grid value whose density is ``sigma`` (inverse of ``sigma``; same shape, the grid's dtype)."""
+        sigma = torch.as_tensor(sigma, dtype=self.density_grid.dtype, device=self.density_grid.device)
+        return torch.log(torch.expm1((sigma / self._unit()).clamp_min(1e-12))) - self._shift()
 
     def to_grid(self, x: torch.Tensor) -> torch.Tensor:
         """Points (N, 3) in the normalised frame → contracted (if any) grid-frame points (N, 3)."""
@@ -291,7 +290,7 @@ class FastField(nn.Module):
         self.occupancy = occ
         if self.config.clear_empty and self.config.occupancy_alpha > 0:
             empty_sigma = -math.log(1.0 - 0.1 * self.config.occupancy_alpha) / self.step_size
-            raw = self.raw_for(empty_sigma)
+            raw = float(self.raw_for(empty_sigma))
             flat = self.density_grid.data[:, 0]
             flat[~occ.reshape(-1)] = flat[~occ.reshape(-1)].clamp_max(raw)
         if occ.any():
@@ -323,14 +322,12 @@ class FastField(nn.Module):
     def upsample(self, resolution: int, occupancy: bool = True) -> None:
         """Grow the grids to ``resolution`` points along the longest side (trilinear), keeping the field;
         then refresh the occupancy (``occupancy``) or leave everything occupied."""
-        old_step = self.step_size
         old_shift = self._shift()
         self._resize(_shape_for(self.box_min, self.box_max, resolution))
         # keep σ (per unit length) unchanged: the density offset depends on the step size
         with torch.no_grad():
             sigma = self.sigma(self.density_grid[:, 0], old_shift)
             self.density_grid[:, 0] = self.raw_for(sigma.clamp_min(1e-8))
-        del old_step
         if occupancy:
             self.update_occupancy()
 

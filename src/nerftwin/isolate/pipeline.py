@@ -216,4 +216,4 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     recovered = (objects != NOISE) & (before == NOISE)
     objects = select_objects(objects, min_object_points=1)  # renumber: 0 is still the largest after recovery
     return IsolateResult(objects=objects, background=background, outliers=outliers, clusters=clusters, recovered=recovered, hsv=hsv, thresholds=thresholds,
-                         planes=planes if config.recover == "plane" or config.drop_on_planes else [], on_plane=flat)
+                         planes=planes, on_plane=flat)

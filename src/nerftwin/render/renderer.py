@@ -10,7 +10,7 @@ import torch
 from nerftwin.field.base import RadianceModel
 from nerftwin.render.frame import SceneFrame
 from nerftwin.scene.cameras import Cameras
-from nerftwin.scene.rays import camera_rays, pixel_grid
+from nerftwin.scene.rays import camera_rays, pixel_centres
 
 IMAGE_KEYS = ("rgb", "depth", "depth_median", "accumulation")
 
@@ -86,9 +86,7 @@ def render_pixels(
         "rgb" (M, 3), "depth" and "depth_median" (M,) world distances along unit rays, "accumulation" (M,).
     """
     device = background.device
-    grid = None
-    if pixels is not None:
-        grid = pixel_grid(int(cameras.width[index]), int(cameras.height[index]))[np.asarray(pixels, dtype=np.int64)]
+    grid = None if pixels is None else pixel_centres(int(cameras.width[index]), int(cameras.height[index]), pixels)
     origins, directions = frame.rays_to_model(*camera_rays(cameras, index, grid))
     o = torch.as_tensor(origins, dtype=torch.float32, device=device)
     d = torch.as_tensor(directions, dtype=torch.float32, device=device)

@@ -19,6 +19,12 @@ def pixel_grid(width: int, height: int) -> np.ndarray:
     return np.stack([u.ravel(), v.ravel()], axis=1)
 
 
+def pixel_centres(width: int, height: int, numbers: np.ndarray) -> np.ndarray:
+    """(M, 2) centre coordinates (u, v) of row-major pixel numbers (M,): ``pixel_grid(width, height)[numbers]``."""
+    numbers = np.asarray(numbers, dtype=np.int64)
+    return np.stack([numbers % width + 0.5, numbers // width + 0.5], axis=1).astype(np.float64)
+
+
 def distort(xy: np.ndarray, params: np.ndarray, camera_model: str) -> np.ndarray:
     """Apply lens distortion to normalised OpenCV coordinates.
 
