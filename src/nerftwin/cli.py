@@ -370,8 +370,13 @@ def train(
     encoder_weights: Optional[Path] = typer.Option(None, "--encoder-weights", help="--language: local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."),
     encoder_arch: str = typer.Option("ViT-B-16", "--encoder-arch", help="--language: OpenCLIP architecture of the weights."),
     language_steps: int = typer.Option(2000, "--language-steps", help="--language: optimisation steps of the language head."),
+    view: bool = typer.Option(False, "--view", help="Serve a live view (viser) while training: the training cameras and the current render from a chosen one, with step, loss and PSNR. With --ddp, rank 0 serves it."),
+    view_port: int = typer.Option(8080, "--view-port", help="--view: port (the next free one if it is taken; 0 = any free port)."),
+    view_host: str = typer.Option("127.0.0.1", "--view-host", help="--view: address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the renders."),
+    view_every: int = typer.Option(100, "--view-every", help="--view: render the chosen camera every N steps (and when another one is chosen)."),
+    view_side: int = typer.Option(128, "--view-side", help="--view: longest side of the live render in pixels (small keeps training fast)."),
 ) -> None:
-    """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several GPUs)."""
+    """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several GPUs; --view to watch it live)."""
     from nerftwin.train.trainer import TrainConfig
 
     from nerftwin.field.registry import train_defaults
@@ -381,7 +386,14 @@ def train(
     config = TrainConfig(model=model, max_seconds=max_seconds, lr=lr, seed=seed, device=device, background=background, mask_mode=mask_mode,
                          contraction=contraction, downscale=downscale, checkpoint_every=checkpoint_every, log_every=log_every,
                          precrop_fraction=precrop_fraction, near_plane=near_plane, far_plane=far_plane, **defaults)
-    args = (data, output, config, _model_options(model_option), resume, overwrite, _state["verbose"])
+    live = None
+    if view:  # issue 12: fail before training when viser is missing or the settings are wrong
+        from nerftwin.viewer.live import LiveViewConfig
+        from nerftwin.viewer.server import import_viser
+
+        live = LiveViewConfig(host=view_host, port=view_port, every=view_every, max_side=view_side)
+        import_viser()
+    args = (data, output, config, _model_options(model_option), resume, overwrite, _state["verbose"], live)
     language_encoder = _language_encoder(encoder, encoder_weights, encoder_arch, device) if language else None  # issue 9: fail before training
     from nerftwin.train import distributed
 
@@ -395,8 +407,9 @@ def train(
         _train_language(data, output, language_encoder, encoder, language_steps, device)
 
 
-def _train_process(data: Path, output: Path, config, overrides: dict, resume: bool, overwrite: bool, verbose: bool) -> None:  # noqa: ANN001
-    """Train in this process: alone, or as one rank of a torchrun / --ddp launch (rank 0 reports)."""
+def _train_process(data: Path, output: Path, config, overrides: dict, resume: bool, overwrite: bool, verbose: bool, live=None) -> None:  # noqa: ANN001
+    """Train in this process: alone, or as one rank of a torchrun / --ddp launch (rank 0 reports and
+    serves the live view ``live``, a ``LiveViewConfig``, when given)."""
     from rich.progress import TextColumn as _Text
 
     from nerftwin.scene.dataset import load_dataset
@@ -405,8 +418,14 @@ def _train_process(data: Path, output: Path, config, overrides: dict, resume: bo
 
     _state["verbose"] = verbose
     ctx = distributed.context_from_env(config.device)
+    viewer = None
     try:
         dataset = load_dataset(data)
+        if live is not None and ctx.is_main:
+            from nerftwin.viewer.live import start_live_view
+
+            viewer = start_live_view(dataset, live, label=f"nerftwin train: {output.resolve().name}")
+            out.print(f"live view of training at {viewer.url}  (renders every {live.every} steps)")
         progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), _Text("loss {task.fields[loss]:.5f}  PSNR {task.fields[psnr]:.2f} dB"),
                             TimeElapsedColumn(), TimeRemainingColumn(), console=console, disable=not ctx.is_main)
         with progress:
@@ -414,9 +433,11 @@ def _train_process(data: Path, output: Path, config, overrides: dict, resume: bo
             result = run_training(dataset, output, config, overrides, resume=resume, overwrite=overwrite,
                                   on_step=lambda step, total, m: progress.update(task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]),
                                   on_status=lambda message: progress.console.log(message) if _state["verbose"] and ctx.is_main else None,
-                                  distributed=ctx)
+                                  distributed=ctx, on_state=viewer.on_state if viewer is not None else None)
         ctx.barrier()  # no rank leaves the group while another is still writing or in a collective (gloo aborts)
     finally:
+        if viewer is not None:  # also on Ctrl-C and errors
+            viewer.stop()
         distributed.shutdown(ctx)
     if ctx.is_main:
         out.print(f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR {result.psnr:.2f} dB; run in {result.run}")
@@ -503,6 +524,7 @@ def isolate(
     hsv_upper: Optional[str] = typer.Option(None, "--hsv-upper", help="Upper backdrop bound H,S,V in OpenCV's 8-bit scale, e.g. 101,67,206. H lower > upper wraps (red)."),
     eps: float = typer.Option(0.02, "--eps", help="DBSCAN radius ε in the cloud's units (paper: 0.02 m)."),
     min_points: int = typer.Option(10, "--min-points", help="DBSCAN MinPts, the point itself included (paper: 10)."),
+    eps_density: float = typer.Option(0.0, "--eps-density", help="DBSCAN ε = this × the median distance to the MinPts-th neighbour, at most --eps (dense NeRF clouds; e.g. 2.5); 0 = --eps as given."),
     recover: str = typer.Option("plane", "--recover", help="Recovery: 'plane' (τ rule, never on the backdrop's RANSAC planes), 'radius' (the paper's τ rule), 'none'."),
     recover_radius: float = typer.Option(0.02, "--recover-radius", help="Recovery radius τ in the cloud's units (paper: 0.02 m)."),
     recover_steps: int = typer.Option(1, "--recover-steps", help="Recovery rounds, each growing from the last (1 = the paper; 0 = until nothing is added)."),
@@ -529,7 +551,7 @@ def isolate(
     config = IsolateConfig(
         hsv_lower=None if hsv_lower is None else parse_hsv_triplet(hsv_lower),
         hsv_upper=None if hsv_upper is None else parse_hsv_triplet(hsv_upper),
-        eps=eps, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours, voxel=voxel,
+        eps=eps, eps_density=eps_density, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours, voxel=voxel,
         objects=objects, min_object_points=min_object_points,
         recover=recover, recover_radius=recover_radius, recover_steps=recover_steps,
         plane_threshold=plane_threshold, max_planes=max_planes, drop_on_planes=drop_on_planes, seed=seed,
@@ -877,6 +899,7 @@ def run_command(
     objects_step: Optional[str] = typer.Option(None, "--objects-step", help="isolate, remove or none (default: the preset's)."),
     eps: Optional[float] = typer.Option(None, help="isolate: DBSCAN radius (default 0.02 m when metric, else 1.2 % of the scene diagonal)."),
     min_points: int = typer.Option(10, help="isolate: DBSCAN MinPts."),
+    eps_density: Optional[float] = typer.Option(None, "--eps-density", help="isolate: DBSCAN ε from the cloud's density, × the MinPts-th neighbour distance, at most --eps (default: the preset's; 2.5 for tabletop, 0 = off)."),
     objects: Optional[str] = typer.Option(None, help="isolate: all, largest or N (default: the preset's)."),
     drop_on_planes: Optional[bool] = typer.Option(None, "--drop-on-planes/--keep-on-planes", help="isolate: keep points on the backdrop's planes out of DBSCAN (default: the preset's; on for tabletop)."),
     keep: Optional[str] = typer.Option(None, help="remove: phrases to keep, ';'-separated."),
@@ -900,7 +923,7 @@ def run_command(
                        camera_model=camera_model, max_features=max_features, marker_size=marker_size, masks=masks, model=model,
                        train_steps=train_steps, train_seconds=train_seconds, background=background, downscale=downscale, device=device,
                        checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,
-                       min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, min_points=min_points, objects=objects,
+                       min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, eps_density=eps_density, min_points=min_points, objects=objects,
                        drop_on_planes=drop_on_planes, keep=keep, remove=remove, encoder=encoder, encoder_weights=str(encoder_weights) if encoder_weights else None, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,
                        target_faces=target_faces, report=report)
     result = _run_with_progress(source, output, config, until, from_stage)

@@ -172,3 +172,40 @@ def test_drop_on_planes_keeps_shadows_and_leaks_out_of_the_objects(tabletop):
     assert set(scores) == {tabletop.name(k) for k in tabletop.object_labels}
     for name, (precision, recall) in scores.items():
         assert precision >= 0.98 and recall >= 0.85, (name, precision, recall)  # the band along the floor costs some recall
+
+
+def _two_dense_balls_with_a_skin(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two 3 cm balls 1.2 cm apart, sampled densely (a NeRF export), each wrapped in a 1 cm skin of fuzz
+    at a tenth of the density: at the paper's ε = 2 cm the skins link the balls. Returns xyz, rgb, ball."""
+    rng = np.random.default_rng(seed)
+    parts, ball = [], []
+    for k, centre in enumerate(([0.0, 0.0, 0.0], [0.072, 0.0, 0.0])):
+        direction = rng.normal(size=(40_000, 3))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        surface = centre + 0.03 * direction[:36_000]
+        skin = centre + (0.03 + rng.uniform(0.0, 0.01, (4_000, 1))) * direction[36_000:]
+        parts += [surface, skin]
+        ball += [np.full(36_000, k), np.full(4_000, k)]
+    xyz = np.concatenate(parts)
+    return xyz, np.tile(np.array([[200, 30, 30]], dtype=np.uint8), (len(xyz), 1)), np.concatenate(ball)
+
+
+def test_eps_from_density_splits_what_the_papers_eps_merges():
+    from nerftwin.isolate.pipeline import neighbour_distance
+
+    xyz, rgb, ball = _two_dense_balls_with_a_skin()
+    base = dict(hsv_lower=(60, 200, 200), hsv_upper=(61, 201, 201), recover="none", outlier_factor=0.0)
+    assert isolate_objects(xyz, rgb, IsolateConfig(**base)).n_objects == 1  # ε = 2 cm bridges the 1.2 cm gap through the skins
+    dense = isolate_objects(xyz, rgb, IsolateConfig(**base, eps_density=2.5))
+    reference = np.median(np.sort(np.linalg.norm(xyz[:2000, None] - xyz[None, :2000], axis=2), axis=1)[:, 9])  # brute force: 10 points, itself first
+    sample = neighbour_distance(xyz[:2000], 10, max_samples=10_000)  # all 2000: exact
+    assert sample == pytest.approx(reference, rel=1e-9)
+    assert dense.eps == pytest.approx(2.5 * neighbour_distance(xyz, 10), rel=1e-9) and dense.eps < 0.01
+    assert dense.n_objects == 2
+    surface = np.tile(np.arange(40_000) < 36_000, 2)
+    majority = [np.bincount(dense.objects[(ball == k) & surface & (dense.objects >= 0)]).argmax() for k in (0, 1)]
+    assert majority[0] != majority[1]
+    for k in (0, 1):
+        assert (dense.objects[(ball == k) & surface] == majority[k]).mean() > 0.99  # the skins are noise (no recovery here)
+    with pytest.raises(InputError, match="eps-density"):
+        IsolateConfig(eps_density=-1.0).validate()

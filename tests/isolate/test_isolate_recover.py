@@ -30,6 +30,19 @@ def test_planes_of_a_floor_and_a_wall():
     assert inside[which < 2].mean() > 0.999 and inside[which == 2].mean() < 0.05
 
 
+def test_a_thick_floor_is_one_plane_and_a_shelf_another():
+    """A floor reconstructed 3 cm thick is one plane (not three stacked bands); a parallel shelf 10 cm up stays its own."""
+    rng = np.random.default_rng(2)
+    floor = np.column_stack([rng.uniform(-0.5, 0.5, 8000), rng.uniform(-0.5, 0.5, 8000), rng.uniform(0.0, 0.03, 8000)])
+    shelf = np.column_stack([rng.uniform(-0.5, 0.5, 3000), rng.uniform(0.2, 0.5, 3000), rng.normal(0.13, 0.001, 3000)])
+    planes = fit_backdrop_planes(np.concatenate([floor, shelf]), threshold=0.005)
+    heights = sorted(-p.offset / p.normal[2] for p in planes)
+    assert len(planes) == 2, heights
+    assert abs(heights[0] - 0.015) < 0.003 and abs(heights[1] - 0.13) < 0.002
+    assert all(p.band <= 0.005 for p in planes)
+    assert planes[0].n_inliers > 0.8 * len(floor) * min(1.0, 50_000 / 11_000)  # the layers' inliers joined the floor
+
+
 def test_plane_distance_and_json():
     plane = Plane(normal=(0.0, 0.0, 1.0), offset=-0.1, band=0.01, n_inliers=5)
     np.testing.assert_allclose(plane.distance(np.array([[0, 0, 0.1], [0, 0, 0.0], [5, 5, 0.3]])), [0.0, 0.1, 0.2])

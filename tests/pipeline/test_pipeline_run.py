@@ -77,6 +77,21 @@ def test_until_stops_after_the_stage(capture: Path, tmp_path: Path) -> None:
     assert not (tmp_path / "out" / "cloud.ply").exists()
 
 
+def test_a_longer_training_budget_continues_the_run(capture: Path, tmp_path: Path) -> None:
+    """More --train-steps on a finished run trains on from its checkpoint (not from scratch, not skipped); the same again skips."""
+    import json as _json
+
+    out = tmp_path / "out"
+    run_pipeline(capture, out, _config(train_steps=5), until="eval")
+    first_lines = (out / "run" / "train_log.jsonl").read_text().splitlines()
+    longer = run_pipeline(capture, out, _config(train_steps=12), until="eval")
+    assert _statuses(longer) == {"train": "ran", "eval": "ran"}
+    assert longer.summary("train")["resumed"] is True and longer.summary("train")["steps"] == 12
+    steps = [_json.loads(line)["step"] for line in (out / "run" / "train_log.jsonl").read_text().splitlines()]
+    assert steps[: len(first_lines)] == [_json.loads(line)["step"] for line in first_lines] and max(steps) == 12
+    assert set(_statuses(run_pipeline(capture, out, _config(train_steps=12), until="eval")).values()) == {"skipped"}
+
+
 def test_detect_input_kinds(capture: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert detect_input(capture, out)[0] == "posed"

@@ -48,7 +48,8 @@ def build_summary(cloud: PointCloud, result: IsolateResult, config: IsolateConfi
         "input": source,
         "n_points": len(cloud),
         "hsv": result.thresholds.to_json() | {"n_background": int(result.background.sum())},
-        "dbscan": {"eps": config.eps, "min_points": config.min_points, "voxel": config.voxel, "n_clusters": len(sizes)},
+        "dbscan": {"eps": result.eps if result.eps is not None else config.eps, "eps_density": config.eps_density, "min_points": config.min_points,
+                   "voxel": config.voxel, "n_clusters": len(sizes)},
         "selection": {"objects": config.objects, "min_object_points": object_threshold(sizes, config.min_object_points)},
         "recover": {
             "tau": config.recover_radius if config.recover != "none" else None,

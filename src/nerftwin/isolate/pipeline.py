@@ -32,6 +32,11 @@ class IsolateConfig:
     """DBSCAN neighbourhood radius ε in the cloud's units (the paper: 0.02 m)."""
     min_points: int = 10
     """DBSCAN MinPts, the point itself included (the paper: 10)."""
+    eps_density: float = 0.0
+    """When positive, DBSCAN's ε is this many times the median distance from a point to its
+    ``min_points``-th neighbour (among the points clustered), at most ``eps``: a dense NeRF export
+    (a million points over a table) links neighbouring parts through the fuzz at their surfaces at
+    the paper's 2 cm, which suits sparser clouds. 0 = ``eps`` as given. Recovery keeps its τ."""
     outlier_factor: float = 2.0
     """Points whose Local Outlier Factor exceeds this are kept out of DBSCAN (lone floaters that would bridge two objects); 0 = off."""
     outlier_neighbours: int = 10
@@ -66,6 +71,8 @@ class IsolateConfig:
             HSVRange.from_bounds(self.hsv_lower, self.hsv_upper)  # type: ignore[arg-type]
         if not self.eps > 0:
             raise InputError(f"--eps must be positive (in the cloud's units, e.g. 0.02 for 2 cm), got {self.eps}")
+        if self.eps_density < 0:
+            raise InputError(f"--eps-density must be positive, or 0 for --eps as given, got {self.eps_density}")
         if self.min_points < 1:
             raise InputError(f"--min-points must be at least 1, got {self.min_points}")
         if self.outlier_factor < 0:
@@ -118,6 +125,8 @@ class IsolateResult:
     planes: list[Plane] = field(default_factory=list)
     on_plane: np.ndarray | None = None
     """(N,) bool, not backdrop-coloured but on a backdrop plane, kept out (``drop_on_planes``); None when off."""
+    eps: float | None = None
+    """DBSCAN's ε as used (``eps``, or the one ``eps_density`` chose)."""
 
     @property
     def n_objects(self) -> int:
@@ -128,6 +137,19 @@ class IsolateResult:
         out = self.objects == NOISE
         flat = np.zeros_like(out) if self.on_plane is None else self.on_plane
         return {"background": int((out & self.background).sum()), "on_plane": int((out & flat).sum()), "noise": int((out & ~self.background & ~flat).sum())}
+
+
+def neighbour_distance(xyz: np.ndarray, k: int, max_samples: int = 20_000, seed: int = 0) -> float:
+    """Median radius within which a point of ``xyz`` (N, 3) has ``k`` points, itself included (as
+    DBSCAN's MinPts counts it), over a random sample of at most ``max_samples`` points."""
+    from scipy.spatial import cKDTree
+
+    xyz = np.asarray(xyz, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    sample = xyz if len(xyz) <= max_samples else xyz[rng.choice(len(xyz), size=max_samples, replace=False)]
+    k = int(min(max(k, 2), len(xyz)))
+    distances, _ = cKDTree(xyz).query(sample, k=k, workers=-1)
+    return float(np.median(distances[:, k - 1]))
 
 
 def behind_plane(xyz: np.ndarray, plane: Plane, candidates: np.ndarray) -> np.ndarray:
@@ -198,11 +220,14 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     outliers[kept] = local_outliers(xyz[kept], config.outlier_neighbours, config.outlier_factor)
     clustered = np.flatnonzero(~background & ~outliers & ~flat)
     clusters = np.full(len(xyz), NOISE, dtype=np.int64)
-    clusters[clustered] = dbscan(xyz[clustered], config.eps, config.min_points, voxel=config.voxel)
+    eps = config.eps
+    if config.eps_density > 0 and len(clustered) > config.min_points:
+        eps = min(config.eps, config.eps_density * neighbour_distance(xyz[clustered], config.min_points, seed=config.seed))
+    clusters[clustered] = dbscan(xyz[clustered], eps, config.min_points, voxel=config.voxel)
     objects = select_objects(clusters, config.min_object_points, config.objects)
     if objects.max(initial=-1) < 0:
         raise InputError(
-            f"DBSCAN (eps {config.eps}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
+            f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
             "raise --eps (the cloud's units) or lower --min-points"
         )
 
@@ -216,4 +241,4 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     recovered = (objects != NOISE) & (before == NOISE)
     objects = select_objects(objects, min_object_points=1)  # renumber: 0 is still the largest after recovery
     return IsolateResult(objects=objects, background=background, outliers=outliers, clusters=clusters, recovered=recovered, hsv=hsv, thresholds=thresholds,
-                         planes=planes, on_plane=flat)
+                         planes=planes, on_plane=flat, eps=eps)

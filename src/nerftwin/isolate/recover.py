@@ -71,6 +71,12 @@ class _PlaneModel:
         return np.abs(data @ self.normal + self.offset)
 
 
+LAYER_COS = float(np.cos(np.deg2rad(10.0)))
+"""Two planes whose normals are within 10° are parallel (a layer test)."""
+LAYER_GAP = 3.0
+"""A parallel plane within this many RANSAC thresholds of an earlier one is a layer of it."""
+
+
 def fit_backdrop_planes(
     xyz: np.ndarray,
     threshold: float,
@@ -83,8 +89,11 @@ def fit_backdrop_planes(
 
     Sequential RANSAC on a random sample of at most ``max_samples`` points: fit the plane with the
     most inliers within ``threshold``, refit it by least squares to them, take them out, repeat
-    while a plane still holds ``min_fraction`` of the sample. A plane's ``band`` is 4 robust
-    standard deviations (1.4826 × MAD) of its inliers' distances, at most ``threshold``.
+    while a plane still holds ``min_fraction`` of the sample. A plane parallel to an earlier one
+    (normals within 10°) and within ``LAYER_GAP`` thresholds of it is another layer of the same
+    surface (a reconstructed floor is thicker than the threshold): its inliers join the earlier
+    plane's, which is refitted, instead of adding a band above the first. A plane's ``band`` is 4
+    robust standard deviations (1.4826 × MAD) of its inliers' distances, at most ``threshold``.
 
     Args:
         xyz: (N, 3) positions of the backdrop-coloured points.
@@ -106,21 +115,41 @@ def fit_backdrop_planes(
     if len(xyz) > max_samples:
         xyz = xyz[rng.choice(len(xyz), size=max_samples, replace=False)]
     need = max(3, int(np.ceil(min_fraction * len(xyz))))
-    planes: list[Plane] = []
+    members: list[np.ndarray] = []  # inlier points per plane
+    fits: list[_PlaneModel] = []
     rest = xyz
-    while len(planes) < max_planes and len(rest) >= need:
+    for _ in range(4 * max_planes):  # layers merged into earlier planes do not count against max_planes
+        if len(fits) >= max_planes or len(rest) < need:
+            break
         model, inliers = ransac(rest, _PlaneModel, min_samples=3, residual_threshold=threshold, max_trials=500, stop_probability=0.999, rng=rng)
         if not model or inliers is None or inliers.sum() < need:
             break
         refit = _PlaneModel()
         if not refit.estimate(rest[inliers]):
             break
-        signed = rest[inliers] @ refit.normal + refit.offset
+        layer_of = _layer_of(refit, rest[inliers], fits, threshold)
+        if layer_of is None:
+            members.append(rest[inliers])
+            fits.append(refit)
+        else:
+            members[layer_of] = np.concatenate([members[layer_of], rest[inliers]])
+            fits[layer_of].estimate(members[layer_of])
+        rest = rest[~inliers]
+    planes = []
+    for fit, points in zip(fits, members):
+        signed = points @ fit.normal + fit.offset
         sigma = 1.4826 * float(np.median(np.abs(signed - np.median(signed))))
         band = float(min(threshold, 4.0 * sigma))
-        planes.append(Plane(tuple(float(x) for x in refit.normal), refit.offset, band, int(inliers.sum())))  # type: ignore[arg-type]
-        rest = rest[~inliers]
-    return planes
+        planes.append(Plane(tuple(float(x) for x in fit.normal), fit.offset, band, int(len(points))))  # type: ignore[arg-type]
+    return sorted(planes, key=lambda plane: -plane.n_inliers)  # merged layers can make a later plane the largest
+
+
+def _layer_of(plane: "_PlaneModel", inliers: np.ndarray, earlier: list["_PlaneModel"], threshold: float) -> int | None:
+    """Index of the earlier plane that ``plane`` (fitted to ``inliers`` (K, 3)) is a parallel layer of, or None."""
+    for k, other in enumerate(earlier):
+        if abs(float(plane.normal @ other.normal)) >= LAYER_COS and float(np.median(other.residuals(inliers))) <= LAYER_GAP * threshold:
+            return k
+    return None
 
 
 def on_planes(xyz: np.ndarray, planes: list[Plane]) -> np.ndarray:

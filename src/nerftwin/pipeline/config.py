@@ -69,6 +69,8 @@ class RunConfig:
     """DBSCAN radius in world units (None: 0.02 m when metric, else 1.2 % of the scene box diagonal)."""
     min_points: int = 10
     """DBSCAN MinPts."""
+    eps_density: float | None = None
+    """isolate: DBSCAN ε from the cloud's density (× the MinPts-th neighbour distance, at most eps); 0 = off."""
     objects: str | None = None
     """Which clusters are objects: all, largest or N."""
     drop_on_planes: bool | None = None
@@ -109,6 +111,8 @@ class RunConfig:
             raise InputError(f"--checkpoint-every must be at least 1, got {self.checkpoint_every}")
         if self.train_seconds < 0:
             raise InputError(f"--train-seconds must be ≥ 0, got {self.train_seconds}")
+        if self.eps_density is not None and self.eps_density < 0:
+            raise InputError(f"--eps-density must be ≥ 0, got {self.eps_density}")
         if self.eps is not None and self.eps <= 0:
             raise InputError(f"--eps must be positive, got {self.eps}")
         if self.mesh_resolution < 8:
@@ -118,10 +122,10 @@ class RunConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False, "drop_on_planes": True},
-    "object": {"objects_step": "isolate", "objects": "largest", "texture": True, "drop_on_planes": False},
-    "room": {"objects_step": "remove", "objects": "all", "texture": False, "drop_on_planes": False},
-    "endoscope": {"objects_step": "none", "objects": "all", "texture": False, "drop_on_planes": False},
+    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False, "drop_on_planes": True, "eps_density": 2.5},
+    "object": {"objects_step": "isolate", "objects": "largest", "texture": True, "drop_on_planes": False, "eps_density": 0.0},
+    "room": {"objects_step": "remove", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0},
+    "endoscope": {"objects_step": "none", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0},
 }
 """Per-use-case values of the options left at ``None``: a green-screen tabletop of parts (000), one
 product (002, textured mesh), a room whose furniture is removed by words (001), an endoscope video

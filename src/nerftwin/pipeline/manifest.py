@@ -107,20 +107,28 @@ class Manifest:
         entry = self.stages.get(name)
         return None if not entry else entry.get("key")
 
-    def mark_started(self, name: str, key: str) -> None:
-        """Record that stage ``name`` starts under ``key`` (kept if it is interrupted)."""
-        self.stages[name] = {"status": "running", "key": key, "started": time.time()}
+    def resume_key(self, name: str) -> str | None:
+        """The key, budget left out, under which stage ``name`` last started (done or not), or None."""
+        entry = self.stages.get(name)
+        return None if not entry else entry.get("resume_key", entry.get("key"))
+
+    def mark_started(self, name: str, key: str, resume_key: str | None = None) -> None:
+        """Record that stage ``name`` starts under ``key`` (kept if it is interrupted); ``resume_key``
+        is the key without the stage's budget (work under the same one can be continued)."""
+        self.stages[name] = {"status": "running", "key": key, "resume_key": resume_key or key, "started": time.time()}
         self.save()
 
     def mark_done(self, name: str, key: str, outputs: list[str], seconds: float, summary: dict[str, Any]) -> None:
         """Record that stage ``name`` finished under ``key``, with its outputs (relative paths)."""
-        self.stages[name] = {"status": "done", "key": key, "outputs": outputs, "seconds": round(seconds, 3), "summary": summary,
-                             "finished": time.time()}
+        resume_key = self.stages.get(name, {}).get("resume_key", key)
+        self.stages[name] = {"status": "done", "key": key, "resume_key": resume_key, "outputs": outputs, "seconds": round(seconds, 3),
+                             "summary": summary, "finished": time.time()}
         self.save()
 
     def mark_failed(self, name: str, key: str, error: str) -> None:
         """Record that stage ``name`` failed (the error's one-line message)."""
-        self.stages[name] = {"status": "failed", "key": key, "error": error, "finished": time.time()}
+        resume_key = self.stages.get(name, {}).get("resume_key", key)
+        self.stages[name] = {"status": "failed", "key": key, "resume_key": resume_key, "error": error, "finished": time.time()}
         self.save()
 
     def forget(self, names: Iterable[str]) -> None:

@@ -122,16 +122,19 @@ def run_pipeline(
     reports: list[StageReport] = []
     for index, stage in enumerate(stages):
         external = inputs_digest(stage.external(ctx), out)
-        key = stage_key(external, {"stage": stage.name, "options": stage.options(ctx), "depends": [keys[d] for d in stage.depends if d in keys]})
+        identity = {"stage": stage.name, "options": stage.options(ctx), "depends": [keys[d] for d in stage.depends if d in keys]}
+        resume_key = stage_key(external, identity)
+        budget = stage.budget(ctx)
+        key = stage_key(external, {**identity, "budget": budget}) if budget else resume_key
         keys[stage.name] = key
         if on_stage is not None:
             on_stage(stage.name, index, len(stages))
         if manifest.is_done(stage.name, key, out):
             report = StageReport(stage.name, "skipped", 0.0, manifest.stages[stage.name].get("summary", {}))
         else:
-            if manifest.started_key(stage.name) == key:
-                ctx.resume.add(stage.name)  # same stage, same inputs and options: continue its partial work
-            manifest.mark_started(stage.name, key)
+            if manifest.started_key(stage.name) == key or manifest.resume_key(stage.name) == resume_key:
+                ctx.resume.add(stage.name)  # same stage, inputs and options (another budget, maybe): continue its work
+            manifest.mark_started(stage.name, key, resume_key)
             start = time.perf_counter()
             try:
                 result = stage.run(ctx)

@@ -73,6 +73,9 @@ class Stage:
     run: Callable[[RunContext], StageResult]
     external: Callable[[RunContext], list[Path]] = lambda ctx: []  # noqa: E731
     """Files from outside the run's stages whose content enters the key (the user's input)."""
+    budget: Callable[[RunContext], dict[str, Any]] = lambda ctx: {}  # noqa: E731
+    """Options that bound how much work the stage does (training steps and seconds): another budget
+    re-runs the stage, continuing its earlier work, and the later stages after it."""
 
 
 # ------------------------------------------------------------------------------------------ frames
@@ -200,13 +203,22 @@ def _train(ctx: RunContext) -> StageResult:
                         "resumed": resume})
 
 
+TRAIN_BUDGET = ("max_steps", "max_seconds")
+"""Train options that set how long it trains: another budget continues the same run (``Stage.budget``)."""
+
+
 def _train_options(ctx: RunContext) -> dict[str, Any]:
     from nerftwin.train.trainer import RESUME_OVERRIDES
 
     options = asdict(_train_config(ctx))
     for key in RESUME_OVERRIDES:
-        options.pop(key, None)  # what a resumed training takes from the new call: a longer budget continues the same run
+        options.pop(key, None)  # what a resumed training takes from the new call (the budget, the device, …)
     return options
+
+
+def _train_budget(ctx: RunContext) -> dict[str, Any]:
+    config = _train_config(ctx)
+    return {key: getattr(config, key) for key in TRAIN_BUDGET}
 
 
 # -------------------------------------------------------------------------------------------- eval
@@ -270,7 +282,7 @@ def _isolate(ctx: RunContext) -> StageResult:
 
     eps = scene_eps(ctx)
     config = IsolateConfig(eps=eps, recover_radius=eps, min_points=ctx.config.min_points, objects=str(ctx.config.objects), seed=ctx.config.seed,
-                           drop_on_planes=bool(ctx.config.drop_on_planes))
+                           drop_on_planes=bool(ctx.config.drop_on_planes), eps_density=float(ctx.config.eps_density or 0.0))
     config.validate()
     folder = ctx.out / OBJECTS_FOLDER
     if folder.is_dir():
@@ -402,10 +414,10 @@ STAGE_LIST: tuple[Stage, ...] = (
     Stage("scale", ("poses",), _config_subset("marker_size"), lambda ctx: ctx.config.marker_size is not None, _scale,
           external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else []),
     Stage("masks", ("poses", "scale"), _config_subset("masks"), lambda ctx: ctx.config.masks, _masks),
-    Stage("train", ("poses", "scale", "masks"), _train_options, lambda ctx: True, _train, external=_posed_input),
+    Stage("train", ("poses", "scale", "masks"), _train_options, lambda ctx: True, _train, external=_posed_input, budget=_train_budget),
     Stage("eval", ("train",), _config_subset("lpips_weights"), lambda ctx: True, _eval),
     Stage("cloud", ("train",), _config_subset("num_points", "min_accumulation", "seed"), lambda ctx: True, _cloud),
-    Stage("isolate", ("cloud",), _config_subset("eps", "min_points", "objects", "drop_on_planes", "seed"), lambda ctx: ctx.config.objects_step == "isolate", _isolate),
+    Stage("isolate", ("cloud",), _config_subset("eps", "eps_density", "min_points", "objects", "drop_on_planes", "seed"), lambda ctx: ctx.config.objects_step == "isolate", _isolate),
     Stage("remove", ("cloud",), _config_subset("keep", "remove", "encoder", "encoder_weights"), lambda ctx: ctx.config.objects_step == "remove", _remove),
     Stage("meshes", ("train", "isolate"), _config_subset("mesh_resolution", "mesh_format", "texture", "target_faces", "objects_step"),
           lambda ctx: True, _meshes),

@@ -25,7 +25,7 @@ from nerftwin.io.atomic import write_text_atomic
 from nerftwin.render.frame import SceneFrame, make_frame
 from nerftwin.render.volume import BACKGROUNDS, background_colours
 from nerftwin.scene.dataset import Dataset
-from nerftwin.train.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+from nerftwin.train.checkpoint import CHECKPOINT_NAME, Checkpoint, load_checkpoint, save_checkpoint
 from nerftwin.train.distributed import SINGLE, DistContext
 from nerftwin.train.interrupt import DeferredInterrupt
 from nerftwin.train.losses import psnr_from_mse, radiance_loss
@@ -170,6 +170,7 @@ def train(
     on_step: Callable[[int, int, dict[str, float]], None] | None = None,
     on_status: Callable[[str], None] | None = None,
     distributed: DistContext | None = None,
+    on_state: Callable[[int, dict[str, float], Checkpoint], None] | None = None,
 ) -> TrainResult:
     """Train a radiance model on ``dataset``'s train split; write checkpoint, config, log and curves into ``run``.
 
@@ -185,6 +186,10 @@ def train(
         on_status: called with short status messages (loading, checkpoints).
         distributed: this process's rank in a data-parallel run (``train.distributed``); each rank
             draws its share of ``batch_size``, gradients are all-reduced, rank 0 writes the run.
+        on_state: called after every step (after ``on_step``) with (step, metrics, the run as a
+            ``Checkpoint`` would hold it now: the live model, in training mode, no optimiser state),
+            in the training thread between steps, so it may render the model under ``torch.no_grad``
+            (a live view); it must not change the weights or the random generators.
 
     Raises:
         DatasetError / PoseError: missing or mis-sized images, NaN poses, an empty train split.
@@ -270,6 +275,11 @@ def train(
                         elapsed_s=elapsed, dataset_background=dataset.background, optimizer_state=optimizer.state_dict(), rng_state=rng)
         status(f"checkpoint at step {step}")
 
+    def live_state(step: int, elapsed: float) -> Checkpoint:
+        return Checkpoint(model=model, model_name=config.model, model_config=mconfig, train_config=cfg_dict, frame=frame,
+                          cameras=dataset.cameras, image_names=image_names, splits=dataset.splits, data_root=str(dataset.root),
+                          step=step, elapsed_s=elapsed, dataset_background=dataset.background)
+
     central = torch.nonzero(pool.centrality <= config.precrop_fraction)[:, 0]
     if len(central) == 0:
         central = None
@@ -303,6 +313,8 @@ def train(
                 log_file.flush()
             if on_step is not None:
                 on_step(step, config.max_steps, metrics)
+            if on_state is not None:
+                on_state(step, metrics, live_state(step, elapsed))
             if step % config.checkpoint_every == 0 and step < config.max_steps:
                 checkpoint(step, elapsed)
     except KeyboardInterrupt:
