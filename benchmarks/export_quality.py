@@ -18,6 +18,7 @@ object's box (``export.fromrun.export_mesh``), scored against the exact surfaces
 Usage:
     python benchmarks/export_quality.py --steps 1500            # a step budget (contention-proof)
     python benchmarks/export_quality.py --seconds 120           # a wall-clock budget
+    python benchmarks/export_quality.py --keep DIR --reuse      # score the run an earlier call left in DIR
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ def main() -> None:
     parser.add_argument("--background", default="auto", help="training background (default: auto, as `nerftwin train`)")
     parser.add_argument("--model-option", action="append", default=[], help="fast model setting KEY=VALUE (repeatable; default: the model's defaults)")
     parser.add_argument("--keep", help="keep the data, run and exports in this folder")
+    parser.add_argument("--reuse", action="store_true", help="score the data and run already in --keep (made by this script; an interrupted training counts at its checkpoint)")
     args = parser.parse_args()
     import torch
 
@@ -80,15 +82,23 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(args.keep or tmp)
         data, run = base / "data", base / "run"
-        write_synthetic("tabletop", data, size=args.size, views=args.views, texture=True)
-        dataset = load_dataset(data)
-        defaults = train_defaults("fast")
-        if args.steps:
-            defaults["max_steps"] = args.steps
-        config = TrainConfig(model="fast", background=args.background, max_seconds=args.seconds, checkpoint_every=10**9, **defaults)
         overrides = dict(item.split("=", 1) for item in args.model_option)
-        result = train(dataset, run, config, overrides, overwrite=True)
-        ckpt = load_checkpoint(run)
+        if args.reuse:
+            if not args.keep or not (run / "checkpoint.pt").is_file():
+                raise SystemExit("--reuse needs --keep DIR holding data/ and run/ from an earlier call")
+            dataset = load_dataset(data)
+            ckpt = load_checkpoint(run)
+            steps, train_s = ckpt.step, ckpt.elapsed_s
+        else:
+            write_synthetic("tabletop", data, size=args.size, views=args.views, texture=True)
+            dataset = load_dataset(data)
+            defaults = train_defaults("fast")
+            if args.steps:
+                defaults["max_steps"] = args.steps
+            config = TrainConfig(model="fast", background=args.background, max_seconds=args.seconds, checkpoint_every=10**9, **defaults)
+            result = train(dataset, run, config, overrides, overwrite=True)
+            ckpt = load_checkpoint(run)
+            steps, train_s = result.step, result.elapsed_s
 
         start = time.perf_counter()
         cloud, counts = export_cloud(ckpt)
@@ -133,7 +143,7 @@ def main() -> None:
             meshes[obj["name"]] = entry
 
         report = {
-            "scene": "tabletop", "size": args.size, "views": args.views, "train_steps": result.step, "train_s": round(result.elapsed_s, 1),
+            "scene": "tabletop", "size": args.size, "views": args.views, "train_steps": steps, "train_s": round(train_s, 1), "reused": args.reuse,
             "background": ckpt.train_config.get("background"), "model_options": overrides, "threads": args.threads,
             "cloud": {"points": len(xyz), **counts, "export_s": round(cloud_s, 1),
                       "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},

@@ -121,14 +121,14 @@ def demo(
     output: Path = typer.Option(Path("demo_out"), "--output", "-o", help="Folder for the demo's outputs (the capture goes to OUTPUT/capture)."),
     size: int = typer.Option(160, help="Width and height of the synthetic video's frames."),
     views: int = typer.Option(100, help="Frames of the synthetic video."),
-    train_seconds: float = typer.Option(150.0, help="Training budget in seconds."),
-    train_steps: Optional[int] = typer.Option(None, help="Training steps (default: the model's, cut by --train-seconds)."),
+    train_seconds: float = typer.Option(300.0, help="Longest training in seconds (a slow machine ends within 10 minutes, with fewer steps; 0 = no limit)."),
+    train_steps: int = typer.Option(1300, help="Training steps (about 150 s on a quiet 2-core machine); 0 = the model's default."),
     tau: float = typer.Option(0.005, help="F-score threshold in metres."),
 ) -> None:
     """Film a synthetic green-screen tabletop, run `nerftwin run` on the video, and score every object against the truth."""
     from nerftwin.pipeline.demo import DemoConfig, capture_complete, render_capture, run_demo
 
-    config = DemoConfig(size=size, views=views, train_seconds=train_seconds, train_steps=train_steps, tau=tau)
+    config = DemoConfig(size=size, views=views, train_seconds=train_seconds, train_steps=train_steps or None, tau=tau)
     start = time.perf_counter()
     if not capture_complete(output / "capture"):
         with _progress() as progress:

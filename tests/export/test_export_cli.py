@@ -68,7 +68,7 @@ def test_export_errors(run, tmp_path):
 
 
 def test_poisson_mesh_from_the_cli(run, tmp_path):
-    pytest.importorskip("open3d")
+    pytest.importorskip("open3d", exc_type=ImportError)  # also a broken install (a missing system library such as libusb)
     made = nerftwin("export", "mesh", run, "-o", tmp_path / "part.ply", "--method", "poisson", "--poisson-depth", "7", "--largest-component")
     assert made.returncode == 0, made.stderr
     assert "Poisson" in made.stdout

@@ -105,3 +105,16 @@ def test_remove_errors_say_what_to_do(room, tmp_path):
     train = nerftwin("train", room / "data", "-o", tmp_path / "r", "--language", "--encoder-weights", tmp_path / "none.bin")
     assert train.returncode == 1 and "does not exist" in train.stderr and not (tmp_path / "r").exists()
     assert not out.exists()
+
+
+def test_emd_scores_have_the_oracle_ceiling(room):
+    """Removing exactly the true furniture gives the oracle EMD; removing nothing gives no drop."""
+    from nerftwin.semantic.scoring import truth_labels
+
+    cloud = read_ply(room / "cloud.ply")
+    _, furniture = truth_labels(cloud.xyz, room / "data")
+    exact = removal_scores(cloud.xyz, furniture, room / "data")
+    assert exact["precision"] == 1.0 and exact["recall"] == 1.0
+    assert exact["emd_cleaned"] == pytest.approx(exact["emd_oracle"]) and exact["emd_drop"] == pytest.approx(exact["emd_drop_oracle"])
+    nothing = removal_scores(cloud.xyz, np.zeros(len(cloud), bool), room / "data")
+    assert nothing["emd_drop"] == pytest.approx(0.0, abs=1e-12) and nothing["emd_oracle"] == pytest.approx(exact["emd_oracle"])

@@ -24,6 +24,7 @@ from nerftwin.synthetic import write_synthetic
 from nerftwin.train.checkpoint import load_checkpoint
 from nerftwin.train.trainer import TrainConfig, train
 from nerftwin.viewer.live import LiveViewConfig, preview_camera
+from viewer_helpers import listeners
 
 TINY_MODEL = {"n_layers": 2, "width": 32, "skip_layer": 0, "view_width": 16, "n_coarse": 8, "n_fine": 8, "pos_freqs": 4, "dir_freqs": 2}
 OPTIONS = ["--model", "vanilla", "--batch-size", "64", "--device", "cpu"] + [a for k, v in TINY_MODEL.items() for a in ("--model-option", f"{k}={v}")]
@@ -48,18 +49,6 @@ def data(tmp_path_factory) -> Path:
 
 def _config(**kw) -> TrainConfig:
     return TrainConfig(**{"max_steps": 20, "batch_size": 64, "lr": 5e-3, "checkpoint_every": 1000, "log_every": 5, "device": "cpu", **kw})
-
-
-def _listeners(port: int) -> list[str]:
-    """Local addresses (hex, as /proc/net/tcp{,6} write them) listening on ``port``."""
-    found = []
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        for line in Path(table).read_text().splitlines()[1:]:
-            fields = line.split()
-            address, hex_port = fields[1].rsplit(":", 1)
-            if int(hex_port, 16) == port and fields[3] == "0A":  # 0A = LISTEN
-                found.append(address)
-    return found
 
 
 def _assert_stopped(port: int) -> None:
@@ -104,7 +93,7 @@ def test_live_view_shows_the_current_render_during_training(data, tmp_path):
     try:
         assert live.host == "127.0.0.1" and live.port > 0 and live.url == f"http://127.0.0.1:{live.port}"
         if Path("/proc/net/tcp").is_file():
-            assert _listeners(live.port) == ["0100007F"]  # 127.0.0.1 only
+            assert listeners(live.port) == ["0100007F"]  # 127.0.0.1 only
         assert len(live.frustums) == len(train_index) == 14
         train(dataset, tmp_path / "live", _config(), TINY_MODEL, on_state=on_state)
     finally:

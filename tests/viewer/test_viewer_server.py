@@ -18,6 +18,7 @@ from nerftwin.errors import InputError, NotAvailableError
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
 from nerftwin.scene.cameras import look_at
 from nerftwin.synthetic import write_synthetic
+from viewer_helpers import listeners
 
 
 def run_folder(root: Path) -> Path:
@@ -36,18 +37,6 @@ def run_folder(root: Path) -> Path:
     trimesh.creation.box(extents=(0.1, 0.2, 0.3)).export(out / "objects" / "object_000.glb")
     trimesh.creation.icosphere(subdivisions=1, radius=0.5).export(out / "mesh.glb")
     return out
-
-
-def listeners(port: int) -> list[str]:
-    """Local addresses (hex, as /proc/net/tcp{,6} write them) listening on ``port``."""
-    found = []
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        for line in Path(table).read_text().splitlines()[1:]:
-            fields = line.split()
-            address, hex_port = fields[1].rsplit(":", 1)
-            if int(hex_port, 16) == port and fields[3] == "0A":  # 0A = LISTEN
-                found.append(address)
-    return found
 
 
 def test_viewer_serves_the_scene_on_localhost_only(tmp_path):

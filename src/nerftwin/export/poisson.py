@@ -19,7 +19,8 @@ def open3d_module():  # noqa: ANN201 - the open3d module
     try:
         import open3d
     except ImportError as exc:
-        raise NotAvailableError("--method poisson needs Open3D, an optional extra: pip install 'nerftwin[poisson]' (or pip install open3d)") from exc
+        raise NotAvailableError(f"--method poisson needs Open3D, an optional extra: pip install 'nerftwin[poisson]' (or pip install open3d); "
+                                f"importing it failed: {exc}") from exc
     return open3d
 
 

@@ -29,6 +29,10 @@ DEMO_TAU = 0.005
 """F-score threshold in metres (5 mm)."""
 
 
+DEMO_TRAIN_STEPS = 1300
+"""The demo's training steps (measured: 2000 steps gave no better objects, see benchmarks/README.md)."""
+
+
 @dataclass
 class DemoConfig:
     """Settings of ``nerftwin demo``."""
@@ -37,10 +41,12 @@ class DemoConfig:
     """Width and height of the filmed frames in pixels."""
     views: int = 100
     """Frames of the synthetic video."""
-    train_seconds: float = 150.0
-    """Training budget in seconds (the rest of the run is about as long again on 2 cores)."""
-    train_steps: int | None = None
-    """Training steps (None: the model's default, cut by ``train_seconds``)."""
+    train_seconds: float = 300.0
+    """Longest training in seconds: a slow or loaded machine still ends the demo within 10 minutes
+    (with fewer steps; 0 = no limit)."""
+    train_steps: int | None = DEMO_TRAIN_STEPS
+    """Training steps (None: the model's default, cut by ``train_seconds``). A step budget makes the
+    result the same on every machine; 1300 steps take about 150 s on a quiet 2-core machine."""
     tau: float = DEMO_TAU
     """F-score threshold (metres)."""
     seed: int = 0

@@ -85,7 +85,8 @@ def truth_labels(xyz: np.ndarray, data: str | os.PathLike[str], method: str = "p
 
 
 def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike[str], method: str = "pixel", emd: bool = True) -> dict[str, Any]:
-    """Precision and recall of the removed furniture, share of architecture kept, EMD / Chamfer to the empty room.
+    """Precision and recall of the removed furniture, share of architecture kept, EMD / Chamfer to the empty room
+    (and ``emd_oracle``: the EMD with exactly the true furniture removed, the best a removal can do).
 
     Args:
         xyz: (N, 3) the uncleaned cloud (world frame). removed: (N,) bool.
@@ -111,8 +112,10 @@ def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike
         config = CompareConfig(normalize="unit", trim_to_equal=True, fscore_tau=0.01)
         before = compare_clouds(np.asarray(xyz, np.float64), empty, config)
         after = compare_clouds(np.asarray(xyz, np.float64)[~removed], empty, config)
+        oracle = compare_clouds(np.asarray(xyz, np.float64)[~furniture], empty, config)  # the ceiling: exactly the true furniture removed
         out.update({
             "emd_filled": before.summary["emd"], "emd_cleaned": after.summary["emd"], "emd_drop": 1.0 - after.summary["emd"] / before.summary["emd"],
             "chamfer_filled": before.summary["chamfer"], "chamfer_cleaned": after.summary["chamfer"],
+            "emd_oracle": oracle.summary["emd"], "emd_drop_oracle": 1.0 - oracle.summary["emd"] / before.summary["emd"],
         })
     return out
