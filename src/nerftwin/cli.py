@@ -890,6 +890,7 @@ def run_command(
     train_seconds: float = typer.Option(0.0, help="train: also stop after this many seconds (0: no limit)."),
     background: str = typer.Option("auto", help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned."),
     downscale: int = typer.Option(1, help="train: shrink images by this whole factor."),
+    view_dependent: Optional[bool] = typer.Option(None, "--view-dependent/--view-independent", help="train: view-dependent colour (default: the preset's; off for tabletop, where a matte floor would otherwise become a slab)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     checkpoint_every: int = typer.Option(500, help="train: checkpoint every N steps (a killed run resumes from the last)."),
     seed: int = typer.Option(0, help="Seed of training, RANSAC and sampling."),
@@ -921,7 +922,7 @@ def run_command(
 
     config = RunConfig(preset=preset, num_frames=num_frames, max_size=max_size, drop_misaligned=drop_misaligned, matcher=matcher,
                        camera_model=camera_model, max_features=max_features, marker_size=marker_size, masks=masks, model=model,
-                       train_steps=train_steps, train_seconds=train_seconds, background=background, downscale=downscale, device=device,
+                       train_steps=train_steps, train_seconds=train_seconds, background=background, view_dependent=view_dependent, downscale=downscale, device=device,
                        checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,
                        min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, eps_density=eps_density, min_points=min_points, objects=objects,
                        drop_on_planes=drop_on_planes, keep=keep, remove=remove, encoder=encoder, encoder_weights=str(encoder_weights) if encoder_weights else None, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,

@@ -46,6 +46,7 @@ def test_posed_input_runs_every_stage_after_poses(first_run) -> None:  # noqa: A
     assert manifest["kind"] == "posed"
     assert {s["status"] for s in manifest["stages"].values()} == {"done"}
     assert report.summary("train")["steps"] == 40
+    assert json.loads((out / "run" / "config.json").read_text())["model_config"]["sh_degree"] == 0  # tabletop: view-independent colour
     # the synthetic tabletop is metric: DBSCAN used the paper's 0.02 m
     assert report.summary("isolate")["eps"] == pytest.approx(0.02)
 
@@ -159,3 +160,4 @@ def test_presets_fill_drop_on_planes() -> None:
     assert resolve(RunConfig(preset="tabletop")).drop_on_planes is True  # a green screen: shadows and the marker lie on the floor
     assert resolve(RunConfig(preset="object")).drop_on_planes is False
     assert resolve(RunConfig(preset="tabletop", drop_on_planes=False)).drop_on_planes is False  # the user's word wins
+    assert resolve(RunConfig(preset="tabletop")).view_dependent is False and resolve(RunConfig(preset="object")).view_dependent is True

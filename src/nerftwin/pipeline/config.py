@@ -47,6 +47,10 @@ class RunConfig:
     """Also stop training after this many seconds (0: no limit)."""
     background: str = "auto"
     """Training background: auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned."""
+    view_dependent: bool | None = None
+    """train: view-dependent colour (the fast model's spherical harmonics of degree 1). Off for matte
+    scenes (the tabletop preset): a view-independent colour cannot fake a surface with a
+    semi-transparent slab, which is what a green floor seen from a ring of cameras becomes."""
     downscale: int = 1
     """Train on images shrunk by this whole factor."""
     device: str = "auto"
@@ -122,10 +126,10 @@ class RunConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False, "drop_on_planes": True, "eps_density": 2.5},
-    "object": {"objects_step": "isolate", "objects": "largest", "texture": True, "drop_on_planes": False, "eps_density": 0.0},
-    "room": {"objects_step": "remove", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0},
-    "endoscope": {"objects_step": "none", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0},
+    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False, "drop_on_planes": True, "eps_density": 2.5, "view_dependent": False},
+    "object": {"objects_step": "isolate", "objects": "largest", "texture": True, "drop_on_planes": False, "eps_density": 0.0, "view_dependent": True},
+    "room": {"objects_step": "remove", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0, "view_dependent": True},
+    "endoscope": {"objects_step": "none", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0, "view_dependent": True},
 }
 """Per-use-case values of the options left at ``None``: a green-screen tabletop of parts (000), one
 product (002, textured mesh), a room whose furniture is removed by words (001), an endoscope video

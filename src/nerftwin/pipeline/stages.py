@@ -194,7 +194,7 @@ def _train(ctx: RunContext) -> StageResult:
     run = ctx.out / RUN_FOLDER
     resume = "train" in ctx.resume and (run / CHECKPOINT_NAME).is_file()
     dataset = load_dataset(ctx.transforms, missing_images="drop")
-    result = train(dataset, run, _train_config(ctx), resume=resume, overwrite=not resume,
+    result = train(dataset, run, _train_config(ctx), _model_overrides(ctx), resume=resume, overwrite=not resume,
                    on_step=lambda step, total, m: ctx.progress(step, total, f"training  loss {m['loss']:.5f}  PSNR {m['psnr']:.2f} dB"))
     if result.stopped == "interrupted":
         raise KeyboardInterrupt
@@ -207,13 +207,21 @@ TRAIN_BUDGET = ("max_steps", "max_seconds")
 """Train options that set how long it trains: another budget continues the same run (``Stage.budget``)."""
 
 
+def _model_overrides(ctx: RunContext) -> dict[str, Any]:
+    """Model settings the run's options change: view-independent colour (``view_dependent`` off) for the fast model."""
+    if ctx.config.model == "fast" and ctx.config.view_dependent is False:
+        return {"sh_degree": 0}
+    return {}
+
+
 def _train_options(ctx: RunContext) -> dict[str, Any]:
     from nerftwin.train.trainer import RESUME_OVERRIDES
 
     options = asdict(_train_config(ctx))
     for key in RESUME_OVERRIDES:
         options.pop(key, None)  # what a resumed training takes from the new call (the budget, the device, …)
-    return options
+    overrides = _model_overrides(ctx)
+    return {**options, "model_overrides": overrides} if overrides else options
 
 
 def _train_budget(ctx: RunContext) -> dict[str, Any]:
