@@ -8,12 +8,7 @@ from nerftwin.errors import InputError
 from nerftwin.field.language import LanguageConfig, LanguageField, trilinear_lookup
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py: one torch thread
 
 
 def test_trilinear_lookup_reproduces_a_linear_function():

@@ -30,13 +30,7 @@ TINY_MODEL = {"n_layers": 2, "width": 32, "skip_layer": 0, "view_width": 16, "n_
 OPTIONS = ["--model", "vanilla", "--batch-size", "64", "--device", "cpu"] + [a for k, v in TINY_MODEL.items() for a in ("--model-option", f"{k}={v}")]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: on a shared 2-core machine two contending threads are several times slower."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py: one torch thread
 
 
 @pytest.fixture(scope="module")

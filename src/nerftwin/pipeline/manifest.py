@@ -120,15 +120,13 @@ class Manifest:
 
     def mark_done(self, name: str, key: str, outputs: list[str], seconds: float, summary: dict[str, Any]) -> None:
         """Record that stage ``name`` finished under ``key``, with its outputs (relative paths)."""
-        resume_key = self.stages.get(name, {}).get("resume_key", key)
-        self.stages[name] = {"status": "done", "key": key, "resume_key": resume_key, "outputs": outputs, "seconds": round(seconds, 3),
+        self.stages[name] = {"status": "done", "key": key, "resume_key": self.resume_key(name) or key, "outputs": outputs, "seconds": round(seconds, 3),
                              "summary": summary, "finished": time.time()}
         self.save()
 
     def mark_failed(self, name: str, key: str, error: str) -> None:
         """Record that stage ``name`` failed (the error's one-line message)."""
-        resume_key = self.stages.get(name, {}).get("resume_key", key)
-        self.stages[name] = {"status": "failed", "key": key, "resume_key": resume_key, "error": error, "finished": time.time()}
+        self.stages[name] = {"status": "failed", "key": key, "resume_key": self.resume_key(name) or key, "error": error, "finished": time.time()}
         self.save()
 
     def forget(self, names: Iterable[str]) -> None:

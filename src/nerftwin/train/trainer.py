@@ -262,6 +262,10 @@ def train(
     cfg_dict = dataclasses.asdict(config)
     image_names = _image_names(dataset)
 
+    # what a checkpoint holds of the run, besides the step, the time and the optimiser and generator states
+    run_state = {"model": model, "model_name": config.model, "train_config": cfg_dict, "frame": frame, "cameras": dataset.cameras,
+                 "image_names": image_names, "splits": dataset.splits, "data_root": str(dataset.root), "dataset_background": dataset.background}
+
     def checkpoint(step: int, elapsed: float, collective: bool = True) -> None:
         rng = {"batch": batch_gen.get_state(), f"sample_{device.type}": sample_gen.get_state()}
         if collective:  # every rank's generators; rank 0's weights (re-broadcast if the ranks drifted)
@@ -270,15 +274,12 @@ def train(
                 status("training processes had drifted apart; continuing from rank 0's weights")
         if not ctx.is_main:
             return
-        save_checkpoint(ckpt_file, model=model, model_name=config.model, model_config_obj=mconfig, train_config=cfg_dict, frame=frame,
-                        cameras=dataset.cameras, image_names=image_names, splits=dataset.splits, data_root=str(dataset.root), step=step,
-                        elapsed_s=elapsed, dataset_background=dataset.background, optimizer_state=optimizer.state_dict(), rng_state=rng)
+        save_checkpoint(ckpt_file, **run_state, model_config_obj=mconfig, step=step, elapsed_s=elapsed, optimizer_state=optimizer.state_dict(),
+                        rng_state=rng)
         status(f"checkpoint at step {step}")
 
     def live_state(step: int, elapsed: float) -> Checkpoint:
-        return Checkpoint(model=model, model_name=config.model, model_config=mconfig, train_config=cfg_dict, frame=frame,
-                          cameras=dataset.cameras, image_names=image_names, splits=dataset.splits, data_root=str(dataset.root),
-                          step=step, elapsed_s=elapsed, dataset_background=dataset.background)
+        return Checkpoint(**run_state, model_config=mconfig, step=step, elapsed_s=elapsed)
 
     central = torch.nonzero(pool.centrality <= config.precrop_fraction)[:, 0]
     if len(central) == 0:

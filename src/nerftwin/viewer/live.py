@@ -16,14 +16,14 @@ import numpy as np
 import torch
 
 from nerftwin.errors import InputError
+from nerftwin.io.images import to_uint8
 from nerftwin.render.renderer import render_camera
 from nerftwin.scene.cameras import Cameras
 from nerftwin.scene.dataset import Dataset
 from nerftwin.train.checkpoint import Checkpoint
-from nerftwin.viewer.scene import SceneLayers, frustum_pose
+from nerftwin.viewer.scene import FRUSTUM_COLOUR, SceneLayers, add_camera_frustums
 from nerftwin.viewer.server import DEFAULT_HOST, Viewer, import_viser
 
-FRUSTUM_COLOUR = (40, 90, 200)
 CHOSEN_COLOUR = (230, 120, 20)
 TEXT_INTERVAL_S = 0.5
 """Between renders, the step / loss / PSNR text is refreshed at most this often."""
@@ -61,11 +61,6 @@ def preview_camera(cameras: Cameras, index: int, max_side: int) -> Cameras:
     view = cameras[int(index)]
     side = int(max(view.width[0], view.height[0]))
     return view.scaled(max_side / side) if side > max_side else view
-
-
-def to_uint8(rgb: np.ndarray) -> np.ndarray:
-    """(H, W, 3) float in [0, 1] → (H, W, 3) uint8 (rounded)."""
-    return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
 def render_preview(state: Checkpoint, index: int, max_side: int, chunk: int = 8192) -> np.ndarray:
@@ -222,17 +217,8 @@ def start_live_view(dataset: Dataset, config: LiveViewConfig | None = None, labe
     try:
         layers = SceneLayers()
         server.scene.set_up_direction("+z")
-        cams = dataset.cameras
-        centres = cams.c2w[train_index, :3, 3]
+        centres = add_camera_frustums(server, dataset.cameras, dataset.image_paths, train_index, layers)
         layers.extent = float(np.ptp(centres, axis=0).max()) if len(centres) > 1 else 1.0
-        scale = 0.05 * max(layers.extent, 1e-3)
-        for k, i in enumerate(train_index):
-            wxyz, position = frustum_pose(cams.c2w[i])
-            name = f"/cameras/{k:05d}_{dataset.image_paths[i].stem}"
-            fov = 2.0 * np.arctan2(cams.height[i] / 2.0, cams.fy[i])
-            server.scene.add_camera_frustum(name, fov=float(fov), aspect=float(cams.width[i] / cams.height[i]), scale=scale,
-                                            wxyz=wxyz, position=position, color=FRUSTUM_COLOUR)
-            layers.add("cameras", name)
         return LiveView(Viewer(server=server, layers=layers, controls={}), dataset, train_index, config)
     except BaseException:
         server.stop()

@@ -12,6 +12,7 @@ import numpy as np
 from nerftwin.errors import NerftwinError
 from nerftwin.report.previews import subsample_indices
 from nerftwin.report.run_folder import RunFolder
+from nerftwin.scene.cameras import Cameras
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 """viser draws frustums looking down +z with y down (OpenCV); our cameras look down −z with y up."""
@@ -68,26 +69,41 @@ def _thumbnail(path: Path, side: int) -> np.ndarray | None:
         return None
 
 
+FRUSTUM_COLOUR = (40, 90, 200)
+"""Colour of the camera frustums."""
+
+
+def add_camera_frustums(server: Any, cameras: Cameras, image_paths: list[Path], indices: np.ndarray, added: SceneLayers,
+                        images: list[np.ndarray | None] | None = None) -> np.ndarray:
+    """One frustum per camera ``indices`` of ``cameras``, named ``/cameras/KKKKK_<image stem>``
+    by position k in ``indices``, sized to 5 % of the cameras' spread, with ``images[k]`` shown in it when given.
+
+    Returns:
+        (len(indices), 3) the cameras' centres.
+    """
+    indices = np.asarray(indices, dtype=np.int64)
+    centres = cameras.c2w[indices, :3, 3]
+    scale = 0.05 * max(float(np.ptp(centres, axis=0).max()) if len(indices) > 1 else 1.0, 1e-3)
+    for k, i in enumerate(indices):
+        wxyz, position = frustum_pose(cameras.c2w[i])
+        name = f"/cameras/{k:05d}_{image_paths[i].stem}"
+        fov = 2.0 * np.arctan2(cameras.height[i] / 2.0, cameras.fy[i])
+        server.scene.add_camera_frustum(name, fov=float(fov), aspect=float(cameras.width[i] / cameras.height[i]), scale=scale,
+                                        image=None if images is None else images[k], wxyz=wxyz, position=position, color=FRUSTUM_COLOUR)
+        added.add("cameras", name)
+    return centres
+
+
 def _add_cameras(server: Any, run: RunFolder, config: ViewerConfig, added: SceneLayers) -> np.ndarray | None:
     from nerftwin.io.transforms import read_transforms
 
     if not run.exists("transforms.json"):
         return None
     data = read_transforms(run.path("transforms.json"))
-    cams = data.cameras
-    centres = cams.c2w[:, :3, 3]
-    scale = 0.05 * max(float(np.ptp(centres, axis=0).max()) if len(cams) > 1 else 1.0, 1e-3)
-    for i in range(len(cams)):
-        wxyz, position = frustum_pose(cams.c2w[i])
-        image = None
-        if config.thumbnail_side and i < config.max_thumbnails and data.image_paths[i].is_file():
-            image = _thumbnail(data.image_paths[i], config.thumbnail_side)
-        name = f"/cameras/{i:05d}_{data.image_paths[i].stem}"
-        fov = 2.0 * np.arctan2(cams.height[i] / 2.0, cams.fy[i])
-        server.scene.add_camera_frustum(name, fov=float(fov), aspect=float(cams.width[i] / cams.height[i]), scale=scale,
-                                        image=image, wxyz=wxyz, position=position, color=(40, 90, 200))
-        added.add("cameras", name)
-    return centres
+    paths = data.image_paths
+    images = [_thumbnail(paths[i], config.thumbnail_side) if config.thumbnail_side and i < config.max_thumbnails and paths[i].is_file() else None
+              for i in range(len(data.cameras))]
+    return add_camera_frustums(server, data.cameras, paths, np.arange(len(data.cameras)), added, images)
 
 
 def _add_cloud(server: Any, name: str, path: Path, config: ViewerConfig, colour: np.ndarray | None, size: float) -> np.ndarray:
