@@ -59,6 +59,12 @@ def main() -> None:
     parser.add_argument("--resolution", type=int, default=256, help="mesh grid resolution (the export default)")
     parser.add_argument("--pad", type=float, default=0.01, help="object box widening (m), sideways and on top")
     parser.add_argument("--lift", type=float, default=0.01, help="object box bottom above the object's base (m)")
+    parser.add_argument("--box-margin", type=float, default=0.0,
+                        help="widen the data set's scene box by this many metres on every side (the tabletop's backdrop lies on its faces)")
+    parser.add_argument("--std-ratio", type=float, default=2.0, help="cloud std filter ratio (export cloud --std-ratio)")
+    parser.add_argument("--std-per-footprint", action="store_true", help="cloud std filter in pixel footprints (export cloud --std-per-footprint)")
+    parser.add_argument("--seen-only", action="store_true", help="mesh with --seen-only (drop faces no training camera sees)")
+    parser.add_argument("--largest-component", action="store_true", help="mesh with --largest-component")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--background", default="auto", help="training background (default: auto, as `nerftwin train`)")
     parser.add_argument("--model-option", action="append", default=[], help="fast model setting KEY=VALUE (repeatable; default: the model's defaults)")
@@ -72,6 +78,7 @@ def main() -> None:
     from nerftwin.evaluate.visibility import visible_mask
     from nerftwin.export.fromrun import export_cloud, export_mesh
     from nerftwin.export.mesh import MeshConfig
+    from nerftwin.export.pointcloud import CloudConfig
     from nerftwin.field.registry import train_defaults
     from nerftwin.io.ply import read_ply, write_ply
     from nerftwin.scene.dataset import load_dataset
@@ -91,6 +98,13 @@ def main() -> None:
             steps, train_s = ckpt.step, ckpt.elapsed_s
         else:
             write_synthetic("tabletop", data, size=args.size, views=args.views, texture=True)
+            if args.box_margin > 0:
+                for path in data.glob("transforms*.json"):
+                    meta = json.loads(path.read_text())
+                    if "scene_box" in meta:
+                        meta["scene_box"] = {"min": (np.array(meta["scene_box"]["min"]) - args.box_margin).tolist(),
+                                             "max": (np.array(meta["scene_box"]["max"]) + args.box_margin).tolist()}
+                        path.write_text(json.dumps(meta, indent=2))
             dataset = load_dataset(data)
             defaults = train_defaults("fast")
             if args.steps:
@@ -101,7 +115,7 @@ def main() -> None:
             steps, train_s = result.step, result.elapsed_s
 
         start = time.perf_counter()
-        cloud, counts = export_cloud(ckpt)
+        cloud, counts = export_cloud(ckpt, CloudConfig(std_ratio=args.std_ratio, std_per_footprint=args.std_per_footprint))
         cloud_s = time.perf_counter() - start
         write_ply(base / "cloud.ply", cloud)
 
@@ -127,7 +141,7 @@ def main() -> None:
             hi = np.array(obj["bbox_max"]) + args.pad
             entry: dict = {"box": [np.round(lo, 4).tolist(), np.round(hi, 4).tolist()]}
             try:
-                mesh, level = export_mesh(ckpt, MeshConfig(resolution=args.resolution), box=(lo, hi))
+                mesh, level = export_mesh(ckpt, MeshConfig(resolution=args.resolution, seen_only=args.seen_only, largest_component=args.largest_component), box=(lo, hi))
             except Exception as exc:  # noqa: BLE001 - report, do not stop the benchmark
                 entry["error"] = str(exc)
                 meshes[obj["name"]] = entry
@@ -144,14 +158,14 @@ def main() -> None:
 
         report = {
             "scene": "tabletop", "size": args.size, "views": args.views, "train_steps": steps, "train_s": round(train_s, 1), "reused": args.reuse,
-            "background": ckpt.train_config.get("background"), "model_options": overrides, "threads": args.threads,
-            "cloud": {"points": len(xyz), **counts, "export_s": round(cloud_s, 1),
+            "background": ckpt.train_config.get("background"), "box_margin": args.box_margin, "model_options": overrides, "threads": args.threads,
+            "cloud": {"std_ratio": args.std_ratio, "std_per_footprint": args.std_per_footprint, "points": len(xyz), **counts, "export_s": round(cloud_s, 1),
                       "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},
                       "fscore_all": {k: round(v, 4) for k, v in f_all.as_dict().items()},
                       "within_2cm": round(float(np.mean(d_cloud <= args.floater_distance)), 5),
                       "median_error_mm": round(1000 * float(np.median(d_cloud)), 3),
                       "truth_points": int(len(gt_xyz)), "truth_seen": int(seen.sum())},
-            "meshes": meshes,
+            "meshes": meshes, "mesh_options": {"seen_only": args.seen_only, "largest_component": args.largest_component},
             "load_avg": round(os.getloadavg()[0], 1),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         }

@@ -4,9 +4,13 @@ synth room (textured) → nerftwin train --language --encoder test → nerftwin 
 nerftwin remove (--mode field and --mode project), each a CLI call. The removal is scored against
 the scene's exact ground truth (``nerftwin.semantic.scoring``): furniture precision and recall,
 share of wall/floor/door/window points kept, and 001's Chamfer / EMD to the emptied room (unit
-normalisation, trimmed to equal size) for the filled and the cleaned cloud (Tables 2–3).
+normalisation, trimmed to equal size) for the filled and the cleaned cloud (Tables 2–3), against
+two empty rooms: its exact surfaces (``gt/points_empty.ply``) and, as 001 did (its ground truth is
+the LERF model of the physically emptied room), a reconstruction of the emptied room: ``synth
+room_empty`` (the same cameras) → ``train`` with the same settings → ``export cloud``.
 
 Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 800] [--work DIR [--reuse]]
+       [--references surfaces,reconstruction]
 """
 
 from __future__ import annotations
@@ -43,10 +47,12 @@ def main() -> None:
     parser.add_argument("--work", default=None, help="folder to keep the data, run and clouds in (default: a temporary one)")
     parser.add_argument("--model-option", action="append", default=[], help="passed to nerftwin train")
     parser.add_argument("--reuse", action="store_true", help="keep the data, run and cloud already in --work (made by this script)")
+    parser.add_argument("--references", default="surfaces,reconstruction",
+                        help="empty rooms to measure the EMD against: surfaces (exact), reconstruction (the emptied room captured and trained alike)")
     args = parser.parse_args()
 
     from nerftwin.io.ply import read_ply
-    from nerftwin.semantic.scoring import removal_scores
+    from nerftwin.semantic.scoring import distance_scores, removal_scores, truth_labels
 
     work = Path(args.work or tempfile.mkdtemp(prefix="nerftwin_removal_"))
     data, run = work / "room", work / "run"
@@ -58,15 +64,34 @@ def main() -> None:
                                           "--background", "black", "--language", "--encoder", "test", "--language-steps", args.language_steps, *options)
         times["export"] = cli("export", "cloud", run, "-o", work / "cloud.ply")
     cloud = read_ply(work / "cloud.ply")
+    references = [r.strip() for r in args.references.split(",") if r.strip()]
+    if set(references) - {"surfaces", "reconstruction"}:
+        raise SystemExit(f"--references: surfaces and/or reconstruction, got {args.references!r}")
+    empty_cloud = None
+    if "reconstruction" in references:
+        empty_data, empty_run, empty_ply = work / "room_empty", work / "run_empty", work / "cloud_empty.ply"
+        if not (args.reuse and empty_ply.is_file()):
+            times["synth_empty"] = cli("synth", "room_empty", "-o", empty_data, "--size", args.size, "--views", args.views, "--texture")
+            options = [x for kv in args.model_option for x in ("--model-option", kv)]
+            times["train_empty"] = cli("train", empty_data, "-o", empty_run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size,
+                                       "--background", "black", *options)
+            times["export_empty"] = cli("export", "cloud", empty_run, "-o", empty_ply)
+        empty_cloud = read_ply(empty_ply).xyz
     results = {}
     for mode in args.modes.split(","):
         out = work / mode / "cleaned.ply"
         times[f"remove_{mode}"] = cli("remove", run, "-o", out, "--mode", mode, "--encoder", "test")
         kept = {tuple(p) for p in read_ply(out).xyz.tolist()}
         removed = np.array([tuple(p) not in kept for p in cloud.xyz.tolist()])
-        scores = removal_scores(cloud.xyz, removed, data)
+        scores = removal_scores(cloud.xyz, removed, data, emd="surfaces" in references)
+        if empty_cloud is not None:
+            _, furniture = truth_labels(cloud.xyz, data)
+            scores["reconstruction"] = distance_scores(cloud.xyz, removed, furniture, empty_cloud)
         scores["bar"] = {"precision>=0.95": scores["precision"] >= 0.95, "recall>=0.90": scores["recall"] >= 0.90,
-                         "architecture_kept>=0.97": scores["architecture_kept"] >= 0.97, "emd_drop>=0.30": scores["emd_drop"] >= 0.30}
+                         "architecture_kept>=0.97": scores["architecture_kept"] >= 0.97}
+        for name, part in (("surfaces", scores), ("reconstruction", scores.get("reconstruction"))):
+            if part and "emd_drop" in part:
+                scores["bar"][f"emd_drop>=0.30 ({name})"] = part["emd_drop"] >= 0.30
         results[mode] = scores
     language = json.loads((run / "language.json").read_text())
     train = json.loads((run / "config.json").read_text())

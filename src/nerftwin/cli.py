@@ -684,6 +684,7 @@ def export_cloud_command(
     obb: Optional[str] = typer.Option(None, help="Oriented crop box cx,cy,cz,roll,pitch,yaw,sx,sy,sz (degrees, full sizes)."),
     outliers: str = typer.Option("std", help="Outlier removal: std (mean + 2 std of neighbour distance), radius or none."),
     std_ratio: float = typer.Option(2.0, help="std filter: ratio (nerfstudio's default of 10 keeps nearly everything)."),
+    std_per_footprint: bool = typer.Option(False, "--std-per-footprint", help="std filter: measure neighbour distances in each point's pixel footprint (keeps far, sparsely sampled surfaces; try --std-ratio 1)."),
     normals: bool = typer.Option(False, "--normals/--no-normals", help="Also write normals (from the density gradient's direction, estimated by PCA)."),
     split: str = typer.Option("train", help="Cameras whose views are back-projected: train, val, test or all."),
     downscale: int = typer.Option(1, help="Render the views this many times smaller (faster, fewer points)."),
@@ -699,7 +700,8 @@ def export_cloud_command(
 
     candidates = max_points(max_memory, CLOUD_BYTES_PER_CANDIDATE)
     ckpt = load_checkpoint(run)
-    config = CloudConfig(num_points=num_points, min_accumulation=min_accumulation, outliers=outliers, std_ratio=std_ratio, max_candidates=candidates)
+    config = CloudConfig(num_points=num_points, min_accumulation=min_accumulation, outliers=outliers, std_ratio=std_ratio,
+                         std_per_footprint=std_per_footprint, max_candidates=candidates)
     box = None if bbox is None else _box_option(bbox, ckpt.frame.scene_box_world)
     oriented = None if obb is None else parse_floats(obb, 9, "--obb")
     with _progress() as progress:
@@ -738,13 +740,14 @@ def export_mesh_command(
     texture_size: int = typer.Option(1024, help="Texture width and height in pixels."),
     target_faces: Optional[int] = typer.Option(None, help="Decimate to about this many faces (quadric error)."),
     largest_component: bool = typer.Option(False, "--largest-component", help="Keep only the largest connected piece."),
+    seen_only: bool = typer.Option(False, "--seen-only", help="Keep only faces the training cameras see (drops surfaces hidden inside and behind objects; the mesh is open there)."),
     method: str = typer.Option("marching-cubes", help="marching-cubes (on the density) or poisson (on the exported cloud; needs Open3D)."),
     poisson_depth: int = typer.Option(9, help="Poisson: octree depth."),
     poisson_trim: float = typer.Option(0.05, help="Poisson: drop vertices in this lowest quantile of sample density."),
 ) -> None:
     """Marching cubes on the field's density (or Poisson on its cloud), coloured or textured by the field: a CAD-ready mesh."""
     from nerftwin.errors import InputError
-    from nerftwin.export.fromrun import export_mesh, field_colour
+    from nerftwin.export.fromrun import export_mesh, field_colour, mesh_face_filter
     from nerftwin.export.mesh import MESH_SUFFIXES, MeshConfig, mesh_from_grid, write_mesh
 
     if output.suffix.lower() not in MESH_SUFFIXES:
@@ -753,7 +756,7 @@ def export_mesh_command(
         level = None if threshold == "auto" else float(threshold)
     except ValueError:
         raise InputError(f"--threshold must be auto or a number, got {threshold!r}") from None
-    config = MeshConfig(resolution=resolution, threshold=level, largest_component=largest_component, target_faces=target_faces,
+    config = MeshConfig(resolution=resolution, threshold=level, largest_component=largest_component, seen_only=seen_only, target_faces=target_faces,
                         texture=texture, texture_size=texture_size, method=method, poisson_depth=poisson_depth, poisson_trim=poisson_trim)
     if method == "poisson":
         from nerftwin.train.checkpoint import load_checkpoint
@@ -764,7 +767,8 @@ def export_mesh_command(
         at = "Poisson"
     else:
         ckpt, grid = _field_grid(run, bbox, resolution)
-        mesh, used = mesh_from_grid(grid, config, colour_fn=field_colour(ckpt))
+        with out.status("meshing" + (" and finding the faces the cameras see" if seen_only else "")):
+            mesh, used = mesh_from_grid(grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config))
         at = f"density {used:.4g}{' (auto)' if level is None else ''}"
     write_mesh(output, mesh)
     import trimesh

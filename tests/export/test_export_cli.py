@@ -86,3 +86,25 @@ def test_cloud_leaves_out_the_box_faces(run, tmp_path):
     assert len(xyz) > 100 and (np.abs(xyz) <= 0.3 - 0.006 + 1e-6).all()
     thin = nerftwin("export", "cloud", run, "-o", tmp_path / "thin.ply", "--bbox", "0.296,-0.3,-0.3,0.3,0.3,0.3")
     assert thin.returncode == 1 and "faces" in thin.stderr and not (tmp_path / "thin.ply").exists()
+
+
+def test_seen_only_drops_hidden_and_empty_space_faces(run, tmp_path):
+    """``seen_faces``: the part's outside is seen; a surface inside a ball end and one in empty space are not."""
+    from nerftwin.export.fromrun import export_mesh, seen_faces
+    from nerftwin.export.mesh import MeshConfig
+    from nerftwin.synthetic.scenes import OBJECT_AXIS
+    from nerftwin.train.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(run)
+    part, _ = export_mesh(ckpt, MeshConfig(resolution=40, largest_component=True))  # the bar with its ball ends
+    assert seen_faces(ckpt, part.vertices, part.faces).mean() > 0.5
+    inner = trimesh.creation.icosphere(subdivisions=1, radius=0.003)
+    hidden = inner.vertices + 0.2 * OBJECT_AXIS  # at the centre of the 4.5 cm ball end
+    floating = inner.vertices + np.array([0.0, 0.0, 0.2])  # 20 cm above the part, where nothing is
+    assert not seen_faces(ckpt, hidden, inner.faces, tolerance=0.0).any()  # 32-px views: half a pixel is 1.2 cm
+    assert not seen_faces(ckpt, floating, inner.faces).any()
+    culled, _ = export_mesh(ckpt, MeshConfig(resolution=40, seen_only=True, largest_component=True))
+    assert 0.5 * len(part.faces) < len(culled.faces) < len(part.faces)
+    done = nerftwin("export", "mesh", run, "-o", tmp_path / "seen.ply", "--resolution", "40", "--seen-only", "--largest-component")
+    assert done.returncode == 0, done.stderr
+    assert len(trimesh.load(tmp_path / "seen.ply", force="mesh").faces) == len(culled.faces)

@@ -72,6 +72,29 @@ def test_outlier_filters_remove_floaters_and_keep_the_surface():
         assert keep[5000:].mean() < 0.1
 
 
+def test_footprint_filter_keeps_a_far_sparse_surface():
+    """Back-projected pixels are sparser where the surface is far: measured in pixel footprints, the
+    std filter keeps a far plane sampled at its footprint and still drops floaters near the camera."""
+    rng = np.random.default_rng(1)
+    focal = 100.0
+
+    def plane(distance: float, n: int) -> np.ndarray:  # a pixel grid's back-projection at that distance
+        side = int(np.sqrt(n))
+        u = (np.arange(side) - side / 2) * distance / focal
+        gx, gy = np.meshgrid(u, u)
+        return np.c_[gx.ravel(), gy.ravel(), np.full(side * side, distance)]
+
+    near, far = plane(1.0, 4900), plane(6.0, 900)  # spacing 1 cm and 6 cm; the far one a minority, as in a capture
+    floaters = np.c_[rng.uniform(-0.3, 0.3, (40, 2)), rng.uniform(0.4, 0.9, 40)]
+    xyz = np.concatenate([near, far, floaters])
+    footprint = xyz[:, 2] / focal  # camera at the origin
+    plain = statistical_inliers(xyz, 16, 1.0)
+    scaled = statistical_inliers(xyz, 16, 1.0, footprint)
+    n, m = len(near), len(near) + len(far)
+    assert plain[n:m].mean() < 0.05  # the plain filter throws the far plane away
+    assert scaled[:m].mean() > 0.97 and scaled[m:].mean() < 0.2
+
+
 def test_few_points_render_a_share_of_the_pixels():
     """Asking for fewer points than the views hold renders only a random share of the pixels,
     sized by a probe so that about OVERSAMPLE · num_points survive, and the points stay exact."""

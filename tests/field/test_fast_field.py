@@ -135,6 +135,20 @@ def test_config_errors():
         FastConfig(sh_degree=3)
 
 
+def test_distortion_loss_starts_at_its_step():
+    """``distortion_start``: no distortion term before that training step, the packed loss from it on."""
+    model = _model(distortion=0.01, distortion_start=10, termination=0.0)
+    model.train()
+    origins = torch.tensor([[0.0, 0.0, 3.0], [0.2, -0.1, 3.0]])
+    directions = torch.nn.functional.normalize(torch.tensor([[0.0, 0.0, -1.0], [0.1, 0.05, -1.0]]), dim=1)
+    near, far, background = torch.zeros(2), torch.full((2,), 6.0), torch.ones(2, 3)
+    model.before_step(5)
+    assert "loss_distortion" not in model.render_rays(origins, directions, near, far, background)
+    model.before_step(10)
+    out = model.render_rays(origins, directions, near, far, background)
+    assert float(out["loss_distortion"].detach()) > 0.0
+
+
 def test_distortion_loss_against_the_double_sum():
     from nerftwin.field.fast import distortion_loss
 

@@ -118,3 +118,18 @@ def test_emd_scores_have_the_oracle_ceiling(room):
     assert exact["emd_cleaned"] == pytest.approx(exact["emd_oracle"]) and exact["emd_drop"] == pytest.approx(exact["emd_drop_oracle"])
     nothing = removal_scores(cloud.xyz, np.zeros(len(cloud), bool), room / "data")
     assert nothing["emd_drop"] == pytest.approx(0.0, abs=1e-12) and nothing["emd_oracle"] == pytest.approx(exact["emd_oracle"])
+
+
+def test_emd_scores_against_a_given_empty_room(room):
+    """With the cloud's own architecture as the empty room, the oracle removal matches it exactly (EMD 0)."""
+    from nerftwin.semantic.scoring import truth_labels
+
+    cloud = read_ply(room / "cloud.ply")
+    _, furniture = truth_labels(cloud.xyz, room / "data")
+    reference = np.asarray(cloud.xyz, np.float64)[~furniture]
+    scores = removal_scores(cloud.xyz, furniture, room / "data", empty=reference)
+    assert scores["emd_reference"] == "given cloud"
+    assert scores["emd_oracle"] == pytest.approx(0.0, abs=1e-9) and scores["emd_drop_oracle"] == pytest.approx(1.0)
+    assert scores["emd_filled"] > 0.0 and scores["chamfer_cleaned"] == pytest.approx(0.0, abs=1e-9)
+    surfaces = removal_scores(cloud.xyz, furniture, room / "data")
+    assert surfaces["emd_reference"] == "exact surfaces" and surfaces["emd_oracle"] > 0.0

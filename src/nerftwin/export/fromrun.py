@@ -13,10 +13,11 @@ import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.export.grid import GridConfig, sample_grid
-from nerftwin.export.mesh import Mesh, MeshConfig, finish_mesh, mesh_from_grid
+from nerftwin.export.mesh import FaceFilter, Mesh, MeshConfig, finish_mesh, mesh_from_grid
 from nerftwin.export.pointcloud import CloudConfig, cloud_from_views, estimate_normals, obb_mask
 from nerftwin.io.grid import DensityGrid
 from nerftwin.io.ply import PointCloud
+from nerftwin.scene.cameras import Cameras
 from nerftwin.train.checkpoint import Checkpoint
 
 Progress = Callable[[int, int], None]
@@ -113,6 +114,54 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
     return cloud, counts
 
 
+def rendered_distances(ckpt: Checkpoint, cameras: Cameras, min_accumulation: float = 0.5) -> Callable[[int], np.ndarray]:
+    """Frame index → (H, W) rendered median distance along each pixel's ray (world units; inf where
+    the accumulation is below ``min_accumulation``), for ``cameras`` at their resolution."""
+    from nerftwin.render.renderer import render_camera
+
+    background = ckpt.render_background()
+
+    def distances(i: int) -> np.ndarray:
+        out = render_camera(ckpt.model, ckpt.frame, cameras, i, background)
+        return np.where(out["accumulation"] >= min_accumulation, out["depth_median"], np.inf)
+
+    return distances
+
+
+SEEN_MAX_SIDE = 256
+"""``seen_faces`` renders the views at most this many pixels on their longer side."""
+
+
+def seen_faces(ckpt: Checkpoint, vertices: np.ndarray, faces: np.ndarray, tolerance: float = 0.01, split: str = "train",
+               on_view: Progress | None = None) -> np.ndarray:
+    """(F,) True for faces whose three vertices some camera of ``split`` sees.
+
+    A vertex (world, (V, 3)) is seen by a camera when it projects into the image and its distance
+    to the camera agrees with the rendered median distance there within ``tolerance`` × distance
+    plus half a pixel footprint (the nearest pixel's centre is up to half a pixel away). Views are rendered at most ``SEEN_MAX_SIDE`` pixels wide.
+    """
+    from nerftwin.scene.rays import project_points
+
+    vertices = np.asarray(vertices, dtype=np.float64)
+    indices = split_indices(ckpt, split)
+    longest = float(max(ckpt.cameras.width.max(), ckpt.cameras.height.max()))
+    cameras = ckpt.cameras.scaled(min(1.0, SEEN_MAX_SIDE / longest))
+    distances = rendered_distances(ckpt, cameras)
+    seen = np.zeros(len(vertices), dtype=bool)
+    for n, i in enumerate(indices):
+        i = int(i)
+        rendered = distances(i)
+        h, w = rendered.shape
+        pixels, z = project_points(cameras, i, vertices)
+        inside = np.flatnonzero((z > 0) & (pixels[:, 0] >= 0) & (pixels[:, 0] < w) & (pixels[:, 1] >= 0) & (pixels[:, 1] < h) & ~seen)
+        distance = np.linalg.norm(vertices[inside] - cameras.c2w[i, :3, 3], axis=1)
+        there = rendered[pixels[inside, 1].astype(np.int64), pixels[inside, 0].astype(np.int64)]
+        seen[inside[np.abs(distance - there) <= tolerance * distance + 0.5 * distance / float(cameras.fx[i])]] = True
+        if on_view is not None:
+            on_view(n + 1, len(indices))
+    return seen[np.asarray(faces)].all(axis=1)
+
+
 def export_mesh(ckpt: Checkpoint, config: MeshConfig = MeshConfig(), box: tuple[np.ndarray, np.ndarray] | None = None,
                 on_chunk: Progress | None = None) -> tuple[Mesh, float]:
     """Marching cubes on the field's density over ``box`` (default: scene box), coloured by the field;
@@ -129,6 +178,13 @@ def export_mesh(ckpt: Checkpoint, config: MeshConfig = MeshConfig(), box: tuple[
         cloud, _ = export_cloud(ckpt, CloudConfig(), box=(lo, hi), normals=True)
         vertices, faces = poisson_mesh(cloud.xyz.astype(np.float64), cloud.normals.astype(np.float64), config.poisson_depth,
                                        config.poisson_trim, (lo, hi))
-        return finish_mesh(vertices, faces, config, field_colour(ckpt)), float("nan")
+        return finish_mesh(vertices, faces, config, field_colour(ckpt), mesh_face_filter(ckpt, config)), float("nan")
     grid = field_grid(ckpt, box, config.resolution, on_chunk=on_chunk)
-    return mesh_from_grid(grid, config, colour_fn=field_colour(ckpt))
+    return mesh_from_grid(grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config))
+
+
+def mesh_face_filter(ckpt: Checkpoint, config: MeshConfig) -> FaceFilter | None:
+    """The face filter ``config`` asks for (``seen_faces`` with ``seen_only``), or None."""
+    if not config.seen_only:
+        return None
+    return lambda vertices, faces: seen_faces(ckpt, vertices, faces, config.seen_tolerance)

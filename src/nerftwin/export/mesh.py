@@ -34,6 +34,12 @@ class MeshConfig:
     """Iso-level of the density; None = automatic (``auto_threshold``: Otsu on log(1 + density))."""
     largest_component: bool = False
     """Keep only the largest connected piece (drops islands and floaters)."""
+    seen_only: bool = False
+    """Keep only faces the training cameras see (``export.fromrun.seen_faces``): drops the surfaces the
+    density holds where no view looked (inside and behind objects); the mesh is then open there."""
+    seen_tolerance: float = 0.01
+    """seen_only: a vertex is seen when its distance to a camera is within this fraction (plus half a
+    pixel footprint) of the depth rendered there."""
     target_faces: int | None = None
     """Decimate (quadric error) to about this many faces; None keeps all."""
     texture: bool = False
@@ -215,9 +221,16 @@ def bake_texture(vertices: np.ndarray, faces: np.ndarray, colour_fn: ColourFn, s
     return new_vertices, new_faces, uv.astype(np.float64), filled.astype(np.float32) / 255.0
 
 
-def mesh_from_grid(grid: DensityGrid, config: MeshConfig = MeshConfig(), colour_fn: ColourFn | None = None) -> tuple[Mesh, float]:
+FaceFilter = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""vertices (V, 3), faces (F, 3) → (F,) True for the faces to keep."""
+
+
+def mesh_from_grid(grid: DensityGrid, config: MeshConfig = MeshConfig(), colour_fn: ColourFn | None = None,
+                   face_filter: FaceFilter | None = None) -> tuple[Mesh, float]:
     """Marching cubes at the configured or automatic level, then islands, decimation and colour.
 
+    Args:
+        face_filter: applied first to the marching-cubes faces (e.g. ``seen_faces`` for ``seen_only``).
     Returns:
         the mesh and the iso-level used.
     """
@@ -227,11 +240,21 @@ def mesh_from_grid(grid: DensityGrid, config: MeshConfig = MeshConfig(), colour_
         raise InputError(f"no surface at density {level:.4g} in the box; lower --threshold or widen --bbox")
     if colour_fn is None and grid.rgb is not None:
         colour_fn = _grid_colour(grid)
-    return finish_mesh(vertices, faces, config, colour_fn), level
+    return finish_mesh(vertices, faces, config, colour_fn, face_filter), level
 
 
-def finish_mesh(vertices: np.ndarray, faces: np.ndarray, config: MeshConfig, colour_fn: ColourFn | None) -> Mesh:
-    """Islands, decimation, then vertex colours or a baked texture: vertices (V, 3), faces (F, 3) → ``Mesh``."""
+def finish_mesh(vertices: np.ndarray, faces: np.ndarray, config: MeshConfig, colour_fn: ColourFn | None,
+                face_filter: FaceFilter | None = None) -> Mesh:
+    """Face filter, islands, decimation, then vertex colours or a baked texture: vertices (V, 3), faces (F, 3) → ``Mesh``.
+
+    Raises:
+        InputError: the face filter keeps no face.
+    """
+    if face_filter is not None:
+        faces = faces[face_filter(vertices, faces)]
+        if len(faces) == 0:
+            raise InputError("no face of the mesh is seen by the training cameras; drop --seen-only or check --bbox")
+        vertices, faces, _ = remove_unused_vertices(vertices, faces)
     if config.largest_component:
         faces = faces[largest_component(vertices, faces)]
         vertices, faces, _ = remove_unused_vertices(vertices, faces)

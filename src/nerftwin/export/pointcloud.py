@@ -36,6 +36,12 @@ class CloudConfig:
     """Neighbours for the statistical filter and normal estimation."""
     std_ratio: float = 2.0
     """Statistical filter: a point is an outlier above mean + ``std_ratio``·std (nerfstudio uses 10)."""
+    std_per_footprint: bool = False
+    """Statistical filter: measure each point's mean neighbour distance in its pixel footprints
+    (distance to the camera that saw it / focal length), so the sparser far surfaces are not taken
+    for outliers. Tabletop after 5000 steps, at ratio 1: F@5 mm 0.714 → 0.771 and 96.6 → 97.3 %
+    within 2 cm against the plain filter at ratio 2; but it drops more of the near parts' points
+    (the demo's box: F 0.811 → 0.783), so it is not the default."""
     radius: float | None = None
     """Radius filter: neighbourhood radius (default: the median distance to the 2·min_neighbours-th neighbour)."""
     min_neighbours: int = 8
@@ -84,14 +90,22 @@ def obb_mask(xyz: np.ndarray, center: np.ndarray, rpy_deg: np.ndarray, size: np.
     return (np.abs(local) <= size / 2.0).all(axis=1)
 
 
-def statistical_inliers(xyz: np.ndarray, neighbours: int = 16, std_ratio: float = 2.0) -> np.ndarray:
-    """(N,) True for points whose mean distance to their neighbours is ≤ mean + std_ratio · std."""
+def statistical_inliers(xyz: np.ndarray, neighbours: int = 16, std_ratio: float = 2.0, footprint: np.ndarray | None = None) -> np.ndarray:
+    """(N,) True for points whose mean distance to their neighbours is ≤ mean + std_ratio · std.
+
+    Args:
+        xyz: (N, 3) points.
+        footprint: (N,) each point's pixel footprint (world units); when given, the mean distances
+            are measured in footprints, so a surface sampled sparsely because it is far stays in.
+    """
     from scipy.spatial import cKDTree
 
     if len(xyz) <= neighbours:
         return np.ones(len(xyz), dtype=bool)
     dist, _ = cKDTree(xyz).query(xyz, k=neighbours + 1, workers=-1)
     mean = dist[:, 1:].mean(axis=1)
+    if footprint is not None:
+        mean = mean / np.maximum(np.asarray(footprint, dtype=np.float64), 1e-12)
     return mean <= mean.mean() + std_ratio * mean.std()
 
 
@@ -206,7 +220,7 @@ def cloud_from_views(
     Raises:
         InputError: no point survives.
     """
-    xyz_parts, rgb_parts, eye_parts = [], [], []
+    xyz_parts, rgb_parts, eye_parts, focal_parts = [], [], [], []
     counts = {"pixels": 0, "rendered": 0, "accumulated": 0}
     key = "depth_median" if config.depth == "median" else "depth"
     pixels = _view_pixels(cameras, indices)
@@ -233,24 +247,27 @@ def cloud_from_views(
         xyz_parts.append(xyz_all[keep].astype(np.float32))
         rgb_parts.append(out["rgb"].reshape(-1, 3)[keep])
         eye_parts.append(np.broadcast_to(cameras.c2w[int(i), :3, 3], (int(keep.sum()), 3)).astype(np.float32))
+        focal_parts.append(np.full(int(keep.sum()), float(cameras.fx[int(i)]), np.float32))
         if on_view is not None:
             on_view(n + 1, len(indices))
     xyz = np.concatenate(xyz_parts) if xyz_parts else np.zeros((0, 3), np.float32)
     rgb = np.concatenate(rgb_parts) if rgb_parts else np.zeros((0, 3), np.float32)
     eyes = np.concatenate(eye_parts) if eye_parts else np.zeros((0, 3), np.float32)
+    focal = np.concatenate(focal_parts) if focal_parts else np.zeros(0, np.float32)
     mask = np.ones(len(xyz), dtype=bool)
     if bbox is not None:
         mask &= bbox_mask(xyz, *bbox)
     if keep_fn is not None:
         mask &= keep_fn(xyz)
     counts["cropped"] = int(mask.sum())
-    xyz, rgb, eyes = xyz[mask], rgb[mask], eyes[mask]
+    xyz, rgb, eyes, focal = xyz[mask], rgb[mask], eyes[mask], focal[mask]
     if len(xyz) > config.num_points:
         pick = np.sort(np.random.default_rng(config.seed).choice(len(xyz), config.num_points, replace=False))
-        xyz, rgb, eyes = xyz[pick], rgb[pick], eyes[pick]
+        xyz, rgb, eyes, focal = xyz[pick], rgb[pick], eyes[pick], focal[pick]
     counts["sampled"] = len(xyz)
     if config.outliers == "std":
-        inliers = statistical_inliers(xyz, config.neighbours, config.std_ratio)
+        footprint = np.linalg.norm(xyz.astype(np.float64) - eyes, axis=1) / focal if config.std_per_footprint else None
+        inliers = statistical_inliers(xyz, config.neighbours, config.std_ratio, footprint)
     elif config.outliers == "radius":
         inliers = radius_inliers(xyz, config.radius, config.min_neighbours)
     else:

@@ -102,6 +102,9 @@ class FastConfig:
     distortion: float = 0.0
     """Weight of mip-NeRF 360's distortion loss (``distortion_loss``): pulls each ray's weight into
     a thin surface instead of a semi-transparent slab (0: off)."""
+    distortion_start: int = 0
+    """The distortion loss is applied from this step on (0: from the start): once the geometry has
+    formed, so it sharpens surfaces instead of collapsing the initial fog onto the cameras."""
     keep_faces: bool = True
     """Never prune the grid points on the box's faces (bounded scenes): a fixed background leaves
     the world beyond the box to be painted there, which needs time to grow past ``occupancy_alpha``."""
@@ -382,6 +385,8 @@ class FastModel(RadianceModel):
         self.config = config
         self.grid = FastField(config, contraction)
         self.schedule = _resolution_schedule(config)
+        self.current_step = 0
+        """The training step ``before_step`` was last called for."""
 
     @property
     def field(self) -> FastField:
@@ -411,6 +416,7 @@ class FastModel(RadianceModel):
     def before_step(self, step: int) -> bool:
         """Grow the grid and refresh occupancy on schedule; True when parameters were replaced."""
         changed = False
+        self.current_step = step
         for k, at in enumerate(self.config.upsample_steps):
             if step == at:
                 self.grid.upsample(self.schedule[k + 1], occupancy=step >= self.config.occupancy_start)
@@ -606,7 +612,7 @@ class FastModel(RadianceModel):
             out["loss_sparsity"] = self.config.sparsity * (optical.sum() / n_rays if self.config.sparsity_mean == "ray" else optical.mean())
         if tv:
             out["loss_tv"] = self.config.tv_density * (differences**2).mean() * 3.0
-        if self.training and self.config.distortion > 0 and len(w):
+        if self.training and self.config.distortion > 0 and len(w) and self.current_step >= self.config.distortion_start:
             out["loss_distortion"] = self.config.distortion * distortion_loss(w, t, delta, ray, n_rays)
         return out
 

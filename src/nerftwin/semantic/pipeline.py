@@ -57,18 +57,6 @@ def input_cloud(ckpt: Checkpoint, run: str | os.PathLike[str], cloud: str | os.P
     return exported, f"exported from {run_folder(run)} (export cloud defaults)"
 
 
-def _depth_maps(ckpt: Checkpoint, cameras: Any, min_accumulation: float = 0.5) -> Callable[[int], np.ndarray]:
-    from nerftwin.render.renderer import render_camera
-
-    background = ckpt.render_background()
-
-    def depth(i: int) -> np.ndarray:
-        out = render_camera(ckpt.model, ckpt.frame, cameras, i, background)
-        return np.where(out["accumulation"] >= min_accumulation, out["depth_median"], np.inf)
-
-    return depth
-
-
 def remove_from_run(
     run: str | os.PathLike[str],
     cloud: PointCloud,
@@ -116,6 +104,7 @@ def remove_from_run(
         candidates = candidate_scales(float(head.scale_range[0]), float(head.scale_range[1]), config.auto_scales)
         n_unseen = 0
     else:
+        from nerftwin.export.fromrun import rendered_distances
         from nerftwin.scene.dataset import load_dataset
         from nerftwin.semantic.pyramid import PyramidConfig, dataset_pyramid
 
@@ -131,7 +120,7 @@ def remove_from_run(
         pyramid = dataset_pyramid(dataset, train_index, encoder, PyramidConfig(downscale=downscale),
                                   on_image=lambda d, t: progress("crop pyramid", d, t), on_status=on_status)
         cameras = ckpt.cameras.scaled(1.0 / downscale) if downscale != 1 else ckpt.cameras
-        seen = sightings(xyz, cameras, train_index, _depth_maps(ckpt, cameras), config.depth_tolerance,
+        seen = sightings(xyz, cameras, train_index, rendered_distances(ckpt, cameras), config.depth_tolerance,
                          on_view=lambda d, t: progress("finding the points in the views", d, t))
         embed = projection_embedder(seen, pyramid, len(xyz))
         fr = pyramid.config.fractions

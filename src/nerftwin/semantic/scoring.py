@@ -8,8 +8,9 @@ independently of how accurate the field's depth is. ``truth_labels(..., method="
 instead takes the label of the nearest ground-truth surface sample (``gt/points.ply``) within
 ``tau`` (points farther from every surface count as floaters, label 0). Furniture = the scene's
 non-architectural objects. The EMD and Chamfer distances to the emptied
-room (``gt/points_empty.ply``) follow 001: each cloud normalised to the unit sphere, the larger
-trimmed to the size of the smaller.
+room follow 001: each cloud normalised to the unit sphere, the larger trimmed to the size of the
+smaller; the empty room is its exact surfaces (``gt/points_empty.ply``) or, as in 001, a cloud
+reconstructed from a capture of the emptied room.
 """
 
 from __future__ import annotations
@@ -84,15 +85,18 @@ def truth_labels(xyz: np.ndarray, data: str | os.PathLike[str], method: str = "p
     return label, np.isin(label, _furniture_labels(gt))
 
 
-def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike[str], method: str = "pixel", emd: bool = True) -> dict[str, Any]:
+def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike[str], method: str = "pixel", emd: bool = True,
+                   empty: np.ndarray | None = None) -> dict[str, Any]:
     """Precision and recall of the removed furniture, share of architecture kept, EMD / Chamfer to the empty room
     (and ``emd_oracle``: the EMD with exactly the true furniture removed, the best a removal can do).
 
     Args:
         xyz: (N, 3) the uncleaned cloud (world frame). removed: (N,) bool.
         data: the synthetic data set folder. method: how points are labelled (``truth_labels``).
+        empty: (M, 3) the empty room to measure against; None: its exact surfaces (``gt/points_empty.ply``).
+            001 measures against a reconstruction of the physically emptied room, captured and
+            reconstructed as the furnished one was (``synth room_empty`` with the same cameras).
     """
-    from nerftwin.evaluate.compare import CompareConfig, compare_clouds
     from nerftwin.io.ply import read_ply
 
     removed = np.asarray(removed, bool)
@@ -108,14 +112,31 @@ def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike
         "architecture_kept": float((~removed & architecture).sum() / max(int(architecture.sum()), 1)),
     }
     if emd:
-        empty = read_ply(Path(data) / "gt" / "points_empty.ply").xyz
-        config = CompareConfig(normalize="unit", trim_to_equal=True, fscore_tau=0.01)
-        before = compare_clouds(np.asarray(xyz, np.float64), empty, config)
-        after = compare_clouds(np.asarray(xyz, np.float64)[~removed], empty, config)
-        oracle = compare_clouds(np.asarray(xyz, np.float64)[~furniture], empty, config)  # the ceiling: exactly the true furniture removed
-        out.update({
-            "emd_filled": before.summary["emd"], "emd_cleaned": after.summary["emd"], "emd_drop": 1.0 - after.summary["emd"] / before.summary["emd"],
-            "chamfer_filled": before.summary["chamfer"], "chamfer_cleaned": after.summary["chamfer"],
-            "emd_oracle": oracle.summary["emd"], "emd_drop_oracle": 1.0 - oracle.summary["emd"] / before.summary["emd"],
-        })
+        reference = read_ply(Path(data) / "gt" / "points_empty.ply").xyz if empty is None else empty
+        out.update(distance_scores(xyz, removed, furniture, reference))
+        out["emd_reference"] = "exact surfaces" if empty is None else "given cloud"
     return out
+
+
+def distance_scores(xyz: np.ndarray, removed: np.ndarray, furniture: np.ndarray, empty: np.ndarray) -> dict[str, float]:
+    """001's distances to the empty room for the filled cloud, the cleaned one and the oracle (true furniture removed).
+
+    Args:
+        xyz: (N, 3) the filled cloud. removed, furniture: (N,) bool. empty: (M, 3) the empty room.
+    Returns:
+        ``emd_filled``, ``emd_cleaned``, ``emd_drop`` (1 − cleaned / filled), ``chamfer_filled``,
+        ``chamfer_cleaned``, ``emd_oracle``, ``emd_drop_oracle``: each cloud normalised to the unit
+        sphere and the larger trimmed to the size of the smaller (001).
+    """
+    from nerftwin.evaluate.compare import CompareConfig, compare_clouds
+
+    config = CompareConfig(normalize="unit", trim_to_equal=True, fscore_tau=0.01)
+    xyz, empty = np.asarray(xyz, np.float64), np.asarray(empty, np.float64)
+    before = compare_clouds(xyz, empty, config)
+    after = compare_clouds(xyz[~np.asarray(removed, bool)], empty, config)
+    oracle = compare_clouds(xyz[~np.asarray(furniture, bool)], empty, config)
+    return {
+        "emd_filled": before.summary["emd"], "emd_cleaned": after.summary["emd"], "emd_drop": 1.0 - after.summary["emd"] / before.summary["emd"],
+        "chamfer_filled": before.summary["chamfer"], "chamfer_cleaned": after.summary["chamfer"],
+        "emd_oracle": oracle.summary["emd"], "emd_drop_oracle": 1.0 - oracle.summary["emd"] / before.summary["emd"],
+    }
