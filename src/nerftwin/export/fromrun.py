@@ -138,7 +138,8 @@ def seen_faces(ckpt: Checkpoint, vertices: np.ndarray, faces: np.ndarray, tolera
 
     A vertex (world, (V, 3)) is seen by a camera when it projects into the image and its distance
     to the camera agrees with the rendered median distance there within ``tolerance`` × distance
-    plus half a pixel footprint (the nearest pixel's centre is up to half a pixel away). Views are rendered at most ``SEEN_MAX_SIDE`` pixels wide.
+    plus half a pixel footprint (the nearest pixel's centre is up to half a pixel away). Views are
+    rendered at most ``SEEN_MAX_SIDE`` pixels wide.
     """
     from nerftwin.scene.rays import project_points
 
