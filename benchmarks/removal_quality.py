@@ -77,16 +77,16 @@ def main() -> None:
                                        "--background", "black", *options)
             times["export_empty"] = cli("export", "cloud", empty_run, "-o", empty_ply)
         empty_cloud = read_ply(empty_ply).xyz
+    labels = truth_labels(cloud.xyz, data)  # the same cloud for every mode: label it once
     results = {}
     for mode in args.modes.split(","):
         out = work / mode / "cleaned.ply"
         times[f"remove_{mode}"] = cli("remove", run, "-o", out, "--mode", mode, "--encoder", "test")
         kept = {tuple(p) for p in read_ply(out).xyz.tolist()}
         removed = np.array([tuple(p) not in kept for p in cloud.xyz.tolist()])
-        scores = removal_scores(cloud.xyz, removed, data, emd="surfaces" in references)
+        scores = removal_scores(cloud.xyz, removed, data, emd="surfaces" in references, labels=labels)
         if empty_cloud is not None:
-            _, furniture = truth_labels(cloud.xyz, data)
-            scores["reconstruction"] = distance_scores(cloud.xyz, removed, furniture, empty_cloud)
+            scores["reconstruction"] = distance_scores(cloud.xyz, removed, labels[1], empty_cloud)
         scores["bar"] = {"precision>=0.95": scores["precision"] >= 0.95, "recall>=0.90": scores["recall"] >= 0.90,
                          "architecture_kept>=0.97": scores["architecture_kept"] >= 0.97}
         for name, part in (("surfaces", scores), ("reconstruction", scores.get("reconstruction"))):

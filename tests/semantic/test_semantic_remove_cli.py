@@ -133,3 +133,5 @@ def test_emd_scores_against_a_given_empty_room(room):
     assert scores["emd_filled"] > 0.0 and scores["chamfer_cleaned"] == pytest.approx(0.0, abs=1e-9)
     surfaces = removal_scores(cloud.xyz, furniture, room / "data")
     assert surfaces["emd_reference"] == "exact surfaces" and surfaces["emd_oracle"] > 0.0
+    labelled = removal_scores(cloud.xyz, furniture, room / "data", labels=truth_labels(cloud.xyz, room / "data"))
+    assert labelled == surfaces  # labels computed once and passed in give the same scores

@@ -141,7 +141,7 @@ def seen_faces(ckpt: Checkpoint, vertices: np.ndarray, faces: np.ndarray, tolera
     plus half a pixel footprint (the nearest pixel's centre is up to half a pixel away). Views are
     rendered at most ``SEEN_MAX_SIDE`` pixels wide.
     """
-    from nerftwin.scene.rays import project_points
+    from nerftwin.scene.rays import seen_on_distance_map
 
     vertices = np.asarray(vertices, dtype=np.float64)
     indices = split_indices(ckpt, split)
@@ -150,14 +150,9 @@ def seen_faces(ckpt: Checkpoint, vertices: np.ndarray, faces: np.ndarray, tolera
     distances = rendered_distances(ckpt, cameras)
     seen = np.zeros(len(vertices), dtype=bool)
     for n, i in enumerate(indices):
-        i = int(i)
-        rendered = distances(i)
-        h, w = rendered.shape
-        pixels, z = project_points(cameras, i, vertices)
-        inside = np.flatnonzero((z > 0) & (pixels[:, 0] >= 0) & (pixels[:, 0] < w) & (pixels[:, 1] >= 0) & (pixels[:, 1] < h) & ~seen)
-        distance = np.linalg.norm(vertices[inside] - cameras.c2w[i, :3, 3], axis=1)
-        there = rendered[pixels[inside, 1].astype(np.int64), pixels[inside, 0].astype(np.int64)]
-        seen[inside[np.abs(distance - there) <= tolerance * distance + 0.5 * distance / float(cameras.fx[i])]] = True
+        unseen = np.flatnonzero(~seen)
+        hit, _, _ = seen_on_distance_map(cameras, int(i), vertices[unseen], distances(int(i)), tolerance, pixels=0.5)
+        seen[unseen[hit]] = True
         if on_view is not None:
             on_view(n + 1, len(indices))
     return seen[np.asarray(faces)].all(axis=1)

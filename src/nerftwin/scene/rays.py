@@ -132,3 +132,29 @@ def project_points(cameras: Cameras, index: int, points: np.ndarray) -> tuple[np
     xy = distort(xy, cameras.distortion[index], cameras.camera_model)
     pixels = np.stack([xy[:, 0] * cameras.fx[index] + cameras.cx[index], xy[:, 1] * cameras.fy[index] + cameras.cy[index]], axis=1)
     return pixels, depth
+
+
+def seen_on_distance_map(cameras: Cameras, index: int, points: np.ndarray, distances: np.ndarray, tolerance: float,
+                         pixels: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points camera ``index`` sees on its rendered distance map.
+
+    A point is seen when it projects into the image and its distance to the camera agrees with the
+    map at its pixel within ``tolerance`` × distance plus ``pixels`` pixel footprints (distance / f_x).
+
+    Args:
+        points: (M, 3) world coordinates.
+        distances: (H, W) distance along each pixel's ray to the rendered surface (inf: none), at the
+            cameras' resolution.
+
+    Returns:
+        indices (K,) into ``points`` of the seen ones, their pixels (K, 2) as (u, v), and their
+        distances to the camera (K,).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    h, w = distances.shape
+    uv, z = project_points(cameras, index, points)
+    inside = np.flatnonzero((z > 1e-6) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h))
+    distance = np.linalg.norm(points[inside] - cameras.c2w[index, :3, 3], axis=1)
+    there = distances[uv[inside, 1].astype(np.int64), uv[inside, 0].astype(np.int64)]
+    ok = np.abs(distance - there) <= tolerance * distance + pixels * distance / float(cameras.fx[index])
+    return inside[ok], uv[inside[ok]], distance[ok]

@@ -197,28 +197,17 @@ def sightings(xyz: np.ndarray, cameras: Any, indices: Sequence[int], depth_maps:
         depth_maps: frame index → (H, W) rendered distance along the ray (world units; inf for none).
         tolerance: relative distance tolerance (plus two pixel footprints).
     """
-    from nerftwin.scene.rays import project_points
+    from nerftwin.scene.rays import seen_on_distance_map
 
     xyz = np.asarray(xyz, dtype=np.float64)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("p", "i", "u", "v", "s")}
     for n, i in enumerate(indices):
         i = int(i)
-        depth = depth_maps(i)
-        h, w = depth.shape
-        pixels, z = project_points(cameras, i, xyz)
-        inside = (z > 1e-6) & (pixels[:, 0] >= 0) & (pixels[:, 0] < w) & (pixels[:, 1] >= 0) & (pixels[:, 1] < h)
-        sel = np.nonzero(inside)[0]
-        col = np.minimum(pixels[sel, 0].astype(np.int64), w - 1)
-        row = np.minimum(pixels[sel, 1].astype(np.int64), h - 1)
-        distance = np.linalg.norm(xyz[sel] - cameras.c2w[i, :3, 3], axis=1)
-        rendered = depth[row, col]
-        slack = tolerance * distance + 2.0 * distance / float(cameras.fx[i])
-        ok = np.isfinite(rendered) & (np.abs(distance - rendered) <= slack)
-        sel, distance = sel[ok], distance[ok]
+        sel, pixels, distance = seen_on_distance_map(cameras, i, xyz, depth_maps(i), tolerance, pixels=2.0)
         parts["p"].append(sel)
         parts["i"].append(np.full(len(sel), i, dtype=np.int64))
-        parts["u"].append(pixels[sel, 0])
-        parts["v"].append(pixels[sel, 1])
+        parts["u"].append(pixels[:, 0])
+        parts["v"].append(pixels[:, 1])
         short = min(float(cameras.width[i]), float(cameras.height[i]))
         parts["s"].append(short / float(cameras.fy[i]) * distance)
         if on_view is not None:

@@ -86,7 +86,7 @@ def truth_labels(xyz: np.ndarray, data: str | os.PathLike[str], method: str = "p
 
 
 def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike[str], method: str = "pixel", emd: bool = True,
-                   empty: np.ndarray | None = None) -> dict[str, Any]:
+                   empty: np.ndarray | None = None, labels: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """Precision and recall of the removed furniture, share of architecture kept, EMD / Chamfer to the empty room
     (and ``emd_oracle``: the EMD with exactly the true furniture removed, the best a removal can do).
 
@@ -96,11 +96,13 @@ def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike
         empty: (M, 3) the empty room to measure against; None: its exact surfaces (``gt/points_empty.ply``).
             001 measures against a reconstruction of the physically emptied room, captured and
             reconstructed as the furnished one was (``synth room_empty`` with the same cameras).
+        labels: ``truth_labels(xyz, data, method)`` when already computed (it projects every point
+            into every view); None computes it.
     """
     from nerftwin.io.ply import read_ply
 
     removed = np.asarray(removed, bool)
-    label, furniture = truth_labels(xyz, data, method)
+    label, furniture = truth_labels(xyz, data, method) if labels is None else labels
     architecture = (label > 0) & ~furniture
     tp = int((removed & furniture).sum())
     out: dict[str, Any] = {
