@@ -27,7 +27,12 @@ class CloudConfig:
     num_points: int = 1_000_000
     """At most this many points (a seeded random subset when more survive)."""
     min_accumulation: float = 0.5
-    """Keep pixels whose rendered opacity is at least this (rejects background and haze)."""
+    """Keep pixels whose rendered opacity is at least this (rejects background and haze). A ray that
+    meets a surface of a well-trained field is opaque; one whose colour the field paints with a
+    semi-transparent haze (the world beyond a bounded scene's box, seen past its edge) is not quite:
+    on the tabletop at 200², 5000 steps, 0.98 takes the points within 2 cm from 96.8 to 99.4 %. Not
+    the default: fields trained briefly, or with a black background (the room), are nowhere that
+    opaque (the room after 500 steps: median accumulation 0.67)."""
     depth: str = "median"
     """"median" (robust to floaters in front of a surface) or "expected" depth."""
     outliers: str = "std"
@@ -36,12 +41,13 @@ class CloudConfig:
     """Neighbours for the statistical filter and normal estimation."""
     std_ratio: float = 2.0
     """Statistical filter: a point is an outlier above mean + ``std_ratio``·std (nerfstudio uses 10)."""
-    std_per_footprint: bool = False
+    std_per_footprint: bool = True
     """Statistical filter: measure each point's mean neighbour distance in its pixel footprints
     (distance to the camera that saw it / focal length), so the sparser far surfaces are not taken
-    for outliers. Tabletop after 5000 steps, at ratio 1: F@5 mm 0.714 → 0.771 and 96.6 → 97.3 %
-    within 2 cm against the plain filter at ratio 2; but it drops more of the near parts' points
-    (the demo's box: F 0.811 → 0.783), so it is not the default."""
+    for outliers; False: in world units. Tabletop at 200², 5000 steps: F@5 mm 0.808 (world units)
+    → 0.852, 96.9 / 96.8 % within 2 cm. It drops a few more of near parts' points, so
+    ``nerftwin run``'s cloud stage, whose isolation was tuned on it, keeps the world-unit filter
+    (the demo's box: F 0.811 against 0.788)."""
     radius: float | None = None
     """Radius filter: neighbourhood radius (default: the median distance to the 2·min_neighbours-th neighbour)."""
     min_neighbours: int = 8
