@@ -36,6 +36,14 @@ def cli(*args: object) -> float:
     return time.perf_counter() - start
 
 
+def reconstruct(scene: str, data: Path, run: Path, ply: Path, args: argparse.Namespace, *extra: object) -> tuple[float, float, float]:
+    """synth SCENE → train (this benchmark's settings, plus ``extra`` options) → export cloud; the wall time of each."""
+    options = [x for kv in args.model_option for x in ("--model-option", kv)]
+    return (cli("synth", scene, "-o", data, "--size", args.size, "--views", args.views, "--texture"),
+            cli("train", data, "-o", run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size, "--background", "black", *extra, *options),
+            cli("export", "cloud", run, "-o", ply))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--size", type=int, default=64)
@@ -58,11 +66,8 @@ def main() -> None:
     data, run = work / "room", work / "run"
     times: dict[str, float] = {}
     if not (args.reuse and (work / "cloud.ply").is_file() and (run / "language.pt").is_file()):
-        times["synth"] = cli("synth", "room", "-o", data, "--size", args.size, "--views", args.views, "--texture")
-        options = [x for kv in args.model_option for x in ("--model-option", kv)]
-        times["train_and_language"] = cli("train", data, "-o", run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size,
-                                          "--background", "black", "--language", "--encoder", "test", "--language-steps", args.language_steps, *options)
-        times["export"] = cli("export", "cloud", run, "-o", work / "cloud.ply")
+        times["synth"], times["train_and_language"], times["export"] = reconstruct(
+            "room", data, run, work / "cloud.ply", args, "--language", "--encoder", "test", "--language-steps", args.language_steps)
     cloud = read_ply(work / "cloud.ply")
     references = [r.strip() for r in args.references.split(",") if r.strip()]
     if set(references) - {"surfaces", "reconstruction"}:
@@ -71,11 +76,7 @@ def main() -> None:
     if "reconstruction" in references:
         empty_data, empty_run, empty_ply = work / "room_empty", work / "run_empty", work / "cloud_empty.ply"
         if not (args.reuse and empty_ply.is_file()):
-            times["synth_empty"] = cli("synth", "room_empty", "-o", empty_data, "--size", args.size, "--views", args.views, "--texture")
-            options = [x for kv in args.model_option for x in ("--model-option", kv)]
-            times["train_empty"] = cli("train", empty_data, "-o", empty_run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size,
-                                       "--background", "black", *options)
-            times["export_empty"] = cli("export", "cloud", empty_run, "-o", empty_ply)
+            times["synth_empty"], times["train_empty"], times["export_empty"] = reconstruct("room_empty", empty_data, empty_run, empty_ply, args)
         empty_cloud = read_ply(empty_ply).xyz
     labels = truth_labels(cloud.xyz, data)  # the same cloud for every mode: label it once
     results = {}

@@ -226,7 +226,7 @@ def cloud_from_views(
     Raises:
         InputError: no point survives.
     """
-    xyz_parts, rgb_parts, eye_parts, focal_parts = [], [], [], []
+    xyz_parts, rgb_parts, view_parts = [], [], []
     counts = {"pixels": 0, "rendered": 0, "accumulated": 0}
     key = "depth_median" if config.depth == "median" else "depth"
     pixels = _view_pixels(cameras, indices)
@@ -252,27 +252,26 @@ def cloud_from_views(
         counts["accumulated"] += int(keep.sum())
         xyz_parts.append(xyz_all[keep].astype(np.float32))
         rgb_parts.append(out["rgb"].reshape(-1, 3)[keep])
-        eye_parts.append(np.broadcast_to(cameras.c2w[int(i), :3, 3], (int(keep.sum()), 3)).astype(np.float32))
-        focal_parts.append(np.full(int(keep.sum()), float(cameras.fx[int(i)]), np.float32))
+        view_parts.append(np.full(int(keep.sum()), int(i), np.int64))
         if on_view is not None:
             on_view(n + 1, len(indices))
     xyz = np.concatenate(xyz_parts) if xyz_parts else np.zeros((0, 3), np.float32)
     rgb = np.concatenate(rgb_parts) if rgb_parts else np.zeros((0, 3), np.float32)
-    eyes = np.concatenate(eye_parts) if eye_parts else np.zeros((0, 3), np.float32)
-    focal = np.concatenate(focal_parts) if focal_parts else np.zeros(0, np.float32)
+    view = np.concatenate(view_parts) if view_parts else np.zeros(0, np.int64)  # the camera each point came from
     mask = np.ones(len(xyz), dtype=bool)
     if bbox is not None:
         mask &= bbox_mask(xyz, *bbox)
     if keep_fn is not None:
         mask &= keep_fn(xyz)
     counts["cropped"] = int(mask.sum())
-    xyz, rgb, eyes, focal = xyz[mask], rgb[mask], eyes[mask], focal[mask]
+    xyz, rgb, view = xyz[mask], rgb[mask], view[mask]
     if len(xyz) > config.num_points:
         pick = np.sort(np.random.default_rng(config.seed).choice(len(xyz), config.num_points, replace=False))
-        xyz, rgb, eyes, focal = xyz[pick], rgb[pick], eyes[pick], focal[pick]
+        xyz, rgb, view = xyz[pick], rgb[pick], view[pick]
     counts["sampled"] = len(xyz)
+    eyes = cameras.c2w[view, :3, 3].astype(np.float32)
     if config.outliers == "std":
-        footprint = np.linalg.norm(xyz.astype(np.float64) - eyes, axis=1) / focal if config.std_per_footprint else None
+        footprint = np.linalg.norm(xyz.astype(np.float64) - eyes, axis=1) / cameras.fx[view].astype(np.float32) if config.std_per_footprint else None
         inliers = statistical_inliers(xyz, config.neighbours, config.std_ratio, footprint)
     elif config.outliers == "radius":
         inliers = radius_inliers(xyz, config.radius, config.min_neighbours)
