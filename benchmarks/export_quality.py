@@ -64,6 +64,7 @@ def main() -> None:
     parser.add_argument("--std-ratio", type=float, default=2.0, help="cloud std filter ratio (export cloud --std-ratio)")
     parser.add_argument("--std-in-metres", action="store_true", help="cloud std filter in world units (export cloud --std-in-metres; default: in pixel footprints)")
     parser.add_argument("--std-per-footprint", dest="std_in_metres", action="store_false", help="cloud std filter in pixel footprints (the default since session 6)")
+    parser.add_argument("--spread-ratio", type=float, default=None, help="cloud depth-spread filter (export cloud --spread-ratio; default: its default)")
     parser.add_argument("--min-accumulation", type=float, default=None, help="cloud opacity threshold (default: export cloud's)")
     parser.add_argument("--seen-only", action="store_true", help="mesh with --seen-only (drop faces no training camera sees)")
     parser.add_argument("--largest-component", action="store_true", help="mesh with --largest-component")
@@ -118,6 +119,8 @@ def main() -> None:
 
         start = time.perf_counter()
         accumulation = {} if args.min_accumulation is None else {"min_accumulation": args.min_accumulation}
+        if args.spread_ratio is not None:
+            accumulation["spread_ratio"] = args.spread_ratio
         cloud_config = CloudConfig(std_ratio=args.std_ratio, std_per_footprint=not args.std_in_metres, **accumulation)
         cloud, counts = export_cloud(ckpt, cloud_config)
         cloud_s = time.perf_counter() - start
@@ -163,7 +166,7 @@ def main() -> None:
         report = {
             "scene": "tabletop", "size": int(dataset.cameras.width[0]), "views": len(dataset), "train_steps": steps, "train_s": round(train_s, 1), "reused": args.reuse,
             "background": ckpt.train_config.get("background"), "box_margin": args.box_margin, "model_options": overrides, "threads": args.threads,
-            "cloud": {"std_ratio": args.std_ratio, "std_per_footprint": cloud_config.std_per_footprint, "min_accumulation": cloud_config.min_accumulation, "points": len(xyz), **counts, "export_s": round(cloud_s, 1),
+            "cloud": {"std_ratio": args.std_ratio, "std_per_footprint": cloud_config.std_per_footprint, "min_accumulation": cloud_config.min_accumulation, "spread_ratio": cloud_config.spread_ratio, "points": len(xyz), **counts, "export_s": round(cloud_s, 1),
                       "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},
                       "fscore_all": {k: round(v, 4) for k, v in f_all.as_dict().items()},
                       "within_2cm": round(float(np.mean(d_cloud <= args.floater_distance)), 5),

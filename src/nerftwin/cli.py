@@ -685,6 +685,7 @@ def export_cloud_command(
     outliers: str = typer.Option("std", help="Outlier removal: std (mean + 2 std of neighbour distance), radius or none."),
     std_ratio: float = typer.Option(2.0, help="std filter: ratio (nerfstudio's default of 10 keeps nearly everything)."),
     std_per_footprint: bool = typer.Option(True, "--std-per-footprint/--std-in-metres", help="std filter: measure neighbour distances in each point's pixel footprint (keeps far, sparsely sampled surfaces), or in world units."),
+    spread_ratio: float = typer.Option(6.0, help="Drop points whose ray ends over a depth spread (interquartile range, in pixel footprints) above this many times the cloud's median: painted haze (0 = keep all)."),
     normals: bool = typer.Option(False, "--normals/--no-normals", help="Also write normals (from the density gradient's direction, estimated by PCA)."),
     split: str = typer.Option("train", help="Cameras whose views are back-projected: train, val, test or all."),
     downscale: int = typer.Option(1, help="Render the views this many times smaller (faster, fewer points)."),
@@ -701,7 +702,7 @@ def export_cloud_command(
     candidates = max_points(max_memory, CLOUD_BYTES_PER_CANDIDATE)
     ckpt = load_checkpoint(run)
     config = CloudConfig(num_points=num_points, min_accumulation=min_accumulation, outliers=outliers, std_ratio=std_ratio,
-                         std_per_footprint=std_per_footprint, max_candidates=candidates)
+                         std_per_footprint=std_per_footprint, spread_ratio=spread_ratio, max_candidates=candidates)
     box = None if bbox is None else _box_option(bbox, ckpt.frame.scene_box_world)
     oriented = None if obb is None else parse_floats(obb, 9, "--obb")
     with _progress() as progress:
@@ -709,7 +710,8 @@ def export_cloud_command(
         cloud, counts = export_cloud(ckpt, config, split=split, downscale=downscale, box=box, obb=oriented, normals=normals,
                                      on_view=lambda done, total: progress.update(task, completed=done, total=total))
     write_ply(output, cloud)
-    out.print(f"{counts['kept']} points ({counts['accumulated']} opaque pixels, {counts['sampled'] - counts['kept']} outliers removed) → {output}")
+    out.print(f"{counts['kept']} points ({counts['accumulated']} opaque pixels, {counts['cropped'] - counts['sharp']} hazy, "
+              f"{counts['sampled'] - counts['kept']} outliers removed) → {output}")
 
 
 @export_app.command("grid")

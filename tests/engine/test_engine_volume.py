@@ -41,6 +41,8 @@ def test_volume_render_colour_and_depth_by_hand():
     assert math.isclose(float(out["accumulation"][0]), 0.75)
     assert math.isclose(float(out["depth"][0]), (0.5 * 1 + 0.25 * 3) / 0.75)  # 5/3
     assert math.isclose(float(out["depth_median"][0]), 1.0)  # cumulative weight reaches 0.5 at t = 1
+    # of the weight that terminates (0.75), 2/3 lies at t = 1: the quartiles are t = 1 and t = 3
+    assert math.isclose(float(out["depth_spread"][0]), 2.0)
 
 
 def test_empty_and_opaque_rays():
@@ -53,6 +55,7 @@ def test_empty_and_opaque_rays():
     assert torch.allclose(out["rgb"][0], torch.ones(3)) and float(out["accumulation"][0]) == 0.0
     assert float(out["depth"][0]) == 3.5 and float(out["depth_median"][0]) == 3.5  # empty ray: far
     assert torch.allclose(out["rgb"][1], torch.full((3,), 0.2)) and math.isclose(float(out["depth"][1]), 2.0, rel_tol=1e-5)
+    assert float(out["depth_spread"][1]) == 0.0  # all its weight in one sample
 
 
 def test_depth_helpers_clip_and_median():

@@ -18,8 +18,43 @@ def _exact_render(scene, cameras):
         rgb = np.zeros((len(t), 3))
         rgb[hit] = scene.albedo(o[hit] + d[hit] * t[hit, None], label[hit])
         depth = np.where(hit, t, np.inf)
-        return {"rgb": rgb, "depth": depth, "depth_median": depth, "accumulation": hit.astype(float)}
+        spread = np.where(hit, 2.0 * t / float(cameras.fx[i]), 0.0)  # a sharp surface: two pixel footprints
+        return {"rgb": rgb, "depth": depth, "depth_median": depth, "depth_spread": spread, "accumulation": hit.astype(float)}
     return render
+
+
+def _hazy_render(scene, cameras, blur: float = 1.0):
+    """The exact render with every 20th opaque pixel's point moved 10 cm nearer the camera and its
+    weight smeared over 60 footprints (a painted haze); ``blur`` scales every spread (a blurrier field)."""
+    exact = _exact_render(scene, cameras)
+
+    def render(i, pixels):
+        out = dict(exact(i, pixels))
+        hit = np.flatnonzero(out["accumulation"] > 0)
+        haze = hit[::20]
+        out["depth_median"] = out["depth_median"].copy()
+        out["depth_median"][haze] -= 0.1
+        out["depth_spread"] = out["depth_spread"].copy()
+        out["depth_spread"][haze] *= 30.0
+        out["depth_spread"] = out["depth_spread"] * blur
+        return out
+    return render
+
+
+def test_spread_filter_drops_haze_and_judges_a_blurrier_field_by_its_own_sharpness():
+    scene = build_scene("object")
+    cams = camera_path("object", 6, 48)
+    truth = cKDTree(scene.sample_surfaces(1_000_000.0, np.random.default_rng(0))["xyz"])
+    for blur in (1.0, 10.0):
+        render = _hazy_render(scene, cams, blur)
+        cloud, _, counts = cloud_from_views(render, cams, np.arange(6), CloudConfig(outliers="none"))
+        dist, _ = truth.query(cloud.xyz)
+        assert (dist < 0.01).all()  # every hazy point is gone …
+        assert 0.94 < counts["sharp"] / counts["cropped"] < 0.96  # … and only they (1 in 20)
+    kept, _, counts = cloud_from_views(_hazy_render(scene, cams), cams, np.arange(6), CloudConfig(outliers="none", spread_ratio=0.0))
+    assert counts["sharp"] == counts["cropped"] and (truth.query(kept.xyz)[0] > 0.05).mean() > 0.04
+    with pytest.raises(InputError, match="spread-ratio"):
+        CloudConfig(spread_ratio=-1.0)
 
 
 def test_cloud_from_exact_depth_lies_on_the_surfaces():

@@ -90,6 +90,12 @@ def test_median_depth_is_exact_inside_a_sample_for_a_uniform_medium():
     out = model.render_rays(origins, directions, torch.zeros(2), torch.full((2,), 6.0), torch.ones(2, 3))
     # entry into the box at t = 2; a sample-centre answer would be off by up to half a step (0.045)
     torch.testing.assert_close(out["depth_median"], torch.full((2,), 2.3), atol=1e-4, rtol=0)
+    # the quartiles of the termination distance: an exponential from the entry (t = 2) cut at the exit
+    # (t = 4), x_q = −ln(1 − q (1 − e^(−2σ))) / σ past the entry; depth_spread takes the first sample
+    # past each quartile, so it is exact to within one step (0.09)
+    quartile = lambda q: -math.log(1.0 - q * (1.0 - math.exp(-2.0 * sigma))) / sigma  # noqa: E731
+    expected = quartile(0.75) - quartile(0.25)
+    assert torch.all((out["depth_spread"] - expected).abs() <= 0.091), (out["depth_spread"], expected)
 
 
 def test_occupancy_waits_for_its_start_and_clears_what_it_leaves_out():

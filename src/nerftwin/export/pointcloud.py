@@ -32,7 +32,16 @@ class CloudConfig:
     semi-transparent haze (the world beyond a bounded scene's box, seen past its edge) is not quite:
     on the tabletop at 200², 5000 steps, 0.98 takes the points within 2 cm from 96.8 to 99.4 %. Not
     the default: fields trained briefly, or with a black background (the room), are nowhere that
-    opaque (the room after 500 steps: median accumulation 0.67)."""
+    opaque (the room after 500 steps: median accumulation 0.67); ``spread_ratio`` drops the haze by
+    its depth spread instead."""
+    spread_ratio: float = 6.0
+    """Drop points whose ray's depth spread (``depth_spread``: the interquartile range of its
+    termination distance, in pixel footprints: distance / focal length) exceeds this many times the
+    cloud's median spread (taken as at least one footprint); 0 keeps all. A ray that meets a
+    surface ends within a few footprints; one that the field paints with a haze smears its weight
+    far along it. Relative, so a briefly trained, blurrier field is judged against its own
+    sharpness (the room after 500 steps loses 0.7 % of its points). Tabletop at 200², 5000 steps:
+    points within 2 cm 96.8 → 99.4 %, F@5 mm 0.852 → 0.854."""
     depth: str = "median"
     """"median" (robust to floaters in front of a surface) or "expected" depth."""
     outliers: str = "std"
@@ -62,6 +71,8 @@ class CloudConfig:
     randomly thinned to fit, with a warning. 0 = no limit."""
 
     def __post_init__(self) -> None:
+        if self.spread_ratio < 0:
+            raise InputError(f"--spread-ratio must be 0 (off) or positive, got {self.spread_ratio}")
         if not 0.0 <= self.face_inset < 0.5:
             raise InputError(f"face_inset must be in [0, 0.5), got {self.face_inset}")
         if self.max_candidates < 0:
@@ -151,7 +162,8 @@ def estimate_normals(xyz: np.ndarray, viewpoints: np.ndarray, neighbours: int = 
 
 RenderFn = Callable[[int, "np.ndarray | None"], dict[str, np.ndarray]]
 """Renders pixels of camera i: ``pixels`` (M,) row-major pixel numbers, or None for all of them →
-"rgb" (M, 3), "depth" / "depth_median" (M,) world distances along unit rays, "accumulation" (M,)."""
+"rgb" (M, 3), "depth" / "depth_median" / "depth_spread" (M,) world distances along unit rays,
+"accumulation" (M,)."""
 
 PROBE_RAYS = 8192
 """Rays rendered first, spread over the views, to estimate how many pixels survive the filters."""
@@ -226,7 +238,7 @@ def cloud_from_views(
     Raises:
         InputError: no point survives.
     """
-    xyz_parts, rgb_parts, view_parts = [], [], []
+    xyz_parts, rgb_parts, view_parts, spread_parts = [], [], [], []
     counts = {"pixels": 0, "rendered": 0, "accumulated": 0}
     key = "depth_median" if config.depth == "median" else "depth"
     pixels = _view_pixels(cameras, indices)
@@ -253,6 +265,8 @@ def cloud_from_views(
         xyz_parts.append(xyz_all[keep].astype(np.float32))
         rgb_parts.append(out["rgb"].reshape(-1, 3)[keep])
         view_parts.append(np.full(int(keep.sum()), int(i), np.int64))
+        if config.spread_ratio > 0:  # in pixel footprints of this view
+            spread_parts.append((out["depth_spread"].reshape(-1)[keep] * float(cameras.fx[int(i)]) / out[key].reshape(-1)[keep]).astype(np.float32))
         if on_view is not None:
             on_view(n + 1, len(indices))
     xyz = np.concatenate(xyz_parts) if xyz_parts else np.zeros((0, 3), np.float32)
@@ -264,6 +278,10 @@ def cloud_from_views(
     if keep_fn is not None:
         mask &= keep_fn(xyz)
     counts["cropped"] = int(mask.sum())
+    if config.spread_ratio > 0 and mask.any():
+        spread = np.concatenate(spread_parts)
+        mask &= spread <= config.spread_ratio * max(float(np.median(spread[mask])), 1.0)
+    counts["sharp"] = int(mask.sum())
     xyz, rgb, view = xyz[mask], rgb[mask], view[mask]
     if len(xyz) > config.num_points:
         pick = np.sort(np.random.default_rng(config.seed).choice(len(xyz), config.num_points, replace=False))

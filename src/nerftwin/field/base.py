@@ -75,8 +75,9 @@ class RadianceModel(nn.Module, ABC):
             generator: random source for the jitter.
 
         Returns:
-            at least "rgb" (R, 3), "depth" (R,) expected, "depth_median" (R,), "accumulation"
-            (R,); optionally "weights" / "t" (R, S) and extra entries. Entries named
+            at least "rgb" (R, 3), "depth" (R,) expected, "depth_median" (R,), "accumulation" (R,),
+            and outside training "depth_spread" (R,) (the interquartile range of the termination
+            distance); optionally "weights" / "t" (R, S) and extra entries. Entries named
             ``rgb_<stage>`` (e.g. "rgb_coarse") are supervised too, and entries named
             ``loss_<name>`` (scalars) are added to the training loss as they are.
         """

@@ -607,6 +607,9 @@ class FastModel(RadianceModel):
             median = torch.where(torch.isfinite(median), median, far)
         out = {"rgb": rgb, "accumulation": acc, "depth": depth, "depth_median": median,
                "n_samples": torch.tensor(float(len(ray)))}
+        if not self.training:  # rendering for export and evaluation: the training step has no use for it
+            with torch.no_grad():
+                out["depth_spread"] = _weight_quantile(cum, acc, t, ray, n_rays, 0.75, far) - _weight_quantile(cum, acc, t, ray, n_rays, 0.25, far)
         self.last_samples_per_ray = len(ray) / max(n_rays, 1)  # diagnostics (benchmarks)
         if self.training and self.config.sparsity > 0 and len(optical):
             out["loss_sparsity"] = self.config.sparsity * (optical.sum() / n_rays if self.config.sparsity_mean == "ray" else optical.mean())
@@ -615,6 +618,17 @@ class FastModel(RadianceModel):
         if self.training and self.config.distortion > 0 and len(w) and self.current_step >= self.config.distortion_start:
             out["loss_distortion"] = self.config.distortion * distortion_loss(w, t, delta, ray, n_rays)
         return out
+
+
+def _weight_quantile(cum: torch.Tensor, acc: torch.Tensor, t: torch.Tensor, ray: torch.Tensor, n_rays: int, q: float,
+                     far: torch.Tensor) -> torch.Tensor:
+    """(R,) distance t of the first sample whose inclusive accumulated weight ``cum`` (M,) reaches
+    ``q`` of its ray's accumulation ``acc`` (R,) (``far`` where the ray has no weight)."""
+    crossed = cum >= q * acc[ray] - 1e-12
+    at = torch.full((n_rays,), float("inf"), device=t.device)
+    if crossed.any():
+        at = at.scatter_reduce(0, ray[crossed], t[crossed], reduce="amin")
+    return torch.where(torch.isfinite(at) & (acc > 1e-6), at, far)
 
 
 def distortion_loss(w: torch.Tensor, t: torch.Tensor, delta: torch.Tensor, ray: torch.Tensor, n_rays: int) -> torch.Tensor:

@@ -261,9 +261,10 @@ def _cloud(ctx: RunContext) -> StageResult:
     inset = CloudConfig.face_inset
     if ctx.results.get("poses", {}).get("scene_box") is not None:  # the box is the sparse points' widened by a margin:
         inset = SPARSE_BOX_MARGIN / 2.0 / (1.0 + 2.0 * SPARSE_BOX_MARGIN)  # leave out the outer half of that margin
-    # the world-unit std filter: isolation's defaults were measured with it (CloudConfig.std_per_footprint)
+    # the world-unit std filter and no spread filter: isolation's defaults were measured without them
+    # (CloudConfig.std_per_footprint, .spread_ratio: the demo's box F 0.811 → 0.802 with spread_ratio 6)
     config = CloudConfig(num_points=ctx.config.num_points, min_accumulation=ctx.config.min_accumulation, seed=ctx.config.seed, face_inset=inset,
-                         std_per_footprint=False)
+                         std_per_footprint=False, spread_ratio=0.0)
     cloud, counts = export_cloud(ckpt, config, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"))
     if len(cloud) == 0:
         raise InputError("no point survived the export filters; train longer or lower --min-accumulation")

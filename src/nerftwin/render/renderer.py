@@ -12,7 +12,7 @@ from nerftwin.render.frame import SceneFrame
 from nerftwin.scene.cameras import Cameras
 from nerftwin.scene.rays import camera_rays, pixel_centres
 
-IMAGE_KEYS = ("rgb", "depth", "depth_median", "accumulation")
+IMAGE_KEYS = ("rgb", "depth", "depth_median", "depth_spread", "accumulation")
 
 
 @torch.no_grad()
@@ -83,7 +83,8 @@ def render_pixels(
     (None: all of them, row-major).
 
     Returns:
-        "rgb" (M, 3), "depth" and "depth_median" (M,) world distances along unit rays, "accumulation" (M,).
+        "rgb" (M, 3), "depth", "depth_median" and "depth_spread" (M,) world distances along unit rays,
+        "accumulation" (M,).
     """
     device = background.device
     grid = None if pixels is None else pixel_centres(int(cameras.width[index]), int(cameras.height[index]), pixels)
@@ -92,4 +93,4 @@ def render_pixels(
     d = torch.as_tensor(directions, dtype=torch.float32, device=device)
     out = {k: v.cpu().numpy().astype(np.float32) for k, v in render_rays_chunked(model, frame, o, d, background, chunk).items()}
     return {"rgb": np.clip(out["rgb"], 0.0, 1.0), "depth": out["depth"] / frame.scale, "depth_median": out["depth_median"] / frame.scale,
-            "accumulation": out["accumulation"]}
+            "depth_spread": out["depth_spread"] / frame.scale, "accumulation": out["accumulation"]}

@@ -55,6 +55,24 @@ def median_depth(weights: torch.Tensor, t: torch.Tensor, far: torch.Tensor) -> t
     return torch.where(reached.any(dim=-1), depth, far)
 
 
+def weight_quantile(weights: torch.Tensor, t: torch.Tensor, q: float, far: torch.Tensor) -> torch.Tensor:
+    """t of the first sample at which the accumulated weight reaches ``q`` of the ray's accumulation
+    (the termination distance's q-quantile, given that the ray terminates); ``far`` for a ray with no
+    weight. weights, t: (R, S) → (R,)."""
+    cumulative = torch.cumsum(weights, dim=-1)
+    acc = cumulative[:, -1:]
+    reached = cumulative >= q * acc - 1e-12
+    index = torch.argmax(reached.to(torch.int8), dim=-1)
+    depth = torch.gather(t, -1, index[:, None])[:, 0]
+    return torch.where(acc[:, 0] > 1e-6, depth, far)
+
+
+def depth_spread(weights: torch.Tensor, t: torch.Tensor, far: torch.Tensor) -> torch.Tensor:
+    """Interquartile range of the termination distance (R,): small on a ray that meets a sharp
+    surface, long on one whose weight is smeared through a haze. weights, t: (R, S)."""
+    return weight_quantile(weights, t, 0.75, far) - weight_quantile(weights, t, 0.25, far)
+
+
 def volume_render(
     rgb: torch.Tensor,
     sigma: torch.Tensor,
@@ -74,7 +92,7 @@ def volume_render(
 
     Returns:
         "rgb" (R, 3) = Σ w_i c_i + (1 − Σ w_i)·background, "accumulation" (R,), "depth" (R,)
-        expected, "depth_median" (R,), "weights" (R, S).
+        expected, "depth_median" (R,), "depth_spread" (R,) (``depth_spread``), "weights" (R, S).
     """
     weights = compositing_weights(sigma, deltas)
     acc = weights.sum(dim=-1)
@@ -84,6 +102,7 @@ def volume_render(
         "accumulation": acc,
         "depth": expected_depth(weights, t, near, far),
         "depth_median": median_depth(weights, t, far),
+        "depth_spread": depth_spread(weights, t, far),
         "weights": weights,
     }
 
