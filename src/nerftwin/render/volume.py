@@ -46,31 +46,33 @@ def expected_depth(weights: torch.Tensor, t: torch.Tensor, near: torch.Tensor, f
     return torch.minimum(torch.maximum(depth, near), far)
 
 
+def _first_reaching(cumulative: torch.Tensor, level: torch.Tensor | float, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """t of the first sample whose accumulated weight reaches ``level`` (R,), and whether any does (R,).
+
+    cumulative, t: (R, S); level: a scalar or (R, 1).
+    """
+    reached = cumulative >= level
+    index = torch.argmax(reached.to(torch.int8), dim=-1)
+    return torch.gather(t, -1, index[:, None])[:, 0], reached.any(dim=-1)
+
+
 def median_depth(weights: torch.Tensor, t: torch.Tensor, far: torch.Tensor) -> torch.Tensor:
     """t of the first sample at which the accumulated weight reaches 0.5; ``far`` if it never does. (R,)."""
-    cumulative = torch.cumsum(weights, dim=-1)
-    reached = cumulative >= 0.5
-    index = torch.argmax(reached.to(torch.int8), dim=-1)
-    depth = torch.gather(t, -1, index[:, None])[:, 0]
-    return torch.where(reached.any(dim=-1), depth, far)
-
-
-def weight_quantile(weights: torch.Tensor, t: torch.Tensor, q: float, far: torch.Tensor) -> torch.Tensor:
-    """t of the first sample at which the accumulated weight reaches ``q`` of the ray's accumulation
-    (the termination distance's q-quantile, given that the ray terminates); ``far`` for a ray with no
-    weight. weights, t: (R, S) → (R,)."""
-    cumulative = torch.cumsum(weights, dim=-1)
-    acc = cumulative[:, -1:]
-    reached = cumulative >= q * acc - 1e-12
-    index = torch.argmax(reached.to(torch.int8), dim=-1)
-    depth = torch.gather(t, -1, index[:, None])[:, 0]
-    return torch.where(acc[:, 0] > 1e-6, depth, far)
+    depth, reached = _first_reaching(torch.cumsum(weights, dim=-1), 0.5, t)
+    return torch.where(reached, depth, far)
 
 
 def depth_spread(weights: torch.Tensor, t: torch.Tensor, far: torch.Tensor) -> torch.Tensor:
-    """Interquartile range of the termination distance (R,): small on a ray that meets a sharp
-    surface, long on one whose weight is smeared through a haze. weights, t: (R, S)."""
-    return weight_quantile(weights, t, 0.75, far) - weight_quantile(weights, t, 0.25, far)
+    """Interquartile range of the termination distance given that the ray terminates (R,): the t of
+    the first sample at which the accumulated weight reaches 3/4 of the ray's accumulation, less that
+    at 1/4. Small on a ray that meets a sharp surface, long on one whose weight is smeared through a
+    haze; 0 for a ray with no weight (``far`` − ``far``). weights, t: (R, S)."""
+    cumulative = torch.cumsum(weights, dim=-1)
+    acc = cumulative[:, -1:]
+    upper, _ = _first_reaching(cumulative, 0.75 * acc - 1e-12, t)
+    lower, _ = _first_reaching(cumulative, 0.25 * acc - 1e-12, t)
+    weighted = acc[:, 0] > 1e-6
+    return torch.where(weighted, upper, far) - torch.where(weighted, lower, far)
 
 
 def volume_render(
