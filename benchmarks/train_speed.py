@@ -6,6 +6,7 @@ Each budget runs in its own process (so its peak memory is its own):
 Usage:
     python benchmarks/train_speed.py --scene object --size 100 --views 69 --budgets 10,120,300
     python benchmarks/train_speed.py --data ../shared/data/lego_100 --budgets 300
+    python benchmarks/train_speed.py --data ../shared/data/lego_200 --budgets 120 --device cuda   # GPU: adds peak_gpu_mb
     python benchmarks/train_speed.py ... --peer-venv /tmp/peer      # also nerfstudio's nerfacto (separate venv)
 
 ``--views 69`` gives 60 training views (every 8th view is held out for test).
@@ -35,12 +36,13 @@ def child(args: argparse.Namespace) -> None:
 
     dataset = load_dataset(args.data_path)
     run = Path(args.run)
-    config = TrainConfig(model=args.model, max_seconds=args.budget, background=args.background, checkpoint_every=10**9,
+    config = TrainConfig(model=args.model, max_seconds=args.budget, background=args.background, checkpoint_every=10**9, device=args.device,
                          **{**train_defaults(args.model), "max_steps": 10**9})
     result = train(dataset, run, config, overwrite=True)
     metrics = evaluate_run(load_checkpoint(run), dataset, run, EvalConfig(write_images=False))
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"steps": result.step, "train_s": round(result.elapsed_s, 1), "test_psnr": round(metrics["psnr"]["mean"], 2),
+    gpu = {"peak_gpu_mb": round(torch.cuda.max_memory_allocated() / 2**20, 1), "gpu": torch.cuda.get_device_name()} if torch.cuda.is_initialized() else {}
+    print(json.dumps({**gpu, "steps": result.step, "train_s": round(result.elapsed_s, 1), "test_psnr": round(metrics["psnr"]["mean"], 2),
                       "test_ssim": round(metrics["ssim"]["mean"], 4), "peak_rss_mb": round(peak, 1)}))
 
 
@@ -54,6 +56,7 @@ def main() -> None:
     parser.add_argument("--budgets", default="120,300", help="comma-separated seconds")
     parser.add_argument("--background", default="auto", help="training background (default: auto, as `nerftwin train`)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--device", default="auto", help="auto (CUDA when available), cpu or cuda, as `nerftwin train --device`")
     parser.add_argument("--peer-venv", help="nerfstudio venv prefix (see ../shared/peers/nerfstudio); runs nerfacto on the same data")
     parser.add_argument("--_child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--data-path", help=argparse.SUPPRESS)
@@ -74,7 +77,7 @@ def main() -> None:
             write_synthetic(args.scene, data, size=args.size, views=args.views, texture=True)
         for budget in [float(b) for b in args.budgets.split(",")]:
             cmd = [sys.executable, __file__, "--_child", "--data-path", data, "--run", os.path.join(tmp, f"run_{budget:g}"), "--budget", str(budget),
-                   "--model", args.model, "--background", background, "--threads", str(args.threads)]
+                   "--model", args.model, "--background", background, "--threads", str(args.threads), "--device", args.device]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 print(json.dumps({"scene": scene, "budget_s": budget, "error": proc.stderr.strip().splitlines()[-1:]}))
