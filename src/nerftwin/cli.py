@@ -689,6 +689,7 @@ def export_cloud_command(
     normals: bool = typer.Option(False, "--normals/--no-normals", help="Also write normals (from the density gradient's direction, estimated by PCA)."),
     split: str = typer.Option("train", help="Cameras whose views are back-projected: train, val, test or all."),
     downscale: int = typer.Option(1, help="Render the views this many times smaller (faster, fewer points)."),
+    supersample: int = typer.Option(1, help="Render the views this many times larger (supersample² rays a pixel): more points from small images (raise --num-points with it)."),
     max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a warning (0 = half the available memory)."),
 ) -> None:
     """A dense coloured point cloud from rendered median depth, in the world frame of transforms.json."""
@@ -708,7 +709,7 @@ def export_cloud_command(
     with _progress() as progress:
         task = progress.add_task("back-projecting views", total=None)
         cloud, counts = export_cloud(ckpt, config, split=split, downscale=downscale, box=box, obb=oriented, normals=normals,
-                                     on_view=lambda done, total: progress.update(task, completed=done, total=total))
+                                     on_view=lambda done, total: progress.update(task, completed=done, total=total), supersample=supersample)
     write_ply(output, cloud)
     out.print(f"{counts['kept']} points ({counts['accumulated']} opaque pixels, {counts['cropped'] - counts['sharp']} hazy, "
               f"{counts['sampled'] - counts['kept']} outliers removed) → {output}")

@@ -108,3 +108,22 @@ def test_seen_only_drops_hidden_and_empty_space_faces(run, tmp_path):
     done = nerftwin("export", "mesh", run, "-o", tmp_path / "seen.ply", "--resolution", "40", "--seen-only", "--largest-component")
     assert done.returncode == 0, done.stderr
     assert len(trimesh.load(tmp_path / "seen.ply", force="mesh").faces) == len(culled.faces)
+
+
+def test_supersampled_cloud_is_denser_on_the_same_surface(run, tmp_path):
+    """--supersample 2 renders 4 rays a pixel: about 4 times the points, as near the true surface as
+    the plain cloud's and covering it more closely."""
+    from scipy.spatial import cKDTree
+
+    flags = ("--outliers", "none", "--spread-ratio", "0", "--num-points", "10000000")
+    plain = nerftwin("export", "cloud", run, "-o", tmp_path / "plain.ply", *flags)
+    dense = nerftwin("export", "cloud", run, "-o", tmp_path / "dense.ply", "--supersample", "2", *flags)
+    assert plain.returncode == 0 and dense.returncode == 0, plain.stderr + dense.stderr
+    a, b = read_ply(tmp_path / "plain.ply").xyz.astype(float), read_ply(tmp_path / "dense.ply").xyz.astype(float)
+    assert 3.5 < len(b) / len(a) < 4.5
+    truth = read_ply(run.parent / "data" / "gt" / "points.ply").xyz.astype(float)
+    to_truth = [np.median(cKDTree(truth).query(x)[0]) for x in (a, b)]
+    coverage = [np.median(cKDTree(x).query(truth)[0]) for x in (a, b)]
+    assert to_truth[1] < 1.2 * to_truth[0] and coverage[1] < 0.8 * coverage[0]
+    bad = nerftwin("export", "cloud", run, "-o", tmp_path / "bad.ply", "--supersample", "0")
+    assert bad.returncode == 1 and "--supersample must be at least 1" in bad.stderr and not (tmp_path / "bad.ply").exists()

@@ -77,10 +77,13 @@ def split_indices(ckpt: Checkpoint, split: str) -> np.ndarray:
 
 def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: str = "train", downscale: int = 1,
                  box: tuple[np.ndarray, np.ndarray] | None = None, obb: list[float] | None = None, normals: bool = False,
-                 on_view: Progress | None = None) -> tuple[PointCloud, dict]:
+                 on_view: Progress | None = None, supersample: int = 1) -> tuple[PointCloud, dict]:
     """Back-project rendered median depth of a split's cameras into a coloured world cloud.
 
     Args:
+        downscale: render the views this many times smaller (fewer points).
+        supersample: render the views this many times larger (supersample² rays a pixel, at
+            sub-pixel centres): more candidate points from small images.
         box: axis-aligned crop (min (3,), max (3,)) in world units, or None.
         obb: oriented crop cx, cy, cz, roll, pitch, yaw (degrees), sx, sy, sz (full sizes), or None.
     Returns:
@@ -91,6 +94,8 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
     indices = split_indices(ckpt, split)
     if downscale < 1:
         raise InputError(f"--downscale must be at least 1, got {downscale}")
+    if supersample < 1:
+        raise InputError(f"--supersample must be at least 1, got {supersample}")
     if box is not None:
         box = check_box(box[0], box[1], ckpt.frame.scene_box_world)
     if ckpt.frame.contraction == "none" and config.face_inset > 0:  # the world beyond the box is painted on its faces
@@ -105,7 +110,7 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
         if len(obb) != 9:
             raise InputError(f"--obb takes 9 numbers (centre, roll pitch yaw, size), got {len(obb)}")
         keep_fn = lambda xyz: obb_mask(xyz, obb[0:3], obb[3:6], obb[6:9])  # noqa: E731
-    cameras = ckpt.cameras.scaled(1.0 / downscale)
+    cameras = ckpt.cameras.scaled(supersample / downscale)
     background = ckpt.render_background()
     cloud, eyes, counts = cloud_from_views(lambda i, pixels: render_pixels(ckpt.model, ckpt.frame, cameras, i, background, pixels), cameras, indices,
                                            config, box, keep_fn, on_view=on_view)
