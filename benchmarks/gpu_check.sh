@@ -11,7 +11,7 @@
 # What it prints:
 #   1. the CUDA test of the trainer (tests/engine/test_engine_trainer.py::test_trains_on_cuda_with_the_same_code);
 #   2. train_speed.py on lego_200 (200 × 200) for 120 s with --device cuda: test PSNR, steps, peak GPU memory;
-#   3. train_speed.py on the synthetic object at 400 × 400, 100 views, 120 s on CUDA (lego at 800 × 800,
+#   3. train_speed.py on the synthetic object at 400 × 400, 114 views (100 train), 120 s on CUDA (lego at 800 × 800,
 #      the bar's data set, is not in ../shared/data: it is a stand-in, not the bar).
 set -u
 cd "$(dirname "$0")/.."
