@@ -175,6 +175,11 @@ def _view_pixels(cameras: Cameras, indices: np.ndarray) -> np.ndarray:
     return np.array([int(cameras.width[int(i)]) * int(cameras.height[int(i)]) for i in indices], dtype=np.int64)
 
 
+def pixel_footprints(cameras: Cameras, xyz: np.ndarray, view: np.ndarray) -> np.ndarray:
+    """(N,) world size of one pixel at each point (N, 3) seen from its camera ``view`` (N,): distance / focal length."""
+    return np.linalg.norm(np.asarray(xyz, dtype=np.float64) - cameras.c2w[view, :3, 3], axis=1) / cameras.fx[view]
+
+
 def _survivors(out: dict[str, np.ndarray], origins: np.ndarray, directions: np.ndarray, key: str,
                config: CloudConfig) -> tuple[np.ndarray, np.ndarray]:
     """(M,) mask of rendered pixels that are opaque enough, and their back-projected points (M, 3)."""
@@ -265,8 +270,8 @@ def cloud_from_views(
         xyz_parts.append(xyz_all[keep].astype(np.float32))
         rgb_parts.append(out["rgb"].reshape(-1, 3)[keep])
         view_parts.append(np.full(int(keep.sum()), int(i), np.int64))
-        if config.spread_ratio > 0:  # in pixel footprints of this view
-            spread_parts.append((out["depth_spread"].reshape(-1)[keep] * float(cameras.fx[int(i)]) / out[key].reshape(-1)[keep]).astype(np.float32))
+        if config.spread_ratio > 0:
+            spread_parts.append(out["depth_spread"].reshape(-1)[keep].astype(np.float32))
         if on_view is not None:
             on_view(n + 1, len(indices))
     xyz = np.concatenate(xyz_parts) if xyz_parts else np.zeros((0, 3), np.float32)
@@ -278,8 +283,8 @@ def cloud_from_views(
     if keep_fn is not None:
         mask &= keep_fn(xyz)
     counts["cropped"] = int(mask.sum())
-    if config.spread_ratio > 0 and mask.any():
-        spread = np.concatenate(spread_parts)
+    if config.spread_ratio > 0 and mask.any():  # in pixel footprints
+        spread = np.concatenate(spread_parts) / pixel_footprints(cameras, xyz, view)
         mask &= spread <= config.spread_ratio * max(float(np.median(spread[mask])), 1.0)
     counts["sharp"] = int(mask.sum())
     xyz, rgb, view = xyz[mask], rgb[mask], view[mask]
@@ -289,7 +294,7 @@ def cloud_from_views(
     counts["sampled"] = len(xyz)
     eyes = cameras.c2w[view, :3, 3].astype(np.float32)
     if config.outliers == "std":
-        footprint = np.linalg.norm(xyz.astype(np.float64) - eyes, axis=1) / cameras.fx[view].astype(np.float32) if config.std_per_footprint else None
+        footprint = pixel_footprints(cameras, xyz, view) if config.std_per_footprint else None
         inliers = statistical_inliers(xyz, config.neighbours, config.std_ratio, footprint)
     elif config.outliers == "radius":
         inliers = radius_inliers(xyz, config.radius, config.min_neighbours)
