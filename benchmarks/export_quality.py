@@ -66,6 +66,8 @@ def main() -> None:
     parser.add_argument("--std-per-footprint", dest="std_in_metres", action="store_false", help="cloud std filter in pixel footprints (the default since session 6)")
     parser.add_argument("--spread-ratio", type=float, default=None, help="cloud depth-spread filter (export cloud --spread-ratio; default: its default)")
     parser.add_argument("--min-accumulation", type=float, default=None, help="cloud opacity threshold (default: export cloud's)")
+    parser.add_argument("--supersample", type=int, default=1, help="render the views this many times larger for the cloud (export cloud --supersample)")
+    parser.add_argument("--num-points", type=int, default=None, help="cloud size limit (export cloud --num-points; default: its default)")
     parser.add_argument("--seen-only", action="store_true", help="mesh with --seen-only (drop faces no training camera sees)")
     parser.add_argument("--largest-component", action="store_true", help="mesh with --largest-component")
     parser.add_argument("--threads", type=int, default=2)
@@ -121,8 +123,10 @@ def main() -> None:
         accumulation = {} if args.min_accumulation is None else {"min_accumulation": args.min_accumulation}
         if args.spread_ratio is not None:
             accumulation["spread_ratio"] = args.spread_ratio
+        if args.num_points is not None:
+            accumulation["num_points"] = args.num_points
         cloud_config = CloudConfig(std_ratio=args.std_ratio, std_per_footprint=not args.std_in_metres, **accumulation)
-        cloud, counts = export_cloud(ckpt, cloud_config)
+        cloud, counts = export_cloud(ckpt, cloud_config, supersample=args.supersample)
         cloud_s = time.perf_counter() - start
         write_ply(base / "cloud.ply", cloud)
 
@@ -166,7 +170,7 @@ def main() -> None:
         report = {
             "scene": "tabletop", "size": int(dataset.cameras.width[0]), "views": len(dataset), "train_steps": steps, "train_s": round(train_s, 1), "reused": args.reuse,
             "background": ckpt.train_config.get("background"), "box_margin": args.box_margin, "model_options": overrides, "threads": args.threads,
-            "cloud": {"std_ratio": args.std_ratio, "std_per_footprint": cloud_config.std_per_footprint, "min_accumulation": cloud_config.min_accumulation, "spread_ratio": cloud_config.spread_ratio, "points": len(xyz), **counts, "export_s": round(cloud_s, 1),
+            "cloud": {"std_ratio": args.std_ratio, "std_per_footprint": cloud_config.std_per_footprint, "min_accumulation": cloud_config.min_accumulation, "spread_ratio": cloud_config.spread_ratio, "supersample": args.supersample, "num_points": cloud_config.num_points, "points": len(xyz), **counts, "export_s": round(cloud_s, 1),
                       "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},
                       "fscore_all": {k: round(v, 4) for k, v in f_all.as_dict().items()},
                       "within_2cm": round(float(np.mean(d_cloud <= args.floater_distance)), 5),

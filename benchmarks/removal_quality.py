@@ -10,7 +10,7 @@ the LERF model of the physically emptied room), a reconstruction of the emptied 
 room_empty`` (the same cameras) → ``train`` with the same settings → ``export cloud``.
 
 Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 800] [--work DIR [--reuse]]
-       [--references surfaces,reconstruction]
+       [--references surfaces,reconstruction] [--margins 0,-0.005,-0.01]
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=2048)
     parser.add_argument("--language-steps", type=int, default=800)
     parser.add_argument("--modes", default="field,project")
+    parser.add_argument("--margins", default="0", help="remove --margin values to score, comma-separated (each mode at each; 0 is 001's rule)")
     parser.add_argument("--work", default=None, help="folder to keep the data, run and clouds in (default: a temporary one)")
     parser.add_argument("--model-option", action="append", default=[], help="passed to nerftwin train")
     parser.add_argument("--reuse", action="store_true", help="keep the data, run and cloud already in --work (made by this script)")
@@ -80,9 +81,11 @@ def main() -> None:
         empty_cloud = read_ply(empty_ply).xyz
     labels = truth_labels(cloud.xyz, data)  # the same cloud for every mode: label it once
     results = {}
-    for mode in args.modes.split(","):
-        out = work / mode / "cleaned.ply"
-        times[f"remove_{mode}"] = cli("remove", run, "-o", out, "--mode", mode, "--encoder", "test")
+    margins = [float(m) for m in args.margins.split(",") if m.strip()]
+    for mode, margin in ((mode, margin) for mode in args.modes.split(",") for margin in margins):
+        key = mode if margin == 0 else f"{mode}@margin={margin:g}"
+        out = work / key / "cleaned.ply"
+        times[f"remove_{key}"] = cli("remove", run, "-o", out, "--mode", mode, "--encoder", "test", "--margin", margin)
         kept = {tuple(p) for p in read_ply(out).xyz.tolist()}
         removed = np.array([tuple(p) not in kept for p in cloud.xyz.tolist()])
         scores = removal_scores(cloud.xyz, removed, data, emd="surfaces" in references, labels=labels)
@@ -93,7 +96,8 @@ def main() -> None:
         for name, part in (("surfaces", scores), ("reconstruction", scores.get("reconstruction"))):
             if part and "emd_drop" in part:
                 scores["bar"][f"emd_drop>=0.30 ({name})"] = part["emd_drop"] >= 0.30
-        results[mode] = scores
+        scores["margin"] = margin
+        results[key] = scores
     language = json.loads((run / "language.json").read_text())
     train = json.loads((run / "config.json").read_text())
     print(json.dumps({"benchmark": "removal_quality", "size": args.size, "views": args.views, "steps": args.steps,

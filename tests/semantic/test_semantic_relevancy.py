@@ -40,6 +40,9 @@ def test_classify_rule_and_margin():
     np.testing.assert_array_equal(result.remove_phrase, [0, 1, 1])
     np.testing.assert_allclose(result.best_remove, [0.65, 0.62, 0.58])
     np.testing.assert_array_equal(classify(keep, remove, margin=0.025).removed, [False, False, True])
+    # a negative margin sends near-ties to removal: 0.65 > 0.7 − 0.06, but not > 0.7 − 0.04
+    np.testing.assert_array_equal(classify(keep, remove, margin=-0.06).removed, [True, True, True])
+    np.testing.assert_array_equal(classify(keep, remove, margin=-0.04).removed, [False, True, True])
     assert phrase_counts(["a", "b"], result.remove_phrase, result.removed) == {"a": 0, "b": 2}
     with pytest.raises(InputError):
         classify(keep, np.zeros((3, 0)))

@@ -1,0 +1,135 @@
+"""What issue 9's EMD bar can reach at best: clouds from the *true* depth of the synthetic room; prints JSON.
+
+No field, no encoder. Every training pixel of a room layout is back-projected from its true depth,
+as ``export cloud`` back-projects rendered depth. Then three clouds are scored with 001's EMD
+(``semantic.scoring.distance_scores``: unit sphere, trimmed to equal size):
+
+- ``filled``: every pixel;
+- ``oracle``: the pixels whose true label is furniture removed (a perfect removal);
+- ``inpainted``: each removed pixel's ray continued to the architecture behind it (a perfect
+  removal plus perfect filling of the holes = the emptied room seen from the same cameras).
+
+against two empty rooms: the exact architectural surfaces (``surfaces``) and the emptied room seen
+from the same cameras (``empty_render``, what 001's reconstruction of the emptied room stands for).
+
+Layouts (``--layouts``, comma-separated):
+- ``shipped``: ``synth room`` as it is (cameras on a 0.5 m circle looking outwards);
+- ``occupied``: plus a bed, a wardrobe, a desk and a sofa (about 30 % of the pixels furniture);
+- ``inward``: the shipped furniture, cameras on an ellipse near the walls looking across the room;
+- ``inward_centre``: cameras as ``inward``, the table and three chairs in the middle of the room.
+
+Usage: python benchmarks/emd_oracle.py [--size 64] [--views 48] [--layouts shipped,occupied,inward,inward_centre]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from nerftwin.evaluate.compare import CompareConfig, compare_clouds
+from nerftwin.scene.cameras import Cameras
+from nerftwin.semantic.scoring import distance_scores
+from nerftwin.synthetic import scenes
+from nerftwin.synthetic.primitives import Box
+from nerftwin.synthetic.scene import Scene, SceneObject
+
+LAYOUTS = ("shipped", "occupied", "inward", "inward_centre")
+
+
+def chair(name: str, x: float, y: float, back: tuple[float, float]) -> SceneObject:
+    """A chair centred on (x, y) with its back offset ``back`` (dx, dy) from the seat's centre."""
+    legs = [Box((x + sx * 0.18, y + sy * 0.18, 0.21), (0.02, 0.02, 0.21)) for sx in (-1, 1) for sy in (-1, 1)]
+    half = (0.02, 0.22) if back[0] else (0.22, 0.02)
+    return SceneObject(name, "chair", (0.20, 0.30, 0.72), [Box((x, y, 0.445), (0.22, 0.22, 0.025)), Box((x + back[0], y + back[1], 0.77), (*half, 0.3)), *legs])
+
+
+def room(layout: str, furnished: bool) -> Scene:
+    """The synthetic room (textured) with ``layout``'s furniture; only the architecture when not ``furnished``."""
+    scene = scenes.room_scene(texture=True, furnished=furnished)
+    if not furnished:
+        return scene
+    if layout == "occupied":
+        scene.objects.extend([
+            SceneObject("bed", "bed", (0.85, 0.85, 0.80), [Box((-1.0, 0.7, 0.25), (0.95, 0.45, 0.25))]),
+            SceneObject("wardrobe", "cabinet", (0.40, 0.25, 0.12), [Box((1.65, 0.9, 1.0), (0.3, 0.55, 1.0))]),
+            SceneObject("desk", "desk", (0.30, 0.45, 0.30), [Box((0.3, 1.2, 0.75), (0.6, 0.25, 0.03)), Box((-0.25, 1.2, 0.36), (0.03, 0.25, 0.36)),
+                                                           Box((0.85, 1.2, 0.36), (0.03, 0.25, 0.36))]),
+            SceneObject("sofa", "sofa", (0.55, 0.15, 0.20), [Box((-0.6, -1.1, 0.22), (0.8, 0.35, 0.22)), Box((-0.6, -1.35, 0.5), (0.8, 0.1, 0.3))]),
+        ])
+    elif layout == "inward_centre":
+        scene.objects = [o for o in scene.objects if o.architectural or o.name in ("lamp", "shelf")]
+        legs = [Box((sx * 0.55, sy * 0.35, 0.36), (0.025, 0.025, 0.36)) for sx in (-1, 1) for sy in (-1, 1)]
+        scene.objects.append(SceneObject("table", "table", (0.62, 0.22, 0.14), [Box((0.0, 0.0, 0.74), (0.6, 0.4, 0.02)), *legs]))
+        scene.objects.extend([chair("chair_a", -0.3, -0.65, (0.0, -0.2)), chair("chair_b", 0.35, 0.65, (0.0, 0.2)), chair("chair_c", 0.9, -0.1, (0.2, 0.0))])
+    return scene
+
+
+def cameras(layout: str, views: int, size: int) -> Cameras:
+    """The shipped walk-through, or (``inward*``) one on an ellipse 1.54 × 1.1 m looking across the room."""
+    shipped = scenes.camera_path("room", views, size)
+    if not layout.startswith("inward"):
+        return shipped
+    lo, hi = np.deg2rad(-28.0), np.deg2rad(-8.0)
+    poses = []
+    for i in range(views):
+        phase = i / views
+        azimuth = 2.0 * np.pi * phase
+        elevation = lo + (hi - lo) * 0.5 * (1.0 - np.cos(4.0 * np.pi * phase))
+        eye = np.array([1.54 * np.cos(azimuth), 1.1 * np.sin(azimuth), 1.45])
+        heading = azimuth + np.pi + 0.35 * np.sin(6.0 * np.pi * phase)
+        forward = np.array([np.cos(elevation) * np.cos(heading), np.cos(elevation) * np.sin(heading), np.sin(elevation)])
+        poses.append(scenes.look_at(eye, eye + forward))
+    return Cameras(np.stack(poses), shipped.fx, shipped.fy, shipped.cx, shipped.cy, shipped.width, shipped.height)
+
+
+def true_depth_cloud(scene: Scene, cams: Cameras) -> tuple[np.ndarray, np.ndarray]:
+    """Every pixel of every view back-projected from its true depth: points (N, 3) and labels (N,)."""
+    points, labels = [], []
+    for i in range(len(cams.c2w)):
+        out = scene.render(cams, i, supersample=1)
+        depth, label = out["depth"], out["label"]
+        v, u = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
+        hit = np.isfinite(depth)
+        x = (u[hit] + 0.5 - cams.cx[i]) / cams.fx[i]
+        y = -(v[hit] + 0.5 - cams.cy[i]) / cams.fy[i]
+        camera = np.stack([x, y, -np.ones_like(x)], axis=1) * depth[hit][:, None]  # OpenGL camera: looks along −z
+        points.append(camera @ cams.c2w[i][:3, :3].T + cams.c2w[i][:3, 3])
+        labels.append(label[hit])
+    return np.concatenate(points), np.concatenate(labels)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--size", type=int, default=64)
+    parser.add_argument("--views", type=int, default=48)
+    parser.add_argument("--layouts", default=",".join(LAYOUTS))
+    args = parser.parse_args()
+    config = CompareConfig(normalize="unit", trim_to_equal=True, fscore_tau=0.01)
+    results = {}
+    for layout in args.layouts.split(","):
+        if layout not in LAYOUTS:
+            raise SystemExit(f"--layouts: choose from {', '.join(LAYOUTS)}, got {layout!r}")
+        cams = cameras(layout, args.views, args.size)
+        full, empty = room(layout, True), room(layout, False)
+        xyz, label = true_depth_cloud(full, cams)
+        furniture = np.isin(label, [k + 1 for k, o in enumerate(full.objects) if not o.architectural])
+        inpainted, _ = true_depth_cloud(empty, cams)
+        arch = [k for k, o in enumerate(empty.objects) if o.architectural]
+        surfaces = empty.sample_surfaces(5000.0, np.random.default_rng(0), objects=arch)["xyz"]
+        entry: dict = {"points": len(xyz), "furniture_share": round(float(furniture.mean()), 4)}
+        for name, reference in (("surfaces", surfaces), ("empty_render", inpainted)):
+            scores = distance_scores(xyz, furniture, furniture, reference)
+            filled = scores["emd_filled"]
+            entry[name] = {"emd_filled": round(filled, 4), "emd_oracle": round(scores["emd_oracle"], 4), "drop_oracle": round(1.0 - scores["emd_oracle"] / filled, 3)}
+            if name == "surfaces":  # against empty_render the inpainted cloud is the reference itself
+                filled_in = compare_clouds(inpainted, reference, config).summary["emd"]
+                entry[name].update({"emd_inpainted": round(filled_in, 4), "drop_inpainted": round(1.0 - filled_in / filled, 3)})
+        results[layout] = entry
+        print(json.dumps({layout: entry}), flush=True)
+    print(json.dumps({"benchmark": "emd_oracle", "size": args.size, "views": args.views, "layouts": results}))
+
+
+if __name__ == "__main__":
+    main()
