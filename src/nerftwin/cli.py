@@ -1019,7 +1019,7 @@ def remove(
     preset: str = typer.Option("heritage", "--preset", help="Dictionaries: heritage (001 Table 1) or none (then give --keep and --remove)."),
     scale: str = typer.Option("auto", "--scale", help="Crop scale in world units, or auto (each point and phrase at its best of 8 scales)."),
     mode: str = typer.Option("field", "--mode", help="field (the run's language head) or project (vote with training-image crops; no language training)."),
-    margin: float = typer.Option(0.0, "--margin", help="Remove only when the best remove relevancy beats the best keep relevancy by more than this."),
+    margin: float = typer.Option(0.0, "--margin", help="Remove only when the best remove relevancy beats the best keep relevancy by more than this (below 0: near-ties are removed too)."),
     save_removed: bool = typer.Option(False, "--save-removed", help="Also write the removed points (<stem>_removed.ply); off by default for privacy."),
     encoder: Optional[str] = typer.Option(None, "--encoder", help="openclip or test (synthetic scenes); default: the head's (field) or openclip (project)."),
     encoder_weights: Optional[Path] = typer.Option(None, "--encoder-weights", help="Local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."),

@@ -42,7 +42,8 @@ class RemovalConfig:
     scale: float | None = None
     """Crop scale in world units for every phrase; None: chosen per phrase (auto)."""
     margin: float = 0.0
-    """Removed only when the best remove relevancy exceeds the best keep relevancy by more than this."""
+    """Removed only when the best remove relevancy exceeds the best keep relevancy by more than this;
+    below 0 near-ties are removed too (the synthetic room: −0.01 in project mode, recall 0.888 → 0.917)."""
     auto_scales: int = 8
     """Candidate scales for auto, geometric over the training crop scales."""
     depth_tolerance: float = 0.03
