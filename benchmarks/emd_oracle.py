@@ -30,6 +30,7 @@ import numpy as np
 
 from nerftwin.evaluate.compare import CompareConfig, compare_clouds
 from nerftwin.scene.cameras import Cameras
+from nerftwin.scene.rays import camera_rays
 from nerftwin.semantic.scoring import distance_scores
 from nerftwin.synthetic import scenes
 from nerftwin.synthetic.primitives import Box
@@ -67,35 +68,28 @@ def room(layout: str, furnished: bool) -> Scene:
 
 
 def cameras(layout: str, views: int, size: int) -> Cameras:
-    """The shipped walk-through, or (``inward*``) one on an ellipse 1.54 × 1.1 m looking across the room."""
+    """The shipped walk-through, or (``inward*``) the same path turned round: each camera moved out
+    from the 0.5 m circle to an ellipse 1.54 × 1.1 m and turned 180° about the vertical, so it looks
+    across the room with the same pitch and sway."""
     shipped = scenes.camera_path("room", views, size)
     if not layout.startswith("inward"):
         return shipped
-    lo, hi = np.deg2rad(-28.0), np.deg2rad(-8.0)
-    poses = []
-    for i in range(views):
-        phase = i / views
-        azimuth = 2.0 * np.pi * phase
-        elevation = lo + (hi - lo) * 0.5 * (1.0 - np.cos(4.0 * np.pi * phase))
-        eye = np.array([1.54 * np.cos(azimuth), 1.1 * np.sin(azimuth), 1.45])
-        heading = azimuth + np.pi + 0.35 * np.sin(6.0 * np.pi * phase)
-        forward = np.array([np.cos(elevation) * np.cos(heading), np.cos(elevation) * np.sin(heading), np.sin(elevation)])
-        poses.append(scenes.look_at(eye, eye + forward))
-    return Cameras(np.stack(poses), shipped.fx, shipped.fy, shipped.cx, shipped.cy, shipped.width, shipped.height)
+    centre = np.asarray(scenes.CAMERA_PATHS["room"].center)
+    c2w = shipped.c2w.copy()
+    c2w[:, :3, :3] = np.diag([-1.0, -1.0, 1.0]) @ c2w[:, :3, :3]  # 180° about world z
+    c2w[:, :2, 3] = centre[:2] + (c2w[:, :2, 3] - centre[:2]) * np.array([1.54, 1.1]) / scenes.CAMERA_PATHS["room"].radius
+    return Cameras(c2w, shipped.fx, shipped.fy, shipped.cx, shipped.cy, shipped.width, shipped.height)
 
 
 def true_depth_cloud(scene: Scene, cams: Cameras) -> tuple[np.ndarray, np.ndarray]:
     """Every pixel of every view back-projected from its true depth: points (N, 3) and labels (N,)."""
     points, labels = [], []
-    for i in range(len(cams.c2w)):
+    for i in range(len(cams)):
         out = scene.render(cams, i, supersample=1)
-        depth, label = out["depth"], out["label"]
-        v, u = np.mgrid[0 : depth.shape[0], 0 : depth.shape[1]]
+        depth, label = out["depth"].reshape(-1), out["label"].reshape(-1)
+        origins, directions = camera_rays(cams, i, normalize=False)  # ray parameter = depth along the optical axis
         hit = np.isfinite(depth)
-        x = (u[hit] + 0.5 - cams.cx[i]) / cams.fx[i]
-        y = -(v[hit] + 0.5 - cams.cy[i]) / cams.fy[i]
-        camera = np.stack([x, y, -np.ones_like(x)], axis=1) * depth[hit][:, None]  # OpenGL camera: looks along −z
-        points.append(camera @ cams.c2w[i][:3, :3].T + cams.c2w[i][:3, 3])
+        points.append(origins[hit] + directions[hit] * depth[hit][:, None])
         labels.append(label[hit])
     return np.concatenate(points), np.concatenate(labels)
 

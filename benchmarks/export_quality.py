@@ -120,12 +120,12 @@ def main() -> None:
             steps, train_s = result.step, result.elapsed_s
 
         start = time.perf_counter()
-        accumulation = {} if args.min_accumulation is None else {"min_accumulation": args.min_accumulation}
+        cloud_options = {} if args.min_accumulation is None else {"min_accumulation": args.min_accumulation}
         if args.spread_ratio is not None:
-            accumulation["spread_ratio"] = args.spread_ratio
+            cloud_options["spread_ratio"] = args.spread_ratio
         if args.num_points is not None:
-            accumulation["num_points"] = args.num_points
-        cloud_config = CloudConfig(std_ratio=args.std_ratio, std_per_footprint=not args.std_in_metres, **accumulation)
+            cloud_options["num_points"] = args.num_points
+        cloud_config = CloudConfig(std_ratio=args.std_ratio, std_per_footprint=not args.std_in_metres, **cloud_options)
         cloud, counts = export_cloud(ckpt, cloud_config, supersample=args.supersample)
         cloud_s = time.perf_counter() - start
         write_ply(base / "cloud.ply", cloud)

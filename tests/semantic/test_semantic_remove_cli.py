@@ -83,14 +83,14 @@ def test_save_removed_and_phrase_lists(room, tmp_path):
 
 
 def test_a_negative_margin_removes_more(room, tmp_path):
-    counts = {}
+    removed = {}
     for margin in ("0", "-0.05"):
         done = nerftwin("remove", room / "run", "-o", tmp_path / margin / "c.ply", "--margin", margin, "--save-removed")
         assert done.returncode == 0, done.stderr
         summary = json.loads((tmp_path / margin / "removal.json").read_text())
         assert summary["thresholds"]["margin"] == float(margin)
-        counts[margin] = {tuple(p) for p in read_ply(tmp_path / margin / "c_removed.ply").xyz.tolist()}
-    assert counts["0"] < counts["-0.05"]  # every point removed at 0 is removed below it, and more
+        removed[margin] = {tuple(p) for p in read_ply(tmp_path / margin / "c_removed.ply").xyz.tolist()}
+    assert removed["0"] < removed["-0.05"]  # every point removed at 0 is removed below it, and more
 
 
 def test_a_run_without_a_cloud_beside_it_is_exported(room, tmp_path):
