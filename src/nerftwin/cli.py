@@ -158,12 +158,16 @@ def frames(
     max_size: int = typer.Option(1600, help="Longest side of the written frames in pixels (area downscaling; 0 = keep)."),
     drop_blurry: bool = typer.Option(True, "--drop-blurry/--keep-blurry", help="Drop candidates far less sharp than their neighbours' median."),
     drop_misaligned: bool = typer.Option(True, "--drop-misaligned/--keep-misaligned", help="Drop candidates whose colour channels are displaced against each other."),
-    drop_exposure: bool = typer.Option(True, "--drop-exposure/--keep-exposure", help="Drop candidates with too many clipped (black or white) pixels."),
+    drop_exposure: bool = typer.Option(True, "--drop-exposure/--keep-exposure",
+                                       help="Drop candidates whose subject has too many clipped (black or white) "
+                                            "pixels (a flat black or white backdrop does not count)."),
     sharpness_window: Optional[int] = typer.Option(None, help="Compare only the N frames nearest each window's centre (default: the whole window)."),
     blur_ratio: float = typer.Option(0.4, help="Blurry: sharpness (variance of the Laplacian) below this × the running median."),
     blur_context: int = typer.Option(15, help="Candidates in that running median (0 = all candidates)."),
     max_misalignment: float = typer.Option(1.5, help="Largest colour-channel displacement kept, in pixels of the source frame."),
-    max_clipped: float = typer.Option(0.5, help="Largest fraction of clipped pixels kept."),
+    max_clipped: float = typer.Option(0.5, help="Largest fraction of the subject's pixels clipped that is kept "
+                                                "(a backdrop clipped to black or white, connected to the frame's "
+                                                "border, is left out)."),
     plot: bool = typer.Option(True, "--plot/--no-plot", help="Draw frames.png (sharpness and misalignment over time)."),
 ) -> None:
     """Video (or photos) → the frames worth reconstructing from: sharpest per window, blurry / misaligned / badly exposed ones dropped."""
@@ -233,14 +237,27 @@ def poses(
     convention: str = typer.Option("opencv", help="Camera axes of the CSV poses: opencv (x right, y down, z forward), opengl (x right, y up, z back) or ros (x forward, y left, z up)."),
     focal_px: Optional[float] = typer.Option(None, "--focal-px", help="Known poses: focal length in pixels (when the CSV has no fl_x, fl_y, cx, cy columns)."),
     fov_deg: Optional[float] = typer.Option(None, "--fov-deg", help="Known poses: horizontal field of view in degrees, instead of --focal-px."),
+    from_middlebury: Optional[Path] = typer.Option(
+        None, "--from-middlebury",
+        help="Calibrated cameras: a Middlebury multi-view-stereo file (*_par.txt: count, then name K R t per image; "
+             "projection K·[R t]); names are looked up in DATA or DATA/images."),
 ) -> None:
-    """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV."""
-    from nerftwin.capture.posing import list_frames, pose_from_csv, pose_from_model, pose_with_sfm
+    """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV
+    or a Middlebury camera file."""
+    from nerftwin.capture.posing import list_frames, pose_from_csv, pose_from_middlebury, pose_from_model, pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig, check_config
     from nerftwin.errors import InputError
 
     start = time.perf_counter()
-    if from_csv is not None:
+    if from_middlebury is not None:
+        if from_csv is not None or target_csv is not None or skip_sfm or colmap_model is not None:
+            raise InputError("--from-middlebury and --from-csv / --target-csv / --skip-sfm / --colmap-model "
+                             "are alternatives; give one")
+        if focal_px is not None or fov_deg is not None or convention != "opencv":
+            raise InputError("a Middlebury camera file gives its own intrinsics and OpenCV axes; "
+                             "drop --focal-px / --fov-deg / --convention")
+        report = pose_from_middlebury(data, from_middlebury)
+    elif from_csv is not None:
         if skip_sfm or colmap_model is not None:
             raise InputError("--from-csv and --skip-sfm / --colmap-model are alternatives; give one")
         report = pose_from_csv(data, from_csv, convention=convention, target_csv=target_csv, focal_px=focal_px, fov_deg=fov_deg)
@@ -277,7 +294,7 @@ def poses(
         if report.details.get(key) is not None:
             value = report.details[key]
             table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
-    table.add_row("metric", "yes" if report.method == "csv" else "no (run `nerftwin scale` for metres)")
+    table.add_row("metric", "yes" if report.method in ("csv", "middlebury") else "no (run `nerftwin scale` for metres)")
     out.print(table)
     out.print(f"wrote {report.transforms} in {time.perf_counter() - start:.1f} s")
 

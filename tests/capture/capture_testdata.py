@@ -90,3 +90,28 @@ def render_tabletop_with_masks(views: int, size: int) -> tuple[list[np.ndarray],
         foreground.append(np.isin(label, fg_labels))
         backdrop.append((label > 0) & ~np.isin(label, fg_labels))
     return images, foreground, backdrop
+
+
+def object_on_backdrop(backdrop: int, gain: float = 1.0, seed: int = 0, h: int = 96,
+                       w: int = 128) -> tuple[np.ndarray, np.ndarray]:
+    """A textured ellipse (grey 30–220 × ``gain``, clipped to 0–255) on a flat backdrop of grey ``backdrop``.
+
+    The texture is coarse noise (shared by the three channels, tinted) plus fine noise, so the
+    object is sharp and its colour channels aligned.
+
+    Returns:
+        (H, W, 3) uint8 image and (H, W) bool object mask (33 % of the frame).
+    """
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[:h, :w]
+    centre = (w / 2 + rng.uniform(-4, 4), h / 2 + rng.uniform(-4, 4))
+    inside = ((xx - centre[0]) / (0.3 * w)) ** 2 + ((yy - centre[1]) / (0.35 * h)) ** 2 <= 1.0
+    coarse = cv2.resize(rng.random((h // 8, w // 8)).astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+    grey = 0.75 * coarse + 0.25 * rng.random((h, w)).astype(np.float32)
+    tint = np.array([1.0, 0.9, 0.8]) * rng.uniform(0.9, 1.0)
+    texture = (30.0 + 190.0 * grey[:, :, None] * tint) * gain
+    image = np.full((h, w, 3), float(backdrop))
+    image[inside] = np.clip(texture[inside], 0.0, 255.0)
+    return image.astype(np.uint8), inside

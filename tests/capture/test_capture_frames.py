@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from capture_testdata import degraded_capture
+from capture_testdata import degraded_capture, object_on_backdrop
 
 from nerftwin.capture.frames import FramesConfig, decide, extract_frames, reference_sharpness, resize_max
 from nerftwin.errors import DatasetError, FormatError, InputError
@@ -101,6 +101,20 @@ def test_overexposed_frames_are_dropped(capture, tmp_path):
     result = extract_frames(video, tmp_path / "data", FramesConfig(num_frames=0, plot=False))
     assert [f["video_frame"] for f in result.frames if f["reason"] == "overexposed"] == [3, 7]
     assert result.n_kept == 10
+
+
+def test_a_black_or_white_backdrop_is_not_underexposure(tmp_path):
+    # photos of a textured object on black and on white are kept; a crushed and a blown object are not
+    shots = {"black0": (0, 1.0), "black1": (0, 1.0), "white0": (255, 1.0), "white1": (255, 1.0),
+             "crushed": (0, 0.02), "blown": (255, 10.0)}
+    for k, (name, (backdrop, gain)) in enumerate(shots.items()):
+        write_image(tmp_path / "photos" / f"{name}.png", object_on_backdrop(backdrop, gain, seed=k)[0])
+    result = extract_frames(tmp_path / "photos", tmp_path / "data", FramesConfig(num_frames=0, plot=False))
+    reasons = {f["source"][:-4]: f["reason"] for f in result.frames}
+    assert reasons == {"black0": None, "black1": None, "white0": None, "white1": None,
+                       "crushed": "underexposed", "blown": "overexposed"}
+    exposure = {f["source"][:-4]: f["exposure"] for f in result.frames}
+    assert max(exposure[n] for n in ("black0", "black1", "white0", "white1")) < 0.05  # the object's own clipping
 
 
 def test_reference_sharpness_by_hand():

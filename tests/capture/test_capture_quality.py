@@ -1,18 +1,23 @@
-"""Frame quality measures: sharpness (variance of the Laplacian), clipped fraction, colour misalignment."""
+"""Frame quality measures: sharpness (variance of the Laplacian), clipped fraction (a backdrop left out),
+colour misalignment."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
 import pytest
+from capture_testdata import object_on_backdrop
 
 from nerftwin.capture.quality import (
     MIN_RESPONSE,
+    MIN_SUBJECT_FRACTION,
+    backdrop_mask,
     channel_shifts,
     clipped_fractions,
     misalignment,
     sharpness,
     sharpness_reference,
+    subject_clipped_fractions,
     to_gray,
     weighted_phase_correlation,
 )
@@ -74,6 +79,88 @@ def test_clipped_fractions_by_hand():
     assert (under, over) == (pytest.approx(0.4), pytest.approx(0.2))
     with pytest.raises(InputError):
         clipped_fractions(image, low=200, high=100)
+
+
+def test_backdrop_mask_by_hand():
+    image = np.full((9, 9), 128, np.uint8)
+    image[:, 0] = 0  # a black strip on the left border: backdrop
+    image[4, 4] = 0  # a black pixel enclosed by the subject: not backdrop
+    image[8, 3:] = 255  # a white strip on the bottom border: backdrop
+    image[2, 6] = 255  # an enclosed highlight: not backdrop
+    expected = np.zeros((9, 9), bool)
+    expected[:, 0] = True
+    expected[8, 3:] = True
+    np.testing.assert_array_equal(backdrop_mask(image), expected)
+    valid = np.ones((9, 9), bool)
+    valid[:, :2] = False
+    expected[:, 0] = False  # invalid pixels are never backdrop
+    np.testing.assert_array_equal(backdrop_mask(image, valid=valid), expected)
+    # 81 pixels, 15 backdrop; of the other 66, one under- and one over-exposed
+    under, over, left_out = subject_clipped_fractions(image)
+    assert (under, over, left_out) == (pytest.approx(1 / 66), pytest.approx(1 / 66), pytest.approx(15 / 81))
+
+
+def test_backdrop_mask_bridges_noise_specks():
+    rng = np.random.default_rng(0)
+    image = np.full((40, 40), 128, np.uint8)
+    image[:, :20] = rng.integers(0, 4, (40, 20))  # a noisy black backdrop
+    specks = rng.random((40, 20)) < 0.03
+    image[:, :20][specks] = 12  # single pixels above the clip level
+    mask = backdrop_mask(image)
+    assert mask[:, :20].mean() > 0.99 and not mask[:, 20:].any()
+
+
+@pytest.mark.parametrize("backdrop", [0, 255])
+def test_a_flat_backdrop_is_not_the_subject(backdrop):
+    image, inside = object_on_backdrop(backdrop)
+    under, over = clipped_fractions(image)
+    assert (under if backdrop == 0 else over) > 0.6  # the whole frame is mostly clipped
+    under, over, left_out = subject_clipped_fractions(image)
+    assert under + over < 0.02  # the object itself is well exposed
+    assert left_out == pytest.approx(1.0 - inside.mean(), abs=0.01)
+    as_float = subject_clipped_fractions(image.astype(np.float32) / 255.0)  # float images measure on the same scale
+    assert as_float == pytest.approx((under, over, left_out))
+
+
+@pytest.mark.parametrize("backdrop", [0, 255])
+def test_a_crushed_or_blown_subject_is_still_clipped(backdrop):
+    crushed, _ = object_on_backdrop(backdrop, gain=0.02)  # every object pixel ≤ 5
+    under, over, _ = subject_clipped_fractions(crushed)
+    assert under > 0.99
+    blown, _ = object_on_backdrop(backdrop, gain=10.0)  # every object pixel ≥ 250
+    under, over, _ = subject_clipped_fractions(blown)
+    assert over > 0.99
+    # on its own backdrop the crushed (blown) frame is one flat field: nothing is left out
+    flat = crushed if backdrop == 0 else blown
+    assert subject_clipped_fractions(flat)[2] == 0.0
+
+
+def test_clipping_inside_the_subject_counts():
+    image, inside = object_on_backdrop(0)
+    yy, xx = np.mgrid[: image.shape[0], : image.shape[1]]
+    cx, cy = xx[inside].mean(), yy[inside].mean()
+    hole = (xx - cx) ** 2 + (yy - cy) ** 2 <= 28**2  # a black hole inside the object, 61 % of it
+    image[hole] = 0
+    under, _, _ = subject_clipped_fractions(image)
+    assert under == pytest.approx(hole.sum() / inside.sum(), abs=0.02) and under > 0.5
+
+
+def test_too_small_a_subject_judges_the_whole_frame():
+    image = np.zeros((100, 100, 3), np.uint8)
+    image[45:55, 45:55] = 128  # 1 % of the frame: less than MIN_SUBJECT_FRACTION
+    assert MIN_SUBJECT_FRACTION > 0.01
+    under, over, left_out = subject_clipped_fractions(image)
+    assert (under, over, left_out) == (pytest.approx(0.99), 0.0, 0.0)
+
+
+def test_subject_clipped_fractions_errors():
+    image = np.zeros((8, 8), np.uint8)
+    with pytest.raises(InputError, match="clip levels"):
+        subject_clipped_fractions(image, low=200, high=100)
+    with pytest.raises(InputError, match="does not match"):
+        backdrop_mask(image, valid=np.ones((4, 4), bool))
+    with pytest.raises(InputError, match="no valid pixel"):
+        subject_clipped_fractions(image, valid=np.zeros((8, 8), bool))
 
 
 @pytest.mark.parametrize("shift", [(5, -3), (-7, 2), (0, 4)])

@@ -1,6 +1,11 @@
-"""The frame filter on real phone frames (../shared/data/fox): real footage must not read as misaligned or blurry."""
+"""The frame filter on real photos: phone frames (../shared/data/fox) must not read as misaligned or blurry, and
+photos of an object on a black backdrop (../shared/data/temple) must not read as underexposed."""
 
 from __future__ import annotations
+
+import json
+import subprocess
+import sys
 
 import numpy as np
 from conftest import shared_capture
@@ -20,3 +25,14 @@ def test_real_phone_frames_are_kept(tmp_path):
     misalignment = np.array([f["misalignment"] for f in result.frames], dtype=float)
     assert np.all(misalignment < 0.75)  # aligned real frames measure a fraction of a pixel
     assert result.n_kept >= 9
+
+
+def test_object_on_a_black_backdrop_keeps_every_photo(tmp_path):
+    temple = shared_capture("temple")  # 16 photos of a plaster temple on black, 45–70 % of each frame clipped
+    run = subprocess.run([sys.executable, "-m", "nerftwin.cli", "frames", str(temple), "-o", str(tmp_path / "x")],
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    document = json.loads((tmp_path / "x" / "frames.json").read_text())
+    assert document["n_candidates"] == 16
+    assert [f["reason"] for f in document["frames"]] == [None] * 16
+    assert len(list((tmp_path / "x" / "images").glob("frame_*.png"))) == 16

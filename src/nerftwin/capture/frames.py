@@ -52,7 +52,8 @@ class FramesConfig:
     drop_misaligned: bool = True
     """Drop candidates whose colour channels are displaced by more than ``max_misalignment`` pixels (004)."""
     drop_exposure: bool = True
-    """Drop candidates with more than ``max_clipped`` of their pixels clipped to black or white."""
+    """Drop candidates with more than ``max_clipped`` of their subject's pixels clipped to black or white (a
+    uniform black or white backdrop connected to the frame's border is not the subject; see ``quality``)."""
     sharpness_window: int | None = None
     """Compare only this many frames nearest each window's centre; None = every frame of the window."""
     blur_ratio: float = 0.4
@@ -62,7 +63,7 @@ class FramesConfig:
     max_misalignment: float = 1.5
     """Largest colour-channel displacement in pixels (of the source frame) that is still kept."""
     max_clipped: float = 0.5
-    """Largest fraction of clipped pixels (grey ≤ ``clip_low`` or ≥ ``clip_high``) still kept."""
+    """Largest fraction of the subject's pixels clipped (grey ≤ ``clip_low`` or ≥ ``clip_high``) still kept."""
     clip_low: float = 5.0
     """Grey level (0–255) at or below which a pixel counts as under-exposed."""
     clip_high: float = 250.0
@@ -176,15 +177,16 @@ def measure_candidate(image: np.ndarray, clip_low: float = 5.0, clip_high: float
 
     Returns:
         ``sharpness``, ``misalignment`` (pixels, NaN when not measurable), ``exposure`` (clipped
-        fraction), ``under`` and ``over`` (its two parts).
+        fraction of the subject, a black or white backdrop left out:
+        :func:`~nerftwin.capture.quality.subject_clipped_fractions`), ``under`` and ``over`` (its two parts).
     """
-    from nerftwin.capture.quality import misalignment, sharpness, to_gray
+    from nerftwin.capture.quality import misalignment, sharpness, subject_clipped_fractions, to_gray
 
     rgb = image[:, :, :3]
     gray = to_gray(rgb)
-    levels = gray[image[:, :, 3] >= 128] if image.shape[2] == 4 and (image[:, :, 3] >= 128).any() else gray
-    under = float(np.count_nonzero(levels <= clip_low)) / levels.size
-    over = float(np.count_nonzero(levels >= clip_high)) / levels.size
+    opaque = image[:, :, 3] >= 128 if image.shape[2] == 4 else None
+    valid = opaque if opaque is not None and opaque.any() else None
+    under, over, _ = subject_clipped_fractions(gray, clip_low, clip_high, valid)
     return {"sharpness": sharpness(gray), "misalignment": misalignment(rgb), "exposure": under + over, "under": under, "over": over}
 
 

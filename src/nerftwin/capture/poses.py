@@ -1,5 +1,5 @@
-"""Camera poses: convention changes, orientation and centring, known poses from CSV, relative
-poses, similarity alignment for evaluation, and metric scale.
+"""Camera poses: convention changes, orientation and centring, known poses from CSV or Middlebury
+camera files, relative poses, similarity alignment for evaluation, and metric scale.
 
 Everything here is numpy on (N, 4, 4) matrices; cameras end up camera-to-world in the OpenGL
 convention (x right, y up, looking down −z) with world z up, as DESIGN.md asks.
@@ -186,12 +186,12 @@ def relative_poses(camera_c2w: np.ndarray, target_c2w: np.ndarray) -> np.ndarray
 # ------------------------------------------------------------------------------- pose CSV files
 @dataclass
 class PoseTable:
-    """Poses read from a CSV file.
+    """Poses read from a CSV file (or a Middlebury camera file, :func:`read_middlebury_par`).
 
     Attributes:
-        files: (N) image file names as written in the CSV.
-        c2w: (N, 4, 4) camera-to-world poses (in the CSV's convention until converted).
-        intrinsics: (N, 4) fl_x, fl_y, cx, cy per row when the CSV has those columns, else None.
+        files: (N) image file names as written in the file.
+        c2w: (N, 4, 4) camera-to-world poses (in the file's convention until converted).
+        intrinsics: (N, 4) fl_x, fl_y, cx, cy per row when the file has them, else None.
         lines: (N) line numbers in the file (for messages).
     """
 
@@ -309,6 +309,97 @@ def write_pose_csv(path: str | os.PathLike[str], files: list[str], c2w: np.ndarr
     for name, pose, q in zip(files, c2w, quats):
         lines.append(",".join([name, *(f"{v:.12g}" for v in pose[:3, 3]), *(f"{v:.12g}" for v in q)]))
     return write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------ Middlebury multi-view-stereo cameras
+MIDDLEBURY_FIELDS = tuple(f"k{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + tuple(
+    f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + ("t1", "t2", "t3")
+"""The 21 numbers after the image name on each line of a Middlebury ``_par.txt`` file."""
+ROTATION_TOLERANCE = 1e-3
+"""Largest |RᵀR − I| entry of a Middlebury rotation still accepted (the files print 17 digits)."""
+SKEW_TOLERANCE = 1e-6
+"""Largest |k12| / k11 (pixel skew) accepted: nerfstudio's cameras have no skew."""
+
+
+def read_middlebury_par(path: str | os.PathLike[str]) -> PoseTable:
+    """Read a Middlebury multi-view-stereo camera file (``*_par.txt``, Seitz et al. 2006).
+
+    The first line is the number of images; then one line per image,
+    ``name k11 k12 k13 k21 k22 k23 k31 k32 k33 r11 r12 r13 r21 r22 r23 r31 r32 r33 t1 t2 t3``:
+    the projection of a world point X is K·(R X + t) (world-to-camera, OpenCV camera axes, image
+    origin top-left). Blank lines are skipped.
+
+    Returns:
+        A :class:`PoseTable` whose ``c2w`` (N, 4, 4) is camera-to-world in OpenCV camera axes
+        (centre −Rᵀt, rotation Rᵀ, R re-orthonormalised) and ``intrinsics`` (N, 4) fl_x, fl_y, cx, cy.
+
+    Raises:
+        InputError: the file does not exist.
+        FormatError: a wrong image count, a line without 22 values, a value that is not a number,
+            a K that is not an upper-triangular pinhole matrix, an R that is not a rotation
+            (det < 0 included), or a name listed twice; the message names the file and the line.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"Middlebury camera file not found: {path}")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path} is not a UTF-8 text file ({exc})") from exc
+    rows = [(i + 1, line.split()) for i, line in enumerate(text.splitlines()) if line.strip()]
+    if not rows:
+        raise FormatError(f"{path} is empty; expected the number of images, then one line per image")
+    count_line, first = rows[0]
+    if len(first) != 1 or not first[0].isdigit() or int(first[0]) < 1:
+        raise FormatError(f"{path}:{count_line}: the first line must be the number of images, got {' '.join(first)!r}")
+    count = int(first[0])
+    body = rows[1:]
+    if len(body) > count:
+        raise FormatError(f"{path}:{body[count][0]}: line {count_line} announces {count} images, but more lines follow")
+    if len(body) < count:
+        raise FormatError(f"{path}:{count_line}: announces {count} images but {len(body)} image lines follow")
+    files: list[str] = []
+    lines: list[int] = []
+    c2w = np.tile(np.eye(4), (count, 1, 1))
+    intrinsics = np.zeros((count, 4))
+    seen: dict[str, int] = {}
+    for n, (line, values) in enumerate(body):
+        where = f"{path}:{line}"
+        if len(values) != 1 + len(MIDDLEBURY_FIELDS):
+            raise FormatError(f"{where}: {len(values)} values; expected an image name and 21 numbers "
+                              "(K 3×3, R 3×3, t 3)")
+        name = values[0]
+        if name in seen:
+            raise FormatError(f"{where}: {name} is already listed on line {seen[name]}")
+        seen[name] = line
+        bad = next((k for k, v in enumerate(values[1:]) if not _is_float(v)), None)
+        if bad is not None:
+            raise FormatError(f"{where}: {MIDDLEBURY_FIELDS[bad]} is {values[1 + bad]!r}, not a number")
+        numbers = np.array([float(v) for v in values[1:]])
+        if not np.isfinite(numbers).all():
+            raise FormatError(f"{where}: NaN or infinite value")
+        k, rot, t = numbers[:9].reshape(3, 3), numbers[9:18].reshape(3, 3), numbers[18:]
+        if k[2, 2] <= 0 or np.abs(k[[1, 2, 2], [0, 0, 1]]).max() > 1e-9 * k[2, 2]:
+            raise FormatError(f"{where}: K is not a pinhole matrix (k21, k31, k32 must be 0 and k33 positive)")
+        k = k / k[2, 2]
+        if k[0, 0] <= 0 or k[1, 1] <= 0:
+            raise FormatError(f"{where}: focal lengths k11, k22 must be positive, got {k[0, 0]:.6g}, {k[1, 1]:.6g}")
+        if abs(k[0, 1]) > SKEW_TOLERANCE * k[0, 0]:
+            raise FormatError(f"{where}: K has a skew k12 = {k[0, 1]:.6g}; nerfstudio cameras have none")
+        error = float(np.abs(rot.T @ rot - np.eye(3)).max())
+        if error > ROTATION_TOLERANCE:
+            raise FormatError(f"{where}: R is not a rotation (|RᵀR − I| = {error:.3g}); "
+                              "write the 9 entries of R row by row")
+        if np.linalg.det(rot) < 0:
+            raise FormatError(f"{where}: R has determinant {np.linalg.det(rot):.3g}: a reflection, not a rotation")
+        u, _, vt = np.linalg.svd(rot)
+        rot = u @ vt  # the nearest rotation, so the written poses are rigid to float precision
+        c2w[n, :3, :3] = rot.T
+        c2w[n, :3, 3] = -rot.T @ t
+        intrinsics[n] = (k[0, 0], k[1, 1], k[0, 2], k[1, 2])
+        files.append(name)
+        lines.append(line)
+    return PoseTable(files=files, c2w=c2w, intrinsics=intrinsics, lines=lines)
 
 
 # ------------------------------------------------------------------------ alignment, evaluation

@@ -2,8 +2,9 @@
 
 ``DATA/images/`` (+ ``DATA/frames.json`` for a video) → ``DATA/transforms.json`` (nerfstudio),
 ``DATA/sparse_pc.ply`` and ``DATA/sparse/0`` (the COLMAP model, in COLMAP's own frame), with
-unregistered frames marked in ``frames.json``. Known poses come from a CSV instead; metric scale
-is applied afterwards by ``rescale_dataset``.
+unregistered frames marked in ``frames.json``. Known poses come from a CSV, or calibrated cameras
+from a Middlebury multi-view-stereo file, instead; metric scale is applied afterwards by
+``rescale_dataset``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from nerftwin.capture.poses import (
     convert_convention,
     opencv_w2c_to_opengl_c2w,
     orient_and_centre,
+    PoseTable,
+    read_middlebury_par,
     read_pose_csv,
     relative_poses,
     scale_transform,
@@ -52,7 +55,7 @@ class PoseReport:
         n_images: frames given.
         n_registered: frames with a pose.
         unregistered: file paths (relative to the data folder) of frames without a pose.
-        method: "colmap" or "csv".
+        method: "colmap", "csv" or "middlebury".
         warnings: human-readable warnings (e.g. few registered frames).
         sfm: the structure-from-motion result, when SfM ran.
         details: the ``nerftwin_poses`` block written into transforms.json.
@@ -330,15 +333,7 @@ def pose_from_csv(
     data = Path(data)
     csv_path = Path(csv_path)
     table = read_pose_csv(csv_path)
-    rel_paths = []
-    sizes = []
-    for name, line in zip(table.files, table.lines):
-        rel = _resolve_image(data, name)
-        if rel is None:
-            raise DatasetError(f"{csv_path}:{line}: image {name} is neither in {data} nor in {data / 'images'}")
-        rel_paths.append(rel)
-        sizes.append(read_image_size(data / rel))
-    size = np.array(sizes, dtype=np.float64)
+    rel_paths, size = _known_images(data, table, csv_path, DatasetError)
     if table.intrinsics is not None:
         fx, fy, cx, cy = table.intrinsics.T
     else:
@@ -368,16 +363,76 @@ def pose_from_csv(
         c2w = relative_poses(c2w, target_c2w)
         details["relative_to"] = target_csv.name
     cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
+    return _write_known_poses(data, cameras, rel_paths, details)
+
+
+def pose_from_middlebury(data: str | os.PathLike[str], par_path: str | os.PathLike[str]) -> PoseReport:
+    """Write transforms.json from calibrated cameras in a Middlebury multi-view-stereo file (``*_par.txt``).
+
+    The cameras are written as the file gives them (its world frame and units, ``metric: true``),
+    camera-to-world in OpenGL axes; intrinsics go per frame when they differ between images.
+
+    Args:
+        par_path: lines ``name k11 … k33 r11 … r33 t1 t2 t3``
+            (:func:`~nerftwin.capture.poses.read_middlebury_par`); ``name`` is relative to ``data``
+            or to ``data/images``.
+
+    Raises:
+        InputError (FormatError, UnsafePathError): the file is malformed, names an image that is
+            not in ``data`` (or a path outside it), or a principal point outside its image;
+            the message names the file and the line.
+    """
+    data = Path(data)
+    par_path = Path(par_path)
+    table = read_middlebury_par(par_path)
+    rel_paths, size = _known_images(data, table, par_path, InputError, what=f"{par_path}:{{line}}: image name")
+    assert table.intrinsics is not None
+    fx, fy, cx, cy = table.intrinsics.T
+    outside = (cx <= 0) | (cx >= size[:, 0]) | (cy <= 0) | (cy >= size[:, 1])
+    if outside.any():
+        k = int(np.flatnonzero(outside)[0])
+        raise InputError(f"{par_path}:{table.lines[k]}: principal point ({cx[k]:g}, {cy[k]:g}) lies outside the "
+                         f"{size[k, 0]:.0f}×{size[k, 1]:.0f} image {rel_paths[k]}; "
+                         "were the images resized after calibration?")
+    c2w = convert_convention(table.c2w, "opencv", "opengl")
+    cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
+    details: dict[str, Any] = {"method": "middlebury", "source": par_path.name, "convention": "opencv"}
+    return _write_known_poses(data, cameras, rel_paths, details)
+
+
+def _known_images(data: Path, table: PoseTable, source: Path, error: type[Exception],
+                  what: str = "CSV file name") -> tuple[list[str], np.ndarray]:
+    """Image paths (relative to ``data``) and (N, 2) float sizes (w, h) of a pose file's rows.
+
+    ``what`` names an image name in messages; ``{line}`` in it becomes the row's line number.
+
+    Raises:
+        ``error``: an image is in neither ``data`` nor ``data/images`` (file and line named);
+        UnsafePathError: a name escapes ``data``.
+    """
+    rel_paths = []
+    sizes = []
+    for name, line in zip(table.files, table.lines):
+        rel = _resolve_image(data, name, what.replace("{line}", str(line)))
+        if rel is None:
+            raise error(f"{source}:{line}: image {name} is neither in {data} nor in {data / 'images'}")
+        rel_paths.append(rel)
+        sizes.append(read_image_size(data / rel))
+    return rel_paths, np.array(sizes, dtype=np.float64)
+
+
+def _write_known_poses(data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any]) -> PoseReport:
+    """Write transforms.json for known poses (as given, ``metric: true``) and report it."""
     details.update({"n_images": len(rel_paths), "n_registered": len(rel_paths)})
     extra = {"metric": True, "applied_transform": np.eye(4)[:3].tolist(), "nerftwin_poses": details}
     masks = [_mask_path(data, r) for r in rel_paths]
     path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra)
-    return PoseReport(path, len(rel_paths), len(rel_paths), [], "csv", details=details)
+    return PoseReport(path, len(rel_paths), len(rel_paths), [], details["method"], details=details)
 
 
-def _resolve_image(data: Path, name: str) -> str | None:
+def _resolve_image(data: Path, name: str, what: str = "CSV file name") -> str | None:
     for rel in (Path(name).as_posix(), f"images/{Path(name).as_posix()}"):
-        path = resolve_inside(data, rel, what="CSV file name")
+        path = resolve_inside(data, rel, what=what)
         if path.is_file():
             return rel
     return None

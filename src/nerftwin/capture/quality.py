@@ -5,7 +5,10 @@ dropped can be checked by hand:
 
 - sharpness: variance of the Laplacian of the grey image, on the 0–255 scale (Pech-Pacheco et
   al. 2000); blur removes high frequencies and the variance falls sharply.
-- exposure: the fraction of pixels whose grey level is clipped (≤ ``low`` or ≥ ``high``).
+- exposure: the fraction of the subject's pixels whose grey level is clipped (≤ ``low`` or
+  ≥ ``high``). A uniform black or white backdrop (a clipped region connected to the image border)
+  is not the subject and is left out, unless too little is left for a subject
+  (``MIN_SUBJECT_FRACTION``): a frame blown out or crushed as a whole is then judged whole.
 - colour misalignment (004 §2.1): when the red, green and blue planes are captured at different
   positions the channels are displaced against each other. The displacement of the red and blue
   channels' gradient-magnitude maps against the green one is measured by (low-pass weighted)
@@ -27,6 +30,12 @@ CUTOFF = 0.12
 MIN_RESPONSE = 0.12
 """Correlation peaks below this mean the channels share too little structure to register (unrelated
 channels peak near 0.05, aligned real photos near 0.9, synthetic frames shifted by 3–5 px above 0.2)."""
+MIN_SUBJECT_FRACTION = 0.2
+"""A clipped backdrop is left out only when the rest of the frame (the subject) covers at least this fraction
+of it. A photo of an object on black or white fills more (a 640×480 ring of a plaster temple on black: 30–57 %);
+a frame blown out by 5–10× over a textured scene keeps 5–16 % unclipped and is judged whole."""
+BACKDROP_CLOSING = 3
+"""Side (pixels) of the square closing that joins a clipped backdrop across sensor-noise specks before labelling."""
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -97,6 +106,89 @@ def clipped_fractions(image: np.ndarray, low: float = 5.0, high: float = 250.0) 
     gray = to_gray(image)
     n = gray.size
     return float(np.count_nonzero(gray <= low)) / n, float(np.count_nonzero(gray >= high)) / n
+
+
+def backdrop_mask(image: np.ndarray, low: float = 5.0, high: float = 250.0,
+                  valid: np.ndarray | None = None) -> np.ndarray:
+    """Pixels of a uniform black or white backdrop: clipped regions connected to the image border.
+
+    The under-exposed (≤ ``low``) and the over-exposed (≥ ``high``) pixels are each closed
+    (``BACKDROP_CLOSING``, so noise specks do not split a backdrop) and labelled (8-connected);
+    the components that touch the image border are the backdrop. Clipped pixels enclosed by the
+    subject (a shadow, a highlight) are not.
+
+    Args:
+        image: (H, W) grey or (H, W, 3) RGB; uint8 or float in [0, 1].
+        low, high: clip levels on the 0–255 scale, as in :func:`clipped_fractions`.
+        valid: (H, W) bool pixels to consider (e.g. opaque ones); None = all.
+
+    Returns:
+        (H, W) bool, True on the backdrop (never on an invalid pixel).
+    """
+    return _backdrop(to_gray(image), low, high, valid)
+
+
+def _backdrop(gray: np.ndarray, low: float, high: float, valid: np.ndarray | None) -> np.ndarray:
+    """:func:`backdrop_mask` of a (H, W) grey image already on the 0–255 scale."""
+    import cv2
+
+    if not 0 <= low < high <= 255:
+        raise InputError(f"clip levels must satisfy 0 <= low < high <= 255, got low={low}, high={high}")
+    if valid is not None and np.shape(valid) != gray.shape:
+        raise InputError(f"valid mask of shape {np.shape(valid)} does not match the image's {gray.shape}")
+    kernel = np.ones((BACKDROP_CLOSING, BACKDROP_CLOSING), np.uint8)
+    out = np.zeros(gray.shape, dtype=bool)
+    for clipped in (gray <= low, gray >= high):
+        if valid is not None:
+            clipped &= valid
+        if not clipped.any():
+            continue
+        closed = cv2.morphologyEx(clipped.astype(np.uint8), cv2.MORPH_CLOSE, kernel)
+        n, labels = cv2.connectedComponents(closed, connectivity=8)
+        on_border = np.zeros(n, dtype=bool)
+        on_border[np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])] = True
+        on_border[0] = False  # label 0: the unclipped pixels
+        out |= on_border[labels]
+    if valid is not None:
+        out &= valid
+    return out
+
+
+def subject_clipped_fractions(image: np.ndarray, low: float = 5.0, high: float = 250.0,
+                              valid: np.ndarray | None = None) -> tuple[float, float, float]:
+    """Fractions of under- and over-exposed pixels of the subject, a uniform clipped backdrop left out.
+
+    The backdrop is :func:`backdrop_mask`; it is left out only when the subject (the valid pixels
+    not on it) covers at least ``MIN_SUBJECT_FRACTION`` of the valid pixels. Otherwise the frame is
+    judged whole, so an all-black or blown-out frame still counts as clipped.
+
+    Args:
+        image: (H, W) grey or (H, W, 3) RGB; uint8 or float in [0, 1].
+        low, high: clip levels on the 0–255 scale.
+        valid: (H, W) bool pixels to consider (e.g. opaque ones); None = all.
+
+    Returns:
+        (under, over, backdrop): under and over in [0, 1] of the subject's pixels; backdrop the
+        fraction of the valid pixels left out (0 when the frame is judged whole).
+    """
+    gray = to_gray(image)
+    valid_mask = np.ones(gray.shape, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    if valid_mask.shape != gray.shape:
+        raise InputError(f"valid mask of shape {valid_mask.shape} does not match the image's {gray.shape}")
+    n_valid = int(np.count_nonzero(valid_mask))
+    if n_valid == 0:
+        raise InputError("no valid pixel to judge the exposure of")
+    backdrop = _backdrop(gray, low, high, valid_mask)
+    subject = valid_mask & ~backdrop
+    n_subject = int(np.count_nonzero(subject))
+    if n_subject < MIN_SUBJECT_FRACTION * n_valid:
+        subject, n_subject, left_out = valid_mask, n_valid, 0.0
+    else:
+        left_out = 1.0 - n_subject / n_valid
+    levels = gray[subject]
+    under = float(np.count_nonzero(levels <= low)) / n_subject
+    over = float(np.count_nonzero(levels >= high)) / n_subject
+    return under, over, left_out
 
 
 def _gradient_magnitude(channel: np.ndarray) -> np.ndarray:
