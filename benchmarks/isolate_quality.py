@@ -1,64 +1,95 @@
-"""Per-object precision and recall of `isolate` on synthetic tabletop clouds, per recovery method; prints JSON.
+"""Per-object precision and recall of `nerftwin isolate` on randomised layouts; prints JSON.
 
-Clouds: ``nerftwin.synthetic.clouds.tabletop_cloud`` (shading, contact shadows, colour bleeding,
-noise, floaters, a blue cylinder with a backdrop-green stripe), HSV ranges found automatically.
-Each found object is matched to the ground-truth object holding most of its points.
+Clouds: ``nerftwin.synthetic.layouts.layout_cloud`` — 1–6 parts (boxes, cylinders, spheres,
+L-brackets, thin rods) 2.5–6 cm apart, 0–3 backdrop-coloured stripes per part (0.5–3 cm wide,
+horizontal, vertical or at 45°), floaters, surface noise σ 0–3 mm, densities ×0.25–×4 of 10 points
+per cm², light varying by a factor of 2 across the screen, soft shadows under the parts — on each
+backdrop asked for. Isolation runs with its defaults (auto HSV, ε = 0.02 m, MinPts 10, plane-aware
+recovery with rejoin). Each found object is matched to the true part holding most of its points.
 
-Usage: python benchmarks/isolate_quality.py [--points 100000] [--seeds 0,1,2] [--methods plane,radius,none]
+A layout passes when it finds exactly one object per part and every object's precision and recall
+are ≥ 0.98. ``ambiguous`` also scores each layout without the points no colour-and-position rule
+can place: the points of a part's backdrop-coloured surface that lie (as the cloud has them, noise
+included) within 2 σ of the floor (σ = the cloud's noise, at least 1 mm), among the floor's own.
+
+Usage: python benchmarks/isolate_quality.py [--layouts 30] [--backdrops green,white,grey,black] [--first-seed 0]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
+import time
 
 import numpy as np
+
+BAR = 0.98
+
+
+def _ambiguous(layout) -> np.ndarray:
+    """(N,) bool: backdrop-coloured part points within 2 σ of the floor (see the module docstring)."""
+    from nerftwin.synthetic.clouds import KIND_OBJECT
+
+    truth = layout.truth
+    backdrop = np.asarray(truth.scene.objects[0].colour)
+    albedo = np.zeros((len(truth.surface), 3))
+    for k, obj in enumerate(truth.scene.objects):
+        sel = truth.label == k + 1
+        albedo[sel] = obj.albedo(truth.surface[sel])
+    painted = np.all(np.isclose(albedo, backdrop), axis=1)
+    return (truth.kind == KIND_OBJECT) & painted & (truth.cloud.xyz[:, 2] < 2.0 * max(layout.noise, 0.001))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--points", type=int, default=100_000)
-    parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--methods", default="plane,radius,none")
-    parser.add_argument("--backdrop", default=None, help="backdrop albedo r,g,b in [0, 1] (default: the green screen)")
+    parser.add_argument("--layouts", type=int, default=30, help="layouts per backdrop (seeds first-seed, first-seed + 1, ...)")
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--backdrops", default="green,white,grey,black")
     args = parser.parse_args()
 
     from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
-    from nerftwin.synthetic.clouds import tabletop_cloud
+    from nerftwin.synthetic.layouts import layout_cloud, score_isolation
 
-    backdrop = None if args.backdrop is None else tuple(float(c) for c in args.backdrop.split(","))
-    rows: dict[str, list[dict]] = {m: [] for m in args.methods.split(",")}
-    for seed in (int(s) for s in args.seeds.split(",")):
-        truth = tabletop_cloud(n_points=args.points, seed=seed, backdrop_colour=backdrop)
-        expected = {truth.name(k) for k in truth.object_labels}
-        for method in rows:
-            result = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, IsolateConfig(recover=method))
-            found = {}
-            for k in range(result.n_objects):
-                sel = result.objects == k
-                labels, counts = np.unique(truth.label[sel], return_counts=True)
-                major = int(labels[np.argmax(counts)])
-                tp = int((sel & (truth.label == major)).sum())
-                found.setdefault(truth.name(major), []).append((tp / int(sel.sum()), tp / int((truth.label == major).sum())))
-            merged_or_split = any(len(v) > 1 for v in found.values())
-            rows[method].append({
-                "seed": seed,
-                "all_found_no_extras": set(found) == expected and not merged_or_split,
-                "objects": {name: {"precision": round(v[0][0], 4), "recall": round(v[0][1], 4)} for name, v in sorted(found.items())},
+    rows = []
+    for backdrop in args.backdrops.split(","):
+        for seed in range(args.first_seed, args.first_seed + args.layouts):
+            layout = layout_cloud(seed, backdrop)
+            cloud = layout.truth.cloud
+            start = time.perf_counter()
+            result = isolate_objects(cloud.xyz, cloud.rgb, IsolateConfig())
+            seconds = time.perf_counter() - start
+            score = score_isolation(result.objects, layout.truth)
+            keep = ~_ambiguous(layout)
+            clear = score_isolation(result.objects, layout.truth, keep=keep)
+            rows.append({
+                "backdrop": backdrop, "seed": seed, "n_points": len(cloud), "n_parts": layout.n_parts,
+                "n_stripes": layout.n_stripes, "noise_mm": round(1000 * layout.noise, 2), "density": round(layout.density_factor, 3),
+                "n_found": score["n_found"], "count_ok": score["count_ok"],
+                "worst_precision": score["worst_precision"], "worst_recall": score["worst_recall"],
+                "passed": score["count_ok"] and min(score["worst_precision"], score["worst_recall"]) >= BAR,
+                "ambiguous_points": int((~keep).sum()),
+                "passed_unambiguous": clear["count_ok"] and min(clear["worst_precision"], clear["worst_recall"]) >= BAR,
+                "worst_precision_unambiguous": clear["worst_precision"], "worst_recall_unambiguous": clear["worst_recall"],
+                "backdrop_kind": result.backdrop_kind, "n_rejoins": len(result.rejoins),
+                "seconds": round(seconds, 2), "objects": score["objects"],
             })
-    report = {}
-    for method, runs in rows.items():
-        precisions = [o["precision"] for r in runs for o in r["objects"].values()]
-        recalls = [o["recall"] for r in runs for o in r["objects"].values()]
-        report[method] = {
-            "runs_all_found_no_extras": sum(r["all_found_no_extras"] for r in runs),
-            "runs": len(runs),
-            "precision_min": min(precisions), "precision_median": statistics.median(precisions),
-            "recall_min": min(recalls), "recall_median": statistics.median(recalls),
-            "per_run": runs,
+            print(json.dumps({k: v for k, v in rows[-1].items() if k != "objects"}), flush=True, file=__import__("sys").stderr)
+    summary = {}
+    for backdrop in args.backdrops.split(","):
+        mine = [r for r in rows if r["backdrop"] == backdrop]
+        worst = min(mine, key=lambda r: (r["count_ok"], min(r["worst_precision"], r["worst_recall"])))
+        summary[backdrop] = {
+            "layouts": len(mine),
+            "count_ok": sum(r["count_ok"] for r in mine),
+            "passed": sum(r["passed"] for r in mine),
+            "passed_unambiguous": sum(r["passed_unambiguous"] for r in mine),
+            "worst_precision": min(r["worst_precision"] for r in mine),
+            "worst_recall": min(r["worst_recall"] for r in mine),
+            "worst_precision_unambiguous": min(r["worst_precision_unambiguous"] for r in mine),
+            "worst_recall_unambiguous": min(r["worst_recall_unambiguous"] for r in mine),
+            "worst_layout": {k: worst[k] for k in ("seed", "n_parts", "n_stripes", "noise_mm", "density", "n_found", "worst_precision", "worst_recall")},
         }
-    print(json.dumps({"benchmark": "isolate_quality", "n_points": args.points, "backdrop": backdrop, "methods": report}, indent=2))
+    print(json.dumps({"benchmark": "isolate_quality", "bar": BAR, "summary": summary, "layouts": rows}, indent=1))
 
 
 if __name__ == "__main__":

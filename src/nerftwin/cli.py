@@ -76,6 +76,7 @@ def synth(
     seed: int = typer.Option(0, help="Seed of the ground-truth surface sampling."),
     supersample: int = typer.Option(2, help="s×s samples per pixel (anti-aliasing)."),
     marker: Optional[float] = typer.Option(None, help="tabletop only: lay an ArUco marker (DICT_4X4_50, id 0) of this edge in metres on the floor."),
+    backdrop: str = typer.Option("green", help="tabletop only: backdrop colour, green, white, grey or black."),
 ) -> None:
     """Render a synthetic scene with exact ground truth (posed images, masks, labels, depth, surface points)."""
     from nerftwin.synthetic import write_synthetic
@@ -84,7 +85,7 @@ def synth(
     with _progress() as progress:
         task = progress.add_task(f"rendering {scene}", total=views)
         result = write_synthetic(scene, output, size=size, views=views, video=video, texture=texture, seed=seed, supersample=supersample,
-                                 marker=marker, on_view=lambda done, total: progress.update(task, completed=done))
+                                 marker=marker, backdrop=backdrop, on_view=lambda done, total: progress.update(task, completed=done))
     out.print(f"wrote {result.n_views} views ({size}×{size}) and {result.n_gt_points} ground-truth points to {result.root} in {time.perf_counter() - start:.1f} s")
     if result.video is not None:
         out.print(f"video: {result.video}")
@@ -124,11 +125,12 @@ def demo(
     train_seconds: float = typer.Option(300.0, help="Longest training in seconds (a slow machine ends within 10 minutes, with fewer steps; 0 = no limit)."),
     train_steps: int = typer.Option(1300, help="Training steps (about 150 s on a quiet 2-core machine); 0 = the model's default."),
     tau: float = typer.Option(0.005, help="F-score threshold in metres."),
+    backdrop: str = typer.Option("green", help="Backdrop colour of the filmed tabletop: green (the paper's screen), white, grey or black."),
 ) -> None:
     """Film a synthetic green-screen tabletop, run `nerftwin run` on the video, and score every object against the truth."""
     from nerftwin.pipeline.demo import DemoConfig, capture_complete, render_capture, run_demo
 
-    config = DemoConfig(size=size, views=views, train_seconds=train_seconds, train_steps=train_steps or None, tau=tau)
+    config = DemoConfig(size=size, views=views, train_seconds=train_seconds, train_steps=train_steps or None, tau=tau, backdrop=backdrop)
     start = time.perf_counter()
     if not capture_complete(output / "capture"):
         with _progress() as progress:
@@ -553,6 +555,8 @@ def isolate(
     plane_threshold: float = typer.Option(0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."),
     max_planes: int = typer.Option(4, "--max-planes", help="Most backdrop planes to fit for --recover plane."),
     drop_on_planes: bool = typer.Option(False, "--drop-on-planes/--keep-on-planes", help="Keep every point on a backdrop plane out of DBSCAN, whatever its colour (shadows, markers, off-colour floor)."),
+    rejoin: bool = typer.Option(True, "--rejoin/--no-rejoin", help="With --recover plane: recover across backdrop-coloured stripes of any width and join the clusters they connect."),
+    drop_shading: bool = typer.Option(True, "--drop-shading/--keep-shading", help="Points on a backdrop plane with the backdrop's hue and saturation but another value (shadows, a lit corner) are backdrop."),
     seed: int = typer.Option(0, "--seed", help="Random seed (RANSAC)."),
     max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the available memory)."),
 ) -> None:
@@ -571,7 +575,7 @@ def isolate(
         eps=eps, eps_density=eps_density, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours, voxel=voxel,
         objects=objects, min_object_points=min_object_points,
         recover=recover, recover_radius=recover_radius, recover_steps=recover_steps,
-        plane_threshold=plane_threshold, max_planes=max_planes, drop_on_planes=drop_on_planes, seed=seed,
+        plane_threshold=plane_threshold, max_planes=max_planes, drop_on_planes=drop_on_planes, rejoin=rejoin, drop_shading=drop_shading, seed=seed,
     )
     config.validate()
     start = time.perf_counter()
@@ -592,13 +596,18 @@ def isolate(
         summary = write_isolation(output, points, result, config, source=str(cloud))
         progress.update(task, completed=5, description="done")
     thresholds = summary["hsv"]
-    out.print(f"HSV backdrop ({'auto' if thresholds['auto'] else 'given'}): H {thresholds['h']}, S {thresholds['s']}, V {thresholds['v']} → {thresholds['n_background']:,} of {len(points):,} points")
+    out.print(f"HSV backdrop ({'auto' if thresholds['auto'] else 'given'}, {thresholds['backdrop']}): H {thresholds['h']}, S {thresholds['s']}, V {thresholds['v']} "
+              f"→ {thresholds['n_background']:,} of {len(points):,} points ({thresholds['n_shaded']:,} of them the backdrop in shadow or brighter light)")
     if thresholds["auto"] and thresholds["n_background"] < 0.3 * len(points):
         console.print("[yellow]warning:[/yellow] the automatic backdrop colour covers under 30 % of the points; if the cloud has no backdrop, give --hsv-lower/--hsv-upper")
     rec = summary["recover"]
     if rec["method"] != "none":
         planes = f", {len(rec['planes'])} backdrop plane(s) spared" if rec["method"] == "plane" else ""
         out.print(f"recovery ({rec['method']}, τ = {rec['tau']}{planes}): {rec['n_recovered']:,} points put back")
+        for join in rec["rejoins"]:
+            became = f"object_{join['object']:03d}" if join["object"] is not None else "no object (too small)"
+            parts = " + ".join(f"{n:,}" for n in join["n_points"])
+            out.print(f"rejoined {len(join['clusters'])} clusters ({parts} points) through {join['n_linking']:,} recovered backdrop-coloured points → {became}")
     table = Table(title=f"{len(summary['objects'])} object(s) in {output}")
     for column in ("file", "points", "recovered", "centroid"):
         table.add_column(column)

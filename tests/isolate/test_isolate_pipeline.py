@@ -166,7 +166,9 @@ def test_drop_on_planes_keeps_shadows_and_leaks_out_of_the_objects(tabletop):
     assert plain.n_objects != 4 or (plain.objects[added] != NOISE).any()  # the strip bridges two parts or the leak is an object
     dropped = isolate_objects(xyz, rgb, IsolateConfig(drop_on_planes=True))
     assert (dropped.objects[added] == NOISE).all()
-    assert dropped.on_plane[added].mean() > 0.99 and dropped.counts()["on_plane"] >= added.sum()
+    left_out = dropped.on_plane | dropped.shaded  # the dark strip is the floor in shadow, or else on the floor's plane
+    assert left_out[added].mean() > 0.99
+    assert dropped.counts()["on_plane"] + dropped.counts()["shaded"] >= added.sum()
     n = len(tabletop.cloud.xyz)
     scores = _scores(tabletop, dropped.objects[:n])
     assert set(scores) == {tabletop.name(k) for k in tabletop.object_labels}

@@ -46,7 +46,7 @@ def test_a_thick_floor_is_one_plane_and_a_shelf_another():
 def test_plane_distance_and_json():
     plane = Plane(normal=(0.0, 0.0, 1.0), offset=-0.1, band=0.01, n_inliers=5)
     np.testing.assert_allclose(plane.distance(np.array([[0, 0, 0.1], [0, 0, 0.0], [5, 5, 0.3]])), [0.0, 0.1, 0.2])
-    assert plane.to_json() == {"normal": [0.0, 0.0, 1.0], "offset": -0.1, "band": 0.01, "n_inliers": 5}
+    assert plane.to_json() == {"normal": [0.0, 0.0, 1.0], "offset": -0.1, "band": 0.01, "sigma": 0.0, "n_inliers": 5}
 
 
 def test_no_plane_in_scattered_points_or_a_small_ring():

@@ -130,6 +130,93 @@ def hsv_mask(hsv: np.ndarray, thresholds: HSVRange) -> np.ndarray:
     )
 
 
+HUE_NAMES = ((10, "red"), (22, "orange"), (35, "yellow"), (85, "green"), (130, "blue"), (165, "purple"), (180, "red"))
+"""Upper hue bound (OpenCV scale, exclusive) of each named hue."""
+
+
+def backdrop_kind(thresholds: HSVRange) -> str:
+    """What the backdrop is, from its ranges: ``white``, ``grey`` or ``black`` when its hue says nothing
+    (the hue range is the whole circle: low saturation or dark), else the name of its hue (``green``).
+    """
+    if (thresholds.h[1] - thresholds.h[0]) % (H_MAX + 1) >= H_MAX:
+        value = (thresholds.v[0] + thresholds.v[1]) / 2.0
+        return "white" if value >= 160 else "black" if value < 70 else "grey"
+    centre = _circular_centre(thresholds.h)
+    return next(name for top, name in HUE_NAMES if centre < top)
+
+
+def shading_mask(hsv: np.ndarray, thresholds: HSVRange) -> np.ndarray:
+    """(N,) bool: the backdrop's colour under other light — its hue and saturation, any value outside its range.
+
+    Shading scales a colour's R, G and B alike, which leaves OpenCV's H and S (ratios of them) as
+    they are and moves V: a shadow on a green floor is dark green, on a white sweep grey; the
+    corner nearest a lamp is the same green, brighter. Only meaningful on the backdrop's surfaces:
+    a dark or bright part of the backdrop's hue and saturation would match too. A backdrop whose
+    ranges leave hue and saturation open (black velvet) has no colour to recognise in other light:
+    nothing matches.
+    """
+    if (thresholds.h[1] - thresholds.h[0]) % (H_MAX + 1) >= H_MAX and thresholds.s == (0, SV_MAX):
+        return np.zeros(len(hsv), dtype=bool)
+    hue = in_range(hsv[:, 0], *thresholds.h, circular=True)
+    saturation = in_range(hsv[:, 1], *thresholds.s)
+    value = hsv[:, 2].astype(np.int64)
+    # In shadow the same colour noise is a larger share of V: allow the chroma (S × V, i.e. max − min)
+    # of the darkest colour in range, the most an unshaded backdrop point may have there.
+    dim_chroma = hsv[:, 1].astype(np.int64) * value <= thresholds.s[1] * thresholds.v[0]
+    darker = (value < thresholds.v[0]) & (saturation | (dim_chroma & (hsv[:, 1] >= thresholds.s[0])))
+    return hue & (darker | ((value > thresholds.v[1]) & saturation))
+
+
+def chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """(N, 2) red and green shares ``r / (r + g + b)``, ``g / (r + g + b)``: colour without brightness."""
+    rgb = _as_uint8(rgb).astype(np.float64) + 1.0  # +1: black is grey, not undefined
+    return rgb[:, :2] / rgb.sum(axis=1, keepdims=True)
+
+
+def closer_to_backdrop(xyz: np.ndarray, rgb: np.ndarray, candidates: np.ndarray, backdrop: np.ndarray, neighbours: np.ndarray,
+                       radius: float, k: int = 8) -> np.ndarray:
+    """Which candidate points look more like the backdrop than like the surface beside them.
+
+    A point on the floor next to a part that the colour ranges did not call backdrop (a shadow
+    whose noise pushed its saturation out of range, the floor's colour bleeding) is compared, in
+    chromaticity (colour without brightness, which shading leaves alone), with the backdrop's
+    median colour and with the median colour of its ``k`` nearest ``neighbours`` points (the part
+    above it) within ``radius``; it is backdrop when it is the nearer of the two. A candidate with
+    no such neighbour is left alone.
+
+    Args:
+        xyz: (N, 3) positions.
+        rgb: (N, 3) colours.
+        candidates: (N,) bool, the points to judge (on a backdrop plane, not backdrop-coloured).
+        backdrop: (N,) bool, backdrop-coloured points.
+        neighbours: (N,) bool, the points that stand for the parts (off the planes, not backdrop).
+        radius: how far a neighbour may be.
+        k: neighbours whose median colour is taken.
+
+    Returns:
+        (N,) bool, True for the candidates that are backdrop.
+    """
+    from scipy.spatial import cKDTree
+
+    out = np.zeros(len(xyz), dtype=bool)
+    todo, near = np.flatnonzero(candidates), np.flatnonzero(neighbours)
+    if len(todo) == 0 or len(near) == 0 or not backdrop.any():
+        return out
+    chroma = chromaticity(rgb)
+    reference = np.median(chroma[backdrop], axis=0)
+    _, index = cKDTree(xyz[near]).query(xyz[todo], k=min(k, len(near)), distance_upper_bound=radius)
+    index = index.reshape(len(todo), -1)
+    has = index[:, 0] < len(near)
+    padded = np.vstack([chroma[near], np.full((1, 2), np.nan)])  # a missing neighbour's index is len(near)
+    local = np.full((len(todo), 2), np.nan)
+    local[has] = np.nanmedian(padded[index[has]], axis=1)
+    own = chroma[todo]
+    to_backdrop = np.linalg.norm(own - reference, axis=1)
+    to_local = np.linalg.norm(own - local, axis=1)
+    out[todo[has & (to_backdrop < to_local)]] = True
+    return out
+
+
 def hsv_background_mask(rgb: np.ndarray, thresholds: HSVRange) -> np.ndarray:
     """Which points have the backdrop's colour.
 
@@ -202,6 +289,14 @@ def _widen(lo: int, hi: int, margin: int, top: int, circular: bool) -> tuple[int
     return max(0, lo - margin), min(top, hi + margin)
 
 
+MIN_CHROMA = 20
+"""A backdrop whose saturation mode lies below this (8 % of full) has no hue to speak of, whatever tint
+its noise shares: a white or grey screen (the paper's pale green screen has S 24–67)."""
+
+DARK_VALUE = 64
+"""A hueless backdrop whose value mode lies below this is black: its saturation is left unconstrained."""
+
+
 def hue_is_concentrated(hue: np.ndarray, width: int = 15, share: float = 0.6) -> bool:
     """True when ``share`` of the hues lie within ± ``width`` of their circular mode.
 
@@ -220,8 +315,10 @@ def auto_hsv_range(rgb: np.ndarray, tail: float = 0.002, valley: float = 0.1, ma
     The backdrop is the cloud's dominant colour. Its mode is the densest cell of a coarse H×S×V
     histogram; then, a few times over, each channel's range is the extent (``peak_extent``) of the
     peak in the histogram of the points inside the other two channels' ranges, widened by
-    ``margin``. When the backdrop's hues are not concentrated (a white, grey or black screen), the
-    hue range is the whole circle and only S and V are used.
+    ``margin``. When the backdrop's hues are not concentrated, or its saturation mode is below
+    ``MIN_CHROMA`` (a white, grey or black screen), the
+    hue range is the whole circle and only S and V are used; on a black one (value mode below
+    ``DARK_VALUE``) saturation is noise too, and only V is used.
 
     Args:
         rgb: (N, 3) uint8 point colours.
@@ -248,8 +345,11 @@ def auto_hsv_range(rgb: np.ndarray, tail: float = 0.002, valley: float = 0.1, ma
     s_rng = (max(0, 16 * (sb - 1)), min(SV_MAX, 16 * (sb + 2) - 1))
     v_rng = (max(0, 16 * (vb - 1)), min(SV_MAX, 16 * (vb + 2) - 1))
     near_mode = in_range(s, *s_rng) & in_range(v, *v_rng)
-    chromatic = hue_is_concentrated(hsv[near_mode, 0])
+    chromatic = _centre(s_rng) >= MIN_CHROMA and hue_is_concentrated(hsv[near_mode, 0])
     h_rng = ((10 * hb - 10) % 180, (10 * hb + 19) % 180) if chromatic else (0, H_MAX)
+    dark = not chromatic and _centre(v_rng) < DARK_VALUE
+    if dark:  # black velvet: saturation is noise over a near-zero value, only V says backdrop
+        s_rng = (0, SV_MAX)
     for _ in range(iterations):
         if chromatic:
             sel = in_range(s, *s_rng) & in_range(v, *v_rng)
@@ -260,8 +360,9 @@ def auto_hsv_range(rgb: np.ndarray, tail: float = 0.002, valley: float = 0.1, ma
                 start = _local_max(hist, start, circular=True)
             h_rng = _widen(*peak_extent(hist, True, tail, valley, start=start), margin[0], H_MAX, True)
         in_h = in_range(h, *h_rng, circular=True)
-        hist = np.bincount(s[in_h & in_range(v, *v_rng)], minlength=256)
-        s_rng = _widen(*peak_extent(hist, False, tail, valley, start=_local_max(hist, _centre(s_rng))), margin[1], SV_MAX, False)
+        if not dark:
+            hist = np.bincount(s[in_h & in_range(v, *v_rng)], minlength=256)
+            s_rng = _widen(*peak_extent(hist, False, tail, valley, start=_local_max(hist, _centre(s_rng))), margin[1], SV_MAX, False)
         hist = np.bincount(v[in_h & in_range(s, *s_rng)], minlength=256)
         v_rng = _widen(*peak_extent(hist, False, tail, valley, start=_local_max(hist, _centre(v_rng))), margin[2], SV_MAX, False)
     return HSVRange(h=tuple(int(x) for x in h_rng), s=tuple(int(x) for x in s_rng), v=tuple(int(x) for x in v_rng), auto=True)  # type: ignore[arg-type]

@@ -47,7 +47,8 @@ def build_summary(cloud: PointCloud, result: IsolateResult, config: IsolateConfi
     return {
         "input": source,
         "n_points": len(cloud),
-        "hsv": result.thresholds.to_json() | {"n_background": int(result.background.sum())},
+        "hsv": result.thresholds.to_json() | {"backdrop": result.backdrop_kind, "n_background": int(result.background.sum()),
+                                              "n_shaded": int(result.shaded.sum()) if result.shaded is not None else 0},
         "dbscan": {"eps": result.eps if result.eps is not None else config.eps, "eps_density": config.eps_density, "min_points": config.min_points,
                    "voxel": config.voxel, "n_clusters": len(sizes)},
         "selection": {"objects": config.objects, "min_object_points": object_threshold(sizes, config.min_object_points)},
@@ -57,6 +58,8 @@ def build_summary(cloud: PointCloud, result: IsolateResult, config: IsolateConfi
             "steps": config.recover_steps,
             "planes": [p.to_json() for p in result.planes],
             "n_recovered": int(result.recovered.sum()),
+            "rejoin": config.rejoin,
+            "rejoins": [join.to_json() for join in result.rejoins],
         },
         "objects": objects,
         "removed": result.counts() | {"outliers": int((result.outliers & (result.objects < 0)).sum())},

@@ -7,15 +7,15 @@ outputs with ``nerftwin.isolate.outputs``.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, select_objects
-from nerftwin.isolate.colour import HSVRange, auto_hsv_range, hsv_mask, rgb_to_hsv
-from nerftwin.isolate.recover import Plane, fit_backdrop_planes, on_planes, recover_off_planes, recover_radius
+from nerftwin.isolate.colour import HSVRange, auto_hsv_range, backdrop_kind, closer_to_backdrop, hsv_mask, rgb_to_hsv, shading_mask
+from nerftwin.isolate.recover import Plane, Rejoin, chain_recover, fit_backdrop_planes, on_planes, recover_feet, recover_radius, rejoin_objects
 
 RECOVER_METHODS = ("plane", "radius", "none")
 
@@ -53,10 +53,17 @@ class IsolateConfig:
     """Recovery radius τ: a point this close to an object is re-added to it (the paper: 0.02 m)."""
     recover_steps: int = 1
     """Recovery rounds, each growing from the points the last re-added (1 = the paper; 0 = until none is added)."""
+    rejoin: bool = True
+    """With ``recover="plane"``: grow the recovery on through backdrop-coloured points off the planes
+    (stripes wider than 2τ) and make one object of the clusters the recovered points connect (a part
+    cut by a stripe comes back whole; parts with a real gap wider than ε stay apart)."""
     plane_threshold: float = 0.0
     """RANSAC inlier distance for the backdrop planes; 0 = ε / 2."""
     max_planes: int = 4
     """Most backdrop planes to fit (floor, back wall, side walls)."""
+    drop_shading: bool = True
+    """Count as backdrop the points on a backdrop plane that have the backdrop's hue and saturation
+    but a value outside its range: shadows under and beside the parts, a brighter lit corner."""
     drop_on_planes: bool = False
     """Also keep out of DBSCAN every point within a backdrop plane's band whatever its colour: shadows,
     a marker or off-colour texture on the floor, which otherwise bridge the objects standing on it."""
@@ -127,16 +134,28 @@ class IsolateResult:
     """(N,) bool, not backdrop-coloured but on a backdrop plane, kept out (``drop_on_planes``); None when off."""
     eps: float | None = None
     """DBSCAN's ε as used (``eps``, or the one ``eps_density`` chose)."""
+    shaded: np.ndarray | None = None
+    """(N,) bool, in ``background`` as the backdrop under other light (``drop_shading``); None when off."""
+    rejoins: list[Rejoin] = field(default_factory=list)
+    """Clusters made one object through recovered points (``rejoin``)."""
+
+    @property
+    def backdrop_kind(self) -> str:
+        """``white``, ``grey``, ``black`` or the backdrop's hue name (``colour.backdrop_kind``)."""
+        return backdrop_kind(self.thresholds)
 
     @property
     def n_objects(self) -> int:
         return int(self.objects.max(initial=-1)) + 1
 
     def counts(self) -> dict[str, int]:
-        """``background``: backdrop-coloured points left out; ``noise``: other points in no object."""
+        """Points in no object: ``background`` backdrop-coloured (``shaded`` of them: the backdrop under
+        other light), ``on_plane`` other points on a backdrop plane, ``noise`` the rest."""
         out = self.objects == NOISE
         flat = np.zeros_like(out) if self.on_plane is None else self.on_plane
-        return {"background": int((out & self.background).sum()), "on_plane": int((out & flat).sum()), "noise": int((out & ~self.background & ~flat).sum())}
+        shaded = np.zeros_like(out) if self.shaded is None else self.shaded
+        return {"background": int((out & self.background).sum()), "shaded": int((out & shaded).sum()), "on_plane": int((out & flat).sum()),
+                "noise": int((out & ~self.background & ~flat).sum())}
 
 
 def neighbour_distance(xyz: np.ndarray, k: int, max_samples: int = 20_000, seed: int = 0) -> float:
@@ -161,6 +180,12 @@ def behind_plane(xyz: np.ndarray, plane: Plane, candidates: np.ndarray) -> np.nd
     signed = np.asarray(xyz, dtype=np.float64) @ np.asarray(plane.normal) + plane.offset
     front = 1.0 if (signed[candidates] > plane.band).sum() >= (signed[candidates] < -plane.band).sum() else -1.0
     return front * signed < -plane.band
+
+
+def _final_index(objects: np.ndarray, members: np.ndarray) -> int | None:
+    """The object index the points ``members`` (N,) bool ended in, None when in none."""
+    labels = objects[members]
+    return int(labels[0]) if len(labels) and labels[0] != NOISE else None
 
 
 def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConfig | None = None, on_step: Callable[[str], None] | None = None) -> IsolateResult:
@@ -208,9 +233,17 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
         )
 
     planes: list[Plane] = []
-    if (config.recover == "plane" or config.drop_on_planes) and background.any() and config.max_planes > 0:
+    if (config.recover == "plane" or config.drop_on_planes or config.drop_shading) and background.any() and config.max_planes > 0:
         threshold = config.plane_threshold or config.eps / 2.0
         planes = fit_backdrop_planes(xyz[background], threshold, max_planes=config.max_planes, seed=config.seed)
+    shaded = np.zeros(len(xyz), dtype=bool)
+    if config.drop_shading and planes:
+        flat_band = on_planes(xyz, planes)
+        shaded = shading_mask(hsv, thresholds) & flat_band & ~background
+        parts = ~background & ~shaded & ~flat_band
+        shaded |= closer_to_backdrop(xyz, rgb, flat_band & ~background & ~shaded, background, parts, config.recover_radius)
+        background = background | shaded
+        kept = np.flatnonzero(~background)
     flat = np.zeros(len(xyz), dtype=bool)
     if config.drop_on_planes and planes:
         flat = (on_planes(xyz, planes) | behind_plane(xyz, planes[0], ~background)) & ~background
@@ -224,21 +257,29 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     if config.eps_density > 0 and len(clustered) > config.min_points:
         eps = min(config.eps, config.eps_density * neighbour_distance(xyz[clustered], config.min_points, seed=config.seed))
     clusters[clustered] = dbscan(xyz[clustered], eps, config.min_points, voxel=config.voxel)
-    objects = select_objects(clusters, config.min_object_points, config.objects)
-    if objects.max(initial=-1) < 0:
+    if select_objects(clusters, config.min_object_points, config.objects).max(initial=-1) < 0:
         raise InputError(
             f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
             "raise --eps (the cloud's units) or lower --min-points"
         )
 
+    # Every cluster grows by recovery and may join others; which are objects is decided after.
+    objects = select_objects(clusters, min_object_points=1)
     before = objects
+    rejoins: list[Rejoin] = []
     if config.recover != "none":
         step("recovery")
-        if config.recover == "plane":
-            objects = recover_off_planes(xyz, objects, config.recover_radius, planes, steps=config.recover_steps)
-        else:
-            objects = recover_radius(xyz, objects, config.recover_radius, steps=config.recover_steps)
+        candidates = ~on_planes(xyz, planes) if config.recover == "plane" else np.ones(len(xyz), dtype=bool)
+        objects = recover_radius(xyz, objects, config.recover_radius, candidates=candidates, steps=config.recover_steps)
+        if config.recover == "plane" and config.rejoin:
+            objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE))
+            grown = (objects != NOISE) & (before == NOISE)
+            objects, rejoins = rejoin_objects(xyz, objects, grown & background, before != NOISE, eps, config.min_points,
+                                              config.outlier_neighbours, config.outlier_factor)
+            objects = recover_feet(xyz, objects, planes, ~candidates & background, grown & background, config.recover_radius)
+    joined = objects
+    objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object
+    rejoins = [replace(join, object=_final_index(objects, joined == join.clusters[0])) for join in rejoins]
     recovered = (objects != NOISE) & (before == NOISE)
-    objects = select_objects(objects, min_object_points=1)  # renumber: 0 is still the largest after recovery
     return IsolateResult(objects=objects, background=background, outliers=outliers, clusters=clusters, recovered=recovered, hsv=hsv, thresholds=thresholds,
-                         planes=planes, on_plane=flat, eps=eps)
+                         planes=planes, on_plane=flat, eps=eps, shaded=shaded, rejoins=rejoins)

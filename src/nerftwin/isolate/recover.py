@@ -32,13 +32,15 @@ class Plane:
     offset: float
     band: float
     n_inliers: int
+    sigma: float = 0.0
+    """Robust standard deviation of the inliers' distances (the backdrop's own noise)."""
 
     def distance(self, xyz: np.ndarray) -> np.ndarray:
         """(N,) unsigned distance of points (N, 3) to the plane."""
         return np.abs(np.asarray(xyz, dtype=np.float64) @ np.asarray(self.normal) + self.offset)
 
     def to_json(self) -> dict:
-        return {"normal": list(self.normal), "offset": self.offset, "band": self.band, "n_inliers": self.n_inliers}
+        return {"normal": list(self.normal), "offset": self.offset, "band": self.band, "sigma": self.sigma, "n_inliers": self.n_inliers}
 
 
 class _PlaneModel:
@@ -140,7 +142,7 @@ def fit_backdrop_planes(
         signed = points @ fit.normal + fit.offset
         sigma = 1.4826 * float(np.median(np.abs(signed - np.median(signed))))
         band = float(min(threshold, 4.0 * sigma))
-        planes.append(Plane(tuple(float(x) for x in fit.normal), fit.offset, band, int(len(points))))  # type: ignore[arg-type]
+        planes.append(Plane(tuple(float(x) for x in fit.normal), fit.offset, band, int(len(points)), sigma))  # type: ignore[arg-type]
     return sorted(planes, key=lambda plane: -plane.n_inliers)  # merged layers can make a later plane the largest
 
 
@@ -160,7 +162,15 @@ def on_planes(xyz: np.ndarray, planes: list[Plane]) -> np.ndarray:
     return out
 
 
-def recover_radius(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: np.ndarray | None = None, steps: int = 1) -> np.ndarray:
+def recover_radius(
+    xyz: np.ndarray,
+    objects: np.ndarray,
+    tau: float,
+    candidates: np.ndarray | None = None,
+    steps: int = 1,
+    frontier: np.ndarray | None = None,
+    spreads: np.ndarray | None = None,
+) -> np.ndarray:
     """The paper's KD-tree rule: re-add points within τ of an object, to the nearest object.
 
     Args:
@@ -169,6 +179,8 @@ def recover_radius(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates:
         tau: recovery radius τ (the paper: 0.02 m).
         candidates: (N,) bool, the points that may be re-added (default: every point in no object).
         steps: rounds; each round also grows from the points the last one re-added (0: until none is).
+        frontier: (M,) int indices of the object points to grow from first (default: all of them).
+        spreads: (N,) bool, which re-added points the next round grows from (default: all).
 
     Returns:
         (N,) int64 object index per point, with recovered points assigned.
@@ -182,7 +194,8 @@ def recover_radius(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates:
     xyz = np.asarray(xyz, dtype=np.float64)
     out = np.asarray(objects, dtype=np.int64).copy()
     free = out == NOISE if candidates is None else (np.asarray(candidates, dtype=bool) & (out == NOISE))
-    frontier = np.flatnonzero(out != NOISE)
+    frontier = np.flatnonzero(out != NOISE) if frontier is None else np.asarray(frontier, dtype=np.int64)
+    frontier = frontier[out[frontier] != NOISE]
     done = 0
     while len(frontier) and free.any() and (steps == 0 or done < steps):
         seeds = xyz[frontier]
@@ -195,7 +208,7 @@ def recover_radius(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates:
         added = near_box[hit]
         out[added] = out[frontier[nearest[hit]]]
         free[added] = False
-        frontier = added
+        frontier = added if spreads is None else added[np.asarray(spreads, dtype=bool)[added]]
         done += 1
     return out
 
@@ -214,3 +227,181 @@ def recover_off_planes(xyz: np.ndarray, objects: np.ndarray, tau: float, planes:
         (N,) int64 object index per point, with recovered points assigned.
     """
     return recover_radius(xyz, objects, tau, candidates=~on_planes(xyz, planes), steps=steps)
+
+
+@dataclass(frozen=True)
+class Rejoin:
+    """Clusters found to be one object: connected through recovered backdrop-coloured points.
+
+    Attributes:
+        clusters: the clusters' indices (their order by size, largest first, before the join).
+        n_points: points of each cluster, in the same order (recovered points included).
+        n_linking: recovered points in the dense chains that connect them.
+        object: see below.
+    """
+
+    clusters: tuple[int, ...]
+    n_points: tuple[int, ...]
+    n_linking: int
+    object: int | None = None
+    """The object it became (``select_objects``' final numbering); None while unknown or when it is none."""
+
+    def to_json(self) -> dict:
+        return {"clusters": list(self.clusters), "n_points": list(self.n_points), "n_linking": self.n_linking, "object": self.object}
+
+
+def chain_recover(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: np.ndarray, chain: np.ndarray, recovered: np.ndarray) -> np.ndarray:
+    """Grow the recovery on across backdrop-coloured bands wider than 2τ.
+
+    From the recovered points of the ``chain`` kind (backdrop-coloured, off the planes), round
+    after round until nothing is added: every candidate point within τ is re-added to the nearest
+    object, and the chain goes on only from the re-added ``chain`` points. A stripe is crossed
+    however wide it is, and the part's own colour beyond it is reached; nothing grows on from a
+    point of the part's own colour (the one τ step of the paper stays the only step there).
+
+    Args:
+        xyz: (N, 3) positions.
+        objects: (N,) object index per point after the first recovery, ``NOISE`` for none.
+        tau: recovery radius τ.
+        candidates: (N,) bool, points that may be re-added (off the backdrop planes).
+        chain: (N,) bool, points the growth may continue from (backdrop-coloured candidates).
+        recovered: (N,) bool, points the first recovery re-added.
+
+    Returns:
+        (N,) int64 object index per point.
+    """
+    start = np.flatnonzero(recovered & chain & (np.asarray(objects) != NOISE))
+    if len(start) == 0:
+        return np.asarray(objects, dtype=np.int64).copy()
+    return recover_radius(xyz, objects, tau, candidates=candidates, steps=0, frontier=start, spreads=chain)
+
+
+FOOT_SIGMAS = 2.0
+FOOT_REACH = 2.0
+"""A band point higher than this many of the backdrop's noise σ, next to a stripe, is the stripe's foot."""
+
+
+def recover_feet(xyz: np.ndarray, objects: np.ndarray, planes: list[Plane], candidates: np.ndarray, seeds: np.ndarray, tau: float) -> np.ndarray:
+    """Bring back the foot of a recovered stripe, inside a backdrop plane's band.
+
+    Where a backdrop-coloured stripe runs down to the floor, its last few millimetres lie within
+    the floor's band (4 σ of the floor's noise) and look like floor. A band point within τ of a
+    recovered stripe point (``seeds``, off the planes) is the stripe's foot when it stands higher
+    than ``FOOT_SIGMAS`` σ over the plane, on the stripe's side: the floor's own points rarely do
+    (2.3 % of them), and only those beside the stripe are reached. What stays ambiguous is the
+    part's backdrop-coloured surface within 2 σ of the floor.
+
+    Args:
+        xyz: (N, 3) positions.
+        objects: (N,) object index per point, ``NOISE`` for none.
+        planes: the backdrop's planes.
+        candidates: (N,) bool, points in a band that may be re-added (backdrop-coloured, in no object).
+        seeds: (N,) bool, recovered backdrop-coloured points off the planes.
+        tau: recovery radius τ.
+
+    Returns:
+        (N,) int64 object index per point.
+    """
+    from scipy.spatial import cKDTree
+
+    xyz = np.asarray(xyz, dtype=np.float64)
+    out = np.asarray(objects, dtype=np.int64).copy()
+    free = np.asarray(candidates, dtype=bool) & (out == NOISE)
+    grown = np.asarray(seeds, dtype=bool) & (out != NOISE)
+    for plane in planes:
+        normal = np.asarray(plane.normal, dtype=np.float64)
+        height = xyz @ normal + plane.offset
+        stripe = np.flatnonzero(grown & (np.abs(height) > plane.band))
+        feet = np.flatnonzero(free & (np.abs(height) <= plane.band))
+        if len(stripe) == 0 or len(feet) == 0:
+            continue
+        dist, nearest = cKDTree(xyz[stripe]).query(xyz[feet], k=1, distance_upper_bound=min(tau, FOOT_REACH * plane.band))
+        near = np.isfinite(dist)
+        feet, nearest = feet[near], stripe[nearest[near]]
+        raised = (np.abs(height[feet]) > FOOT_SIGMAS * plane.sigma) & (np.sign(height[feet]) == np.sign(height[nearest]))
+        owner = np.where(raised, out[nearest], NOISE)
+        out[feet] = np.where(owner != NOISE, owner, out[feet])
+        free[feet[owner != NOISE]] = False
+    return out
+
+
+def rejoin_objects(
+    xyz: np.ndarray,
+    objects: np.ndarray,
+    linking: np.ndarray,
+    clustered: np.ndarray,
+    eps: float,
+    min_points: int,
+    outlier_neighbours: int = 10,
+    outlier_factor: float = 2.0,
+) -> tuple[np.ndarray, list[Rejoin]]:
+    """Make one object of the clusters that recovered points connect.
+
+    A backdrop-coloured stripe cuts a part in two clusters (or more, and pieces too small to count
+    alone); recovery puts the stripe back, part to each. Clusters are one when DBSCAN (same ε and
+    MinPts), run on their points and the recovered stripe points together, connects them through
+    the stripe: as if it had had the part's colour. DBSCAN runs only where it can change
+    something, on the points within 2ε of a linking point (the core test of every point within ε
+    of one is then exact). Parts with a real gap wider than ε stay apart, since no dense chain of
+    points crosses it; a lone floater in the gap, which DBSCAN would make a core point from the
+    surfaces on both sides, is kept out of the chain by the Local Outlier Factor test that kept
+    it out of the first DBSCAN.
+
+    Args:
+        xyz: (N, 3) positions.
+        objects: (N,) cluster index per point after recovery (every cluster, largest first),
+            ``NOISE`` for none.
+        linking: (N,) bool, recovered points that may link clusters (the backdrop-coloured ones).
+        clustered: (N,) bool, the points the first DBSCAN put in a cluster (the other recovered
+            points, floaters among them, take no part).
+        eps: DBSCAN ε as used.
+        min_points: DBSCAN MinPts.
+        outlier_neighbours: k of the Local Outlier Factor.
+        outlier_factor: LOF above which a linking point links nothing; 0 = off.
+
+    Returns:
+        (N,) int64 cluster index per point (joined clusters take the smallest index among them:
+        the largest) and the joins made.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    from nerftwin.isolate.cluster import dbscan, local_outliers
+
+    objects = np.asarray(objects, dtype=np.int64)
+    chain = np.flatnonzero(np.asarray(linking, dtype=bool) & (objects != NOISE))
+    n_objects = int(objects.max(initial=-1)) + 1
+    if len(chain) == 0 or n_objects < 2:
+        return objects.copy(), []
+    others = np.flatnonzero((objects != NOISE) & np.asarray(clustered, dtype=bool) & ~np.asarray(linking, dtype=bool))
+    near = cKDTree(xyz[chain]).query(xyz[others], k=1, distance_upper_bound=2.0 * eps)[0]
+    zone = np.concatenate([chain, others[np.isfinite(near)]])
+    lone = local_outliers(xyz[zone], outlier_neighbours, outlier_factor)
+    lone[len(chain):] = False
+    chain, zone = chain[~lone[: len(chain)]], zone[~lone]
+    labels = dbscan(xyz[zone], eps, min_points)
+    # A graph over objects 0..K-1 and zone components K..: object k -- component c when a point of
+    # k that is not a linking point lies in c, and c holds a linking point.
+    is_chain = np.arange(len(zone)) < len(chain)
+    linked = np.zeros(int(labels.max(initial=-1)) + 1, dtype=bool)
+    linked[labels[is_chain & (labels != NOISE)]] = True
+    members = ~is_chain & (labels != NOISE)
+    members[members] = linked[labels[members]]
+    rows, cols = objects[zone[members]], n_objects + labels[members]
+    n_nodes = n_objects + len(linked)
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_nodes, n_nodes))
+    _, group = connected_components(graph, directed=False)
+    sizes = np.bincount(objects[objects != NOISE], minlength=n_objects)
+    target = np.arange(n_objects)
+    joins: list[Rejoin] = []
+    for g in np.unique(group[:n_objects]):
+        ids = np.flatnonzero(group[:n_objects] == g)
+        if len(ids) < 2:
+            continue
+        target[ids] = ids.min()
+        in_chain = np.isin(labels[: len(chain)], np.flatnonzero(group[n_objects:] == g))
+        joins.append(Rejoin(tuple(int(i) for i in ids), tuple(int(sizes[i]) for i in ids), int(in_chain.sum())))
+    out = objects.copy()
+    out[objects != NOISE] = target[objects[objects != NOISE]]
+    return out, joins

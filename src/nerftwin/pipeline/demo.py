@@ -50,6 +50,8 @@ class DemoConfig:
     tau: float = DEMO_TAU
     """F-score threshold (metres)."""
     seed: int = 0
+    backdrop: str = "green"
+    """The tabletop's backdrop colour (``synthetic.scenes.BACKDROPS``): green, white, grey or black."""
 
 
 @dataclass
@@ -91,7 +93,7 @@ def render_capture(out: Path, config: DemoConfig, on_view: Callable[[int, int], 
     from nerftwin.synthetic import write_synthetic
 
     result = write_synthetic("tabletop", out, size=config.size, views=config.views, video=True, texture=True, seed=config.seed,
-                             marker=DEMO_MARKER, on_view=on_view)
+                             marker=DEMO_MARKER, backdrop=config.backdrop, on_view=on_view)
     assert result.video is not None
     return result.video
 

@@ -9,14 +9,14 @@ and keeps, for every point, which scene object it came from.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.io.ply import PointCloud
 from nerftwin.synthetic.scene import Scene, ValueNoise
-from nerftwin.synthetic.scenes import build_scene
+from nerftwin.synthetic.scenes import build_scene, repaint_backdrop
 
 FLOATER = 0
 """Ground-truth label of floaters (scene objects are labelled by index + 1, as in ``gt/points.ply``)."""
@@ -33,11 +33,14 @@ class SyntheticCloud:
             ``label`` (N,) int32: object index + 1, or ``FLOATER`` (0) for points in the air.
         scene: the scene it was sampled from.
         kind: (N,) int8, ``KIND_FLOATER``, ``KIND_BACKDROP`` or ``KIND_OBJECT`` per point.
+        surface: see below.
     """
 
     cloud: PointCloud
     scene: Scene
     kind: np.ndarray
+    surface: np.ndarray | None = None
+    """(N, 3) each point's position before the position noise (on its true surface; floaters as drawn)."""
 
     @property
     def label(self) -> np.ndarray:
@@ -56,16 +59,6 @@ class SyntheticCloud:
 
 def _surface_area(scene: Scene) -> float:
     return float(sum(p.area for obj in scene.objects for p in obj.primitives))
-
-
-def _repaint_backdrop(scene: Scene, colour: tuple[float, float, float]) -> Scene:
-    """The scene with its backdrop, and every band painted in the backdrop's colour, in ``colour``."""
-    old = next(obj.colour for obj in scene.objects if obj.category == "backdrop")
-    objects = []
-    for obj in scene.objects:
-        bands = [replace(b, colour=colour) if tuple(b.colour) == tuple(old) else b for b in obj.bands]
-        objects.append(replace(obj, colour=colour if obj.category == "backdrop" else obj.colour, bands=bands))
-    return replace(scene, objects=objects)
 
 
 def _away_from_objects(points: np.ndarray, scene: Scene, margin: float) -> np.ndarray:
@@ -91,70 +84,124 @@ def tabletop_cloud(
     backdrop_colour: tuple[float, float, float] | None = None,
     seed: int = 0,
 ) -> SyntheticCloud:
-    """A NeRF-export-like cloud of the textured ``tabletop`` scene.
-
-    Surface points come from ``scene.sample_surfaces`` (area-uniform, hidden faces dropped), are
-    shaded with the scene's own light (ambient + Lambert), multiplied by a slow brightness drift,
-    given Gaussian colour and position noise, and joined by floaters: ``floater_fraction`` of the
-    points scattered uniformly in the air above the floor with uniform random colours, plus
-    ``n_clumps`` tight clumps (σ = 5 mm) of random colour placed at least 6 cm from every object.
+    """A NeRF-export-like cloud of the textured ``tabletop`` scene (``export_like_cloud``).
 
     Args:
         n_points: approximate number of surface points.
-        floater_fraction: scattered floaters as a fraction of ``n_points``.
-        n_clumps: number of floater clumps.
-        clump_points: (min, max) points per clump per 100 000 points (clumps scale with the density).
-        position_noise: standard deviation of the position noise in metres.
-        colour_noise: standard deviation of the per-channel colour noise (colours in [0, 1]).
-        brightness_drift: amplitude of the slow multiplicative brightness variation.
-        contact_shadow: darkening of the backdrop next to objects (ambient occlusion), falling
-            off as exp(-d / 1 cm) with the distance d to the nearest object.
-        contact_bleed: share of backdrop colour blended into object points at the backdrop
-            (colour bleeding), falling off the same way.
         backdrop_colour: repaint the floor, the wall and the blue cylinder's backdrop-coloured
             stripe in this albedo (a blue, red or grey screen); None keeps the green.
         seed: random seed (the whole cloud is a function of the arguments).
+        Others: as ``export_like_cloud``.
 
     Returns:
         The cloud and its truth.
     """
     if n_points < 1000:
         raise InputError(f"n_points must be at least 1000, got {n_points}")
-    if not 0.0 <= floater_fraction < 1.0:
-        raise InputError(f"floater_fraction must be in [0, 1), got {floater_fraction}")
-    rng = np.random.default_rng(seed)
     scene = build_scene("tabletop", texture=True)
     if backdrop_colour is not None:
-        scene = _repaint_backdrop(scene, tuple(float(c) for c in backdrop_colour))  # type: ignore[arg-type]
-    samples = scene.sample_surfaces(n_points / _surface_area(scene), rng, min_points=50)
+        scene = repaint_backdrop(scene, tuple(float(c) for c in backdrop_colour))  # type: ignore[arg-type]
+    return export_like_cloud(
+        scene, n_points / _surface_area(scene), floater_fraction=floater_fraction, n_clumps=n_clumps, clump_points=clump_points,
+        position_noise=position_noise, colour_noise=colour_noise, brightness_drift=brightness_drift, contact_shadow=contact_shadow,
+        contact_bleed=contact_bleed, seed=seed,
+    )
+
+
+def export_like_cloud(
+    scene: Scene,
+    density: float,
+    floater_fraction: float = 0.01,
+    n_clumps: int = 8,
+    clump_points: tuple[int, int] = (15, 40),
+    position_noise: float = 0.0015,
+    colour_noise: float = 0.02,
+    brightness_drift: float = 0.1,
+    contact_shadow: float = 0.4,
+    contact_bleed: float = 0.2,
+    shadow_length: float = 0.01,
+    light_ratio: float = 1.0,
+    light_axis: tuple[float, float, float] = (1.0, 0.0, 0.0),
+    clump_box: tuple[tuple[float, float, float], tuple[float, float, float]] = ((-0.4, -0.4, 0.08), (0.4, 0.4, 0.45)),
+    seed: int = 0,
+) -> SyntheticCloud:
+    """A NeRF-export-like cloud of any synthetic scene with a backdrop.
+
+    Surface points come from ``scene.sample_surfaces`` (area-uniform, hidden faces dropped), are
+    shaded with the scene's own light (ambient + Lambert), multiplied by a slow brightness drift
+    and by an uneven illumination, given Gaussian colour and position noise, and joined by
+    floaters: ``floater_fraction`` of the points scattered uniformly in the air above the floor
+    with uniform random colours, plus ``n_clumps`` tight clumps (σ = 5 mm) of random colour placed
+    at least 6 cm from every object.
+
+    Args:
+        scene: the scene (its ``scene_box`` bounds the floaters).
+        density: surface points per square world unit.
+        floater_fraction: scattered floaters as a fraction of the nominal surface points (density × area).
+        n_clumps: number of floater clumps.
+        clump_points: (min, max) points per clump per 100 000 nominal surface points.
+        position_noise: standard deviation of the position noise in metres.
+        colour_noise: standard deviation of the per-channel colour noise (colours in [0, 1]).
+        brightness_drift: amplitude of the slow multiplicative brightness variation.
+        contact_shadow: darkening of the backdrop next to objects (ambient occlusion, soft shadows),
+            falling off as exp(-d / ``shadow_length``) with the distance d to the nearest object.
+        contact_bleed: share of backdrop colour blended into object points at the backdrop
+            (colour bleeding), falling off as exp(-d / 1 cm).
+        shadow_length: fall-off distance of the contact shadow.
+        light_ratio: brightest / darkest illumination across the scene (1 = even): a linear ramp
+            along ``light_axis`` over the scene box, from 1 / sqrt(ratio) to sqrt(ratio).
+        light_axis: (3,) direction of that ramp.
+        clump_box: (min, max) corners of the region where clump centres are drawn.
+        seed: random seed (the whole cloud is a function of the arguments).
+
+    Returns:
+        The cloud and its truth.
+    """
+    if not density > 0:
+        raise InputError(f"density must be positive, got {density}")
+    if not 0.0 <= floater_fraction < 1.0:
+        raise InputError(f"floater_fraction must be in [0, 1), got {floater_fraction}")
+    if not light_ratio >= 1.0:
+        raise InputError(f"light_ratio must be at least 1, got {light_ratio}")
+    rng = np.random.default_rng(seed)
+    samples = scene.sample_surfaces(density, rng, min_points=50)
     xyz, normal, albedo, label = samples["xyz"], samples["normal"], samples["rgb"], samples["label"]
+    n_points = density * _surface_area(scene)  # nominal: before hidden points are dropped
 
     light = np.asarray(scene.light_direction, dtype=np.float64)
     light /= np.linalg.norm(light)
     shade = scene.ambient + (1.0 - scene.ambient) * np.clip(normal @ light, 0.0, 1.0)
     drift = 1.0 + brightness_drift * (2.0 * ValueNoise(0.25, seed + 1)(xyz) - 1.0)
-    rgb = albedo * (shade * drift)[:, None]
+    axis = np.asarray(light_axis, dtype=np.float64) / np.linalg.norm(light_axis)
+    span = np.abs(scene.scene_box[1] - scene.scene_box[0]) @ np.abs(axis)
+    ramp = np.clip((xyz @ axis - (scene.scene_box.mean(axis=0) @ axis - span / 2.0)) / max(span, 1e-9), 0.0, 1.0)
+    illumination = light_ratio ** (ramp - 0.5)
+    rgb = albedo * (shade * drift * illumination)[:, None]
     backdrop = np.array([scene.objects[k - 1].category == "backdrop" for k in label])
     if backdrop.any() and (~backdrop).any() and (contact_shadow > 0 or contact_bleed > 0):
         from scipy.spatial import cKDTree
 
-        to_object = np.exp(-cKDTree(xyz[~backdrop]).query(xyz[backdrop], k=1)[0] / 0.01)
+        to_object = np.exp(-cKDTree(xyz[~backdrop]).query(xyz[backdrop], k=1)[0] / shadow_length)
         rgb[backdrop] *= (1.0 - contact_shadow * to_object)[:, None]
         near, to_backdrop = cKDTree(xyz[backdrop]).query(xyz[~backdrop], k=1)
         bleed = (contact_bleed * np.exp(-near / 0.01))[:, None]
         rgb[~backdrop] = (1.0 - bleed) * rgb[~backdrop] + bleed * rgb[backdrop][to_backdrop]
     rgb = rgb + rng.normal(0.0, colour_noise, size=albedo.shape)
+    surface = xyz
     xyz = xyz + rng.normal(0.0, position_noise, size=xyz.shape)
 
     lo, hi = scene.scene_box[0].copy(), scene.scene_box[1].copy()
     lo[2] = 0.02
     n_scattered = int(round(floater_fraction * n_points))
     air = [rng.uniform(lo, hi, size=(n_scattered, 3))]
+    clump_lo, clump_hi = np.asarray(clump_box, dtype=np.float64)
     for _ in range(n_clumps):
-        while True:
-            centre = rng.uniform([-0.4, -0.4, 0.08], [0.4, 0.4, 0.45])
+        for _ in range(1000):
+            centre = rng.uniform(clump_lo, clump_hi)
             if _away_from_objects(centre[None], scene, 0.06)[0]:
                 break
+        else:
+            continue  # no free air for a clump in this scene
         lo_n, hi_n = (max(5, int(round(c * n_points / 100_000))) for c in clump_points)
         air.append(centre + rng.normal(0.0, 0.005, size=(int(rng.integers(lo_n, hi_n + 1)), 3)))
     floaters = np.concatenate(air)
@@ -171,4 +218,4 @@ def tabletop_cloud(
         extra={"label": all_label},
     )
     order = rng.permutation(len(cloud))  # a real export has no meaningful order
-    return SyntheticCloud(cloud=cloud.subset(order), scene=scene, kind=kind[order])
+    return SyntheticCloud(cloud=cloud.subset(order), scene=scene, kind=kind[order], surface=np.concatenate([surface, floaters])[order])

@@ -18,12 +18,22 @@ from nerftwin.synthetic.primitives import Primitive
 
 @dataclass(frozen=True)
 class ColourBand:
-    """Paints the points of an object with ``lo <= coordinate[axis] < hi`` in ``colour``."""
+    """Paints the points of an object with ``lo <= coordinate < hi`` in ``colour``.
+
+    The coordinate is ``point[axis]``, or ``point · direction`` when ``direction`` (a unit (3,)
+    vector) is given: a stripe at any orientation.
+    """
 
     axis: int
     lo: float
     hi: float
     colour: tuple[float, float, float]
+    direction: tuple[float, float, float] | None = None
+
+    def covers(self, points: np.ndarray) -> np.ndarray:
+        """(M,) bool: the points (M, 3) lie in the band."""
+        coordinate = points[:, self.axis] if self.direction is None else points @ np.asarray(self.direction, dtype=np.float64)
+        return (coordinate >= self.lo) & (coordinate < self.hi)
 
 
 @dataclass
@@ -52,8 +62,7 @@ class SceneObject:
         """(M, 3) albedo at surface points (M, 3)."""
         out = np.broadcast_to(np.asarray(self.colour, dtype=np.float64), points.shape).copy()
         for band in self.bands:
-            sel = (points[:, band.axis] >= band.lo) & (points[:, band.axis] < band.hi)
-            out[sel] = band.colour
+            out[band.covers(points)] = band.colour
         return out
 
     @property

@@ -10,7 +10,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -21,6 +21,15 @@ from nerftwin.synthetic.scene import ColourBand, Scene, SceneObject
 
 SCENES = ("tabletop", "room", "room_empty", "object")
 BACKDROP_GREEN = (0.24, 0.66, 0.42)
+BACKDROPS: dict[str, tuple[float, float, float]] = {
+    "green": BACKDROP_GREEN,
+    "white": (0.93, 0.93, 0.91),
+    "grey": (0.50, 0.50, 0.52),
+    "black": (0.05, 0.05, 0.055),
+}
+"""Backdrop albedos by name: a green screen, a white sweep or turntable, a grey card, black velvet."""
+BRACKET_COPPER = (0.72, 0.45, 0.20)
+"""The tabletop bracket's colour on a hueless backdrop, where its grey would be the backdrop's."""
 OBJECT_YAW = np.deg2rad(30.0)
 OBJECT_AXIS = np.array([np.cos(OBJECT_YAW), np.sin(OBJECT_YAW), 0.0])
 """Unit long axis of the ``object`` scene's part."""
@@ -41,13 +50,27 @@ MARKER_CENTER = (-0.03, 0.12, 0.0)
 """Where ``tabletop_scene(marker=...)`` lays its ArUco marker on the floor (clear of the objects)."""
 
 
-def tabletop_scene(texture: bool = False, marker: float | None = None, marker_id: int = 0) -> Scene:
+def repaint_backdrop(scene: Scene, colour: tuple[float, float, float]) -> Scene:
+    """The scene with its backdrop, and every band painted in the backdrop's colour, in ``colour``."""
+    old = next(obj.colour for obj in scene.objects if obj.category == "backdrop")
+    objects = []
+    for obj in scene.objects:
+        bands = [replace(b, colour=colour) if tuple(b.colour) == tuple(old) else b for b in obj.bands]
+        objects.append(replace(obj, colour=colour if obj.category == "backdrop" else obj.colour, bands=bands))
+    return replace(scene, objects=objects)
+
+
+def tabletop_scene(texture: bool = False, marker: float | None = None, marker_id: int = 0, backdrop: str = "green") -> Scene:
     """Objects on a green screen (metres). Label order: floor, wall, red_box, blue_cylinder, yellow_sphere, grey_bracket.
 
     Args:
         marker: edge in metres of an ArUco marker (DICT_4X4_50, id ``marker_id``) laid on the floor
             at ``MARKER_CENTER``, appended as a last object "marker"; None (default) for none.
+        backdrop: a key of ``BACKDROPS``: the floor, the wall and the cylinder's stripe take its
+            colour; on white, grey and black the bracket is copper (``BRACKET_COPPER``) instead of grey.
     """
+    if backdrop not in BACKDROPS:
+        raise InputError(f"backdrop must be one of {', '.join(BACKDROPS)}, got {backdrop!r}")
     green = BACKDROP_GREEN
     objects = [
         SceneObject("floor", "backdrop", green, [Box((0.0, 0.0, -0.01), (0.6, 0.6, 0.01), faces=("+z",))]),
@@ -73,7 +96,11 @@ def tabletop_scene(texture: bool = False, marker: float | None = None, marker_id
 
         objects.append(aruco_decal(marker, MARKER_CENTER, marker_id=marker_id))
     box = np.array([[-0.6, -0.6, -0.02], [0.6, 0.62, 0.6]])
-    return Scene("tabletop", objects, background=(0.82, 0.82, 0.84), scene_box=box, texture_cell=0.02 if texture else None)
+    scene = Scene("tabletop", objects, background=(0.82, 0.82, 0.84), scene_box=box, texture_cell=0.02 if texture else None)
+    if backdrop == "green":
+        return scene
+    scene = repaint_backdrop(scene, BACKDROPS[backdrop])
+    return replace(scene, objects=[replace(obj, colour=BRACKET_COPPER) if obj.name == "grey_bracket" else obj for obj in scene.objects])
 
 
 def room_scene(texture: bool = False, furnished: bool = True) -> Scene:
@@ -131,12 +158,15 @@ def object_scene(texture: bool = False) -> Scene:
     return Scene("object", objects, background=(1.0, 1.0, 1.0), scene_box=box, texture_cell=0.02 if texture else None)
 
 
-def build_scene(name: str, texture: bool = False, marker: float | None = None) -> Scene:
-    """The scene called ``name`` (one of ``SCENES``); ``marker`` (metres) adds an ArUco marker (tabletop only)."""
+def build_scene(name: str, texture: bool = False, marker: float | None = None, backdrop: str = "green") -> Scene:
+    """The scene called ``name`` (one of ``SCENES``); ``marker`` (metres) adds an ArUco marker and
+    ``backdrop`` (a key of ``BACKDROPS``) colours its backdrop (tabletop only)."""
     if marker is not None and name != "tabletop":
         raise InputError(f"only the tabletop scene can carry an ArUco marker, not {name!r}")
+    if backdrop != "green" and name != "tabletop":
+        raise InputError(f"only the tabletop scene takes another backdrop colour, not {name!r}")
     if name == "tabletop":
-        return tabletop_scene(texture, marker=marker)
+        return tabletop_scene(texture, marker=marker, backdrop=backdrop)
     if name == "room":
         return room_scene(texture)
     if name == "room_empty":

@@ -65,6 +65,7 @@ def write_synthetic(
     fps: float = 24.0,
     on_view: Callable[[int, int], None] | None = None,
     marker: float | None = None,
+    backdrop: str = "green",
 ) -> SyntheticResult:
     """Render scene ``name`` from ``views`` cameras of ``size``×``size`` pixels into ``out``.
 
@@ -75,10 +76,11 @@ def write_synthetic(
         on_view: called after each rendered view with (done, total), for progress display.
         marker: edge in metres of an ArUco marker laid on the tabletop's floor (tabletop only);
             its id, dictionary and world corners go into ``gt/scene.json`` under ``marker``.
+        backdrop: the tabletop's backdrop colour, a key of ``scenes.BACKDROPS`` (tabletop only).
     """
     if supersample < 1:
         raise InputError(f"supersample must be at least 1, got {supersample}")
-    scene = build_scene(name, texture=texture, marker=marker)
+    scene = build_scene(name, texture=texture, marker=marker, backdrop=backdrop)
     cameras = camera_path(name, views, size)
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
@@ -104,7 +106,7 @@ def write_synthetic(
         "metric": scene.metric,
         "scene_box": {"min": scene.scene_box[0].tolist(), "max": scene.scene_box[1].tolist()},
         **{f"{s}_filenames": [image_names[int(i)] for i in splits[s]] for s in ("train", "val", "test")},
-        "nerftwin_synthetic": {"scene": name, "texture": texture, "background": list(scene.background)},
+        "nerftwin_synthetic": {"scene": name, "texture": texture, "background": list(scene.background), "backdrop": backdrop},
     }
     write_transforms(root / "transforms.json", cameras, image_names, extra=extra)
     write_blender(root, cameras, [root / p for p in image_names], splits)
