@@ -131,6 +131,31 @@ def dbscan(xyz: np.ndarray, eps: float, min_points: int, voxel: float = 0.0, mem
     return dbscan_reference(centroids, eps, min_points, sample_weight=counts)[inverse]
 
 
+def smooth_positions(xyz: np.ndarray, neighbours: int) -> np.ndarray:
+    """Each point moved to the mean of its ``neighbours`` nearest points (itself included).
+
+    Surface noise σ brings two surfaces a gap g apart to within about g − 7σ of each other
+    somewhere along them (the tails of thousands of points), and one pair of core points nearer than
+    ε joins two parts in DBSCAN. The mean of k neighbours has about σ / √k of noise across the
+    surface, and pulls curved surfaces and edges slightly inwards: gaps only widen.
+
+    Args:
+        xyz: (N, 3) positions.
+        neighbours: k; 1 or less returns the positions unchanged.
+
+    Returns:
+        (N, 3) float64 smoothed positions.
+    """
+    from scipy.spatial import cKDTree
+
+    xyz = np.asarray(xyz, dtype=np.float64)
+    k = int(min(neighbours, len(xyz)))
+    if k <= 1:
+        return xyz.copy()
+    _, index = cKDTree(xyz).query(xyz, k=k, workers=-1)
+    return xyz[index].mean(axis=1)
+
+
 def _neighbourhood_bytes(n: int, mean_k: float) -> float:
     return n * (_BYTES_PER_POINT + _BYTES_PER_NEIGHBOUR * mean_k)
 

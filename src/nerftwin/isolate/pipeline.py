@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, select_objects
+from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, select_objects, smooth_positions
 from nerftwin.isolate.colour import HSVRange, auto_hsv_range, backdrop_kind, closer_to_backdrop, hsv_mask, rgb_to_hsv, shading_mask
 from nerftwin.isolate.recover import Plane, Rejoin, chain_recover, fit_backdrop_planes, on_planes, recover_feet, recover_radius, rejoin_objects
 
@@ -41,6 +41,9 @@ class IsolateConfig:
     """Points whose Local Outlier Factor exceeds this are kept out of DBSCAN (lone floaters that would bridge two objects); 0 = off."""
     outlier_neighbours: int = 10
     """k of the Local Outlier Factor."""
+    smooth_neighbours: int = 16
+    """DBSCAN (and the rejoin) cluster each point at the mean of its k nearest points off the backdrop
+    planes: noise then no longer brings parts a gap wider than ε within ε of each other; 0 = off."""
     voxel: float = 0.0
     """Voxel edge for fast, memory-safe DBSCAN; 0 = exact DBSCAN on sparse clouds that fit in memory, else ε/4."""
     objects: str = "all"
@@ -84,6 +87,8 @@ class IsolateConfig:
             raise InputError(f"--min-points must be at least 1, got {self.min_points}")
         if self.outlier_factor < 0:
             raise InputError(f"--outlier-factor must be positive, or 0 to switch the test off, got {self.outlier_factor}")
+        if self.smooth_neighbours < 0:
+            raise InputError(f"--smooth-neighbours must be 0 (off) or positive, got {self.smooth_neighbours}")
         if self.outlier_neighbours < 1:
             raise InputError(f"--outlier-neighbours must be at least 1, got {self.outlier_neighbours}")
         if self.voxel < 0:
@@ -256,7 +261,12 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     eps = config.eps
     if config.eps_density > 0 and len(clustered) > config.min_points:
         eps = min(config.eps, config.eps_density * neighbour_distance(xyz[clustered], config.min_points, seed=config.seed))
-    clusters[clustered] = dbscan(xyz[clustered], eps, config.min_points, voxel=config.voxel)
+    place = xyz  # where each point is clustered
+    if config.smooth_neighbours > 1:
+        movable = np.flatnonzero(~(background & on_planes(xyz, planes)))  # the parts and their stripes, not the backdrop
+        place = xyz.copy()
+        place[movable] = smooth_positions(xyz[movable], config.smooth_neighbours)
+    clusters[clustered] = dbscan(place[clustered], eps, config.min_points, voxel=config.voxel)
     if select_objects(clusters, config.min_object_points, config.objects).max(initial=-1) < 0:
         raise InputError(
             f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
@@ -275,7 +285,7 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
             objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE))
             grown = (objects != NOISE) & (before == NOISE)
             objects, rejoins = rejoin_objects(xyz, objects, grown & background, before != NOISE, eps, config.min_points,
-                                              config.outlier_neighbours, config.outlier_factor)
+                                              config.outlier_neighbours, config.outlier_factor, place=place)
             objects = recover_feet(xyz, objects, planes, ~candidates & background, grown & background, config.recover_radius)
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object

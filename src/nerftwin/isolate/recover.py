@@ -334,6 +334,7 @@ def rejoin_objects(
     min_points: int,
     outlier_neighbours: int = 10,
     outlier_factor: float = 2.0,
+    place: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[Rejoin]]:
     """Make one object of the clusters that recovered points connect.
 
@@ -358,6 +359,8 @@ def rejoin_objects(
         min_points: DBSCAN MinPts.
         outlier_neighbours: k of the Local Outlier Factor.
         outlier_factor: LOF above which a linking point links nothing; 0 = off.
+        place: (N, 3) where each point is clustered (the first DBSCAN's smoothed positions);
+            None = ``xyz``. The outlier test always looks at ``xyz``.
 
     Returns:
         (N,) int64 cluster index per point (joined clusters take the smallest index among them:
@@ -374,13 +377,14 @@ def rejoin_objects(
     n_objects = int(objects.max(initial=-1)) + 1
     if len(chain) == 0 or n_objects < 2:
         return objects.copy(), []
+    place = np.asarray(xyz if place is None else place, dtype=np.float64)
     others = np.flatnonzero((objects != NOISE) & np.asarray(clustered, dtype=bool) & ~np.asarray(linking, dtype=bool))
-    near = cKDTree(xyz[chain]).query(xyz[others], k=1, distance_upper_bound=2.0 * eps)[0]
+    near = cKDTree(place[chain]).query(place[others], k=1, distance_upper_bound=2.0 * eps)[0]
     zone = np.concatenate([chain, others[np.isfinite(near)]])
     lone = local_outliers(xyz[zone], outlier_neighbours, outlier_factor)
     lone[len(chain):] = False
     chain, zone = chain[~lone[: len(chain)]], zone[~lone]
-    labels = dbscan(xyz[zone], eps, min_points)
+    labels = dbscan(place[zone], eps, min_points)
     # A graph over objects 0..K-1 and zone components K..: object k -- component c when a point of
     # k that is not a linking point lies in c, and c holds a linking point.
     is_chain = np.arange(len(zone)) < len(chain)
