@@ -243,14 +243,28 @@ def poses(
         None, "--from-middlebury",
         help="Calibrated cameras: a Middlebury multi-view-stereo file (*_par.txt: count, then name K R t per image; "
              "projection K·[R t]); names are looked up in DATA or DATA/images."),
+    preset: str = typer.Option(
+        "tabletop",
+        help="Use case, as in `nerftwin run`: tabletop and object look at a bounded scene, so the cameras that see its "
+             "dominant plane (floor, table) must lie on one side of it; room and endoscope skip that check."),
+    accept_suspect: bool = typer.Option(
+        False, "--accept-suspect",
+        help="Write a reconstruction that does not verify (a fold, cameras behind their points), marked verdict "
+             "suspect, instead of exiting 1."),
 ) -> None:
     """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV
-    or a Middlebury camera file."""
+    or a Middlebury camera file. Every reconstruction is verified (path jumps, cheirality, plane side, loop pairs)
+    before it is written; one that does not verify exits 1 naming the failed checks, unless --accept-suspect."""
     from nerftwin.capture.posing import list_frames, pose_from_csv, pose_from_middlebury, pose_from_model, pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig, check_config
+    from nerftwin.capture.verify import BOUNDED_PRESETS, VerifyConfig
     from nerftwin.errors import InputError
+    from nerftwin.pipeline.config import PRESETS
 
     start = time.perf_counter()
+    if preset not in PRESETS:
+        raise InputError(f"--preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    verify = VerifyConfig(bounded=preset in BOUNDED_PRESETS, seed=seed)
     if from_middlebury is not None:
         if from_csv is not None or target_csv is not None or skip_sfm or colmap_model is not None:
             raise InputError("--from-middlebury and --from-csv / --target-csv / --skip-sfm / --colmap-model "
@@ -258,17 +272,18 @@ def poses(
         if focal_px is not None or fov_deg is not None or convention != "opencv":
             raise InputError("a Middlebury camera file gives its own intrinsics and OpenCV axes; "
                              "drop --focal-px / --fov-deg / --convention")
-        report = pose_from_middlebury(data, from_middlebury)
+        report = pose_from_middlebury(data, from_middlebury, accept_suspect=accept_suspect)
     elif from_csv is not None:
         if skip_sfm or colmap_model is not None:
             raise InputError("--from-csv and --skip-sfm / --colmap-model are alternatives; give one")
-        report = pose_from_csv(data, from_csv, convention=convention, target_csv=target_csv, focal_px=focal_px, fov_deg=fov_deg)
+        report = pose_from_csv(data, from_csv, convention=convention, target_csv=target_csv, focal_px=focal_px,
+                               fov_deg=fov_deg, accept_suspect=accept_suspect)
     elif target_csv is not None:
         raise InputError("--target-csv needs --from-csv (the cameras' own poses)")
     elif skip_sfm or colmap_model is not None:
         if colmap_model is None:
             raise InputError("--skip-sfm needs --colmap-model PATH (a COLMAP model folder or a sparse/ folder)")
-        report = pose_from_model(data, colmap_model)
+        report = pose_from_model(data, colmap_model, verify=verify, accept_suspect=accept_suspect)
     else:
         config = SfmConfig(matcher=matcher, camera_model=camera_model, max_features=max_features, max_image_size=max_image_size, device=device, seed=seed)
         check_config(config)
@@ -283,7 +298,8 @@ def poses(
             def on_registered(n: int) -> None:
                 progress.update(task, description=f"incremental mapping ({n} images registered)")
 
-            report = pose_with_sfm(data, config, on_step=on_step, on_registered=on_registered)
+            report = pose_with_sfm(data, config, on_step=on_step, on_registered=on_registered, verify=verify,
+                                   accept_suspect=accept_suspect)
             progress.update(task, description="structure from motion done", total=1, completed=1)
     for warning in report.warnings:
         console.print(f"[yellow]warning:[/yellow] {warning}")
@@ -297,6 +313,11 @@ def poses(
             value = report.details[key]
             table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
     table.add_row("metric", "yes" if report.method in ("csv", "middlebury") else "no (run `nerftwin scale` for metres)")
+    verification = report.verification
+    if verification is not None:
+        ran = [c for c in verification.checks if not c.skipped]
+        table.add_row("verdict", f"{verification.verdict} ({sum(c.passed for c in ran)} of {len(ran)} checks passed, "
+                                 f"{len(verification.checks) - len(ran)} without data)")
     out.print(table)
     out.print(f"wrote {report.transforms} in {time.perf_counter() - start:.1f} s")
 
@@ -916,6 +937,8 @@ def run_command(
     matcher: str = typer.Option("auto", help="poses: COLMAP matcher sequential, exhaustive or auto."),
     camera_model: str = typer.Option("OPENCV", "--camera-model", help="poses: COLMAP camera model."),
     max_features: int = typer.Option(8192, "--max-features", help="poses: most SIFT features per image."),
+    accept_suspect: bool = typer.Option(
+        False, "--accept-suspect", help="poses: keep a reconstruction that does not verify (verdict suspect)."),
     marker_size: Optional[float] = typer.Option(None, "--marker-size", help="scale: edge in metres of an ArUco marker (DICT_4X4_50) in view → metric poses."),
     masks: bool = typer.Option(False, "--masks/--no-masks", help="masks: HSV masks of the backdrop, trained on (003)."),
     model: str = typer.Option("fast", help="train: model kind, fast or vanilla."),
@@ -954,7 +977,8 @@ def run_command(
     from nerftwin.pipeline.config import RunConfig
 
     config = RunConfig(preset=preset, num_frames=num_frames, max_size=max_size, drop_misaligned=drop_misaligned, matcher=matcher,
-                       camera_model=camera_model, max_features=max_features, marker_size=marker_size, masks=masks, model=model,
+                       camera_model=camera_model, max_features=max_features, accept_suspect=accept_suspect,
+                       marker_size=marker_size, masks=masks, model=model,
                        train_steps=train_steps, train_seconds=train_seconds, background=background, view_dependent=view_dependent, downscale=downscale, device=device,
                        checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,
                        min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, eps_density=eps_density, min_points=min_points, objects=objects,
@@ -1257,6 +1281,8 @@ def main() -> None:
     except NerftwinError as exc:
         if _state["verbose"]:
             traceback.print_exc()
+        for line in getattr(exc, "lines", []):  # a reconstruction that did not verify: one line per failed check
+            console.print(f"[red]check failed:[/red] {_escape(line)}", highlight=False, soft_wrap=True)
         console.print(f"[red]error:[/red] {_escape(str(exc))}", highlight=False, soft_wrap=True)
         sys.exit(1)
     except OSError as exc:  # the machine's fault (disk full, permissions) rather than nerftwin's: one line too

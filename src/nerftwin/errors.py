@@ -25,6 +25,18 @@ class PoseError(NerftwinError):
     """Camera poses are missing, degenerate or could not be estimated."""
 
 
+class PoseVerificationError(PoseError):
+    """A reconstruction did not pass its verification (a fold, cameras behind their points, ...).
+
+    Attributes:
+        lines: one line per failed check, naming the flagged frames (the CLI prints them).
+    """
+
+    def __init__(self, message: str, lines: list[str] | None = None) -> None:
+        super().__init__(message)
+        self.lines = list(lines or [])
+
+
 class DatasetError(NerftwinError):
     """A data set is inconsistent (missing images, mismatched sizes, empty split, ...)."""
 

@@ -10,9 +10,11 @@ from a Middlebury multi-view-stereo file, instead; metric scale is applied after
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -31,8 +33,18 @@ from nerftwin.capture.poses import (
     scale_transform,
     transform_points,
 )
-from nerftwin.capture.sfm import WARN_REGISTERED_FRACTION, SfmConfig, SfmResult, check_config, remove_tree, run_sfm, temporary_work_dir
-from nerftwin.errors import DatasetError, FormatError, InputError
+from nerftwin.capture.sfm import (
+    WARN_REGISTERED_FRACTION,
+    SfmConfig,
+    SfmResult,
+    check_config,
+    read_two_view_pairs,
+    remove_tree,
+    run_sfm,
+    temporary_work_dir,
+)
+from nerftwin.capture.verify import Verification, VerifyConfig, verify_reconstruction
+from nerftwin.errors import DatasetError, FormatError, InputError, NerftwinError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.colmap import ColmapModel, copy_model, read_colmap_model
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
@@ -59,6 +71,7 @@ class PoseReport:
         warnings: human-readable warnings (e.g. few registered frames).
         sfm: the structure-from-motion result, when SfM ran.
         details: the ``nerftwin_poses`` block written into transforms.json.
+        verification: the checks and the verdict (also in ``details``: verdict, reasons, checks).
     """
 
     transforms: Path
@@ -69,6 +82,7 @@ class PoseReport:
     warnings: list[str] = field(default_factory=list)
     sfm: SfmResult | None = None
     details: dict[str, Any] = field(default_factory=dict)
+    verification: Verification | None = None
 
     @property
     def registered_fraction(self) -> float:
@@ -187,20 +201,7 @@ def model_to_dataset(data: Path, model: ColmapModel, files: list[str] | None, de
     Returns:
         The transforms.json path, the frames without a pose and the ``nerftwin_poses`` block written.
     """
-    by_name = {}
-    for i, name in enumerate(model.names):
-        rel = f"images/{name}"
-        resolve_inside(data / "images", name, what=f"COLMAP image name in {model.path}")  # refuse ../ and absolute names
-        if not (data / rel).is_file():
-            if resolve_inside(data, name, what=f"COLMAP image name in {model.path}").is_file():
-                rel = Path(name).as_posix()
-            else:
-                raise DatasetError(f"the COLMAP model registers {name}, which is neither {data / 'images' / name} nor {data / name}")
-        by_name[rel] = i
-    order = [by_name[f] for f in files if f in by_name] if files is not None else list(range(len(model)))
-    rels = {i: rel for rel, i in by_name.items()}
-    rel_paths = [rels[i] for i in order]
-    unregistered = [f for f in files if f not in by_name] if files is not None else []
+    order, rel_paths, unregistered = registered_frames(data, model, files)
     sel = np.asarray(order, dtype=np.int64)
     c2w = opencv_w2c_to_opengl_c2w(model.w2c[sel])
     transform = orient_and_centre(c2w)
@@ -225,18 +226,96 @@ def model_to_dataset(data: Path, model: ColmapModel, files: list[str] | None, de
     return path, unregistered, details
 
 
+def registered_frames(data: Path, model: ColmapModel,
+                      files: list[str] | None) -> tuple[list[int], list[str], list[str]]:
+    """The model's images in frame order: (their indices in the model, their paths relative to ``data``, the
+    frames of ``files`` without a pose); ``files`` None takes the model's own order."""
+    by_name = {}
+    for i, name in enumerate(model.names):
+        rel = f"images/{name}"
+        resolve_inside(data / "images", name, what=f"COLMAP image name in {model.path}")  # refuse ../, absolute names
+        if not (data / rel).is_file():
+            if resolve_inside(data, name, what=f"COLMAP image name in {model.path}").is_file():
+                rel = Path(name).as_posix()
+            else:
+                raise DatasetError(f"the COLMAP model registers {name}, which is neither {data / 'images' / name} "
+                                   f"nor {data / name}")
+        by_name[rel] = i
+    order = [by_name[f] for f in files if f in by_name] if files is not None else list(range(len(model)))
+    rels = {i: rel for rel, i in by_name.items()}
+    rel_paths = [rels[i] for i in order]
+    unregistered = [f for f in files if f not in by_name] if files is not None else []
+    return order, rel_paths, unregistered
+
+
+def verify_model(data: Path, model: ColmapModel, files: list[str] | None, is_video: bool, config: VerifyConfig,
+                 database: Path | None = None) -> Verification:
+    """Verify a COLMAP model (:mod:`nerftwin.capture.verify`) in the frame order transforms.json will have.
+
+    Args:
+        files: the frames given to SfM in filming (or name) order, or None for the model's own order.
+        is_video: the frames are a video's (the path checks apply).
+        database: the COLMAP database the model was mapped from (the loop check), or None.
+    """
+    start = time.perf_counter()
+    order, rel_paths, _ = registered_frames(data, model, files)
+    sel = np.asarray(order, dtype=np.int64)
+    c2w = opencv_w2c_to_opengl_c2w(model.w2c[sel])
+    where = {f: k for k, f in enumerate(files)} if files is not None else {}
+    positions = np.array([where[r] for r in rel_paths]) if files is not None else np.arange(len(order))
+    remap = np.full(len(model), -1, dtype=np.int64)
+    remap[sel] = np.arange(len(sel))
+    observations = model.observations[remap[model.observations[:, 0]] >= 0]
+    observations = np.stack([remap[observations[:, 0]], observations[:, 1]], axis=1)
+    pairs = None
+    if database is not None and Path(database).is_file():
+        pairs = read_two_view_pairs(database, model.path, [model.names[i] for i in order], positions, config.window)
+    verification = verify_reconstruction(c2w, rel_paths, config, is_video=is_video, positions=positions,
+                                         points=model.points_xyz, observations=observations, pairs=pairs)
+    verification.seconds = time.perf_counter() - start
+    return verification
+
+
+def _known_pose_verification(data: Path, c2w: np.ndarray, rel_paths: list[str], config: VerifyConfig) -> Verification:
+    """The checks that apply to known poses: the path checks when frames.json says the frames are a video's."""
+    positions, is_video = None, False
+    if (data / "frames.json").is_file():
+        try:
+            files, is_video = list_frames(data)
+        except NerftwinError:
+            files = []
+        where = {f: k for k, f in enumerate(files)}
+        if is_video and all(r in where for r in rel_paths):
+            positions = np.array([where[r] for r in rel_paths])
+        else:
+            is_video = False
+    return verify_reconstruction(c2w, rel_paths, config, is_video=is_video, positions=positions)
+
+
 def pose_with_sfm(
     data: str | os.PathLike[str],
     config: SfmConfig,
     on_step: Callable[[str], None] | None = None,
     on_registered: Callable[[int], None] | None = None,
+    verify: VerifyConfig | None = None,
+    accept_suspect: bool = False,
 ) -> PoseReport:
-    """Run COLMAP on ``DATA/images`` and write the posed data set (see the module docstring).
+    """Run COLMAP on ``DATA/images``, verify the model and write the posed data set (see the module docstring).
 
-    The database and the chosen model replace ``DATA/sparse/`` only when the run succeeds.
+    The database and the chosen model replace ``DATA/sparse/`` only when the run succeeds and the
+    model verifies (:mod:`nerftwin.capture.verify`; its sequence window is ``config.overlap``).
+
+    Args:
+        verify: the verification's thresholds (default ``VerifyConfig()``).
+        accept_suspect: write a model that does not verify, with verdict ``suspect``.
+
+    Raises:
+        PoseVerificationError: the model did not verify and ``accept_suspect`` is off; nothing is written.
     """
     data = Path(data)
     check_config(config)
+    verify = dataclasses.replace(verify or VerifyConfig(), window=config.overlap)
+    verify.validate()
     files, is_video = list_frames(data)
     if len(files) < 3:
         raise InputError(f"{data / 'images'} holds {len(files)} usable image(s); structure from motion needs at least 3 overlapping images")
@@ -246,6 +325,8 @@ def pose_with_sfm(
         names = [Path(f).name for f in files]
         result = run_sfm(data / "images", names, work, config, is_video=is_video, on_step=on_step, on_registered=on_registered)
         model = read_colmap_model(result.model_path)
+        verification = verify_model(data, model, files, is_video, verify, database=result.database_path)
+        verification.require(accept_suspect)  # before anything replaces DATA/sparse
         staged = work / "staged"
         staged.mkdir()
         shutil.move(str(result.model_path), str(staged / "0"))
@@ -258,37 +339,64 @@ def pose_with_sfm(
         remove_tree(work)
     details = {"method": "colmap", "matcher": result.matcher, "camera_model": config.camera_model.upper(), "max_features": config.max_features,
                "device": result.device, "model_sizes": result.model_sizes, "median_features": result.median_features,
-               "timings_s": {k: round(v, 3) for k, v in result.timings.items()}}
-    path, unregistered, details = model_to_dataset(data, model, files, details)
-    report = PoseReport(path, len(files), len(files) - len(unregistered), unregistered, "colmap", sfm=result, details=details)
+               "timings_s": {k: round(v, 3) for k, v in {**result.timings, "verify": verification.seconds}.items()}}
+    path, unregistered, details = model_to_dataset(data, model, files, {**details, **verification.to_json()})
+    report = PoseReport(path, len(files), len(files) - len(unregistered), unregistered, "colmap", sfm=result,
+                        details=details, verification=verification)
     _warn_registration(report)
+    _warn_verification(report)
     return report
 
 
-def pose_from_model(data: str | os.PathLike[str], colmap_model: str | os.PathLike[str]) -> PoseReport:
-    """Reuse an existing COLMAP model (binary or text; the largest under a ``sparse/`` folder).
+def pose_from_model(data: str | os.PathLike[str], colmap_model: str | os.PathLike[str],
+                    verify: VerifyConfig | None = None, accept_suspect: bool = False) -> PoseReport:
+    """Reuse an existing COLMAP model (binary or text; the largest under a ``sparse/`` folder), verified first.
 
     A model from outside ``DATA/sparse/`` is copied (binary) into ``DATA/sparse/0``; one already
-    inside it is left where it is.
+    inside it is left where it is. The loop check reads ``database.db`` beside the model when
+    there is one; the path checks apply when ``DATA/frames.json`` lists a video's frames.
+
+    Raises:
+        PoseVerificationError: the model did not verify and ``accept_suspect`` is off; nothing is written.
     """
     data = Path(data)
+    verify = verify or VerifyConfig()
+    verify.validate()
     model = read_colmap_model(colmap_model)
+    try:
+        files: list[str] | None
+        files, is_video = list_frames(data)
+    except InputError:
+        files, is_video = None, False
+    known = {f"images/{n}" for n in model.names} | set(model.names)
+    if files is not None and not any(f in known for f in files):
+        files, is_video = None, False  # the model names its images differently: take the model's own list
+    database = model.path.parent / "database.db"
+    verification = verify_model(data, model, files, is_video, verify, database=database if database.is_file() else None)
+    verification.require(accept_suspect)
     sparse = (data / "sparse").resolve()
     if sparse not in model.path.resolve().parents:
         copy_model(model.path, data / "sparse" / "0")
-    try:
-        files: list[str] | None = list_frames(data)[0]
-    except InputError:
-        files = None
-    known = {f"images/{n}" for n in model.names} | set(model.names)
-    if files is not None and not any(f in known for f in files):
-        files = None  # the model names its images differently: take the model's own list
-    details = {"method": "colmap", "source_model": str(colmap_model), "model_sizes": [len(model)]}
+    details = {"method": "colmap", "source_model": str(colmap_model), "model_sizes": [len(model)],
+               "timings_s": {"verify": round(verification.seconds, 3)}, **verification.to_json()}
     path, unregistered, details = model_to_dataset(data, model, files, details)
     n_images = len(files) if files is not None else len(model)
-    report = PoseReport(path, n_images, n_images - len(unregistered), unregistered, "colmap", details=details)
+    report = PoseReport(path, n_images, n_images - len(unregistered), unregistered, "colmap", details=details,
+                        verification=verification)
     _warn_registration(report)
+    _warn_verification(report)
     return report
+
+
+def _warn_verification(report: PoseReport) -> None:
+    """A warning per failed check of a model kept with ``accept_suspect``."""
+    verification = report.verification
+    if verification is not None and verification.verdict != "ok":
+        kept = " (kept with --accept-suspect)" if verification.accepted else ""
+        failed = len(verification.failed_checks)
+        report.warnings.append(f"poses verdict {verification.verdict}{kept}: {failed} check(s) failed; "
+                               "the twin may be wrong where they point")
+        report.warnings.extend(f"check {line}" for line in (c.line() for c in verification.failed_checks))
 
 
 def _warn_registration(report: PoseReport) -> None:
@@ -318,8 +426,13 @@ def pose_from_csv(
     target_csv: str | os.PathLike[str] | None = None,
     focal_px: float | None = None,
     fov_deg: float | None = None,
+    accept_suspect: bool = False,
 ) -> PoseReport:
     """Write transforms.json from known camera poses (robot arm, phone tracking, motion capture).
+
+    Of the verification's checks only the path checks apply, when ``DATA/frames.json`` lists a
+    video's frames (``accept_suspect`` keeps poses that fail them); the others are recorded as
+    skipped (no sparse points, no matches).
 
     Args:
         csv_path: rows ``file, tx, ty, tz, qx, qy, qz, qw`` (camera-to-world, metres); ``file`` is
@@ -363,14 +476,16 @@ def pose_from_csv(
         c2w = relative_poses(c2w, target_c2w)
         details["relative_to"] = target_csv.name
     cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
-    return _write_known_poses(data, cameras, rel_paths, details)
+    return _write_known_poses(data, cameras, rel_paths, details, accept_suspect)
 
 
-def pose_from_middlebury(data: str | os.PathLike[str], par_path: str | os.PathLike[str]) -> PoseReport:
+def pose_from_middlebury(data: str | os.PathLike[str], par_path: str | os.PathLike[str],
+                         accept_suspect: bool = False) -> PoseReport:
     """Write transforms.json from calibrated cameras in a Middlebury multi-view-stereo file (``*_par.txt``).
 
     The cameras are written as the file gives them (its world frame and units, ``metric: true``),
     camera-to-world in OpenGL axes; intrinsics go per frame when they differ between images.
+    Verified as known poses are (:func:`pose_from_csv`).
 
     Args:
         par_path: lines ``name k11 … k33 r11 … r33 t1 t2 t3``
@@ -397,7 +512,7 @@ def pose_from_middlebury(data: str | os.PathLike[str], par_path: str | os.PathLi
     c2w = convert_convention(table.c2w, "opencv", "opengl")
     cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
     details: dict[str, Any] = {"method": "middlebury", "source": par_path.name, "convention": "opencv"}
-    return _write_known_poses(data, cameras, rel_paths, details)
+    return _write_known_poses(data, cameras, rel_paths, details, accept_suspect)
 
 
 def _known_images(data: Path, table: PoseTable, source: Path, error: type[Exception],
@@ -421,13 +536,18 @@ def _known_images(data: Path, table: PoseTable, source: Path, error: type[Except
     return rel_paths, np.array(sizes, dtype=np.float64)
 
 
-def _write_known_poses(data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any]) -> PoseReport:
-    """Write transforms.json for known poses (as given, ``metric: true``) and report it."""
-    details.update({"n_images": len(rel_paths), "n_registered": len(rel_paths)})
+def _write_known_poses(data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any],
+                       accept_suspect: bool = False) -> PoseReport:
+    """Verify known poses (the checks that apply), write transforms.json (as given, ``metric: true``) and report it."""
+    verification = _known_pose_verification(data, cameras.c2w, rel_paths, VerifyConfig()).require(accept_suspect)
+    details.update({"n_images": len(rel_paths), "n_registered": len(rel_paths), **verification.to_json()})
     extra = {"metric": True, "applied_transform": np.eye(4)[:3].tolist(), "nerftwin_poses": details}
     masks = [_mask_path(data, r) for r in rel_paths]
     path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra)
-    return PoseReport(path, len(rel_paths), len(rel_paths), [], details["method"], details=details)
+    report = PoseReport(path, len(rel_paths), len(rel_paths), [], details["method"], details=details,
+                        verification=verification)
+    _warn_verification(report)
+    return report
 
 
 def _resolve_image(data: Path, name: str, what: str = "CSV file name") -> str | None:

@@ -19,6 +19,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from nerftwin.capture.verify import TwoViewPairs
 from nerftwin.errors import InputError, NotAvailableError, PoseError
 
 MATCHERS = ("auto", "sequential", "exhaustive")
@@ -305,6 +306,72 @@ def run_sfm(
         median_features=median_features,
         timings=timings,
     )
+
+
+TWO_VIEW_CONFIGS = ("CALIBRATED", "UNCALIBRATED", "PLANAR", "PANORAMIC", "PLANAR_OR_PANORAMIC")
+"""Two-view geometry configurations a relative pose can be decomposed from (COLMAP's)."""
+
+
+def read_two_view_pairs(database_path: str | os.PathLike[str], model_path: str | os.PathLike[str], names: list[str],
+                        positions: np.ndarray, window: int) -> TwoViewPairs:
+    """The verified image pairs matched beyond the sequence window, with their own relative rotation and matches.
+
+    COLMAP's database stores each verified pair's F, E or H and its inlier matches, not its
+    relative pose (unless matched with ``compute_relative_pose``); the pose is decomposed here
+    from them (``pycolmap.estimate_two_view_geometry_pose``: cheirality picks the solution) with
+    the model's refined cameras, so it owes nothing to the model's poses. The inlier matches are
+    returned undistorted and normalised by the same cameras.
+
+    Args:
+        database_path: the COLMAP database the model was mapped from.
+        model_path: the COLMAP model folder (its cameras are used).
+        names: (N) registered image names as COLMAP knows them, in the order of the poses checked.
+        positions: (N,) their places in filming (or name) order.
+        window: pairs at most this far apart in ``positions`` are sequential and left out.
+
+    Returns:
+        A :class:`~nerftwin.capture.verify.TwoViewPairs` indexing ``names``.
+    """
+    import pycolmap
+
+    positions = np.asarray(positions, dtype=np.int64)
+    reconstruction = pycolmap.Reconstruction(str(model_path))
+    images = (reconstruction.image(i) for i in reconstruction.reg_image_ids())
+    cameras = {image.name: image.camera for image in images}
+    index = {name: k for k, name in enumerate(names) if name in cameras}
+    valid = {int(getattr(pycolmap.TwoViewGeometryConfiguration, c)) for c in TWO_VIEW_CONFIGS}
+    first, second, rotations, matches, focal = [], [], [], [], []
+    with pycolmap.Database.open(str(database_path)) as db:
+        name_of = {image.image_id: image.name for image in db.read_all_images()}
+        keypoints: dict[int, np.ndarray] = {}
+
+        def points(image_id: int) -> np.ndarray:
+            if image_id not in keypoints:
+                keypoints[image_id] = np.asarray(db.read_keypoints(image_id), dtype=np.float64)[:, :2]
+            return keypoints[image_id]
+
+        pair_ids, geometries = db.read_two_view_geometries()
+        for pair_id, geometry in zip(pair_ids, geometries):
+            id1, id2 = pycolmap.pair_id_to_image_pair(pair_id)
+            k1, k2 = index.get(name_of.get(id1, "")), index.get(name_of.get(id2, ""))
+            if k1 is None or k2 is None or abs(int(positions[k1] - positions[k2])) <= window:
+                continue
+            if int(geometry.config) not in valid or len(geometry.inlier_matches) == 0:
+                continue
+            camera1, camera2 = cameras[names[k1]], cameras[names[k2]]
+            if not pycolmap.estimate_two_view_geometry_pose(camera1, points(id1), camera2, points(id2), geometry):
+                continue
+            pairs = np.asarray(geometry.inlier_matches, dtype=np.int64)
+            first.append(k1)
+            second.append(k2)
+            rotations.append(geometry.cam2_from_cam1.rotation.matrix())
+            normalised1 = camera1.cam_from_img(points(id1)[pairs[:, 0]])
+            normalised2 = camera2.cam_from_img(points(id2)[pairs[:, 1]])
+            matches.append(np.concatenate([normalised1, normalised2], axis=1))
+            focal.append(0.5 * (camera1.mean_focal_length() + camera2.mean_focal_length()))
+    return TwoViewPairs(np.array(first, dtype=np.int64), np.array(second, dtype=np.int64),
+                        np.array(rotations, dtype=np.float64).reshape(-1, 3, 3), matches,
+                        np.array(focal, dtype=np.float64))
 
 
 def temporary_work_dir(parent: str | os.PathLike[str]) -> Path:

@@ -11,7 +11,7 @@ pixel centres are at integer + 0.5, as in nerftwin, so principal points carry ov
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +54,8 @@ class ColmapModel:
         points_error: (P,) mean reprojection error in pixels.
         points_track_length: (P,) number of images that see each point.
         mean_reprojection_error: over all points, in pixels.
+        observations: (K, 2) int64 rows (image index in ``names``, point index in ``points_xyz``):
+            which registered image sees which point (the points' tracks).
     """
 
     path: Path
@@ -75,6 +77,7 @@ class ColmapModel:
     points_error: np.ndarray
     points_track_length: np.ndarray
     mean_reprojection_error: float
+    observations: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
 
     def __len__(self) -> int:
         return len(self.names)
@@ -178,6 +181,9 @@ def read_colmap_model(path: str | os.PathLike[str]) -> ColmapModel:
     rgb = np.array([p.color for p in points], dtype=np.uint8).reshape(-1, 3)
     error = np.array([p.error for p in points], dtype=np.float64)
     track = np.array([p.track.length() for p in points], dtype=np.int64)
+    index = {im.image_id: i for i, im in enumerate(images)}
+    seen = [(index[el.image_id], k) for k, p in enumerate(points) for el in p.track.elements if el.image_id in index]
+    observations = np.array(seen, dtype=np.int64).reshape(-1, 2)
     return ColmapModel(
         path=folder,
         names=[im.name for im in images],
@@ -198,6 +204,7 @@ def read_colmap_model(path: str | os.PathLike[str]) -> ColmapModel:
         points_error=error,
         points_track_length=track,
         mean_reprojection_error=float(error.mean()) if len(error) else float("nan"),
+        observations=observations,
     )
 
 

@@ -34,6 +34,9 @@ class RunConfig:
     """COLMAP camera model shared by all frames."""
     max_features: int = 8192
     """Most SIFT features per image."""
+    accept_suspect: bool = False
+    """Keep a reconstruction that does not verify (a fold, cameras behind their points): verdict
+    ``suspect``, carried into the run's warnings and report, instead of stopping the run."""
     marker_size: float | None = None
     """Edge in metres of an ArUco marker (DICT_4X4_50) in view: scales the poses to metres."""
     masks: bool = False

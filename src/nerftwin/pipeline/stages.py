@@ -101,17 +101,24 @@ def _frames(ctx: RunContext) -> StageResult:
 def _poses(ctx: RunContext) -> StageResult:
     from nerftwin.capture.posing import pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig, check_config
+    from nerftwin.capture.verify import BOUNDED_PRESETS as VERIFY_BOUNDED, VerifyConfig
 
     c = ctx.config
     config = SfmConfig(matcher=c.matcher, camera_model=c.camera_model, max_features=c.max_features, device=c.device, seed=c.seed)
     check_config(config)
     steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "incremental mapping"}
+    verify = VerifyConfig(bounded=c.preset in VERIFY_BOUNDED, seed=c.seed)
     report = pose_with_sfm(ctx.out, config, on_step=lambda step: ctx.progress(None, None, steps.get(step, step)),
-                           on_registered=lambda n: ctx.progress(None, None, f"incremental mapping ({n} images registered)"))
+                           on_registered=lambda n: ctx.progress(None, None, f"incremental mapping ({n} images registered)"),
+                           verify=verify, accept_suspect=c.accept_suspect)
     for warning in report.warnings:
         ctx.warn(warning)
     outputs = ["transforms.json"] + [name for name in ("sparse", "sparse_pc.ply") if (ctx.out / name).exists()]
-    summary = {"n_images": report.n_images, "n_registered": report.n_registered, "unregistered": report.unregistered}
+    verification = report.verification
+    summary = {"n_images": report.n_images, "n_registered": report.n_registered, "unregistered": report.unregistered,
+               "verdict": verification.verdict if verification else None,
+               "failed_checks": [check.name for check in verification.failed_checks] if verification else [],
+               "flagged": verification.flagged if verification else []}
     if c.preset in BOUNDED_PRESETS and (ctx.out / "sparse_pc.ply").is_file():
         summary["scene_box"] = write_sparse_scene_box(ctx.transforms, ctx.out / "sparse_pc.ply").tolist()
     return StageResult(outputs, summary)
@@ -421,7 +428,9 @@ def _posed_input(ctx: RunContext) -> list[Path]:
 STAGE_LIST: tuple[Stage, ...] = (
     Stage("frames", (), _config_subset("num_frames", "max_size", "drop_misaligned"), _has_images_to_pose, _frames,
           external=lambda ctx: [ctx.input]),
-    Stage("poses", ("frames",), _config_subset("matcher", "camera_model", "max_features", "seed", "preset"), _has_images_to_pose, _poses),
+    Stage("poses", ("frames",),
+          _config_subset("matcher", "camera_model", "max_features", "seed", "preset", "accept_suspect"),
+          _has_images_to_pose, _poses),
     Stage("scale", ("poses",), _config_subset("marker_size"), lambda ctx: ctx.config.marker_size is not None, _scale,
           external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else []),
     Stage("masks", ("poses", "scale"), _config_subset("masks"), lambda ctx: ctx.config.masks, _masks),

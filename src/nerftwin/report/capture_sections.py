@@ -129,8 +129,16 @@ def cameras_section(run: RunFolder) -> Section:
     if run.exists("sparse_pc.ply"):
         sparse = read_ply(run.path("sparse_pc.ply"))
         points, colours = sparse.xyz.astype(np.float64), sparse.rgb
-    plot = figure(figure_uri(plot_cameras(cameras, test, points, colours), dpi=90),
-                  f"{len(cameras)} cameras" + (f" and {len(points):,} sparse points (sparse_pc.ply)" if points is not None else " (no sparse_pc.ply)"))
+    poses = data.metadata.get("nerftwin_poses")
+    checks = [c for c in poses.get("checks", []) if isinstance(c, dict)] if isinstance(poses, dict) else []
+    flagged_names = list(dict.fromkeys(str(name) for c in checks for name in c.get("flagged", []) or []))
+    by_name = {Path(p).name: k for k, p in enumerate(data.image_paths)}
+    flagged = np.array(sorted({by_name[Path(n).name] for n in flagged_names if Path(n).name in by_name}),
+                       dtype=np.int64)
+    text = f"{len(cameras)} cameras" + (f" and {len(points):,} sparse points (sparse_pc.ply)" if points is not None
+                                        else " (no sparse_pc.ply)")
+    text += f"; {len(flagged)} flagged by the pose verification (red)" if len(flagged) else ""
+    plot = figure(figure_uri(plot_cameras(cameras, test, points, colours, flagged), dpi=90), text)
     rows: list[list[Any]] = [["cameras", len(cameras)], ["camera model", cameras.camera_model],
                              ["image size (px)", f"{int(cameras.width[0])} × {int(cameras.height[0])}"],
                              ["focal length (px)", f"{cameras.fx[0]:.1f}, {cameras.fy[0]:.1f}"],
@@ -138,9 +146,46 @@ def cameras_section(run: RunFolder) -> Section:
     centres = cameras.c2w[:, :3, 3]
     if len(cameras) > 1:
         rows.append(["camera path length", float(np.linalg.norm(np.diff(centres, axis=0), axis=1).sum())])
-    poses = data.metadata.get("nerftwin_poses")
     if isinstance(poses, dict):
         rows.extend([f"poses: {k}", v] for k, v in poses.items() if not isinstance(v, (dict, list)))
-    parts = [f'<div class="grid">{plot}<div>{table(["property", "value"], rows)}</div></div>']
-    parts.append(caption("Frustums at the camera centres, looking down their −z axis (OpenGL); blue: training, orange: held out."))
+    parts = [verification_html(poses if isinstance(poses, dict) else None, checks, flagged_names)]
+    parts.append(f'<div class="grid">{plot}<div>{table(["property", "value"], rows)}</div></div>')
+    parts.append(caption("Frustums at the camera centres, looking down their −z axis (OpenGL); blue: training, "
+                         "orange: held out" + (", red: flagged by the pose verification." if len(flagged) else ".")))
+    if checks:
+        header = ["check", "result", "value", "limit", "flagged frames", "message"]
+        classes = ["" if c.get("passed", True) or c.get("skipped") else "dropped" for c in checks]
+        parts.append("<h3>Pose verification</h3>" + table(header, [_check_row(c) for c in checks], classes))
     return Section("cameras", "Camera poses", "".join(parts))
+
+
+def _check_row(check: dict) -> list[Any]:
+    """A verification record (``nerftwin_poses.checks``) as a table row."""
+    result = "skipped" if check.get("skipped") else "passed" if check.get("passed") else "FAILED"
+    flagged = [Path(str(n)).name for n in (check.get("flagged") or [])]
+    shown = ", ".join(flagged[:MAX_FLAGGED_SHOWN]) + (" …" if len(flagged) > MAX_FLAGGED_SHOWN else "")
+    return [check.get("name", "?"), result, check.get("value"), check.get("limit"), shown, check.get("message", "")]
+
+
+MAX_FLAGGED_SHOWN = 12
+"""Most flagged frames named per check in the report's table (all are in transforms.json)."""
+
+
+def verification_html(poses: dict | None, checks: list[dict], flagged: list[str]) -> str:
+    """The pose verdict as one paragraph: ok, or what failed and which frames (flagged ones listed)."""
+    if poses is None or "verdict" not in poses:
+        return note("no pose verdict in transforms.json: the poses were given, or written before they were verified")
+    verdict = str(poses.get("verdict"))
+    ran = [c for c in checks if not c.get("skipped")]
+    if verdict == "ok":
+        return f"<p>Pose verdict: <b>ok</b> ({sum(bool(c.get('passed')) for c in ran)} of {len(ran)} checks passed, " \
+               f"{len(checks) - len(ran)} without data).</p>"
+    reasons = [str(r) for r in poses.get("reasons", []) or []]
+    accepted = (" — kept with <code>--accept-suspect</code>; the twin may be wrong where the flagged frames point"
+                if poses.get("accepted") else "")
+    text = f'<p class="bad">Pose verdict: <b>{esc(verdict)}</b>{accepted}.</p>'
+    if reasons:
+        text += "<ul>" + "".join(f"<li>{esc(r)}</li>" for r in reasons) + "</ul>"
+    if flagged:
+        text += f"<p>Flagged frames ({len(flagged)}): {esc(', '.join(Path(n).name for n in flagged))}</p>"
+    return text

@@ -38,6 +38,7 @@ th, td { border: 1px solid var(--line); padding: 3px 8px; text-align: left; vert
 th { background: var(--panel); font-weight: 600; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 tr.dropped td { color: var(--bad); }
+p.bad { color: var(--bad); }
 .scroll { max-height: 420px; overflow: auto; display: inline-block; max-width: 100%; border-bottom: 1px solid var(--line); }
 .strip { display: flex; flex-wrap: wrap; gap: 6px; margin: 6px 0 12px; }
 .thumb { margin: 0; width: 132px; font-size: 11px; color: var(--muted); }

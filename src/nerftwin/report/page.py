@@ -85,6 +85,9 @@ def _headline(run: RunFolder) -> list[tuple[str, Any]]:
     transforms = run.json("transforms.json")
     if isinstance(transforms, dict) and isinstance(transforms.get("frames"), list):
         cards.append(("posed cameras", len(transforms["frames"])))
+        poses = transforms.get("nerftwin_poses")
+        if isinstance(poses, dict) and isinstance(poses.get("verdict"), str):
+            cards.append(("pose verdict", poses["verdict"]))
     config = run.json("run/config.json")
     if isinstance(config, dict) and is_number(config.get("step")):
         cards.append(("training steps", config["step"]))

@@ -44,14 +44,17 @@ def subsample_indices(n: int, limit: int, seed: int = 0) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, size=limit, replace=False))
 
 
-def plot_cameras(cameras: Cameras, test: np.ndarray | None = None, points: np.ndarray | None = None, colours: np.ndarray | None = None) -> Any:
-    """Camera frustums (training blue, held-out orange) with the sparse points, in 3D and from above.
+def plot_cameras(cameras: Cameras, test: np.ndarray | None = None, points: np.ndarray | None = None,
+                 colours: np.ndarray | None = None, flagged: np.ndarray | None = None) -> Any:
+    """Camera frustums (training blue, held-out orange, flagged by the pose verification red) with the sparse points,
+    in 3D and from above.
 
     Args:
         cameras: N cameras (camera-to-world, OpenGL).
         test: indices of held-out cameras, or None.
         points: (M, 3) sparse points in the same world frame, or None.
         colours: (M, 3) uint8 colours of those points, or None.
+        flagged: indices of cameras a verification check flagged (drawn red), or None.
     """
     from matplotlib.figure import Figure
 
@@ -62,6 +65,9 @@ def plot_cameras(cameras: Cameras, test: np.ndarray | None = None, points: np.nd
     held = np.zeros(len(cameras), dtype=bool)
     if test is not None and len(test):
         held[np.asarray(test, dtype=np.int64)] = True
+    bad = np.zeros(len(cameras), dtype=bool)
+    if flagged is not None and len(flagged):
+        bad[np.asarray(flagged, dtype=np.int64)] = True
     fig = Figure(figsize=(11, 5.2))
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
@@ -71,7 +77,7 @@ def plot_cameras(cameras: Cameras, test: np.ndarray | None = None, points: np.nd
         ax3.scatter(*points[pick].T, s=0.6, c=c, alpha=0.7, depthshade=False, rasterized=True)
         ax2.scatter(points[pick, 0], points[pick, 1], s=0.6, c=c, alpha=0.7, rasterized=True)
     for i in range(len(cameras)):
-        colour = "tab:orange" if held[i] else "tab:blue"
+        colour = "tab:red" if bad[i] else "tab:orange" if held[i] else "tab:blue"
         quad = np.concatenate([corners[i], corners[i][:1]])
         ax3.plot(*quad.T, color=colour, lw=0.7)
         for corner in corners[i]:
@@ -82,6 +88,9 @@ def plot_cameras(cameras: Cameras, test: np.ndarray | None = None, points: np.nd
     ax2.scatter(centres[~held, 0], centres[~held, 1], s=9, color="tab:blue", label=f"training cameras ({int((~held).sum())})", zorder=3)
     if held.any():
         ax2.scatter(centres[held, 0], centres[held, 1], s=12, color="tab:orange", label=f"held-out cameras ({int(held.sum())})", zorder=3)
+    if bad.any():
+        ax2.scatter(centres[bad, 0], centres[bad, 1], s=22, color="tab:red", marker="x",
+                    label=f"flagged by verification ({int(bad.sum())})", zorder=4)
     if points is not None and len(points):
         ax2.scatter([], [], s=4, color="0.6", label=f"sparse points ({len(points):,})")
     _equal_axes(ax3, np.concatenate([extent_pts, corners.reshape(-1, 3)]))
