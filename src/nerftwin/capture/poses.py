@@ -215,6 +215,16 @@ def matrix_to_quaternion(rot: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(np.asarray(rot, dtype=np.float64)).as_quat()
 
 
+def _read_text(path: Path, what: str) -> str:
+    """The UTF-8 text of ``path`` (a byte-order mark dropped); ``what`` names the file in errors."""
+    if not path.is_file():
+        raise InputError(f"{what} not found: {path}")
+    try:
+        return path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise FormatError(f"{path} is not a UTF-8 text file ({exc})") from exc
+
+
 def read_pose_csv(path: str | os.PathLike[str]) -> PoseTable:
     """Read ``file, tx, ty, tz, qx, qy, qz, qw`` rows (header required; extra columns ignored).
 
@@ -227,12 +237,7 @@ def read_pose_csv(path: str | os.PathLike[str]) -> PoseTable:
             quaternion, or a file is listed twice; the message names the file and the line.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"pose CSV not found: {path}")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise FormatError(f"{path} is not a UTF-8 text file ({exc})") from exc
+    text = _read_text(path, "pose CSV")
     rows = [(i + 1, row) for i, row in enumerate(csv.reader(text.splitlines())) if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")]
     if not rows:
         raise FormatError(f"{path} is empty; expected a header line {','.join(CSV_COLUMNS)} and one row per image")
@@ -340,12 +345,7 @@ def read_middlebury_par(path: str | os.PathLike[str]) -> PoseTable:
             (det < 0 included), or a name listed twice; the message names the file and the line.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"Middlebury camera file not found: {path}")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise FormatError(f"{path} is not a UTF-8 text file ({exc})") from exc
+    text = _read_text(path, "Middlebury camera file")
     rows = [(i + 1, line.split()) for i, line in enumerate(text.splitlines()) if line.strip()]
     if not rows:
         raise FormatError(f"{path} is empty; expected the number of images, then one line per image")

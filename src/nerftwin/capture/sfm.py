@@ -1,5 +1,5 @@
 """Structure from motion with COLMAP through pycolmap: SIFT features with one shared camera,
-sequential (with loop detection) or exhaustive matching, incremental mapping, largest model.
+sequential (with loop detection) or exhaustive matching, incremental or global mapping, largest model.
 
 Loop detection needs a visual vocabulary; none is downloaded: a small one is trained on the
 capture's own descriptors (COLMAP's ``VisualIndex``), which is what loop detection needs to
@@ -23,6 +23,8 @@ from nerftwin.capture.verify import TwoViewPairs
 from nerftwin.errors import InputError, NotAvailableError, PoseError
 
 MATCHERS = ("auto", "sequential", "exhaustive")
+MAPPERS = ("auto", "incremental", "global")
+"""Mappers: COLMAP's incremental one, pycolmap's global one (GLOMAP), or auto (incremental)."""
 SFM_CAMERA_MODELS = ("OPENCV", "PINHOLE", "SIMPLE_RADIAL", "SIMPLE_PINHOLE", "RADIAL")
 DEVICES = ("auto", "cpu", "cuda")
 MIN_REGISTERED = 3
@@ -65,6 +67,10 @@ class SfmConfig:
     """CPU threads for COLMAP (-1: all)."""
     seed: int = 0
     """Random seed of COLMAP's RANSAC and mapper, for repeatable runs."""
+    mapper: str = "auto"
+    """"incremental" (COLMAP's), "global" (pycolmap's GLOMAP: rotation averaging, then global
+    positioning) or "auto" (incremental: as fast on the captures measured, and the one the
+    verification was tuned on)."""
 
 
 @dataclass
@@ -80,6 +86,8 @@ class SfmResult:
         device: the device used ("cpu" or "cuda").
         median_features: median SIFT features per image.
         timings: seconds per step ("extract", "match", "map").
+        mapper: the mapper used ("incremental" or "global").
+        loop_detection: sequential matching also matched frames that look alike.
     """
 
     model_path: Path
@@ -90,12 +98,16 @@ class SfmResult:
     device: str
     median_features: float
     timings: dict[str, float] = field(default_factory=dict)
+    mapper: str = "incremental"
+    loop_detection: bool = False
 
 
 def check_config(config: SfmConfig) -> None:
     """Raise InputError for out-of-range options."""
     if config.matcher not in MATCHERS:
         raise InputError(f"--matcher must be one of {', '.join(MATCHERS)}, got {config.matcher!r}")
+    if config.mapper not in MAPPERS:
+        raise InputError(f"--mapper must be one of {', '.join(MAPPERS)}, got {config.mapper!r}")
     if config.camera_model.upper() not in SFM_CAMERA_MODELS:
         raise InputError(f"--camera-model must be one of {', '.join(SFM_CAMERA_MODELS)}, got {config.camera_model!r}")
     if config.device not in DEVICES:
@@ -122,6 +134,11 @@ def resolve_matcher(matcher: str, is_video: bool) -> str:
     if matcher == "auto":
         return "sequential" if is_video else "exhaustive"
     return matcher
+
+
+def resolve_mapper(mapper: str) -> str:
+    """The mapper "auto" stands for: incremental."""
+    return "incremental" if mapper == "auto" else mapper
 
 
 @contextlib.contextmanager

@@ -71,19 +71,7 @@ def _away_from_objects(points: np.ndarray, scene: Scene, margin: float) -> np.nd
     return ok
 
 
-def tabletop_cloud(
-    n_points: int = 100_000,
-    floater_fraction: float = 0.01,
-    n_clumps: int = 8,
-    clump_points: tuple[int, int] = (15, 40),
-    position_noise: float = 0.0015,
-    colour_noise: float = 0.02,
-    brightness_drift: float = 0.1,
-    contact_shadow: float = 0.4,
-    contact_bleed: float = 0.2,
-    backdrop_colour: tuple[float, float, float] | None = None,
-    seed: int = 0,
-) -> SyntheticCloud:
+def tabletop_cloud(n_points: int = 100_000, backdrop_colour: tuple[float, float, float] | None = None, seed: int = 0, **effects) -> SyntheticCloud:
     """A NeRF-export-like cloud of the textured ``tabletop`` scene (``export_like_cloud``).
 
     Args:
@@ -91,7 +79,7 @@ def tabletop_cloud(
         backdrop_colour: repaint the floor, the wall and the blue cylinder's backdrop-coloured
             stripe in this albedo (a blue, red or grey screen); None keeps the green.
         seed: random seed (the whole cloud is a function of the arguments).
-        Others: as ``export_like_cloud``.
+        effects: ``export_like_cloud``'s capture effects (noise, floaters, shadows, light).
 
     Returns:
         The cloud and its truth.
@@ -101,11 +89,7 @@ def tabletop_cloud(
     scene = build_scene("tabletop", texture=True)
     if backdrop_colour is not None:
         scene = repaint_backdrop(scene, tuple(float(c) for c in backdrop_colour))  # type: ignore[arg-type]
-    return export_like_cloud(
-        scene, n_points / _surface_area(scene), floater_fraction=floater_fraction, n_clumps=n_clumps, clump_points=clump_points,
-        position_noise=position_noise, colour_noise=colour_noise, brightness_drift=brightness_drift, contact_shadow=contact_shadow,
-        contact_bleed=contact_bleed, seed=seed,
-    )
+    return export_like_cloud(scene, n_points / _surface_area(scene), seed=seed, **effects)
 
 
 def export_like_cloud(
