@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, select_objects, smooth_positions
+from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, object_threshold, select_objects, smooth_positions
 from nerftwin.isolate.colour import HSVRange, auto_hsv_range, backdrop_kind, closer_to_backdrop, hsv_mask, rgb_to_hsv, shading_mask
 from nerftwin.isolate.recover import Plane, Rejoin, chain_recover, fit_backdrop_planes, on_planes, recover_feet, recover_radius, rejoin_objects
 
@@ -241,17 +241,18 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     if (config.recover == "plane" or config.drop_on_planes or config.drop_shading) and background.any() and config.max_planes > 0:
         threshold = config.plane_threshold or config.eps / 2.0
         planes = fit_backdrop_planes(xyz[background], threshold, max_planes=config.max_planes, seed=config.seed)
+    in_band = on_planes(xyz, planes)  # all False without planes
     shaded = np.zeros(len(xyz), dtype=bool)
     if config.drop_shading and planes:
-        flat_band = on_planes(xyz, planes)
-        shaded = shading_mask(hsv, thresholds) & flat_band & ~background
-        parts = ~background & ~shaded & ~flat_band
-        shaded |= closer_to_backdrop(xyz, rgb, flat_band & ~background & ~shaded, background, parts, config.recover_radius)
+        shaded = shading_mask(hsv, thresholds) & in_band & ~background
+        parts = ~background & ~shaded & ~in_band
+        shaded |= closer_to_backdrop(xyz, rgb, in_band & ~background & ~shaded, background, parts, config.recover_radius)
         background = background | shaded
         kept = np.flatnonzero(~background)
+    behind = behind_plane(xyz, planes[0], ~background) if planes else np.zeros(len(xyz), dtype=bool)
     flat = np.zeros(len(xyz), dtype=bool)
     if config.drop_on_planes and planes:
-        flat = (on_planes(xyz, planes) | behind_plane(xyz, planes[0], ~background)) & ~background
+        flat = (in_band | behind) & ~background
 
     step("DBSCAN")
     outliers = np.zeros(len(xyz), dtype=bool)
@@ -263,7 +264,7 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
         eps = min(config.eps, config.eps_density * neighbour_distance(xyz[clustered], config.min_points, seed=config.seed))
     place = xyz  # where each point is clustered
     if config.smooth_neighbours > 1:
-        movable = np.flatnonzero(~(background & on_planes(xyz, planes)))  # the parts and their stripes, not the backdrop
+        movable = np.flatnonzero(~(background & in_band))  # the parts and their stripes, not the backdrop
         place = xyz.copy()
         place[movable] = smooth_positions(xyz[movable], config.smooth_neighbours)
     clusters[clustered] = dbscan(place[clustered], eps, config.min_points, voxel=config.voxel)
@@ -274,19 +275,26 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
         )
 
     # Every cluster grows by recovery and may join others; which are objects is decided after.
-    objects = select_objects(clusters, min_object_points=1)
+    objects = select_objects(clusters, min_object_points=1)  # every cluster, largest first
     before = objects
     rejoins: list[Rejoin] = []
     if config.recover != "none":
         step("recovery")
-        candidates = ~on_planes(xyz, planes) if config.recover == "plane" else np.ones(len(xyz), dtype=bool)
+        candidates = np.ones(len(xyz), dtype=bool)
+        if config.recover == "plane" and planes:  # never the backdrop, nor what lies behind it
+            candidates = ~in_band & ~behind
         objects = recover_radius(xyz, objects, config.recover_radius, candidates=candidates, steps=config.recover_steps)
         if config.recover == "plane" and config.rejoin:
-            objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE))
+            # Only clusters big enough to be objects chain on across stripes: a fragment on a patch of
+            # backdrop off the fitted planes (a thick floor's upper layer) would crawl over it.
+            sizes = np.bincount(before[before != NOISE])
+            big = np.zeros(len(xyz), dtype=bool)
+            big[objects != NOISE] = (sizes >= object_threshold(sizes, config.min_object_points))[objects[objects != NOISE]]
+            objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE) & big)
             grown = (objects != NOISE) & (before == NOISE)
             objects, rejoins = rejoin_objects(xyz, objects, grown & background, before != NOISE, eps, config.min_points,
                                               config.outlier_neighbours, config.outlier_factor, place=place)
-            objects = recover_feet(xyz, objects, planes, ~candidates & background, grown & background, config.recover_radius)
+            objects = recover_feet(xyz, objects, planes, in_band & background, grown & background, config.recover_radius)
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object
     rejoins = [replace(join, object=_final_index(objects, joined == join.clusters[0])) for join in rejoins]

@@ -250,14 +250,20 @@ class Rejoin:
         return {"clusters": list(self.clusters), "n_points": list(self.n_points), "n_linking": self.n_linking, "object": self.object}
 
 
+CHAIN_STEPS = 3
+"""Rounds the recovery goes on across a stripe (τ each): a stripe crossed from one side may be 4τ
+wide, 8τ from both; a backdrop surface off the fitted planes (an unfitted wall, a thick floor's
+upper layer) is never crawled over further."""
+
+
 def chain_recover(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: np.ndarray, chain: np.ndarray, recovered: np.ndarray) -> np.ndarray:
     """Grow the recovery on across backdrop-coloured bands wider than 2τ.
 
-    From the recovered points of the ``chain`` kind (backdrop-coloured, off the planes), round
-    after round until nothing is added: every candidate point within τ is re-added to the nearest
-    object, and the chain goes on only from the re-added ``chain`` points. A stripe is crossed
-    however wide it is, and the part's own colour beyond it is reached; nothing grows on from a
-    point of the part's own colour (the one τ step of the paper stays the only step there).
+    From the recovered points of the ``chain`` kind (backdrop-coloured, off the planes), for
+    ``CHAIN_STEPS`` rounds: every candidate point within τ is re-added to the nearest object, and
+    the chain goes on only from the re-added ``chain`` points. A stripe is crossed, and the part's
+    own colour beyond it is reached; nothing grows on from a point of the part's own colour (the
+    one τ step of the paper stays the only step there).
 
     Args:
         xyz: (N, 3) positions.
@@ -273,7 +279,7 @@ def chain_recover(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: 
     start = np.flatnonzero(recovered & chain & (np.asarray(objects) != NOISE))
     if len(start) == 0:
         return np.asarray(objects, dtype=np.int64).copy()
-    return recover_radius(xyz, objects, tau, candidates=candidates, steps=0, frontier=start, spreads=chain)
+    return recover_radius(xyz, objects, tau, candidates=candidates, steps=CHAIN_STEPS, frontier=start, spreads=chain)
 
 
 FOOT_SIGMAS = 2.0
