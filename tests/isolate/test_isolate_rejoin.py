@@ -133,3 +133,23 @@ def test_rejoin_by_hand_links_only_through_dense_linking_points():
     out, joins = rejoin_objects(lone, objects, np.arange(243) == 242, np.arange(243) < 242, 0.02, 10)
     assert joins == [] and (out[:242] == objects[:242]).all()
     assert NOISE not in out[:242]
+
+
+def test_the_object_preset_isolates_a_product_from_a_white_turntable_and_its_shadow():
+    from nerftwin.pipeline.config import PRESETS
+
+    white = BACKDROPS["white"]
+    turntable = SceneObject("turntable", "backdrop", white, [Cylinder((0.0, 0.0, 0.01), 0.12, 0.01)])
+    product = SceneObject("product", "object", (0.75, 0.3, 0.1), [Box((0.0, 0.0, 0.05), (0.03, 0.02, 0.03), yaw=0.3)],
+                          bands=[ColourBand(axis=2, lo=0.035, hi=0.06, colour=white)])  # a white label around it
+    scene = _scene([product], backdrop=white)
+    scene.objects.insert(2, turntable)
+    truth = export_like_cloud(scene, 150_000.0, position_noise=0.001, contact_shadow=0.5, shadow_length=0.02, light_ratio=2.0, seed=6)
+    preset = PRESETS["object"]
+    config = IsolateConfig(objects=preset["objects"], drop_on_planes=preset["drop_on_planes"], eps_density=preset["eps_density"])
+    result = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, config)
+    assert result.backdrop_kind == "white" and result.n_objects == 1
+    score = score_isolation(result.objects, truth)["objects"]["product"]
+    assert score["precision"] >= 0.98 and score["recall"] >= 0.98, score
+    on_turntable = (truth.label == 3) & (truth.cloud.xyz[:, 2] > 0.015)  # its top, where the shadow falls
+    assert (result.objects[on_turntable] == NOISE).mean() > 0.99

@@ -75,6 +75,8 @@ class _PlaneModel:
 
 LAYER_COS = float(np.cos(np.deg2rad(10.0)))
 """Two planes whose normals are within 10° are parallel (a layer test)."""
+LAYER_SPREAD = 0.5
+"""A layer covers at least this share of the earlier plane's extent."""
 LAYER_GAP = 3.0
 """A parallel plane within this many RANSAC thresholds of an earlier one is a layer of it."""
 
@@ -129,7 +131,7 @@ def fit_backdrop_planes(
         refit = _PlaneModel()
         if not refit.estimate(rest[inliers]):
             break
-        layer_of = _layer_of(refit, rest[inliers], fits, threshold)
+        layer_of = _layer_of(refit, rest[inliers], fits, threshold, members)
         if layer_of is None:
             members.append(rest[inliers])
             fits.append(refit)
@@ -146,12 +148,27 @@ def fit_backdrop_planes(
     return sorted(planes, key=lambda plane: -plane.n_inliers)  # merged layers can make a later plane the largest
 
 
-def _layer_of(plane: "_PlaneModel", inliers: np.ndarray, earlier: list["_PlaneModel"], threshold: float) -> int | None:
-    """Index of the earlier plane that ``plane`` (fitted to ``inliers`` (K, 3)) is a parallel layer of, or None."""
+def _layer_of(plane: "_PlaneModel", inliers: np.ndarray, earlier: list["_PlaneModel"], threshold: float,
+              members: list[np.ndarray]) -> int | None:
+    """Index of the earlier plane that ``plane`` (fitted to ``inliers`` (K, 3)) is a parallel layer of, or None.
+
+    A layer is parallel, near, and spread as widely as the earlier plane's points ``members``: the
+    upper skin of a thick reconstructed floor is, a turntable's top 2 cm above the floor is not.
+    """
     for k, other in enumerate(earlier):
         if abs(float(plane.normal @ other.normal)) >= LAYER_COS and float(np.median(other.residuals(inliers))) <= LAYER_GAP * threshold:
-            return k
+            if _spread(inliers, other.normal) >= LAYER_SPREAD * _spread(members[k], other.normal):
+                return k
     return None
+
+
+def _spread(points: np.ndarray, normal: np.ndarray) -> float:
+    """Area of the 2–98 % extent of ``points`` (K, 3) along a plane with ``normal``."""
+    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    along = points @ np.stack([u, np.cross(normal, u)], axis=1)
+    lo, hi = np.percentile(along, [2.0, 98.0], axis=0)
+    return float(np.prod(hi - lo))
 
 
 def on_planes(xyz: np.ndarray, planes: list[Plane]) -> np.ndarray:
