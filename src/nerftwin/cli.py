@@ -232,6 +232,9 @@ def poses(
     max_image_size: int = typer.Option(3200, "--max-image-size", help="Longest image side for feature extraction (larger images are downscaled)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda (GPU SIFT needs a CUDA build of pycolmap)."),
     seed: int = typer.Option(0, help="Random seed of COLMAP's RANSAC and mapper."),
+    mapper: str = typer.Option(
+        "auto", help="incremental (COLMAP's), global (pycolmap's GLOMAP) or auto (incremental); a model that does "
+                     "not verify is retried with the other steps of the repair either way."),
     skip_sfm: bool = typer.Option(False, "--skip-sfm", help="Reuse an existing COLMAP model (give --colmap-model)."),
     colmap_model: Optional[Path] = typer.Option(None, "--colmap-model", help="COLMAP model folder (binary or text) or a sparse/ folder of models (the largest is used)."),
     from_csv: Optional[Path] = typer.Option(None, "--from-csv", help="Known poses: CSV with file,tx,ty,tz,qx,qy,qz,qw (camera-to-world, metres)."),
@@ -285,15 +288,16 @@ def poses(
             raise InputError("--skip-sfm needs --colmap-model PATH (a COLMAP model folder or a sparse/ folder)")
         report = pose_from_model(data, colmap_model, verify=verify, accept_suspect=accept_suspect)
     else:
-        config = SfmConfig(matcher=matcher, camera_model=camera_model, max_features=max_features, max_image_size=max_image_size, device=device, seed=seed)
+        config = SfmConfig(matcher=matcher, camera_model=camera_model, max_features=max_features,
+                           max_image_size=max_image_size, device=device, seed=seed, mapper=mapper)
         check_config(config)
         list_frames(data)  # fail on a bad folder before the progress display starts
         with _progress() as progress:
-            steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "incremental mapping"}
+            steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "mapping"}
             task = progress.add_task("structure from motion", total=None)
 
             def on_step(step: str) -> None:
-                progress.update(task, description=steps[step], completed=0, total=None)
+                progress.update(task, description=steps.get(step, step), completed=0, total=None)
 
             def on_registered(n: int) -> None:
                 progress.update(task, description=f"incremental mapping ({n} images registered)")
@@ -308,7 +312,8 @@ def poses(
     if report.unregistered:
         shown = ", ".join(report.unregistered[:5]) + (" …" if len(report.unregistered) > 5 else "")
         table.add_row("not registered", shown)
-    for key in ("matcher", "camera_model", "device", "model_sizes", "n_points", "mean_reprojection_error_px", "convention", "relative_to"):
+    for key in ("matcher", "mapper", "camera_model", "device", "model_sizes", "n_points", "mean_reprojection_error_px",
+                "convention", "relative_to"):
         if report.details.get(key) is not None:
             value = report.details[key]
             table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
@@ -318,6 +323,8 @@ def poses(
         ran = [c for c in verification.checks if not c.skipped]
         table.add_row("verdict", f"{verification.verdict} ({sum(c.passed for c in ran)} of {len(ran)} checks passed, "
                                  f"{len(verification.checks) - len(ran)} without data)")
+    if report.repair is not None and len(report.repair.attempts) > 1:
+        table.add_row("attempts", "; ".join(a.phrase() for a in report.repair.attempts))
     out.print(table)
     out.print(f"wrote {report.transforms} in {time.perf_counter() - start:.1f} s")
 
@@ -935,6 +942,7 @@ def run_command(
     max_size: int = typer.Option(1600, help="frames: longest side of the extracted frames (pixels)."),
     drop_misaligned: bool = typer.Option(True, "--drop-misaligned/--keep-misaligned", help="frames: drop frames with displaced colour channels."),
     matcher: str = typer.Option("auto", help="poses: COLMAP matcher sequential, exhaustive or auto."),
+    mapper: str = typer.Option("auto", help="poses: mapper incremental, global (GLOMAP) or auto (incremental)."),
     camera_model: str = typer.Option("OPENCV", "--camera-model", help="poses: COLMAP camera model."),
     max_features: int = typer.Option(8192, "--max-features", help="poses: most SIFT features per image."),
     accept_suspect: bool = typer.Option(
@@ -977,7 +985,7 @@ def run_command(
     from nerftwin.pipeline.config import RunConfig
 
     config = RunConfig(preset=preset, num_frames=num_frames, max_size=max_size, drop_misaligned=drop_misaligned, matcher=matcher,
-                       camera_model=camera_model, max_features=max_features, accept_suspect=accept_suspect,
+                       mapper=mapper, camera_model=camera_model, max_features=max_features, accept_suspect=accept_suspect,
                        marker_size=marker_size, masks=masks, model=model,
                        train_steps=train_steps, train_seconds=train_seconds, background=background, view_dependent=view_dependent, downscale=downscale, device=device,
                        checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,

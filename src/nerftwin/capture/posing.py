@@ -33,6 +33,7 @@ from nerftwin.capture.poses import (
     scale_transform,
     transform_points,
 )
+from nerftwin.capture.repair import RepairResult, repair_reconstruction
 from nerftwin.capture.sfm import (
     WARN_REGISTERED_FRACTION,
     SfmConfig,
@@ -72,6 +73,7 @@ class PoseReport:
         sfm: the structure-from-motion result, when SfM ran.
         details: the ``nerftwin_poses`` block written into transforms.json.
         verification: the checks and the verdict (also in ``details``: verdict, reasons, checks).
+        repair: the reconstruction attempts, when SfM ran (also in ``details["repair"]``).
     """
 
     transforms: Path
@@ -83,6 +85,7 @@ class PoseReport:
     sfm: SfmResult | None = None
     details: dict[str, Any] = field(default_factory=dict)
     verification: Verification | None = None
+    repair: RepairResult | None = None
 
     @property
     def registered_fraction(self) -> float:
@@ -303,14 +306,17 @@ def pose_with_sfm(
     """Run COLMAP on ``DATA/images``, verify the model and write the posed data set (see the module docstring).
 
     The database and the chosen model replace ``DATA/sparse/`` only when the run succeeds and the
-    model verifies (:mod:`nerftwin.capture.verify`; its sequence window is ``config.overlap``).
+    model verifies (:mod:`nerftwin.capture.verify`; its sequence window is ``config.overlap``). A
+    model that does not is repaired (:mod:`nerftwin.capture.repair`): the first attempt that
+    verifies is kept, verdict ``repaired``; every attempt is recorded in ``nerftwin_poses.repair``.
 
     Args:
         verify: the verification's thresholds (default ``VerifyConfig()``).
         accept_suspect: write a model that does not verify, with verdict ``suspect``.
 
     Raises:
-        PoseVerificationError: the model did not verify and ``accept_suspect`` is off; nothing is written.
+        PoseVerificationError: no attempt's model verified and ``accept_suspect`` is off; the message
+            names every attempt; nothing is written.
     """
     data = Path(data)
     check_config(config)
@@ -326,7 +332,21 @@ def pose_with_sfm(
         result = run_sfm(data / "images", names, work, config, is_video=is_video, on_step=on_step, on_registered=on_registered)
         model = read_colmap_model(result.model_path)
         verification = verify_model(data, model, files, is_video, verify, database=result.database_path)
-        verification.require(accept_suspect)  # before anything replaces DATA/sparse
+
+        def check(model_path: Path, database_path: Path) -> Verification:
+            return verify_model(data, read_colmap_model(model_path), files, is_video, verify, database=database_path)
+
+        repair = repair_reconstruction(data / "images", work, config, result, verification, check,
+                                       on_attempt=(lambda name: on_step(f"repair: {name}")) if on_step else None)
+        kept = repair.kept
+        assert kept.verification is not None and kept.model_path is not None and kept.database_path is not None
+        if kept is not repair.attempts[0]:
+            model = read_colmap_model(kept.model_path)
+            result.model_path, result.database_path = kept.model_path, kept.database_path
+            result.model_sizes, result.mapper = kept.model_sizes, kept.mapper
+        verification = kept.verification
+        tried = None if repair.verified or len(repair.attempts) == 1 else [a.phrase() for a in repair.attempts]
+        verification.require(accept_suspect, tried=tried)  # before anything replaces DATA/sparse
         staged = work / "staged"
         staged.mkdir()
         shutil.move(str(result.model_path), str(staged / "0"))
@@ -339,10 +359,12 @@ def pose_with_sfm(
         remove_tree(work)
     details = {"method": "colmap", "matcher": result.matcher, "camera_model": config.camera_model.upper(), "max_features": config.max_features,
                "device": result.device, "model_sizes": result.model_sizes, "median_features": result.median_features,
-               "timings_s": {k: round(v, 3) for k, v in {**result.timings, "verify": verification.seconds}.items()}}
+               "mapper": result.mapper, "repair": repair.to_json(),
+               "timings_s": {k: round(v, 3) for k, v in {**result.timings, "verify": verification.seconds,
+                                                         "repair": repair.seconds()}.items()}}
     path, unregistered, details = model_to_dataset(data, model, files, {**details, **verification.to_json()})
     report = PoseReport(path, len(files), len(files) - len(unregistered), unregistered, "colmap", sfm=result,
-                        details=details, verification=verification)
+                        details=details, verification=verification, repair=repair)
     _warn_registration(report)
     _warn_verification(report)
     return report
@@ -391,7 +413,12 @@ def pose_from_model(data: str | os.PathLike[str], colmap_model: str | os.PathLik
 def _warn_verification(report: PoseReport) -> None:
     """A warning per failed check of a model kept with ``accept_suspect``."""
     verification = report.verification
-    if verification is not None and verification.verdict != "ok":
+    if report.repair is not None and report.repair.repaired:
+        first = report.repair.attempts[0]
+        report.warnings.append(f"the first reconstruction did not verify ({', '.join(first.failed_checks)}); "
+                               f"kept repair attempt {report.repair.kept.name}, which does "
+                               f"({len(report.repair.attempts)} attempts: nerftwin_poses.repair)")
+    if verification is not None and verification.verdict not in ("ok", "repaired"):
         kept = " (kept with --accept-suspect)" if verification.accepted else ""
         failed = len(verification.failed_checks)
         report.warnings.append(f"poses verdict {verification.verdict}{kept}: {failed} check(s) failed; "

@@ -51,8 +51,9 @@ class SfmConfig:
     device: str = "auto"
     """"cuda" for GPU SIFT (needs a CUDA build of pycolmap), "cpu", or "auto"."""
     overlap: int = 10
-    """Sequential matching: each frame is matched with this many following frames (plus
-    frames 2^k ahead, COLMAP's quadratic overlap)."""
+    """Sequential matching with COLMAP's quadratic overlap: each frame is matched with the frames
+    2^k ahead, k < overlap (pycolmap 4.2 then makes no pairs 3, 5, 6, 7, 9, … frames apart); also the
+    verification's sequence window (pairs further apart are non-sequential)."""
     loop_detection: bool = True
     """Sequential matching: also match frames that look alike (vocabulary-tree retrieval)."""
     loop_detection_period: int = 10
@@ -213,7 +214,7 @@ def run_sfm(
     on_step: Callable[[str], None] | None = None,
     on_registered: Callable[[int], None] | None = None,
 ) -> SfmResult:
-    """Run feature extraction, matching and incremental mapping; return the largest model.
+    """Run feature extraction, matching and mapping (``config.mapper``); return the largest model.
 
     Args:
         image_dir: folder the image names are relative to.
@@ -268,17 +269,12 @@ def run_sfm(
         start = time.perf_counter()
         if on_step:
             on_step("match")
-        matching = pycolmap.FeatureMatchingOptions()
-        matching.num_threads = config.num_threads
-        matching.use_gpu = device_name == "cuda"
-        verification = pycolmap.TwoViewGeometryOptions()
-        verification.ransac.random_seed = config.seed
+        matching, verification = matching_options(config, device_name)
+        loop_detection = False
         if matcher == "sequential":
-            pairing = pycolmap.SequentialPairingOptions()
-            pairing.overlap = config.overlap
-            pairing.quadratic_overlap = True
-            pairing.num_threads = config.num_threads
+            pairing = sequential_pairing(config)
             if config.loop_detection and len(image_names) > config.overlap + 1:
+                loop_detection = True
                 pairing.loop_detection = True
                 pairing.vocab_tree_path = str(build_vocabulary(database, work / "vocabulary.bin", config))
                 pairing.loop_detection_period = config.loop_detection_period
@@ -289,40 +285,187 @@ def run_sfm(
             pycolmap.match_exhaustive(str(database), matching_options=matching, verification_options=verification, device=device)
         timings["match"] = time.perf_counter() - start
 
-        start = time.perf_counter()
-        if on_step:
-            on_step("map")
-        options = pycolmap.IncrementalPipelineOptions()
-        options.num_threads = config.num_threads
-        options.random_seed = config.seed
-        options.min_model_size = MIN_REGISTERED
-        options.multiple_models = True
-        registered = [0]
-
-        def next_image() -> None:
-            registered[0] += 1
-            if on_registered:
-                on_registered(registered[0])
-
-        models = pycolmap.incremental_mapping(str(database), str(image_dir), str(work / "sparse"), options=options, next_image_callback=next_image)
-        timings["map"] = time.perf_counter() - start
-
-    sizes = [models[k].num_reg_images() for k in sorted(models)]
-    if not sizes or max(sizes) < MIN_REGISTERED:
-        best = max(sizes) if sizes else 0
-        raise PoseError(f"structure from motion registered only {best} of {len(image_names)} images; "
-                        "try --matcher exhaustive, more --max-features, more overlap between frames, a textured scene, or known poses (--from-csv)")
-    best_key = sorted(models)[int(np.argmax(sizes))]
+    if on_step:
+        on_step("map")
+    mapper = resolve_mapper(config.mapper)
+    mapped = map_images(database, image_dir, work / "sparse", config, mapper, on_registered=on_registered)
+    timings["map"] = mapped.seconds
     return SfmResult(
-        model_path=work / "sparse" / str(best_key),
+        model_path=mapped.model_path,
         database_path=database,
-        model_sizes=sizes,
+        model_sizes=mapped.model_sizes,
         n_images=len(image_names),
         matcher=matcher,
         device=device_name,
         median_features=median_features,
         timings=timings,
+        mapper=mapper,
+        loop_detection=loop_detection,
     )
+
+
+def matching_options(config: SfmConfig, device_name: str) -> tuple["pycolmap.FeatureMatchingOptions",  # noqa: F821
+                                                                   "pycolmap.TwoViewGeometryOptions"]:  # noqa: F821
+    """COLMAP's matching and two-view verification options for a resolved device ("cpu" or "cuda")."""
+    import pycolmap
+
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = config.num_threads
+    matching.use_gpu = device_name == "cuda"
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = config.seed
+    return matching, verification
+
+
+def sequential_pairing(config: SfmConfig) -> "pycolmap.SequentialPairingOptions":  # noqa: F821
+    """COLMAP's sequential pairing (quadratic overlap: frames 2^k ahead, k < ``overlap``), loop detection off."""
+    import pycolmap
+
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = config.overlap
+    pairing.quadratic_overlap = True
+    pairing.loop_detection = False
+    pairing.num_threads = config.num_threads
+    return pairing
+
+
+@dataclass
+class MapResult:
+    """What one mapping run produced.
+
+    Attributes:
+        model_path: folder of the largest model.
+        model_sizes: registered images per model, in COLMAP's order.
+        seconds: time the mapping took.
+    """
+
+    model_path: Path
+    model_sizes: list[int]
+    seconds: float
+
+
+def map_images(
+    database_path: str | os.PathLike[str],
+    image_dir: str | os.PathLike[str],
+    output_dir: str | os.PathLike[str],
+    config: SfmConfig,
+    mapper: str = "incremental",
+    init_pair: tuple[int, int] | None = None,
+    on_registered: Callable[[int], None] | None = None,
+) -> MapResult:
+    """Map the database's verified matches into models with COLMAP's incremental or pycolmap's global mapper.
+
+    Args:
+        database_path: a COLMAP database with features and verified matches.
+        image_dir: the images' folder.
+        output_dir: models are written to ``output_dir/<k>`` (created).
+        mapper: "incremental" or "global".
+        init_pair: database image ids of the incremental mapper's initial pair (None: COLMAP's choice).
+        on_registered: called with the number of images registered so far (incremental mapper).
+
+    Raises:
+        PoseError: fewer than ``MIN_REGISTERED`` images registered in the largest model.
+    """
+    import pycolmap
+
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with pycolmap.Database.open(str(database_path)) as db:
+        n_images = db.num_images()
+    pycolmap.set_random_seed(config.seed)
+    start = time.perf_counter()
+    with quiet_colmap():
+        if mapper == "global":
+            global_options = pycolmap.GlobalPipelineOptions()
+            global_options.num_threads = config.num_threads
+            global_options.random_seed = config.seed
+            global_options.min_model_size = MIN_REGISTERED
+            global_options.multiple_models = True
+            global_options.mapper.global_positioning.use_gpu = pycolmap.has_cuda
+            models = pycolmap.global_mapping(str(database_path), str(image_dir), str(out), global_options)
+        elif mapper == "incremental":
+            options = pycolmap.IncrementalPipelineOptions()
+            options.num_threads = config.num_threads
+            options.random_seed = config.seed
+            options.min_model_size = MIN_REGISTERED
+            options.multiple_models = True
+            if init_pair is not None:
+                options.init_image_id1, options.init_image_id2 = (int(k) for k in init_pair)
+            registered = [0]
+
+            def next_image() -> None:
+                registered[0] += 1
+                if on_registered:
+                    on_registered(registered[0])
+
+            models = pycolmap.incremental_mapping(str(database_path), str(image_dir), str(out), options=options,
+                                                  next_image_callback=next_image)
+        else:
+            raise InputError(f"the mapper must be incremental or global, got {mapper!r}")
+    seconds = time.perf_counter() - start
+    sizes = [models[k].num_reg_images() for k in sorted(models)]
+    if not sizes or max(sizes) < MIN_REGISTERED:
+        best = max(sizes) if sizes else 0
+        raise PoseError(f"structure from motion registered only {best} of {n_images} images; "
+                        "try --matcher exhaustive, more --max-features, more overlap between frames, a textured "
+                        "scene, or known poses (--from-csv)")
+    best_key = sorted(models)[int(np.argmax(sizes))]
+    return MapResult(out / str(best_key), sizes, seconds)
+
+
+def sequential_pairs(database_path: str | os.PathLike[str], config: SfmConfig) -> set[int]:
+    """COLMAP pair ids of the pairs sequential matching without loop detection makes (images in name order)."""
+    import pycolmap
+
+    with pycolmap.Database.open(str(database_path)) as db:
+        pairs = pycolmap.SequentialPairGenerator(sequential_pairing(config), db).all_pairs()
+    return {int(pycolmap.image_pair_to_pair_id(a, b)) for a, b in pairs}
+
+
+def verified_pairs(database_path: str | os.PathLike[str]) -> dict[int, int]:
+    """Inlier match count per COLMAP pair id of the database's verified pairs (those with inliers)."""
+    import pycolmap
+
+    with pycolmap.Database.open(str(database_path)) as db:
+        pair_ids, geometries = db.read_two_view_geometries()
+    return {int(p): len(g.inlier_matches) for p, g in zip(pair_ids, geometries) if len(g.inlier_matches)}
+
+
+def database_image_ids(database_path: str | os.PathLike[str]) -> dict[str, int]:
+    """Image id per image name of a COLMAP database."""
+    import pycolmap
+
+    with pycolmap.Database.open(str(database_path)) as db:
+        return {image.name: int(image.image_id) for image in db.read_all_images()}
+
+
+def copy_without_pairs(database_path: str | os.PathLike[str], target: str | os.PathLike[str],
+                       pair_ids: set[int] | list[int]) -> Path:
+    """Copy a COLMAP database leaving out the matches and two-view geometries of ``pair_ids``; return the copy."""
+    import pycolmap
+
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(database_path, target)
+    with pycolmap.Database.open(str(target)) as db:
+        for pair_id in pair_ids:
+            id1, id2 = pycolmap.pair_id_to_image_pair(int(pair_id))
+            db.delete_matches(id1, id2)
+            db.delete_two_view_geometry(id1, id2)
+    return target
+
+
+def match_exhaustive_rest(database_path: str | os.PathLike[str], config: SfmConfig) -> float:
+    """Match every image pair the database has not matched yet (COLMAP skips matched pairs); return the seconds."""
+    import pycolmap
+
+    device_name = resolve_device(config.device)
+    matching, verification = matching_options(config, device_name)
+    start = time.perf_counter()
+    with quiet_colmap():
+        pycolmap.match_exhaustive(str(database_path), matching_options=matching, verification_options=verification,
+                                  device=pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu)
+    return time.perf_counter() - start
 
 
 TWO_VIEW_CONFIGS = ("CALIBRATED", "UNCALIBRATED", "PLANAR", "PANORAMIC", "PLANAR_OR_PANORAMIC")

@@ -22,7 +22,7 @@ A mirror fold turns cameras about the scene, so they still face it: cheirality c
 
 The verdict is ``ok`` (every check passed or had no data), ``failed`` (a geometric check failed),
 ``suspect`` (only ``loop_closure`` failed, or a failed model accepted with ``--accept-suspect``)
-or ``repaired`` (reserved for the repair step).
+or ``repaired`` (the first model did not verify, a repair attempt's did: :mod:`nerftwin.capture.repair`).
 """
 
 from __future__ import annotations
@@ -110,6 +110,8 @@ class Check:
         message: one line for humans.
         skipped: the check had no data (the message says why).
         details: further figures (medians, counts).
+        pairs: image pairs by outcome, by frame name (``loop_closure``: "agree", "disagree"; every pair,
+            not only the first 50 of ``details``); not written to transforms.json.
     """
 
     name: str
@@ -120,6 +122,7 @@ class Check:
     message: str
     skipped: bool = False
     details: dict[str, Any] = field(default_factory=dict)
+    pairs: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The record written into ``transforms.json`` (``nerftwin_poses.checks``)."""
@@ -544,8 +547,12 @@ def loop_closure_check(c2w: np.ndarray, names: list[str], pairs: TwoViewPairs | 
     tail = f": {_listed(shown)}" if len(bad) else f"; median rotation difference {float(np.median(angle)):.2g}°"
     text = (f"{len(bad)} of {len(pairs)} non-sequential pair(s) disagree with the model (rotation over "
             f"{config.loop_max_deg:g}° and matches off by over {config.loop_max_px:g} px){tail}")
+    disagree = np.zeros(len(first), dtype=bool)
+    disagree[bad] = True
+    outcomes = {key: [(names[i], names[j]) for i, j, d in zip(first, second, disagree) if d == want]
+                for key, want in (("agree", False), ("disagree", True))}
     return Check("loop_closure", len(bad) <= tolerated, float(len(bad)), float(tolerated), flagged, text,
-                 details=details)
+                 details=details, pairs=outcomes)
 
 
 # ----------------------------------------------------------------------------------- the verdict
@@ -581,8 +588,11 @@ class Verification:
         return {"verdict": self.verdict, "reasons": list(self.reasons), "accepted": self.accepted,
                 "checks": [c.to_json() for c in self.checks]}
 
-    def require(self, accept_suspect: bool = False) -> "Verification":
+    def require(self, accept_suspect: bool = False, tried: list[str] | None = None) -> "Verification":
         """Return self when ok; else mark it accepted (verdict ``suspect``) or raise.
+
+        Args:
+            tried: one phrase per reconstruction attempted (the repair's), named in the message.
 
         Raises:
             PoseVerificationError: the model did not verify and ``accept_suspect`` is off; the
@@ -596,8 +606,9 @@ class Verification:
             return self
         names = ", ".join(f"{c.name} ({_listed([_short(f) for f in c.flagged]) or 'no frame named'})"
                           for c in self.failed_checks)
+        attempts = f" after {len(tried)} attempt(s) ({'; '.join(tried)})" if tried else ""
         raise PoseVerificationError(
-            f"the reconstruction did not verify (verdict {self.verdict}): {names}; nothing was written. "
+            f"the reconstruction did not verify{attempts} (verdict {self.verdict}): {names}; nothing was written. "
             "Look at the flagged frames (a fold, a look-alike view), or rerun with --accept-suspect to write "
             "it marked suspect",
             [c.line() for c in self.failed_checks])

@@ -30,6 +30,8 @@ class RunConfig:
     # poses
     matcher: str = "auto"
     """COLMAP matcher: sequential, exhaustive or auto."""
+    mapper: str = "auto"
+    """Mapper: incremental (COLMAP's), global (pycolmap's GLOMAP) or auto (incremental)."""
     camera_model: str = "OPENCV"
     """COLMAP camera model shared by all frames."""
     max_features: int = 8192

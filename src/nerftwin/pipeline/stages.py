@@ -100,13 +100,14 @@ def _frames(ctx: RunContext) -> StageResult:
 # ------------------------------------------------------------------------------------------- poses
 def _poses(ctx: RunContext) -> StageResult:
     from nerftwin.capture.posing import pose_with_sfm
-    from nerftwin.capture.sfm import SfmConfig, check_config
+    from nerftwin.capture.sfm import SfmConfig, check_config, resolve_mapper
     from nerftwin.capture.verify import BOUNDED_PRESETS as VERIFY_BOUNDED, VerifyConfig
 
     c = ctx.config
-    config = SfmConfig(matcher=c.matcher, camera_model=c.camera_model, max_features=c.max_features, device=c.device, seed=c.seed)
+    config = SfmConfig(matcher=c.matcher, camera_model=c.camera_model, max_features=c.max_features, device=c.device,
+                       seed=c.seed, mapper=c.mapper)
     check_config(config)
-    steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "incremental mapping"}
+    steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": f"{resolve_mapper(c.mapper)} mapping"}
     verify = VerifyConfig(bounded=c.preset in VERIFY_BOUNDED, seed=c.seed)
     report = pose_with_sfm(ctx.out, config, on_step=lambda step: ctx.progress(None, None, steps.get(step, step)),
                            on_registered=lambda n: ctx.progress(None, None, f"incremental mapping ({n} images registered)"),
@@ -119,6 +120,8 @@ def _poses(ctx: RunContext) -> StageResult:
                "verdict": verification.verdict if verification else None,
                "failed_checks": [check.name for check in verification.failed_checks] if verification else [],
                "flagged": verification.flagged if verification else []}
+    if report.repair is not None and report.repair.repaired:
+        summary["repaired_by"] = report.repair.kept.name
     if c.preset in BOUNDED_PRESETS and (ctx.out / "sparse_pc.ply").is_file():
         summary["scene_box"] = write_sparse_scene_box(ctx.transforms, ctx.out / "sparse_pc.ply").tolist()
     return StageResult(outputs, summary)
@@ -419,6 +422,14 @@ def _config_subset(*names: str) -> Callable[[RunContext], dict[str, Any]]:
     return lambda ctx: {name: getattr(ctx.config, name) for name in names}
 
 
+def _poses_options(ctx: RunContext) -> dict[str, Any]:
+    """The poses stage's options; ``mapper`` only when not "auto", so run folders from before it keep their key."""
+    options = _config_subset("matcher", "camera_model", "max_features", "seed", "preset", "accept_suspect")(ctx)
+    if ctx.config.mapper != "auto":
+        options["mapper"] = ctx.config.mapper
+    return options
+
+
 def _posed_input(ctx: RunContext) -> list[Path]:
     if ctx.kind != "posed":
         return []
@@ -429,8 +440,7 @@ STAGE_LIST: tuple[Stage, ...] = (
     Stage("frames", (), _config_subset("num_frames", "max_size", "drop_misaligned"), _has_images_to_pose, _frames,
           external=lambda ctx: [ctx.input]),
     Stage("poses", ("frames",),
-          _config_subset("matcher", "camera_model", "max_features", "seed", "preset", "accept_suspect"),
-          _has_images_to_pose, _poses),
+          _poses_options, _has_images_to_pose, _poses),
     Stage("scale", ("poses",), _config_subset("marker_size"), lambda ctx: ctx.config.marker_size is not None, _scale,
           external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else []),
     Stage("masks", ("poses", "scale"), _config_subset("masks"), lambda ctx: ctx.config.masks, _masks),

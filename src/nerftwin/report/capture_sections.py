@@ -180,6 +180,13 @@ def verification_html(poses: dict | None, checks: list[dict], flagged: list[str]
     if verdict == "ok":
         return f"<p>Pose verdict: <b>ok</b> ({sum(bool(c.get('passed')) for c in ran)} of {len(ran)} checks passed, " \
                f"{len(checks) - len(ran)} without data).</p>"
+    if verdict == "repaired":
+        repair = poses.get("repair") or {}
+        first = next(iter(repair.get("attempts") or []), {})
+        return (f"<p>Pose verdict: <b>repaired</b>: the first reconstruction did not verify "
+                f"({esc(', '.join(first.get('failed_checks') or []))}); repair attempt "
+                f"<b>{esc(str(repair.get('attempt')))}</b> did ({sum(bool(c.get('passed')) for c in ran)} of "
+                f"{len(ran)} checks passed, {len(checks) - len(ran)} without data).</p>")
     reasons = [str(r) for r in poses.get("reasons", []) or []]
     accepted = (" — kept with <code>--accept-suspect</code>; the twin may be wrong where the flagged frames point"
                 if poses.get("accepted") else "")

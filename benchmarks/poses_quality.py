@@ -1,0 +1,274 @@
+"""Pose quality that a fold cannot hide from (issue 24): SfM + verification + repair against known cameras; prints JSON.
+
+Synthetic captures (``--synthetic N``, seeds ``--first-seed`` …): each seed draws a scene of
+``nerftwin.synthetic`` (tabletop on a green, white, grey or black backdrop; object; room; empty
+room), a video (an orbit or walk-through in filming order, with ``frames.json``) or a photo set
+(views at random places on the same path's range, shuffled names, no filming order), an image
+size, a number of views, a camera distance and an elevation (pitch) range, low elevations and
+flat backdrops included: the layouts that invite folds. The views are rendered (textured, no
+supersampling) with their exact cameras. Real captures (``--real``, from ``--shared-data``) are
+posed from their images and compared with the cameras they ship: fern (LLFF
+``poses_bounds.npy``), fox (instant-ngp ``transforms.json``), temple (``templeSR_par.txt``, read
+by the Middlebury importer); sceaux ships no cameras (registration and verdict only).
+
+Each capture is posed with ``pose_with_sfm`` (``--accept-suspect``, so a model that does not
+verify is still measured); the cameras it wrote are matched to the true ones by file name and
+aligned with a similarity (``pose_errors``: Umeyama on the centres). One JSON line per capture:
+registered fraction, median / max rotation error (degrees), median centre error (share of the
+true cameras' radius), the verdict, the repair attempt kept, the attempts made, and seconds.
+``silent_fold`` marks a verdict ``ok`` / ``repaired`` whose errors are over the bar (median
+rotation < 0.5°, centre < 1 % of the radius); a last line summarises (issue 24's quality bar: no
+silent fold, ≥ 95 % of the synthetic captures ``ok`` or ``repaired`` within the bar).
+
+Usage: python benchmarks/poses_quality.py [--synthetic 24] [--first-seed 0] [--real fern,fox,sceaux,temple|none]
+       [--size PX] [--views N] [--mapper auto] [--max-features 4096] [--output FILE.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROTATION_BAR_DEG = 0.5
+CENTRE_BAR = 0.01
+REAL = ("fern", "fox", "sceaux", "temple")
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+@dataclass
+class Capture:
+    """One capture to pose: its images (absolute paths, in filming order for a video) and true cameras."""
+
+    name: str
+    images: list[Path]
+    c2w: np.ndarray | None
+    """(N, 4, 4) true camera-to-world poses (OpenGL axes) of ``images``, or None (no reference)."""
+    video: bool
+    preset: str
+    sfm: dict[str, Any] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------- synthetic
+def _path_poses(kind: str, centre: np.ndarray, radius: float, elevation: np.ndarray, azimuth: np.ndarray,
+                wobble: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) poses as ``nerftwin.synthetic.camera_path`` makes them, at the given (N,) angles (radians)."""
+    from nerftwin.scene.cameras import look_at
+
+    poses = []
+    for e, a, w in zip(elevation, azimuth, wobble):
+        if kind == "orbit":
+            eye = centre + radius * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+            poses.append(look_at(eye, centre))
+        else:  # walk-through: on a circle, looking outwards
+            eye = centre + radius * np.array([np.cos(a), np.sin(a), 0.0])
+            heading = a + w
+            forward = np.array([np.cos(e) * np.cos(heading), np.cos(e) * np.sin(heading), np.sin(e)])
+            poses.append(look_at(eye, eye + forward))
+    return np.stack(poses)
+
+
+def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int | None = None) -> Capture:
+    """Draw and render one synthetic capture into ``root`` (see the module docstring)."""
+    from nerftwin.io.images import write_image
+    from nerftwin.scene.cameras import Cameras, focal_from_fov
+    from nerftwin.synthetic import build_scene
+    from nerftwin.synthetic.scenes import BACKDROPS, CAMERA_PATHS
+
+    rng = np.random.default_rng(seed)
+    name = str(rng.choice(["tabletop", "tabletop", "tabletop", "object", "room", "room_empty"]))
+    backdrop = str(rng.choice(list(BACKDROPS))) if name == "tabletop" else "green"
+    video = bool(rng.random() < 0.6)
+    size = int(size or rng.choice([160, 192, 256, 320]))
+    n = int(views or (rng.integers(40, 81) if video else rng.integers(24, 41)))
+    path = CAMERA_PATHS[name]
+    lo, hi = path.elevation_deg
+    if path.kind == "orbit":
+        low = float(rng.uniform(max(lo - 17.0, 3.0), lo + 10.0))  # down to 5° above the floor: folds like it low
+        elevation_deg = (low, float(min(low + rng.uniform(5.0, hi - lo + 10.0), 80.0)))
+    else:
+        elevation_deg = (float(rng.uniform(lo - 5.0, lo + 10.0)), float(rng.uniform(hi - 5.0, hi + 5.0)))
+    radius = path.radius * float(rng.uniform(0.8, 1.3))
+    start, turn = float(rng.uniform(0.0, 2.0 * np.pi)), float(rng.choice([-1.0, 1.0]))
+    e_lo, e_hi = np.deg2rad(elevation_deg)
+    if video:
+        phase = np.arange(n) / n
+        elevation = e_lo + (e_hi - e_lo) * 0.5 * (1.0 - np.cos(4.0 * np.pi * phase))
+        azimuth = start + turn * 2.0 * np.pi * phase
+        wobble = 0.35 * np.sin(6.0 * np.pi * phase)
+    else:
+        elevation = rng.uniform(e_lo, e_hi, n)
+        azimuth = rng.uniform(0.0, 2.0 * np.pi, n)
+        wobble = rng.uniform(-0.35, 0.35, n)
+    c2w = _path_poses(path.kind, np.asarray(path.center), radius, elevation, azimuth, wobble)
+    focal = focal_from_fov(np.deg2rad(path.fov_deg), size)
+    cameras = Cameras(c2w, focal, focal, size / 2.0, size / 2.0, size, size)
+    scene = build_scene(name, texture=True, backdrop=backdrop)
+    order = np.arange(n) if video else rng.permutation(n)  # a photo set's names say nothing of where it was taken
+    images = []
+    for k in range(n):
+        image = root / "images" / f"{'frame' if video else 'photo'}_{order[k]:05d}.png"
+        write_image(image, scene.render(cameras, k, supersample=1)["rgb"])
+        images.append(image)
+    if not video:
+        sort = np.argsort(order)
+        images, c2w = [images[k] for k in sort], c2w[sort]
+    info = {"scene": name, "backdrop": backdrop, "seed": seed, "video": video, "size": size, "views": n,
+            "elevation_deg": [round(v, 1) for v in elevation_deg], "radius": round(radius, 3)}
+    preset = "room" if name.startswith("room") else ("object" if name == "object" else "tabletop")
+    return Capture(f"synthetic_{seed:03d}", images, c2w, video, preset, info=info)
+
+
+# ------------------------------------------------------------------------------------------- real
+def real_capture(name: str, shared: Path) -> Capture | None:
+    """A capture of ``../shared/data`` with the cameras it ships, or None when it is absent."""
+    from nerftwin.capture.poses import convert_convention, read_middlebury_par
+    from nerftwin.scene.dataset import load_dataset
+
+    folder = shared / name
+    if not folder.is_dir():
+        return None
+    if name in ("fern", "fox"):
+        dataset = load_dataset(folder, missing_images="drop")  # fox's transforms.json lists 67 frames, ships 50
+        images = [Path(p) for p in dataset.image_paths]
+        sfm = {"max_image_size": 1000, "max_features": 4096}
+        return Capture(name, images, dataset.cameras.c2w, False, "room" if name == "fern" else "object", sfm)
+    if name == "temple":
+        table = read_middlebury_par(folder / "templeSR_par.txt")
+        images = [folder / f for f in table.files]
+        return Capture(name, images, convert_convention(table.c2w, "opencv", "opengl"), False, "object",
+                       {"max_features": 4096})
+    if name == "sceaux":
+        images = sorted(folder.glob("*.JPG"))
+        return Capture(name, images, None, False, "room",
+                       {"max_image_size": 800, "max_features": 4096, "camera_model": "SIMPLE_RADIAL"})
+    raise ValueError(f"unknown real capture {name!r}; choose from {', '.join(REAL)}")
+
+
+# ------------------------------------------------------------------------------------------ posing
+def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """Pose one capture in ``work`` and measure it against its true cameras."""
+    from nerftwin.capture.posing import pose_with_sfm
+    from nerftwin.capture.poses import pose_errors
+    from nerftwin.capture.sfm import SfmConfig
+    from nerftwin.capture.verify import BOUNDED_PRESETS, VerifyConfig
+    from nerftwin.errors import NerftwinError
+    from nerftwin.io.atomic import write_json_atomic
+    from nerftwin.io.transforms import read_transforms
+
+    (work / "images").mkdir(parents=True)
+    for image in capture.images:
+        (work / "images" / image.name).symlink_to(image.resolve())
+    if capture.video:
+        frames = [{"file": f"images/{p.name}", "source": "video.mp4", "video_frame": k, "time_s": k / 24.0,
+                   "sharpness": None, "misalignment": None, "exposure": None, "kept": True}
+                  for k, p in enumerate(capture.images)]
+        write_json_atomic(work / "frames.json", {"source": "video.mp4", "kind": "video", "frames": frames})
+    options = {"max_features": args.max_features, "mapper": args.mapper, **capture.sfm}
+    record: dict[str, Any] = {"capture": capture.name, **capture.info, "preset": capture.preset,
+                              "n_images": len(capture.images)}
+    start = time.perf_counter()
+    try:
+        verify = VerifyConfig(bounded=capture.preset in BOUNDED_PRESETS)
+        report = pose_with_sfm(work, SfmConfig(**options), verify=verify, accept_suspect=True)
+    except NerftwinError as error:
+        return {**record, "verdict": "error", "error": str(error), "registered_fraction": 0.0,
+                "seconds": round(time.perf_counter() - start, 2)}
+    seconds = time.perf_counter() - start
+    poses = report.details
+    repair = poses.get("repair", {})
+    record.update({"registered_fraction": round(report.registered_fraction, 4), "verdict": poses["verdict"],
+                   "failed_checks": [c.name for c in report.verification.failed_checks] if report.verification else [],
+                   "repair_attempt": repair.get("attempt"),
+                   "attempts": [[a["name"], a["verdict"]] for a in repair.get("attempts", [])],
+                   "mapper": poses.get("mapper"), "seconds": round(seconds, 2),
+                   "timings_s": poses.get("timings_s")})
+    if capture.c2w is not None:
+        estimated = read_transforms(work / "transforms.json")
+        index = {p.name: k for k, p in enumerate(capture.images)}
+        reference = capture.c2w[[index[p.name] for p in estimated.image_paths]]
+        errors = pose_errors(estimated.cameras.c2w, reference).summary()
+        within = errors["median_rotation_deg"] < ROTATION_BAR_DEG and errors["median_centre_error_rel"] < CENTRE_BAR
+        record.update({"median_rotation_deg": round(errors["median_rotation_deg"], 4),
+                       "max_rotation_deg": round(errors["max_rotation_deg"], 4),
+                       "median_centre_error_rel": round(errors["median_centre_error_rel"], 5),
+                       "within_bar": bool(within),
+                       "silent_fold": bool(poses["verdict"] in ("ok", "repaired") and not within)})
+    return record
+
+
+def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The quality bar over the records: silent folds, and the synthetic share ok / repaired within the bar."""
+    synthetic = [r for r in records if r["capture"].startswith("synthetic_")]
+    good = [r for r in synthetic if r["verdict"] in ("ok", "repaired") and r.get("within_bar")]
+    verdicts: dict[str, int] = {}
+    for r in records:
+        verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
+    share = len(good) / len(synthetic) if synthetic else None
+    silent = [r["capture"] for r in records if r.get("silent_fold")]
+    return {"summary": True, "n_captures": len(records), "verdicts": verdicts, "silent_folds": silent,
+            "synthetic_ok_within_bar": share, "repaired": [r["capture"] for r in records if r["verdict"] == "repaired"],
+            "bar": {"median_rotation_deg": ROTATION_BAR_DEG, "median_centre_error_rel": CENTRE_BAR,
+                    "synthetic_share": 0.95},
+            "passed": bool(not silent and share is not None and share >= 0.95)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--synthetic", type=int, default=24,
+                        help="Number of synthetic captures (seeds from --first-seed).")
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--real", default=",".join(REAL), help="Real captures to pose, comma-separated, or none.")
+    parser.add_argument("--shared-data", type=Path, default=SHARED, help="Folder of the real captures.")
+    parser.add_argument("--size", type=int, default=None,
+                        help="Image size of every synthetic capture (default: drawn).")
+    parser.add_argument("--views", type=int, default=None, help="Views of every synthetic capture (default: drawn).")
+    parser.add_argument("--mapper", default="auto")
+    parser.add_argument("--max-features", type=int, default=4096)
+    parser.add_argument("--output", type=Path, default=None, help="Also write every record (and the summary) here.")
+    args = parser.parse_args()
+
+    from nerftwin.io.atomic import write_json_atomic
+
+    real = [] if args.real.strip().lower() == "none" else [n.strip() for n in args.real.split(",") if n.strip()]
+    unknown = sorted(set(real) - set(REAL))
+    if unknown:
+        parser.error(f"unknown real capture(s) {', '.join(unknown)}; choose from {', '.join(REAL)} or none")
+    records = []
+    root = Path(tempfile.mkdtemp(prefix="nerftwin_bench_poses_quality_"))
+    try:
+        jobs: list[tuple[str, Any]] = [("synthetic", args.first_seed + k) for k in range(args.synthetic)]
+        jobs += [("real", name) for name in real]
+        for kind, key in jobs:
+            folder = root / f"{kind}_{key}"
+            start = time.perf_counter()
+            if kind == "synthetic":
+                capture = synthetic_capture(int(key), folder / "capture", args.size, args.views)
+            else:
+                capture = real_capture(str(key), args.shared_data)
+                if capture is None:
+                    print(json.dumps({"capture": key, "skipped": f"not in {args.shared_data}"}), flush=True)
+                    continue
+            render_s = time.perf_counter() - start
+            record = {**measure(capture, folder / "posed", args), "render_s": round(render_s, 2)}
+            records.append(record)
+            print(json.dumps(record), flush=True)
+            shutil.rmtree(folder, ignore_errors=True)
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    result = summary(records)
+    print(json.dumps(result), flush=True)
+    if args.output is not None:
+        write_json_atomic(args.output, {"captures": records, "summary": result})
+
+
+if __name__ == "__main__":
+    main()
