@@ -579,6 +579,7 @@ def isolate(
     min_object_points: int = typer.Option(0, "--min-object-points", help="Smallest cluster that is an object; 0 = 5 % of the largest cluster."),
     outlier_factor: float = typer.Option(2.0, "--outlier-factor", help="Keep points whose Local Outlier Factor exceeds this out of DBSCAN (lone floaters that would bridge two objects); 0 = off."),
     outlier_neighbours: int = typer.Option(10, "--outlier-neighbours", help="k of the Local Outlier Factor."),
+    smooth_neighbours: int = typer.Option(16, "--smooth-neighbours", help="Cluster each point at the mean of its k nearest points off the backdrop planes (noise does not close real gaps); 0 = off."),
     voxel: float = typer.Option(0.0, "--voxel", help="Voxel edge for fast, memory-safe DBSCAN; 0 = exact on sparse clouds that fit in memory, else ε/4."),
     plane_threshold: float = typer.Option(0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."),
     max_planes: int = typer.Option(4, "--max-planes", help="Most backdrop planes to fit for --recover plane."),
@@ -600,7 +601,8 @@ def isolate(
     config = IsolateConfig(
         hsv_lower=None if hsv_lower is None else parse_hsv_triplet(hsv_lower),
         hsv_upper=None if hsv_upper is None else parse_hsv_triplet(hsv_upper),
-        eps=eps, eps_density=eps_density, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours, voxel=voxel,
+        eps=eps, eps_density=eps_density, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours,
+        smooth_neighbours=smooth_neighbours, voxel=voxel,
         objects=objects, min_object_points=min_object_points,
         recover=recover, recover_radius=recover_radius, recover_steps=recover_steps,
         plane_threshold=plane_threshold, max_planes=max_planes, drop_on_planes=drop_on_planes, rejoin=rejoin, drop_shading=drop_shading, seed=seed,
