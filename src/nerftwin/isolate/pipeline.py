@@ -274,8 +274,14 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
             "raise --eps (the cloud's units) or lower --min-points"
         )
 
-    # Every cluster grows by recovery and may join others; which are objects is decided after.
-    objects = select_objects(clusters, min_object_points=1)  # every cluster, largest first
+    # Clusters of at least min_object_points (5 % of the largest) are objects, and only they grow by
+    # recovery: a fragment beside a patch of backdrop off the fitted planes (a thick floor's upper
+    # layer, an unfitted wall) would crawl over it. Fragments take part in the rejoin, which joins
+    # them to an object through a stripe, never into an object of their own.
+    labels = select_objects(clusters, min_object_points=1)  # every cluster, largest first
+    sizes = np.bincount(labels[labels != NOISE])
+    anchors = sizes >= object_threshold(sizes, config.min_object_points)
+    objects = np.where((labels != NOISE) & anchors[np.maximum(labels, 0)], labels, NOISE)
     before = objects
     rejoins: list[Rejoin] = []
     if config.recover != "none":
@@ -285,15 +291,11 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
             candidates = ~in_band & ~behind
         objects = recover_radius(xyz, objects, config.recover_radius, candidates=candidates, steps=config.recover_steps)
         if config.recover == "plane" and config.rejoin:
-            # Only clusters big enough to be objects chain on across stripes: a fragment on a patch of
-            # backdrop off the fitted planes (a thick floor's upper layer) would crawl over it.
-            sizes = np.bincount(before[before != NOISE])
-            big = np.zeros(len(xyz), dtype=bool)
-            big[objects != NOISE] = (sizes >= object_threshold(sizes, config.min_object_points))[objects[objects != NOISE]]
-            objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE) & big)
+            objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE))
             grown = (objects != NOISE) & (before == NOISE)
-            objects, rejoins = rejoin_objects(xyz, objects, grown & background, before != NOISE, eps, config.min_points,
-                                              config.outlier_neighbours, config.outlier_factor, place=place)
+            objects = np.where((labels != NOISE) & (objects == NOISE), labels, objects)  # the fragments, as themselves
+            objects, rejoins = rejoin_objects(xyz, objects, grown & background, labels != NOISE, eps, config.min_points,
+                                              config.outlier_neighbours, config.outlier_factor, place=place, anchors=anchors)
             objects = recover_feet(xyz, objects, planes, in_band & background, grown & background, config.recover_radius)
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object

@@ -358,6 +358,7 @@ def rejoin_objects(
     outlier_neighbours: int = 10,
     outlier_factor: float = 2.0,
     place: np.ndarray | None = None,
+    anchors: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[Rejoin]]:
     """Make one object of the clusters that recovered points connect.
 
@@ -384,6 +385,9 @@ def rejoin_objects(
         outlier_factor: LOF above which a linking point links nothing; 0 = off.
         place: (N, 3) where each point is clustered (the first DBSCAN's smoothed positions);
             None = ``xyz``. The outlier test always looks at ``xyz``.
+        anchors: (K,) bool per cluster index, the clusters big enough to be objects: a join must
+            hold one (pieces of backdrop-coloured haze linked by the backdrop itself are no object);
+            None = every cluster.
 
     Returns:
         (N,) int64 cluster index per point (joined clusters take the smallest index among them:
@@ -424,7 +428,7 @@ def rejoin_objects(
     joins: list[Rejoin] = []
     for g in np.unique(group[:n_objects]):
         ids = np.flatnonzero(group[:n_objects] == g)
-        if len(ids) < 2:
+        if len(ids) < 2 or (anchors is not None and not np.asarray(anchors, dtype=bool)[ids].any()):
             continue
         target[ids] = ids.min()
         in_chain = np.isin(labels[: len(chain)], np.flatnonzero(group[n_objects:] == g))
