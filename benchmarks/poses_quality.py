@@ -92,7 +92,8 @@ def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int
     path = CAMERA_PATHS[name]
     lo, hi = path.elevation_deg
     if path.kind == "orbit":
-        low = float(rng.uniform(max(lo - 17.0, 3.0), lo + 10.0))  # down to 5° above the floor: folds like it low
+        bottom = lo if lo < 3.0 else max(lo - 17.0, 3.0)  # 3° above the floor; objects: from below
+        low = float(rng.uniform(bottom, lo + 10.0))
         elevation_deg = (low, float(min(low + rng.uniform(5.0, hi - lo + 10.0), 80.0)))
     else:
         elevation_deg = (float(rng.uniform(lo - 5.0, lo + 10.0)), float(rng.uniform(hi - 5.0, hi + 5.0)))
