@@ -268,12 +268,6 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
         place = xyz.copy()
         place[movable] = smooth_positions(xyz[movable], config.smooth_neighbours)
     clusters[clustered] = dbscan(place[clustered], eps, config.min_points, voxel=config.voxel)
-    if select_objects(clusters, config.min_object_points, config.objects).max(initial=-1) < 0:
-        raise InputError(
-            f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
-            "raise --eps (the cloud's units) or lower --min-points"
-        )
-
     # Clusters of at least min_object_points (5 % of the largest) are objects, and only they grow by
     # recovery: a fragment beside a patch of backdrop off the fitted planes (a thick floor's upper
     # layer, an unfitted wall) would crawl over it. Fragments take part in the rejoin, which joins
@@ -281,6 +275,11 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     labels = select_objects(clusters, min_object_points=1)  # every cluster, largest first
     sizes = np.bincount(labels[labels != NOISE])
     anchors = sizes >= object_threshold(sizes, config.min_object_points)
+    if not anchors.any():
+        raise InputError(
+            f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
+            "raise --eps (the cloud's units) or lower --min-points"
+        )
     objects = np.where((labels != NOISE) & anchors[np.maximum(labels, 0)], labels, NOISE)
     before = objects
     rejoins: list[Rejoin] = []
