@@ -181,8 +181,8 @@ def test_unbounded_capture_is_contracted_and_renders(data, tmp_path):
     from nerftwin.render.renderer import render_camera
 
     dataset = load_dataset(data)
-    dataset.scene_box = None  # bounds only from the cameras: contracted, sampled linearly then in disparity
-    train(dataset, tmp_path / "run", _config(max_steps=3), TINY_MODEL)
+    dataset.scene_box = None  # no box: one is found (train.bounds), and the rest is contracted when asked,
+    train(dataset, tmp_path / "run", _config(max_steps=3, contraction="linf"), TINY_MODEL)  # sampled linearly then in disparity
     ckpt = load_checkpoint(tmp_path / "run")
     assert ckpt.frame.contraction == "linf" and ckpt.frame.spacing == "piecewise"
     out = render_camera(ckpt.model, ckpt.frame, ckpt.cameras, 0, ckpt.render_background())

@@ -67,3 +67,17 @@ def test_errors(tmp_path):
         PointCloud(np.zeros((3, 3)), rgb=np.zeros((2, 3)))
     with pytest.raises(InputError):
         PointCloud(np.zeros((3, 3)), extra={"label": np.zeros(4)})
+
+
+def test_a_negative_element_count_is_refused_not_a_crash(tmp_path):
+    """``element vertex -1`` with no properties made plyfile kill the process with SIGFPE (found by the fuzzer)."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "negative.ply"
+    path.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex -1\nend_header\n" + b"\x00" * 12)
+    code = ("from nerftwin.errors import FormatError\nfrom nerftwin.io.ply import read_ply\n"
+            f"try:\n    read_ply({str(path)!r})\nexcept FormatError as e:\n    print('refused:', e)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, (done.returncode, done.stderr)
+    assert "refused:" in done.stdout and "negative count -1" in done.stdout

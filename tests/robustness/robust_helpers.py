@@ -120,3 +120,20 @@ def tiny_video(path: Path, n_frames: int, size: int = 32) -> Path:
     rng = np.random.default_rng(0)
     grey = [np.repeat(rng.integers(0, 255, (size, size, 1), dtype=np.uint8), 3, axis=2) for _ in range(n_frames)]  # channels aligned
     return write_video(path, grey, fps=10, preset="ultrafast")
+
+
+def flip_tensor_byte(path: Path, mask: int = 0x5A) -> None:
+    """Flip one byte in the middle of the largest tensor record of a torch checkpoint (a zip archive):
+    inside tensor data for sure, where the file's middle byte may fall in the archive's padding."""
+    import struct
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        storages = [info for info in archive.infolist() if "/data/" in info.filename]  # tensor storages, not the pickle
+        largest = max(storages, key=lambda info: info.file_size)
+    blob = bytearray(path.read_bytes())
+    start = largest.header_offset
+    name_length, extra_length = struct.unpack("<HH", blob[start + 26 : start + 30])  # the local file header
+    data = start + 30 + name_length + extra_length
+    blob[data + largest.file_size // 2] ^= mask
+    path.write_bytes(bytes(blob))

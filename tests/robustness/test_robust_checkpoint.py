@@ -8,7 +8,7 @@ import warnings
 import pytest
 import torch
 
-from robust_helpers import TINY_MODEL, assert_clean_error, assert_no_result, run_cli
+from robust_helpers import TINY_MODEL, assert_clean_error, assert_no_result, flip_tensor_byte, run_cli
 from nerftwin.errors import CheckpointError
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
@@ -56,9 +56,7 @@ def test_pickle_that_would_run_code_is_refused(run, tmp_path):
 
 def test_corrupt_checkpoint_without_a_previous_one(run, tmp_path):
     (run / PREVIOUS_NAME).unlink()
-    data = bytearray((run / "checkpoint.pt").read_bytes())
-    data[len(data) // 2] ^= 0x5A  # one flipped byte inside the tensor data
-    (run / "checkpoint.pt").write_bytes(bytes(data))
+    flip_tensor_byte(run / "checkpoint.pt")  # one flipped byte inside the tensor data
     result = run_cli("export", "grid", run, "--resolution", "8", "-o", tmp_path / "density.npz")
     assert_clean_error(result, run / "checkpoint.pt", "SHA-256", hint="restore it")
     assert_no_result(tmp_path, "density.npz")

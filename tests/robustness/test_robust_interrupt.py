@@ -12,7 +12,7 @@ import time
 import pytest
 import torch
 
-from robust_helpers import TINY_MODEL
+from robust_helpers import TINY_MODEL, flip_tensor_byte
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
 from nerftwin.train.checkpoint import CHECKSUM_KEY, load_checkpoint, payload_digest
@@ -123,9 +123,7 @@ def test_resume_from_a_corrupt_checkpoint_uses_the_previous_one(data, reference,
     torch.set_num_threads(1)
     config = TrainConfig(model="vanilla", max_steps=10, batch_size=32, device="cpu", seed=3, checkpoint_every=5, log_every=1)
     train(load_dataset(data), run, config, TINY_MODEL)
-    blob = bytearray((run / "checkpoint.pt").read_bytes())
-    blob[len(blob) // 2] ^= 0xFF
-    (run / "checkpoint.pt").write_bytes(bytes(blob))
+    flip_tensor_byte(run / "checkpoint.pt", 0xFF)
     done = resume(data, run, TARGET)
     assert done.returncode == 0, done.stderr
     assert "previous checkpoint" in done.stderr and "(step 5)" in done.stderr

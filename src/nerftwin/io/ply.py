@@ -163,6 +163,9 @@ def _check_size(path: Path) -> None:
             fmt = parts[1]
         elif len(parts) == 3 and parts[0] == b"element":
             need += count * row
+            if parts[2].lstrip(b"-").isdigit() and int(parts[2]) < 0:  # plyfile then crashes the process (SIGFPE)
+                raise FormatError(f"{path} is not a readable PLY file: element {parts[1].decode('ascii', 'replace')} "
+                                  f"has a negative count {int(parts[2])}")
             count, row = (int(parts[2]) if parts[2].isdigit() else 0), 0
         elif len(parts) >= 3 and parts[0] == b"property":
             kind = parts[2] if parts[1] == b"list" else parts[1]

@@ -134,18 +134,10 @@ SPARSE_BOX_MARGIN = 0.1
 
 
 def sparse_scene_box(xyz: np.ndarray, percentile: float = SPARSE_BOX_PERCENTILE, margin: float = SPARSE_BOX_MARGIN) -> np.ndarray:
-    """(2, 3) box holding the sparse points between the ``percentile``-th and (100 − it)-th on each
-    axis (stray triangulations left out), widened on every side by ``margin`` of its longest side
-    (a flat table seen from above still gets room for the parts standing on it).
+    """(2, 3) the sparse points' box (``scene.bounds.sparse_points_box``) with the run's percentile and margin."""
+    from nerftwin.scene.bounds import sparse_points_box
 
-    Args:
-        xyz: (N, 3) sparse points, N ≥ 4.
-    """
-    if len(xyz) < 4:
-        raise InputError(f"only {len(xyz)} sparse points: cannot bound the scene; run `nerftwin poses` with more frames")
-    lo, hi = np.percentile(xyz, percentile, axis=0), np.percentile(xyz, 100.0 - percentile, axis=0)
-    pad = margin * max(float((hi - lo).max()), 1e-6)
-    return np.stack([lo - pad, hi + pad])
+    return sparse_points_box(xyz, percentile, margin)
 
 
 def write_sparse_scene_box(transforms: Path, sparse_ply: Path) -> np.ndarray:

@@ -88,9 +88,15 @@ def render_pixels(
     """
     device = background.device
     grid = None if pixels is None else pixel_centres(int(cameras.width[index]), int(cameras.height[index]), pixels)
-    origins, directions = frame.rays_to_model(*camera_rays(cameras, index, grid))
+    world_origins, world_directions = camera_rays(cameras, index, grid)
+    origins, directions = frame.rays_to_model(world_origins, world_directions)
     o = torch.as_tensor(origins, dtype=torch.float32, device=device)
     d = torch.as_tensor(directions, dtype=torch.float32, device=device)
     out = {k: v.cpu().numpy().astype(np.float32) for k, v in render_rays_chunked(model, frame, o, d, background, chunk).items()}
-    return {"rgb": np.clip(out["rgb"], 0.0, 1.0), "depth": out["depth"] / frame.scale, "depth_median": out["depth_median"] / frame.scale,
-            "depth_spread": out["depth_spread"] / frame.scale, "accumulation": out["accumulation"]}
+    def world(t: np.ndarray) -> np.ndarray:
+        return frame.distances_to_world(world_origins, origins, directions, t).astype(np.float32)
+    median = world(out["depth_median"])
+    spread = out["depth_spread"] / frame.scale if not frame.is_ndc else np.abs(world(out["depth_median"] + out["depth_spread"]) - median)
+    spread = np.where(np.isfinite(spread), spread, np.inf).astype(np.float32)
+    return {"rgb": np.clip(out["rgb"], 0.0, 1.0), "depth": world(out["depth"]), "depth_median": median,
+            "depth_spread": spread, "accumulation": out["accumulation"]}

@@ -89,6 +89,14 @@ class Dataset:
     def __len__(self) -> int:
         return len(self.cameras)
 
+    @property
+    def scene_box_is_loose(self) -> bool:
+        """True when ``scene_box`` is a format's default region rather than the scene's own box:
+        Blender's [−1.5, 1.5]³ (the format has none) or instant-ngp's ``aabb_scale`` cube."""
+        if self.scene_box is None:
+            return False
+        return self.format == "blender" or ("aabb_scale" in self.metadata and "scene_box" not in self.metadata)
+
     def split(self, name: str) -> np.ndarray:
         """(K,) frame indices of split ``name``; raises when the split is unknown or empty."""
         if name not in SPLITS:

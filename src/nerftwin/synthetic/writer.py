@@ -29,6 +29,7 @@ from nerftwin.io.images import write_image
 from nerftwin.io.ply import PointCloud, write_ply
 from nerftwin.io.transforms import write_blender, write_transforms
 from nerftwin.io.video import write_video
+from nerftwin.scene.cameras import Cameras
 from nerftwin.scene.dataset import holdout_splits
 from nerftwin.synthetic.scenes import OBJECT_AXIS, build_scene, camera_path
 from nerftwin.synthetic.scene import Scene
@@ -51,6 +52,59 @@ class SyntheticResult:
 def foreground_labels(scene: Scene) -> np.ndarray:
     """Labels (1-based) of the scene's foreground: objects, furniture or the part."""
     return np.array([k + 1 for k, obj in enumerate(scene.objects) if obj.category not in ("backdrop", "marker") and not obj.architectural], dtype=np.int64)
+
+
+def render_views(
+    scene: Scene,
+    cameras: Cameras,
+    root: Path,
+    image_names: list[str],
+    foreground: np.ndarray,
+    supersample: int = 2,
+    on_view: Callable[[int, int], None] | None = None,
+    keep_frames: bool = False,
+    alpha: bool = False,
+) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Render every camera into ``root``: the images, ``gt/labels``, ``gt/masks`` and ``gt/depth.npz``.
+
+    Args:
+        image_names: (N) image paths relative to ``root``, one per camera.
+        foreground: (K,) labels whose pixels are white in the masks.
+        keep_frames: also return the views as uint8 RGB (H, W, 3) frames (for a video).
+        alpha: write RGBA images whose alpha is 1 where the pixel centre's ray hits geometry
+            (label > 0) and 0 where it sees the background, as NeRF-synthetic ships.
+
+    Returns:
+        depth (N, H, W) float32 along the optical axis (inf = miss), and the kept frames.
+    """
+    n = len(cameras)
+    depth = np.empty((n, int(cameras.height.max()), int(cameras.width.max())), dtype=np.float32)
+    frames: list[np.ndarray] = []
+    for i in range(n):
+        result = scene.render(cameras, i, supersample=supersample)
+        rgb = result["rgb"]
+        coverage = (result["label"] > 0)[:, :, None].astype(np.float32)
+        write_image(root / image_names[i], np.concatenate([rgb, coverage], axis=2) if alpha else rgb)
+        write_image(root / "gt" / "labels" / f"frame_{i:05d}.png", result["label"])
+        mask = np.isin(result["label"], foreground).astype(np.uint8) * 255
+        write_image(root / "gt" / "masks" / f"frame_{i:05d}.png", mask)
+        depth[i] = result["depth"]
+        if keep_frames:
+            frames.append((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8))
+        if on_view is not None:
+            on_view(i + 1, n)
+    with atomic_path(root / "gt" / "depth.npz") as tmp:
+        np.savez_compressed(tmp, depth=depth)
+    return depth, frames
+
+
+def write_gt_points(path: Path, scene: Scene, density: float, rng: np.random.Generator,
+                    objects: list[int] | None = None) -> int:
+    """Write surface samples of ``scene`` (``density`` per square unit) as a PLY with ``label``; returns the count."""
+    samples = scene.sample_surfaces(density, rng, objects=objects)
+    labels = {"label": samples["label"].astype(np.int32)}
+    write_ply(path, PointCloud(samples["xyz"], samples["rgb"], samples["normal"], labels))
+    return len(samples["xyz"])
 
 
 def write_synthetic(
@@ -86,20 +140,8 @@ def write_synthetic(
     root.mkdir(parents=True, exist_ok=True)
     foreground = foreground_labels(scene)
     image_names = [f"images/frame_{i:05d}.png" for i in range(views)]
-    depth = np.empty((views, size, size), dtype=np.float32)
-    frames: list[np.ndarray] = []
-    for i in range(views):
-        result = scene.render(cameras, i, supersample=supersample)
-        write_image(root / image_names[i], result["rgb"])
-        write_image(root / "gt" / "labels" / f"frame_{i:05d}.png", result["label"])
-        write_image(root / "gt" / "masks" / f"frame_{i:05d}.png", np.isin(result["label"], foreground).astype(np.uint8) * 255)
-        depth[i] = result["depth"]
-        if video:
-            frames.append((np.clip(result["rgb"], 0, 1) * 255 + 0.5).astype(np.uint8))
-        if on_view is not None:
-            on_view(i + 1, views)
-    with atomic_path(root / "gt" / "depth.npz") as tmp:
-        np.savez_compressed(tmp, depth=depth)
+    _, frames = render_views(scene, cameras, root, image_names, foreground, supersample=supersample, on_view=on_view,
+                             keep_frames=video)
 
     splits = holdout_splits(views)
     extra = {
@@ -113,8 +155,7 @@ def write_synthetic(
 
     rng = np.random.default_rng(seed)
     density = GT_DENSITY[name]
-    samples = scene.sample_surfaces(density, rng)
-    write_ply(root / "gt" / "points.ply", PointCloud(samples["xyz"], samples["rgb"], samples["normal"], {"label": samples["label"].astype(np.int32)}))
+    n_gt_points = write_gt_points(root / "gt" / "points.ply", scene, density, rng)
     description = scene.describe()
     description.update({"n_views": views, "size": size, "seed": seed, "foreground_labels": foreground.tolist(), "gt_density_per_m2": density})
     if marker is not None:
@@ -128,8 +169,7 @@ def write_synthetic(
     if name == "room":
         empty = build_scene("room_empty")
         architectural = [k for k, obj in enumerate(empty.objects) if obj.architectural]
-        empty_samples = empty.sample_surfaces(density, rng, objects=architectural)
-        write_ply(root / "gt" / "points_empty.ply", PointCloud(empty_samples["xyz"], empty_samples["rgb"], empty_samples["normal"], {"label": empty_samples["label"].astype(np.int32)}))
+        write_gt_points(root / "gt" / "points_empty.ply", empty, density, rng, objects=architectural)
     write_json_atomic(root / "gt" / "scene.json", description)
     video_path = write_video(root / "video.mp4", frames, fps=fps) if video else None
-    return SyntheticResult(root=root, n_views=views, size=size, n_gt_points=len(samples["xyz"]), video=video_path)
+    return SyntheticResult(root=root, n_views=views, size=size, n_gt_points=n_gt_points, video=video_path)

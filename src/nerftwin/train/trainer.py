@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import torch
 
 from nerftwin.errors import CheckpointError, InputError
@@ -81,6 +82,11 @@ class TrainConfig:
     """Append a line to ``train_log.jsonl`` every this many steps."""
     chunk: int = 8192
     """Rays per forward pass when rendering whole images (memory, not results)."""
+    scene_box: tuple[float, ...] | None = None
+    """World scene box (min_x, min_y, min_z, max_x, max_y, max_z) overriding the one found
+    (``train.bounds.find_bounds``); None: found from the data."""
+    max_memory: float = 0.0
+    """Memory limit in GB that the grid resolution stays within (0: half the available memory)."""
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -101,6 +107,13 @@ class TrainConfig:
             raise InputError(f"downscale must be ≥ 1, got {self.downscale}")
         if self.precrop_steps < 0 or not 0 < self.precrop_fraction <= 1:
             raise InputError("need precrop_steps ≥ 0 and 0 < precrop_fraction ≤ 1")
+        if self.scene_box is not None:
+            box = tuple(float(v) for v in self.scene_box)
+            if len(box) != 6 or not all(hi > lo for lo, hi in zip(box[:3], box[3:])):
+                raise InputError(f"scene_box must be 6 numbers min_x,min_y,min_z,max_x,max_y,max_z with max > min, got {list(box)}")
+            self.scene_box = box
+        if self.max_memory < 0:
+            raise InputError(f"max_memory must be ≥ 0 GB, got {self.max_memory}")
 
 
 RESUME_OVERRIDES = ("max_steps", "max_seconds", "device", "checkpoint_every", "log_every", "chunk")
@@ -220,10 +233,9 @@ def train(
             raise CheckpointError(f"{ckpt_file} was trained on {len(previous.cameras)} images but the data set has {len(dataset)}; resume on the same data")
         mconfig = previous.model_config
     else:
-        frame = make_frame(dataset.cameras.c2w, dataset.scene_box, dataset.near_far, config.contraction, config.near_plane, config.far_plane)
-        mconfig = model_config(config.model, model_overrides)
+        frame, mconfig = _choose_frame(dataset, config, model_overrides, device, status)
     if config.background == "auto":  # resolved once; the checkpoint keeps the choice (and a resume reuses it)
-        config = dataclasses.replace(config, background=auto_background(dataset, config.mask_mode, frame.contraction))
+        config = dataclasses.replace(config, background=auto_background(dataset, config.mask_mode, frame.contraction, frame.is_ndc))
     if config.background == "random" and not _has_alpha(dataset, config.mask_mode):
         raise InputError("background 'random' needs images with alpha or masks with mask_mode 'alpha'; use white, black or learned")
 
@@ -240,7 +252,7 @@ def train(
     optimizer = model.make_optimizer(config.lr)
     batch_gen = torch.Generator().manual_seed(ctx.rank_seed(config.seed))
     sample_gen = torch.Generator(device=device).manual_seed(ctx.rank_seed(config.seed) + 1)
-    start_step, elapsed0 = 0, 0.0
+    start_step, elapsed0 = 0, float(frame.choice.get("seconds", 0.0))  # the time finding the scene counts
     if previous is not None:
         model.load_state_dict(previous.model.state_dict())
         optimizer = model.make_optimizer(config.lr)  # loading may replace parameters (grids grown coarse-to-fine)
@@ -336,6 +348,55 @@ def train(
     return TrainResult(run, step, elapsed, loss_value, psnr_value, stopped)
 
 
+def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[str, Any] | None, device: torch.device,
+                  status: Callable[[str], None]) -> tuple[SceneFrame, Any]:
+    """The normalised frame (box found by ``train.bounds.find_bounds``) and the model config, whose
+    grid resolution follows the pixel footprint unless the user set it; both recorded in ``frame.choice``."""
+    from nerftwin.train.bounds import coarse_pass_box, find_bounds, grid_memory_bytes, grid_resolution, ndc_resolution
+
+    given = None if config.scene_box is None else np.reshape(np.asarray(config.scene_box, dtype=np.float64), (2, 3))
+    choice = find_bounds(dataset, config.mask_mode, given,
+                         lambda region: coarse_pass_box(dataset, region, config.mask_mode, config.background, device, config.seed),
+                         status)
+    near_far = dataset.near_far if choice.method == "near_far" else None
+    cams = dataset.cameras
+    reference = (float(np.median(cams.fx)), float(np.median(cams.fy)), int(np.median(cams.width)), int(np.median(cams.height)))
+    frame = make_frame(cams.c2w, choice.box, near_far, config.contraction, config.near_plane, config.far_plane,
+                       ndc_camera=reference if choice.layout == "forward" and near_far is not None else None)
+    mconfig = model_config(config.model, model_overrides)
+    record = choice.to_dict()
+    automatic = hasattr(mconfig, "resolution") and "resolution" not in (model_overrides or {}) and frame.contraction == "none"
+    n_sh = (int(getattr(mconfig, "sh_degree", 1)) + 1) ** 2
+    resolution = None
+    if automatic and frame.is_ndc:
+        width = int(round(reference[2] / config.downscale))
+        resolution, why = ndc_resolution(width, frame.box_max, grid_memory_bytes(config.max_memory), n_sh)
+    elif automatic and choice.box is not None:
+        resolution, why = grid_resolution(choice.box, dataset.cameras, config.downscale, grid_memory_bytes(config.max_memory), n_sh)
+    if resolution is not None:
+        start = min(getattr(mconfig, "resolution_start", resolution), resolution)
+        mconfig = dataclasses.replace(mconfig, resolution=resolution, resolution_start=start)
+        record.update(resolution=resolution, resolution_reason=why)
+    if hasattr(mconfig, "resolution") and (choice.box is not None or frame.is_ndc):
+        steps = max(int(mconfig.resolution) - 1, 1)
+        if frame.is_ndc:
+            record["voxel_size_px"] = reference[2] / config.downscale / steps
+        else:
+            record["voxel_size"] = float((choice.box[1] - choice.box[0]).max()) / steps
+        record.setdefault("resolution", int(mconfig.resolution))
+        record.setdefault("resolution_reason", "set by the user" if "resolution" in (model_overrides or {}) else "the model's default")
+    frame.choice = record
+    if "voxel_size" in record:
+        grid = f"; grid {record['resolution']} along its longest side, voxel {record['voxel_size']:.3g} ({record['resolution_reason']})"
+    elif "voxel_size_px" in record:
+        grid = (f"; NDC grid {record['resolution']} across the image, {record['voxel_size_px']:.2g} px a voxel"
+                f" ({record['resolution_reason']})")
+    else:
+        grid = ""
+    status(choice.describe() + grid)
+    return frame, mconfig
+
+
 def border_colour(pool: RayPool) -> torch.Tensor:
     """(3,) per-channel median colour of the pixels near the images' border (``centrality`` ≥ 0.9):
     the first guess of a learned background (white for an object on a white backdrop)."""
@@ -346,8 +407,8 @@ def border_colour(pool: RayPool) -> torch.Tensor:
     return colours.median(dim=0).values
 
 
-def auto_background(dataset: Dataset, mask_mode: str, contraction: str = "none") -> str:
-    """``background="auto"``: "learned" for opaque images of an unbounded (contracted) scene, whose
+def auto_background(dataset: Dataset, mask_mode: str, contraction: str = "none", ndc: bool = False) -> str:
+    """``background="auto"``: "learned" for opaque images of an unbounded (contracted or NDC) scene, whose
     background lies at infinity; "white" otherwise — images with alpha (or masks used as alpha), and
     opaque images of a bounded scene, where the world beyond the box is painted on its faces.
 
@@ -355,7 +416,7 @@ def auto_background(dataset: Dataset, mask_mode: str, contraction: str = "none")
     floor), which then goes transparent: measured on the synthetic tabletop, the floor's opacity
     stays below 0.5 over most of it while the test PSNR looks good (34.4 dB against 30.1 dB white).
     """
-    if _has_alpha(dataset, mask_mode) or contraction == "none":
+    if _has_alpha(dataset, mask_mode) or (contraction == "none" and not ndc):
         return "white"
     return "learned"
 

@@ -1,0 +1,234 @@
+"""Does the field find its own scene? (issue 25); prints one JSON line per capture, then a summary.
+
+Synthetic: random captures of the ``synthetic.formats`` family (tabletop or object, 0.2–3 m, 100–400 px,
+orbit or forward-facing, written in Blender / LLFF / instant-ngp / nerfstudio format **without** a scene
+box), each trained twice for the same budget with the default ``nerftwin train`` settings: once as a user
+would (the box found from the data) and once with the true box given (``--scene-box``). For each: test
+PSNR, the box chosen against the true extent, and the exported cloud's share of points within 2 cm and
+1 % of the extent of a true surface and its F-score at 5 mm and at 1 % of the extent (against the true
+surfaces the training views see).
+
+Real (``--real``): lego_100, fern, fox (its listed frames whose images are present, every 8th held out),
+trained once with the defaults; and ``temple`` (``--temple``): the box found from its calibrated cameras
+against the published tight box (no training beyond the coarse pass).
+
+Usage:
+    python benchmarks/bounds_quality.py --scenes 10 --first-seed 500 --seconds 120
+    python benchmarks/bounds_quality.py --real --seconds 300
+    python benchmarks/bounds_quality.py --temple
+    python benchmarks/bounds_quality.py --scenes 0 --tabletop 200 --seconds 300
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+FORMATS = ("blender", "llff", "instant_ngp", "nerfstudio")
+TEMPLE_TIGHT_BOX = np.array([[-0.073568, 0.021728, -0.012445], [0.028855, 0.181892, 0.062736]])
+"""The published tight box of templeSparseRing (its README.txt)."""
+
+
+def train_and_eval(data: Path, run: Path, seconds: float, scene_box: np.ndarray | None = None) -> dict:
+    """Train with ``nerftwin train``'s defaults for ``seconds``, evaluate the test split; the figures."""
+    from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
+    from nerftwin.field.registry import train_defaults
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.train.checkpoint import load_checkpoint
+    from nerftwin.train.trainer import TrainConfig, train
+
+    dataset = load_dataset(data, missing_images="drop")
+    defaults = {**train_defaults("fast"), "max_steps": 10**7}
+    box = None if scene_box is None else tuple(float(v) for v in np.asarray(scene_box).ravel())
+    config = TrainConfig(model="fast", background="auto", max_seconds=seconds, checkpoint_every=10**9, scene_box=box, **defaults)
+    result = train(dataset, run, config, overwrite=True)
+    ckpt = load_checkpoint(run)
+    start = time.perf_counter()
+    report = evaluate_run(ckpt, dataset, run, EvalConfig(split="test"))
+    eval_s = time.perf_counter() - start
+    return {"steps": result.step, "train_s": round(result.elapsed_s, 1), "psnr": round(report["psnr"]["mean"], 3),
+            "psnr_min": round(min(p["psnr"] for p in report["per_image"]), 3), "ssim": round(report["ssim"]["mean"], 4),
+            "eval_s_per_view": round(eval_s / max(report["n_images"], 1), 2), "box": ckpt.frame.scene_box_world.tolist(),
+            "bounds": {k: v for k, v in ckpt.frame.choice.items() if k != "region"}, "ndc": ckpt.frame.is_ndc, "ckpt": ckpt,
+            "dataset": dataset}
+
+
+def cloud_scores(ckpt: object, dataset: object, data: Path, extent: float) -> dict:
+    """The exported cloud (default settings) against the true surfaces the training views see."""
+    from nerftwin.evaluate.clouds import fscore_from_distances, nearest_distances
+    from nerftwin.evaluate.visibility import visible_mask
+    from nerftwin.export.fromrun import export_cloud
+    from nerftwin.io.ply import read_ply
+
+    cloud, _ = export_cloud(ckpt)  # type: ignore[arg-type]
+    truth = read_ply(data / "gt" / "points.ply").xyz.astype(np.float64)
+    train_views = dataset.split("train")  # type: ignore[attr-defined]
+    depth = np.load(data / "gt" / "depth.npz")["depth"][train_views]
+    seen = visible_mask(truth, dataset.cameras[train_views], depth)  # type: ignore[attr-defined]
+    xyz = cloud.xyz.astype(np.float64)
+    if len(xyz) == 0:
+        return {"points": 0}
+    to_truth, _ = nearest_distances(xyz, truth[seen])
+    to_cloud, _ = nearest_distances(truth[seen], xyz)
+    near, _ = nearest_distances(xyz, truth)
+    relative = 0.01 * extent
+    return {"points": int(len(xyz)), "within_2cm": round(float(np.mean(near <= 0.02)), 4),
+            "within_1pct": round(float(np.mean(near <= relative)), 4),
+            "f_5mm": round(fscore_from_distances(to_truth, to_cloud, 0.005).f, 4),
+            "f_1pct": round(fscore_from_distances(to_truth, to_cloud, relative).f, 4)}
+
+
+def box_against(box: list, extent: np.ndarray) -> dict:
+    """How a chosen box compares with the true extent: does it hold it, and how much larger is it per axis."""
+    box = np.asarray(box, dtype=np.float64)
+    size = extent[1] - extent[0]
+    holds = bool(np.all(box[0] <= extent[0] + 1e-3 * size.max()) and np.all(box[1] >= extent[1] - 1e-3 * size.max()))
+    return {"holds_extent": holds, "size_ratio": np.round((box[1] - box[0]) / np.maximum(size, 1e-9), 3).tolist()}
+
+
+def synthetic(args: argparse.Namespace, base: Path) -> list[dict]:
+    from nerftwin.synthetic.formats import write_random_capture
+
+    rows = []
+    for k in range(args.scenes):
+        seed = args.first_seed + k
+        fmt = FORMATS[k % len(FORMATS)]
+        data = base / f"scene_{seed}"
+        capture = write_random_capture(data, seed, fmt)
+        spec = capture.spec
+        extent = float((capture.extent[1] - capture.extent[0]).max())
+        row = {"seed": seed, "format": fmt, "scene": spec.scene, "layout": spec.layout, "size": spec.size, "views": spec.views,
+               "extent_m": round(extent, 3), "true_box": capture.scene_box.tolist()}
+        for name, box in (("found", None), ("true_box", capture.scene_box)):
+            got = train_and_eval(data, base / f"run_{seed}_{name}", args.seconds, box)
+            ckpt, dataset = got.pop("ckpt"), got.pop("dataset")
+            got["against_extent"] = box_against(got["box"], capture.extent)
+            if not args.no_cloud:
+                got["cloud"] = cloud_scores(ckpt, dataset, data, extent)
+            row[name] = got
+        row["psnr_gap"] = round(row["true_box"]["psnr"] - row["found"]["psnr"], 3)
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    return rows
+
+
+def real(args: argparse.Namespace, base: Path) -> list[dict]:
+    rows = []
+    for name in ("lego_100", "fern", "fox"):
+        data = SHARED / name
+        if not data.exists():
+            print(json.dumps({"capture": name, "error": f"{data} not found"}), flush=True)
+            continue
+        got = train_and_eval(data, base / f"run_{name}", args.seconds)
+        got.pop("ckpt"), got.pop("dataset")
+        row = {"capture": name, **got}
+        print(json.dumps(row), flush=True)
+        rows.append(row)
+    return rows
+
+
+def tabletop(args: argparse.Namespace, base: Path) -> dict:
+    """The tabletop in plain Blender format (RGBA, no box) at ``--tabletop`` px: test PSNR, the cloud's
+    accuracy and F@5 mm, and the Chamfer distance of the yellow sphere's mesh cropped by its box (+1 cm)."""
+    from nerftwin.evaluate.clouds import chamfer
+    from nerftwin.export.fromrun import export_mesh
+    from nerftwin.export.mesh import MeshConfig
+    from nerftwin.io.ply import read_ply
+    from nerftwin.synthetic.formats import write_capture
+
+    data = base / f"tabletop_{args.tabletop}"
+    capture = write_capture("tabletop", data, fmt="blender", size=args.tabletop, views=69, texture=True)
+    got = train_and_eval(data, base / f"run_tabletop_{args.tabletop}", args.seconds)
+    ckpt, dataset = got.pop("ckpt"), got.pop("dataset")
+    row = {"capture": f"tabletop {args.tabletop}² blender", **got, "against_extent": box_against(got["box"], capture.extent),
+           "cloud": cloud_scores(ckpt, dataset, data, float((capture.extent[1] - capture.extent[0]).max()))}
+    scene = json.loads((data / "gt" / "scene.json").read_text())
+    sphere = next(obj for obj in scene["objects"] if obj["name"] == "yellow_sphere")
+    lo, hi = np.array(sphere["bbox_min"]) - 0.01, np.array(sphere["bbox_max"]) + 0.01
+    lo[2] = sphere["bbox_min"][2] + 0.01  # the floor it stands on stays out
+    mesh, _ = export_mesh(ckpt, MeshConfig(), box=(lo, hi))
+    truth = read_ply(data / "gt" / "points.ply")
+    target = truth.xyz[(truth.extra["label"] == sphere["label"]) & ((truth.xyz >= lo) & (truth.xyz <= hi)).all(axis=1)]
+    inside = ((mesh.vertices >= lo - 1e-9) & (mesh.vertices <= hi + 1e-9)).all(axis=1)
+    faces = mesh.faces[inside[mesh.faces].all(axis=1)]  # the crop's caps lie on the box: left out
+    import trimesh
+
+    samples, _ = trimesh.sample.sample_surface(trimesh.Trimesh(mesh.vertices, faces, process=False), max(len(target), 20_000), seed=0)
+    row["sphere_chamfer_mm"] = round(1000 * chamfer(np.asarray(samples), target.astype(np.float64)).chamfer, 3)
+    print(json.dumps(row), flush=True)
+    return row
+
+
+def temple(base: Path) -> dict:
+    """The box found for templeSparseRing against its published tight box."""
+    import shutil
+    import subprocess
+    import sys
+
+    import torch
+
+    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.train.bounds import coarse_pass_box, find_bounds
+
+    data = base / "temple"
+    shutil.copytree(SHARED / "temple", data)
+    subprocess.run([sys.executable, "-m", "nerftwin", "poses", str(data), "--from-middlebury", str(data / "templeSR_par.txt")],
+                   check=True, capture_output=True)
+    dataset = load_dataset(data)
+    choice = find_bounds(dataset, coarse=lambda region: coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu")))
+    row = {"capture": "temple", "method": choice.method, "layout": choice.layout, "seconds": round(choice.seconds, 1),
+           "box": None if choice.box is None else choice.box.tolist()}
+    if choice.box is not None:
+        row.update(box_against(choice.box.tolist(), TEMPLE_TIGHT_BOX))
+        row["bar"] = bool(row["holds_extent"] and max(row["size_ratio"]) <= 1.5)
+    print(json.dumps(row), flush=True)
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenes", type=int, default=10, help="random synthetic captures (0: none)")
+    parser.add_argument("--first-seed", type=int, default=500, help="seed of the first capture (they follow on)")
+    parser.add_argument("--seconds", type=float, default=120.0, help="training budget of every run")
+    parser.add_argument("--real", action="store_true", help="also lego_100, fern and fox from ../shared/data")
+    parser.add_argument("--temple", action="store_true", help="also the box found for temple against its tight box")
+    parser.add_argument("--tabletop", type=int, default=0, help="also the tabletop in plain Blender format at this size (px)")
+    parser.add_argument("--no-cloud", action="store_true", help="skip the cloud export and its scores")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--keep", help="keep data and runs in this folder")
+    args = parser.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(args.keep or tmp)
+        base.mkdir(parents=True, exist_ok=True)
+        rows = synthetic(args, base) if args.scenes else []
+        real_rows = real(args, base) if args.real else []
+        temple_row = temple(base) if args.temple else None
+        tabletop_row = tabletop(args, base) if args.tabletop else None
+    summary: dict = {"summary": True, "seconds": args.seconds, "seeds": [args.first_seed, args.first_seed + args.scenes - 1] if rows else None}
+    if rows:
+        gaps = [r["psnr_gap"] for r in rows]
+        summary.update({"n_scenes": len(rows), "within_0.5dB": sum(g <= 0.5 for g in gaps), "worst_gap_db": max(gaps),
+                        "found_holds_extent": sum(r["found"]["against_extent"]["holds_extent"] for r in rows)})
+    if real_rows:
+        summary["real"] = {r["capture"]: r["psnr"] for r in real_rows}
+    if tabletop_row is not None:
+        summary["tabletop"] = {"psnr": tabletop_row["psnr"], **tabletop_row["cloud"], "sphere_chamfer_mm": tabletop_row["sphere_chamfer_mm"]}
+    if temple_row is not None:
+        summary["temple_bar"] = temple_row.get("bar")
+    summary.update({"load_avg": round(os.getloadavg()[0], 1), "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)})
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()

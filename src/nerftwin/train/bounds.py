@@ -1,0 +1,329 @@
+"""The scene box the trainer spends its grid on, and how it was found, from the best evidence the data
+set has (issue 25):
+
+1. ``given``: ``--scene-box``;
+2. ``data_set``: the data set's own box (nerftwin's ``scene_box``; not Blender's default cube or
+   instant-ngp's ``aabb_scale``, which only say where the scene may be);
+3. ``sparse_points``: the extent of the structure-from-motion points (``ply_file_path``);
+4. ``coarse_pass``: DVGO's coarse geometry search: a coarse grid trained over the loose region for a
+   few hundred steps on shrunk images; the box of its occupied space, with a margin. Where the images
+   have silhouettes (RGBA, or masks used as alpha) their visual hull first shrinks the region;
+5. ``visual_hull``: that hull's box alone, where no coarse pass is run or it finds nothing;
+6. ``near_far`` / ``cameras``: forward-facing captures (LLFF's depth bounds) and captures whose
+   cameras look outwards keep the unbounded set-up (``render.frame.make_frame``).
+
+The loose region is the format's default box where it has one, else a cube around the point the
+cameras look at (``scene.bounds.loose_region``). The grid resolution follows the pixel footprint
+(``grid_resolution``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from nerftwin.errors import InputError
+from nerftwin.render.frame import make_frame
+from nerftwin.scene.bounds import camera_layout, loose_region, pixel_footprint, sparse_points_box, visual_hull_box
+from nerftwin.scene.dataset import Dataset
+
+METHODS = ("given", "data_set", "sparse_points", "visual_hull", "coarse_pass", "near_far", "cameras")
+COARSE_STEPS = 100
+"""Optimisation steps of the coarse pass."""
+COARSE_RESOLUTION = 32
+"""Grid points along the longest side of the loose region in the coarse pass."""
+COARSE_BATCH = 2048
+"""Rays per step of the coarse pass."""
+COARSE_MAX_SIDE = 128
+"""The coarse pass trains on images shrunk (by a whole factor) to at most this many pixels a side."""
+COARSE_RAYS = 16384
+"""Training rays the coarse pass renders to see where the scene is."""
+COARSE_UNLIKE = 0.1
+"""Only rays whose colour differs from the background by more than this (in any channel) count: a dark
+fog renders a black backdrop as well as the background does, and says nothing about the scene."""
+COARSE_PERCENTILE = 2.0
+"""The coarse box leaves out this percentage of the ray ends on each side of each axis (floaters)."""
+COARSE_MARGIN_VOXELS = 1.0
+"""The coarse box is grown by this many coarse grid spacings on every side (a surface is a voxel thick)."""
+BOX_MARGIN = 0.03
+"""A found box (hull or coarse pass) is grown by this fraction of its longest side on every side."""
+POINTS_PER_FOOTPRINT = 2.0
+"""Grid points per pixel footprint (trilinear interpolation needs two per finest detail; the lego at
+100² reaches 32 dB with 160 points, 1.8 per footprint, where one per footprint blurs it)."""
+RESOLUTION_MIN = 64
+"""The fewest grid points along the box's longest side, however large the pixels."""
+BYTES_PER_GRID_POINT = 400
+"""Peak bytes per final grid point of the fast model (grids, Adam moments, occupancy, upsampling copies)."""
+
+
+GRID_MEMORY_DEFAULT = 2**30
+"""Bytes the grid may take without ``--max-memory`` (fixed, so a run's grid does not depend on the machine)."""
+GRID_MEMORY_SHARE = 0.25
+"""Share of ``--max-memory`` the grid may take (the ray pool, images and exports need the rest)."""
+
+
+def grid_memory_bytes(max_memory_gb: float) -> int:
+    """The grid's memory budget: ``GRID_MEMORY_DEFAULT`` without a limit (0), else its ``GRID_MEMORY_SHARE``."""
+    from nerftwin.resources import memory_limit_bytes
+
+    return GRID_MEMORY_DEFAULT if max_memory_gb == 0 else int(GRID_MEMORY_SHARE * memory_limit_bytes(max_memory_gb))
+
+
+@dataclass
+class BoundsChoice:
+    """Where the scene is, and how that was decided.
+
+    Attributes:
+        box: (2, 3) world box, or None where the scene is left unbounded (``method`` near_far / cameras).
+        method: one of ``METHODS``.
+        layout: the camera layout (``scene.bounds.LAYOUTS``).
+        region: (2, 3) the loose world box searched (visual hull, coarse pass), else None.
+        seconds: time spent finding it.
+    """
+
+    box: np.ndarray | None
+    method: str
+    layout: str
+    region: np.ndarray | None = None
+    seconds: float = 0.0
+
+    def describe(self) -> str:
+        """One line for people: the box and its source."""
+        reasons = {
+            "given": "given by --scene-box",
+            "data_set": "the data set's scene_box",
+            "sparse_points": "the extent of the sparse SfM points",
+            "visual_hull": "the visual hull of the images' alpha",
+            "coarse_pass": f"a {COARSE_STEPS}-step coarse pass over the loose region",
+            "near_far": "forward-facing cameras: between the depth bounds",
+            "cameras": "cameras looking outwards: the cameras' box, the rest contracted",
+        }
+        if self.box is None:
+            return f"scene: {reasons[self.method]} ({self.layout} cameras)"
+        size = self.box[1] - self.box[0]
+        text = f"scene box {_fmt(self.box[0])} – {_fmt(self.box[1])} ({' × '.join(f'{s:.3g}' for s in size)}) from {reasons[self.method]}"
+        return text + f" ({self.layout} cameras, {self.seconds:.1f} s)" if self.seconds >= 0.05 else text + f" ({self.layout} cameras)"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (``config.json``'s ``bounds``)."""
+        return {"box": None if self.box is None else self.box.tolist(), "method": self.method, "layout": self.layout,
+                "region": None if self.region is None else self.region.tolist(), "seconds": round(self.seconds, 3)}
+
+
+def _fmt(v: np.ndarray) -> str:
+    return "(" + ", ".join(f"{x:.3g}" for x in v) + ")"
+
+
+def silhouette_source(dataset: Dataset, mask_mode: str) -> Callable[[int], np.ndarray] | None:
+    """frame → (H, W) bool silhouette: alpha, a mask used as alpha, or the pixels unlike a uniform backdrop
+    (``backdrop_silhouettes``); None when the images have none of these."""
+    first = dataset.alpha(0)
+    if first is not None and float(first.min()) < 0.5:
+        return lambda i: _alpha_or_full(dataset, i) > 0.5
+    if mask_mode == "alpha" and all(p is not None for p in dataset.mask_paths):
+        return lambda i: np.asarray(dataset.mask(i), dtype=bool)
+    return backdrop_silhouettes(dataset)
+
+
+BACKDROP_UNIFORM = 0.8
+"""The images' borders show one backdrop when this share of their pixels lies within ``BACKDROP_TOLERANCE``
+of the border's median colour (a sweep, velvet, a rendered background): the rest is a silhouette."""
+BACKDROP_TOLERANCE = 0.1
+"""Largest channel difference from the backdrop colour of a backdrop pixel."""
+
+
+def backdrop_silhouettes(dataset: Dataset, frames: np.ndarray | None = None) -> Callable[[int], np.ndarray] | None:
+    """frame → (H, W) bool pixels unlike the backdrop, when the images' borders show one uniform
+    backdrop (``BACKDROP_UNIFORM``); else None. Looks at ``frames`` (default: every 4th frame) to decide."""
+    frames = np.arange(0, len(dataset), 4) if frames is None else frames
+    ring = []
+    for i in frames:
+        image = dataset.image(int(i))
+        ring.append(np.concatenate([image[0], image[-1], image[:, 0], image[:, -1]]))
+    border = np.concatenate(ring)
+    colour = np.median(border, axis=0)
+    if np.mean(np.abs(border - colour).max(axis=1) <= BACKDROP_TOLERANCE) < BACKDROP_UNIFORM:
+        return None
+    return lambda i: np.abs(dataset.image(i) - colour).max(axis=2) > BACKDROP_TOLERANCE
+
+
+def _alpha_or_full(dataset: Dataset, i: int) -> np.ndarray:
+    alpha = dataset.alpha(i)
+    return np.ones((int(dataset.cameras.height[i]), int(dataset.cameras.width[i])), np.float32) if alpha is None else alpha
+
+
+def sparse_points_file(dataset: Dataset) -> np.ndarray | None:
+    """(N, 3) the data set's sparse SfM points (``ply_file_path``), or None."""
+    from nerftwin.io.paths import resolve_inside
+    from nerftwin.io.ply import read_ply
+
+    name = dataset.metadata.get("ply_file_path")
+    if not name:
+        return None
+    path = resolve_inside(dataset.root, str(name), what="ply_file_path")
+    if not path.is_file():
+        return None
+    xyz = read_ply(path).xyz.astype(np.float64)
+    return xyz if len(xyz) >= 4 else None
+
+
+def find_bounds(
+    dataset: Dataset,
+    mask_mode: str = "loss",
+    given: np.ndarray | None = None,
+    coarse: Callable[[np.ndarray], np.ndarray | None] | None = None,
+    status: Callable[[str], None] = lambda message: None,
+) -> BoundsChoice:
+    """Decide the scene box (see the module docstring for the order).
+
+    Args:
+        given: (2, 3) world box from the user (``--scene-box``), or None.
+        coarse: region (2, 3) → box found by a coarse pass (``coarse_pass_box`` bound to the run's
+            settings), or None to skip that step.
+    """
+    layout = camera_layout(dataset.cameras)
+    if given is not None:
+        box = np.asarray(given, dtype=np.float64)
+        if box.shape != (2, 3) or not np.all(box[1] > box[0]):
+            raise InputError(f"--scene-box must be min_x,min_y,min_z,max_x,max_y,max_z with max > min, got {box.ravel().tolist()}")
+        return BoundsChoice(box, "given", layout)
+    if dataset.scene_box is not None and not dataset.scene_box_is_loose:
+        return BoundsChoice(np.asarray(dataset.scene_box, dtype=np.float64), "data_set", layout)
+    if layout == "forward" and dataset.near_far is not None:
+        return BoundsChoice(None, "near_far", layout)
+    if layout != "inward" and dataset.scene_box is None:
+        return BoundsChoice(None, "cameras", layout)
+    start = time.perf_counter()
+    sparse = sparse_points_file(dataset)
+    if sparse is not None:
+        return BoundsChoice(sparse_points_box(sparse), "sparse_points", layout, seconds=time.perf_counter() - start)
+    region = _loose_region(dataset, layout)
+    silhouettes = silhouette_source(dataset, mask_mode)
+    method = "data_set" if dataset.scene_box is not None else "cameras"
+    if silhouettes is not None:
+        status("finding the scene: the visual hull of the silhouettes")
+        hull = visual_hull_box(dataset.cameras, silhouettes, region)
+        if hull is not None:  # the hull bounds the coarse pass: cameras from one side leave it open behind surfaces
+            region, method = _grow(hull, region), "visual_hull"
+    if coarse is not None:
+        status(f"finding the scene: a {COARSE_STEPS}-step coarse pass")
+        box = coarse(region)
+        if box is not None:
+            return BoundsChoice(_grow(box, region), "coarse_pass", layout, region, time.perf_counter() - start)
+    if method == "cameras":
+        return BoundsChoice(None, "cameras", layout)
+    return BoundsChoice(region, method, layout, region, time.perf_counter() - start)
+
+
+def _loose_region(dataset: Dataset, layout: str) -> np.ndarray:
+    """Where to look: instant-ngp's ``aabb_scale`` cube; for inward cameras, else, the cube they film
+    (Blender's default cube is a convention its own scenes keep, not evidence about this one)."""
+    if dataset.scene_box is not None and (dataset.format != "blender" or layout != "inward"):
+        return np.asarray(dataset.scene_box, dtype=np.float64)
+    return loose_region(dataset.cameras)
+
+
+def _grow(box: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """``box`` grown by ``BOX_MARGIN`` of its longest side, kept inside ``region``."""
+    pad = BOX_MARGIN * float((box[1] - box[0]).max())
+    return np.stack([np.maximum(box[0] - pad, region[0]), np.minimum(box[1] + pad, region[1])])
+
+
+def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, background: str, device: torch.device,
+                    seed: int = 0) -> np.ndarray | None:
+    """DVGO's coarse geometry search: a coarse grid over ``region`` trained for ``COARSE_STEPS`` steps on
+    shrunk images; the (2, 3) world box of where ``COARSE_RAYS`` of its training rays end (their median
+    depth, on rays it renders at least half opaque whose colour is not the background's), between the ``COARSE_PERCENTILE``-th and
+    (100 − it)-th point on each axis; None when no ray does.
+
+    Opaque images are fitted with a learned background colour (so the box's faces need not paint
+    the world beyond); images with alpha with ``background``. Where rays end, not what is dense, is
+    the evidence: fog the images never see through (behind a floor, outside every view) stays out.
+    """
+    from nerftwin.field.fast import FastConfig, FastModel
+    from nerftwin.train.rays import build_ray_pool
+    from nerftwin.train.trainer import TrainConfig, _train_step
+
+    region = np.asarray(region, dtype=np.float64)
+    frame = make_frame(dataset.cameras.c2w, region, None, "none")
+    side = int(max(dataset.cameras.width.max(), dataset.cameras.height.max()))
+    downscale = max(1, math.ceil(side / COARSE_MAX_SIDE))
+    pool = build_ray_pool(dataset, dataset.split("train"), frame, downscale, mask_mode, device)
+    opaque = bool(torch.all(pool.alpha > 0.999))
+    background = "learned" if opaque else (background if background in ("white", "black") else "white")
+    config = TrainConfig(model="fast", batch_size=COARSE_BATCH, background=background, seed=seed, max_steps=COARSE_STEPS)
+    torch.manual_seed(seed)
+    model = FastModel(FastConfig(resolution=COARSE_RESOLUTION, resolution_start=COARSE_RESOLUTION, upsample_steps=(),
+                                 keep_faces=False), "none")
+    model.set_box(frame.box_min, frame.box_max)
+    model = model.to(device)
+    if opaque:
+        from nerftwin.train.trainer import border_colour
+
+        with torch.no_grad():
+            model.background_logit.copy_(torch.logit(border_colour(pool).clamp(0.02, 0.98)))
+    optimizer = model.make_optimizer(config.lr)
+    batch_gen = torch.Generator().manual_seed(seed)
+    sample_gen = torch.Generator(device=device).manual_seed(seed + 1)
+    model.train()
+    clock = time.perf_counter()
+    for step in range(COARSE_STEPS):
+        model.before_step(step)
+        _train_step(model, optimizer, pool, None, config, frame, batch_gen, sample_gen, device)
+    trained = time.perf_counter() - clock
+    model.eval()
+    index = torch.randperm(len(pool), generator=batch_gen)[:COARSE_RAYS].to(device)
+    with torch.no_grad():
+        white = torch.ones(len(index), 3, device=device)
+        out = model.render_rays(pool.origins[index], pool.directions[index], pool.near[index], pool.far[index], white,
+                                spacing=frame.spacing, perturb=False)
+    behind = model.learned_background() if opaque else torch.ones(3, device=device) * (0.0 if background == "black" else 1.0)
+    target = pool.target(index, behind.expand(len(index), 3))
+    unlike = (target - behind).abs().amax(dim=1) > COARSE_UNLIKE  # a pixel the background cannot explain
+    ends = (out["accumulation"] >= 0.5) & unlike
+    if int(ends.sum()) < 4:
+        return None
+    points = pool.origins[index][ends] + pool.directions[index][ends] * out["depth_median"][ends][:, None]
+    world = frame.points_to_world(points.cpu().numpy().astype(np.float64))
+    lo, hi = np.percentile(world, COARSE_PERCENTILE, axis=0), np.percentile(world, 100.0 - COARSE_PERCENTILE, axis=0)
+    spacing = float((region[1] - region[0]).max()) / (COARSE_RESOLUTION - 1)
+    lo, hi = lo - COARSE_MARGIN_VOXELS * spacing, hi + COARSE_MARGIN_VOXELS * spacing
+    return np.stack([np.maximum(lo, region[0]), np.minimum(hi, region[1])])
+
+
+def grid_resolution(box: np.ndarray, cameras: Any, downscale: int, max_memory_bytes: int, n_sh: int = 4) -> tuple[int, str]:
+    """Grid points along ``box``'s longest side: ``POINTS_PER_FOOTPRINT`` per pixel footprint at the typical camera
+    distance (``scene.bounds.pixel_footprint`` at training resolution), at least ``RESOLUTION_MIN``,
+    at most what ``max_memory_bytes`` holds at ``BYTES_PER_GRID_POINT``; and why, in words."""
+    from nerftwin.train.rays import training_cameras
+
+    box = np.asarray(box, dtype=np.float64)
+    size = box[1] - box[0]
+    footprint = pixel_footprint(training_cameras(cameras, downscale), box.mean(axis=0))
+    wanted = int(math.ceil(POINTS_PER_FOOTPRINT * float(size.max()) / footprint))
+    return _fit(wanted, size, max_memory_bytes, n_sh, f"pixel footprint {footprint:.3g} at the cameras' median distance")
+
+
+def ndc_resolution(width_px: int, extent: np.ndarray, max_memory_bytes: int, n_sh: int = 4) -> tuple[int, str]:
+    """Grid points across an NDC box (half-sides ``extent`` (3,), 1 across the image width): ``POINTS_PER_FOOTPRINT``
+    per pixel of the reference camera's ``width_px`` (at training resolution), within the memory budget."""
+    wanted = int(math.ceil(POINTS_PER_FOOTPRINT * width_px))
+    return _fit(wanted, 2.0 * np.asarray(extent, dtype=np.float64), max_memory_bytes, n_sh, f"{width_px}-pixel-wide images in NDC")
+
+
+def _fit(wanted: int, size: np.ndarray, max_memory_bytes: int, n_sh: int, why: str) -> tuple[int, str]:
+    """``wanted`` points along the longest of ``size`` (3,), within [RESOLUTION_MIN, what the memory holds]."""
+    shape_ratio = float(np.prod(size / size.max()))
+    per_point = BYTES_PER_GRID_POINT * (1 + 3 * n_sh) / 13.0
+    cap = int((max_memory_bytes / per_point / max(shape_ratio, 1e-3)) ** (1.0 / 3.0))
+    resolution = max(RESOLUTION_MIN, min(wanted, cap))
+    if wanted > cap:
+        why += f", capped by the memory budget ({max_memory_bytes / 2**30:.1f} GB)"
+    elif wanted < RESOLUTION_MIN:
+        why += f", raised to the minimum {RESOLUTION_MIN}"
+    return resolution, why

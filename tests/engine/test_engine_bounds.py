@@ -1,0 +1,137 @@
+"""How the trainer finds the scene (train.bounds): the order of the evidence, the visual hull and the
+coarse pass on synthetic captures written without a box (their true extent is known), the grid
+resolution worked by hand, and what a run records."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from nerftwin.scene.cameras import Cameras
+from nerftwin.scene.dataset import load_dataset
+from nerftwin.synthetic.formats import write_capture
+from nerftwin.train.bounds import (POINTS_PER_FOOTPRINT, RESOLUTION_MIN, backdrop_silhouettes, coarse_pass_box, find_bounds,
+                                   grid_resolution, ndc_resolution)
+
+
+@pytest.fixture(scope="module")
+def blender_object(tmp_path_factory: pytest.TempPathFactory):
+    """The object scene in plain Blender format (RGBA, no scene box), 40 px, 24 views."""
+    return write_capture("object", tmp_path_factory.mktemp("blender_object"), fmt="blender", size=40, views=24, supersample=1)
+
+
+def _holds(box: np.ndarray, extent: np.ndarray, slack: float) -> bool:
+    return bool(np.all(box[0] <= extent[0] + slack) and np.all(box[1] >= extent[1] - slack))
+
+
+def test_blender_without_a_box_is_bounded_by_its_visual_hull(blender_object) -> None:
+    dataset = load_dataset(blender_object.root)
+    assert dataset.scene_box_is_loose  # Blender's ±1.5 cube is the format's, not the scene's
+    choice = find_bounds(dataset)  # no coarse pass: the hull alone
+    assert choice.method == "visual_hull" and choice.layout == "inward"
+    extent = blender_object.extent
+    size = extent[1] - extent[0]
+    assert _holds(choice.box, extent, 0.02 * size.max())
+    # slack on each side: BOX_MARGIN (3 % of the length, 1.6 cm), a refined hull voxel (~1.3 cm) and the
+    # pixel of tolerance (1.8 cm at 1 m in these 40-pixel views): 4.7 cm, 11 % of the length; not a 3 m cube
+    slack = 0.12 * size.max()
+    assert np.all(extent[0] - choice.box[0] < slack) and np.all(choice.box[1] - extent[1] < slack)
+
+
+def test_given_and_data_set_boxes_come_first(blender_object, tmp_path) -> None:
+    dataset = load_dataset(blender_object.root)
+    given = np.array([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    choice = find_bounds(dataset, given=given)
+    assert choice.method == "given" and np.array_equal(choice.box, given)
+    tight = write_capture("object", tmp_path / "ns", fmt="nerfstudio", size=24, views=8, supersample=1)
+    meta = json.loads((tight.root / "transforms.json").read_text())
+    meta["scene_box"] = {"min": [-0.3, -0.3, -0.3], "max": [0.3, 0.3, 0.3]}
+    (tight.root / "transforms.json").write_text(json.dumps(meta))
+    choice = find_bounds(load_dataset(tight.root))
+    assert choice.method == "data_set"
+    np.testing.assert_allclose(choice.box, [[-0.3] * 3, [0.3] * 3])
+
+
+def test_forward_llff_keeps_its_depth_bounds(tmp_path) -> None:
+    capture = write_capture("object", tmp_path / "llff", fmt="llff", layout="forward", size=24, views=8, supersample=1)
+    choice = find_bounds(load_dataset(capture.root))
+    assert (choice.method, choice.layout, choice.box) == ("near_far", "forward", None)
+
+
+def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
+    """Opaque images on a uniform white backdrop (nerfstudio format, no box): the coarse pass alone."""
+    capture = write_capture("object", tmp_path / "opaque", fmt="nerfstudio", size=40, views=24, supersample=1)
+    dataset = load_dataset(capture.root)
+    from nerftwin.scene.bounds import loose_region
+
+    region = loose_region(dataset.cameras)
+    box = coarse_pass_box(dataset, region, "loss", "white", __import__("torch").device("cpu"))
+    assert box is not None
+    extent = capture.extent
+    size = extent[1] - extent[0]
+    spacing = (region[1] - region[0]).max() / 31  # the coarse grid's spacing
+    assert _holds(box, extent, spacing)  # within a coarse voxel of holding the object
+    assert np.all((box[1] - box[0]) < size + 4 * spacing)  # and no more than two voxels each side larger
+    assert (box[1] - box[0]).max() < 0.5 * (region[1] - region[0]).max()
+
+
+def test_backdrop_silhouettes(tmp_path) -> None:
+    capture = write_capture("object", tmp_path / "sil", fmt="nerfstudio", size=32, views=8, supersample=1)
+    dataset = load_dataset(capture.root)
+    silhouette = backdrop_silhouettes(dataset)
+    assert silhouette is not None
+    truth = np.asarray(__import__("nerftwin.io.images", fromlist=["read_image"]).read_image(capture.root / "gt" / "labels" / "frame_00003.png"))
+    labels = truth if truth.ndim == 2 else truth[..., 0]
+    agree = np.mean(silhouette(3) == (labels > 0))
+    assert agree > 0.97
+
+
+def test_grid_resolution_by_hand() -> None:
+    c2w = np.eye(4)[None].repeat(3, axis=0)
+    c2w[:, 2, 3] = [2.0, 2.0, 2.0]  # all 2 m from the box centre
+    cams = Cameras(c2w, 80.0, 80.0, 32.0, 32.0, 64, 64)
+    box = np.array([[-0.5, -0.5, -0.25], [0.5, 0.5, 0.25]])
+    resolution, why = grid_resolution(box, cams, 1, 2**40)
+    assert resolution == int(np.ceil(POINTS_PER_FOOTPRINT * 1.0 / (2.0 / 80.0)))  # 80
+    assert "footprint" in why
+    small, why = grid_resolution(box, cams, 1, 4 * 10**6, n_sh=4)  # 4 MB: about 10⁴ grid points
+    cap = int((4 * 10**6 / 400 / 0.5) ** (1 / 3))  # 400 B a point; the box is half a cube
+    assert small == max(RESOLUTION_MIN, cap) and "memory" in why
+    coarse, why = grid_resolution(box, cams, 8, 2**40)  # images 8× smaller: 8× larger footprint → the minimum
+    assert coarse == RESOLUTION_MIN and "minimum" in why
+    wide, _ = ndc_resolution(100, np.array([1.0, 0.75, 0.25]), 2**40)
+    assert wide == int(POINTS_PER_FOOTPRINT * 100)
+
+
+def test_training_records_how_the_box_was_found(blender_object, tmp_path) -> None:
+    from nerftwin.train.trainer import TrainConfig, train
+
+    dataset = load_dataset(blender_object.root)
+    train(dataset, tmp_path / "run", TrainConfig(model="fast", max_steps=2, batch_size=256, checkpoint_every=10))
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    choice = config["frame"]["choice"]
+    assert choice["method"] == "coarse_pass" and choice["layout"] == "inward"
+    assert choice["resolution"] == config["model_config"]["resolution"]
+    assert choice["voxel_size"] > 0 and choice["resolution_reason"]
+    box = np.array(config["scene_box"])
+    np.testing.assert_allclose(box, choice["box"], atol=1e-6)
+    assert _holds(box, blender_object.extent, 0.05)
+
+
+def test_sparse_points_bound_a_capture_that_has_them(tmp_path) -> None:
+    from nerftwin.io.ply import PointCloud, write_ply
+
+    capture = write_capture("object", tmp_path / "sfm", fmt="nerfstudio", size=24, views=8, supersample=1)
+    rng = np.random.default_rng(1)
+    xyz = rng.uniform(capture.extent[0], capture.extent[1], (500, 3)).astype(np.float32)
+    write_ply(capture.root / "sparse_pc.ply", PointCloud(xyz, np.zeros((500, 3), np.uint8)))
+    meta = json.loads((capture.root / "transforms.json").read_text())
+    meta["ply_file_path"] = "sparse_pc.ply"
+    (capture.root / "transforms.json").write_text(json.dumps(meta))
+    choice = find_bounds(load_dataset(capture.root))
+    assert choice.method == "sparse_points"
+    lo, hi = np.percentile(xyz, 1, axis=0), np.percentile(xyz, 99, axis=0)
+    pad = 0.1 * (hi - lo).max()
+    np.testing.assert_allclose(choice.box, np.stack([lo - pad, hi + pad]), rtol=1e-5, atol=1e-6)
