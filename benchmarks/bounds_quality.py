@@ -48,7 +48,8 @@ def train_and_eval(data: Path, run: Path, seconds: float, scene_box: np.ndarray 
     dataset = load_dataset(data, missing_images="drop")
     defaults = {**train_defaults("fast"), "max_steps": 10**7}
     box = None if scene_box is None else tuple(float(v) for v in np.asarray(scene_box).ravel())
-    config = TrainConfig(model="fast", background="auto", max_seconds=seconds, checkpoint_every=10**9, scene_box=box, **defaults)
+    config = TrainConfig(model="fast", background="auto", max_seconds=seconds, checkpoint_every=10**9, scene_box=box,
+                         **defaults)
     result = train(dataset, run, config, overwrite=True)
     ckpt = load_checkpoint(run)
     start = time.perf_counter()
@@ -56,9 +57,10 @@ def train_and_eval(data: Path, run: Path, seconds: float, scene_box: np.ndarray 
     eval_s = time.perf_counter() - start
     return {"steps": result.step, "train_s": round(result.elapsed_s, 1), "psnr": round(report["psnr"]["mean"], 3),
             "psnr_min": round(min(p["psnr"] for p in report["per_image"]), 3), "ssim": round(report["ssim"]["mean"], 4),
-            "eval_s_per_view": round(eval_s / max(report["n_images"], 1), 2), "box": ckpt.frame.scene_box_world.tolist(),
-            "bounds": {k: v for k, v in ckpt.frame.choice.items() if k != "region"}, "ndc": ckpt.frame.is_ndc, "ckpt": ckpt,
-            "dataset": dataset}
+            "eval_s_per_view": round(eval_s / max(report["n_images"], 1), 2),
+            "box": ckpt.frame.scene_box_world.tolist(),
+            "bounds": {k: v for k, v in ckpt.frame.choice.items() if k != "region"}, "ndc": ckpt.frame.is_ndc,
+            "ckpt": ckpt, "dataset": dataset}
 
 
 def cloud_scores(ckpt: object, dataset: object, data: Path, extent: float) -> dict:
@@ -105,8 +107,8 @@ def synthetic(args: argparse.Namespace, base: Path) -> list[dict]:
         capture = write_random_capture(data, seed, fmt)
         spec = capture.spec
         extent = float((capture.extent[1] - capture.extent[0]).max())
-        row = {"seed": seed, "format": fmt, "scene": spec.scene, "layout": spec.layout, "size": spec.size, "views": spec.views,
-               "extent_m": round(extent, 3), "true_box": capture.scene_box.tolist()}
+        row = {"seed": seed, "format": fmt, "scene": spec.scene, "layout": spec.layout, "size": spec.size,
+               "views": spec.views, "extent_m": round(extent, 3), "true_box": capture.scene_box.tolist()}
         for name, box in (("found", None), ("true_box", capture.scene_box)):
             got = train_and_eval(data, base / f"run_{seed}_{name}", args.seconds, box)
             ckpt, dataset = got.pop("ckpt"), got.pop("dataset")
@@ -122,7 +124,7 @@ def synthetic(args: argparse.Namespace, base: Path) -> list[dict]:
 
 def real(args: argparse.Namespace, base: Path) -> list[dict]:
     rows = []
-    for name in ("lego_100", "fern", "fox"):
+    for name in args.captures.split(","):
         data = SHARED / name
         if not data.exists():
             print(json.dumps({"capture": name, "error": f"{data} not found"}), flush=True)
@@ -148,7 +150,8 @@ def tabletop(args: argparse.Namespace, base: Path) -> dict:
     capture = write_capture("tabletop", data, fmt="blender", size=args.tabletop, views=69, texture=True)
     got = train_and_eval(data, base / f"run_tabletop_{args.tabletop}", args.seconds)
     ckpt, dataset = got.pop("ckpt"), got.pop("dataset")
-    row = {"capture": f"tabletop {args.tabletop}² blender", **got, "against_extent": box_against(got["box"], capture.extent),
+    row = {"capture": f"tabletop {args.tabletop}² blender", **got,
+           "against_extent": box_against(got["box"], capture.extent),
            "cloud": cloud_scores(ckpt, dataset, data, float((capture.extent[1] - capture.extent[0]).max()))}
     scene = json.loads((data / "gt" / "scene.json").read_text())
     sphere = next(obj for obj in scene["objects"] if obj["name"] == "yellow_sphere")
@@ -161,7 +164,8 @@ def tabletop(args: argparse.Namespace, base: Path) -> dict:
     faces = mesh.faces[inside[mesh.faces].all(axis=1)]  # the crop's caps lie on the box: left out
     import trimesh
 
-    samples, _ = trimesh.sample.sample_surface(trimesh.Trimesh(mesh.vertices, faces, process=False), max(len(target), 20_000), seed=0)
+    surface = trimesh.Trimesh(mesh.vertices, faces, process=False)
+    samples, _ = trimesh.sample.sample_surface(surface, max(len(target), 20_000), seed=0)
     row["sphere_chamfer_mm"] = round(1000 * chamfer(np.asarray(samples), target.astype(np.float64)).chamfer, 3)
     print(json.dumps(row), flush=True)
     return row
@@ -180,10 +184,12 @@ def temple(base: Path) -> dict:
 
     data = base / "temple"
     shutil.copytree(SHARED / "temple", data)
-    subprocess.run([sys.executable, "-m", "nerftwin", "poses", str(data), "--from-middlebury", str(data / "templeSR_par.txt")],
-                   check=True, capture_output=True)
+    subprocess.run([sys.executable, "-m", "nerftwin", "poses", str(data), "--from-middlebury",
+                    str(data / "templeSR_par.txt")], check=True, capture_output=True)
     dataset = load_dataset(data)
-    choice = find_bounds(dataset, coarse=lambda region: coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu")))
+    def coarse(region: np.ndarray) -> np.ndarray | None:
+        return coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu"))
+    choice = find_bounds(dataset, coarse=coarse)
     row = {"capture": "temple", "method": choice.method, "layout": choice.layout, "seconds": round(choice.seconds, 1),
            "box": None if choice.box is None else choice.box.tolist()}
     if choice.box is not None:
@@ -198,9 +204,11 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=10, help="random synthetic captures (0: none)")
     parser.add_argument("--first-seed", type=int, default=500, help="seed of the first capture (they follow on)")
     parser.add_argument("--seconds", type=float, default=120.0, help="training budget of every run")
-    parser.add_argument("--real", action="store_true", help="also lego_100, fern and fox from ../shared/data")
+    parser.add_argument("--real", action="store_true", help="also the real captures of --captures from ../shared/data")
+    parser.add_argument("--captures", default="lego_100,fern,fox", help="--real: which captures (comma-separated)")
     parser.add_argument("--temple", action="store_true", help="also the box found for temple against its tight box")
-    parser.add_argument("--tabletop", type=int, default=0, help="also the tabletop in plain Blender format at this size (px)")
+    parser.add_argument("--tabletop", type=int, default=0,
+                        help="also the tabletop in plain Blender format at this size (px)")
     parser.add_argument("--no-cloud", action="store_true", help="skip the cloud export and its scores")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--keep", help="keep data and runs in this folder")
@@ -215,7 +223,8 @@ def main() -> None:
         real_rows = real(args, base) if args.real else []
         temple_row = temple(base) if args.temple else None
         tabletop_row = tabletop(args, base) if args.tabletop else None
-    summary: dict = {"summary": True, "seconds": args.seconds, "seeds": [args.first_seed, args.first_seed + args.scenes - 1] if rows else None}
+    seeds = [args.first_seed, args.first_seed + args.scenes - 1] if rows else None
+    summary: dict = {"summary": True, "seconds": args.seconds, "seeds": seeds}
     if rows:
         gaps = [r["psnr_gap"] for r in rows]
         summary.update({"n_scenes": len(rows), "within_0.5dB": sum(g <= 0.5 for g in gaps), "worst_gap_db": max(gaps),
@@ -223,10 +232,12 @@ def main() -> None:
     if real_rows:
         summary["real"] = {r["capture"]: r["psnr"] for r in real_rows}
     if tabletop_row is not None:
-        summary["tabletop"] = {"psnr": tabletop_row["psnr"], **tabletop_row["cloud"], "sphere_chamfer_mm": tabletop_row["sphere_chamfer_mm"]}
+        summary["tabletop"] = {"psnr": tabletop_row["psnr"], **tabletop_row["cloud"],
+                               "sphere_chamfer_mm": tabletop_row["sphere_chamfer_mm"]}
     if temple_row is not None:
         summary["temple_bar"] = temple_row.get("bar")
-    summary.update({"load_avg": round(os.getloadavg()[0], 1), "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)})
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    summary.update({"load_avg": round(os.getloadavg()[0], 1), "peak_rss_mb": round(peak, 1)})
     print(json.dumps(summary))
 
 
