@@ -31,7 +31,21 @@ from pathlib import Path
 
 import numpy as np
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+def _shared_data() -> Path:
+    """``../shared/data`` beside the repository (also from a git worktree elsewhere), or $NERFTWIN_SHARED_DATA."""
+    if "NERFTWIN_SHARED_DATA" in os.environ:
+        return Path(os.environ["NERFTWIN_SHARED_DATA"])
+    here = Path(__file__).resolve().parents[1]
+    beside = here.parent / "shared" / "data"
+    if beside.exists():
+        return beside
+    import subprocess
+
+    common = subprocess.run(["git", "-C", str(here), "rev-parse", "--git-common-dir"], capture_output=True, text=True)
+    return (here / common.stdout.strip()).resolve().parent.parent / "shared" / "data"
+
+
+SHARED = _shared_data()
 FORMATS = ("blender", "llff", "instant_ngp", "nerfstudio")
 TEMPLE_TIGHT_BOX = np.array([[-0.073568, 0.021728, -0.012445], [0.028855, 0.181892, 0.062736]])
 """The published tight box of templeSparseRing (its README.txt)."""

@@ -80,9 +80,15 @@ def synth(
     supersample: int = typer.Option(2, help="s×s samples per pixel (anti-aliasing)."),
     marker: Optional[float] = typer.Option(None, help="tabletop only: lay an ArUco marker (DICT_4X4_50, id 0) of this edge in metres on the floor."),
     backdrop: str = typer.Option("green", help="tabletop only: backdrop colour, green, white, grey or black."),
-    data_format: str = typer.Option("nerftwin", "--format", help="nerftwin (transforms.json with its scene_box, and the Blender files), or as another tool ships it, without a scene box: blender (RGBA), llff (poses_bounds.npy), instant_ngp (aabb_scale), nerfstudio."),
-    layout: str = typer.Option("orbit", "--layout", help="With --format other than nerftwin: orbit (360°) or forward (forward-facing, as LLFF)."),
-    random_seed: Optional[int] = typer.Option(None, "--random", help="Draw the scene from the random family instead (tabletop or object, 0.2–3 m, 100–400 px, orbit or forward) with this seed; SCENE is ignored, --format applies."),
+    data_format: str = typer.Option(
+        "nerftwin", "--format", help="nerftwin (transforms.json with its scene_box, and the Blender files), or as "
+        "another tool ships it, without a scene box: blender (RGBA), llff (poses_bounds.npy), instant_ngp (aabb_scale), "
+        "nerfstudio."),
+    layout: str = typer.Option(
+        "orbit", "--layout", help="With --format other than nerftwin: orbit (360°) or forward (forward-facing, as LLFF)."),
+    random_seed: Optional[int] = typer.Option(
+        None, "--random", help="Draw the scene from the random family instead (tabletop or object, 0.2–3 m, "
+        "100–400 px, orbit or forward) with this seed; SCENE is ignored, --format applies."),
 ) -> None:
     """Render a synthetic scene with exact ground truth (posed images, masks, labels, depth, surface points)."""
     from nerftwin.synthetic import write_synthetic
@@ -96,18 +102,20 @@ def synth(
         if fmt not in FORMATS:
             raise InputError(f"--format must be nerftwin or one of {', '.join(FORMATS)}, got {data_format!r}")
         with _progress() as progress:
-            task = progress.add_task(f"rendering {scene if random_seed is None else f'random capture {random_seed}'}", total=None)
+            what = scene if random_seed is None else f"random capture {random_seed}"
+            task = progress.add_task(f"rendering {what}", total=None)
             def on_view(done: int, total: int) -> None:
                 progress.update(task, completed=done, total=total)
             if random_seed is None:
-                capture = write_capture(scene, output, fmt=fmt, layout=layout, size=size, views=views, texture=texture, seed=seed,
-                                        supersample=supersample, on_view=on_view)
+                capture = write_capture(scene, output, fmt=fmt, layout=layout, size=size, views=views, texture=texture,
+                                        seed=seed, supersample=supersample, on_view=on_view)
             else:
                 capture = write_random_capture(output, random_seed, fmt, supersample=supersample, on_view=on_view)
         extent = capture.extent[1] - capture.extent[0]
-        out.print(f"wrote {len(capture.cameras)} views ({int(capture.cameras.width[0])}×{int(capture.cameras.height[0])}) as {fmt}, "
-                  f"{capture.n_gt_points} ground-truth points, true extent {' × '.join(f'{v:.3g}' for v in extent)} (gt/scene.json), "
-                  f"to {capture.root} in {time.perf_counter() - start:.1f} s")
+        size_text = f"{int(capture.cameras.width[0])}×{int(capture.cameras.height[0])}"
+        extent_text = " × ".join(f"{v:.3g}" for v in extent)
+        out.print(f"wrote {len(capture.cameras)} views ({size_text}) as {fmt}, {capture.n_gt_points} ground-truth points, "
+                  f"true extent {extent_text} (gt/scene.json), to {capture.root} in {time.perf_counter() - start:.1f} s")
         return
     with _progress() as progress:
         task = progress.add_task(f"rendering {scene}", total=views)
@@ -449,8 +457,13 @@ def train(
     view_host: str = typer.Option("127.0.0.1", "--view-host", help="--view: address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the renders."),
     view_every: int = typer.Option(100, "--view-every", help="--view: render the chosen camera every N steps (and when another one is chosen)."),
     view_side: int = typer.Option(128, "--view-side", help="--view: longest side of the live render in pixels (small keeps training fast)."),
-    scene_box: Optional[str] = typer.Option(None, "--scene-box", help="World box min_x,min_y,min_z,max_x,max_y,max_z the grid covers; default: found from the data (its scene_box, sparse points, a visual hull and a short coarse pass; NDC for forward-facing LLFF captures), printed and kept in config.json."),
-    max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB: the grid takes at most a quarter of it (0: a 1 GB grid). The grid's resolution otherwise follows the pixel footprint."),
+    scene_box: Optional[str] = typer.Option(
+        None, "--scene-box", help="World box min_x,min_y,min_z,max_x,max_y,max_z the grid covers; default: found from "
+        "the data (its scene_box, sparse points, a visual hull and a short coarse pass; NDC for forward-facing LLFF "
+        "captures), printed and kept in config.json."),
+    max_memory: float = typer.Option(
+        0.0, "--max-memory", help="Memory limit in GB: the grid takes at most a quarter of it (0: a 1 GB grid). "
+        "The grid's resolution otherwise follows the pixel footprint."),
 ) -> None:
     """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several GPUs; --view to watch it live)."""
     from nerftwin.train.trainer import TrainConfig
@@ -462,7 +475,8 @@ def train(
     config = TrainConfig(model=model, max_seconds=max_seconds, lr=lr, seed=seed, device=device, background=background, mask_mode=mask_mode,
                          contraction=contraction, downscale=downscale, checkpoint_every=checkpoint_every, log_every=log_every,
                          precrop_fraction=precrop_fraction, near_plane=near_plane, far_plane=far_plane,
-                         scene_box=tuple(parse_floats(scene_box, 6, "--scene-box")) if scene_box else None, max_memory=max_memory, **defaults)
+                         scene_box=tuple(parse_floats(scene_box, 6, "--scene-box")) if scene_box else None,
+                         max_memory=max_memory, **defaults)
     live = None
     if view:  # issue 12: fail before training when viser is missing or the settings are wrong
         from nerftwin.viewer.live import LiveViewConfig
@@ -509,7 +523,8 @@ def _train_process(data: Path, output: Path, config, overrides: dict, resume: bo
             task = progress.add_task("training" if not ctx.active else f"training ({ctx.world_size} × {ctx.backend})", total=config.max_steps, loss=float("nan"), psnr=float("nan"))
             result = run_training(dataset, output, config, overrides, resume=resume, overwrite=overwrite,
                                   on_step=lambda step, total, m: progress.update(task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]),
-                                  on_status=lambda message: progress.console.log(message) if (_state["verbose"] or message.startswith(BOUNDS_MESSAGES)) and ctx.is_main else None,
+                                  on_status=lambda message: progress.console.log(message)
+                                  if (_state["verbose"] or message.startswith(BOUNDS_MESSAGES)) and ctx.is_main else None,
                                   distributed=ctx, on_state=viewer.on_state if viewer is not None else None)
         ctx.barrier()  # no rank leaves the group while another is still writing or in a collective (gloo aborts)
     finally:

@@ -8,18 +8,21 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from nerftwin.scene.cameras import Cameras
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic.formats import write_capture
-from nerftwin.train.bounds import (POINTS_PER_FOOTPRINT, RESOLUTION_MIN, backdrop_silhouettes, coarse_pass_box, find_bounds,
-                                   grid_resolution, ndc_resolution)
+from nerftwin.io.images import read_image
+from nerftwin.train.bounds import (POINTS_PER_FOOTPRINT, RESOLUTION_MIN, backdrop_silhouettes, coarse_pass_box,
+                                   find_bounds, grid_resolution, ndc_resolution)
 
 
 @pytest.fixture(scope="module")
 def blender_object(tmp_path_factory: pytest.TempPathFactory):
     """The object scene in plain Blender format (RGBA, no scene box), 40 px, 24 views."""
-    return write_capture("object", tmp_path_factory.mktemp("blender_object"), fmt="blender", size=40, views=24, supersample=1)
+    folder = tmp_path_factory.mktemp("blender_object")
+    return write_capture("object", folder, fmt="blender", size=40, views=24, supersample=1)
 
 
 def _holds(box: np.ndarray, extent: np.ndarray, slack: float) -> bool:
@@ -54,10 +57,24 @@ def test_given_and_data_set_boxes_come_first(blender_object, tmp_path) -> None:
     np.testing.assert_allclose(choice.box, [[-0.3] * 3, [0.3] * 3])
 
 
-def test_forward_llff_keeps_its_depth_bounds(tmp_path) -> None:
+def test_forward_llff_without_a_backdrop_keeps_its_depth_bounds(tmp_path) -> None:
+    """Forward-facing views of a scene reaching to the horizon (no uniform backdrop): NDC between the depth bounds."""
+    from nerftwin.io.images import write_image
+
     capture = write_capture("object", tmp_path / "llff", fmt="llff", layout="forward", size=24, views=8, supersample=1)
+    rng = np.random.default_rng(0)
+    for path in sorted((capture.root / "images").glob("*.png")):  # a busy world all around the object
+        write_image(path, rng.uniform(0, 1, (24, 24, 3)).astype(np.float32))
     choice = find_bounds(load_dataset(capture.root))
     assert (choice.method, choice.layout, choice.box) == ("near_far", "forward", None)
+
+
+def test_forward_llff_of_an_object_on_a_backdrop_is_searched_like_one(tmp_path) -> None:
+    capture = write_capture("object", tmp_path / "llff", fmt="llff", layout="forward", size=32, views=12, supersample=1)
+    choice = find_bounds(load_dataset(capture.root))  # the hull of the white backdrop's silhouettes (no coarse pass)
+    assert (choice.method, choice.layout) == ("visual_hull", "forward")
+    size = capture.extent[1] - capture.extent[0]
+    assert _holds(choice.box, capture.extent, 0.05 * size.max())
 
 
 def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
@@ -67,7 +84,7 @@ def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
     from nerftwin.scene.bounds import loose_region
 
     region = loose_region(dataset.cameras)
-    box = coarse_pass_box(dataset, region, "loss", "white", __import__("torch").device("cpu"))
+    box = coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu"))
     assert box is not None
     extent = capture.extent
     size = extent[1] - extent[0]
@@ -82,7 +99,7 @@ def test_backdrop_silhouettes(tmp_path) -> None:
     dataset = load_dataset(capture.root)
     silhouette = backdrop_silhouettes(dataset)
     assert silhouette is not None
-    truth = np.asarray(__import__("nerftwin.io.images", fromlist=["read_image"]).read_image(capture.root / "gt" / "labels" / "frame_00003.png"))
+    truth = np.asarray(read_image(capture.root / "gt" / "labels" / "frame_00003.png"))
     labels = truth if truth.ndim == 2 else truth[..., 0]
     agree = np.mean(silhouette(3) == (labels > 0))
     assert agree > 0.97

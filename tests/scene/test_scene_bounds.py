@@ -13,7 +13,8 @@ from nerftwin.scene.cameras import Cameras, look_at
 from nerftwin.scene.rays import project_points
 
 
-def _orbit(n: int = 24, radius: float = 2.0, center: tuple = (0.3, -0.2, 0.1), size: int = 64, focal: float = 80.0) -> Cameras:
+def _orbit(n: int = 24, radius: float = 2.0, center: tuple = (0.3, -0.2, 0.1), size: int = 64,
+           focal: float = 80.0) -> Cameras:
     c = np.asarray(center)
     poses = []
     for k in range(n):
@@ -34,7 +35,8 @@ def test_orbit_is_inward_and_converges_on_its_centre() -> None:
 
 def test_forward_and_outward_layouts() -> None:
     eyes = [np.array([x, y, 0.0]) for x in (-0.2, 0.0, 0.2) for y in (-0.1, 0.1)]
-    forward = Cameras(np.stack([look_at(e, e + np.array([0.05 * e[0], 3.0, 0.0])) for e in eyes]), 50.0, 50.0, 32, 32, 64, 64)
+    poses = np.stack([look_at(e, e + np.array([0.05 * e[0], 3.0, 0.0])) for e in eyes])
+    forward = Cameras(poses, 50.0, 50.0, 32, 32, 64, 64)
     assert camera_layout(forward) == "forward"
     outward = []
     for k in range(12):  # a walk-through: on a circle, looking away from its centre

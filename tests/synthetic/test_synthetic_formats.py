@@ -312,8 +312,8 @@ def test_synth_cli_writes_other_formats(tmp_path):
     from nerftwin.scene.bounds import camera_layout
     from nerftwin.scene.dataset import load_dataset
 
-    result = CliRunner().invoke(app, ["synth", "object", "-o", str(tmp_path / "ff"), "--format", "llff", "--layout", "forward",
-                                      "--size", "16", "--views", "6", "--supersample", "1"])
+    result = CliRunner().invoke(app, ["synth", "object", "-o", str(tmp_path / "ff"), "--format", "llff",
+                                      "--layout", "forward", "--size", "16", "--views", "6", "--supersample", "1"])
     assert result.exit_code == 0, result.output
     dataset = load_dataset(tmp_path / "ff")
     assert dataset.format == "llff" and len(dataset) == 6 and camera_layout(dataset.cameras) == "forward"

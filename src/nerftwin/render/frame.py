@@ -80,8 +80,9 @@ class SceneFrame:
         return np.asarray(self.ndc.get("extent", (1.0, 1.0, 1.0)), dtype=np.float64)
 
     def _ndc_factors(self) -> tuple[float, float, float]:
-        return (2.0 * float(self.ndc["fx"]) / float(self.ndc["width"]), 2.0 * float(self.ndc["fy"]) / float(self.ndc["height"]),
-                float(self.ndc["near"]))
+        ndc = self.ndc
+        return (2.0 * float(ndc["fx"]) / float(ndc["width"]), 2.0 * float(ndc["fy"]) / float(ndc["height"]),
+                float(ndc["near"]))
 
     @property
     def world_to_model(self) -> np.ndarray:
@@ -97,8 +98,8 @@ class SceneFrame:
         frustum between the near plane and ``ndc["far"]``)."""
         if self.is_ndc:
             depth = (self.box_min[2], self._far_ndc() * self._extent()[2])
-            corners = np.array([[x, y, z] for x in (self.box_min[0], self.box_max[0]) for y in (self.box_min[1], self.box_max[1])
-                                for z in depth])
+            xs, ys = (self.box_min[0], self.box_max[0]), (self.box_min[1], self.box_max[1])
+            corners = np.array([[x, y, z] for x in xs for y in ys for z in depth])
             world = self.points_to_world(corners)
             return np.stack([world.min(axis=0), world.max(axis=0)])
         return np.stack([self.box_min, self.box_max]) / self.scale + self.center
@@ -144,7 +145,8 @@ class SceneFrame:
         oz = np.minimum(o[:, 2], -1e-9)
         extent = self._extent()
         o_ndc = np.stack([-ax * o[:, 0] / oz, -ay * o[:, 1] / oz, 1.0 + 2.0 * near / oz], axis=1) * extent
-        d_ndc = np.stack([-ax * (d[:, 0] / dz - o[:, 0] / oz), -ay * (d[:, 1] / dz - o[:, 1] / oz), -2.0 * near / oz], axis=1) * extent
+        d_ndc = np.stack([-ax * (d[:, 0] / dz - o[:, 0] / oz), -ay * (d[:, 1] / dz - o[:, 1] / oz), -2.0 * near / oz],
+                         axis=1) * extent
         return o_ndc, d_ndc / np.linalg.norm(d_ndc, axis=-1, keepdims=True)
 
     def distances_to_world(self, origins_world: np.ndarray, origins: np.ndarray, directions: np.ndarray,
@@ -299,7 +301,8 @@ def ndc_frame(cameras_c2w: np.ndarray, near_far: np.ndarray, camera: tuple[float
     extent = np.array([1.0, float(height) / float(width), NDC_DEPTH_EXTENT])
     ndc = {"rotation": rotation.tolist(), "fx": float(fx), "fy": float(fy), "width": int(width), "height": int(height),
            "near": 1.0, "far": far, "extent": extent.tolist()}
-    frame = SceneFrame(c2w[:, :3, 3].mean(axis=0), scale, -extent, extent, "none", "box", 0.0, 1000.0, "linear", ndc=ndc)
+    frame = SceneFrame(c2w[:, :3, 3].mean(axis=0), scale, -extent, extent, "none", "box", 0.0, 1000.0, "linear",
+                       ndc=ndc)
     # widen x and y to every camera's view (the reference camera's frustum is NDC's ±1): image corners at both bounds
     corners = []
     for pose, (near, far_bound) in zip(c2w, bounds):

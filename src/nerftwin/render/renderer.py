@@ -96,7 +96,10 @@ def render_pixels(
     def world(t: np.ndarray) -> np.ndarray:
         return frame.distances_to_world(world_origins, origins, directions, t).astype(np.float32)
     median = world(out["depth_median"])
-    spread = out["depth_spread"] / frame.scale if not frame.is_ndc else np.abs(world(out["depth_median"] + out["depth_spread"]) - median)
+    if frame.is_ndc:
+        spread = np.abs(world(out["depth_median"] + out["depth_spread"]) - median)
+    else:
+        spread = out["depth_spread"] / frame.scale
     spread = np.where(np.isfinite(spread), spread, np.inf).astype(np.float32)
     return {"rgb": np.clip(out["rgb"], 0.0, 1.0), "depth": world(out["depth"]), "depth_median": median,
             "depth_spread": spread, "accumulation": out["accumulation"]}

@@ -98,6 +98,20 @@ def loose_region(cameras: Cameras) -> np.ndarray:
     return np.stack([point - half, point + half])
 
 
+def frusta_box(cameras: Cameras, near_far: np.ndarray) -> np.ndarray:
+    """(2, 3) the box around every camera's view between its depth bounds ``near_far`` (N, 2): the image
+    corners at the near and the far depth (along the optical axis)."""
+    corners = []
+    for i in range(len(cameras)):
+        pose, (near, far) = cameras.c2w[i], near_far[i]
+        for u in (0.0, float(cameras.width[i])):
+            for v in (0.0, float(cameras.height[i])):
+                ray = pose[:3, :3] @ np.array([(u - cameras.cx[i]) / cameras.fx[i], -(v - cameras.cy[i]) / cameras.fy[i], -1.0])
+                corners += [pose[:3, 3] + depth * ray for depth in (near, far)]
+    corners = np.asarray(corners)
+    return np.stack([corners.min(axis=0), corners.max(axis=0)])
+
+
 def pixel_footprint(cameras: Cameras, target: np.ndarray) -> float:
     """World size of one pixel at the median distance of the cameras from ``target`` (3,)."""
     distance = np.linalg.norm(cameras.centers - np.asarray(target, dtype=np.float64), axis=1)
@@ -118,7 +132,8 @@ def grid_centres(box: np.ndarray, resolution: int) -> tuple[np.ndarray, np.ndarr
     return centres, shape, side
 
 
-def _hull_pass(cameras: Cameras, outside_distance: list[np.ndarray], box: np.ndarray, resolution: int) -> np.ndarray | None:
+def _hull_pass(cameras: Cameras, outside_distance: list[np.ndarray], box: np.ndarray,
+               resolution: int) -> np.ndarray | None:
     """One carving pass over ``box``: the box of the voxels that stay, or None when none does."""
     import scipy.ndimage as ndi
 
@@ -131,12 +146,15 @@ def _hull_pass(cameras: Cameras, outside_distance: list[np.ndarray], box: np.nda
         uv, depth = project_points(cameras, i, centres)
         front = depth > 1e-9
         radius_px = np.where(front, radius_world * float(cameras.fx[i]) / np.maximum(depth, 1e-9), 0.0)
-        inside = front & (radius_px < HULL_MAX_RADIUS * max(h, w)) & (uv[:, 0] >= -radius_px) & (uv[:, 0] < w + radius_px) & (uv[:, 1] >= -radius_px) & (uv[:, 1] < h + radius_px)
+        in_frame = ((uv[:, 0] >= -radius_px) & (uv[:, 0] < w + radius_px)
+                    & (uv[:, 1] >= -radius_px) & (uv[:, 1] < h + radius_px))
+        inside = front & (radius_px < HULL_MAX_RADIUS * max(h, w)) & in_frame
         u = np.clip(uv[inside, 0], 0, w - 1).astype(np.int64)
         v = np.clip(uv[inside, 1], 0, h - 1).astype(np.int64)
         seen[inside] += 1
         rejected[np.flatnonzero(inside)[distance[v, u] > radius_px[inside] + 1.0]] += 1
-    keep = (seen >= max(2, HULL_MIN_VIEWS * len(outside_distance))) & (rejected <= np.maximum(0, np.floor(HULL_REJECT_FRACTION * seen)))
+    allowed = np.maximum(0, np.floor(HULL_REJECT_FRACTION * seen))
+    keep = (seen >= max(2, HULL_MIN_VIEWS * len(outside_distance))) & (rejected <= allowed)
     if not keep.any():
         return None
     labels, n = ndi.label(keep.reshape(tuple(shape)))
@@ -176,8 +194,8 @@ def visual_hull_box(
     if box is None:
         return None
     pad = 0.1 * (box[1] - box[0]).max()
-    refined = _hull_pass(cameras, outside, np.stack([np.maximum(box[0] - pad, region[0]), np.minimum(box[1] + pad, region[1])]),
-                         resolution)
+    grown = np.stack([np.maximum(box[0] - pad, region[0]), np.minimum(box[1] + pad, region[1])])
+    refined = _hull_pass(cameras, outside, grown, resolution)
     return box if refined is None else refined
 
 
@@ -190,7 +208,8 @@ def sparse_points_box(xyz: np.ndarray, percentile: float = 1.0, margin: float = 
         xyz: (N, 3) sparse points, N ≥ 4.
     """
     if len(xyz) < 4:
-        raise InputError(f"only {len(xyz)} sparse points: cannot bound the scene; run `nerftwin poses` with more frames")
+        raise InputError(f"only {len(xyz)} sparse points: cannot bound the scene; "
+                         "run `nerftwin poses` with more frames")
     lo, hi = np.percentile(xyz, percentile, axis=0), np.percentile(xyz, 100.0 - percentile, axis=0)
     pad = margin * max(float((hi - lo).max()), 1e-6)
     return np.stack([lo - pad, hi + pad])

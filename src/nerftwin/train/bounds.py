@@ -9,8 +9,10 @@ set has (issue 25):
    few hundred steps on shrunk images; the box of its occupied space, with a margin. Where the images
    have silhouettes (RGBA, or masks used as alpha) their visual hull first shrinks the region;
 5. ``visual_hull``: that hull's box alone, where no coarse pass is run or it finds nothing;
-6. ``near_far`` / ``cameras``: forward-facing captures (LLFF's depth bounds) and captures whose
-   cameras look outwards keep the unbounded set-up (``render.frame.make_frame``).
+6. ``near_far`` / ``cameras``: forward-facing captures (LLFF's depth bounds) of a scene that reaches
+   to the horizon (no uniform backdrop) and captures whose cameras look outwards keep the unbounded
+   set-up (NDC; contraction: ``render.frame.make_frame``). A forward-facing capture of an object on a
+   uniform backdrop is searched as above, inside the box of its views between the depth bounds.
 
 The loose region is the format's default box where it has one, else a cube around the point the
 cameras look at (``scene.bounds.loose_region``). The grid resolution follows the pixel footprint
@@ -29,7 +31,8 @@ import torch
 
 from nerftwin.errors import InputError
 from nerftwin.render.frame import make_frame
-from nerftwin.scene.bounds import camera_layout, loose_region, pixel_footprint, sparse_points_box, visual_hull_box
+from nerftwin.scene.bounds import (camera_layout, frusta_box, loose_region, pixel_footprint, sparse_points_box,
+                                   visual_hull_box)
 from nerftwin.scene.dataset import Dataset
 
 METHODS = ("given", "data_set", "sparse_points", "visual_hull", "coarse_pass", "near_far", "cameras")
@@ -98,7 +101,7 @@ class BoundsChoice:
             "given": "given by --scene-box",
             "data_set": "the data set's scene_box",
             "sparse_points": "the extent of the sparse SfM points",
-            "visual_hull": "the visual hull of the images' alpha",
+            "visual_hull": "the visual hull of the silhouettes (alpha, masks or a uniform backdrop)",
             "coarse_pass": f"a {COARSE_STEPS}-step coarse pass over the loose region",
             "near_far": "forward-facing cameras: between the depth bounds",
             "cameras": "cameras looking outwards: the cameras' box, the rest contracted",
@@ -106,8 +109,10 @@ class BoundsChoice:
         if self.box is None:
             return f"scene: {reasons[self.method]} ({self.layout} cameras)"
         size = self.box[1] - self.box[0]
-        text = f"scene box {_fmt(self.box[0])} – {_fmt(self.box[1])} ({' × '.join(f'{s:.3g}' for s in size)}) from {reasons[self.method]}"
-        return text + f" ({self.layout} cameras, {self.seconds:.1f} s)" if self.seconds >= 0.05 else text + f" ({self.layout} cameras)"
+        sides = " × ".join(f"{s:.3g}" for s in size)
+        text = f"scene box {_fmt(self.box[0])} – {_fmt(self.box[1])} ({sides}) from {reasons[self.method]}"
+        took = f", {self.seconds:.1f} s" if self.seconds >= 0.05 else ""
+        return text + f" ({self.layout} cameras{took})"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (``config.json``'s ``bounds``)."""
@@ -154,7 +159,9 @@ def backdrop_silhouettes(dataset: Dataset, frames: np.ndarray | None = None) -> 
 
 def _alpha_or_full(dataset: Dataset, i: int) -> np.ndarray:
     alpha = dataset.alpha(i)
-    return np.ones((int(dataset.cameras.height[i]), int(dataset.cameras.width[i])), np.float32) if alpha is None else alpha
+    if alpha is None:
+        return np.ones((int(dataset.cameras.height[i]), int(dataset.cameras.width[i])), np.float32)
+    return alpha
 
 
 def sparse_points_file(dataset: Dataset) -> np.ndarray | None:
@@ -190,21 +197,23 @@ def find_bounds(
     if given is not None:
         box = np.asarray(given, dtype=np.float64)
         if box.shape != (2, 3) or not np.all(box[1] > box[0]):
-            raise InputError(f"--scene-box must be min_x,min_y,min_z,max_x,max_y,max_z with max > min, got {box.ravel().tolist()}")
+            raise InputError("--scene-box must be min_x,min_y,min_z,max_x,max_y,max_z with max > min, "
+                             f"got {box.ravel().tolist()}")
         return BoundsChoice(box, "given", layout)
     if dataset.scene_box is not None and not dataset.scene_box_is_loose:
         return BoundsChoice(np.asarray(dataset.scene_box, dtype=np.float64), "data_set", layout)
-    if layout == "forward" and dataset.near_far is not None:
-        return BoundsChoice(None, "near_far", layout)
-    if layout != "inward" and dataset.scene_box is None:
+    silhouettes = silhouette_source(dataset, mask_mode) if layout != "outward" else None
+    if layout == "forward" and dataset.near_far is not None and silhouettes is None:
+        return BoundsChoice(None, "near_far", layout)  # a scene reaching to the horizon: NDC
+    forward = layout == "forward" and dataset.near_far is not None  # with a uniform backdrop, searched like an object
+    if not forward and layout != "inward" and dataset.scene_box is None:
         return BoundsChoice(None, "cameras", layout)
     start = time.perf_counter()
     sparse = sparse_points_file(dataset)
     if sparse is not None:
         return BoundsChoice(sparse_points_box(sparse), "sparse_points", layout, seconds=time.perf_counter() - start)
     region = _loose_region(dataset, layout)
-    silhouettes = silhouette_source(dataset, mask_mode)
-    method = "data_set" if dataset.scene_box is not None else "cameras"
+    method = "data_set" if dataset.scene_box is not None else "near_far" if forward else "cameras"
     if silhouettes is not None:
         status("finding the scene: the visual hull of the silhouettes")
         hull = visual_hull_box(dataset.cameras, silhouettes, region)
@@ -215,14 +224,17 @@ def find_bounds(
         box = coarse(region)
         if box is not None:
             return BoundsChoice(_grow(box, region), "coarse_pass", layout, region, time.perf_counter() - start)
-    if method == "cameras":
-        return BoundsChoice(None, "cameras", layout)
+    if method in ("cameras", "near_far"):
+        return BoundsChoice(None, method, layout)
     return BoundsChoice(region, method, layout, region, time.perf_counter() - start)
 
 
 def _loose_region(dataset: Dataset, layout: str) -> np.ndarray:
-    """Where to look: instant-ngp's ``aabb_scale`` cube; for inward cameras, else, the cube they film
-    (Blender's default cube is a convention its own scenes keep, not evidence about this one)."""
+    """Where to look: instant-ngp's ``aabb_scale`` cube; for forward cameras with depth bounds, the box
+    of their views between them; for inward cameras, else, the cube they film (Blender's default cube
+    is a convention its own scenes keep, not evidence about this one)."""
+    if layout == "forward" and dataset.near_far is not None:
+        return frusta_box(dataset.cameras, dataset.near_far)
     if dataset.scene_box is not None and (dataset.format != "blender" or layout != "inward"):
         return np.asarray(dataset.scene_box, dtype=np.float64)
     return loose_region(dataset.cameras)
@@ -238,7 +250,8 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
                     seed: int = 0) -> np.ndarray | None:
     """DVGO's coarse geometry search: a coarse grid over ``region`` trained for ``COARSE_STEPS`` steps on
     shrunk images; the (2, 3) world box of where ``COARSE_RAYS`` of its training rays end (their median
-    depth, on rays it renders at least half opaque whose colour is not the background's), between the ``COARSE_PERCENTILE``-th and
+    depth, on rays it renders at least half opaque whose colour is not the background's), between the
+    ``COARSE_PERCENTILE``-th and
     (100 − it)-th point on each axis; None when no ray does.
 
     Opaque images are fitted with a learned background colour (so the box's faces need not paint
@@ -256,7 +269,8 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
     pool = build_ray_pool(dataset, dataset.split("train"), frame, downscale, mask_mode, device)
     opaque = bool(torch.all(pool.alpha > 0.999))
     background = "learned" if opaque else (background if background in ("white", "black") else "white")
-    config = TrainConfig(model="fast", batch_size=COARSE_BATCH, background=background, seed=seed, max_steps=COARSE_STEPS)
+    config = TrainConfig(model="fast", batch_size=COARSE_BATCH, background=background, seed=seed,
+                         max_steps=COARSE_STEPS)
     torch.manual_seed(seed)
     model = FastModel(FastConfig(resolution=COARSE_RESOLUTION, resolution_start=COARSE_RESOLUTION, upsample_steps=(),
                                  keep_faces=False), "none")
@@ -282,7 +296,8 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
         white = torch.ones(len(index), 3, device=device)
         out = model.render_rays(pool.origins[index], pool.directions[index], pool.near[index], pool.far[index], white,
                                 spacing=frame.spacing, perturb=False)
-    behind = model.learned_background() if opaque else torch.ones(3, device=device) * (0.0 if background == "black" else 1.0)
+    fixed = torch.full((3,), 0.0 if background == "black" else 1.0, device=device)
+    behind = model.learned_background() if opaque else fixed
     target = pool.target(index, behind.expand(len(index), 3))
     unlike = (target - behind).abs().amax(dim=1) > COARSE_UNLIKE  # a pixel the background cannot explain
     ends = (out["accumulation"] >= 0.5) & unlike
@@ -296,7 +311,8 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
     return np.stack([np.maximum(lo, region[0]), np.minimum(hi, region[1])])
 
 
-def grid_resolution(box: np.ndarray, cameras: Any, downscale: int, max_memory_bytes: int, n_sh: int = 4) -> tuple[int, str]:
+def grid_resolution(box: np.ndarray, cameras: Any, downscale: int, max_memory_bytes: int,
+                    n_sh: int = 4) -> tuple[int, str]:
     """Grid points along ``box``'s longest side: ``POINTS_PER_FOOTPRINT`` per pixel footprint at the typical camera
     distance (``scene.bounds.pixel_footprint`` at training resolution), at least ``RESOLUTION_MIN``,
     at most what ``max_memory_bytes`` holds at ``BYTES_PER_GRID_POINT``; and why, in words."""
@@ -306,14 +322,16 @@ def grid_resolution(box: np.ndarray, cameras: Any, downscale: int, max_memory_by
     size = box[1] - box[0]
     footprint = pixel_footprint(training_cameras(cameras, downscale), box.mean(axis=0))
     wanted = int(math.ceil(POINTS_PER_FOOTPRINT * float(size.max()) / footprint))
-    return _fit(wanted, size, max_memory_bytes, n_sh, f"pixel footprint {footprint:.3g} at the cameras' median distance")
+    why = f"pixel footprint {footprint:.3g} at the cameras' median distance"
+    return _fit(wanted, size, max_memory_bytes, n_sh, why)
 
 
 def ndc_resolution(width_px: int, extent: np.ndarray, max_memory_bytes: int, n_sh: int = 4) -> tuple[int, str]:
     """Grid points across an NDC box (half-sides ``extent`` (3,), 1 across the image width): ``POINTS_PER_FOOTPRINT``
     per pixel of the reference camera's ``width_px`` (at training resolution), within the memory budget."""
     wanted = int(math.ceil(POINTS_PER_FOOTPRINT * width_px))
-    return _fit(wanted, 2.0 * np.asarray(extent, dtype=np.float64), max_memory_bytes, n_sh, f"{width_px}-pixel-wide images in NDC")
+    size = 2.0 * np.asarray(extent, dtype=np.float64)
+    return _fit(wanted, size, max_memory_bytes, n_sh, f"{width_px}-pixel-wide images in NDC")
 
 
 def _fit(wanted: int, size: np.ndarray, max_memory_bytes: int, n_sh: int, why: str) -> tuple[int, str]:

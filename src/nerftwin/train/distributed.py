@@ -104,6 +104,16 @@ class DistContext:
             for tensor in list(model.parameters()) + list(model.buffers()):
                 self._broadcast_(tensor.data)
 
+    def broadcast_array(self, array: "np.ndarray") -> "np.ndarray":
+        """Rank 0's float array of the same shape on every rank (collective); the array itself when alone."""
+        if not self.active:
+            return array
+        import numpy as np
+
+        tensor = torch.as_tensor(np.asarray(array, dtype=np.float64), device=self._device()).clone()
+        self._broadcast_(tensor)
+        return tensor.cpu().numpy()
+
     def _broadcast_(self, tensor: torch.Tensor) -> None:
         if tensor.dtype == torch.bool:  # gloo has no bool collectives
             as_bytes = tensor.to(torch.uint8)

@@ -110,7 +110,8 @@ class TrainConfig:
         if self.scene_box is not None:
             box = tuple(float(v) for v in self.scene_box)
             if len(box) != 6 or not all(hi > lo for lo, hi in zip(box[:3], box[3:])):
-                raise InputError(f"scene_box must be 6 numbers min_x,min_y,min_z,max_x,max_y,max_z with max > min, got {list(box)}")
+                raise InputError("scene_box must be 6 numbers min_x,min_y,min_z,max_x,max_y,max_z with max > min, "
+                                 f"got {list(box)}")
             self.scene_box = box
         if self.max_memory < 0:
             raise InputError(f"max_memory must be ≥ 0 GB, got {self.max_memory}")
@@ -233,9 +234,10 @@ def train(
             raise CheckpointError(f"{ckpt_file} was trained on {len(previous.cameras)} images but the data set has {len(dataset)}; resume on the same data")
         mconfig = previous.model_config
     else:
-        frame, mconfig = _choose_frame(dataset, config, model_overrides, device, status)
+        frame, mconfig = _choose_frame(dataset, config, model_overrides, device, status, ctx)
     if config.background == "auto":  # resolved once; the checkpoint keeps the choice (and a resume reuses it)
-        config = dataclasses.replace(config, background=auto_background(dataset, config.mask_mode, frame.contraction, frame.is_ndc))
+        chosen = auto_background(dataset, config.mask_mode, frame.contraction, frame.is_ndc)
+        config = dataclasses.replace(config, background=chosen)
     if config.background == "random" and not _has_alpha(dataset, config.mask_mode):
         raise InputError("background 'random' needs images with alpha or masks with mask_mode 'alpha'; use white, black or learned")
 
@@ -349,30 +351,37 @@ def train(
 
 
 def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[str, Any] | None, device: torch.device,
-                  status: Callable[[str], None]) -> tuple[SceneFrame, Any]:
+                  status: Callable[[str], None], ctx: DistContext = SINGLE) -> tuple[SceneFrame, Any]:
     """The normalised frame (box found by ``train.bounds.find_bounds``) and the model config, whose
-    grid resolution follows the pixel footprint unless the user set it; both recorded in ``frame.choice``."""
+    grid resolution follows the pixel footprint unless the user set it; both recorded in ``frame.choice``.
+    In a distributed run every rank takes rank 0's box (a coarse pass on a GPU need not repeat exactly)."""
     from nerftwin.train.bounds import coarse_pass_box, find_bounds, grid_memory_bytes, grid_resolution, ndc_resolution
 
     given = None if config.scene_box is None else np.reshape(np.asarray(config.scene_box, dtype=np.float64), (2, 3))
-    choice = find_bounds(dataset, config.mask_mode, given,
-                         lambda region: coarse_pass_box(dataset, region, config.mask_mode, config.background, device, config.seed),
-                         status)
+    def coarse(region: np.ndarray) -> np.ndarray | None:
+        return coarse_pass_box(dataset, region, config.mask_mode, config.background, device, config.seed)
+
+    choice = find_bounds(dataset, config.mask_mode, given, coarse, status)
+    if choice.box is not None:
+        choice.box = ctx.broadcast_array(choice.box)
     near_far = dataset.near_far if choice.method == "near_far" else None
     cams = dataset.cameras
-    reference = (float(np.median(cams.fx)), float(np.median(cams.fy)), int(np.median(cams.width)), int(np.median(cams.height)))
+    reference = (float(np.median(cams.fx)), float(np.median(cams.fy)), int(np.median(cams.width)),
+                 int(np.median(cams.height)))
     frame = make_frame(cams.c2w, choice.box, near_far, config.contraction, config.near_plane, config.far_plane,
                        ndc_camera=reference if choice.layout == "forward" and near_far is not None else None)
     mconfig = model_config(config.model, model_overrides)
     record = choice.to_dict()
-    automatic = hasattr(mconfig, "resolution") and "resolution" not in (model_overrides or {}) and frame.contraction == "none"
+    user_set = "resolution" in (model_overrides or {})
+    automatic = hasattr(mconfig, "resolution") and not user_set and frame.contraction == "none"
     n_sh = (int(getattr(mconfig, "sh_degree", 1)) + 1) ** 2
     resolution = None
     if automatic and frame.is_ndc:
         width = int(round(reference[2] / config.downscale))
         resolution, why = ndc_resolution(width, frame.box_max, grid_memory_bytes(config.max_memory), n_sh)
     elif automatic and choice.box is not None:
-        resolution, why = grid_resolution(choice.box, dataset.cameras, config.downscale, grid_memory_bytes(config.max_memory), n_sh)
+        resolution, why = grid_resolution(choice.box, dataset.cameras, config.downscale,
+                                          grid_memory_bytes(config.max_memory), n_sh)
     if resolution is not None:
         start = min(getattr(mconfig, "resolution_start", resolution), resolution)
         mconfig = dataclasses.replace(mconfig, resolution=resolution, resolution_start=start)
@@ -384,10 +393,11 @@ def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[s
         else:
             record["voxel_size"] = float((choice.box[1] - choice.box[0]).max()) / steps
         record.setdefault("resolution", int(mconfig.resolution))
-        record.setdefault("resolution_reason", "set by the user" if "resolution" in (model_overrides or {}) else "the model's default")
+        record.setdefault("resolution_reason", "set by the user" if user_set else "the model's default")
     frame.choice = record
     if "voxel_size" in record:
-        grid = f"; grid {record['resolution']} along its longest side, voxel {record['voxel_size']:.3g} ({record['resolution_reason']})"
+        grid = (f"; grid {record['resolution']} along its longest side, voxel {record['voxel_size']:.3g}"
+                f" ({record['resolution_reason']})")
     elif "voxel_size_px" in record:
         grid = (f"; NDC grid {record['resolution']} across the image, {record['voxel_size_px']:.2g} px a voxel"
                 f" ({record['resolution_reason']})")
