@@ -304,13 +304,11 @@ def ndc_frame(cameras_c2w: np.ndarray, near_far: np.ndarray, camera: tuple[float
     frame = SceneFrame(c2w[:, :3, 3].mean(axis=0), scale, -extent, extent, "none", "box", 0.0, 1000.0, "linear",
                        ndc=ndc)
     # widen x and y to every camera's view (the reference camera's frustum is NDC's ±1): image corners at both bounds
-    corners = []
-    for pose, (near, far_bound) in zip(c2w, bounds):
-        for u in (-0.5, 0.5):
-            for v in (-0.5, 0.5):
-                ray = pose[:3, :3] @ np.array([u * width / fx, v * height / fy, -1.0])
-                corners += [pose[:3, 3] + depth * ray for depth in (near, far_bound)]
-    reach = np.abs(frame.points_to_model(np.asarray(corners))[:, :2]) / extent[:2]
+    from nerftwin.scene.bounds import frustum_corners
+    from nerftwin.scene.cameras import Cameras
+
+    views = Cameras(c2w, fx, fy, width / 2.0, height / 2.0, int(width), int(height))
+    reach = np.abs(frame.points_to_model(frustum_corners(views, bounds))[:, :2]) / extent[:2]
     side = np.clip(reach.max(axis=0), 1.0, NDC_MAX_SIDE)
     frame.box_min[:2], frame.box_max[:2] = -side * extent[:2], side * extent[:2]
     return frame

@@ -98,17 +98,23 @@ def loose_region(cameras: Cameras) -> np.ndarray:
     return np.stack([point - half, point + half])
 
 
-def frusta_box(cameras: Cameras, near_far: np.ndarray) -> np.ndarray:
-    """(2, 3) the box around every camera's view between its depth bounds ``near_far`` (N, 2): the image
-    corners at the near and the far depth (along the optical axis)."""
+def frustum_corners(cameras: Cameras, near_far: np.ndarray) -> np.ndarray:
+    """(8N, 3) world points: every camera's four image corners at its near and its far depth ``near_far``
+    (N, 2), depths along the optical axis."""
     corners = []
     for i in range(len(cameras)):
         pose, (near, far) = cameras.c2w[i], near_far[i]
         for u in (0.0, float(cameras.width[i])):
             for v in (0.0, float(cameras.height[i])):
-                ray = pose[:3, :3] @ np.array([(u - cameras.cx[i]) / cameras.fx[i], -(v - cameras.cy[i]) / cameras.fy[i], -1.0])
+                pixel = np.array([(u - cameras.cx[i]) / cameras.fx[i], -(v - cameras.cy[i]) / cameras.fy[i], -1.0])
+                ray = pose[:3, :3] @ pixel
                 corners += [pose[:3, 3] + depth * ray for depth in (near, far)]
-    corners = np.asarray(corners)
+    return np.asarray(corners)
+
+
+def frusta_box(cameras: Cameras, near_far: np.ndarray) -> np.ndarray:
+    """(2, 3) the box around every camera's view between its depth bounds ``near_far`` (N, 2)."""
+    corners = frustum_corners(cameras, near_far)
     return np.stack([corners.min(axis=0), corners.max(axis=0)])
 
 
