@@ -202,10 +202,10 @@ def find_bounds(
         return BoundsChoice(box, "given", layout)
     if dataset.scene_box is not None and not dataset.scene_box_is_loose:
         return BoundsChoice(np.asarray(dataset.scene_box, dtype=np.float64), "data_set", layout)
-    silhouettes = silhouette_source(dataset, mask_mode) if layout != "outward" else None
-    if layout == "forward" and dataset.near_far is not None and silhouettes is None:
-        return BoundsChoice(None, "near_far", layout)  # a scene reaching to the horizon: NDC
     forward = layout == "forward" and dataset.near_far is not None  # with a uniform backdrop, searched like an object
+    silhouettes = silhouette_source(dataset, mask_mode) if forward else None
+    if forward and silhouettes is None:
+        return BoundsChoice(None, "near_far", layout)  # a scene reaching to the horizon: NDC
     if not forward and layout != "inward" and dataset.scene_box is None:
         return BoundsChoice(None, "cameras", layout)
     start = time.perf_counter()
@@ -213,6 +213,8 @@ def find_bounds(
     if sparse is not None:
         return BoundsChoice(sparse_points_box(sparse), "sparse_points", layout, seconds=time.perf_counter() - start)
     region = _loose_region(dataset, layout)
+    if silhouettes is None and layout != "outward":  # read only now: SfM points, where present, need no images
+        silhouettes = silhouette_source(dataset, mask_mode)
     method = "data_set" if dataset.scene_box is not None else "near_far" if forward else "cameras"
     if silhouettes is not None:
         status("finding the scene: the visual hull of the silhouettes")
