@@ -45,6 +45,8 @@ def main() -> None:
     parser.add_argument("--layouts", type=int, default=30, help="layouts per backdrop (seeds first-seed, first-seed + 1, ...)")
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--backdrops", default="green,white,grey,black")
+    parser.add_argument("--all-surfaces", action="store_true",
+                        help="keep surface points no camera of the orbit sees (the floor under a sphere, undersides)")
     args = parser.parse_args()
 
     from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
@@ -53,7 +55,7 @@ def main() -> None:
     rows = []
     for backdrop in args.backdrops.split(","):
         for seed in range(args.first_seed, args.first_seed + args.layouts):
-            layout = layout_cloud(seed, backdrop)
+            layout = layout_cloud(seed, backdrop, seen_only=not args.all_surfaces)
             cloud = layout.truth.cloud
             start = time.perf_counter()
             result = isolate_objects(cloud.xyz, cloud.rgb, IsolateConfig())

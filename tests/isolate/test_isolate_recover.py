@@ -131,3 +131,24 @@ def test_recovery_errors():
         recover_radius(xyz, objects, 0.02, steps=-1)
     # nothing to grow from: unchanged
     np.testing.assert_array_equal(recover_radius(xyz, np.full(3, NOISE), 0.02), np.full(3, NOISE))
+
+
+def test_feet_stand_raised_under_the_part_by_hand():
+    from nerftwin.isolate.recover import recover_feet
+
+    floor = Plane(normal=(0.0, 0.0, 1.0), offset=0.0, band=0.008, n_inliers=1000, sigma=0.002)
+    # A wall of object 0 in the plane x = 0, from just above the band (z 9 mm) to 3 cm, points 2 mm apart.
+    y, z = np.meshgrid(np.arange(0.0, 0.04, 0.002), np.arange(0.009, 0.03, 0.002))
+    wall = np.c_[np.zeros(y.size), y.ravel(), z.ravel()]
+    probes = np.array([
+        [0.0005, 0.02, 0.005],  # under the wall, 2.5 σ up: its foot
+        [0.004, 0.02, 0.005],  # 4 mm out along the floor: within 3 σ = 6 mm (more than 2 spacings = 4 mm)
+        [0.0005, 0.02, 0.003],  # 1.5 σ up: as likely the floor's own noise
+        [0.015, 0.02, 0.006],  # 15 mm out: a floor point, however high
+        [0.0, 0.02, -0.006],  # under the floor, the other side
+    ])
+    xyz = np.concatenate([wall, probes])
+    objects = np.r_[np.zeros(len(wall)), np.full(len(probes), NOISE)].astype(np.int64)
+    candidates = np.r_[np.zeros(len(wall), bool), np.ones(len(probes), bool)]
+    out = recover_feet(xyz, objects, [floor], candidates, tau=0.02)
+    assert out[len(wall):].tolist() == [0, 0, NOISE, NOISE, NOISE]

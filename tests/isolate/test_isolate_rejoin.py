@@ -12,7 +12,7 @@ import pytest
 
 from nerftwin.isolate.cluster import NOISE
 from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
-from nerftwin.isolate.recover import rejoin_objects
+from nerftwin.isolate.recover import CHAIN_STEPS, absorb_painted, rejoin_objects
 from nerftwin.synthetic.clouds import export_like_cloud
 from nerftwin.synthetic.layouts import score_isolation
 from nerftwin.synthetic.primitives import Box, Cylinder
@@ -85,6 +85,49 @@ def test_a_stripe_at_45_degrees_does_not_split_a_box():
     assert 0.1 < painted.mean() < 0.5  # the stripe is really there, across the part
     assert len(_cut_then_rejoined(truth, "slanted")) == 1
     _check(truth)
+
+
+def test_a_bar_painted_further_than_the_chain_reaches_comes_back_whole(monkeypatch):
+    # A bar lying on the floor, its last 10 cm backdrop green: more than the chain's (1 + CHAIN_STEPS) τ.
+    assert (1 + CHAIN_STEPS) * 0.02 < 0.10
+    bar = SceneObject("bar", "object", (0.8, 0.3, 0.1), [Box((0.0, 0.0, 0.008), (0.1, 0.008, 0.008))],
+                      bands=[ColourBand(axis=0, lo=0.0, hi=0.2, colour=GREEN)])
+    truth = _cloud(_scene([bar]), seed=3, noise=0.0005)
+    painted = np.all(np.isclose(truth.scene.objects[2].albedo(truth.surface[truth.label == 3]), GREEN), axis=1)
+    assert 0.4 < painted.mean() < 0.6
+    # Scored above the floor's band (4 σ): the painted sides' last 2 mm lie among the floor's points.
+    clear = truth.cloud.xyz[:, 2] > 0.002
+    result = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, IsolateConfig(**WHOLE_GREEN))
+    score = score_isolation(result.objects, truth, keep=clear)
+    assert score["count_ok"] and score["worst_precision"] >= 0.98 and score["worst_recall"] >= 0.98, score
+    import nerftwin.isolate.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "absorb_painted", lambda xyz, objects, *args: objects)
+    result = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, IsolateConfig(**WHOLE_GREEN))
+    assert score_isolation(result.objects, truth, keep=clear)["worst_recall"] < 0.95  # the chain alone stops short
+
+
+def test_absorb_painted_by_hand():
+    # Object 0: a 10 × 10 patch at z = 0 (5 mm spacing); object 1: one at x ≥ 0.2. Painted (backdrop-coloured)
+    # sheets: A touches object 0 only; B touches both; C touches object 0 but has more points than it.
+    grid = np.stack(np.meshgrid(np.arange(10), np.arange(10)), -1).reshape(-1, 2) * 0.005
+    flat = lambda x0, n=10: np.c_[np.stack(np.meshgrid(np.arange(n), np.arange(10)), -1).reshape(-1, 2) * 0.005 + [x0, 0], np.zeros(n * 10)]
+    obj0, obj1 = np.c_[grid, np.zeros(100)], np.c_[grid + [0.2, 0], np.zeros(100)]
+    a = flat(0.05, 4) + [0, 0, 0.0]  # x 0.05..0.065, next to object 0
+    b = flat(0.1, 20) + [0, 0, 0.0]  # x 0.10..0.195: from object 0's reach to object 1's
+    xyz = np.concatenate([obj0, obj1, a, b])
+    objects = np.r_[np.zeros(100), np.ones(100), np.full(40, NOISE), np.full(200, NOISE)].astype(np.int64)
+    objects[200] = 0  # one point of A already recovered by object 0
+    objects[240], objects[439] = 0, 1  # B holds recovered points of both objects
+    painted = np.r_[np.zeros(200, bool), np.ones(240, bool)]
+    out = absorb_painted(xyz, objects, painted, eps=0.008, min_points=4)
+    assert (out[200:240] == 0).all()  # A is object 0's
+    assert (out[241:439] == NOISE).all()  # B is left alone
+    c_xyz = np.concatenate([obj0, flat(0.05, 12)])  # C: 120 points beside object 0's 100
+    c_obj = np.r_[np.zeros(100), np.full(120, NOISE)].astype(np.int64)
+    c_obj[100] = 0
+    out = absorb_painted(c_xyz, c_obj, np.r_[np.zeros(100, bool), np.ones(120, bool)], eps=0.008, min_points=4)
+    assert (out[101:] == NOISE).all()  # outweighs the part: left alone
 
 
 def test_two_parts_3cm_apart_with_a_green_band_between_them_on_the_floor_stay_two():

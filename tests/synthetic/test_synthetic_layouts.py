@@ -87,3 +87,28 @@ def test_bad_layout_arguments_say_what_to_change():
         random_layout(0, "purple")
     with pytest.raises(InputError, match="n_parts"):
         random_layout(0, "green", n_parts=0)
+
+
+def test_seen_from_drops_what_no_camera_of_the_orbit_sees():
+    from nerftwin.synthetic.clouds import orbit_directions, seen_from
+    from nerftwin.synthetic.primitives import Sphere
+    from nerftwin.synthetic.scene import Scene, SceneObject
+
+    directions = orbit_directions()
+    assert directions.shape == (36, 3) and np.allclose(np.linalg.norm(directions, axis=1), 1.0)
+    assert np.allclose(np.degrees(np.arcsin(directions[:, 2])).reshape(3, 12), [[20.0], [37.5], [55.0]])
+    ball = SceneObject("ball", "object", (0.2, 0.2, 0.8), [Sphere((0.0, 0.0, 0.02), 0.02)])
+    scene = Scene("test", [ball], background=(1.0, 1.0, 1.0), scene_box=np.array([[-0.1, -0.1, 0.0], [0.1, 0.1, 0.1]]))
+    up, down = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
+    points = np.array([
+        [0.002, 0.0, 0.0],  # floor at 0.1 r from the contact: every ray from it runs into the ball
+        [0.012, 0.0, 0.0],  # floor at 0.6 r: a low camera looking out sees under the overhang
+        [0.1, 0.0, 0.0],  # floor far away
+        [0.0, 0.0, 0.04],  # the ball's top
+        [0.0, 0.0, 0.0],  # its underside, facing the floor
+    ])
+    normals = np.array([up, up, up, up, down])
+    # By hand, the 0.6 r floor point and a ray out at 20°: with oc = (0.012, 0, -0.02) and d = (cos 20°, 0, sin 20°),
+    # b = oc·d = 0.0044 > 0 (the ball is behind) and b² - |oc|² + r² = -1.25e-4 < 0: no hit. At 0.1 r every
+    # direction of the orbit hits the ball.
+    assert seen_from(scene, points, normals, directions).tolist() == [False, True, True, True, False]

@@ -15,7 +15,7 @@ import numpy as np
 from nerftwin.errors import InputError
 from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, object_threshold, select_objects, smooth_positions
 from nerftwin.isolate.colour import HSVRange, auto_hsv_range, backdrop_kind, closer_to_backdrop, hsv_mask, rgb_to_hsv, shading_mask
-from nerftwin.isolate.recover import Plane, Rejoin, chain_recover, fit_backdrop_planes, on_planes, recover_feet, recover_radius, rejoin_objects
+from nerftwin.isolate.recover import Plane, Rejoin, absorb_painted, chain_recover, fit_backdrop_planes, on_planes, recover_feet, recover_radius, rejoin_objects
 
 RECOVER_METHODS = ("plane", "radius", "none")
 
@@ -291,11 +291,12 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
         objects = recover_radius(xyz, objects, config.recover_radius, candidates=candidates, steps=config.recover_steps)
         if config.recover == "plane" and config.rejoin:
             objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE))
+            objects = absorb_painted(xyz, objects, candidates & background, eps, config.min_points)
             grown = (objects != NOISE) & (before == NOISE)
             objects = np.where((labels != NOISE) & (objects == NOISE), labels, objects)  # the fragments, as themselves
             objects, rejoins = rejoin_objects(xyz, objects, grown & background, labels != NOISE, eps, config.min_points,
                                               config.outlier_neighbours, config.outlier_factor, place=place, anchors=anchors)
-            objects = recover_feet(xyz, objects, planes, in_band & background, grown & background, config.recover_radius)
+            objects = recover_feet(xyz, objects, planes, in_band & background, config.recover_radius)
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object
     rejoins = [replace(join, object=_final_index(objects, joined == join.clusters[0])) for join in rejoins]

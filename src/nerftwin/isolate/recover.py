@@ -299,27 +299,65 @@ def chain_recover(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: 
     return recover_radius(xyz, objects, tau, candidates=candidates, steps=CHAIN_STEPS, frontier=start, spreads=chain)
 
 
+def absorb_painted(xyz: np.ndarray, objects: np.ndarray, painted: np.ndarray, eps: float, min_points: int) -> np.ndarray:
+    """Give an object the rest of a backdrop-coloured surface that its recovery reached.
+
+    A stripe at 45° across a thin bar, or a bar's painted end, can run further than the chain's
+    ``CHAIN_STEPS`` rounds reach. DBSCAN (ε, MinPts) over the backdrop-coloured points off the
+    planes (``painted``) finds each such surface whole; one that holds recovered points of exactly
+    one object, and fewer points in all than that object has, is that object's. A backdrop patch
+    off the fitted planes that touches several parts, or outweighs the part it touches (an
+    unfitted wall, a thick floor's upper layer), is left alone.
+
+    Args:
+        xyz: (N, 3) positions.
+        objects: (N,) object index per point after recovery, ``NOISE`` for none.
+        painted: (N,) bool, backdrop-coloured points that may be re-added (off the planes).
+        eps: DBSCAN ε as used.
+        min_points: DBSCAN MinPts.
+
+    Returns:
+        (N,) int64 object index per point.
+    """
+    from nerftwin.isolate.cluster import dbscan
+
+    out = np.asarray(objects, dtype=np.int64).copy()
+    idx = np.flatnonzero(np.asarray(painted, dtype=bool))
+    if len(idx) < min_points or not (out[idx] != NOISE).any():
+        return out
+    labels = dbscan(np.asarray(xyz, dtype=np.float64)[idx], eps, min_points)
+    sizes = np.bincount(out[out != NOISE])
+    for label in np.unique(labels[labels != NOISE]):
+        members = idx[labels == label]
+        owners = np.unique(out[members][out[members] != NOISE])
+        if len(owners) == 1 and (out[members] == NOISE).any() and len(members) < sizes[owners[0]]:
+            out[members[out[members] == NOISE]] = owners[0]
+    return out
+
+
 FOOT_SIGMAS = 2.0
-FOOT_REACH = 2.0
-"""A band point higher than this many of the backdrop's noise σ, next to a stripe, is the stripe's foot."""
+"""A band point higher than this many of the backdrop's noise σ, beside a part, is the part's foot."""
+
+FOOT_REACH_SIGMAS = 3.0
+"""How far (in σ, or two point spacings where the cloud is sparser) a foot lies from the part above it, along the plane."""
 
 
-def recover_feet(xyz: np.ndarray, objects: np.ndarray, planes: list[Plane], candidates: np.ndarray, seeds: np.ndarray, tau: float) -> np.ndarray:
-    """Bring back the foot of a recovered stripe, inside a backdrop plane's band.
+def recover_feet(xyz: np.ndarray, objects: np.ndarray, planes: list[Plane], candidates: np.ndarray, tau: float) -> np.ndarray:
+    """Bring back the foot of a part, inside a backdrop plane's band.
 
     Where a backdrop-coloured stripe runs down to the floor, its last few millimetres lie within
-    the floor's band (4 σ of the floor's noise) and look like floor. A band point within τ of a
-    recovered stripe point (``seeds``, off the planes) is the stripe's foot when it stands higher
-    than ``FOOT_SIGMAS`` σ over the plane, on the stripe's side: the floor's own points rarely do
-    (2.3 % of them), and only those beside the stripe are reached. What stays ambiguous is the
-    part's backdrop-coloured surface within 2 σ of the floor.
+    the floor's band (4 σ of the floor's noise) and look like floor. A band point is the part's
+    foot when it stands higher than ``FOOT_SIGMAS`` σ over the plane, on the part's side, and lies,
+    along the plane, within ``FOOT_REACH_SIGMAS`` σ (at least two point spacings) of one of the
+    part's points just above the band (within τ of it): a wall's foot stands under the wall. The
+    floor's own points rarely stand that high (2.3 % of them), and only those right beside a part
+    are reached. What stays ambiguous is the part's backdrop-coloured surface within 2 σ of the floor.
 
     Args:
         xyz: (N, 3) positions.
         objects: (N,) object index per point, ``NOISE`` for none.
         planes: the backdrop's planes.
         candidates: (N,) bool, points in a band that may be re-added (backdrop-coloured, in no object).
-        seeds: (N,) bool, recovered backdrop-coloured points off the planes.
         tau: recovery radius τ.
 
     Returns:
@@ -330,21 +368,26 @@ def recover_feet(xyz: np.ndarray, objects: np.ndarray, planes: list[Plane], cand
     xyz = np.asarray(xyz, dtype=np.float64)
     out = np.asarray(objects, dtype=np.int64).copy()
     free = np.asarray(candidates, dtype=bool) & (out == NOISE)
-    grown = np.asarray(seeds, dtype=bool) & (out != NOISE)
+    owned = out != NOISE
+    if owned.sum() < 2 or not free.any():
+        return out
+    parts = xyz[owned]
+    spacing = float(np.median(cKDTree(parts).query(parts[:: max(1, len(parts) // 20_000)], k=2)[0][:, 1]))
     for plane in planes:
         normal = np.asarray(plane.normal, dtype=np.float64)
         height = xyz @ normal + plane.offset
-        stripe = np.flatnonzero(grown & (np.abs(height) > plane.band))
-        feet = np.flatnonzero(free & (np.abs(height) <= plane.band))
-        if len(stripe) == 0 or len(feet) == 0:
+        along = xyz - height[:, None] * normal  # projected onto the plane
+        above = np.flatnonzero(owned & (np.abs(height) > plane.band) & (np.abs(height) <= plane.band + tau))
+        feet = np.flatnonzero(free & (np.abs(height) <= plane.band) & (np.abs(height) > FOOT_SIGMAS * plane.sigma))
+        if len(above) == 0 or len(feet) == 0:
             continue
-        dist, nearest = cKDTree(xyz[stripe]).query(xyz[feet], k=1, distance_upper_bound=min(tau, FOOT_REACH * plane.band))
+        reach = min(tau, max(FOOT_REACH_SIGMAS * plane.sigma, 2.0 * spacing))
+        dist, nearest = cKDTree(along[above]).query(along[feet], k=1, distance_upper_bound=reach)
         near = np.isfinite(dist)
-        feet, nearest = feet[near], stripe[nearest[near]]
-        raised = (np.abs(height[feet]) > FOOT_SIGMAS * plane.sigma) & (np.sign(height[feet]) == np.sign(height[nearest]))
-        owner = np.where(raised, out[nearest], NOISE)
-        out[feet] = np.where(owner != NOISE, owner, out[feet])
-        free[feet[owner != NOISE]] = False
+        feet, nearest = feet[near], above[nearest[near]]
+        same_side = np.sign(height[feet]) == np.sign(height[nearest])
+        out[feet[same_side]] = out[nearest[same_side]]
+        free[feet[same_side]] = False
     return out
 
 

@@ -71,6 +71,37 @@ def _away_from_objects(points: np.ndarray, scene: Scene, margin: float) -> np.nd
     return ok
 
 
+def orbit_directions(elevations_deg: tuple[float, ...] = (20.0, 37.5, 55.0), n_azimuths: int = 12) -> np.ndarray:
+    """(len(elevations) × n_azimuths, 3) unit directions towards cameras on a full orbit (z up)."""
+    elevation = np.radians(np.repeat(np.asarray(elevations_deg, dtype=np.float64), n_azimuths))
+    azimuth = np.tile(np.arange(n_azimuths) * 2.0 * np.pi / n_azimuths, len(elevations_deg))
+    return np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)], axis=1)
+
+
+def seen_from(scene: Scene, xyz: np.ndarray, normal: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(N,) bool: the surface point faces some direction and no object's solid hides it there.
+
+    Args:
+        scene: the scene; its ``object``-category primitives are the occluders (the backdrop is open).
+        xyz: (N, 3) surface points.
+        normal: (N, 3) their outward normals.
+        directions: (D, 3) unit directions towards the cameras (orthographic: cameras far away).
+    """
+    occluders = [prim for obj in scene.objects if obj.category == "object" for prim in obj.primitives]
+    xyz = np.asarray(xyz, dtype=np.float64)
+    normal = np.asarray(normal, dtype=np.float64)
+    origins = xyz + 1e-6 * normal
+    seen = np.zeros(len(xyz), dtype=bool)
+    for direction in np.asarray(directions, dtype=np.float64):
+        todo = np.flatnonzero(~seen & (normal @ direction > 0.0))
+        rays = np.broadcast_to(direction, (len(todo), 3))
+        hidden = np.zeros(len(todo), dtype=bool)
+        for prim in occluders:
+            hidden |= np.isfinite(prim.intersect(origins[todo], rays)[0])
+        seen[todo[~hidden]] = True
+    return seen
+
+
 def tabletop_cloud(n_points: int = 100_000, backdrop_colour: tuple[float, float, float] | None = None, seed: int = 0, **effects) -> SyntheticCloud:
     """A NeRF-export-like cloud of the textured ``tabletop`` scene (``export_like_cloud``).
 
@@ -107,6 +138,7 @@ def export_like_cloud(
     light_ratio: float = 1.0,
     light_axis: tuple[float, float, float] = (1.0, 0.0, 0.0),
     clump_box: tuple[tuple[float, float, float], tuple[float, float, float]] = ((-0.4, -0.4, 0.08), (0.4, 0.4, 0.45)),
+    view_directions: np.ndarray | None = None,
     seed: int = 0,
 ) -> SyntheticCloud:
     """A NeRF-export-like cloud of any synthetic scene with a backdrop.
@@ -136,6 +168,10 @@ def export_like_cloud(
             along ``light_axis`` over the scene box, from 1 / sqrt(ratio) to sqrt(ratio).
         light_axis: (3,) direction of that ramp.
         clump_box: (min, max) corners of the region where clump centres are drawn.
+        view_directions: (D, 3) unit directions towards the cameras (``orbit_directions``): surface
+            points that face away from every one, or that an object hides from every one, are
+            dropped — an export rendered from those cameras has none (the floor under a sphere, the
+            sphere's underside). None keeps every point outside the solids.
         seed: random seed (the whole cloud is a function of the arguments).
 
     Returns:
@@ -150,6 +186,9 @@ def export_like_cloud(
     rng = np.random.default_rng(seed)
     samples = scene.sample_surfaces(density, rng, min_points=50)
     xyz, normal, albedo, label = samples["xyz"], samples["normal"], samples["rgb"], samples["label"]
+    if view_directions is not None:
+        seen = seen_from(scene, xyz, normal, view_directions)
+        xyz, normal, albedo, label = xyz[seen], normal[seen], albedo[seen], label[seen]
     n_points = density * _surface_area(scene)  # nominal: before hidden points are dropped
 
     light = np.asarray(scene.light_direction, dtype=np.float64)

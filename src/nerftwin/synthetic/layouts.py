@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.synthetic.clouds import SyntheticCloud, export_like_cloud
+from nerftwin.synthetic.clouds import SyntheticCloud, export_like_cloud, orbit_directions
 from nerftwin.synthetic.primitives import Box, Cylinder, Primitive, Sphere
 from nerftwin.synthetic.scene import ColourBand, Scene, SceneObject
 from nerftwin.synthetic.scenes import BACKDROPS
@@ -170,7 +170,10 @@ def random_layout(seed: int, backdrop: str = "green", n_parts: int | None = None
     return Scene("layout", [floor, wall] + parts, background=(0.82, 0.82, 0.84), scene_box=box, texture_cell=0.02)
 
 
-def layout_cloud(seed: int, backdrop: str = "green", n_parts: int | None = None, density_factor: float | None = None, noise: float | None = None) -> LayoutCloud:
+def layout_cloud(
+    seed: int, backdrop: str = "green", n_parts: int | None = None, density_factor: float | None = None,
+    noise: float | None = None, seen_only: bool = True,
+) -> LayoutCloud:
     """A NeRF-export-like cloud of ``random_layout(seed, backdrop)`` with randomised capture effects.
 
     Args:
@@ -180,6 +183,9 @@ def layout_cloud(seed: int, backdrop: str = "green", n_parts: int | None = None,
         density_factor: points per area as a multiple of ``BASE_DENSITY``; None draws ×0.25–×4
             (log-uniform).
         noise: surface noise σ in metres; None draws 0–3 mm.
+        seen_only: keep only the surface points an orbit of cameras at 20–55° elevation sees
+            (``orbit_directions``), as a field's export has them: no floor under a sphere, no
+            underside; False keeps every point outside the solids.
 
     Returns:
         The cloud with its truth and what was drawn.
@@ -192,7 +198,8 @@ def layout_cloud(seed: int, backdrop: str = "green", n_parts: int | None = None,
     truth = export_like_cloud(
         scene, BASE_DENSITY * factor, position_noise=sigma, contact_shadow=float(rng.uniform(0.3, 0.5)),
         shadow_length=float(rng.uniform(0.01, 0.03)), light_ratio=2.0, light_axis=(np.cos(azimuth), np.sin(azimuth), 0.0),
-        clump_box=(tuple(scene.scene_box[0] + [0.05, 0.05, 0.1]), tuple(scene.scene_box[1] - [0.05, 0.05, 0.05])), seed=seed,  # type: ignore[arg-type]
+        clump_box=(tuple(scene.scene_box[0] + [0.05, 0.05, 0.1]), tuple(scene.scene_box[1] - [0.05, 0.05, 0.05])),  # type: ignore[arg-type]
+        view_directions=orbit_directions() if seen_only else None, seed=seed,
     )
     parts = [obj for obj in scene.objects if obj.category == "object"]
     return LayoutCloud(truth, backdrop, len(parts), sum(len(p.bands) for p in parts), sigma, factor)
