@@ -24,16 +24,6 @@ def test_help_lists_every_stage_and_version():
     assert version.returncode == 0 and version.stdout.strip() == f"nerftwin {__version__}"
 
 
-def test_commands_not_built_say_so_and_exit_2():
-    from nerftwin.cli import _NOT_BUILT, _NOT_BUILT_EXPORT, _NOT_BUILT_PLAN
-
-    cases = [[n] for n, _ in _NOT_BUILT] + [["export", n] for n, _ in _NOT_BUILT_EXPORT] + [["plan", n] for n, _ in _NOT_BUILT_PLAN]
-    for args in cases[:3] + cases[-2:]:
-        result = nerftwin(*args, "some/path", "-o", "x", "--made-up-option", "3")
-        assert result.returncode == 2, (args, result.stderr)
-        assert "not available yet" in result.stderr
-
-
 def test_errors_are_one_line_and_verbose_shows_the_traceback(tmp_path):
     result = nerftwin("info", str(tmp_path / "missing"))
     assert result.returncode == 1

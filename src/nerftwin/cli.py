@@ -1286,31 +1286,6 @@ def batch_command(
         raise typer.Exit(1)
 
 
-# ------------------------------------------------------------------- stages not yet available
-_NOT_BUILT = [
-]
-_NOT_BUILT_EXPORT: list[tuple[str, str]] = []
-_NOT_BUILT_PLAN: list[tuple[str, str]] = []
-
-
-def _not_built(group: typer.Typer, name: str, what: str, prefix: str = "") -> None:
-    full = f"{prefix}{name}"
-
-    def command(ctx: typer.Context) -> None:
-        raise NotAvailableError(f"`nerftwin {full}` is not available yet ({what}); nothing was done")
-
-    command.__doc__ = f"(not available yet) {what}."
-    group.command(name=name, context_settings={"allow_extra_args": True, "ignore_unknown_options": True, "help_option_names": []})(command)
-
-
-for _name, _what in _NOT_BUILT:
-    _not_built(app, _name, _what)
-for _name, _what in _NOT_BUILT_EXPORT:
-    _not_built(export_app, _name, _what, "export ")
-for _name, _what in _NOT_BUILT_PLAN:
-    _not_built(plan_app, _name, _what, "plan ")
-
-
 _default_showwarning = warnings.showwarning
 
 

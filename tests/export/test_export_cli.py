@@ -39,7 +39,8 @@ def test_grid_mesh_cloud_and_plan(run, tmp_path):
     grid = nerftwin("export", "grid", run, "-o", tmp_path / "density.npz", "--resolution", "40")
     assert grid.returncode == 0, grid.stderr
     g = read_density_grid(tmp_path / "density.npz")
-    np.testing.assert_allclose(g.bbox_min, [-0.3, -0.3, -0.3]) and np.testing.assert_allclose(g.bbox_max, [0.3, 0.3, 0.3])  # the scene box, world units
+    np.testing.assert_allclose(g.bbox_min, [-0.3, -0.3, -0.3])  # the scene box, world units
+    np.testing.assert_allclose(g.bbox_max, [0.3, 0.3, 0.3])
     mesh = nerftwin("export", "mesh", run, "-o", tmp_path / "part.glb", "--resolution", "40", "--largest-component")
     assert mesh.returncode == 0, mesh.stderr
     part = trimesh.load(tmp_path / "part.glb", force="mesh")

@@ -114,7 +114,8 @@ def test_preview_camera_scales_down_only(data):
     cameras = load_dataset(data).cameras
     small = preview_camera(cameras, 3, 8)
     assert len(small) == 1 and (int(small.width[0]), int(small.height[0])) == (8, 8)
-    np.testing.assert_allclose(small.fx, cameras.fx[3] / 2) and np.testing.assert_allclose(small.c2w[0], cameras.c2w[3])
+    np.testing.assert_allclose(small.fx, cameras.fx[3] / 2)
+    np.testing.assert_allclose(small.c2w[0], cameras.c2w[3])
     same = preview_camera(cameras, 3, 64)
     assert (int(same.width[0]), int(same.fx[0])) == (16, int(cameras.fx[3]))
 

@@ -425,11 +425,6 @@ class FastModel(RadianceModel):
             self.grid.update_occupancy()
         return changed
 
-    def grid_for_step(self, step: int) -> int:
-        """Grid resolution in effect at ``step`` (for rebuilding a model at a given step)."""
-        k = sum(1 for at in self.config.upsample_steps if step >= at)
-        return self.schedule[k]
-
     # ---------------------------------------------------------------------------- sampling
     def _march(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
                perturb: bool, generator: torch.Generator | None, skip: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

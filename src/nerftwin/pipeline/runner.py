@@ -19,8 +19,6 @@ from nerftwin.pipeline.config import STAGES, RunConfig, resolve
 from nerftwin.pipeline.manifest import Manifest, inputs_digest, stage_key
 from nerftwin.pipeline.stages import STAGE_LIST, Progress, RunContext, Stage
 
-INPUT_KINDS = ("video", "photos", "posed")
-
 
 @dataclass
 class StageReport:
