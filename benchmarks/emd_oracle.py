@@ -29,7 +29,7 @@ import json
 import numpy as np
 
 from nerftwin.evaluate.compare import CompareConfig, compare_clouds
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import camera_rays
 from nerftwin.semantic.scoring import distance_scores
 from nerftwin.synthetic import scenes

@@ -51,7 +51,8 @@ class Variant:
         from nerftwin.field.registry import build_model, model_config, train_defaults
         from nerftwin.render.frame import make_frame
         from nerftwin.train.rays import build_ray_pool
-        from nerftwin.train.trainer import TrainConfig, auto_background, border_colour
+        from nerftwin.train.step import border_colour
+        from nerftwin.train.trainer import TrainConfig, auto_background
 
         fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
         values: dict[str, Any] = {**train_defaults("fast"), "model": "fast", "background": default_background, "checkpoint_every": 10**9}
@@ -81,7 +82,8 @@ class Variant:
         self.samples: list[float] = []
 
     def train_step(self) -> None:
-        from nerftwin.train.trainer import _train_step, learning_rate
+        from nerftwin.train.step import train_step
+        from nerftwin.train.trainer import learning_rate
 
         start = time.perf_counter()
         if self.model.before_step(self.step):
@@ -90,7 +92,7 @@ class Variant:
         for group in self.optimizer.param_groups:
             group["lr"] = group.get("base_lr", self.config.lr) * lr / self.config.lr
         candidates = None
-        _train_step(self.model, self.optimizer, self.pool, candidates, self.config, self.frame, self.batch_gen, self.sample_gen, self.pool.origins.device)
+        train_step(self.model, self.optimizer, self.pool, candidates, self.config.batch_size, self.config.background, self.frame, self.batch_gen, self.sample_gen, self.pool.origins.device)
         self.step += 1
         self.seconds += time.perf_counter() - start
         self.samples.append(float(getattr(self.model, "last_samples_per_ray", float("nan"))))

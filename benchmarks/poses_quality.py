@@ -61,7 +61,7 @@ class Capture:
 def _path_poses(kind: str, centre: np.ndarray, radius: float, elevation: np.ndarray, azimuth: np.ndarray,
                 wobble: np.ndarray) -> np.ndarray:
     """(N, 4, 4) poses as ``nerftwin.synthetic.camera_path`` makes them, at the given (N,) angles (radians)."""
-    from nerftwin.scene.cameras import look_at
+    from nerftwin.cameras import look_at
 
     poses = []
     for e, a, w in zip(elevation, azimuth, wobble):
@@ -79,7 +79,7 @@ def _path_poses(kind: str, centre: np.ndarray, radius: float, elevation: np.ndar
 def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int | None = None) -> Capture:
     """Draw and render one synthetic capture into ``root`` (see the module docstring)."""
     from nerftwin.io.images import write_image
-    from nerftwin.scene.cameras import Cameras, focal_from_fov
+    from nerftwin.cameras import Cameras, focal_from_fov
     from nerftwin.synthetic import build_scene
     from nerftwin.synthetic.scenes import BACKDROPS, CAMERA_PATHS
 

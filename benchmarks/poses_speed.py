@@ -25,7 +25,7 @@ import numpy as np
 
 
 def _cameras(views: int, width: int, height: int):
-    from nerftwin.scene.cameras import Cameras
+    from nerftwin.cameras import Cameras
     from nerftwin.synthetic import camera_path
 
     square = camera_path("tabletop", views, width)

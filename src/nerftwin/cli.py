@@ -548,9 +548,9 @@ def eval_command(
     from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
     from nerftwin.scene.dataset import load_dataset
     from nerftwin.train.checkpoint import load_checkpoint
-    from nerftwin.train.trainer import resolve_device
+    from nerftwin.device import torch_device
 
-    checkpoint = load_checkpoint(run, resolve_device(device))
+    checkpoint = load_checkpoint(run, torch_device(device))
     dataset = load_dataset(data if data is not None else checkpoint.data_root)
     config = EvalConfig(split=split, lpips_weights=str(lpips_weights) if lpips_weights else None, write_images=images)
     with _progress() as progress:
@@ -581,13 +581,13 @@ def render(
     from nerftwin.render.views import orbit_cameras, render_views, write_views
     from nerftwin.train.checkpoint import load_checkpoint
     from nerftwin.train.rays import training_cameras
-    from nerftwin.train.trainer import resolve_device
+    from nerftwin.device import torch_device
 
     if orbit and cameras:
         raise InputError("give either --orbit N or --cameras SPLIT, not both")
     if scale <= 0:
         raise InputError(f"--scale must be positive, got {scale}")
-    checkpoint = load_checkpoint(run, resolve_device(device))
+    checkpoint = load_checkpoint(run, torch_device(device))
     base = training_cameras(checkpoint.cameras, int(checkpoint.train_config.get("downscale", 1)))
     if cameras:
         if cameras not in checkpoint.splits or len(checkpoint.splits[cameras]) == 0:
@@ -1095,20 +1095,20 @@ def _stage_updater(progress: Progress):  # noqa: ANN202
 def _language_encoder(kind: str, weights: Optional[Path], arch: str, device: str):  # noqa: ANN202
     """The image-text encoder for `train --language` (built before training so missing weights fail fast)."""
     from nerftwin.semantic.encoders import build_encoder
-    from nerftwin.train.trainer import resolve_device
+    from nerftwin.device import torch_device
 
-    return build_encoder(kind, weights, arch, str(resolve_device(device)))
+    return build_encoder(kind, weights, arch, str(torch_device(device)))
 
 
 def _train_language(data: Path, run: Path, encoder, kind: str, steps: int, device: str) -> None:  # noqa: ANN001
     """`train --language`: the crop pyramid (cached with the data set), then the language head → RUN/language.pt."""
     from nerftwin.scene.dataset import load_dataset
-    from nerftwin.train.language import LanguageTrainConfig, train_language
-    from nerftwin.train.trainer import resolve_device
+    from nerftwin.semantic.training import LanguageTrainConfig, train_language
+    from nerftwin.device import torch_device
 
     with _progress() as progress:
         update = _stage_updater(progress)
-        head = train_language(run, load_dataset(data), encoder, kind, LanguageTrainConfig(steps=steps), str(resolve_device(device)),
+        head = train_language(run, load_dataset(data), encoder, kind, LanguageTrainConfig(steps=steps), str(torch_device(device)),
                               on_step=lambda step, total, loss: update("language head", step, total), on_progress=update,
                               on_status=lambda message: progress.console.log(message) if _state["verbose"] else None)
     out.print(f"language head: {steps} steps, final loss {head.info['loss']:.4f} (1 − cosine) → {run / 'language.pt'}")
@@ -1143,7 +1143,7 @@ def remove(
     output_paths(output)
     ckpt = load_checkpoint(run, device=device)
     if mode == "field":
-        from nerftwin.train.language import load_language
+        from nerftwin.semantic.training import load_language
 
         load_language(run)  # fail before any work on a run trained without --language
     with _progress() as progress:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic.formats import write_capture
 from nerftwin.io.images import read_image

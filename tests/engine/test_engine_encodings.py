@@ -8,7 +8,7 @@ import torch
 from engine_fixtures import one_thread  # noqa: F401 (autouse fixture)
 
 from nerftwin.errors import InputError
-from nerftwin.field.contraction import contract
+from nerftwin.render.contraction import contract
 from nerftwin.field.encodings import PositionalEncoding, positional_encoding
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from nerftwin.render.frame import NDC_DEPTH_EXTENT, NDC_NEAR_MARGIN, SceneFrame, make_frame, ndc_frame
-from nerftwin.scene.cameras import Cameras, look_at
+from nerftwin.cameras import Cameras, look_at
 from nerftwin.scene.rays import camera_rays
 
 

@@ -9,10 +9,11 @@ import torch
 
 from engine_fixtures import TINY_MODEL, one_thread, tiny_object  # noqa: F401 (autouse fixture)
 from nerftwin.errors import CheckpointError, DatasetError, FormatError, InputError, PoseError
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.train.checkpoint import load_checkpoint
-from nerftwin.train.trainer import TrainConfig, learning_rate, resolve_device, train
+from nerftwin.device import torch_device
+from nerftwin.train.trainer import TrainConfig, learning_rate, train
 from nerftwin.train.rays import build_ray_pool
 from nerftwin.render.frame import make_frame
 
@@ -160,10 +161,10 @@ def test_masks_restrict_the_loss_or_become_alpha(data, tmp_path):
 def test_learning_rate_and_device():
     c = TrainConfig(lr=5e-4, lr_decay_steps=1000, lr_decay_factor=0.1)
     assert learning_rate(c, 0) == 5e-4 and np.isclose(learning_rate(c, 1000), 5e-5) and np.isclose(learning_rate(c, 500), 5e-4 * 0.1**0.5)
-    assert resolve_device("cpu").type == "cpu"
+    assert torch_device("cpu").type == "cpu"
     if not torch.cuda.is_available():
         with pytest.raises(InputError, match="CUDA"):
-            resolve_device("cuda")
+            torch_device("cuda")
     with pytest.raises(InputError):
         TrainConfig(background="grey")
     with pytest.raises(InputError):

@@ -6,7 +6,7 @@ import torch
 from engine_fixtures import one_thread  # noqa: F401 (autouse fixture)
 
 from nerftwin.errors import InputError
-from nerftwin.field.base import Field, RadianceModel
+from nerftwin.render.model import Field, RadianceModel
 from nerftwin.field.registry import MODELS, build_model, model_config
 from nerftwin.field.vanilla import NeRFMLP, VanillaConfig, VanillaNeRF
 

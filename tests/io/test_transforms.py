@@ -7,7 +7,7 @@ from nerftwin.errors import FormatError, InputError, UnsafePathError
 from nerftwin.io.images import write_image
 from nerftwin.io.paths import resolve_inside
 from nerftwin.io.transforms import read_blender, read_transforms, write_blender, write_transforms
-from nerftwin.scene.cameras import Cameras, look_at
+from nerftwin.cameras import Cameras, look_at
 
 
 def _cameras(n: int = 3, distortion: bool = False, shared: bool = True) -> Cameras:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from nerftwin.evaluate.visibility import visible_mask
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import project_points
 
 

@@ -6,7 +6,7 @@ import pytest
 from nerftwin.capture.marker import detect_markers, marker_scale, triangulate
 from nerftwin.capture.poses import apply_transform, scale_transform
 from nerftwin.errors import InputError, PoseError
-from nerftwin.scene.cameras import Cameras, focal_from_fov, look_at
+from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.synthetic import build_scene
 from nerftwin.synthetic.decal import aruco_image, marker_corners
 from nerftwin.synthetic.scenes import MARKER_CENTER

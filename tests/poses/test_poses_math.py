@@ -20,7 +20,7 @@ from nerftwin.capture.poses import (
     umeyama,
 )
 from nerftwin.errors import InputError, PoseError
-from nerftwin.scene.cameras import look_at
+from nerftwin.cameras import look_at
 from nerftwin.synthetic import camera_path
 
 

@@ -17,7 +17,7 @@ from nerftwin.io.ply import read_ply
 from nerftwin.report.page import build_page, write_report
 from nerftwin.report.previews import frustum_corners
 from nerftwin.report.tables import figures_of_merit
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 
 HOSTILE = '<script>alert("x")</script><img src=x onerror=alert(1)>&'
 ALLOWED_TAGS = {"html", "head", "meta", "title", "style", "body", "header", "h1", "h2", "h3", "div", "nav", "a", "main", "section", "p", "b",

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from nerftwin.errors import InputError, PoseError
-from nerftwin.scene.cameras import Cameras, focal_from_fov, look_at
+from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.scene.rays import camera_rays, distort, pixel_grid, project_points, undistort
 
 

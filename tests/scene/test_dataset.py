@@ -4,7 +4,7 @@ import pytest
 from nerftwin.errors import DatasetError, InputError
 from nerftwin.io.images import write_image
 from nerftwin.io.transforms import write_transforms
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import background_colour, holdout_splits, load_dataset
 
 

@@ -9,7 +9,7 @@ import pytest
 from nerftwin.errors import InputError
 from nerftwin.scene.bounds import (camera_layout, convergence_point, grid_centres, loose_region, pixel_footprint,
                                    sparse_points_box, visual_hull_box)
-from nerftwin.scene.cameras import Cameras, look_at
+from nerftwin.cameras import Cameras, look_at
 from nerftwin.scene.rays import project_points
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from nerftwin.errors import InputError
 from nerftwin.semantic.encoders import WEIGHTS_ENV, build_encoder, read_state_dict, unit_rows, weights_path
-from nerftwin.semantic.testing import SyntheticColourEncoder
+from nerftwin.synthetic.encoder import SyntheticColourEncoder
 from nerftwin.synthetic import build_scene
 
 

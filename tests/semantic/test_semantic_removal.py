@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from nerftwin.errors import InputError
-from nerftwin.scene.cameras import Cameras, look_at
+from nerftwin.cameras import Cameras, look_at
 from nerftwin.semantic.relevancy import dictionaries
 from nerftwin.semantic.removal import (RemovalConfig, candidate_scales, parse_scale, preview_colours, projection_embedder,
                                        remove_by_words, sightings)
-from nerftwin.semantic.testing import SyntheticColourEncoder
+from nerftwin.synthetic.encoder import SyntheticColourEncoder
 
 
 def test_auto_scores_each_point_at_its_best_scale():

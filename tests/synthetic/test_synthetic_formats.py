@@ -8,7 +8,7 @@ from nerftwin.errors import InputError
 from nerftwin.io.images import read_image, write_image
 from nerftwin.io.llff import llff_to_opengl, read_llff
 from nerftwin.io.transforms import read_transforms
-from nerftwin.scene.cameras import Cameras, look_at
+from nerftwin.cameras import Cameras, look_at
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.scene.rays import camera_rays
 from nerftwin.synthetic import build_scene, camera_path

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from nerftwin.cli import app
 from nerftwin.errors import InputError, NotAvailableError
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
-from nerftwin.scene.cameras import look_at
+from nerftwin.cameras import look_at
 from nerftwin.synthetic import write_synthetic
 from viewer_helpers import listeners
 

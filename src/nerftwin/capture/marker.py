@@ -13,7 +13,7 @@ from typing import Iterable
 import numpy as np
 
 from nerftwin.errors import InputError, PoseError
-from nerftwin.scene.cameras import OPENCV_TO_OPENGL, Cameras
+from nerftwin.cameras import OPENCV_TO_OPENGL, Cameras
 from nerftwin.scene.rays import project_points, undistort
 
 DEFAULT_DICTIONARY = "DICT_4X4_50"

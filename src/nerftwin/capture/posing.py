@@ -53,7 +53,7 @@ from nerftwin.io.jsonfile import read_frames_document
 from nerftwin.io.paths import resolve_inside
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
 from nerftwin.io.transforms import write_transforms
-from nerftwin.scene.cameras import Cameras, focal_from_fov
+from nerftwin.cameras import Cameras, focal_from_fov
 
 NOT_REGISTERED = "not registered"
 """frames.json ``reason`` of a frame that structure from motion could not place."""

@@ -21,6 +21,7 @@ import numpy as np
 
 from nerftwin.capture.verify import TwoViewPairs
 from nerftwin.errors import InputError, NotAvailableError, PoseError
+from nerftwin.device import colmap_device
 
 MATCHERS = ("auto", "sequential", "exhaustive")
 MAPPERS = ("auto", "incremental", "global")
@@ -117,17 +118,6 @@ def check_config(config: SfmConfig) -> None:
         raise InputError(f"--max-features must be at least 64, got {config.max_features}")
     if config.overlap < 1 or config.loop_detection_period < 1 or config.loop_detection_num_images < 1:
         raise InputError("overlap, loop_detection_period and loop_detection_num_images must be at least 1")
-
-
-def resolve_device(device: str) -> str:
-    """"cpu" or "cuda" for a requested device; "cuda" needs a CUDA build of pycolmap."""
-    import pycolmap
-
-    if device == "auto":
-        return "cuda" if pycolmap.has_cuda else "cpu"
-    if device == "cuda" and not pycolmap.has_cuda:
-        raise NotAvailableError("this pycolmap build has no CUDA support; use --device cpu (or auto), or install a CUDA build of pycolmap")
-    return device
 
 
 def resolve_matcher(matcher: str, is_video: bool) -> str:
@@ -233,7 +223,7 @@ def run_sfm(
     check_config(config)
     if len(image_names) < MIN_REGISTERED:
         raise InputError(f"structure from motion needs at least {MIN_REGISTERED} images, got {len(image_names)}")
-    device_name = resolve_device(config.device)
+    device_name = colmap_device(config.device)
     device = pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu
     matcher = resolve_matcher(config.matcher, is_video)
     work = Path(work_dir)
@@ -459,7 +449,7 @@ def match_exhaustive_rest(database_path: str | os.PathLike[str], config: SfmConf
     """Match every image pair the database has not matched yet (COLMAP skips matched pairs); return the seconds."""
     import pycolmap
 
-    device_name = resolve_device(config.device)
+    device_name = colmap_device(config.device)
     matching, verification = matching_options(config, device_name)
     start = time.perf_counter()
     with quiet_colmap():

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import project_points
 
 

@@ -17,7 +17,7 @@ from nerftwin.export.mesh import FaceFilter, Mesh, MeshConfig, finish_mesh, mesh
 from nerftwin.export.pointcloud import CloudConfig, cloud_from_views, estimate_normals, obb_mask
 from nerftwin.io.grid import DensityGrid
 from nerftwin.io.ply import PointCloud
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.train.checkpoint import Checkpoint
 
 Progress = Callable[[int, int], None]

@@ -14,7 +14,7 @@ import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.io.ply import PointCloud
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import camera_rays, pixel_centres
 
 OUTLIER_METHODS = ("std", "radius", "none")

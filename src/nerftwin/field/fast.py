@@ -30,8 +30,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from nerftwin.errors import InputError
-from nerftwin.field.base import RadianceModel
-from nerftwin.field.contraction import contract
+from nerftwin.render.model import RadianceModel
+from nerftwin.render.contraction import contract
 from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear
 
 SEGMENT = 4

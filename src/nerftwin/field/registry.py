@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from nerftwin.errors import InputError
-from nerftwin.field.base import RadianceModel
+from nerftwin.render.model import RadianceModel
 
 
 @dataclass(frozen=True)

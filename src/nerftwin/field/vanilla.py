@@ -15,8 +15,8 @@ import torch
 from torch import nn
 
 from nerftwin.errors import InputError
-from nerftwin.field.base import RadianceModel
-from nerftwin.field.contraction import contract
+from nerftwin.render.model import RadianceModel
+from nerftwin.render.contraction import contract
 from nerftwin.field.encodings import PositionalEncoding
 from nerftwin.render.samplers import bin_edges, filter_weights, merge_samples, sample_deltas, sample_pdf, stratified_samples
 from nerftwin.render.volume import volume_render

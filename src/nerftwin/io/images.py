@@ -105,3 +105,14 @@ def write_image(path: str | os.PathLike[str], image: np.ndarray) -> Path:
         if not cv2.imwrite(str(tmp), np.ascontiguousarray(array)):
             raise InputError(f"could not write image {path} (unsupported suffix?)")
     return Path(path)
+
+
+def resize_image(image: np.ndarray, downscale: int) -> np.ndarray:
+    """Shrink an (H, W, C) or (H, W) float image by an integer factor with area averaging (OpenCV)."""
+    if downscale == 1:
+        return image
+    import cv2
+
+    h, w = image.shape[:2]
+    size = (max(1, int(round(w / downscale))), max(1, int(round(h / downscale))))
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)

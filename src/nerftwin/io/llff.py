@@ -11,7 +11,7 @@ import numpy as np
 
 from nerftwin.errors import FormatError, InputError
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 
 
 @dataclass

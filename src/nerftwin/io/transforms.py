@@ -22,7 +22,7 @@ from nerftwin.io.atomic import write_json_atomic
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
 from nerftwin.io.jsonfile import read_frames_document
 from nerftwin.io.paths import relative_to_root, resolve_inside
-from nerftwin.scene.cameras import DISTORTION_KEYS, Cameras, focal_from_fov
+from nerftwin.cameras import DISTORTION_KEYS, Cameras, focal_from_fov
 
 SPLITS = ("train", "val", "test")
 BLENDER_SCENE_BOX = np.array([[-1.5, -1.5, -1.5], [1.5, 1.5, 1.5]])

@@ -234,9 +234,9 @@ def _train_budget(ctx: RunContext) -> dict[str, Any]:
 # -------------------------------------------------------------------------------------------- eval
 def _checkpoint(ctx: RunContext):  # noqa: ANN202
     from nerftwin.train.checkpoint import load_checkpoint
-    from nerftwin.train.trainer import resolve_device
+    from nerftwin.device import torch_device
 
-    return load_checkpoint(ctx.out / RUN_FOLDER, resolve_device(ctx.config.device))
+    return load_checkpoint(ctx.out / RUN_FOLDER, torch_device(ctx.config.device))
 
 
 def _eval(ctx: RunContext) -> StageResult:
@@ -313,13 +313,13 @@ def _remove(ctx: RunContext) -> StageResult:
     from nerftwin.semantic.pipeline import remove_from_run, write_removal
     from nerftwin.semantic.relevancy import dictionaries
     from nerftwin.semantic.removal import RemovalConfig
-    from nerftwin.train.trainer import resolve_device
+    from nerftwin.device import torch_device
 
     c = ctx.config
     words = dictionaries("heritage", keep=c.keep, remove=c.remove)
     cloud = read_ply(ctx.out / "cloud.ply")
     result = remove_from_run(ctx.out / RUN_FOLDER, cloud, words, RemovalConfig(mode="project"), encoder_kind=c.encoder,
-                             encoder_weights=c.encoder_weights, data=ctx.data, device=resolve_device(c.device).type,
+                             encoder_weights=c.encoder_weights, data=ctx.data, device=torch_device(c.device).type,
                              on_progress=lambda stage, done, total: ctx.progress(done, total, stage))
     summary = write_removal(ctx.out / "cleaned.ply", cloud, result, source="cloud.ply")
     return StageResult(["cleaned.ply", "removal.json"], {k: summary[k] for k in ("n_points", "n_kept", "n_removed", "n_unseen")})

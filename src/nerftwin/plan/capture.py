@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.scene.cameras import look_at
+from nerftwin.cameras import look_at
 
 
 @dataclass

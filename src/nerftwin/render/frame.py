@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from nerftwin.errors import InputError
-from nerftwin.field.contraction import CONTRACTIONS
+from nerftwin.render.contraction import CONTRACTIONS
 from nerftwin.render.samplers import ray_aabb
 
 
@@ -305,7 +305,7 @@ def ndc_frame(cameras_c2w: np.ndarray, near_far: np.ndarray, camera: tuple[float
                        ndc=ndc)
     # widen x and y to every camera's view (the reference camera's frustum is NDC's ±1): image corners at both bounds
     from nerftwin.scene.bounds import frustum_corners
-    from nerftwin.scene.cameras import Cameras
+    from nerftwin.cameras import Cameras
 
     views = Cameras(c2w, fx, fy, width / 2.0, height / 2.0, int(width), int(height))
     reach = np.abs(frame.points_to_model(frustum_corners(views, bounds))[:, :2]) / extent[:2]

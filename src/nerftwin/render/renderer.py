@@ -7,9 +7,9 @@ from typing import Callable
 import numpy as np
 import torch
 
-from nerftwin.field.base import RadianceModel
+from nerftwin.render.model import RadianceModel
 from nerftwin.render.frame import SceneFrame
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import camera_rays, pixel_centres
 
 IMAGE_KEYS = ("rgb", "depth", "depth_median", "depth_spread", "accumulation")

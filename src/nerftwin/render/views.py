@@ -12,7 +12,7 @@ import numpy as np
 from nerftwin.errors import InputError
 from nerftwin.io.images import write_image
 from nerftwin.io.video import write_video
-from nerftwin.scene.cameras import Cameras, look_at
+from nerftwin.cameras import Cameras, look_at
 
 
 def orbit_cameras(cameras: Cameras, center: np.ndarray, n_views: int, elevation_deg: float | None = None, radius: float | None = None) -> Cameras:

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 
 MAX_CLOUD_POINTS = 12_000
 MAX_MESH_FACES = 5_000

@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import project_points
 
 LAYOUTS = ("inward", "forward", "outward")

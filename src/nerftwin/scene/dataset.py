@@ -18,7 +18,7 @@ from nerftwin.errors import DatasetError, InputError
 from nerftwin.io.images import composite, read_image, read_mask
 from nerftwin.io.llff import read_llff
 from nerftwin.io.transforms import SPLITS, TransformsData, read_blender, read_transforms
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 
 BACKGROUNDS = {"white": (1.0, 1.0, 1.0), "black": (0.0, 0.0, 0.0)}
 HOLDOUT_EVERY = 8

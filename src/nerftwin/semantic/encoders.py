@@ -3,7 +3,7 @@
 An encoder maps image crops and phrases into one embedding space of unit vectors. LERF (and 001)
 use OpenCLIP ViT-B/16; nerftwin never downloads weights, so the adapter loads them from a local
 file (``--encoder-weights PATH`` or ``$NERFTWIN_CLIP_WEIGHTS``). ``encoder="test"`` selects the
-deterministic calibration encoder of ``semantic.testing`` (synthetic scenes only).
+deterministic calibration encoder of ``synthetic.encoder`` (synthetic scenes only).
 """
 
 from __future__ import annotations
@@ -194,7 +194,7 @@ def build_encoder(kind: str, weights: str | os.PathLike[str] | None = None, arch
     if kind == "openclip":
         return OpenClipEncoder(weights, arch=arch, device=device)
     if kind == "test":
-        from nerftwin.semantic.testing import SyntheticColourEncoder
+        from nerftwin.synthetic.encoder import SyntheticColourEncoder
 
         return SyntheticColourEncoder()
     raise InputError(f"unknown encoder {kind!r}; choose one of {', '.join(ENCODERS)}")

@@ -83,7 +83,7 @@ def remove_from_run(
         CheckpointError: ``mode="field"`` on a run trained without ``--language``.
         InputError: an encoder other than the head's; missing weights; a data set that does not match.
     """
-    from nerftwin.train.language import load_language
+    from nerftwin.semantic.training import load_language
 
     progress = on_progress or (lambda stage, done, total: None)
     ckpt = ckpt or load_checkpoint(run, device=device)

@@ -253,7 +253,7 @@ def dataset_pyramid(dataset, indices: Sequence[int], encoder: ImageTextEncoder, 
     The cache lives in ``DATA/language/``; when that folder cannot be written the pyramid is
     computed and used without caching (``on_status`` says so).
     """
-    from nerftwin.train.rays import resize_image
+    from nerftwin.io.images import resize_image
 
     status = on_status or (lambda message: None)
     ids = [int(i) for i in indices]

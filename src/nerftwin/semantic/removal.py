@@ -162,7 +162,7 @@ def remove_by_words(n_points: int, embed: EmbedFn, encoder: ImageTextEncoder, wo
 
 
 def field_embedder(head: Any, frame: Any, xyz: np.ndarray) -> EmbedFn:
-    """``EmbedFn`` of a language head (``train.language.LanguageHead``) at world points ``xyz`` (N, 3)."""
+    """``EmbedFn`` of a language head (``semantic.training.LanguageHead``) at world points ``xyz`` (N, 3)."""
     import torch
 
     device = head.field.box_min.device
@@ -194,7 +194,7 @@ def sightings(xyz: np.ndarray, cameras: Any, indices: Sequence[int], depth_maps:
     """Project world points (N, 3) into cameras ``indices`` and keep the views where they are visible.
 
     Args:
-        cameras: ``scene.cameras.Cameras`` at the resolution of the depth maps.
+        cameras: ``cameras.Cameras`` at the resolution of the depth maps.
         depth_maps: frame index → (H, W) rendered distance along the ray (world units; inf for none).
         tolerance: relative distance tolerance (plus two pixel footprints).
     """

@@ -36,7 +36,7 @@ from nerftwin.errors import InputError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.images import IMAGE_SUFFIXES
 from nerftwin.io.transforms import SPLITS, write_blender, write_transforms
-from nerftwin.scene.cameras import Cameras, focal_from_fov, look_at
+from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.scene.dataset import holdout_splits
 from nerftwin.synthetic.scene import Scene
 from nerftwin.synthetic.scenes import CAMERA_PATHS, OBJECT_AXIS, SCENES, build_scene, camera_path

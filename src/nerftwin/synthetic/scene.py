@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import camera_rays, pixel_grid
 from nerftwin.synthetic.primitives import Primitive
 

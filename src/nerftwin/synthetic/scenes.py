@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.scene.cameras import Cameras, focal_from_fov, look_at
+from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.synthetic.primitives import Box, Cylinder, Sphere
 from nerftwin.synthetic.scene import ColourBand, Scene, SceneObject
 

@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.synthetic.primitives import Box, Cylinder, Primitive, Sphere
 from nerftwin.synthetic.scene import ColourBand, Scene, SceneObject
 

@@ -29,7 +29,7 @@ from nerftwin.io.images import write_image
 from nerftwin.io.ply import PointCloud, write_ply
 from nerftwin.io.transforms import write_blender, write_transforms
 from nerftwin.io.video import write_video
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import holdout_splits
 from nerftwin.synthetic.scenes import OBJECT_AXIS, build_scene, camera_path
 from nerftwin.synthetic.scene import Scene

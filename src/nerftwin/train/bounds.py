@@ -262,7 +262,7 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
     """
     from nerftwin.field.fast import FastConfig, FastModel
     from nerftwin.train.rays import build_ray_pool
-    from nerftwin.train.trainer import TrainConfig, _train_step
+    from nerftwin.train.step import DEFAULT_LR, border_colour, train_step
 
     region = np.asarray(region, dtype=np.float64)
     frame = make_frame(dataset.cameras.c2w, region, None, "none")
@@ -271,26 +271,22 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
     pool = build_ray_pool(dataset, dataset.split("train"), frame, downscale, mask_mode, device)
     opaque = bool(torch.all(pool.alpha > 0.999))
     background = "learned" if opaque else (background if background in ("white", "black") else "white")
-    config = TrainConfig(model="fast", batch_size=COARSE_BATCH, background=background, seed=seed,
-                         max_steps=COARSE_STEPS)
     torch.manual_seed(seed)
     model = FastModel(FastConfig(resolution=COARSE_RESOLUTION, resolution_start=COARSE_RESOLUTION, upsample_steps=(),
                                  keep_faces=False), "none")
     model.set_box(frame.box_min, frame.box_max)
     model = model.to(device)
     if opaque:
-        from nerftwin.train.trainer import border_colour
-
         with torch.no_grad():
             model.background_logit.copy_(torch.logit(border_colour(pool).clamp(0.02, 0.98)))
-    optimizer = model.make_optimizer(config.lr)
+    optimizer = model.make_optimizer(DEFAULT_LR)
     batch_gen = torch.Generator().manual_seed(seed)
     sample_gen = torch.Generator(device=device).manual_seed(seed + 1)
     model.train()
     clock = time.perf_counter()
     for step in range(COARSE_STEPS):
         model.before_step(step)
-        _train_step(model, optimizer, pool, None, config, frame, batch_gen, sample_gen, device)
+        train_step(model, optimizer, pool, None, COARSE_BATCH, background, frame, batch_gen, sample_gen, device)
     trained = time.perf_counter() - clock
     model.eval()
     index = torch.randperm(len(pool), generator=batch_gen)[:COARSE_RAYS].to(device)

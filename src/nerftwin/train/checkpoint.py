@@ -27,11 +27,11 @@ import torch
 
 from nerftwin import __version__
 from nerftwin.errors import CheckpointError, NerftwinError, NerftwinWarning
-from nerftwin.field.base import RadianceModel
+from nerftwin.render.model import RadianceModel
 from nerftwin.field.registry import build_model, model_config
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.render.frame import SceneFrame
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 
 CHECKPOINT_FORMAT = "nerftwin-checkpoint"
 CHECKPOINT_VERSION = 1

@@ -10,7 +10,8 @@ import torch
 
 from nerftwin.errors import DatasetError, InputError
 from nerftwin.render.frame import SceneFrame
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
+from nerftwin.io.images import resize_image
 from nerftwin.scene.dataset import Dataset
 from nerftwin.scene.rays import camera_rays, pixel_grid
 
@@ -50,17 +51,6 @@ class RayPool:
     def target(self, index: torch.Tensor, background: torch.Tensor) -> torch.Tensor:
         """(B, 3) target colours of rays ``index`` over per-ray ``background`` (B, 3)."""
         return self.premultiplied[index] + (1.0 - self.alpha[index])[:, None] * background
-
-
-def resize_image(image: np.ndarray, downscale: int) -> np.ndarray:
-    """Shrink an (H, W, C) or (H, W) float image by an integer factor with area averaging (OpenCV)."""
-    if downscale == 1:
-        return image
-    import cv2
-
-    h, w = image.shape[:2]
-    size = (max(1, int(round(w / downscale))), max(1, int(round(h / downscale))))
-    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
 def load_frame(dataset: Dataset, index: int, downscale: int = 1, mask_mode: str = "loss") -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from nerftwin.errors import CheckpointError, InputError
+from nerftwin.device import torch_device
 from nerftwin.field.registry import MODELS, build_model, model_config
 from nerftwin.io.atomic import write_text_atomic
 from nerftwin.render.frame import SceneFrame, make_frame
@@ -31,6 +32,7 @@ from nerftwin.train.distributed import SINGLE, DistContext
 from nerftwin.train.interrupt import DeferredInterrupt
 from nerftwin.train.losses import psnr_from_mse, radiance_loss
 from nerftwin.train.rays import MASK_MODES, RayPool, build_ray_pool
+from nerftwin.train.step import DEFAULT_LR, border_colour, train_step
 
 LOG_NAME = "train_log.jsonl"
 CURVES_NAME = "curves.png"
@@ -48,7 +50,7 @@ class TrainConfig:
     """Also stop after this much training time in seconds (0: no time limit)."""
     batch_size: int = 1024
     """Rays per step, drawn at random across all training images."""
-    lr: float = 5e-4
+    lr: float = DEFAULT_LR
     """Initial Adam learning rate."""
     lr_decay_steps: int = 250_000
     """Steps over which the learning rate falls by ``lr_decay_factor`` (exponentially)."""
@@ -134,17 +136,6 @@ class TrainResult:
     """"max_steps", "max_seconds" or "interrupted"."""
 
 
-def resolve_device(name: str) -> torch.device:
-    """The torch device for "auto", "cpu" or "cuda" (raises when CUDA is asked for but absent)."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise InputError("--device cuda: no CUDA GPU is available to PyTorch here; use --device cpu or auto")
-    if name not in ("cpu", "cuda"):
-        raise InputError(f"device must be auto, cpu or cuda, got {name!r}")
-    return torch.device(name)
-
-
 def learning_rate(config: TrainConfig, step: int) -> float:
     """lr · factor^(step / decay_steps) (NeRF's exponential decay)."""
     return config.lr * config.lr_decay_factor ** (step / config.lr_decay_steps)
@@ -224,7 +215,7 @@ def train(
         config = TrainConfig(**saved)
     elif ckpt_file.is_file() and not overwrite:
         raise InputError(f"{run} already holds a checkpoint; pass --resume to continue it or --overwrite to start again")
-    device = resolve_device(config.device)
+    device = torch_device(config.device)
 
     train_index = dataset.split("train")
     dataset.check_images()
@@ -317,7 +308,7 @@ def train(
             for group in optimizer.param_groups:
                 group["lr"] = group.get("base_lr", config.lr) * lr / config.lr
             candidates = central if step < config.precrop_steps else None
-            loss, terms = _train_step(model, optimizer, pool, candidates, config, frame, batch_gen, sample_gen, device, ctx)
+            loss, terms = train_step(model, optimizer, pool, candidates, config.batch_size, config.background, frame, batch_gen, sample_gen, device, ctx)
             step += 1
             elapsed = elapsed0 + time.perf_counter() - clock
             loss_value, rgb_mse = ctx.average((float(loss), terms["rgb"]), ctx.local_batch(config.batch_size) / config.batch_size)
@@ -407,16 +398,6 @@ def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[s
     return frame, mconfig
 
 
-def border_colour(pool: RayPool) -> torch.Tensor:
-    """(3,) per-channel median colour of the pixels near the images' border (``centrality`` ≥ 0.9):
-    the first guess of a learned background (white for an object on a white backdrop)."""
-    ring = pool.centrality >= 0.9
-    if not bool(ring.any()):
-        ring = torch.ones_like(ring)
-    colours = pool.premultiplied[ring] + (1.0 - pool.alpha[ring])[:, None] * pool.dataset_background
-    return colours.median(dim=0).values
-
-
 def auto_background(dataset: Dataset, mask_mode: str, contraction: str = "none", ndc: bool = False) -> str:
     """``background="auto"``: "learned" for opaque images of an unbounded (contracted or NDC) scene, whose
     background lies at infinity; "white" otherwise — images with alpha (or masks used as alpha), and
@@ -436,43 +417,6 @@ def _has_alpha(dataset: Dataset, mask_mode: str) -> bool:
     if mask_mode == "alpha" and any(dataset.mask_paths[i] is not None for i in index):
         return True
     return dataset.alpha(int(index[0])) is not None
-
-
-def _train_step(
-    model: torch.nn.Module,
-    optimizer: torch.optim.Optimizer,
-    pool: RayPool,
-    candidates: torch.Tensor | None,
-    config: TrainConfig,
-    frame: SceneFrame,
-    batch_gen: torch.Generator,
-    sample_gen: torch.Generator,
-    device: torch.device,
-    ctx: DistContext = SINGLE,
-) -> tuple[torch.Tensor, dict[str, float]]:
-    """One optimisation step on a random batch of rays (drawn from ``candidates`` when given).
-
-    In a distributed run this rank draws its share of the batch and the gradients are all-reduced.
-    """
-    n_local = ctx.local_batch(config.batch_size)
-    if candidates is None:
-        index = torch.randint(len(pool), (n_local,), generator=batch_gen).to(device)
-    else:
-        index = candidates[torch.randint(len(candidates), (n_local,), generator=batch_gen).to(device)]
-    n = len(index)
-    learned = model.learned_background() if config.background == "learned" else None
-    background = background_colours(config.background, n, device, sample_gen, learned)
-    # a learned background is the model's business: the target keeps the images' own background
-    behind = pool.dataset_background.expand(n, 3) if config.background == "learned" else background
-    target = pool.target(index, behind)
-    outputs = model.render_rays(pool.origins[index], pool.directions[index], pool.near[index], pool.far[index], background,
-                                spacing=frame.spacing, perturb=True, generator=sample_gen)
-    loss, terms = radiance_loss(outputs, target)
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    ctx.reduce_gradients(model, n_local / config.batch_size)
-    optimizer.step()
-    return loss.detach(), terms
 
 
 def _plot(run: Path) -> None:

@@ -18,7 +18,7 @@ import torch
 from nerftwin.errors import InputError
 from nerftwin.io.images import to_uint8
 from nerftwin.render.renderer import render_camera
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import Dataset
 from nerftwin.train.checkpoint import Checkpoint
 from nerftwin.viewer.scene import FRUSTUM_COLOUR, SceneLayers, add_camera_frustums

@@ -12,7 +12,7 @@ import numpy as np
 from nerftwin.errors import NerftwinError
 from nerftwin.report.previews import subsample_indices
 from nerftwin.report.run_folder import RunFolder
-from nerftwin.scene.cameras import Cameras
+from nerftwin.cameras import Cameras
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 """viser draws frustums looking down +z with y down (OpenCV); our cameras look down −z with y up."""

@@ -19,7 +19,6 @@ from typing import Sequence
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.semantic.encoders import unit_rows
 
 SYNONYMS = {
     "wall": ("wall", "walls"),
@@ -89,7 +88,7 @@ class SyntheticColourEncoder:
         counts = np.bincount((labels + offsets).ravel(), minlength=len(crops) * k).reshape(len(crops), k)
         out = np.zeros((len(crops), self.dim), dtype=np.float32)
         out[:, :k] = counts
-        return unit_rows(out)
+        return _unit_rows(out)
 
     def class_of(self, phrase: str) -> str | None:
         """The colour class a phrase names (None for none)."""
@@ -115,4 +114,11 @@ class SyntheticColourEncoder:
             else:
                 seed = int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
                 out[row, k:] = np.random.default_rng(seed).standard_normal(N_FREE)
-        return unit_rows(out)
+        return _unit_rows(out)
+
+
+def _unit_rows(x: np.ndarray) -> np.ndarray:
+    """Rows of ``x`` (N, D) scaled to unit length (zero rows stay zero), float32."""
+    from sklearn.preprocessing import normalize
+
+    return normalize(np.asarray(x, dtype=np.float32), norm="l2").astype(np.float32)

@@ -1,0 +1,62 @@
+"""One optimisation step of a radiance field on a batch of rays, shared by the trainer and the coarse pass."""
+
+from __future__ import annotations
+
+import torch
+
+from nerftwin.render.frame import SceneFrame
+from nerftwin.render.volume import background_colours
+from nerftwin.train.distributed import SINGLE, DistContext
+from nerftwin.train.losses import radiance_loss
+from nerftwin.train.rays import RayPool
+
+DEFAULT_LR = 5e-4
+"""The optimiser's base learning rate (``TrainConfig.lr``)."""
+
+
+def border_colour(pool: RayPool) -> torch.Tensor:
+    """(3,) per-channel median colour of the pixels near the images' border (``centrality`` ≥ 0.9):
+    the first guess of a learned background (white for an object on a white backdrop)."""
+    ring = pool.centrality >= 0.9
+    if not bool(ring.any()):
+        ring = torch.ones_like(ring)
+    colours = pool.premultiplied[ring] + (1.0 - pool.alpha[ring])[:, None] * pool.dataset_background
+    return colours.median(dim=0).values
+
+
+def train_step(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    pool: RayPool,
+    candidates: torch.Tensor | None,
+    batch_size: int,
+    background_kind: str,
+    frame: SceneFrame,
+    batch_gen: torch.Generator,
+    sample_gen: torch.Generator,
+    device: torch.device,
+    ctx: DistContext = SINGLE,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """One optimisation step on a random batch of rays (drawn from ``candidates`` when given).
+
+    In a distributed run this rank draws its share of the batch and the gradients are all-reduced.
+    """
+    n_local = ctx.local_batch(batch_size)
+    if candidates is None:
+        index = torch.randint(len(pool), (n_local,), generator=batch_gen).to(device)
+    else:
+        index = candidates[torch.randint(len(candidates), (n_local,), generator=batch_gen).to(device)]
+    n = len(index)
+    learned = model.learned_background() if background_kind == "learned" else None
+    background = background_colours(background_kind, n, device, sample_gen, learned)
+    # a learned background is the model's business: the target keeps the images' own background
+    behind = pool.dataset_background.expand(n, 3) if background_kind == "learned" else background
+    target = pool.target(index, behind)
+    outputs = model.render_rays(pool.origins[index], pool.directions[index], pool.near[index], pool.far[index], background,
+                                spacing=frame.spacing, perturb=True, generator=sample_gen)
+    loss, terms = radiance_loss(outputs, target)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    ctx.reduce_gradients(model, n_local / batch_size)
+    optimizer.step()
+    return loss.detach(), terms
