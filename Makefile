@@ -31,6 +31,7 @@ demo: setup
 	$(VENV)/bin/nerftwin demo -o $(DEMO_OUT)
 
 test: setup
+	$(PY) -m ruff check src tests benchmarks
 	$(PY) -m pytest -q
 
 clean:

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+
 def _shared_data() -> Path:
     """``../shared/data`` beside the repository (also from a git worktree elsewhere), or $NERFTWIN_SHARED_DATA."""
     if "NERFTWIN_SHARED_DATA" in os.environ:
@@ -62,19 +63,27 @@ def train_and_eval(data: Path, run: Path, seconds: float, scene_box: np.ndarray 
     dataset = load_dataset(data, missing_images="drop")
     defaults = {**train_defaults("fast"), "max_steps": 10**7}
     box = None if scene_box is None else tuple(float(v) for v in np.asarray(scene_box).ravel())
-    config = TrainConfig(model="fast", background="auto", max_seconds=seconds, checkpoint_every=10**9, scene_box=box,
-                         **defaults)
+    config = TrainConfig(
+        model="fast", background="auto", max_seconds=seconds, checkpoint_every=10**9, scene_box=box, **defaults
+    )
     result = train(dataset, run, config, overwrite=True)
     ckpt = load_checkpoint(run)
     start = time.perf_counter()
     report = evaluate_run(ckpt, dataset, run, EvalConfig(split="test"))
     eval_s = time.perf_counter() - start
-    return {"steps": result.step, "train_s": round(result.elapsed_s, 1), "psnr": round(report["psnr"]["mean"], 3),
-            "psnr_min": round(min(p["psnr"] for p in report["per_image"]), 3), "ssim": round(report["ssim"]["mean"], 4),
-            "eval_s_per_view": round(eval_s / max(report["n_images"], 1), 2),
-            "box": ckpt.frame.scene_box_world.tolist(),
-            "bounds": {k: v for k, v in ckpt.frame.choice.items() if k != "region"}, "ndc": ckpt.frame.is_ndc,
-            "ckpt": ckpt, "dataset": dataset}
+    return {
+        "steps": result.step,
+        "train_s": round(result.elapsed_s, 1),
+        "psnr": round(report["psnr"]["mean"], 3),
+        "psnr_min": round(min(p["psnr"] for p in report["per_image"]), 3),
+        "ssim": round(report["ssim"]["mean"], 4),
+        "eval_s_per_view": round(eval_s / max(report["n_images"], 1), 2),
+        "box": ckpt.frame.scene_box_world.tolist(),
+        "bounds": {k: v for k, v in ckpt.frame.choice.items() if k != "region"},
+        "ndc": ckpt.frame.is_ndc,
+        "ckpt": ckpt,
+        "dataset": dataset,
+    }
 
 
 def cloud_scores(ckpt: object, dataset: object, data: Path, extent: float) -> dict:
@@ -96,10 +105,13 @@ def cloud_scores(ckpt: object, dataset: object, data: Path, extent: float) -> di
     to_cloud, _ = nearest_distances(truth[seen], xyz)
     near, _ = nearest_distances(xyz, truth)
     relative = 0.01 * extent
-    return {"points": int(len(xyz)), "within_2cm": round(float(np.mean(near <= 0.02)), 4),
-            "within_1pct": round(float(np.mean(near <= relative)), 4),
-            "f_5mm": round(fscore_from_distances(to_truth, to_cloud, 0.005).f, 4),
-            "f_1pct": round(fscore_from_distances(to_truth, to_cloud, relative).f, 4)}
+    return {
+        "points": int(len(xyz)),
+        "within_2cm": round(float(np.mean(near <= 0.02)), 4),
+        "within_1pct": round(float(np.mean(near <= relative)), 4),
+        "f_5mm": round(fscore_from_distances(to_truth, to_cloud, 0.005).f, 4),
+        "f_1pct": round(fscore_from_distances(to_truth, to_cloud, relative).f, 4),
+    }
 
 
 def box_against(box: list, extent: np.ndarray) -> dict:
@@ -121,8 +133,16 @@ def synthetic(args: argparse.Namespace, base: Path) -> list[dict]:
         capture = write_random_capture(data, seed, fmt)
         spec = capture.spec
         extent = float((capture.extent[1] - capture.extent[0]).max())
-        row = {"seed": seed, "format": fmt, "scene": spec.scene, "layout": spec.layout, "size": spec.size,
-               "views": spec.views, "extent_m": round(extent, 3), "true_box": capture.scene_box.tolist()}
+        row = {
+            "seed": seed,
+            "format": fmt,
+            "scene": spec.scene,
+            "layout": spec.layout,
+            "size": spec.size,
+            "views": spec.views,
+            "extent_m": round(extent, 3),
+            "true_box": capture.scene_box.tolist(),
+        }
         for name, box in (("found", None), ("true_box", capture.scene_box)):
             got = train_and_eval(data, base / f"run_{seed}_{name}", args.seconds, box)
             ckpt, dataset = got.pop("ckpt"), got.pop("dataset")
@@ -164,9 +184,12 @@ def tabletop(args: argparse.Namespace, base: Path) -> dict:
     capture = write_capture("tabletop", data, fmt="blender", size=args.tabletop, views=69, texture=True)
     got = train_and_eval(data, base / f"run_tabletop_{args.tabletop}", args.seconds)
     ckpt, dataset = got.pop("ckpt"), got.pop("dataset")
-    row = {"capture": f"tabletop {args.tabletop}² blender", **got,
-           "against_extent": box_against(got["box"], capture.extent),
-           "cloud": cloud_scores(ckpt, dataset, data, float((capture.extent[1] - capture.extent[0]).max()))}
+    row = {
+        "capture": f"tabletop {args.tabletop}² blender",
+        **got,
+        "against_extent": box_against(got["box"], capture.extent),
+        "cloud": cloud_scores(ckpt, dataset, data, float((capture.extent[1] - capture.extent[0]).max())),
+    }
     scene = json.loads((data / "gt" / "scene.json").read_text())
     sphere = next(obj for obj in scene["objects"] if obj["name"] == "yellow_sphere")
     lo, hi = np.array(sphere["bbox_min"]) - 0.01, np.array(sphere["bbox_max"]) + 0.01
@@ -198,14 +221,24 @@ def temple(base: Path) -> dict:
 
     data = base / "temple"
     shutil.copytree(SHARED / "temple", data)
-    subprocess.run([sys.executable, "-m", "nerftwin", "poses", str(data), "--from-middlebury",
-                    str(data / "templeSR_par.txt")], check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "nerftwin", "poses", str(data), "--from-middlebury", str(data / "templeSR_par.txt")],
+        check=True,
+        capture_output=True,
+    )
     dataset = load_dataset(data)
+
     def coarse(region: np.ndarray) -> np.ndarray | None:
         return coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu"))
+
     choice = find_bounds(dataset, coarse=coarse)
-    row = {"capture": "temple", "method": choice.method, "layout": choice.layout, "seconds": round(choice.seconds, 1),
-           "box": None if choice.box is None else choice.box.tolist()}
+    row = {
+        "capture": "temple",
+        "method": choice.method,
+        "layout": choice.layout,
+        "seconds": round(choice.seconds, 1),
+        "box": None if choice.box is None else choice.box.tolist(),
+    }
     if choice.box is not None:
         row.update(box_against(choice.box.tolist(), TEMPLE_TIGHT_BOX))
         row["bar"] = bool(row["holds_extent"] and max(row["size_ratio"]) <= 1.5)
@@ -221,8 +254,9 @@ def main() -> None:
     parser.add_argument("--real", action="store_true", help="also the real captures of --captures from ../shared/data")
     parser.add_argument("--captures", default="lego_100,fern,fox", help="--real: which captures (comma-separated)")
     parser.add_argument("--temple", action="store_true", help="also the box found for temple against its tight box")
-    parser.add_argument("--tabletop", type=int, default=0,
-                        help="also the tabletop in plain Blender format at this size (px)")
+    parser.add_argument(
+        "--tabletop", type=int, default=0, help="also the tabletop in plain Blender format at this size (px)"
+    )
     parser.add_argument("--no-cloud", action="store_true", help="skip the cloud export and its scores")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--keep", help="keep data and runs in this folder")
@@ -241,13 +275,22 @@ def main() -> None:
     summary: dict = {"summary": True, "seconds": args.seconds, "seeds": seeds}
     if rows:
         gaps = [r["psnr_gap"] for r in rows]
-        summary.update({"n_scenes": len(rows), "within_0.5dB": sum(g <= 0.5 for g in gaps), "worst_gap_db": max(gaps),
-                        "found_holds_extent": sum(r["found"]["against_extent"]["holds_extent"] for r in rows)})
+        summary.update(
+            {
+                "n_scenes": len(rows),
+                "within_0.5dB": sum(g <= 0.5 for g in gaps),
+                "worst_gap_db": max(gaps),
+                "found_holds_extent": sum(r["found"]["against_extent"]["holds_extent"] for r in rows),
+            }
+        )
     if real_rows:
         summary["real"] = {r["capture"]: r["psnr"] for r in real_rows}
     if tabletop_row is not None:
-        summary["tabletop"] = {"psnr": tabletop_row["psnr"], **tabletop_row["cloud"],
-                               "sphere_chamfer_mm": tabletop_row["sphere_chamfer_mm"]}
+        summary["tabletop"] = {
+            "psnr": tabletop_row["psnr"],
+            **tabletop_row["cloud"],
+            "sphere_chamfer_mm": tabletop_row["sphere_chamfer_mm"],
+        }
     if temple_row is not None:
         summary["temple_bar"] = temple_row.get("bar")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -17,7 +17,13 @@ import time
 
 import numpy as np
 
-from nerftwin.evaluate.clouds import NearestIndex, chamfer_from_distances, fscore_from_distances, normalization, trim_to_equal
+from nerftwin.evaluate.clouds import (
+    NearestIndex,
+    chamfer_from_distances,
+    fscore_from_distances,
+    normalization,
+    trim_to_equal,
+)
 from nerftwin.evaluate.emd import earth_movers_distance
 from nerftwin.synthetic import build_scene
 
@@ -56,9 +62,16 @@ def main() -> None:
         times.append(time.perf_counter() - start)
         cpu.append(time.process_time() - start_cpu)
         result = {"chamfer": cd.chamfer, "chamfer_squared": cd.chamfer_squared, "fscore": fs.as_dict()}
-    out = {"benchmark": "compare_speed", "n_a": len(a), "n_b": len(b),
-           "chamfer_fscore_s": round(statistics.median(times), 2), "chamfer_fscore_cpu_s": round(statistics.median(cpu), 2),
-           "chamfer_goal_s": 20, **result, "emd": []}
+    out = {
+        "benchmark": "compare_speed",
+        "n_a": len(a),
+        "n_b": len(b),
+        "chamfer_fscore_s": round(statistics.median(times), 2),
+        "chamfer_fscore_cpu_s": round(statistics.median(cpu), 2),
+        "chamfer_goal_s": 20,
+        **result,
+        "emd": [],
+    }
     for method in args.methods.split(","):
         times, cpu = [], []
         for _ in range(args.repeats):
@@ -66,8 +79,15 @@ def main() -> None:
             emd = earth_movers_distance(a, b, method)
             times.append(time.perf_counter() - start)
             cpu.append(time.process_time() - start_cpu)
-        out["emd"].append({"method": method, "seconds": round(statistics.median(times), 2), "cpu_s": round(statistics.median(cpu), 2),
-                           "goal_s": 60, **emd.as_dict()})
+        out["emd"].append(
+            {
+                "method": method,
+                "seconds": round(statistics.median(times), 2),
+                "cpu_s": round(statistics.median(cpu), 2),
+                "goal_s": 60,
+                **emd.as_dict(),
+            }
+        )
     out["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     print(json.dumps(out, indent=2))
 

@@ -46,16 +46,28 @@ def small_cases(n: int, rng: np.random.Generator) -> dict[str, tuple[np.ndarray,
     cube = rng.uniform(-1, 1, size=(n, 3))
     sphere = rng.normal(size=(n, 3))
     return {
-        "gaussian_vs_shifted_anisotropic": (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)) * [1.2, 1.0, 0.8] + [0.3, 0.0, 0.0]),
+        "gaussian_vs_shifted_anisotropic": (
+            rng.normal(size=(n, 3)),
+            rng.normal(size=(n, 3)) * [1.2, 1.0, 0.8] + [0.3, 0.0, 0.0],
+        ),
         "room_vs_room_empty_unit": (unit(surface("room", n, rng)), unit(surface("room_empty", n, rng))),
-        "part_vs_part_turned_20deg_noisy": (part, surface("object", n, rng) @ rotation_z(20).T + rng.normal(scale=0.002, size=(n, 3))),
+        "part_vs_part_turned_20deg_noisy": (
+            part,
+            surface("object", n, rng) @ rotation_z(20).T + rng.normal(scale=0.002, size=(n, 3)),
+        ),
         "cube_volume_vs_sphere_surface": (cube, sphere / np.linalg.norm(sphere, axis=1, keepdims=True)),
     }
 
 
 def row(result: EmdResult, truth: float, seconds: float) -> dict:
-    return {"method": result.method, "emd": result.emd, "rel_error": (result.emd - truth) / truth, "error_bound": result.error_bound,
-            "seconds": round(seconds, 2), **{k: v for k, v in result.details.items() if k in ("cells_a", "cells_b")}}
+    return {
+        "method": result.method,
+        "emd": result.emd,
+        "rel_error": (result.emd - truth) / truth,
+        "error_bound": result.error_bound,
+        "seconds": round(seconds, 2),
+        **{k: v for k, v in result.details.items() if k in ("cells_a", "cells_b")},
+    }
 
 
 def timed(fn, *args, **kwargs):
@@ -95,7 +107,10 @@ def main() -> None:
         s = 1.05
         transforms = {
             "translation_0.054": (xyz + t, float(np.linalg.norm(t))),
-            "dilation_1.05": (centre + s * (xyz - centre), float((s - 1) * np.mean(np.linalg.norm(xyz - centre, axis=1)))),
+            "dilation_1.05": (
+                centre + s * (xyz - centre),
+                float((s - 1) * np.mean(np.linalg.norm(xyz - centre, axis=1))),
+            ),
         }
         for name, (moved, truth) in transforms.items():
             entry = {"case": f"room_unit_{name}", "n": args.big, "truth": truth, "approx": []}

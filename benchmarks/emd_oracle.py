@@ -28,8 +28,8 @@ import json
 
 import numpy as np
 
-from nerftwin.evaluate.compare import CompareConfig, compare_clouds
 from nerftwin.cameras import Cameras
+from nerftwin.evaluate.compare import CompareConfig, compare_clouds
 from nerftwin.scene.rays import camera_rays
 from nerftwin.semantic.scoring import distance_scores
 from nerftwin.synthetic import scenes
@@ -43,7 +43,12 @@ def chair(name: str, x: float, y: float, back: tuple[float, float]) -> SceneObje
     """A chair centred on (x, y) with its back offset ``back`` (dx, dy) from the seat's centre."""
     legs = [Box((x + sx * 0.18, y + sy * 0.18, 0.21), (0.02, 0.02, 0.21)) for sx in (-1, 1) for sy in (-1, 1)]
     half = (0.02, 0.22) if back[0] else (0.22, 0.02)
-    return SceneObject(name, "chair", (0.20, 0.30, 0.72), [Box((x, y, 0.445), (0.22, 0.22, 0.025)), Box((x + back[0], y + back[1], 0.77), (*half, 0.3)), *legs])
+    return SceneObject(
+        name,
+        "chair",
+        (0.20, 0.30, 0.72),
+        [Box((x, y, 0.445), (0.22, 0.22, 0.025)), Box((x + back[0], y + back[1], 0.77), (*half, 0.3)), *legs],
+    )
 
 
 def room(layout: str, furnished: bool) -> Scene:
@@ -52,18 +57,41 @@ def room(layout: str, furnished: bool) -> Scene:
     if not furnished:
         return scene
     if layout == "occupied":
-        scene.objects.extend([
-            SceneObject("bed", "bed", (0.85, 0.85, 0.80), [Box((-1.0, 0.7, 0.25), (0.95, 0.45, 0.25))]),
-            SceneObject("wardrobe", "cabinet", (0.40, 0.25, 0.12), [Box((1.65, 0.9, 1.0), (0.3, 0.55, 1.0))]),
-            SceneObject("desk", "desk", (0.30, 0.45, 0.30), [Box((0.3, 1.2, 0.75), (0.6, 0.25, 0.03)), Box((-0.25, 1.2, 0.36), (0.03, 0.25, 0.36)),
-                                                           Box((0.85, 1.2, 0.36), (0.03, 0.25, 0.36))]),
-            SceneObject("sofa", "sofa", (0.55, 0.15, 0.20), [Box((-0.6, -1.1, 0.22), (0.8, 0.35, 0.22)), Box((-0.6, -1.35, 0.5), (0.8, 0.1, 0.3))]),
-        ])
+        scene.objects.extend(
+            [
+                SceneObject("bed", "bed", (0.85, 0.85, 0.80), [Box((-1.0, 0.7, 0.25), (0.95, 0.45, 0.25))]),
+                SceneObject("wardrobe", "cabinet", (0.40, 0.25, 0.12), [Box((1.65, 0.9, 1.0), (0.3, 0.55, 1.0))]),
+                SceneObject(
+                    "desk",
+                    "desk",
+                    (0.30, 0.45, 0.30),
+                    [
+                        Box((0.3, 1.2, 0.75), (0.6, 0.25, 0.03)),
+                        Box((-0.25, 1.2, 0.36), (0.03, 0.25, 0.36)),
+                        Box((0.85, 1.2, 0.36), (0.03, 0.25, 0.36)),
+                    ],
+                ),
+                SceneObject(
+                    "sofa",
+                    "sofa",
+                    (0.55, 0.15, 0.20),
+                    [Box((-0.6, -1.1, 0.22), (0.8, 0.35, 0.22)), Box((-0.6, -1.35, 0.5), (0.8, 0.1, 0.3))],
+                ),
+            ]
+        )
     elif layout == "inward_centre":
         scene.objects = [o for o in scene.objects if o.architectural or o.name in ("lamp", "shelf")]
         legs = [Box((sx * 0.55, sy * 0.35, 0.36), (0.025, 0.025, 0.36)) for sx in (-1, 1) for sy in (-1, 1)]
-        scene.objects.append(SceneObject("table", "table", (0.62, 0.22, 0.14), [Box((0.0, 0.0, 0.74), (0.6, 0.4, 0.02)), *legs]))
-        scene.objects.extend([chair("chair_a", -0.3, -0.65, (0.0, -0.2)), chair("chair_b", 0.35, 0.65, (0.0, 0.2)), chair("chair_c", 0.9, -0.1, (0.2, 0.0))])
+        scene.objects.append(
+            SceneObject("table", "table", (0.62, 0.22, 0.14), [Box((0.0, 0.0, 0.74), (0.6, 0.4, 0.02)), *legs])
+        )
+        scene.objects.extend(
+            [
+                chair("chair_a", -0.3, -0.65, (0.0, -0.2)),
+                chair("chair_b", 0.35, 0.65, (0.0, 0.2)),
+                chair("chair_c", 0.9, -0.1, (0.2, 0.0)),
+            ]
+        )
     return scene
 
 
@@ -77,7 +105,9 @@ def cameras(layout: str, views: int, size: int) -> Cameras:
     centre = np.asarray(scenes.CAMERA_PATHS["room"].center)
     c2w = shipped.c2w.copy()
     c2w[:, :3, :3] = np.diag([-1.0, -1.0, 1.0]) @ c2w[:, :3, :3]  # 180° about world z
-    c2w[:, :2, 3] = centre[:2] + (c2w[:, :2, 3] - centre[:2]) * np.array([1.54, 1.1]) / scenes.CAMERA_PATHS["room"].radius
+    c2w[:, :2, 3] = (
+        centre[:2] + (c2w[:, :2, 3] - centre[:2]) * np.array([1.54, 1.1]) / scenes.CAMERA_PATHS["room"].radius
+    )
     return Cameras(c2w, shipped.fx, shipped.fy, shipped.cx, shipped.cy, shipped.width, shipped.height)
 
 
@@ -116,10 +146,16 @@ def main() -> None:
         for name, reference in (("surfaces", surfaces), ("empty_render", inpainted)):
             scores = distance_scores(xyz, furniture, furniture, reference)
             filled = scores["emd_filled"]
-            entry[name] = {"emd_filled": round(filled, 4), "emd_oracle": round(scores["emd_oracle"], 4), "drop_oracle": round(1.0 - scores["emd_oracle"] / filled, 3)}
+            entry[name] = {
+                "emd_filled": round(filled, 4),
+                "emd_oracle": round(scores["emd_oracle"], 4),
+                "drop_oracle": round(1.0 - scores["emd_oracle"] / filled, 3),
+            }
             if name == "surfaces":  # against empty_render the inpainted cloud is the reference itself
                 filled_in = compare_clouds(inpainted, reference, config).summary["emd"]
-                entry[name].update({"emd_inpainted": round(filled_in, 4), "drop_inpainted": round(1.0 - filled_in / filled, 3)})
+                entry[name].update(
+                    {"emd_inpainted": round(filled_in, 4), "drop_inpainted": round(1.0 - filled_in / filled, 3)}
+                )
         results[layout] = entry
         print(json.dumps({layout: entry}), flush=True)
     print(json.dumps({"benchmark": "emd_oracle", "size": args.size, "views": args.views, "layouts": results}))

@@ -22,7 +22,16 @@ from nerftwin.field.registry import build_model, model_config
 
 SIZES = {
     "full": {},
-    "reduced": {"n_layers": 4, "width": 64, "skip_layer": -1, "view_width": 32, "n_coarse": 24, "n_fine": 24, "pos_freqs": 6, "dir_freqs": 2},
+    "reduced": {
+        "n_layers": 4,
+        "width": 64,
+        "skip_layer": -1,
+        "view_width": 32,
+        "n_coarse": 24,
+        "n_fine": 24,
+        "pos_freqs": 6,
+        "dir_freqs": 2,
+    },
 }
 
 
@@ -54,7 +63,9 @@ def main() -> None:
         opt = torch.optim.Adam(model.parameters(), lr=5e-4)
         batch = 1024 if name == "full" else 256
         o = torch.randn(batch, 3, device=device) * 0.1 + torch.tensor([0.0, 0.0, -3.0], device=device)
-        d = torch.nn.functional.normalize(torch.randn(batch, 3, device=device) * 0.1 + torch.tensor([0.0, 0.0, 1.0], device=device), dim=-1)
+        d = torch.nn.functional.normalize(
+            torch.randn(batch, 3, device=device) * 0.1 + torch.tensor([0.0, 0.0, 1.0], device=device), dim=-1
+        )
         near, far = torch.full((batch,), 2.0, device=device), torch.full((batch,), 4.0, device=device)
         bg = torch.ones(batch, 3, device=device)
         gen = torch.Generator(device=device).manual_seed(0)
@@ -71,17 +82,35 @@ def main() -> None:
             model.render_rays(o, d, near, far, bg)
 
         t_step, t_render = _time(step, args.repeats), _time(render, args.repeats)
-        results[name] = {"batch_rays": batch, "train_step_s": round(t_step, 4), "train_rays_per_s": round(batch / t_step),
-                         "render_rays_per_s": round(batch / t_render), "seconds_per_100x100_image": round(1e4 / (batch / t_render), 2)}
+        results[name] = {
+            "batch_rays": batch,
+            "train_step_s": round(t_step, 4),
+            "train_rays_per_s": round(batch / t_step),
+            "render_rays_per_s": round(batch / t_render),
+            "seconds_per_100x100_image": round(1e4 / (batch / t_render), 2),
+        }
     rng = np.random.default_rng(0)
     a = rng.uniform(0, 1, (400, 400, 3))
     b = np.clip(a + rng.normal(0, 0.05, a.shape), 0, 1)
     from skimage.metrics import structural_similarity
 
     t_ours = _time(lambda: ssim_torch(a, b), args.repeats)
-    t_sk = _time(lambda: structural_similarity(a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0, channel_axis=-1), args.repeats)
-    results["ssim_400x400"] = {"ssim_torch_s": round(t_ours, 4), "skimage_s": round(t_sk, 4), "abs_difference": abs(ssim_torch(a, b) - structural_similarity(
-        a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0, channel_axis=-1))}
+    t_sk = _time(
+        lambda: structural_similarity(
+            a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0, channel_axis=-1
+        ),
+        args.repeats,
+    )
+    results["ssim_400x400"] = {
+        "ssim_torch_s": round(t_ours, 4),
+        "skimage_s": round(t_sk, 4),
+        "abs_difference": abs(
+            ssim_torch(a, b)
+            - structural_similarity(
+                a, b, gaussian_weights=True, sigma=1.5, use_sample_covariance=False, data_range=1.0, channel_axis=-1
+            )
+        ),
+    }
     print(json.dumps(results, indent=2))
 
 

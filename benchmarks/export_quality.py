@@ -53,28 +53,73 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=100)
     parser.add_argument("--views", type=int, default=69, help="69 views: 60 train, every 8th held out")
     parser.add_argument("--steps", type=int, default=0, help="training steps (0: the fast model's default max_steps)")
-    parser.add_argument("--seconds", type=float, default=0.0, help="also stop training after this many seconds (0: none)")
+    parser.add_argument(
+        "--seconds", type=float, default=0.0, help="also stop training after this many seconds (0: none)"
+    )
     parser.add_argument("--tau", type=float, default=0.005, help="F-score threshold in metres")
     parser.add_argument("--floater-distance", type=float, default=0.02)
     parser.add_argument("--resolution", type=int, default=256, help="mesh grid resolution (the export default)")
     parser.add_argument("--pad", type=float, default=0.01, help="object box widening (m), sideways and on top")
     parser.add_argument("--lift", type=float, default=0.01, help="object box bottom above the object's base (m)")
-    parser.add_argument("--box-margin", type=float, default=0.0,
-                        help="widen the data set's scene box by this many metres on every side (the tabletop's backdrop lies on its faces)")
-    parser.add_argument("--std-ratio", type=float, default=2.0, help="cloud std filter ratio (export cloud --std-ratio)")
-    parser.add_argument("--std-in-metres", action="store_true", help="cloud std filter in world units (export cloud --std-in-metres; default: in pixel footprints)")
-    parser.add_argument("--std-per-footprint", dest="std_in_metres", action="store_false", help="cloud std filter in pixel footprints (the default since session 6)")
-    parser.add_argument("--spread-ratio", type=float, default=None, help="cloud depth-spread filter (export cloud --spread-ratio; default: its default)")
-    parser.add_argument("--min-accumulation", type=float, default=None, help="cloud opacity threshold (default: export cloud's)")
-    parser.add_argument("--supersample", type=int, default=1, help="render the views this many times larger for the cloud (export cloud --supersample)")
-    parser.add_argument("--num-points", type=int, default=None, help="cloud size limit (export cloud --num-points; default: its default)")
-    parser.add_argument("--seen-only", action="store_true", help="mesh with --seen-only (drop faces no training camera sees)")
+    parser.add_argument(
+        "--box-margin",
+        type=float,
+        default=0.0,
+        help="widen the data set's scene box by this many metres on every side (the tabletop's backdrop lies on its faces)",
+    )
+    parser.add_argument(
+        "--std-ratio", type=float, default=2.0, help="cloud std filter ratio (export cloud --std-ratio)"
+    )
+    parser.add_argument(
+        "--std-in-metres",
+        action="store_true",
+        help="cloud std filter in world units (export cloud --std-in-metres; default: in pixel footprints)",
+    )
+    parser.add_argument(
+        "--std-per-footprint",
+        dest="std_in_metres",
+        action="store_false",
+        help="cloud std filter in pixel footprints (the default since session 6)",
+    )
+    parser.add_argument(
+        "--spread-ratio",
+        type=float,
+        default=None,
+        help="cloud depth-spread filter (export cloud --spread-ratio; default: its default)",
+    )
+    parser.add_argument(
+        "--min-accumulation", type=float, default=None, help="cloud opacity threshold (default: export cloud's)"
+    )
+    parser.add_argument(
+        "--supersample",
+        type=int,
+        default=1,
+        help="render the views this many times larger for the cloud (export cloud --supersample)",
+    )
+    parser.add_argument(
+        "--num-points",
+        type=int,
+        default=None,
+        help="cloud size limit (export cloud --num-points; default: its default)",
+    )
+    parser.add_argument(
+        "--seen-only", action="store_true", help="mesh with --seen-only (drop faces no training camera sees)"
+    )
     parser.add_argument("--largest-component", action="store_true", help="mesh with --largest-component")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--background", default="auto", help="training background (default: auto, as `nerftwin train`)")
-    parser.add_argument("--model-option", action="append", default=[], help="fast model setting KEY=VALUE (repeatable; default: the model's defaults)")
+    parser.add_argument(
+        "--model-option",
+        action="append",
+        default=[],
+        help="fast model setting KEY=VALUE (repeatable; default: the model's defaults)",
+    )
     parser.add_argument("--keep", help="keep the data, run and exports in this folder")
-    parser.add_argument("--reuse", action="store_true", help="score the data and run already in --keep (made by this script; an interrupted training counts at its checkpoint)")
+    parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help="score the data and run already in --keep (made by this script; an interrupted training counts at its checkpoint)",
+    )
     args = parser.parse_args()
     import torch
 
@@ -107,14 +152,18 @@ def main() -> None:
                 for path in data.glob("transforms*.json"):
                     meta = json.loads(path.read_text())
                     if "scene_box" in meta:
-                        meta["scene_box"] = {"min": (np.array(meta["scene_box"]["min"]) - args.box_margin).tolist(),
-                                             "max": (np.array(meta["scene_box"]["max"]) + args.box_margin).tolist()}
+                        meta["scene_box"] = {
+                            "min": (np.array(meta["scene_box"]["min"]) - args.box_margin).tolist(),
+                            "max": (np.array(meta["scene_box"]["max"]) + args.box_margin).tolist(),
+                        }
                         path.write_text(json.dumps(meta, indent=2))
             dataset = load_dataset(data)
             defaults = train_defaults("fast")
             if args.steps:
                 defaults["max_steps"] = args.steps
-            config = TrainConfig(model="fast", background=args.background, max_seconds=args.seconds, checkpoint_every=10**9, **defaults)
+            config = TrainConfig(
+                model="fast", background=args.background, max_seconds=args.seconds, checkpoint_every=10**9, **defaults
+            )
             result = train(dataset, run, config, overrides, overwrite=True)
             ckpt = load_checkpoint(run)
             steps, train_s = result.step, result.elapsed_s
@@ -152,7 +201,13 @@ def main() -> None:
             hi = np.array(obj["bbox_max"]) + args.pad
             entry: dict = {"box": [np.round(lo, 4).tolist(), np.round(hi, 4).tolist()]}
             try:
-                mesh, level = export_mesh(ckpt, MeshConfig(resolution=args.resolution, seen_only=args.seen_only, largest_component=args.largest_component), box=(lo, hi))
+                mesh, level = export_mesh(
+                    ckpt,
+                    MeshConfig(
+                        resolution=args.resolution, seen_only=args.seen_only, largest_component=args.largest_component
+                    ),
+                    box=(lo, hi),
+                )
             except Exception as exc:  # noqa: BLE001 - report, do not stop the benchmark
                 entry["error"] = str(exc)
                 meshes[obj["name"]] = entry
@@ -163,20 +218,47 @@ def main() -> None:
                 entry["error"] = "no mesh surface or no true surface inside the box"
             else:
                 ch = chamfer(samples, target)
-                entry.update({"iso_level": round(level, 3), "faces": int(len(mesh.faces)), "chamfer_mm": round(1000 * ch.chamfer, 3),
-                              "mesh_to_truth_mm": round(1000 * ch.a_to_b, 3), "truth_to_mesh_mm": round(1000 * ch.b_to_a, 3)})
+                entry.update(
+                    {
+                        "iso_level": round(level, 3),
+                        "faces": int(len(mesh.faces)),
+                        "chamfer_mm": round(1000 * ch.chamfer, 3),
+                        "mesh_to_truth_mm": round(1000 * ch.a_to_b, 3),
+                        "truth_to_mesh_mm": round(1000 * ch.b_to_a, 3),
+                    }
+                )
             meshes[obj["name"]] = entry
 
         report = {
-            "scene": "tabletop", "size": int(dataset.cameras.width[0]), "views": len(dataset), "train_steps": steps, "train_s": round(train_s, 1), "reused": args.reuse,
-            "background": ckpt.train_config.get("background"), "box_margin": args.box_margin, "model_options": overrides, "threads": args.threads,
-            "cloud": {"std_ratio": args.std_ratio, "std_per_footprint": cloud_config.std_per_footprint, "min_accumulation": cloud_config.min_accumulation, "spread_ratio": cloud_config.spread_ratio, "supersample": args.supersample, "num_points": cloud_config.num_points, "points": len(xyz), **counts, "export_s": round(cloud_s, 1),
-                      "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},
-                      "fscore_all": {k: round(v, 4) for k, v in f_all.as_dict().items()},
-                      "within_2cm": round(float(np.mean(d_cloud <= args.floater_distance)), 5),
-                      "median_error_mm": round(1000 * float(np.median(d_cloud)), 3),
-                      "truth_points": int(len(gt_xyz)), "truth_seen": int(seen.sum())},
-            "meshes": meshes, "mesh_options": {"seen_only": args.seen_only, "largest_component": args.largest_component},
+            "scene": "tabletop",
+            "size": int(dataset.cameras.width[0]),
+            "views": len(dataset),
+            "train_steps": steps,
+            "train_s": round(train_s, 1),
+            "reused": args.reuse,
+            "background": ckpt.train_config.get("background"),
+            "box_margin": args.box_margin,
+            "model_options": overrides,
+            "threads": args.threads,
+            "cloud": {
+                "std_ratio": args.std_ratio,
+                "std_per_footprint": cloud_config.std_per_footprint,
+                "min_accumulation": cloud_config.min_accumulation,
+                "spread_ratio": cloud_config.spread_ratio,
+                "supersample": args.supersample,
+                "num_points": cloud_config.num_points,
+                "points": len(xyz),
+                **counts,
+                "export_s": round(cloud_s, 1),
+                "fscore_seen": {k: round(v, 4) for k, v in f_seen.as_dict().items()},
+                "fscore_all": {k: round(v, 4) for k, v in f_all.as_dict().items()},
+                "within_2cm": round(float(np.mean(d_cloud <= args.floater_distance)), 5),
+                "median_error_mm": round(1000 * float(np.median(d_cloud)), 3),
+                "truth_points": int(len(gt_xyz)),
+                "truth_seen": int(seen.sum()),
+            },
+            "meshes": meshes,
+            "mesh_options": {"seen_only": args.seen_only, "largest_component": args.largest_component},
             "load_avg": round(os.getloadavg()[0], 1),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         }

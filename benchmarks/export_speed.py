@@ -50,7 +50,12 @@ def main() -> None:
         base = Path(args.keep or tmp)
         data, run = base / "data", base / "run"
         write_synthetic("tabletop", data, size=args.size, views=args.views, texture=True)
-        config = TrainConfig(model="fast", background="auto", checkpoint_every=10**9, **{**train_defaults("fast"), "max_steps": args.steps, "downscale": args.train_downscale})
+        config = TrainConfig(
+            model="fast",
+            background="auto",
+            checkpoint_every=10**9,
+            **{**train_defaults("fast"), "max_steps": args.steps, "downscale": args.train_downscale},
+        )
         train(load_dataset(data), run, config, overwrite=True)
         nerftwin = Path(sys.executable).with_name("nerftwin")
         walls, cpus, peaks, points = [], [], [], 0
@@ -59,17 +64,33 @@ def main() -> None:
             out = base / f"cloud_{r}.ply"
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             start = time.perf_counter()
-            subprocess.run([str(nerftwin), "export", "cloud", str(run), "-o", str(out), "--num-points", str(args.num_points)],
-                           check=True, capture_output=True, env=env)
+            subprocess.run(
+                [str(nerftwin), "export", "cloud", str(run), "-o", str(out), "--num-points", str(args.num_points)],
+                check=True,
+                capture_output=True,
+                env=env,
+            )
             walls.append(time.perf_counter() - start)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpus.append((after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime))
             peaks.append(after.ru_maxrss / 1024)  # the largest child so far
             points = len(read_ply(out).xyz)
-        print(json.dumps({"points": points, "num_points": args.num_points, "size": args.size, "train_steps": args.steps,
-                          "export_wall_s": round(statistics.median(walls), 1), "export_wall_all_s": [round(w, 1) for w in walls],
-                          "export_cpu_s": round(statistics.median(cpus), 1), "peak_rss_mb": round(max(peaks), 1),
-                          "threads": args.threads, "load_avg": round(os.getloadavg()[0], 1)}))
+        print(
+            json.dumps(
+                {
+                    "points": points,
+                    "num_points": args.num_points,
+                    "size": args.size,
+                    "train_steps": args.steps,
+                    "export_wall_s": round(statistics.median(walls), 1),
+                    "export_wall_all_s": [round(w, 1) for w in walls],
+                    "export_cpu_s": round(statistics.median(cpus), 1),
+                    "peak_rss_mb": round(max(peaks), 1),
+                    "threads": args.threads,
+                    "load_avg": round(os.getloadavg()[0], 1),
+                }
+            )
+        )
 
 
 if __name__ == "__main__":

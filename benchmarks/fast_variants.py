@@ -45,7 +45,9 @@ def parse_variant(text: str) -> tuple[str, dict[str, str], dict[str, str]]:
 class Variant:
     """One model being trained step by step (the trainer's loop, without checkpoints or logs)."""
 
-    def __init__(self, name: str, dataset: Any, train_over: dict[str, str], model_over: dict[str, str], default_background: str) -> None:
+    def __init__(
+        self, name: str, dataset: Any, train_over: dict[str, str], model_over: dict[str, str], default_background: str
+    ) -> None:
         import torch
 
         from nerftwin.field.registry import build_model, model_config, train_defaults
@@ -55,7 +57,12 @@ class Variant:
         from nerftwin.train.trainer import TrainConfig, auto_background
 
         fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-        values: dict[str, Any] = {**train_defaults("fast"), "model": "fast", "background": default_background, "checkpoint_every": 10**9}
+        values: dict[str, Any] = {
+            **train_defaults("fast"),
+            "model": "fast",
+            "background": default_background,
+            "checkpoint_every": 10**9,
+        }
         for key, value in train_over.items():
             kind = fields[key].type
             values[key] = value if kind in ("str", str) else (int(value) if kind in ("int", int) else float(value))
@@ -63,9 +70,17 @@ class Variant:
         self.config = TrainConfig(**values)
         if self.config.background == "auto":  # as train() resolves it
             self.config = dataclasses.replace(self.config, background=auto_background(dataset, self.config.mask_mode))
-        self.frame = make_frame(dataset.cameras.c2w, dataset.scene_box, dataset.near_far, self.config.contraction,
-                                self.config.near_plane, self.config.far_plane)
-        self.pool = build_ray_pool(dataset, dataset.split("train"), self.frame, self.config.downscale, self.config.mask_mode, "cpu")
+        self.frame = make_frame(
+            dataset.cameras.c2w,
+            dataset.scene_box,
+            dataset.near_far,
+            self.config.contraction,
+            self.config.near_plane,
+            self.config.far_plane,
+        )
+        self.pool = build_ray_pool(
+            dataset, dataset.split("train"), self.frame, self.config.downscale, self.config.mask_mode, "cpu"
+        )
         self.mconfig = model_config("fast", model_over)
         torch.manual_seed(self.config.seed)
         self.model = build_model("fast", self.mconfig, self.frame.contraction)
@@ -92,7 +107,18 @@ class Variant:
         for group in self.optimizer.param_groups:
             group["lr"] = group.get("base_lr", self.config.lr) * lr / self.config.lr
         candidates = None
-        train_step(self.model, self.optimizer, self.pool, candidates, self.config.batch_size, self.config.background, self.frame, self.batch_gen, self.sample_gen, self.pool.origins.device)
+        train_step(
+            self.model,
+            self.optimizer,
+            self.pool,
+            candidates,
+            self.config.batch_size,
+            self.config.background,
+            self.frame,
+            self.batch_gen,
+            self.sample_gen,
+            self.pool.origins.device,
+        )
         self.step += 1
         self.seconds += time.perf_counter() - start
         self.samples.append(float(getattr(self.model, "last_samples_per_ray", float("nan"))))
@@ -104,8 +130,20 @@ class Variant:
         from nerftwin.train.checkpoint import Checkpoint
 
         self.model.eval()
-        ckpt = Checkpoint(self.model, "fast", self.mconfig, dataclasses.asdict(self.config), self.frame, dataset.cameras, [], dataset.splits,
-                          str(dataset.root), self.step, self.seconds, np.asarray(dataset.background))
+        ckpt = Checkpoint(
+            self.model,
+            "fast",
+            self.mconfig,
+            dataclasses.asdict(self.config),
+            self.frame,
+            dataset.cameras,
+            [],
+            dataset.splits,
+            str(dataset.root),
+            self.step,
+            self.seconds,
+            np.asarray(dataset.background),
+        )
         metrics = evaluate_run(ckpt, dataset, run, EvalConfig(write_images=False))
         self.model.train()
         return {"test_psnr": round(metrics["psnr"]["mean"], 2), "test_ssim": round(metrics["ssim"]["mean"], 4)}
@@ -119,7 +157,11 @@ def main() -> None:
     parser.add_argument("--data", help="a real data set instead of a synthetic scene")
     parser.add_argument("--steps", default="100,300,600", help="comma-separated step counts at which to evaluate")
     parser.add_argument("--variant", action="append", default=[], help="NAME:key=value;key=value (repeatable)")
-    parser.add_argument("--background", default="auto", help="training background of every variant unless it sets its own (default: auto, as `nerftwin train`)")
+    parser.add_argument(
+        "--background",
+        default="auto",
+        help="training background of every variant unless it sets its own (default: auto, as `nerftwin train`)",
+    )
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     import torch
@@ -150,12 +192,24 @@ def main() -> None:
             for v in variants:
                 figures = v.evaluate(dataset, Path(tmp) / f"eval_{v.name}")
                 recent = [s for s in v.samples[-20:] if s == s]
-                print(json.dumps({"scene": scene, "variant": v.name, "step": v.step, "train_s": round(v.seconds, 1),
-                                  "steps_per_s": round(v.step / v.seconds, 3), "background": v.config.background,
-                                  "samples_per_ray": round(sum(recent) / len(recent), 1) if recent else None,
-                                  "occupied": round(float(v.model.grid.occupancy.float().mean()), 4), **figures,
-                                  "load_avg": [round(load_start, 1), round(os.getloadavg()[0], 1)],
-                                  "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}), flush=True)
+                print(
+                    json.dumps(
+                        {
+                            "scene": scene,
+                            "variant": v.name,
+                            "step": v.step,
+                            "train_s": round(v.seconds, 1),
+                            "steps_per_s": round(v.step / v.seconds, 3),
+                            "background": v.config.background,
+                            "samples_per_ray": round(sum(recent) / len(recent), 1) if recent else None,
+                            "occupied": round(float(v.model.grid.occupancy.float().mean()), 4),
+                            **figures,
+                            "load_avg": [round(load_start, 1), round(os.getloadavg()[0], 1)],
+                            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                        }
+                    ),
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

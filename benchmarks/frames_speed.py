@@ -76,26 +76,33 @@ def main() -> None:
         picked_blurred = sum(1 for r in result.frames if r["video_frame"] % 7 == 3)
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    print(json.dumps({
-        "benchmark": "frames_speed",
-        "video": str(video),
-        "size": [info.width, info.height],
-        "duration_s": info.duration_s,
-        "fps": info.fps,
-        "video_mb": round(os.path.getsize(video) / 1e6, 1),
-        "video_mbit_s": round(os.path.getsize(video) * 8 / 1e6 / info.duration_s, 1) if info.duration_s else None,
-        "num_frames": args.num_frames,
-        "n_candidates": result.n_candidates,
-        "n_kept": result.n_kept,
-        "dropped": reasons,
-        "candidates_that_are_blurred_frames": picked_blurred,
-        "seconds": round(elapsed, 2),
-        "cpu_seconds": round(cpu, 2),
-        "load_average_1min": round(os.getloadavg()[0], 2),
-        "goal_seconds": 60.0,
-        "cpu_count": os.cpu_count(),
-        "generate_video_s": None if generate_s is None else round(generate_s, 1),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "frames_speed",
+                "video": str(video),
+                "size": [info.width, info.height],
+                "duration_s": info.duration_s,
+                "fps": info.fps,
+                "video_mb": round(os.path.getsize(video) / 1e6, 1),
+                "video_mbit_s": round(os.path.getsize(video) * 8 / 1e6 / info.duration_s, 1)
+                if info.duration_s
+                else None,
+                "num_frames": args.num_frames,
+                "n_candidates": result.n_candidates,
+                "n_kept": result.n_kept,
+                "dropped": reasons,
+                "candidates_that_are_blurred_frames": picked_blurred,
+                "seconds": round(elapsed, 2),
+                "cpu_seconds": round(cpu, 2),
+                "load_average_1min": round(os.getloadavg()[0], 2),
+                "goal_seconds": 60.0,
+                "cpu_count": os.cpu_count(),
+                "generate_video_s": None if generate_s is None else round(generate_s, 1),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

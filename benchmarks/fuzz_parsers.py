@@ -21,9 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "robustne
 
 
 def fuzz(name: str, examples: int, deadline_ms: int, seed: int) -> dict:
-    from hypothesis import HealthCheck, given, seed as hseed, settings
-
     from fuzz_targets import TARGETS, run_target
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import seed as hseed
 
     stats = {"examples_run": 0, "slowest_example_s": 0.0}
 
@@ -44,8 +44,14 @@ def fuzz(name: str, examples: int, deadline_ms: int, seed: int) -> dict:
         check()
     except Exception as exc:  # hypothesis re-raises the (shrunk) failing example's exception
         failures.append(f"{type(exc).__name__}: {str(exc)[:300]}")
-    return {"parser": name, **stats, "slowest_example_s": round(stats["slowest_example_s"], 3), "failures": len(failures),
-            "failure_messages": failures, "seconds": round(time.perf_counter() - start, 1)}
+    return {
+        "parser": name,
+        **stats,
+        "slowest_example_s": round(stats["slowest_example_s"], 3),
+        "failures": len(failures),
+        "failure_messages": failures,
+        "seconds": round(time.perf_counter() - start, 1),
+    }
 
 
 def main() -> None:
@@ -56,9 +62,19 @@ def main() -> None:
     parser.add_argument("--parsers", default="ply,transforms,colmap_text,pose_csv")
     args = parser.parse_args()
     results = [fuzz(name, args.examples, args.deadline_ms, args.seed) for name in args.parsers.split(",")]
-    print(json.dumps({"benchmark": "fuzz_parsers", "examples_per_parser": args.examples, "deadline_ms": args.deadline_ms,
-                      "load_average_1min": round(os.getloadavg()[0], 1), "parsers": results,
-                      "total_failures": sum(r["failures"] for r in results)}, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "fuzz_parsers",
+                "examples_per_parser": args.examples,
+                "deadline_ms": args.deadline_ms,
+                "load_average_1min": round(os.getloadavg()[0], 1),
+                "parsers": results,
+                "total_failures": sum(r["failures"] for r in results),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -39,7 +39,13 @@ def main() -> None:
 
             write_synthetic("object", Path(tmp) / "data", size=100, views=69, texture=True)
             run = str(Path(tmp) / "run")
-            train(load_dataset(Path(tmp) / "data"), run, TrainConfig(model="fast", max_seconds=args.train_seconds, **{**train_defaults("fast"), "max_steps": 10**9}))
+            train(
+                load_dataset(Path(tmp) / "data"),
+                run,
+                TrainConfig(
+                    model="fast", max_seconds=args.train_seconds, **{**train_defaults("fast"), "max_steps": 10**9}
+                ),
+            )
         ckpt = load_checkpoint(run)
         box = ckpt.frame.scene_box_world
         start = time.perf_counter()
@@ -47,10 +53,23 @@ def main() -> None:
         seconds = time.perf_counter() - start
         plan = plan_contact(grid, ContactConfig(threshold=10.0, step=0.5), force=True)
         angle = float(np.degrees(np.arccos(min(1.0, abs(float(np.dot(plan["direction"], OBJECT_AXIS)))))))
-    print(json.dumps({"benchmark": "grid_speed", "model": ckpt.model_name, "resolution": list(grid.density.shape), "points": int(grid.density.size),
-                      "sample_s": round(seconds, 2), "points_per_s": round(grid.density.size / seconds), "plan_n_points": plan["n_points"],
-                      "plan_axis_error_deg": round(angle, 3), "plan_variance": round(plan["variance"], 5),
-                      "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)}, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "grid_speed",
+                "model": ckpt.model_name,
+                "resolution": list(grid.density.shape),
+                "points": int(grid.density.size),
+                "sample_s": round(seconds, 2),
+                "points_per_s": round(grid.density.size / seconds),
+                "plan_n_points": plan["n_points"],
+                "plan_axis_error_deg": round(angle, 3),
+                "plan_variance": round(plan["variance"], 5),
+                "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

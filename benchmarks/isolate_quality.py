@@ -42,11 +42,16 @@ def _ambiguous(layout) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--layouts", type=int, default=30, help="layouts per backdrop (seeds first-seed, first-seed + 1, ...)")
+    parser.add_argument(
+        "--layouts", type=int, default=30, help="layouts per backdrop (seeds first-seed, first-seed + 1, ...)"
+    )
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--backdrops", default="green,white,grey,black")
-    parser.add_argument("--all-surfaces", action="store_true",
-                        help="keep surface points no camera of the orbit sees (the floor under a sphere, undersides)")
+    parser.add_argument(
+        "--all-surfaces",
+        action="store_true",
+        help="keep surface points no camera of the orbit sees (the floor under a sphere, undersides)",
+    )
     args = parser.parse_args()
 
     from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
@@ -63,19 +68,36 @@ def main() -> None:
             score = score_isolation(result.objects, layout.truth)
             keep = ~_ambiguous(layout)
             clear = score_isolation(result.objects, layout.truth, keep=keep)
-            rows.append({
-                "backdrop": backdrop, "seed": seed, "n_points": len(cloud), "n_parts": layout.n_parts,
-                "n_stripes": layout.n_stripes, "noise_mm": round(1000 * layout.noise, 2), "density": round(layout.density_factor, 3),
-                "n_found": score["n_found"], "count_ok": score["count_ok"],
-                "worst_precision": score["worst_precision"], "worst_recall": score["worst_recall"],
-                "passed": score["count_ok"] and min(score["worst_precision"], score["worst_recall"]) >= BAR,
-                "ambiguous_points": int((~keep).sum()),
-                "passed_unambiguous": clear["count_ok"] and min(clear["worst_precision"], clear["worst_recall"]) >= BAR,
-                "worst_precision_unambiguous": clear["worst_precision"], "worst_recall_unambiguous": clear["worst_recall"],
-                "backdrop_kind": result.backdrop_kind, "n_rejoins": len(result.rejoins),
-                "seconds": round(seconds, 2), "objects": score["objects"],
-            })
-            print(json.dumps({k: v for k, v in rows[-1].items() if k != "objects"}), flush=True, file=__import__("sys").stderr)
+            rows.append(
+                {
+                    "backdrop": backdrop,
+                    "seed": seed,
+                    "n_points": len(cloud),
+                    "n_parts": layout.n_parts,
+                    "n_stripes": layout.n_stripes,
+                    "noise_mm": round(1000 * layout.noise, 2),
+                    "density": round(layout.density_factor, 3),
+                    "n_found": score["n_found"],
+                    "count_ok": score["count_ok"],
+                    "worst_precision": score["worst_precision"],
+                    "worst_recall": score["worst_recall"],
+                    "passed": score["count_ok"] and min(score["worst_precision"], score["worst_recall"]) >= BAR,
+                    "ambiguous_points": int((~keep).sum()),
+                    "passed_unambiguous": clear["count_ok"]
+                    and min(clear["worst_precision"], clear["worst_recall"]) >= BAR,
+                    "worst_precision_unambiguous": clear["worst_precision"],
+                    "worst_recall_unambiguous": clear["worst_recall"],
+                    "backdrop_kind": result.backdrop_kind,
+                    "n_rejoins": len(result.rejoins),
+                    "seconds": round(seconds, 2),
+                    "objects": score["objects"],
+                }
+            )
+            print(
+                json.dumps({k: v for k, v in rows[-1].items() if k != "objects"}),
+                flush=True,
+                file=__import__("sys").stderr,
+            )
     summary = {}
     for backdrop in args.backdrops.split(","):
         mine = [r for r in rows if r["backdrop"] == backdrop]
@@ -89,7 +111,19 @@ def main() -> None:
             "worst_recall": min(r["worst_recall"] for r in mine),
             "worst_precision_unambiguous": min(r["worst_precision_unambiguous"] for r in mine),
             "worst_recall_unambiguous": min(r["worst_recall_unambiguous"] for r in mine),
-            "worst_layout": {k: worst[k] for k in ("seed", "n_parts", "n_stripes", "noise_mm", "density", "n_found", "worst_precision", "worst_recall")},
+            "worst_layout": {
+                k: worst[k]
+                for k in (
+                    "seed",
+                    "n_parts",
+                    "n_stripes",
+                    "noise_mm",
+                    "density",
+                    "n_found",
+                    "worst_precision",
+                    "worst_recall",
+                )
+            },
         }
     print(json.dumps({"benchmark": "isolate_quality", "bar": BAR, "summary": summary, "layouts": rows}, indent=1))
 

@@ -59,8 +59,18 @@ def _dbscan_child(method: str, path: str) -> None:
     labels = (dbscan if method == "dbscan" else dbscan_reference)(xyz, 0.02, 10)
     seconds = time.perf_counter() - start
     after = _peak_rss_mb()
-    print(json.dumps({"method": method, "n_points": len(xyz), "seconds": round(seconds, 2), "peak_rss_mb": round(after, 1),
-                      "peak_rss_growth_mb": round(after - before, 1), "n_clusters": int(labels.max()) + 1}))
+    print(
+        json.dumps(
+            {
+                "method": method,
+                "n_points": len(xyz),
+                "seconds": round(seconds, 2),
+                "peak_rss_mb": round(after, 1),
+                "peak_rss_growth_mb": round(after - before, 1),
+                "n_clusters": int(labels.max()) + 1,
+            }
+        )
+    )
 
 
 def _dbscan_part(method: str, path: Path) -> dict:
@@ -102,7 +112,11 @@ def main() -> None:
         summary = json.loads((out / "summary.json").read_text())
         small_path = Path(tmp) / "small.ply"
         write_ply(small_path, tabletop_cloud(n_points=args.reference_points, seed=args.seed).cloud)
-        raw = [_dbscan_part("dbscan", cloud_path), _dbscan_part("dbscan", small_path), _dbscan_part("reference", small_path)]
+        raw = [
+            _dbscan_part("dbscan", cloud_path),
+            _dbscan_part("dbscan", small_path),
+            _dbscan_part("reference", small_path),
+        ]
         quality = []
         truth = synthetic.label
         # map each written object back to the ground truth through the point positions
@@ -115,24 +129,36 @@ def main() -> None:
             labels, counts = np.unique(truth[idx], return_counts=True)
             major = int(labels[np.argmax(counts)])
             tp = int((truth[idx] == major).sum())
-            quality.append({"file": item["file"], "truth": synthetic.name(major), "n_points": item["n_points"],
-                            "precision": round(tp / len(idx), 4), "recall": round(tp / int((truth == major).sum()), 4)})
-    print(json.dumps({
-        "benchmark": "isolate_speed",
-        "n_points": len(synthetic.cloud),
-        "recover": args.recover,
-        "cores": os.cpu_count(),
-        "wall_s_median": round(statistics.median(times), 2),
-        "wall_s_all": [round(t, 2) for t in times],
-        "cpu_s_median": round(statistics.median(cpu), 2),
-        "load_average_1min": round(os.getloadavg()[0], 1),
-        "peak_rss_mb": round(max(rss), 1),
-        "n_objects": len(summary["objects"]),
-        "hsv": {k: summary["hsv"][k] for k in ("h", "s", "v", "auto")},
-        "objects": quality,
-        "raw_dbscan": raw,
-        "goal": {"wall_s": 15, "peak_rss_mb": 2048},
-    }, indent=2))
+            quality.append(
+                {
+                    "file": item["file"],
+                    "truth": synthetic.name(major),
+                    "n_points": item["n_points"],
+                    "precision": round(tp / len(idx), 4),
+                    "recall": round(tp / int((truth == major).sum()), 4),
+                }
+            )
+    print(
+        json.dumps(
+            {
+                "benchmark": "isolate_speed",
+                "n_points": len(synthetic.cloud),
+                "recover": args.recover,
+                "cores": os.cpu_count(),
+                "wall_s_median": round(statistics.median(times), 2),
+                "wall_s_all": [round(t, 2) for t in times],
+                "cpu_s_median": round(statistics.median(cpu), 2),
+                "load_average_1min": round(os.getloadavg()[0], 1),
+                "peak_rss_mb": round(max(rss), 1),
+                "n_objects": len(summary["objects"]),
+                "hsv": {k: summary["hsv"][k] for k in ("h", "s", "v", "auto")},
+                "objects": quality,
+                "raw_dbscan": raw,
+                "goal": {"wall_s": 15, "peak_rss_mb": 2048},
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -31,7 +31,10 @@ def run_measured(args: list[str]) -> dict:
     done = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "COLUMNS": "120"})
     if done.returncode != 0:
         raise SystemExit(f"nerftwin {' '.join(args)} failed:\n{done.stderr[-2000:]}")
-    return {"wall_s": round(time.perf_counter() - start, 1), "peak_rss_mb": round(float(done.stderr.rsplit("PEAK_RSS_MB", 1)[1].split()[0]), 1)}
+    return {
+        "wall_s": round(time.perf_counter() - start, 1),
+        "peak_rss_mb": round(float(done.stderr.rsplit("PEAK_RSS_MB", 1)[1].split()[0]), 1),
+    }
 
 
 def main() -> None:
@@ -60,16 +63,29 @@ def main() -> None:
             if not video.exists():
                 make_video(video, args.seconds, args.fps)
         info = probe_video(video)
-        frames = run_measured(["frames", str(video), "-o", str(tmp / "data"), "--num-frames", str(args.num_frames), "--no-plot"])
+        frames = run_measured(
+            ["frames", str(video), "-o", str(tmp / "data"), "--num-frames", str(args.num_frames), "--no-plot"]
+        )
         n_candidates = json.loads((tmp / "data" / "frames.json").read_text())["n_candidates"]
-    print(json.dumps({
-        "benchmark": "memory_peak",
-        "isolate": {"n_points": args.points, "n_objects": n_objects, **isolate},
-        "frames": {"video": str(video), "size": [info.width, info.height], "duration_s": info.duration_s, "num_frames": args.num_frames,
-                   "n_candidates": n_candidates, **frames},
-        "goal_peak_rss_mb": 2048,
-        "load_average_1min": round(os.getloadavg()[0], 1),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "memory_peak",
+                "isolate": {"n_points": args.points, "n_objects": n_objects, **isolate},
+                "frames": {
+                    "video": str(video),
+                    "size": [info.width, info.height],
+                    "duration_s": info.duration_s,
+                    "num_frames": args.num_frames,
+                    "n_candidates": n_candidates,
+                    **frames,
+                },
+                "goal_peak_rss_mb": 2048,
+                "load_average_1min": round(os.getloadavg()[0], 1),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -58,8 +58,9 @@ class Capture:
 
 
 # ------------------------------------------------------------------------------------- synthetic
-def _path_poses(kind: str, centre: np.ndarray, radius: float, elevation: np.ndarray, azimuth: np.ndarray,
-                wobble: np.ndarray) -> np.ndarray:
+def _path_poses(
+    kind: str, centre: np.ndarray, radius: float, elevation: np.ndarray, azimuth: np.ndarray, wobble: np.ndarray
+) -> np.ndarray:
     """(N, 4, 4) poses as ``nerftwin.synthetic.camera_path`` makes them, at the given (N,) angles (radians)."""
     from nerftwin.cameras import look_at
 
@@ -78,8 +79,8 @@ def _path_poses(kind: str, centre: np.ndarray, radius: float, elevation: np.ndar
 
 def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int | None = None) -> Capture:
     """Draw and render one synthetic capture into ``root`` (see the module docstring)."""
-    from nerftwin.io.images import write_image
     from nerftwin.cameras import Cameras, focal_from_fov
+    from nerftwin.io.images import write_image
     from nerftwin.synthetic import build_scene
     from nerftwin.synthetic.scenes import BACKDROPS, CAMERA_PATHS
 
@@ -122,8 +123,16 @@ def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int
     if not video:
         sort = np.argsort(order)
         images, c2w = [images[k] for k in sort], c2w[sort]
-    info = {"scene": name, "backdrop": backdrop, "seed": seed, "video": video, "size": size, "views": n,
-            "elevation_deg": [round(v, 1) for v in elevation_deg], "radius": round(radius, 3)}
+    info = {
+        "scene": name,
+        "backdrop": backdrop,
+        "seed": seed,
+        "video": video,
+        "size": size,
+        "views": n,
+        "elevation_deg": [round(v, 1) for v in elevation_deg],
+        "radius": round(radius, 3),
+    }
     preset = "room" if name.startswith("room") else ("object" if name == "object" else "tabletop")
     return Capture(f"synthetic_{seed:03d}", images, c2w, video, preset, info=info)
 
@@ -145,20 +154,27 @@ def real_capture(name: str, shared: Path) -> Capture | None:
     if name == "temple":
         table = read_middlebury_par(folder / "templeSR_par.txt")
         images = [folder / f for f in table.files]
-        return Capture(name, images, convert_convention(table.c2w, "opencv", "opengl"), False, "object",
-                       {"max_features": 4096})
+        return Capture(
+            name, images, convert_convention(table.c2w, "opencv", "opengl"), False, "object", {"max_features": 4096}
+        )
     if name == "sceaux":
         images = sorted(folder.glob("*.JPG"))
-        return Capture(name, images, None, False, "room",
-                       {"max_image_size": 800, "max_features": 4096, "camera_model": "SIMPLE_RADIAL"})
+        return Capture(
+            name,
+            images,
+            None,
+            False,
+            "room",
+            {"max_image_size": 800, "max_features": 4096, "camera_model": "SIMPLE_RADIAL"},
+        )
     raise ValueError(f"unknown real capture {name!r}; choose from {', '.join(REAL)}")
 
 
 # ------------------------------------------------------------------------------------------ posing
 def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str, Any]:
     """Pose one capture in ``work`` and measure it against its true cameras."""
-    from nerftwin.capture.posing import pose_with_sfm
     from nerftwin.capture.poses import pose_errors
+    from nerftwin.capture.posing import pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig
     from nerftwin.capture.verify import BOUNDED_PRESETS, VerifyConfig
     from nerftwin.errors import NerftwinError
@@ -169,40 +185,69 @@ def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str,
     for image in capture.images:
         (work / "images" / image.name).symlink_to(image.resolve())
     if capture.video:
-        frames = [{"file": f"images/{p.name}", "source": "video.mp4", "video_frame": k, "time_s": k / 24.0,
-                   "sharpness": None, "misalignment": None, "exposure": None, "kept": True}
-                  for k, p in enumerate(capture.images)]
+        frames = [
+            {
+                "file": f"images/{p.name}",
+                "source": "video.mp4",
+                "video_frame": k,
+                "time_s": k / 24.0,
+                "sharpness": None,
+                "misalignment": None,
+                "exposure": None,
+                "kept": True,
+            }
+            for k, p in enumerate(capture.images)
+        ]
         write_json_atomic(work / "frames.json", {"source": "video.mp4", "kind": "video", "frames": frames})
     options = {"max_features": args.max_features, "mapper": args.mapper, **capture.sfm}
-    record: dict[str, Any] = {"capture": capture.name, **capture.info, "preset": capture.preset,
-                              "n_images": len(capture.images)}
+    record: dict[str, Any] = {
+        "capture": capture.name,
+        **capture.info,
+        "preset": capture.preset,
+        "n_images": len(capture.images),
+    }
     start = time.perf_counter()
     try:
         verify = VerifyConfig(bounded=capture.preset in BOUNDED_PRESETS)
         report = pose_with_sfm(work, SfmConfig(**options), verify=verify, accept_suspect=True)
     except NerftwinError as error:
-        return {**record, "verdict": "error", "error": str(error), "registered_fraction": 0.0,
-                "seconds": round(time.perf_counter() - start, 2)}
+        return {
+            **record,
+            "verdict": "error",
+            "error": str(error),
+            "registered_fraction": 0.0,
+            "seconds": round(time.perf_counter() - start, 2),
+        }
     seconds = time.perf_counter() - start
     poses = report.details
     repair = poses.get("repair", {})
-    record.update({"registered_fraction": round(report.registered_fraction, 4), "verdict": poses["verdict"],
-                   "failed_checks": [c.name for c in report.verification.failed_checks] if report.verification else [],
-                   "repair_attempt": repair.get("attempt"),
-                   "attempts": [[a["name"], a["verdict"]] for a in repair.get("attempts", [])],
-                   "mapper": poses.get("mapper"), "seconds": round(seconds, 2),
-                   "timings_s": poses.get("timings_s")})
+    record.update(
+        {
+            "registered_fraction": round(report.registered_fraction, 4),
+            "verdict": poses["verdict"],
+            "failed_checks": [c.name for c in report.verification.failed_checks] if report.verification else [],
+            "repair_attempt": repair.get("attempt"),
+            "attempts": [[a["name"], a["verdict"]] for a in repair.get("attempts", [])],
+            "mapper": poses.get("mapper"),
+            "seconds": round(seconds, 2),
+            "timings_s": poses.get("timings_s"),
+        }
+    )
     if capture.c2w is not None:
         estimated = read_transforms(work / "transforms.json")
         index = {p.name: k for k, p in enumerate(capture.images)}
         reference = capture.c2w[[index[p.name] for p in estimated.image_paths]]
         errors = pose_errors(estimated.cameras.c2w, reference).summary()
         within = errors["median_rotation_deg"] < ROTATION_BAR_DEG and errors["median_centre_error_rel"] < CENTRE_BAR
-        record.update({"median_rotation_deg": round(errors["median_rotation_deg"], 4),
-                       "max_rotation_deg": round(errors["max_rotation_deg"], 4),
-                       "median_centre_error_rel": round(errors["median_centre_error_rel"], 5),
-                       "within_bar": bool(within),
-                       "silent_fold": bool(poses["verdict"] in ("ok", "repaired") and not within)})
+        record.update(
+            {
+                "median_rotation_deg": round(errors["median_rotation_deg"], 4),
+                "max_rotation_deg": round(errors["max_rotation_deg"], 4),
+                "median_centre_error_rel": round(errors["median_centre_error_rel"], 5),
+                "within_bar": bool(within),
+                "silent_fold": bool(poses["verdict"] in ("ok", "repaired") and not within),
+            }
+        )
     return record
 
 
@@ -215,22 +260,33 @@ def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
         verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
     share = len(good) / len(synthetic) if synthetic else None
     silent = [r["capture"] for r in records if r.get("silent_fold")]
-    return {"summary": True, "n_captures": len(records), "verdicts": verdicts, "silent_folds": silent,
-            "synthetic_ok_within_bar": share, "repaired": [r["capture"] for r in records if r["verdict"] == "repaired"],
-            "bar": {"median_rotation_deg": ROTATION_BAR_DEG, "median_centre_error_rel": CENTRE_BAR,
-                    "synthetic_share": 0.95},
-            "passed": bool(not silent and share is not None and share >= 0.95)}
+    return {
+        "summary": True,
+        "n_captures": len(records),
+        "verdicts": verdicts,
+        "silent_folds": silent,
+        "synthetic_ok_within_bar": share,
+        "repaired": [r["capture"] for r in records if r["verdict"] == "repaired"],
+        "bar": {
+            "median_rotation_deg": ROTATION_BAR_DEG,
+            "median_centre_error_rel": CENTRE_BAR,
+            "synthetic_share": 0.95,
+        },
+        "passed": bool(not silent and share is not None and share >= 0.95),
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--synthetic", type=int, default=24,
-                        help="Number of synthetic captures (seeds from --first-seed).")
+    parser.add_argument(
+        "--synthetic", type=int, default=24, help="Number of synthetic captures (seeds from --first-seed)."
+    )
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--real", default=",".join(REAL), help="Real captures to pose, comma-separated, or none.")
     parser.add_argument("--shared-data", type=Path, default=SHARED, help="Folder of the real captures.")
-    parser.add_argument("--size", type=int, default=None,
-                        help="Image size of every synthetic capture (default: drawn).")
+    parser.add_argument(
+        "--size", type=int, default=None, help="Image size of every synthetic capture (default: drawn)."
+    )
     parser.add_argument("--views", type=int, default=None, help="Views of every synthetic capture (default: drawn).")
     parser.add_argument("--mapper", default="auto")
     parser.add_argument("--max-features", type=int, default=4096)

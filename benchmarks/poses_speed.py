@@ -42,7 +42,9 @@ def _render(args: tuple[str, int, int, int, float | None, int]) -> None:
     write_image(Path(root) / "images" / f"frame_{i:05d}.png", result["rgb"])
 
 
-def make_capture(root: Path, views: int, width: int, height: int, marker: float | None = None, workers: int = 2) -> None:
+def make_capture(
+    root: Path, views: int, width: int, height: int, marker: float | None = None, workers: int = 2
+) -> None:
     """Render the capture (images, frames.json, ground-truth transforms) into ``root``."""
     from nerftwin.io.atomic import write_json_atomic
     from nerftwin.io.transforms import write_transforms
@@ -52,29 +54,50 @@ def make_capture(root: Path, views: int, width: int, height: int, marker: float 
         list(pool.map(_render, [(str(root), views, width, height, marker, i) for i in range(views)]))
     names = [f"images/frame_{i:05d}.png" for i in range(views)]
     write_transforms(root / "gt_transforms.json", _cameras(views, width, height), names, extra={"metric": True})
-    frames = [{"file": n, "source": "synthetic.mp4", "video_frame": i, "time_s": i / 24.0, "sharpness": None, "misalignment": None,
-               "exposure": None, "kept": True} for i, n in enumerate(names)]
+    frames = [
+        {
+            "file": n,
+            "source": "synthetic.mp4",
+            "video_frame": i,
+            "time_s": i / 24.0,
+            "sharpness": None,
+            "misalignment": None,
+            "exposure": None,
+            "kept": True,
+        }
+        for i, n in enumerate(names)
+    ]
     write_json_atomic(root / "frames.json", {"source": "synthetic.mp4", "frames": frames})
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=None, help="Capture folder (rendered there when it does not exist).")
+    parser.add_argument(
+        "--data", type=Path, default=None, help="Capture folder (rendered there when it does not exist)."
+    )
     parser.add_argument("--views", type=int, default=100)
     parser.add_argument("--width", type=int, default=640)
     parser.add_argument("--height", type=int, default=480)
     parser.add_argument("--matcher", default="auto")
     parser.add_argument("--max-features", type=int, default=8192)
-    parser.add_argument("--marker", type=float, default=None, help="Edge in metres of an ArUco marker on the floor (measures the metric scale).")
+    parser.add_argument(
+        "--marker",
+        type=float,
+        default=None,
+        help="Edge in metres of an ArUco marker on the floor (measures the metric scale).",
+    )
     args = parser.parse_args()
 
-    from nerftwin.capture.posing import pose_with_sfm
     from nerftwin.capture.poses import pose_errors
+    from nerftwin.capture.posing import pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig
     from nerftwin.io.transforms import read_transforms
 
     suffix = f"_marker{args.marker:g}" if args.marker else ""
-    data = args.data or Path(tempfile.gettempdir()) / f"nerftwin_bench_poses_{args.views}_{args.width}x{args.height}{suffix}"
+    data = (
+        args.data
+        or Path(tempfile.gettempdir()) / f"nerftwin_bench_poses_{args.views}_{args.width}x{args.height}{suffix}"
+    )
     render_s = None
     if not (data / "gt_transforms.json").is_file():
         start = time.perf_counter()
@@ -99,30 +122,41 @@ def main() -> None:
             start = time.perf_counter()
             found = marker_scale(est.cameras, (read_image(p) for p in est.image_paths), args.marker)
             # after scaling by found.factor, the similarity to the truth has scale errors.scale / factor
-            marker = {"views": len(found.views), "factor": found.factor, "metric_error_rel": errors.scale / found.factor - 1.0,
-                      "edge_spread": found.edge_spread, "reprojection_error_px": found.reprojection_error_px, "seconds": round(time.perf_counter() - start, 2)}
+            marker = {
+                "views": len(found.views),
+                "factor": found.factor,
+                "metric_error_rel": errors.scale / found.factor - 1.0,
+                "edge_spread": found.edge_spread,
+                "reprojection_error_px": found.reprojection_error_px,
+                "seconds": round(time.perf_counter() - start, 2),
+            }
     finally:
         shutil.rmtree(work, ignore_errors=True)
     assert report.sfm is not None
-    print(json.dumps({
-        "benchmark": "poses_speed",
-        "views": args.views,
-        "size": [args.width, args.height],
-        "matcher": report.sfm.matcher,
-        "max_features": args.max_features,
-        "median_features": report.sfm.median_features,
-        "render_s": render_s,
-        "pose_s": round(elapsed, 2),
-        "steps_s": {k: round(v, 2) for k, v in report.sfm.timings.items()},
-        "registered": report.n_registered,
-        "registered_fraction": report.registered_fraction,
-        "model_sizes": report.sfm.model_sizes,
-        "goal_s": 300,
-        "passed": bool(elapsed < 300 and report.registered_fraction >= 0.95),
-        **{k: round(v, 5) for k, v in errors.summary().items()},
-        "focal_error_rel": float(np.median(est.cameras.fx) / gt.cameras.fx[0] - 1.0),
-        "marker": marker,
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "poses_speed",
+                "views": args.views,
+                "size": [args.width, args.height],
+                "matcher": report.sfm.matcher,
+                "max_features": args.max_features,
+                "median_features": report.sfm.median_features,
+                "render_s": render_s,
+                "pose_s": round(elapsed, 2),
+                "steps_s": {k: round(v, 2) for k, v in report.sfm.timings.items()},
+                "registered": report.n_registered,
+                "registered_fraction": report.registered_fraction,
+                "model_sizes": report.sfm.model_sizes,
+                "goal_s": 300,
+                "passed": bool(elapsed < 300 and report.registered_fraction >= 0.95),
+                **{k: round(v, 5) for k, v in errors.summary().items()},
+                "focal_error_rel": float(np.median(est.cameras.fx) / gt.cameras.fx[0] - 1.0),
+                "marker": marker,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

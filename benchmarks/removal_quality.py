@@ -36,12 +36,30 @@ def cli(*args: object) -> float:
     return time.perf_counter() - start
 
 
-def reconstruct(scene: str, data: Path, run: Path, ply: Path, args: argparse.Namespace, *extra: object) -> tuple[float, float, float]:
+def reconstruct(
+    scene: str, data: Path, run: Path, ply: Path, args: argparse.Namespace, *extra: object
+) -> tuple[float, float, float]:
     """synth SCENE → train (this benchmark's settings, plus ``extra`` options) → export cloud; the wall time of each."""
     options = [x for kv in args.model_option for x in ("--model-option", kv)]
-    return (cli("synth", scene, "-o", data, "--size", args.size, "--views", args.views, "--texture"),
-            cli("train", data, "-o", run, "--overwrite", "--max-steps", args.steps, "--batch-size", args.batch_size, "--background", "black", *extra, *options),
-            cli("export", "cloud", run, "-o", ply))
+    return (
+        cli("synth", scene, "-o", data, "--size", args.size, "--views", args.views, "--texture"),
+        cli(
+            "train",
+            data,
+            "-o",
+            run,
+            "--overwrite",
+            "--max-steps",
+            args.steps,
+            "--batch-size",
+            args.batch_size,
+            "--background",
+            "black",
+            *extra,
+            *options,
+        ),
+        cli("export", "cloud", run, "-o", ply),
+    )
 
 
 def main() -> None:
@@ -52,12 +70,23 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=2048)
     parser.add_argument("--language-steps", type=int, default=800)
     parser.add_argument("--modes", default="field,project")
-    parser.add_argument("--margins", default="0", help="remove --margin values to score, comma-separated (each mode at each; 0 is 001's rule)")
-    parser.add_argument("--work", default=None, help="folder to keep the data, run and clouds in (default: a temporary one)")
+    parser.add_argument(
+        "--margins",
+        default="0",
+        help="remove --margin values to score, comma-separated (each mode at each; 0 is 001's rule)",
+    )
+    parser.add_argument(
+        "--work", default=None, help="folder to keep the data, run and clouds in (default: a temporary one)"
+    )
     parser.add_argument("--model-option", action="append", default=[], help="passed to nerftwin train")
-    parser.add_argument("--reuse", action="store_true", help="keep the data, run and cloud already in --work (made by this script)")
-    parser.add_argument("--references", default="surfaces,reconstruction",
-                        help="empty rooms to measure the EMD against: surfaces (exact), reconstruction (the emptied room captured and trained alike)")
+    parser.add_argument(
+        "--reuse", action="store_true", help="keep the data, run and cloud already in --work (made by this script)"
+    )
+    parser.add_argument(
+        "--references",
+        default="surfaces,reconstruction",
+        help="empty rooms to measure the EMD against: surfaces (exact), reconstruction (the emptied room captured and trained alike)",
+    )
     args = parser.parse_args()
 
     from nerftwin.io.ply import read_ply
@@ -68,7 +97,17 @@ def main() -> None:
     times: dict[str, float] = {}
     if not (args.reuse and (work / "cloud.ply").is_file() and (run / "language.pt").is_file()):
         times["synth"], times["train_and_language"], times["export"] = reconstruct(
-            "room", data, run, work / "cloud.ply", args, "--language", "--encoder", "test", "--language-steps", args.language_steps)
+            "room",
+            data,
+            run,
+            work / "cloud.ply",
+            args,
+            "--language",
+            "--encoder",
+            "test",
+            "--language-steps",
+            args.language_steps,
+        )
     cloud = read_ply(work / "cloud.ply")
     references = [r.strip() for r in args.references.split(",") if r.strip()]
     if set(references) - {"surfaces", "reconstruction"}:
@@ -77,7 +116,9 @@ def main() -> None:
     if "reconstruction" in references:
         empty_data, empty_run, empty_ply = work / "room_empty", work / "run_empty", work / "cloud_empty.ply"
         if not (args.reuse and empty_ply.is_file()):
-            times["synth_empty"], times["train_empty"], times["export_empty"] = reconstruct("room_empty", empty_data, empty_run, empty_ply, args)
+            times["synth_empty"], times["train_empty"], times["export_empty"] = reconstruct(
+                "room_empty", empty_data, empty_run, empty_ply, args
+            )
         empty_cloud = read_ply(empty_ply).xyz
     labels = truth_labels(cloud.xyz, data)  # the same cloud for every mode: label it once
     results = {}
@@ -91,8 +132,11 @@ def main() -> None:
         scores = removal_scores(cloud.xyz, removed, data, emd="surfaces" in references, labels=labels)
         if empty_cloud is not None:
             scores["reconstruction"] = distance_scores(cloud.xyz, removed, labels[1], empty_cloud)
-        scores["bar"] = {"precision>=0.95": scores["precision"] >= 0.95, "recall>=0.90": scores["recall"] >= 0.90,
-                         "architecture_kept>=0.97": scores["architecture_kept"] >= 0.97}
+        scores["bar"] = {
+            "precision>=0.95": scores["precision"] >= 0.95,
+            "recall>=0.90": scores["recall"] >= 0.90,
+            "architecture_kept>=0.97": scores["architecture_kept"] >= 0.97,
+        }
         for name, part in (("surfaces", scores), ("reconstruction", scores.get("reconstruction"))):
             if part and "emd_drop" in part:
                 scores["bar"][f"emd_drop>=0.30 ({name})"] = part["emd_drop"] >= 0.30
@@ -100,10 +144,25 @@ def main() -> None:
         results[key] = scores
     language = json.loads((run / "language.json").read_text())
     train = json.loads((run / "config.json").read_text())
-    print(json.dumps({"benchmark": "removal_quality", "size": args.size, "views": args.views, "steps": args.steps,
-                      "language_steps": args.language_steps, "n_points": len(cloud), "seconds": times,
-                      "language_loss": language["info"]["loss"], "trained_steps": train["step"], "threads": os.environ.get("OMP_NUM_THREADS"), "modes": results,
-                      "work": str(work)}, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "removal_quality",
+                "size": args.size,
+                "views": args.views,
+                "steps": args.steps,
+                "language_steps": args.language_steps,
+                "n_points": len(cloud),
+                "seconds": times,
+                "language_loss": language["info"]["loss"],
+                "trained_steps": train["step"],
+                "threads": os.environ.get("OMP_NUM_THREADS"),
+                "modes": results,
+                "work": str(work),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -32,8 +32,16 @@ def main() -> None:
                 result = write_synthetic(scene, tmp, size=args.size, views=args.views, video=True, texture=True)
                 times.append(time.perf_counter() - start)
                 frames = count_video_frames(result.video)
-        results.append({"scene": scene, "size": args.size, "views": args.views, "median_s": round(statistics.median(times), 2),
-                        "video_frames": frames, "gt_points": result.n_gt_points})
+        results.append(
+            {
+                "scene": scene,
+                "size": args.size,
+                "views": args.views,
+                "median_s": round(statistics.median(times), 2),
+                "video_frames": frames,
+                "gt_points": result.n_gt_points,
+            }
+        )
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps({"benchmark": "synth_speed", "results": results, "peak_rss_mb": round(peak_mb, 1)}, indent=2))
 

@@ -30,8 +30,19 @@ from nerftwin.train.trainer import TrainConfig, train
 
 CONFIGS = {
     "full": ({}, dict(batch_size=1024, lr=5e-4)),
-    "reduced": ({"n_layers": 4, "width": 64, "skip_layer": -1, "view_width": 32, "n_coarse": 24, "n_fine": 24, "pos_freqs": 6, "dir_freqs": 2},
-                dict(batch_size=256, lr=5e-3, lr_decay_steps=1200, precrop_steps=100)),
+    "reduced": (
+        {
+            "n_layers": 4,
+            "width": 64,
+            "skip_layer": -1,
+            "view_width": 32,
+            "n_coarse": 24,
+            "n_fine": 24,
+            "pos_freqs": 6,
+            "dir_freqs": 2,
+        },
+        dict(batch_size=256, lr=5e-3, lr_decay_steps=1200, precrop_steps=100),
+    ),
 }
 
 
@@ -56,27 +67,46 @@ def main() -> None:
             data = Path(tmp) / "object"
             write_synthetic("object", data, size=args.size, views=args.views)
         dataset = load_dataset(data)
-        config = TrainConfig(max_steps=args.max_steps, max_seconds=args.max_seconds, device=args.device, checkpoint_every=10**9, log_every=50, **train_kw)
+        config = TrainConfig(
+            max_steps=args.max_steps,
+            max_seconds=args.max_seconds,
+            device=args.device,
+            checkpoint_every=10**9,
+            log_every=50,
+            **train_kw,
+        )
         start = time.perf_counter()
         result = train(dataset, Path(tmp) / "run", config, model)
         wall = time.perf_counter() - start
-        ckpt = load_checkpoint(Path(tmp) / "run", "cuda" if torch.cuda.is_available() and args.device != "cpu" else "cpu")
-        metrics = evaluate_run(ckpt, dataset, Path(tmp) / "run", EvalConfig(split="test", lpips_weights=args.lpips_weights, write_images=False))
-    print(json.dumps({
-        "data": str(args.data) if args.data else f"synthetic object {args.size}px x {args.views} views",
-        "config": args.config,
-        "device": str(ckpt.device),
-        "threads": torch.get_num_threads(),
-        "steps": result.step,
-        "train_seconds": round(result.elapsed_s, 1),
-        "wall_seconds": round(wall, 1),
-        "steps_per_second": round(result.step / max(result.elapsed_s, 1e-9), 3),
-        "test_psnr": metrics["psnr"],
-        "test_ssim": metrics["ssim"],
-        "test_lpips": metrics["lpips"],
-        "lpips_reason": metrics["lpips_reason"],
-        "n_test_images": metrics["n_images"],
-    }, indent=2))
+        ckpt = load_checkpoint(
+            Path(tmp) / "run", "cuda" if torch.cuda.is_available() and args.device != "cpu" else "cpu"
+        )
+        metrics = evaluate_run(
+            ckpt,
+            dataset,
+            Path(tmp) / "run",
+            EvalConfig(split="test", lpips_weights=args.lpips_weights, write_images=False),
+        )
+    print(
+        json.dumps(
+            {
+                "data": str(args.data) if args.data else f"synthetic object {args.size}px x {args.views} views",
+                "config": args.config,
+                "device": str(ckpt.device),
+                "threads": torch.get_num_threads(),
+                "steps": result.step,
+                "train_seconds": round(result.elapsed_s, 1),
+                "wall_seconds": round(wall, 1),
+                "steps_per_second": round(result.step / max(result.elapsed_s, 1e-9), 3),
+                "test_psnr": metrics["psnr"],
+                "test_ssim": metrics["ssim"],
+                "test_lpips": metrics["lpips"],
+                "lpips_reason": metrics["lpips_reason"],
+                "n_test_images": metrics["n_images"],
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -4,15 +4,38 @@ import json
 import subprocess
 import sys
 
-import pytest
-
 from nerftwin import __version__
 
-STAGES = ["frames", "masks", "poses", "scale", "train", "eval", "render", "export", "isolate", "remove", "compare", "plan", "run", "demo", "report", "view", "synth", "info"]
+STAGES = [
+    "frames",
+    "masks",
+    "poses",
+    "scale",
+    "train",
+    "eval",
+    "render",
+    "export",
+    "isolate",
+    "remove",
+    "compare",
+    "plan",
+    "run",
+    "demo",
+    "report",
+    "view",
+    "synth",
+    "info",
+]
 
 
 def nerftwin(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *args], capture_output=True, text=True, cwd=cwd, env={"COLUMNS": "200", "PATH": ""})
+    return subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env={"COLUMNS": "200", "PATH": ""},
+    )
 
 
 def test_help_lists_every_stage_and_version():

@@ -87,12 +87,15 @@ def test_imports_only_go_down_the_layers():
 
 
 def test_packages_of_one_layer_import_each_other_without_a_cycle():
-    edges = sorted({
-        (_package(module), _package(name))
-        for module, name, _ in _imports()
-        if _package(module) != _package(name) and _package(module) in LEVEL
-        and LEVEL.get(_package(name)) == LEVEL[_package(module)]
-    })
+    edges = sorted(
+        {
+            (_package(module), _package(name))
+            for module, name, _ in _imports()
+            if _package(module) != _package(name)
+            and _package(module) in LEVEL
+            and LEVEL.get(_package(name)) == LEVEL[_package(module)]
+        }
+    )
     assert not _cycles(edges), edges
 
 
@@ -102,7 +105,9 @@ def test_no_module_cycles():
 
 
 def test_the_checks_catch_an_upward_import_and_a_cycle():
-    assert _upward([("nerftwin.io.colmap", "nerftwin.train.trainer", 3)]) == ["nerftwin.io.colmap:3 imports nerftwin.train.trainer"]
+    assert _upward([("nerftwin.io.colmap", "nerftwin.train.trainer", 3)]) == [
+        "nerftwin.io.colmap:3 imports nerftwin.train.trainer"
+    ]
     assert _upward([("nerftwin.train.trainer", "nerftwin.io.colmap", 3), ("nerftwin.cli", "nerftwin.cli", 1)]) == []
     assert _cycles([("a", "b"), ("b", "c"), ("c", "a"), ("c", "d")]) == [["a", "b", "c"]]
     assert _cycles([("a", "b"), ("b", "c")]) == []

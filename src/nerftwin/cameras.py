@@ -65,7 +65,9 @@ class Cameras:
             self.distortion = np.zeros((n, 6))
         self.distortion = np.broadcast_to(np.asarray(self.distortion, dtype=np.float64), (n, 6)).copy()
         if self.camera_model not in CAMERA_MODELS:
-            raise InputError(f"camera model {self.camera_model!r} is not supported; use one of {', '.join(CAMERA_MODELS)}")
+            raise InputError(
+                f"camera model {self.camera_model!r} is not supported; use one of {', '.join(CAMERA_MODELS)}"
+            )
         if (self.fx <= 0).any() or (self.fy <= 0).any():
             raise InputError("focal lengths must be positive")
         if (self.width <= 0).any() or (self.height <= 0).any():
@@ -109,7 +111,17 @@ class Cameras:
         width = np.maximum(1, np.rint(self.width * factor)).astype(np.int64)
         height = np.maximum(1, np.rint(self.height * factor)).astype(np.int64)
         sx, sy = width / self.width, height / self.height
-        return Cameras(self.c2w, self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height, self.distortion, self.camera_model)
+        return Cameras(
+            self.c2w,
+            self.fx * sx,
+            self.fy * sy,
+            self.cx * sx,
+            self.cy * sy,
+            width,
+            height,
+            self.distortion,
+            self.camera_model,
+        )
 
     def transformed(self, transform: np.ndarray) -> "Cameras":
         """The cameras moved by a 4×4 similarity ``transform`` (world → new world).
@@ -118,7 +130,9 @@ class Cameras:
         """
         c2w = np.asarray(transform, dtype=np.float64) @ self.c2w
         c2w[:, :3, :3] /= np.linalg.norm(c2w[:, :3, :3], axis=1, keepdims=True)
-        return Cameras(c2w, self.fx, self.fy, self.cx, self.cy, self.width, self.height, self.distortion, self.camera_model)
+        return Cameras(
+            c2w, self.fx, self.fy, self.cx, self.cy, self.width, self.height, self.distortion, self.camera_model
+        )
 
 
 def _broadcast(value: object, n: int, name: str, dtype: type) -> np.ndarray:

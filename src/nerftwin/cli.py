@@ -32,7 +32,9 @@ app = typer.Typer(
     rich_markup_mode="rich",
 )
 export_app = typer.Typer(help="Geometry out of a trained field: point cloud, density grid, mesh.", no_args_is_help=True)
-plan_app = typer.Typer(help="Robot plans from a field: contact waypoints, structured capture poses.", no_args_is_help=True)
+plan_app = typer.Typer(
+    help="Robot plans from a field: contact waypoints, structured capture poses.", no_args_is_help=True
+)
 app.add_typer(export_app, name="export")
 app.add_typer(plan_app, name="plan")
 
@@ -50,7 +52,9 @@ def _version(value: bool) -> None:
 @app.callback()
 def _main(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Show full tracebacks on errors."),
-    version: Optional[bool] = typer.Option(None, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+    version: Optional[bool] = typer.Option(
+        None, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
 ) -> None:
     _state["verbose"] = verbose
 
@@ -75,20 +79,33 @@ def synth(
     size: int = typer.Option(128, help="Image width and height in pixels."),
     views: int = typer.Option(60, help="Number of camera views along the path."),
     video: bool = typer.Option(False, "--video/--no-video", help="Also write the views as video.mp4 (H.264)."),
-    texture: bool = typer.Option(False, "--texture/--no-texture", help="Add a solid noise texture so structure from motion can match features."),
+    texture: bool = typer.Option(
+        False, "--texture/--no-texture", help="Add a solid noise texture so structure from motion can match features."
+    ),
     seed: int = typer.Option(0, help="Seed of the ground-truth surface sampling."),
     supersample: int = typer.Option(2, help="s×s samples per pixel (anti-aliasing)."),
-    marker: Optional[float] = typer.Option(None, help="tabletop only: lay an ArUco marker (DICT_4X4_50, id 0) of this edge in metres on the floor."),
+    marker: Optional[float] = typer.Option(
+        None, help="tabletop only: lay an ArUco marker (DICT_4X4_50, id 0) of this edge in metres on the floor."
+    ),
     backdrop: str = typer.Option("green", help="tabletop only: backdrop colour, green, white, grey or black."),
     data_format: str = typer.Option(
-        "nerftwin", "--format", help="nerftwin (transforms.json with its scene_box, and the Blender files), or as "
+        "nerftwin",
+        "--format",
+        help="nerftwin (transforms.json with its scene_box, and the Blender files), or as "
         "another tool ships it, without a scene box: blender (RGBA), llff (poses_bounds.npy), instant_ngp (aabb_scale), "
-        "nerfstudio."),
+        "nerfstudio.",
+    ),
     layout: str = typer.Option(
-        "orbit", "--layout", help="With --format other than nerftwin: orbit (360°) or forward (forward-facing, as LLFF)."),
+        "orbit",
+        "--layout",
+        help="With --format other than nerftwin: orbit (360°) or forward (forward-facing, as LLFF).",
+    ),
     random_seed: Optional[int] = typer.Option(
-        None, "--random", help="Draw the scene from the random family instead (tabletop or object, 0.2–3 m, "
-        "100–400 px, orbit or forward) with this seed; SCENE is ignored, --format applies."),
+        None,
+        "--random",
+        help="Draw the scene from the random family instead (tabletop or object, 0.2–3 m, "
+        "100–400 px, orbit or forward) with this seed; SCENE is ignored, --format applies.",
+    ),
 ) -> None:
     """Render a synthetic scene with exact ground truth (posed images, masks, labels, depth, surface points)."""
     from nerftwin.synthetic import write_synthetic
@@ -104,24 +121,51 @@ def synth(
         with _progress() as progress:
             what = scene if random_seed is None else f"random capture {random_seed}"
             task = progress.add_task(f"rendering {what}", total=None)
+
             def on_view(done: int, total: int) -> None:
                 progress.update(task, completed=done, total=total)
+
             if random_seed is None:
-                capture = write_capture(scene, output, fmt=fmt, layout=layout, size=size, views=views, texture=texture,
-                                        seed=seed, supersample=supersample, on_view=on_view)
+                capture = write_capture(
+                    scene,
+                    output,
+                    fmt=fmt,
+                    layout=layout,
+                    size=size,
+                    views=views,
+                    texture=texture,
+                    seed=seed,
+                    supersample=supersample,
+                    on_view=on_view,
+                )
             else:
                 capture = write_random_capture(output, random_seed, fmt, supersample=supersample, on_view=on_view)
         extent = capture.extent[1] - capture.extent[0]
         size_text = f"{int(capture.cameras.width[0])}×{int(capture.cameras.height[0])}"
         extent_text = " × ".join(f"{v:.3g}" for v in extent)
-        out.print(f"wrote {len(capture.cameras)} views ({size_text}) as {fmt}, {capture.n_gt_points} ground-truth points, "
-                  f"true extent {extent_text} (gt/scene.json), to {capture.root} in {time.perf_counter() - start:.1f} s")
+        out.print(
+            f"wrote {len(capture.cameras)} views ({size_text}) as {fmt}, {capture.n_gt_points} ground-truth points, "
+            f"true extent {extent_text} (gt/scene.json), to {capture.root} in {time.perf_counter() - start:.1f} s"
+        )
         return
     with _progress() as progress:
         task = progress.add_task(f"rendering {scene}", total=views)
-        result = write_synthetic(scene, output, size=size, views=views, video=video, texture=texture, seed=seed, supersample=supersample,
-                                 marker=marker, backdrop=backdrop, on_view=lambda done, total: progress.update(task, completed=done))
-    out.print(f"wrote {result.n_views} views ({size}×{size}) and {result.n_gt_points} ground-truth points to {result.root} in {time.perf_counter() - start:.1f} s")
+        result = write_synthetic(
+            scene,
+            output,
+            size=size,
+            views=views,
+            video=video,
+            texture=texture,
+            seed=seed,
+            supersample=supersample,
+            marker=marker,
+            backdrop=backdrop,
+            on_view=lambda done, total: progress.update(task, completed=done),
+        )
+    out.print(
+        f"wrote {result.n_views} views ({size}×{size}) and {result.n_gt_points} ground-truth points to {result.root} in {time.perf_counter() - start:.1f} s"
+    )
     if result.video is not None:
         out.print(f"video: {result.video}")
 
@@ -131,7 +175,9 @@ def synth(
 def info(
     data: Path = typer.Argument(..., help="A data folder or transforms file (nerfstudio, instant-ngp, Blender, LLFF)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
-    drop_missing: bool = typer.Option(False, "--drop-missing", help="Leave out frames whose image file is missing instead of failing."),
+    drop_missing: bool = typer.Option(
+        False, "--drop-missing", help="Leave out frames whose image file is missing instead of failing."
+    ),
 ) -> None:
     """Describe a posed data set: format, images, resolution, splits, scene box."""
     from nerftwin.scene.dataset import load_dataset
@@ -154,69 +200,133 @@ def info(
 # ---------------------------------------------------------------------------------------- demo
 @app.command()
 def demo(
-    output: Path = typer.Option(Path("demo_out"), "--output", "-o", help="Folder for the demo's outputs (the capture goes to OUTPUT/capture)."),
+    output: Path = typer.Option(
+        Path("demo_out"), "--output", "-o", help="Folder for the demo's outputs (the capture goes to OUTPUT/capture)."
+    ),
     size: int = typer.Option(160, help="Width and height of the synthetic video's frames."),
     views: int = typer.Option(100, help="Frames of the synthetic video."),
-    train_seconds: float = typer.Option(300.0, help="Longest training in seconds (a slow machine ends within 10 minutes, with fewer steps; 0 = no limit)."),
-    train_steps: int = typer.Option(1300, help="Training steps (about 150 s on a quiet 2-core machine); 0 = the model's default."),
+    train_seconds: float = typer.Option(
+        300.0,
+        help="Longest training in seconds (a slow machine ends within 10 minutes, with fewer steps; 0 = no limit).",
+    ),
+    train_steps: int = typer.Option(
+        1300, help="Training steps (about 150 s on a quiet 2-core machine); 0 = the model's default."
+    ),
     tau: float = typer.Option(0.005, help="F-score threshold in metres."),
-    backdrop: str = typer.Option("green", help="Backdrop colour of the filmed tabletop: green (the paper's screen), white, grey or black."),
+    backdrop: str = typer.Option(
+        "green", help="Backdrop colour of the filmed tabletop: green (the paper's screen), white, grey or black."
+    ),
 ) -> None:
     """Film a synthetic green-screen tabletop, run `nerftwin run` on the video, and score every object against the truth."""
     from nerftwin.pipeline.demo import DemoConfig, capture_complete, render_capture, run_demo
 
-    config = DemoConfig(size=size, views=views, train_seconds=train_seconds, train_steps=train_steps or None, tau=tau, backdrop=backdrop)
+    config = DemoConfig(
+        size=size, views=views, train_seconds=train_seconds, train_steps=train_steps or None, tau=tau, backdrop=backdrop
+    )
     start = time.perf_counter()
     if not capture_complete(output / "capture"):
         with _progress() as progress:
             task = progress.add_task("filming the synthetic tabletop", total=views)
-            render_capture(output / "capture", config, on_view=lambda done, total: progress.update(task, completed=done, total=total))
+            render_capture(
+                output / "capture",
+                config,
+                on_view=lambda done, total: progress.update(task, completed=done, total=total),
+            )
     result = run_demo(output, config, run_pipeline_fn=_run_with_progress)
-    table = Table(title=f"nerftwin demo: {len(result.objects)} objects found of {result.n_true_objects}; "
-                        f"test PSNR {result.psnr:.2f} dB" if result.psnr is not None else "nerftwin demo")
+    table = Table(
+        title=f"nerftwin demo: {len(result.objects)} objects found of {result.n_true_objects}; "
+        f"test PSNR {result.psnr:.2f} dB"
+        if result.psnr is not None
+        else "nerftwin demo"
+    )
     for column in ("object", "matches", "points", f"F-score@{tau * 1000:g} mm", "precision", "recall", "Chamfer (mm)"):
         table.add_column(column)
     for item in result.objects:
-        table.add_row(item.file, item.truth, f"{item.n_points:,}", f"{item.fscore:.3f}", f"{item.precision:.3f}", f"{item.recall:.3f}",
-                      f"{1000 * item.chamfer:.2f}")
+        table.add_row(
+            item.file,
+            item.truth,
+            f"{item.n_points:,}",
+            f"{item.fscore:.3f}",
+            f"{item.precision:.3f}",
+            f"{item.recall:.3f}",
+            f"{1000 * item.chamfer:.2f}",
+        )
     out.print(table)
     if result.missing:
         console.print(f"[yellow]warning:[/yellow] not found: {', '.join(result.missing)}")
-    out.print(f"{result.n_registered} cameras posed by COLMAP, aligned to the true ones within {1000 * result.camera_alignment_rmse:.1f} mm RMS; "
-              f"{time.perf_counter() - start:.0f} s in all; outputs in {output.resolve()} (demo.json, report.html)")
+    out.print(
+        f"{result.n_registered} cameras posed by COLMAP, aligned to the true ones within {1000 * result.camera_alignment_rmse:.1f} mm RMS; "
+        f"{time.perf_counter() - start:.0f} s in all; outputs in {output.resolve()} (demo.json, report.html)"
+    )
 
 
 # ------------------------------------------------------------ capture: frames, masks (issue 3)
 @app.command()
 def frames(
     source: Path = typer.Argument(..., help="A video (any container / codec FFmpeg reads) or a folder of photos."),
-    output: Path = typer.Option(..., "--output", "-o", help="Data folder: receives images/frame_NNNNN.png, frames.json, frames.png."),
-    num_frames: int = typer.Option(120, help="Windows spread over the video, one candidate (its sharpest frame) each; 0 = every frame."),
-    max_size: int = typer.Option(1600, help="Longest side of the written frames in pixels (area downscaling; 0 = keep)."),
-    drop_blurry: bool = typer.Option(True, "--drop-blurry/--keep-blurry", help="Drop candidates far less sharp than their neighbours' median."),
-    drop_misaligned: bool = typer.Option(True, "--drop-misaligned/--keep-misaligned", help="Drop candidates whose colour channels are displaced against each other."),
-    drop_exposure: bool = typer.Option(True, "--drop-exposure/--keep-exposure",
-                                       help="Drop candidates whose subject has too many clipped (black or white) "
-                                            "pixels (a flat black or white backdrop does not count)."),
-    sharpness_window: Optional[int] = typer.Option(None, help="Compare only the N frames nearest each window's centre (default: the whole window)."),
-    blur_ratio: float = typer.Option(0.4, help="Blurry: sharpness (variance of the Laplacian) below this × the running median."),
+    output: Path = typer.Option(
+        ..., "--output", "-o", help="Data folder: receives images/frame_NNNNN.png, frames.json, frames.png."
+    ),
+    num_frames: int = typer.Option(
+        120, help="Windows spread over the video, one candidate (its sharpest frame) each; 0 = every frame."
+    ),
+    max_size: int = typer.Option(
+        1600, help="Longest side of the written frames in pixels (area downscaling; 0 = keep)."
+    ),
+    drop_blurry: bool = typer.Option(
+        True, "--drop-blurry/--keep-blurry", help="Drop candidates far less sharp than their neighbours' median."
+    ),
+    drop_misaligned: bool = typer.Option(
+        True,
+        "--drop-misaligned/--keep-misaligned",
+        help="Drop candidates whose colour channels are displaced against each other.",
+    ),
+    drop_exposure: bool = typer.Option(
+        True,
+        "--drop-exposure/--keep-exposure",
+        help="Drop candidates whose subject has too many clipped (black or white) "
+        "pixels (a flat black or white backdrop does not count).",
+    ),
+    sharpness_window: Optional[int] = typer.Option(
+        None, help="Compare only the N frames nearest each window's centre (default: the whole window)."
+    ),
+    blur_ratio: float = typer.Option(
+        0.4, help="Blurry: sharpness (variance of the Laplacian) below this × the running median."
+    ),
     blur_context: int = typer.Option(15, help="Candidates in that running median (0 = all candidates)."),
-    max_misalignment: float = typer.Option(1.5, help="Largest colour-channel displacement kept, in pixels of the source frame."),
-    max_clipped: float = typer.Option(0.5, help="Largest fraction of the subject's pixels clipped that is kept "
-                                                "(a backdrop clipped to black or white, connected to the frame's "
-                                                "border, is left out)."),
+    max_misalignment: float = typer.Option(
+        1.5, help="Largest colour-channel displacement kept, in pixels of the source frame."
+    ),
+    max_clipped: float = typer.Option(
+        0.5,
+        help="Largest fraction of the subject's pixels clipped that is kept "
+        "(a backdrop clipped to black or white, connected to the frame's "
+        "border, is left out).",
+    ),
     plot: bool = typer.Option(True, "--plot/--no-plot", help="Draw frames.png (sharpness and misalignment over time)."),
 ) -> None:
     """Video (or photos) → the frames worth reconstructing from: sharpest per window, blurry / misaligned / badly exposed ones dropped."""
     from nerftwin.capture.frames import REASONS, FramesConfig, extract_frames
 
-    config = FramesConfig(num_frames=num_frames, max_size=max_size, drop_blurry=drop_blurry, drop_misaligned=drop_misaligned,
-                          drop_exposure=drop_exposure, sharpness_window=sharpness_window, blur_ratio=blur_ratio,
-                          blur_context=blur_context, max_misalignment=max_misalignment, max_clipped=max_clipped, plot=plot)
+    config = FramesConfig(
+        num_frames=num_frames,
+        max_size=max_size,
+        drop_blurry=drop_blurry,
+        drop_misaligned=drop_misaligned,
+        drop_exposure=drop_exposure,
+        sharpness_window=sharpness_window,
+        blur_ratio=blur_ratio,
+        blur_context=blur_context,
+        max_misalignment=max_misalignment,
+        max_clipped=max_clipped,
+        plot=plot,
+    )
     start = time.perf_counter()
     with _progress() as progress:
         task = progress.add_task(f"reading {source.name}", total=None)
-        result = extract_frames(source, output, config, on_progress=lambda done, total: progress.update(task, completed=done, total=total))
+        result = extract_frames(
+            source, output, config, on_progress=lambda done, total: progress.update(task, completed=done, total=total)
+        )
     for warning in result.warnings:
         console.print(f"[yellow]warning:[/yellow] {warning}", highlight=False)
     table = Table(title=f"frames from {source.name}", show_header=False)
@@ -227,18 +337,32 @@ def frames(
         if n:
             table.add_row(f"dropped: {reason}", str(n))
     out.print(table)
-    out.print(f"wrote {result.n_kept} frames to {result.root / 'images'} and {result.frames_json} in {time.perf_counter() - start:.1f} s")
+    out.print(
+        f"wrote {result.n_kept} frames to {result.root / 'images'} and {result.frames_json} in {time.perf_counter() - start:.1f} s"
+    )
 
 
 @app.command()
 def masks(
     data: Path = typer.Argument(..., help="Data folder with transforms.json or images/."),
-    hsv_lower: str = typer.Option("auto", help="Lower H,S,V of the colour range, OpenCV scale (H 0–179, S and V 0–255), e.g. 66,24,141; or auto."),
-    hsv_upper: str = typer.Option("auto", help="Upper H,S,V (inclusive), e.g. 101,67,206; or auto (the dominant hue peak of the images)."),
-    invert: bool = typer.Option(True, "--invert/--no-invert", help="The range is the backdrop: keep what is outside it (default); --no-invert: the range is the target."),
+    hsv_lower: str = typer.Option(
+        "auto", help="Lower H,S,V of the colour range, OpenCV scale (H 0–179, S and V 0–255), e.g. 66,24,141; or auto."
+    ),
+    hsv_upper: str = typer.Option(
+        "auto", help="Upper H,S,V (inclusive), e.g. 101,67,206; or auto (the dominant hue peak of the images)."
+    ),
+    invert: bool = typer.Option(
+        True,
+        "--invert/--no-invert",
+        help="The range is the backdrop: keep what is outside it (default); --no-invert: the range is the target.",
+    ),
     dilate: int = typer.Option(2, help="Grow the kept region by PX pixels (square kernel); 0 = off."),
-    background: str = typer.Option("black", help="Background-filled copies in masked/: black (trains better, 003), white, or keep (none)."),
-    plot: bool = typer.Option(True, "--plot/--no-plot", help="Draw masks_hsv.png (hue histogram, range, one masked image)."),
+    background: str = typer.Option(
+        "black", help="Background-filled copies in masked/: black (trains better, 003), white, or keep (none)."
+    ),
+    plot: bool = typer.Option(
+        True, "--plot/--no-plot", help="Draw masks_hsv.png (hue histogram, range, one masked image)."
+    ),
 ) -> None:
     """HSV image masks: threshold the backdrop colour, invert, dilate; write masks/ and mask_path (003 §3.2.2)."""
     from nerftwin.capture.masking import write_masks
@@ -247,48 +371,89 @@ def masks(
     lower, upper = parse_hsv(hsv_lower, "--hsv-lower"), parse_hsv(hsv_upper, "--hsv-upper")
     if (lower is None) != (upper is None):
         raise typer.BadParameter("give both --hsv-lower and --hsv-upper as H,S,V, or both as auto")
-    config = MasksConfig(hsv_lower=lower, hsv_upper=upper, invert=invert, dilate=dilate, background=background, plot=plot)
+    config = MasksConfig(
+        hsv_lower=lower, hsv_upper=upper, invert=invert, dilate=dilate, background=background, plot=plot
+    )
     with _progress() as progress:
         task = progress.add_task("masking", total=None)
-        result = write_masks(data, config, on_progress=lambda done, total: progress.update(task, completed=done, total=total))
+        result = write_masks(
+            data, config, on_progress=lambda done, total: progress.update(task, completed=done, total=total)
+        )
     how = "auto" if result.auto else "given"
-    out.print(f"HSV range ({how}): H {result.lower[0]}–{result.upper[0]}, S {result.lower[1]}–{result.upper[1]}, V {result.lower[2]}–{result.upper[2]}")
-    where = f"mask_path in {result.transforms}" if result.transforms else f"index {result.index} (no transforms.json yet)"
-    out.print(f"wrote {result.n_images} masks to {data / 'masks'} (mean kept fraction {result.kept_fraction:.3f}); {where}")
+    out.print(
+        f"HSV range ({how}): H {result.lower[0]}–{result.upper[0]}, S {result.lower[1]}–{result.upper[1]}, V {result.lower[2]}–{result.upper[2]}"
+    )
+    where = (
+        f"mask_path in {result.transforms}" if result.transforms else f"index {result.index} (no transforms.json yet)"
+    )
+    out.print(
+        f"wrote {result.n_images} masks to {data / 'masks'} (mean kept fraction {result.kept_fraction:.3f}); {where}"
+    )
 
 
 # ------------------------------------------------------------------ poses: poses, scale (issue 4)
 @app.command()
 def poses(
     data: Path = typer.Argument(..., help="Data folder with images/ (and frames.json for a video's frames)."),
-    matcher: str = typer.Option("auto", help="sequential (video order, loop detection), exhaustive (photo sets) or auto (sequential when frames.json comes from a video)."),
-    camera_model: str = typer.Option("OPENCV", "--camera-model", help="COLMAP camera model shared by all frames: OPENCV, PINHOLE or SIMPLE_RADIAL."),
+    matcher: str = typer.Option(
+        "auto",
+        help="sequential (video order, loop detection), exhaustive (photo sets) or auto (sequential when frames.json comes from a video).",
+    ),
+    camera_model: str = typer.Option(
+        "OPENCV", "--camera-model", help="COLMAP camera model shared by all frames: OPENCV, PINHOLE or SIMPLE_RADIAL."
+    ),
     max_features: int = typer.Option(8192, "--max-features", help="Most SIFT features per image."),
-    max_image_size: int = typer.Option(3200, "--max-image-size", help="Longest image side for feature extraction (larger images are downscaled)."),
+    max_image_size: int = typer.Option(
+        3200, "--max-image-size", help="Longest image side for feature extraction (larger images are downscaled)."
+    ),
     device: str = typer.Option("auto", help="auto, cpu or cuda (GPU SIFT needs a CUDA build of pycolmap)."),
     seed: int = typer.Option(0, help="Random seed of COLMAP's RANSAC and mapper."),
     mapper: str = typer.Option(
-        "auto", help="incremental (COLMAP's), global (pycolmap's GLOMAP) or auto (incremental); a model that does "
-                     "not verify is retried with the other steps of the repair either way."),
+        "auto",
+        help="incremental (COLMAP's), global (pycolmap's GLOMAP) or auto (incremental); a model that does "
+        "not verify is retried with the other steps of the repair either way.",
+    ),
     skip_sfm: bool = typer.Option(False, "--skip-sfm", help="Reuse an existing COLMAP model (give --colmap-model)."),
-    colmap_model: Optional[Path] = typer.Option(None, "--colmap-model", help="COLMAP model folder (binary or text) or a sparse/ folder of models (the largest is used)."),
-    from_csv: Optional[Path] = typer.Option(None, "--from-csv", help="Known poses: CSV with file,tx,ty,tz,qx,qy,qz,qw (camera-to-world, metres)."),
-    target_csv: Optional[Path] = typer.Option(None, "--target-csv", help="The target's world poses (same columns and files): write poses relative to the target."),
-    convention: str = typer.Option("opencv", help="Camera axes of the CSV poses: opencv (x right, y down, z forward), opengl (x right, y up, z back) or ros (x forward, y left, z up)."),
-    focal_px: Optional[float] = typer.Option(None, "--focal-px", help="Known poses: focal length in pixels (when the CSV has no fl_x, fl_y, cx, cy columns)."),
-    fov_deg: Optional[float] = typer.Option(None, "--fov-deg", help="Known poses: horizontal field of view in degrees, instead of --focal-px."),
+    colmap_model: Optional[Path] = typer.Option(
+        None,
+        "--colmap-model",
+        help="COLMAP model folder (binary or text) or a sparse/ folder of models (the largest is used).",
+    ),
+    from_csv: Optional[Path] = typer.Option(
+        None, "--from-csv", help="Known poses: CSV with file,tx,ty,tz,qx,qy,qz,qw (camera-to-world, metres)."
+    ),
+    target_csv: Optional[Path] = typer.Option(
+        None,
+        "--target-csv",
+        help="The target's world poses (same columns and files): write poses relative to the target.",
+    ),
+    convention: str = typer.Option(
+        "opencv",
+        help="Camera axes of the CSV poses: opencv (x right, y down, z forward), opengl (x right, y up, z back) or ros (x forward, y left, z up).",
+    ),
+    focal_px: Optional[float] = typer.Option(
+        None, "--focal-px", help="Known poses: focal length in pixels (when the CSV has no fl_x, fl_y, cx, cy columns)."
+    ),
+    fov_deg: Optional[float] = typer.Option(
+        None, "--fov-deg", help="Known poses: horizontal field of view in degrees, instead of --focal-px."
+    ),
     from_middlebury: Optional[Path] = typer.Option(
-        None, "--from-middlebury",
+        None,
+        "--from-middlebury",
         help="Calibrated cameras: a Middlebury multi-view-stereo file (*_par.txt: count, then name K R t per image; "
-             "projection K·[R t]); names are looked up in DATA or DATA/images."),
+        "projection K·[R t]); names are looked up in DATA or DATA/images.",
+    ),
     preset: str = typer.Option(
         "tabletop",
         help="Use case, as in `nerftwin run`: tabletop and object look at a bounded scene, so the cameras that see its "
-             "dominant plane (floor, table) must lie on one side of it; room and endoscope skip that check."),
+        "dominant plane (floor, table) must lie on one side of it; room and endoscope skip that check.",
+    ),
     accept_suspect: bool = typer.Option(
-        False, "--accept-suspect",
+        False,
+        "--accept-suspect",
         help="Write a reconstruction that does not verify (a fold, cameras behind their points), marked verdict "
-             "suspect, instead of exiting 1."),
+        "suspect, instead of exiting 1.",
+    ),
 ) -> None:
     """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV
     or a Middlebury camera file. Every reconstruction is verified (path jumps, cheirality, plane side, loop pairs)
@@ -305,17 +470,28 @@ def poses(
     verify = VerifyConfig(bounded=preset in BOUNDED_PRESETS, seed=seed)
     if from_middlebury is not None:
         if from_csv is not None or target_csv is not None or skip_sfm or colmap_model is not None:
-            raise InputError("--from-middlebury and --from-csv / --target-csv / --skip-sfm / --colmap-model "
-                             "are alternatives; give one")
+            raise InputError(
+                "--from-middlebury and --from-csv / --target-csv / --skip-sfm / --colmap-model "
+                "are alternatives; give one"
+            )
         if focal_px is not None or fov_deg is not None or convention != "opencv":
-            raise InputError("a Middlebury camera file gives its own intrinsics and OpenCV axes; "
-                             "drop --focal-px / --fov-deg / --convention")
+            raise InputError(
+                "a Middlebury camera file gives its own intrinsics and OpenCV axes; "
+                "drop --focal-px / --fov-deg / --convention"
+            )
         report = pose_from_middlebury(data, from_middlebury, accept_suspect=accept_suspect)
     elif from_csv is not None:
         if skip_sfm or colmap_model is not None:
             raise InputError("--from-csv and --skip-sfm / --colmap-model are alternatives; give one")
-        report = pose_from_csv(data, from_csv, convention=convention, target_csv=target_csv, focal_px=focal_px,
-                               fov_deg=fov_deg, accept_suspect=accept_suspect)
+        report = pose_from_csv(
+            data,
+            from_csv,
+            convention=convention,
+            target_csv=target_csv,
+            focal_px=focal_px,
+            fov_deg=fov_deg,
+            accept_suspect=accept_suspect,
+        )
     elif target_csv is not None:
         raise InputError("--target-csv needs --from-csv (the cameras' own poses)")
     elif skip_sfm or colmap_model is not None:
@@ -323,8 +499,15 @@ def poses(
             raise InputError("--skip-sfm needs --colmap-model PATH (a COLMAP model folder or a sparse/ folder)")
         report = pose_from_model(data, colmap_model, verify=verify, accept_suspect=accept_suspect)
     else:
-        config = SfmConfig(matcher=matcher, camera_model=camera_model, max_features=max_features,
-                           max_image_size=max_image_size, device=device, seed=seed, mapper=mapper)
+        config = SfmConfig(
+            matcher=matcher,
+            camera_model=camera_model,
+            max_features=max_features,
+            max_image_size=max_image_size,
+            device=device,
+            seed=seed,
+            mapper=mapper,
+        )
         check_config(config)
         list_frames(data)  # fail on a bad folder before the progress display starts
         with _progress() as progress:
@@ -337,18 +520,30 @@ def poses(
             def on_registered(n: int) -> None:
                 progress.update(task, description=f"incremental mapping ({n} images registered)")
 
-            report = pose_with_sfm(data, config, on_step=on_step, on_registered=on_registered, verify=verify,
-                                   accept_suspect=accept_suspect)
+            report = pose_with_sfm(
+                data, config, on_step=on_step, on_registered=on_registered, verify=verify, accept_suspect=accept_suspect
+            )
             progress.update(task, description="structure from motion done", total=1, completed=1)
     for warning in report.warnings:
         console.print(f"[yellow]warning:[/yellow] {warning}")
     table = Table(title=f"poses ({report.method})", show_header=False)
-    table.add_row("registered", f"{report.n_registered} of {report.n_images} frames ({100 * report.registered_fraction:.0f} %)")
+    table.add_row(
+        "registered", f"{report.n_registered} of {report.n_images} frames ({100 * report.registered_fraction:.0f} %)"
+    )
     if report.unregistered:
         shown = ", ".join(report.unregistered[:5]) + (" …" if len(report.unregistered) > 5 else "")
         table.add_row("not registered", shown)
-    for key in ("matcher", "mapper", "camera_model", "device", "model_sizes", "n_points", "mean_reprojection_error_px",
-                "convention", "relative_to"):
+    for key in (
+        "matcher",
+        "mapper",
+        "camera_model",
+        "device",
+        "model_sizes",
+        "n_points",
+        "mean_reprojection_error_px",
+        "convention",
+        "relative_to",
+    ):
         if report.details.get(key) is not None:
             value = report.details[key]
             table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
@@ -356,8 +551,11 @@ def poses(
     verification = report.verification
     if verification is not None:
         ran = [c for c in verification.checks if not c.skipped]
-        table.add_row("verdict", f"{verification.verdict} ({sum(c.passed for c in ran)} of {len(ran)} checks passed, "
-                                 f"{len(verification.checks) - len(ran)} without data)")
+        table.add_row(
+            "verdict",
+            f"{verification.verdict} ({sum(c.passed for c in ran)} of {len(ran)} checks passed, "
+            f"{len(verification.checks) - len(ran)} without data)",
+        )
     if report.repair is not None and len(report.repair.attempts) > 1:
         table.add_row("attempts", "; ".join(a.phrase() for a in report.repair.attempts))
     out.print(table)
@@ -367,17 +565,25 @@ def poses(
 @app.command()
 def scale(
     data: Path = typer.Argument(..., help="A posed data folder (transforms.json)."),
-    marker_size: Optional[float] = typer.Option(None, "--marker-size", help="Edge of the ArUco marker's black square, in metres."),
+    marker_size: Optional[float] = typer.Option(
+        None, "--marker-size", help="Edge of the ArUco marker's black square, in metres."
+    ),
     dictionary: str = typer.Option("DICT_4X4_50", help="OpenCV ArUco dictionary of the marker."),
-    marker_id: Optional[int] = typer.Option(None, "--marker-id", help="Marker id to use (default: the one seen in the most frames)."),
-    distance: Optional[tuple[str, str, float]] = typer.Option(None, "--distance", help="I J METRES: a known distance between the centres of cameras I and J (frame index or file name)."),
+    marker_id: Optional[int] = typer.Option(
+        None, "--marker-id", help="Marker id to use (default: the one seen in the most frames)."
+    ),
+    distance: Optional[tuple[str, str, float]] = typer.Option(
+        None,
+        "--distance",
+        help="I J METRES: a known distance between the centres of cameras I and J (frame index or file name).",
+    ),
 ) -> None:
     """Metric scale: rescale a posed data set to metres from an ArUco marker or a known camera distance."""
-    from nerftwin.capture.posing import camera_index, rescale_dataset
     from nerftwin.capture.poses import scale_from_distance
+    from nerftwin.capture.posing import camera_index, rescale_dataset
     from nerftwin.errors import InputError
-    from nerftwin.io.transforms import read_transforms
     from nerftwin.io.paths import relative_to_root
+    from nerftwin.io.transforms import read_transforms
 
     if (marker_size is None) == (distance is None):
         raise InputError("give either --marker-size METRES or --distance I J METRES")
@@ -395,16 +601,19 @@ def scale(
 
         with _progress() as progress:
             task = progress.add_task("finding the ArUco marker", total=None)
-            factor, info, warnings = scale_by_marker(path, float(marker_size), dictionary=dictionary, marker_id=marker_id,
-                                                     on_view=lambda done, total: progress.update(task, completed=done, total=total))
+            factor, info, warnings = scale_by_marker(
+                path,
+                float(marker_size),
+                dictionary=dictionary,
+                marker_id=marker_id,
+                on_view=lambda done, total: progress.update(task, completed=done, total=total),
+            )
         for warning in warnings:
             console.print(f"[yellow]warning:[/yellow] {warning}")
         out.print(f"scaled {path} by {factor:.6g} to metres (marker); metric: true")
         return
     rescale_dataset(path, factor, info)
     out.print(f"scaled {path} by {factor:.6g} to metres ({info['method']}); metric: true")
-
-
 
 
 # --------------------------------------------------------- engine: train, eval, render (issue 5)
@@ -423,60 +632,140 @@ def _model_options(options: list[str]) -> dict[str, str]:
 @app.command()
 def train(
     data: Path = typer.Argument(..., help="Data folder or transforms file (nerfstudio, Blender, LLFF)."),
-    output: Path = typer.Option(..., "--output", "-o", help="Run folder: checkpoint.pt, config.json, train_log.jsonl, curves.png."),
-    model: str = typer.Option("fast", help="Model kind: fast (voxel grids, minutes on a CPU) or vanilla (reference NeRF)."),
-    max_steps: Optional[int] = typer.Option(None, help="Stop after this many steps (default: fast 5000, vanilla 50000)."),
+    output: Path = typer.Option(
+        ..., "--output", "-o", help="Run folder: checkpoint.pt, config.json, train_log.jsonl, curves.png."
+    ),
+    model: str = typer.Option(
+        "fast", help="Model kind: fast (voxel grids, minutes on a CPU) or vanilla (reference NeRF)."
+    ),
+    max_steps: Optional[int] = typer.Option(
+        None, help="Stop after this many steps (default: fast 5000, vanilla 50000)."
+    ),
     max_seconds: float = typer.Option(0.0, help="Also stop after this many seconds of training (0: no limit)."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     seed: int = typer.Option(0, help="Seed of weights, ray batches and sample jitter."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in OUTPUT from its last checkpoint."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Start again even if OUTPUT holds a checkpoint."),
-    batch_size: Optional[int] = typer.Option(None, help="Rays per step, drawn across all training images (default: fast 4096, vanilla 1024)."),
+    batch_size: Optional[int] = typer.Option(
+        None, help="Rays per step, drawn across all training images (default: fast 4096, vanilla 1024)."
+    ),
     lr: float = typer.Option(5e-4, help="Initial Adam learning rate (decays ×0.1 over --lr-decay-steps)."),
-    lr_decay_steps: Optional[int] = typer.Option(None, help="Steps over which the learning rate falls by 10× (default: fast 10000, vanilla 250000)."),
-    background: str = typer.Option("auto", help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images of an unbounded (contracted) scene, white otherwise (a learned colour in a box takes the floor colour of a green screen and leaves the floor transparent)."),
-    mask_mode: str = typer.Option("loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."),
+    lr_decay_steps: Optional[int] = typer.Option(
+        None, help="Steps over which the learning rate falls by 10× (default: fast 10000, vanilla 250000)."
+    ),
+    background: str = typer.Option(
+        "auto",
+        help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images of an unbounded (contracted) scene, white otherwise (a learned colour in a box takes the floor colour of a green screen and leaves the floor transparent).",
+    ),
+    mask_mode: str = typer.Option(
+        "loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."
+    ),
     contraction: str = typer.Option("auto", help="Scene contraction: auto, none, l2 or linf."),
     downscale: int = typer.Option(1, help="Shrink training images by this whole factor."),
-    precrop_steps: Optional[int] = typer.Option(None, help="Draw rays from the images' central crop for the first N steps (NeRF's warm-up; default: fast 0, vanilla 500)."),
+    precrop_steps: Optional[int] = typer.Option(
+        None,
+        help="Draw rays from the images' central crop for the first N steps (NeRF's warm-up; default: fast 0, vanilla 500).",
+    ),
     precrop_fraction: float = typer.Option(0.5, help="Side of that central crop as a fraction of the image."),
-    near_plane: float = typer.Option(0.05, help="Closest sample distance in the normalised frame (scene box half-size = 1)."),
-    far_plane: float = typer.Option(1000.0, help="Farthest sample distance for unbounded (contracted) scenes, normalised frame."),
+    near_plane: float = typer.Option(
+        0.05, help="Closest sample distance in the normalised frame (scene box half-size = 1)."
+    ),
+    far_plane: float = typer.Option(
+        1000.0, help="Farthest sample distance for unbounded (contracted) scenes, normalised frame."
+    ),
     checkpoint_every: int = typer.Option(1000, help="Write a checkpoint every N steps."),
     log_every: int = typer.Option(10, help="Log a line to train_log.jsonl every N steps."),
-    model_option: list[str] = typer.Option([], "--model-option", help="Model setting KEY=VALUE (repeatable), e.g. n_layers=4, width=128, n_coarse=32."),
-    ddp: bool = typer.Option(False, "--ddp", help="Data-parallel training in --nproc-per-node processes started here (NCCL on GPUs, gloo on the CPU); --batch-size is the total over them. Under torchrun this is automatic."),
-    nproc_per_node: int = typer.Option(0, "--nproc-per-node", help="Processes for --ddp (0: one per GPU, 2 on the CPU)."),
-    language: bool = typer.Option(False, "--language", help="Then train a language head (LERF) on the crop pyramid, for `nerftwin remove --mode field`."),
-    encoder: str = typer.Option("openclip", "--encoder", help="--language: openclip (local weights) or test (synthetic scenes)."),
-    encoder_weights: Optional[Path] = typer.Option(None, "--encoder-weights", help="--language: local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."),
-    encoder_arch: str = typer.Option("ViT-B-16", "--encoder-arch", help="--language: OpenCLIP architecture of the weights."),
-    language_steps: int = typer.Option(2000, "--language-steps", help="--language: optimisation steps of the language head."),
-    view: bool = typer.Option(False, "--view", help="Serve a live view (viser) while training: the training cameras and the current render from a chosen one, with step, loss and PSNR. With --ddp, rank 0 serves it."),
-    view_port: int = typer.Option(8080, "--view-port", help="--view: port (the next free one if it is taken; 0 = any free port)."),
-    view_host: str = typer.Option("127.0.0.1", "--view-host", help="--view: address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the renders."),
-    view_every: int = typer.Option(100, "--view-every", help="--view: render the chosen camera every N steps (and when another one is chosen)."),
-    view_side: int = typer.Option(128, "--view-side", help="--view: longest side of the live render in pixels (small keeps training fast)."),
+    model_option: list[str] = typer.Option(
+        [], "--model-option", help="Model setting KEY=VALUE (repeatable), e.g. n_layers=4, width=128, n_coarse=32."
+    ),
+    ddp: bool = typer.Option(
+        False,
+        "--ddp",
+        help="Data-parallel training in --nproc-per-node processes started here (NCCL on GPUs, gloo on the CPU); --batch-size is the total over them. Under torchrun this is automatic.",
+    ),
+    nproc_per_node: int = typer.Option(
+        0, "--nproc-per-node", help="Processes for --ddp (0: one per GPU, 2 on the CPU)."
+    ),
+    language: bool = typer.Option(
+        False,
+        "--language",
+        help="Then train a language head (LERF) on the crop pyramid, for `nerftwin remove --mode field`.",
+    ),
+    encoder: str = typer.Option(
+        "openclip", "--encoder", help="--language: openclip (local weights) or test (synthetic scenes)."
+    ),
+    encoder_weights: Optional[Path] = typer.Option(
+        None, "--encoder-weights", help="--language: local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."
+    ),
+    encoder_arch: str = typer.Option(
+        "ViT-B-16", "--encoder-arch", help="--language: OpenCLIP architecture of the weights."
+    ),
+    language_steps: int = typer.Option(
+        2000, "--language-steps", help="--language: optimisation steps of the language head."
+    ),
+    view: bool = typer.Option(
+        False,
+        "--view",
+        help="Serve a live view (viser) while training: the training cameras and the current render from a chosen one, with step, loss and PSNR. With --ddp, rank 0 serves it.",
+    ),
+    view_port: int = typer.Option(
+        8080, "--view-port", help="--view: port (the next free one if it is taken; 0 = any free port)."
+    ),
+    view_host: str = typer.Option(
+        "127.0.0.1",
+        "--view-host",
+        help="--view: address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the renders.",
+    ),
+    view_every: int = typer.Option(
+        100, "--view-every", help="--view: render the chosen camera every N steps (and when another one is chosen)."
+    ),
+    view_side: int = typer.Option(
+        128, "--view-side", help="--view: longest side of the live render in pixels (small keeps training fast)."
+    ),
     scene_box: Optional[str] = typer.Option(
-        None, "--scene-box", help="World box min_x,min_y,min_z,max_x,max_y,max_z the grid covers; default: found from "
+        None,
+        "--scene-box",
+        help="World box min_x,min_y,min_z,max_x,max_y,max_z the grid covers; default: found from "
         "the data (its scene_box, sparse points, a visual hull and a short coarse pass; NDC for forward-facing LLFF "
-        "captures), printed and kept in config.json."),
+        "captures), printed and kept in config.json.",
+    ),
     max_memory: float = typer.Option(
-        0.0, "--max-memory", help="Memory limit in GB: the grid takes at most a quarter of it (0: a 1 GB grid). "
-        "The grid's resolution otherwise follows the pixel footprint."),
+        0.0,
+        "--max-memory",
+        help="Memory limit in GB: the grid takes at most a quarter of it (0: a 1 GB grid). "
+        "The grid's resolution otherwise follows the pixel footprint.",
+    ),
 ) -> None:
     """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several GPUs; --view to watch it live)."""
+    from nerftwin.field.registry import train_defaults
     from nerftwin.train.trainer import TrainConfig
 
-    from nerftwin.field.registry import train_defaults
-
-    chosen = {"max_steps": max_steps, "batch_size": batch_size, "lr_decay_steps": lr_decay_steps, "precrop_steps": precrop_steps}
+    chosen = {
+        "max_steps": max_steps,
+        "batch_size": batch_size,
+        "lr_decay_steps": lr_decay_steps,
+        "precrop_steps": precrop_steps,
+    }
     defaults = {**train_defaults(model), **{k: v for k, v in chosen.items() if v is not None}}
-    config = TrainConfig(model=model, max_seconds=max_seconds, lr=lr, seed=seed, device=device, background=background, mask_mode=mask_mode,
-                         contraction=contraction, downscale=downscale, checkpoint_every=checkpoint_every, log_every=log_every,
-                         precrop_fraction=precrop_fraction, near_plane=near_plane, far_plane=far_plane,
-                         scene_box=tuple(parse_floats(scene_box, 6, "--scene-box")) if scene_box else None,
-                         max_memory=max_memory, **defaults)
+    config = TrainConfig(
+        model=model,
+        max_seconds=max_seconds,
+        lr=lr,
+        seed=seed,
+        device=device,
+        background=background,
+        mask_mode=mask_mode,
+        contraction=contraction,
+        downscale=downscale,
+        checkpoint_every=checkpoint_every,
+        log_every=log_every,
+        precrop_fraction=precrop_fraction,
+        near_plane=near_plane,
+        far_plane=far_plane,
+        scene_box=tuple(parse_floats(scene_box, 6, "--scene-box")) if scene_box else None,
+        max_memory=max_memory,
+        **defaults,
+    )
     live = None
     if view:  # issue 12: fail before training when viser is missing or the settings are wrong
         from nerftwin.viewer.live import LiveViewConfig
@@ -485,7 +774,9 @@ def train(
         live = LiveViewConfig(host=view_host, port=view_port, every=view_every, max_side=view_side)
         import_viser()
     args = (data, output, config, _model_options(model_option), resume, overwrite, _state["verbose"], live)
-    language_encoder = _language_encoder(encoder, encoder_weights, encoder_arch, device) if language else None  # issue 9: fail before training
+    language_encoder = (
+        _language_encoder(encoder, encoder_weights, encoder_arch, device) if language else None
+    )  # issue 9: fail before training
     from nerftwin.train import distributed
 
     if ddp and not distributed.launched_by_torchrun():  # scale out (issue 14): start the ranks here
@@ -498,7 +789,9 @@ def train(
         _train_language(data, output, language_encoder, encoder, language_steps, device)
 
 
-def _train_process(data: Path, output: Path, config, overrides: dict, resume: bool, overwrite: bool, verbose: bool, live=None) -> None:  # noqa: ANN001
+def _train_process(
+    data: Path, output: Path, config, overrides: dict, resume: bool, overwrite: bool, verbose: bool, live=None
+) -> None:  # noqa: ANN001
     """Train in this process: alone, or as one rank of a torchrun / --ddp launch (rank 0 reports and
     serves the live view ``live``, a ``LiveViewConfig``, when given)."""
     from rich.progress import TextColumn as _Text
@@ -517,71 +810,115 @@ def _train_process(data: Path, output: Path, config, overrides: dict, resume: bo
 
             viewer = start_live_view(dataset, live, label=f"nerftwin train: {output.resolve().name}")
             out.print(f"live view of training at {viewer.url}  (renders every {live.every} steps)")
-        progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), _Text("loss {task.fields[loss]:.5f}  PSNR {task.fields[psnr]:.2f} dB"),
-                            TimeElapsedColumn(), TimeRemainingColumn(), console=console, disable=not ctx.is_main)
+        progress = Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            _Text("loss {task.fields[loss]:.5f}  PSNR {task.fields[psnr]:.2f} dB"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            console=console,
+            disable=not ctx.is_main,
+        )
         with progress:
-            task = progress.add_task("training" if not ctx.active else f"training ({ctx.world_size} × {ctx.backend})", total=config.max_steps, loss=float("nan"), psnr=float("nan"))
-            result = run_training(dataset, output, config, overrides, resume=resume, overwrite=overwrite,
-                                  on_step=lambda step, total, m: progress.update(task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]),
-                                  on_status=lambda message: progress.console.log(message)
-                                  if (_state["verbose"] or message.startswith(BOUNDS_MESSAGES)) and ctx.is_main else None,
-                                  distributed=ctx, on_state=viewer.on_state if viewer is not None else None)
+            task = progress.add_task(
+                "training" if not ctx.active else f"training ({ctx.world_size} × {ctx.backend})",
+                total=config.max_steps,
+                loss=float("nan"),
+                psnr=float("nan"),
+            )
+            result = run_training(
+                dataset,
+                output,
+                config,
+                overrides,
+                resume=resume,
+                overwrite=overwrite,
+                on_step=lambda step, total, m: progress.update(
+                    task, completed=step, total=total, loss=m["loss"], psnr=m["psnr"]
+                ),
+                on_status=lambda message: (
+                    progress.console.log(message)
+                    if (_state["verbose"] or message.startswith(BOUNDS_MESSAGES)) and ctx.is_main
+                    else None
+                ),
+                distributed=ctx,
+                on_state=viewer.on_state if viewer is not None else None,
+            )
         ctx.barrier()  # no rank leaves the group while another is still writing or in a collective (gloo aborts)
     finally:
         if viewer is not None:  # also on Ctrl-C and errors
             viewer.stop()
         distributed.shutdown(ctx)
     if ctx.is_main:
-        out.print(f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR {result.psnr:.2f} dB; run in {result.run}")
+        out.print(
+            f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR {result.psnr:.2f} dB; run in {result.run}"
+        )
 
 
 @app.command("eval")
 def eval_command(
     run: Path = typer.Argument(..., help="Run folder (with checkpoint.pt)."),
-    data: Optional[Path] = typer.Option(None, help="Data set with the images (default: the one the run was trained on)."),
+    data: Optional[Path] = typer.Option(
+        None, help="Data set with the images (default: the one the run was trained on)."
+    ),
     split: str = typer.Option("test", help="test, val or train."),
-    lpips_weights: Optional[Path] = typer.Option(None, help="LPIPS weights .pt (python -m nerftwin.evaluate.lpips_weights); default $NERFTWIN_LPIPS_WEIGHTS."),
+    lpips_weights: Optional[Path] = typer.Option(
+        None, help="LPIPS weights .pt (python -m nerftwin.evaluate.lpips_weights); default $NERFTWIN_LPIPS_WEIGHTS."
+    ),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     images: bool = typer.Option(True, "--images/--no-images", help="Write truth | render | error PNGs into RUN/eval/."),
 ) -> None:
     """PSNR, SSIM and LPIPS (mean ± std) of held-out views; writes RUN/eval.json and RUN/eval/*.png."""
+    from nerftwin.device import torch_device
     from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
     from nerftwin.scene.dataset import load_dataset
     from nerftwin.train.checkpoint import load_checkpoint
-    from nerftwin.device import torch_device
 
     checkpoint = load_checkpoint(run, torch_device(device))
     dataset = load_dataset(data if data is not None else checkpoint.data_root)
     config = EvalConfig(split=split, lpips_weights=str(lpips_weights) if lpips_weights else None, write_images=images)
     with _progress() as progress:
         task = progress.add_task(f"evaluating {split}", total=len(dataset.split(split)))
-        result = evaluate_run(checkpoint, dataset, run, config, on_image=lambda done, total: progress.update(task, completed=done))
+        result = evaluate_run(
+            checkpoint, dataset, run, config, on_image=lambda done, total: progress.update(task, completed=done)
+        )
     lp = result["lpips"]
     lpips_text = f"LPIPS {lp['mean']:.3f} ± {lp['std']:.3f}" if lp else f"LPIPS null ({result['lpips_reason']})"
-    out.print(f"{split}: {result['n_images']} images  PSNR {result['psnr']['mean']:.2f} ± {result['psnr']['std']:.2f} dB  "
-              f"SSIM {result['ssim']['mean']:.3f} ± {result['ssim']['std']:.3f}  {lpips_text}")
+    out.print(
+        f"{split}: {result['n_images']} images  PSNR {result['psnr']['mean']:.2f} ± {result['psnr']['std']:.2f} dB  "
+        f"SSIM {result['ssim']['mean']:.3f} ± {result['ssim']['std']:.3f}  {lpips_text}"
+    )
     out.print(f"wrote {run / 'eval.json'}")
 
 
 @app.command()
 def render(
     run: Path = typer.Argument(..., help="Run folder (with checkpoint.pt)."),
-    output: Path = typer.Option(..., "--output", "-o", help="OUT.mp4 (video; depth as OUT_depth.mp4) or a folder for PNG frames."),
-    orbit: int = typer.Option(0, help="Render N views on an orbit around the scene centre (default 60 when --cameras is not given)."),
-    cameras: Optional[str] = typer.Option(None, help="Render at the data set's cameras of this split instead: train, val or test."),
+    output: Path = typer.Option(
+        ..., "--output", "-o", help="OUT.mp4 (video; depth as OUT_depth.mp4) or a folder for PNG frames."
+    ),
+    orbit: int = typer.Option(
+        0, help="Render N views on an orbit around the scene centre (default 60 when --cameras is not given)."
+    ),
+    cameras: Optional[str] = typer.Option(
+        None, help="Render at the data set's cameras of this split instead: train, val or test."
+    ),
     depth: bool = typer.Option(False, "--depth", help="Also write colour-mapped depth."),
     elevation: Optional[float] = typer.Option(None, help="Orbit elevation in degrees (default: the cameras' mean)."),
-    radius: Optional[float] = typer.Option(None, help="Orbit radius in world units (default: the cameras' mean distance)."),
+    radius: Optional[float] = typer.Option(
+        None, help="Orbit radius in world units (default: the cameras' mean distance)."
+    ),
     scale: float = typer.Option(1.0, help="Resolution factor relative to the training images."),
     fps: float = typer.Option(24.0, help="Frame rate of the video."),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
 ) -> None:
     """Novel views (RGB, optional depth) along an orbit or at the data set's cameras, as MP4 or PNGs."""
+    from nerftwin.device import torch_device
     from nerftwin.errors import InputError
     from nerftwin.render.views import orbit_cameras, render_views, write_views
     from nerftwin.train.checkpoint import load_checkpoint
     from nerftwin.train.rays import training_cameras
-    from nerftwin.device import torch_device
 
     if orbit and cameras:
         raise InputError("give either --orbit N or --cameras SPLIT, not both")
@@ -591,7 +928,9 @@ def render(
     base = training_cameras(checkpoint.cameras, int(checkpoint.train_config.get("downscale", 1)))
     if cameras:
         if cameras not in checkpoint.splits or len(checkpoint.splits[cameras]) == 0:
-            raise InputError(f"the run has no {cameras!r} cameras; use one of {', '.join(k for k, v in checkpoint.splits.items() if len(v))}")
+            raise InputError(
+                f"the run has no {cameras!r} cameras; use one of {', '.join(k for k, v in checkpoint.splits.items() if len(v))}"
+            )
         views = base[checkpoint.splits[cameras]]
     else:
         centre = checkpoint.frame.scene_box_world.mean(axis=0)
@@ -602,37 +941,104 @@ def render(
         task = progress.add_task("rendering", total=len(views))
         frames = render_views(checkpoint, views, on_view=lambda done, total: progress.update(task, completed=done))
     written = write_views(output, frames, depth=depth, fps=fps)
-    out.print(f"wrote {written.n_views} views to {written.rgb}" + (f" (depth: {written.depth})" if written.depth else ""))
-
+    out.print(
+        f"wrote {written.n_views} views to {written.rgb}" + (f" (depth: {written.depth})" if written.depth else "")
+    )
 
 
 # ------------------------------------------------------------------------- isolate (issue 8)
 @app.command()
 def isolate(
-    cloud: Path = typer.Argument(..., help="Coloured point cloud (PLY: nerftwin's export, or any NeRF / photogrammetry export)."),
-    output: Path = typer.Option(..., "--output", "-o", help="Folder for object_NNN.ply, summary.json, hsv.png and clusters.png."),
-    hsv: str = typer.Option("auto", "--hsv", help="'auto': find the backdrop colour from the H, S, V histograms. Ignored when --hsv-lower/--hsv-upper are given."),
-    hsv_lower: Optional[str] = typer.Option(None, "--hsv-lower", help="Lower backdrop bound H,S,V in OpenCV's 8-bit scale (H 0–179, S and V 0–255), e.g. 66,24,141."),
-    hsv_upper: Optional[str] = typer.Option(None, "--hsv-upper", help="Upper backdrop bound H,S,V in OpenCV's 8-bit scale, e.g. 101,67,206. H lower > upper wraps (red)."),
+    cloud: Path = typer.Argument(
+        ..., help="Coloured point cloud (PLY: nerftwin's export, or any NeRF / photogrammetry export)."
+    ),
+    output: Path = typer.Option(
+        ..., "--output", "-o", help="Folder for object_NNN.ply, summary.json, hsv.png and clusters.png."
+    ),
+    hsv: str = typer.Option(
+        "auto",
+        "--hsv",
+        help="'auto': find the backdrop colour from the H, S, V histograms. Ignored when --hsv-lower/--hsv-upper are given.",
+    ),
+    hsv_lower: Optional[str] = typer.Option(
+        None,
+        "--hsv-lower",
+        help="Lower backdrop bound H,S,V in OpenCV's 8-bit scale (H 0–179, S and V 0–255), e.g. 66,24,141.",
+    ),
+    hsv_upper: Optional[str] = typer.Option(
+        None,
+        "--hsv-upper",
+        help="Upper backdrop bound H,S,V in OpenCV's 8-bit scale, e.g. 101,67,206. H lower > upper wraps (red).",
+    ),
     eps: float = typer.Option(0.02, "--eps", help="DBSCAN radius ε in the cloud's units (paper: 0.02 m)."),
     min_points: int = typer.Option(10, "--min-points", help="DBSCAN MinPts, the point itself included (paper: 10)."),
-    eps_density: float = typer.Option(0.0, "--eps-density", help="DBSCAN ε = this × the median distance to the MinPts-th neighbour, at most --eps (dense NeRF clouds; e.g. 2.5); 0 = --eps as given."),
-    recover: str = typer.Option("plane", "--recover", help="Recovery: 'plane' (τ rule, never on the backdrop's RANSAC planes), 'radius' (the paper's τ rule), 'none'."),
-    recover_radius: float = typer.Option(0.02, "--recover-radius", help="Recovery radius τ in the cloud's units (paper: 0.02 m)."),
-    recover_steps: int = typer.Option(1, "--recover-steps", help="Recovery rounds, each growing from the last (1 = the paper; 0 = until nothing is added)."),
-    objects: str = typer.Option("all", "--objects", help="'all' clusters above --min-object-points, 'largest' (the paper), or N (the N largest)."),
-    min_object_points: int = typer.Option(0, "--min-object-points", help="Smallest cluster that is an object; 0 = 5 % of the largest cluster."),
-    outlier_factor: float = typer.Option(2.0, "--outlier-factor", help="Keep points whose Local Outlier Factor exceeds this out of DBSCAN (lone floaters that would bridge two objects); 0 = off."),
+    eps_density: float = typer.Option(
+        0.0,
+        "--eps-density",
+        help="DBSCAN ε = this × the median distance to the MinPts-th neighbour, at most --eps (dense NeRF clouds; e.g. 2.5); 0 = --eps as given.",
+    ),
+    recover: str = typer.Option(
+        "plane",
+        "--recover",
+        help="Recovery: 'plane' (τ rule, never on the backdrop's RANSAC planes), 'radius' (the paper's τ rule), 'none'.",
+    ),
+    recover_radius: float = typer.Option(
+        0.02, "--recover-radius", help="Recovery radius τ in the cloud's units (paper: 0.02 m)."
+    ),
+    recover_steps: int = typer.Option(
+        1,
+        "--recover-steps",
+        help="Recovery rounds, each growing from the last (1 = the paper; 0 = until nothing is added).",
+    ),
+    objects: str = typer.Option(
+        "all",
+        "--objects",
+        help="'all' clusters above --min-object-points, 'largest' (the paper), or N (the N largest).",
+    ),
+    min_object_points: int = typer.Option(
+        0, "--min-object-points", help="Smallest cluster that is an object; 0 = 5 % of the largest cluster."
+    ),
+    outlier_factor: float = typer.Option(
+        2.0,
+        "--outlier-factor",
+        help="Keep points whose Local Outlier Factor exceeds this out of DBSCAN (lone floaters that would bridge two objects); 0 = off.",
+    ),
     outlier_neighbours: int = typer.Option(10, "--outlier-neighbours", help="k of the Local Outlier Factor."),
-    smooth_neighbours: int = typer.Option(16, "--smooth-neighbours", help="Cluster each point at the mean of its k nearest points off the backdrop planes (noise does not close real gaps); 0 = off."),
-    voxel: float = typer.Option(0.0, "--voxel", help="Voxel edge for fast, memory-safe DBSCAN; 0 = exact on sparse clouds that fit in memory, else ε/4."),
-    plane_threshold: float = typer.Option(0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."),
+    smooth_neighbours: int = typer.Option(
+        16,
+        "--smooth-neighbours",
+        help="Cluster each point at the mean of its k nearest points off the backdrop planes (noise does not close real gaps); 0 = off.",
+    ),
+    voxel: float = typer.Option(
+        0.0,
+        "--voxel",
+        help="Voxel edge for fast, memory-safe DBSCAN; 0 = exact on sparse clouds that fit in memory, else ε/4.",
+    ),
+    plane_threshold: float = typer.Option(
+        0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."
+    ),
     max_planes: int = typer.Option(4, "--max-planes", help="Most backdrop planes to fit for --recover plane."),
-    drop_on_planes: bool = typer.Option(False, "--drop-on-planes/--keep-on-planes", help="Keep every point on a backdrop plane out of DBSCAN, whatever its colour (shadows, markers, off-colour floor)."),
-    rejoin: bool = typer.Option(True, "--rejoin/--no-rejoin", help="With --recover plane: recover across backdrop-coloured stripes of any width and join the clusters they connect."),
-    drop_shading: bool = typer.Option(True, "--drop-shading/--keep-shading", help="Points on a backdrop plane with the backdrop's hue and saturation but another value (shadows, a lit corner) are backdrop."),
+    drop_on_planes: bool = typer.Option(
+        False,
+        "--drop-on-planes/--keep-on-planes",
+        help="Keep every point on a backdrop plane out of DBSCAN, whatever its colour (shadows, markers, off-colour floor).",
+    ),
+    rejoin: bool = typer.Option(
+        True,
+        "--rejoin/--no-rejoin",
+        help="With --recover plane: recover across backdrop-coloured stripes of any width and join the clusters they connect.",
+    ),
+    drop_shading: bool = typer.Option(
+        True,
+        "--drop-shading/--keep-shading",
+        help="Points on a backdrop plane with the backdrop's hue and saturation but another value (shadows, a lit corner) are backdrop.",
+    ),
     seed: int = typer.Option(0, "--seed", help="Random seed (RANSAC)."),
-    max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the available memory)."),
+    max_memory: float = typer.Option(
+        0.0,
+        "--max-memory",
+        help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the available memory).",
+    ),
 ) -> None:
     """Isolate every object of a coloured cloud: HSV backdrop removal → DBSCAN → recovery."""
     from nerftwin.errors import InputError
@@ -646,11 +1052,24 @@ def isolate(
     config = IsolateConfig(
         hsv_lower=None if hsv_lower is None else parse_hsv_triplet(hsv_lower),
         hsv_upper=None if hsv_upper is None else parse_hsv_triplet(hsv_upper),
-        eps=eps, eps_density=eps_density, min_points=min_points, outlier_factor=outlier_factor, outlier_neighbours=outlier_neighbours,
-        smooth_neighbours=smooth_neighbours, voxel=voxel,
-        objects=objects, min_object_points=min_object_points,
-        recover=recover, recover_radius=recover_radius, recover_steps=recover_steps,
-        plane_threshold=plane_threshold, max_planes=max_planes, drop_on_planes=drop_on_planes, rejoin=rejoin, drop_shading=drop_shading, seed=seed,
+        eps=eps,
+        eps_density=eps_density,
+        min_points=min_points,
+        outlier_factor=outlier_factor,
+        outlier_neighbours=outlier_neighbours,
+        smooth_neighbours=smooth_neighbours,
+        voxel=voxel,
+        objects=objects,
+        min_object_points=min_object_points,
+        recover=recover,
+        recover_radius=recover_radius,
+        recover_steps=recover_steps,
+        plane_threshold=plane_threshold,
+        max_planes=max_planes,
+        drop_on_planes=drop_on_planes,
+        rejoin=rejoin,
+        drop_shading=drop_shading,
+        seed=seed,
     )
     config.validate()
     start = time.perf_counter()
@@ -671,10 +1090,14 @@ def isolate(
         summary = write_isolation(output, points, result, config, source=str(cloud))
         progress.update(task, completed=5, description="done")
     thresholds = summary["hsv"]
-    out.print(f"HSV backdrop ({'auto' if thresholds['auto'] else 'given'}, {thresholds['backdrop']}): H {thresholds['h']}, S {thresholds['s']}, V {thresholds['v']} "
-              f"→ {thresholds['n_background']:,} of {len(points):,} points ({thresholds['n_shaded']:,} of them the backdrop in shadow or brighter light)")
+    out.print(
+        f"HSV backdrop ({'auto' if thresholds['auto'] else 'given'}, {thresholds['backdrop']}): H {thresholds['h']}, S {thresholds['s']}, V {thresholds['v']} "
+        f"→ {thresholds['n_background']:,} of {len(points):,} points ({thresholds['n_shaded']:,} of them the backdrop in shadow or brighter light)"
+    )
     if thresholds["auto"] and thresholds["n_background"] < 0.3 * len(points):
-        console.print("[yellow]warning:[/yellow] the automatic backdrop colour covers under 30 % of the points; if the cloud has no backdrop, give --hsv-lower/--hsv-upper")
+        console.print(
+            "[yellow]warning:[/yellow] the automatic backdrop colour covers under 30 % of the points; if the cloud has no backdrop, give --hsv-lower/--hsv-upper"
+        )
     rec = summary["recover"]
     if rec["method"] != "none":
         planes = f", {len(rec['planes'])} backdrop plane(s) spared" if rec["method"] == "plane" else ""
@@ -682,15 +1105,24 @@ def isolate(
         for join in rec["rejoins"]:
             became = f"object_{join['object']:03d}" if join["object"] is not None else "no object (too small)"
             parts = " + ".join(f"{n:,}" for n in join["n_points"])
-            out.print(f"rejoined {len(join['clusters'])} clusters ({parts} points) through {join['n_linking']:,} recovered backdrop-coloured points → {became}")
+            out.print(
+                f"rejoined {len(join['clusters'])} clusters ({parts} points) through {join['n_linking']:,} recovered backdrop-coloured points → {became}"
+            )
     table = Table(title=f"{len(summary['objects'])} object(s) in {output}")
     for column in ("file", "points", "recovered", "centroid"):
         table.add_column(column)
     for item in summary["objects"]:
-        table.add_row(item["file"], f"{item['n_points']:,}", f"{item['n_recovered']:,}", ", ".join(f"{c:.3f}" for c in item["centroid"]))
+        table.add_row(
+            item["file"],
+            f"{item['n_points']:,}",
+            f"{item['n_recovered']:,}",
+            ", ".join(f"{c:.3f}" for c in item["centroid"]),
+        )
     out.print(table)
     removed = summary["removed"]
-    out.print(f"left out: {removed['background']:,} backdrop-coloured, {removed['noise']:,} noise/fragment points; {time.perf_counter() - start:.1f} s")
+    out.print(
+        f"left out: {removed['background']:,} backdrop-coloured, {removed['noise']:,} noise/fragment points; {time.perf_counter() - start:.1f} s"
+    )
 
 
 # ------------------------------------------------------------------------- compare (issue 10)
@@ -698,24 +1130,60 @@ def isolate(
 def compare(
     a: Path = typer.Argument(..., help="Cloud or mesh under test (.ply cloud or mesh, .glb, .gltf, .obj, .stl, .off)."),
     b: Path = typer.Argument(..., help="Reference cloud or mesh (ground truth, emptied room, CAD model)."),
-    normalize: str = typer.Option("none", "--normalize", help="Per-cloud normalisation: none, center (subtract the centroid) or unit (centre, farthest point at 1; 001)."),
-    trim_to_equal: bool = typer.Option(False, "--trim-to-equal/--no-trim-to-equal", help="Drop the larger cloud's points farthest from the origin until both are the same size (001)."),
+    normalize: str = typer.Option(
+        "none",
+        "--normalize",
+        help="Per-cloud normalisation: none, center (subtract the centroid) or unit (centre, farthest point at 1; 001).",
+    ),
+    trim_to_equal: bool = typer.Option(
+        False,
+        "--trim-to-equal/--no-trim-to-equal",
+        help="Drop the larger cloud's points farthest from the origin until both are the same size (001).",
+    ),
     samples: int = typer.Option(100_000, "--samples", help="Points sampled uniformly by area on a mesh input."),
-    emd: str = typer.Option("auto", "--emd", help="EMD method: auto (exact up to --emd-exact-max-points, else grid), exact, grid, sinkhorn, sliced, none."),
-    emd_exact_max_points: int = typer.Option(3000, "--emd-exact-max-points", help="Largest cloud --emd auto solves exactly."),
-    emd_cells: int = typer.Option(4096, "--emd-cells", help="Most occupied grid cells per cloud for --emd grid (more: closer, slower)."),
-    sinkhorn_cells: int = typer.Option(2048, "--sinkhorn-cells", help="Most occupied grid cells per cloud for --emd sinkhorn."),
-    sinkhorn_reg: float = typer.Option(0.01, "--sinkhorn-reg", help="Sinkhorn regularisation, as a fraction of the mean centroid distance."),
+    emd: str = typer.Option(
+        "auto",
+        "--emd",
+        help="EMD method: auto (exact up to --emd-exact-max-points, else grid), exact, grid, sinkhorn, sliced, none.",
+    ),
+    emd_exact_max_points: int = typer.Option(
+        3000, "--emd-exact-max-points", help="Largest cloud --emd auto solves exactly."
+    ),
+    emd_cells: int = typer.Option(
+        4096, "--emd-cells", help="Most occupied grid cells per cloud for --emd grid (more: closer, slower)."
+    ),
+    sinkhorn_cells: int = typer.Option(
+        2048, "--sinkhorn-cells", help="Most occupied grid cells per cloud for --emd sinkhorn."
+    ),
+    sinkhorn_reg: float = typer.Option(
+        0.01, "--sinkhorn-reg", help="Sinkhorn regularisation, as a fraction of the mean centroid distance."
+    ),
     sliced_projections: int = typer.Option(200, "--sliced-projections", help="Random directions of --emd sliced."),
-    fscore_tau: float = typer.Option(0.01, "--fscore-tau", help="F-score threshold τ in the clouds' units (after normalisation)."),
-    align: str = typer.Option("none", "--align", help="Align A onto B first: none, icp (rigid) or sim3 (rigid + uniform scale)."),
-    align_init: str = typer.Option("auto", "--align-init", help="ICP start: identity, pca (principal axes, frames differ) or auto (best of both)."),
+    fscore_tau: float = typer.Option(
+        0.01, "--fscore-tau", help="F-score threshold τ in the clouds' units (after normalisation)."
+    ),
+    align: str = typer.Option(
+        "none", "--align", help="Align A onto B first: none, icp (rigid) or sim3 (rigid + uniform scale)."
+    ),
+    align_init: str = typer.Option(
+        "auto", "--align-init", help="ICP start: identity, pca (principal axes, frames differ) or auto (best of both)."
+    ),
     icp_max_iterations: int = typer.Option(60, "--icp-max-iterations", help="ICP iterations at most."),
     icp_max_points: int = typer.Option(20_000, "--icp-max-points", help="Points of A used to estimate the alignment."),
-    icp_trim: float = typer.Option(0.0, "--icp-trim", help="Fraction of the worst ICP pairs ignored each iteration (partial overlap)."),
-    heatmap: Optional[Path] = typer.Option(None, "--heatmap", help="Write A coloured by its distance to B (.ply, property 'deviation') and <stem>_histogram.png beside it."),
-    heatmap_max: Optional[float] = typer.Option(None, "--heatmap-max", help="Deviation shown as the top heatmap colour (default: 99th percentile)."),
-    drop_nonfinite: bool = typer.Option(False, "--drop-nonfinite", help="Drop points with NaN or infinite coordinates instead of failing."),
+    icp_trim: float = typer.Option(
+        0.0, "--icp-trim", help="Fraction of the worst ICP pairs ignored each iteration (partial overlap)."
+    ),
+    heatmap: Optional[Path] = typer.Option(
+        None,
+        "--heatmap",
+        help="Write A coloured by its distance to B (.ply, property 'deviation') and <stem>_histogram.png beside it.",
+    ),
+    heatmap_max: Optional[float] = typer.Option(
+        None, "--heatmap-max", help="Deviation shown as the top heatmap colour (default: 99th percentile)."
+    ),
+    drop_nonfinite: bool = typer.Option(
+        False, "--drop-nonfinite", help="Drop points with NaN or infinite coordinates instead of failing."
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of mesh sampling and subsampling."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Also write the JSON to this file."),
 ) -> None:
@@ -724,10 +1192,23 @@ def compare(
     from nerftwin.io.atomic import _json_default, write_json_atomic
 
     config = CompareConfig(
-        normalize=normalize, trim_to_equal=trim_to_equal, samples=samples, seed=seed, emd=emd,
-        emd_exact_max_points=emd_exact_max_points, emd_cells=emd_cells, sinkhorn_cells=sinkhorn_cells, sinkhorn_reg=sinkhorn_reg,
-        sliced_projections=sliced_projections, fscore_tau=fscore_tau, align=align, align_init=align_init,
-        icp_max_iterations=icp_max_iterations, icp_max_points=icp_max_points, icp_trim=icp_trim, heatmap_max=heatmap_max,
+        normalize=normalize,
+        trim_to_equal=trim_to_equal,
+        samples=samples,
+        seed=seed,
+        emd=emd,
+        emd_exact_max_points=emd_exact_max_points,
+        emd_cells=emd_cells,
+        sinkhorn_cells=sinkhorn_cells,
+        sinkhorn_reg=sinkhorn_reg,
+        sliced_projections=sliced_projections,
+        fscore_tau=fscore_tau,
+        align=align,
+        align_init=align_init,
+        icp_max_iterations=icp_max_iterations,
+        icp_max_points=icp_max_points,
+        icp_trim=icp_trim,
+        heatmap_max=heatmap_max,
         drop_nonfinite=drop_nonfinite,
     )
     config.validate()
@@ -740,12 +1221,18 @@ def compare(
         write_json_atomic(output, summary)
     typer.echo(json.dumps(summary, indent=2, default=_json_default))
     bound = summary["emd_error_bound"]
-    emd_text = "skipped" if summary["emd"] is None else f"{summary['emd']:.6g} ({summary['emd_method']}{'' if not bound else f', ±{bound:.3g}'})"
-    console.print(f"Chamfer {summary['chamfer']:.6g} · EMD {emd_text} · F-score@{config.fscore_tau:g} {summary['fscore']['f']:.4f} · "
-                  f"{summary['n_a']:,} vs {summary['n_b']:,} points · {summary['seconds']:.1f} s", highlight=False)
+    emd_text = (
+        "skipped"
+        if summary["emd"] is None
+        else f"{summary['emd']:.6g} ({summary['emd_method']}{'' if not bound else f', ±{bound:.3g}'})"
+    )
+    console.print(
+        f"Chamfer {summary['chamfer']:.6g} · EMD {emd_text} · F-score@{config.fscore_tau:g} {summary['fscore']['f']:.4f} · "
+        f"{summary['n_a']:,} vs {summary['n_b']:,} points · {summary['seconds']:.1f} s",
+        highlight=False,
+    )
     if heatmap is not None:
         console.print(f"wrote {summary['heatmap']} and {summary['histogram']}", highlight=False)
-
 
 
 # ------------------------------------------------------------------ export: cloud, grid, mesh (issue 7)
@@ -771,7 +1258,13 @@ def _field_grid(run: Path, bbox: Optional[str], resolution: int, with_rgb: bool 
     box = _box_option(bbox, ckpt.frame.scene_box_world)
     with _progress() as progress:
         task = progress.add_task("sampling the field", total=1)
-        grid = field_grid(ckpt, box, resolution, with_rgb, on_chunk=lambda done, total: progress.update(task, completed=done, total=total))
+        grid = field_grid(
+            ckpt,
+            box,
+            resolution,
+            with_rgb,
+            on_chunk=lambda done, total: progress.update(task, completed=done, total=total),
+        )
     return ckpt, grid
 
 
@@ -780,40 +1273,84 @@ def export_cloud_command(
     run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
     output: Path = typer.Option(Path("cloud.ply"), "--output", "-o", help="PLY to write."),
     num_points: int = typer.Option(1_000_000, help="At most this many points."),
-    min_accumulation: float = typer.Option(0.5, help="Keep pixels whose rendered opacity is at least this (0.98 drops painted haze from a well-trained field)."),
+    min_accumulation: float = typer.Option(
+        0.5,
+        help="Keep pixels whose rendered opacity is at least this (0.98 drops painted haze from a well-trained field).",
+    ),
     bbox: Optional[str] = typer.Option(None, help="Crop box xmin,ymin,zmin,xmax,ymax,zmax (world units)."),
-    obb: Optional[str] = typer.Option(None, help="Oriented crop box cx,cy,cz,roll,pitch,yaw,sx,sy,sz (degrees, full sizes)."),
-    outliers: str = typer.Option("std", help="Outlier removal: std (mean + 2 std of neighbour distance), radius or none."),
-    std_ratio: float = typer.Option(2.0, help="std filter: ratio (nerfstudio's default of 10 keeps nearly everything)."),
-    std_per_footprint: bool = typer.Option(True, "--std-per-footprint/--std-in-metres", help="std filter: measure neighbour distances in each point's pixel footprint (keeps far, sparsely sampled surfaces), or in world units."),
-    spread_ratio: float = typer.Option(6.0, help="Drop points whose ray ends over a depth spread (interquartile range, in pixel footprints) above this many times the cloud's median: painted haze (0 = keep all)."),
-    normals: bool = typer.Option(False, "--normals/--no-normals", help="Also write normals (from the density gradient's direction, estimated by PCA)."),
+    obb: Optional[str] = typer.Option(
+        None, help="Oriented crop box cx,cy,cz,roll,pitch,yaw,sx,sy,sz (degrees, full sizes)."
+    ),
+    outliers: str = typer.Option(
+        "std", help="Outlier removal: std (mean + 2 std of neighbour distance), radius or none."
+    ),
+    std_ratio: float = typer.Option(
+        2.0, help="std filter: ratio (nerfstudio's default of 10 keeps nearly everything)."
+    ),
+    std_per_footprint: bool = typer.Option(
+        True,
+        "--std-per-footprint/--std-in-metres",
+        help="std filter: measure neighbour distances in each point's pixel footprint (keeps far, sparsely sampled surfaces), or in world units.",
+    ),
+    spread_ratio: float = typer.Option(
+        6.0,
+        help="Drop points whose ray ends over a depth spread (interquartile range, in pixel footprints) above this many times the cloud's median: painted haze (0 = keep all).",
+    ),
+    normals: bool = typer.Option(
+        False,
+        "--normals/--no-normals",
+        help="Also write normals (from the density gradient's direction, estimated by PCA).",
+    ),
     split: str = typer.Option("train", help="Cameras whose views are back-projected: train, val, test or all."),
     downscale: int = typer.Option(1, help="Render the views this many times smaller (faster, fewer points)."),
-    supersample: int = typer.Option(1, help="Render the views this many times larger (supersample² rays a pixel): more points from small images (raise --num-points with it)."),
-    max_memory: float = typer.Option(0.0, "--max-memory", help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a warning (0 = half the available memory)."),
+    supersample: int = typer.Option(
+        1,
+        help="Render the views this many times larger (supersample² rays a pixel): more points from small images (raise --num-points with it).",
+    ),
+    max_memory: float = typer.Option(
+        0.0,
+        "--max-memory",
+        help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a warning (0 = half the available memory).",
+    ),
 ) -> None:
     """A dense coloured point cloud from rendered median depth, in the world frame of transforms.json."""
     from nerftwin.export.fromrun import export_cloud
     from nerftwin.export.pointcloud import CloudConfig
     from nerftwin.io.ply import write_ply
-    from nerftwin.train.checkpoint import load_checkpoint
-
     from nerftwin.resources import CLOUD_BYTES_PER_CANDIDATE, max_points
+    from nerftwin.train.checkpoint import load_checkpoint
 
     candidates = max_points(max_memory, CLOUD_BYTES_PER_CANDIDATE)
     ckpt = load_checkpoint(run)
-    config = CloudConfig(num_points=num_points, min_accumulation=min_accumulation, outliers=outliers, std_ratio=std_ratio,
-                         std_per_footprint=std_per_footprint, spread_ratio=spread_ratio, max_candidates=candidates)
+    config = CloudConfig(
+        num_points=num_points,
+        min_accumulation=min_accumulation,
+        outliers=outliers,
+        std_ratio=std_ratio,
+        std_per_footprint=std_per_footprint,
+        spread_ratio=spread_ratio,
+        max_candidates=candidates,
+    )
     box = None if bbox is None else _box_option(bbox, ckpt.frame.scene_box_world)
     oriented = None if obb is None else parse_floats(obb, 9, "--obb")
     with _progress() as progress:
         task = progress.add_task("back-projecting views", total=None)
-        cloud, counts = export_cloud(ckpt, config, split=split, downscale=downscale, box=box, obb=oriented, normals=normals,
-                                     on_view=lambda done, total: progress.update(task, completed=done, total=total), supersample=supersample)
+        cloud, counts = export_cloud(
+            ckpt,
+            config,
+            split=split,
+            downscale=downscale,
+            box=box,
+            obb=oriented,
+            normals=normals,
+            on_view=lambda done, total: progress.update(task, completed=done, total=total),
+            supersample=supersample,
+        )
     write_ply(output, cloud)
-    out.print(f"{counts['kept']} points ({counts['accumulated']} opaque pixels, {counts['cropped'] - counts['sharp']} hazy, "
-              f"{counts['sampled'] - counts['kept']} outliers removed) → {output}")
+    out.print(
+        f"{counts['kept']} points ({counts['accumulated']} opaque pixels, {counts['cropped'] - counts['sharp']} hazy, "
+        f"{counts['sampled'] - counts['kept']} outliers removed) → {output}"
+    )
 
 
 @export_app.command("grid")
@@ -821,7 +1358,9 @@ def export_grid_command(
     run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
     output: Path = typer.Option(Path("density.npz"), "--output", "-o", help="density.npz to write."),
     resolution: int = typer.Option(256, help="Grid samples along the longest box side (003: 256 over a 2.4 m cube)."),
-    bbox: Optional[str] = typer.Option(None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."),
+    bbox: Optional[str] = typer.Option(
+        None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."
+    ),
     rgb: bool = typer.Option(False, "--rgb/--no-rgb", help="Also store the colour seen from above at each grid point."),
 ) -> None:
     """The density (world units) sampled on a regular grid over a world box: density.npz (DESIGN.md)."""
@@ -829,8 +1368,10 @@ def export_grid_command(
 
     grid = _field_grid(run, bbox, resolution, with_rgb=rgb)[1]
     write_density_grid(output, grid)
-    out.print(f"grid {list(grid.density.shape)} over {np.round(grid.bbox_min, 4).tolist()}..{np.round(grid.bbox_max, 4).tolist()}, "
-              f"density up to {float(grid.density.max()):.4g} → {output}")
+    out.print(
+        f"grid {list(grid.density.shape)} over {np.round(grid.bbox_min, 4).tolist()}..{np.round(grid.bbox_max, 4).tolist()}, "
+        f"density up to {float(grid.density.max()):.4g} → {output}"
+    )
 
 
 @export_app.command("mesh")
@@ -838,14 +1379,26 @@ def export_mesh_command(
     run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
     output: Path = typer.Option(Path("mesh.glb"), "--output", "-o", help="Mesh to write: .glb, .obj, .ply or .stl."),
     resolution: int = typer.Option(256, help="Grid samples along the longest box side."),
-    threshold: str = typer.Option("auto", help="Iso-level of the density (world units), or auto (Otsu on log density)."),
-    bbox: Optional[str] = typer.Option(None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."),
-    texture: bool = typer.Option(False, "--texture/--no-texture", help="UV-unwrap (xatlas) and bake a texture from the field."),
+    threshold: str = typer.Option(
+        "auto", help="Iso-level of the density (world units), or auto (Otsu on log density)."
+    ),
+    bbox: Optional[str] = typer.Option(
+        None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."
+    ),
+    texture: bool = typer.Option(
+        False, "--texture/--no-texture", help="UV-unwrap (xatlas) and bake a texture from the field."
+    ),
     texture_size: int = typer.Option(1024, help="Texture width and height in pixels."),
     target_faces: Optional[int] = typer.Option(None, help="Decimate to about this many faces (quadric error)."),
     largest_component: bool = typer.Option(False, "--largest-component", help="Keep only the largest connected piece."),
-    seen_only: bool = typer.Option(False, "--seen-only", help="Keep only faces the training cameras see (drops surfaces hidden inside and behind objects; the mesh is open there)."),
-    method: str = typer.Option("marching-cubes", help="marching-cubes (on the density) or poisson (on the exported cloud; needs Open3D)."),
+    seen_only: bool = typer.Option(
+        False,
+        "--seen-only",
+        help="Keep only faces the training cameras see (drops surfaces hidden inside and behind objects; the mesh is open there).",
+    ),
+    method: str = typer.Option(
+        "marching-cubes", help="marching-cubes (on the density) or poisson (on the exported cloud; needs Open3D)."
+    ),
     poisson_depth: int = typer.Option(9, help="Poisson: octree depth."),
     poisson_trim: float = typer.Option(0.05, help="Poisson: drop vertices in this lowest quantile of sample density."),
 ) -> None:
@@ -855,13 +1408,25 @@ def export_mesh_command(
     from nerftwin.export.mesh import MESH_SUFFIXES, MeshConfig, mesh_from_grid, write_mesh
 
     if output.suffix.lower() not in MESH_SUFFIXES:
-        raise InputError(f"mesh format {output.suffix or '(none)'} is not supported; use one of {', '.join(MESH_SUFFIXES)}")
+        raise InputError(
+            f"mesh format {output.suffix or '(none)'} is not supported; use one of {', '.join(MESH_SUFFIXES)}"
+        )
     try:
         level = None if threshold == "auto" else float(threshold)
     except ValueError:
         raise InputError(f"--threshold must be auto or a number, got {threshold!r}") from None
-    config = MeshConfig(resolution=resolution, threshold=level, largest_component=largest_component, seen_only=seen_only, target_faces=target_faces,
-                        texture=texture, texture_size=texture_size, method=method, poisson_depth=poisson_depth, poisson_trim=poisson_trim)
+    config = MeshConfig(
+        resolution=resolution,
+        threshold=level,
+        largest_component=largest_component,
+        seen_only=seen_only,
+        target_faces=target_faces,
+        texture=texture,
+        texture_size=texture_size,
+        method=method,
+        poisson_depth=poisson_depth,
+        poisson_trim=poisson_trim,
+    )
     if method == "poisson":
         from nerftwin.train.checkpoint import load_checkpoint
 
@@ -872,7 +1437,9 @@ def export_mesh_command(
     else:
         ckpt, grid = _field_grid(run, bbox, resolution)
         with out.status("meshing" + (" and finding the faces the cameras see" if seen_only else "")):
-            mesh, used = mesh_from_grid(grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config))
+            mesh, used = mesh_from_grid(
+                grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config)
+            )
         at = f"density {used:.4g}{' (auto)' if level is None else ''}"
     write_mesh(output, mesh)
     import trimesh
@@ -906,7 +1473,9 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
 
         if checkpoint_path(source).is_file():
             return _field_grid(source, bbox, resolution)[1]
-        raise InputError(f"{source} is neither a density grid (.npz), a folder holding density.npz, nor a run folder with a checkpoint")
+        raise InputError(
+            f"{source} is neither a density grid (.npz), a folder holding density.npz, nor a run folder with a checkpoint"
+        )
     grid = read_density_grid(npz)
     if bbox is None:
         return grid
@@ -917,21 +1486,35 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
     first = np.ceil((lo - grid.bbox_min) / grid.spacing - 1e-9).astype(int).clip(0, np.array(grid.density.shape) - 1)
     last = np.floor((hi - grid.bbox_min) / grid.spacing + 1e-9).astype(int).clip(0, np.array(grid.density.shape) - 1)
     if ((last - first) < 1).any():
-        raise InputError(f"--bbox {values} does not overlap the grid's box {grid.bbox_min.tolist()}..{grid.bbox_max.tolist()} by two samples")
+        raise InputError(
+            f"--bbox {values} does not overlap the grid's box {grid.bbox_min.tolist()}..{grid.bbox_max.tolist()} by two samples"
+        )
     crop = tuple(slice(a, b + 1) for a, b in zip(first, last))
-    return DensityGrid(grid.density[crop], grid.points(first[None])[0], grid.points(last[None])[0], None if grid.rgb is None else grid.rgb[crop])
+    return DensityGrid(
+        grid.density[crop],
+        grid.points(first[None])[0],
+        grid.points(last[None])[0],
+        None if grid.rgb is None else grid.rgb[crop],
+    )
 
 
 @plan_app.command("contact")
 def plan_contact_command(
-    source: Path = typer.Argument(..., help="A density grid (density.npz from `nerftwin export grid`) or a folder holding one."),
-    output: Path = typer.Option(Path("waypoints.json"), "--output", "-o", help="waypoints.json to write (a PNG figure is written beside it)."),
+    source: Path = typer.Argument(
+        ..., help="A density grid (density.npz from `nerftwin export grid`) or a folder holding one."
+    ),
+    output: Path = typer.Option(
+        Path("waypoints.json"), "--output", "-o", help="waypoints.json to write (a PNG figure is written beside it)."
+    ),
     resolution: int = typer.Option(256, help="Grid samples along the longest box side when sampling a field."),
     bbox: Optional[str] = typer.Option(None, help="Crop box xmin,ymin,zmin,xmax,ymax,zmax in world units."),
     threshold: float = typer.Option(10.0, help="Density above which a grid point is occupied (003: 10)."),
     step: float = typer.Option(0.5, help="Distance from the centroid to each waypoint along the axis (world units)."),
     principal_axis: int = typer.Option(0, help="0 = line of best fit; 1, 2 = the minor axes."),
-    max_variance: Optional[float] = typer.Option(None, help="Largest acceptable variance of the occupied points (world units²); default 0.25 × that of a uniform box."),
+    max_variance: Optional[float] = typer.Option(
+        None,
+        help="Largest acceptable variance of the occupied points (world units²); default 0.25 × that of a uniform box.",
+    ),
     force: bool = typer.Option(False, "--force", help="Write the plan even when the variance check fails."),
 ) -> None:
     """Contact waypoints from density: threshold → variance check → PCA line → two waypoints (003 §3.4)."""
@@ -945,7 +1528,9 @@ def plan_contact_command(
     write_json_atomic(output, plan)
     figure = plot_contact_plan(occupied_points(grid, threshold), plan, output.with_suffix(".png"))
     clearance = plan["clearance"]["max_density_before_target"]
-    out.print(f"{plan['n_points']} occupied points, variance {plan['variance']:.4g}, direction {np.round(plan['direction'], 4).tolist()}")
+    out.print(
+        f"{plan['n_points']} occupied points, variance {plan['variance']:.4g}, direction {np.round(plan['direction'], 4).tolist()}"
+    )
     out.print(f"waypoints {np.round(plan['waypoints'], 4).tolist()}; highest density before the target {clearance:.3g}")
     out.print(f"wrote {output} and {figure}")
 
@@ -957,10 +1542,14 @@ def plan_capture_command(
     longitudes: int = typer.Option(12, help="Positions around the vertical axis (002: 12 × 30°)."),
     latitudes: int = typer.Option(9, help="Elevation rings (002: 9 × 20°)."),
     lat_range: str = typer.Option("-80,80", help="Lowest,highest elevation in degrees."),
-    radius: Optional[float] = typer.Option(None, help="Camera distance from the box centre (default: from --fov and --fill)."),
+    radius: Optional[float] = typer.Option(
+        None, help="Camera distance from the box centre (default: from --fov and --fill)."
+    ),
     fov: float = typer.Option(60.0, help="Camera field of view in degrees, to choose the radius."),
     fill: float = typer.Option(0.8, help="Fraction of the view the box's bounding sphere should fill."),
-    csv: Optional[Path] = typer.Option(None, help="Also write the poses as a CSV that `nerftwin poses --from-csv` reads."),
+    csv: Optional[Path] = typer.Option(
+        None, help="Also write the poses as a CSV that `nerftwin poses --from-csv` reads."
+    ),
 ) -> None:
     """A structured capture plan: camera poses on longitude × latitude rings looking at the box (002 §3)."""
     from nerftwin.io.atomic import write_json_atomic
@@ -968,10 +1557,14 @@ def plan_capture_command(
 
     values = parse_floats(bbox, 6, "--bbox")
     lat = parse_floats(lat_range, 2, "--lat-range")
-    config = CaptureConfig(longitudes=longitudes, latitudes=latitudes, lat_range=(lat[0], lat[1]), radius=radius, fov_deg=fov, fill=fill)
+    config = CaptureConfig(
+        longitudes=longitudes, latitudes=latitudes, lat_range=(lat[0], lat[1]), radius=radius, fov_deg=fov, fill=fill
+    )
     plan = plan_capture(np.array(values[:3]), np.array(values[3:]), config)
     write_json_atomic(output, plan)
-    out.print(f"{len(plan['poses'])} poses at radius {plan['radius']:.4g} around {np.round(plan['center'], 4).tolist()}: wrote {output}")
+    out.print(
+        f"{len(plan['poses'])} poses at radius {plan['radius']:.4g} around {np.round(plan['center'], 4).tolist()}: wrote {output}"
+    )
     if csv is not None:
         write_capture_csv(csv, plan)
         out.print(f"wrote {csv}")
@@ -980,47 +1573,92 @@ def plan_capture_command(
 # ------------------------------------------------------------------ run: video → twin (issue 12)
 @app.command("run")
 def run_command(
-    source: Path = typer.Argument(..., help="A video, a folder of photos, or a posed data set (folder with transforms.json, or the file)."),
-    output: Path = typer.Option(..., "--output", "-o", help="Run folder (layout in DESIGN.md); rerunning continues it."),
-    preset: str = typer.Option("tabletop", help="object (one product, textured mesh), tabletop (green-screen parts), room (furniture removed by words), endoscope."),
-    until: Optional[str] = typer.Option(None, "--until", help="Stop after this stage: frames, poses, scale, masks, train, eval, cloud, isolate, remove, meshes, report."),
+    source: Path = typer.Argument(
+        ..., help="A video, a folder of photos, or a posed data set (folder with transforms.json, or the file)."
+    ),
+    output: Path = typer.Option(
+        ..., "--output", "-o", help="Run folder (layout in DESIGN.md); rerunning continues it."
+    ),
+    preset: str = typer.Option(
+        "tabletop",
+        help="object (one product, textured mesh), tabletop (green-screen parts), room (furniture removed by words), endoscope.",
+    ),
+    until: Optional[str] = typer.Option(
+        None,
+        "--until",
+        help="Stop after this stage: frames, poses, scale, masks, train, eval, cloud, isolate, remove, meshes, report.",
+    ),
     from_stage: Optional[str] = typer.Option(None, "--from", help="Rerun from this stage on, even where complete."),
     num_frames: int = typer.Option(120, help="frames: candidate frames spread over a video."),
     max_size: int = typer.Option(1600, help="frames: longest side of the extracted frames (pixels)."),
-    drop_misaligned: bool = typer.Option(True, "--drop-misaligned/--keep-misaligned", help="frames: drop frames with displaced colour channels."),
+    drop_misaligned: bool = typer.Option(
+        True, "--drop-misaligned/--keep-misaligned", help="frames: drop frames with displaced colour channels."
+    ),
     matcher: str = typer.Option("auto", help="poses: COLMAP matcher sequential, exhaustive or auto."),
     mapper: str = typer.Option("auto", help="poses: mapper incremental, global (GLOMAP) or auto (incremental)."),
     camera_model: str = typer.Option("OPENCV", "--camera-model", help="poses: COLMAP camera model."),
     max_features: int = typer.Option(8192, "--max-features", help="poses: most SIFT features per image."),
     accept_suspect: bool = typer.Option(
-        False, "--accept-suspect", help="poses: keep a reconstruction that does not verify (verdict suspect)."),
-    marker_size: Optional[float] = typer.Option(None, "--marker-size", help="scale: edge in metres of an ArUco marker (DICT_4X4_50) in view → metric poses."),
+        False, "--accept-suspect", help="poses: keep a reconstruction that does not verify (verdict suspect)."
+    ),
+    marker_size: Optional[float] = typer.Option(
+        None, "--marker-size", help="scale: edge in metres of an ArUco marker (DICT_4X4_50) in view → metric poses."
+    ),
     masks: bool = typer.Option(False, "--masks/--no-masks", help="masks: HSV masks of the backdrop, trained on (003)."),
     model: str = typer.Option("fast", help="train: model kind, fast or vanilla."),
     train_steps: Optional[int] = typer.Option(None, help="train: steps (default: the model's)."),
     train_seconds: float = typer.Option(0.0, help="train: also stop after this many seconds (0: no limit)."),
-    background: str = typer.Option("auto", help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned."),
+    background: str = typer.Option(
+        "auto",
+        help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned.",
+    ),
     downscale: int = typer.Option(1, help="train: shrink images by this whole factor."),
-    view_dependent: Optional[bool] = typer.Option(None, "--view-dependent/--view-independent", help="train: view-dependent colour (default: the preset's; off for tabletop, where a matte floor would otherwise become a slab)."),
+    view_dependent: Optional[bool] = typer.Option(
+        None,
+        "--view-dependent/--view-independent",
+        help="train: view-dependent colour (default: the preset's; off for tabletop, where a matte floor would otherwise become a slab).",
+    ),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
-    checkpoint_every: int = typer.Option(500, help="train: checkpoint every N steps (a killed run resumes from the last)."),
+    checkpoint_every: int = typer.Option(
+        500, help="train: checkpoint every N steps (a killed run resumes from the last)."
+    ),
     seed: int = typer.Option(0, help="Seed of training, RANSAC and sampling."),
-    lpips_weights: Optional[Path] = typer.Option(None, help="eval: LPIPS weights .pt (default $NERFTWIN_LPIPS_WEIGHTS)."),
+    lpips_weights: Optional[Path] = typer.Option(
+        None, help="eval: LPIPS weights .pt (default $NERFTWIN_LPIPS_WEIGHTS)."
+    ),
     num_points: int = typer.Option(1_000_000, help="cloud: most points of the whole-scene cloud."),
     min_accumulation: float = typer.Option(0.5, help="cloud: rendered opacity a pixel needs to become a point."),
-    objects_step: Optional[str] = typer.Option(None, "--objects-step", help="isolate, remove or none (default: the preset's)."),
-    eps: Optional[float] = typer.Option(None, help="isolate: DBSCAN radius (default 0.02 m when metric, else 1.2 % of the scene diagonal)."),
+    objects_step: Optional[str] = typer.Option(
+        None, "--objects-step", help="isolate, remove or none (default: the preset's)."
+    ),
+    eps: Optional[float] = typer.Option(
+        None, help="isolate: DBSCAN radius (default 0.02 m when metric, else 1.2 % of the scene diagonal)."
+    ),
     min_points: int = typer.Option(10, help="isolate: DBSCAN MinPts."),
-    eps_density: Optional[float] = typer.Option(None, "--eps-density", help="isolate: DBSCAN ε from the cloud's density, × the MinPts-th neighbour distance, at most --eps (default: the preset's; 2.5 for tabletop, 0 = off)."),
+    eps_density: Optional[float] = typer.Option(
+        None,
+        "--eps-density",
+        help="isolate: DBSCAN ε from the cloud's density, × the MinPts-th neighbour distance, at most --eps (default: the preset's; 2.5 for tabletop, 0 = off).",
+    ),
     objects: Optional[str] = typer.Option(None, help="isolate: all, largest or N (default: the preset's)."),
-    drop_on_planes: Optional[bool] = typer.Option(None, "--drop-on-planes/--keep-on-planes", help="isolate: keep points on the backdrop's planes out of DBSCAN (default: the preset's; on for tabletop)."),
+    drop_on_planes: Optional[bool] = typer.Option(
+        None,
+        "--drop-on-planes/--keep-on-planes",
+        help="isolate: keep points on the backdrop's planes out of DBSCAN (default: the preset's; on for tabletop).",
+    ),
     keep: Optional[str] = typer.Option(None, help="remove: phrases to keep, ';'-separated."),
     remove: Optional[str] = typer.Option(None, help="remove: phrases to remove, ';'-separated."),
-    encoder: str = typer.Option("openclip", help="remove: image-text encoder, openclip or test (the synthetic scenes' calibration encoder)."),
-    encoder_weights: Optional[Path] = typer.Option(None, help="remove: local OpenCLIP weights (default $NERFTWIN_CLIP_WEIGHTS)."),
+    encoder: str = typer.Option(
+        "openclip", help="remove: image-text encoder, openclip or test (the synthetic scenes' calibration encoder)."
+    ),
+    encoder_weights: Optional[Path] = typer.Option(
+        None, help="remove: local OpenCLIP weights (default $NERFTWIN_CLIP_WEIGHTS)."
+    ),
     mesh_resolution: int = typer.Option(192, help="meshes: grid samples along each object box's longest side."),
     mesh_format: str = typer.Option("glb", help="meshes: glb, obj, ply or stl."),
-    texture: Optional[bool] = typer.Option(None, "--texture/--no-texture", help="meshes: bake a texture (default: the preset's)."),
+    texture: Optional[bool] = typer.Option(
+        None, "--texture/--no-texture", help="meshes: bake a texture (default: the preset's)."
+    ),
     target_faces: Optional[int] = typer.Option(None, help="meshes: decimate to about this many faces."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write OUT/report.html."),
 ) -> None:
@@ -1031,23 +1669,59 @@ def run_command(
     """
     from nerftwin.pipeline.config import RunConfig
 
-    config = RunConfig(preset=preset, num_frames=num_frames, max_size=max_size, drop_misaligned=drop_misaligned, matcher=matcher,
-                       mapper=mapper, camera_model=camera_model, max_features=max_features, accept_suspect=accept_suspect,
-                       marker_size=marker_size, masks=masks, model=model,
-                       train_steps=train_steps, train_seconds=train_seconds, background=background, view_dependent=view_dependent, downscale=downscale, device=device,
-                       checkpoint_every=checkpoint_every, seed=seed, lpips_weights=str(lpips_weights) if lpips_weights else None, num_points=num_points,
-                       min_accumulation=min_accumulation, objects_step=objects_step, eps=eps, eps_density=eps_density, min_points=min_points, objects=objects,
-                       drop_on_planes=drop_on_planes, keep=keep, remove=remove, encoder=encoder, encoder_weights=str(encoder_weights) if encoder_weights else None, mesh_resolution=mesh_resolution, mesh_format=mesh_format, texture=texture,
-                       target_faces=target_faces, report=report)
+    config = RunConfig(
+        preset=preset,
+        num_frames=num_frames,
+        max_size=max_size,
+        drop_misaligned=drop_misaligned,
+        matcher=matcher,
+        mapper=mapper,
+        camera_model=camera_model,
+        max_features=max_features,
+        accept_suspect=accept_suspect,
+        marker_size=marker_size,
+        masks=masks,
+        model=model,
+        train_steps=train_steps,
+        train_seconds=train_seconds,
+        background=background,
+        view_dependent=view_dependent,
+        downscale=downscale,
+        device=device,
+        checkpoint_every=checkpoint_every,
+        seed=seed,
+        lpips_weights=str(lpips_weights) if lpips_weights else None,
+        num_points=num_points,
+        min_accumulation=min_accumulation,
+        objects_step=objects_step,
+        eps=eps,
+        eps_density=eps_density,
+        min_points=min_points,
+        objects=objects,
+        drop_on_planes=drop_on_planes,
+        keep=keep,
+        remove=remove,
+        encoder=encoder,
+        encoder_weights=str(encoder_weights) if encoder_weights else None,
+        mesh_resolution=mesh_resolution,
+        mesh_format=mesh_format,
+        texture=texture,
+        target_faces=target_faces,
+        report=report,
+    )
     result = _run_with_progress(source, output, config, until, from_stage)
     _print_run(result)
 
 
-def _run_with_progress(source: Path, output: Path, config, until: Optional[str] = None, from_stage: Optional[str] = None):  # noqa: ANN001, ANN202
+def _run_with_progress(
+    source: Path, output: Path, config, until: Optional[str] = None, from_stage: Optional[str] = None
+):  # noqa: ANN001, ANN202
     """run_pipeline with one progress display: the stages overall and the running stage."""
     from nerftwin.pipeline.runner import run_pipeline
 
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
+    progress = Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console
+    )
     with progress:
         overall = progress.add_task("stages", total=None)
         current = progress.add_task("", total=None)
@@ -1064,8 +1738,17 @@ def _run_with_progress(source: Path, output: Path, config, until: Optional[str] 
             progress.console.log(f"{report.name}: {report.status}{seconds}")
             progress.update(overall, advance=1)
 
-        return run_pipeline(source, output, config, until=until, from_stage=from_stage, on_stage=on_stage, on_progress=on_progress,
-                            on_done=on_done, on_warning=lambda message: progress.console.print(f"[yellow]warning:[/yellow] {_escape(message)}"))
+        return run_pipeline(
+            source,
+            output,
+            config,
+            until=until,
+            from_stage=from_stage,
+            on_stage=on_stage,
+            on_progress=on_progress,
+            on_done=on_done,
+            on_warning=lambda message: progress.console.print(f"[yellow]warning:[/yellow] {_escape(message)}"),
+        )
 
 
 def _print_run(result) -> None:  # noqa: ANN001
@@ -1094,42 +1777,87 @@ def _stage_updater(progress: Progress):  # noqa: ANN202
 
 def _language_encoder(kind: str, weights: Optional[Path], arch: str, device: str):  # noqa: ANN202
     """The image-text encoder for `train --language` (built before training so missing weights fail fast)."""
-    from nerftwin.semantic.encoders import build_encoder
     from nerftwin.device import torch_device
+    from nerftwin.semantic.encoders import build_encoder
 
     return build_encoder(kind, weights, arch, str(torch_device(device)))
 
 
 def _train_language(data: Path, run: Path, encoder, kind: str, steps: int, device: str) -> None:  # noqa: ANN001
     """`train --language`: the crop pyramid (cached with the data set), then the language head → RUN/language.pt."""
+    from nerftwin.device import torch_device
     from nerftwin.scene.dataset import load_dataset
     from nerftwin.semantic.training import LanguageTrainConfig, train_language
-    from nerftwin.device import torch_device
 
     with _progress() as progress:
         update = _stage_updater(progress)
-        head = train_language(run, load_dataset(data), encoder, kind, LanguageTrainConfig(steps=steps), str(torch_device(device)),
-                              on_step=lambda step, total, loss: update("language head", step, total), on_progress=update,
-                              on_status=lambda message: progress.console.log(message) if _state["verbose"] else None)
+        head = train_language(
+            run,
+            load_dataset(data),
+            encoder,
+            kind,
+            LanguageTrainConfig(steps=steps),
+            str(torch_device(device)),
+            on_step=lambda step, total, loss: update("language head", step, total),
+            on_progress=update,
+            on_status=lambda message: progress.console.log(message) if _state["verbose"] else None,
+        )
     out.print(f"language head: {steps} steps, final loss {head.info['loss']:.4f} (1 − cosine) → {run / 'language.pt'}")
 
 
 @app.command()
 def remove(
-    run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train` (with --language for --mode field)."),
-    output: Path = typer.Option(Path("cleaned.ply"), "--output", "-o", help="Cleaned cloud to write; removal.json and <stem>_relevancy.ply go beside it."),
-    cloud: Optional[Path] = typer.Option(None, "--cloud", help="Cloud to clean (default: RUN/../cloud.ply if present, else exported from the run now)."),
-    keep: Optional[str] = typer.Option(None, "--keep", help="Phrases to keep, ';'-separated, e.g. \"wall;floor;door\" (replaces the preset's)."),
-    remove_words: Optional[str] = typer.Option(None, "--remove", help="Phrases to remove, ';'-separated, e.g. \"chair;table\" (replaces the preset's)."),
-    preset: str = typer.Option("heritage", "--preset", help="Dictionaries: heritage (001 Table 1) or none (then give --keep and --remove)."),
-    scale: str = typer.Option("auto", "--scale", help="Crop scale in world units, or auto (each point and phrase at its best of 8 scales)."),
-    mode: str = typer.Option("field", "--mode", help="field (the run's language head) or project (vote with training-image crops; no language training)."),
-    margin: float = typer.Option(0.0, "--margin", help="Remove only when the best remove relevancy beats the best keep relevancy by more than this (below 0: near-ties are removed too)."),
-    save_removed: bool = typer.Option(False, "--save-removed", help="Also write the removed points (<stem>_removed.ply); off by default for privacy."),
-    encoder: Optional[str] = typer.Option(None, "--encoder", help="openclip or test (synthetic scenes); default: the head's (field) or openclip (project)."),
-    encoder_weights: Optional[Path] = typer.Option(None, "--encoder-weights", help="Local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."),
-    encoder_arch: str = typer.Option("ViT-B-16", "--encoder-arch", help="OpenCLIP architecture of the weights (LERF: ViT-B-16)."),
-    data: Optional[Path] = typer.Option(None, "--data", help="--mode project: the data set (default: the folder the run was trained on)."),
+    run: Path = typer.Argument(
+        ..., help="Run folder (or checkpoint.pt) from `nerftwin train` (with --language for --mode field)."
+    ),
+    output: Path = typer.Option(
+        Path("cleaned.ply"),
+        "--output",
+        "-o",
+        help="Cleaned cloud to write; removal.json and <stem>_relevancy.ply go beside it.",
+    ),
+    cloud: Optional[Path] = typer.Option(
+        None, "--cloud", help="Cloud to clean (default: RUN/../cloud.ply if present, else exported from the run now)."
+    ),
+    keep: Optional[str] = typer.Option(
+        None, "--keep", help="Phrases to keep, ';'-separated, e.g. \"wall;floor;door\" (replaces the preset's)."
+    ),
+    remove_words: Optional[str] = typer.Option(
+        None, "--remove", help="Phrases to remove, ';'-separated, e.g. \"chair;table\" (replaces the preset's)."
+    ),
+    preset: str = typer.Option(
+        "heritage", "--preset", help="Dictionaries: heritage (001 Table 1) or none (then give --keep and --remove)."
+    ),
+    scale: str = typer.Option(
+        "auto", "--scale", help="Crop scale in world units, or auto (each point and phrase at its best of 8 scales)."
+    ),
+    mode: str = typer.Option(
+        "field",
+        "--mode",
+        help="field (the run's language head) or project (vote with training-image crops; no language training).",
+    ),
+    margin: float = typer.Option(
+        0.0,
+        "--margin",
+        help="Remove only when the best remove relevancy beats the best keep relevancy by more than this (below 0: near-ties are removed too).",
+    ),
+    save_removed: bool = typer.Option(
+        False, "--save-removed", help="Also write the removed points (<stem>_removed.ply); off by default for privacy."
+    ),
+    encoder: Optional[str] = typer.Option(
+        None,
+        "--encoder",
+        help="openclip or test (synthetic scenes); default: the head's (field) or openclip (project).",
+    ),
+    encoder_weights: Optional[Path] = typer.Option(
+        None, "--encoder-weights", help="Local OpenCLIP weights file (or set NERFTWIN_CLIP_WEIGHTS)."
+    ),
+    encoder_arch: str = typer.Option(
+        "ViT-B-16", "--encoder-arch", help="OpenCLIP architecture of the weights (LERF: ViT-B-16)."
+    ),
+    data: Optional[Path] = typer.Option(
+        None, "--data", help="--mode project: the data set (default: the folder the run was trained on)."
+    ),
     device: str = typer.Option("cpu", help="cpu or cuda."),
 ) -> None:
     """Remove furniture and clutter from a room's cloud by words (LERF relevancy, 001's keep/remove dictionaries)."""
@@ -1149,21 +1877,41 @@ def remove(
     with _progress() as progress:
         update = _stage_updater(progress)
         points, source = input_cloud(ckpt, run, cloud, on_progress=update)
-        result = remove_from_run(run, points, words, config, encoder, encoder_weights, encoder_arch, data, device, ckpt=ckpt,
-                                 on_progress=update, on_status=lambda message: progress.console.log(message) if _state["verbose"] else None)
+        result = remove_from_run(
+            run,
+            points,
+            words,
+            config,
+            encoder,
+            encoder_weights,
+            encoder_arch,
+            data,
+            device,
+            ckpt=ckpt,
+            on_progress=update,
+            on_status=lambda message: progress.console.log(message) if _state["verbose"] else None,
+        )
     summary = write_removal(output, points, result, source, save_removed)
     top = sorted(summary["remove"].items(), key=lambda kv: -kv[1])[:3]
     said = ", ".join(f"{k} {v}" for k, v in top if v)
-    out.print(f"kept {summary['n_kept']} of {summary['n_points']} points, removed {summary['n_removed']}"
-              f"{f' ({said})' if said else ''} → {output}; details in {output_paths(output)['removal']}")
+    out.print(
+        f"kept {summary['n_kept']} of {summary['n_points']} points, removed {summary['n_removed']}"
+        f"{f' ({said})' if said else ''} → {output}; details in {output_paths(output)['removal']}"
+    )
 
 
 # ------------------------------------------------------------------ report and viewer (issue 12)
 @app.command()
 def report(
-    out_dir: Path = typer.Argument(..., help="Run folder (the -o folder of `nerftwin run`, or one holding the stages' outputs)."),
+    out_dir: Path = typer.Argument(
+        ..., help="Run folder (the -o folder of `nerftwin run`, or one holding the stages' outputs)."
+    ),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="HTML file to write (default OUT/report.html)."),
-    video_thumbnails: bool = typer.Option(True, "--video-thumbnails/--no-video-thumbnails", help="Decode dropped frames from the source video to show them."),
+    video_thumbnails: bool = typer.Option(
+        True,
+        "--video-thumbnails/--no-video-thumbnails",
+        help="Decode dropped frames from the source video to show them.",
+    ),
 ) -> None:
     """A self-contained HTML page about a run: frames, poses, training, test views, metrics, objects, figures of merit."""
     from nerftwin.report.page import ReportConfig, write_report
@@ -1174,17 +1922,26 @@ def report(
 
 @app.command()
 def view(
-    out_dir: Path = typer.Argument(..., help="Run folder: cameras (transforms.json), sparse_pc.ply, cloud.ply, objects/, meshes."),
+    out_dir: Path = typer.Argument(
+        ..., help="Run folder: cameras (transforms.json), sparse_pc.ply, cloud.ply, objects/, meshes."
+    ),
     port: int = typer.Option(8080, help="Port to serve on (the next free one if it is taken; 0 = any free port)."),
-    host: str = typer.Option("127.0.0.1", help="Address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the scene."),
+    host: str = typer.Option(
+        "127.0.0.1",
+        help="Address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the scene.",
+    ),
     max_points: int = typer.Option(500_000, help="Most points sent per cloud (a random subset of bigger clouds)."),
-    thumbnails: int = typer.Option(96, help="Longest side of the image shown in each camera frustum, in pixels; 0 = none."),
+    thumbnails: int = typer.Option(
+        96, help="Longest side of the image shown in each camera frustum, in pixels; 0 = none."
+    ),
 ) -> None:
     """A browser viewer (viser) of a run: camera frustums, point clouds, one toggle per object, meshes. Ctrl-C stops it."""
     from nerftwin.viewer.scene import ViewerConfig
     from nerftwin.viewer.server import start_viewer
 
-    viewer = start_viewer(out_dir, host=host, port=port, config=ViewerConfig(max_points=max_points, thumbnail_side=thumbnails))
+    viewer = start_viewer(
+        out_dir, host=host, port=port, config=ViewerConfig(max_points=max_points, thumbnail_side=thumbnails)
+    )
     counts = ", ".join(f"{len(names)} {layer}" for layer, names in viewer.layers.layers.items())
     out.print(f"viewing {out_dir} ({counts}) at {viewer.url}  (Ctrl-C to stop)")
     try:
@@ -1215,7 +1972,9 @@ def split_batch_args(tokens: list[str]) -> tuple[list[str], list[str]]:
         if token.startswith("-") and token != "-":
             name, eq, _ = token.partition("=")
             if name in _BATCH_REFUSED or name not in takes_value:
-                raise typer.BadParameter(f"{name} is not a `nerftwin run` option (see nerftwin run --help); batch writes each run to OUT/<capture name>")
+                raise typer.BadParameter(
+                    f"{name} is not a `nerftwin run` option (see nerftwin run --help); batch writes each run to OUT/<capture name>"
+                )
             run_args.append(token)
             if takes_value[name] and not eq:
                 if i + 1 >= len(tokens):
@@ -1238,20 +1997,38 @@ def _batch_table(rows: dict) -> Table:  # noqa: ANN001
         status = str(row.get("status", "?"))
         psnr = row.get("psnr")
         seconds = row.get("seconds")
-        table.add_row(name, f"[{colours.get(status, 'white')}]{status}[/]", str(row.get("attempt") or "-"), str(row.get("stage") or "-"),
-                      f"{seconds:.0f}" if isinstance(seconds, (int, float)) else "-", f"{psnr:.2f}" if isinstance(psnr, (int, float)) else "-",
-                      str(row.get("n_objects", "-")), _escape(str(row.get("error") or ""))[:80])
+        table.add_row(
+            name,
+            f"[{colours.get(status, 'white')}]{status}[/]",
+            str(row.get("attempt") or "-"),
+            str(row.get("stage") or "-"),
+            f"{seconds:.0f}" if isinstance(seconds, (int, float)) else "-",
+            f"{psnr:.2f}" if isinstance(psnr, (int, float)) else "-",
+            str(row.get("n_objects", "-")),
+            _escape(str(row.get("error") or ""))[:80],
+        )
     return table
 
 
-@app.command("batch", context_settings={"allow_extra_args": True, "ignore_unknown_options": True}, options_metavar="CAPTURES... -o OUT [OPTIONS] [RUN OPTIONS]")
+@app.command(
+    "batch",
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+    options_metavar="CAPTURES... -o OUT [OPTIONS] [RUN OPTIONS]",
+)
 def batch_command(
     ctx: typer.Context,
-    output: Path = typer.Option(..., "--output", "-o", help="Batch folder: OUT/<capture name>/ per capture, OUT/batch_summary.json."),
-    address: str = typer.Option("local", help="local (start Ray on this machine, all cores), auto (the cluster `ray start --head` runs here) or ray://HOST:PORT."),
+    output: Path = typer.Option(
+        ..., "--output", "-o", help="Batch folder: OUT/<capture name>/ per capture, OUT/batch_summary.json."
+    ),
+    address: str = typer.Option(
+        "local",
+        help="local (start Ray on this machine, all cores), auto (the cluster `ray start --head` runs here) or ray://HOST:PORT.",
+    ),
     gpus_per_job: float = typer.Option(0.0, help="GPUs each job reserves (fractions share a GPU)."),
     cpus_per_job: float = typer.Option(1.0, help="CPU cores each job reserves."),
-    max_retries: int = typer.Option(2, help="Reruns of a job whose process crashed (it resumes; nerftwin errors are not retried)."),
+    max_retries: int = typer.Option(
+        2, help="Reruns of a job whose process crashed (it resumes; nerftwin errors are not retried)."
+    ),
 ) -> None:
     """Run `nerftwin run` on many captures as Ray tasks: a progress table, retries, OUT/batch_summary.json.
 
@@ -1272,17 +2049,31 @@ def batch_command(
         live.update(_batch_table(rows))
 
     try:
-        results = run_batch(captures, output, run_args, address=address, cpus_per_job=cpus_per_job, gpus_per_job=gpus_per_job,
-                            max_retries=max_retries, on_update=show)
+        results = run_batch(
+            captures,
+            output,
+            run_args,
+            address=address,
+            cpus_per_job=cpus_per_job,
+            gpus_per_job=gpus_per_job,
+            max_retries=max_retries,
+            on_update=show,
+        )
     finally:
         if live.is_started:
             live.stop()
     failed = [r for r in results if r.status != "done"]
-    out.print(f"{len(results) - len(failed)} of {len(results)} captures done; summary in {output / 'batch_summary.json'}")
+    out.print(
+        f"{len(results) - len(failed)} of {len(results)} captures done; summary in {output / 'batch_summary.json'}"
+    )
     if failed:
         console.print(f"[red]{len(failed)} failed:[/red]")
         for result in failed:
-            console.print(f"  {_escape(result.name)}: {_escape(str(result.error))} (log: {_escape(result.run)}/batch_log.txt)", highlight=False, soft_wrap=True)
+            console.print(
+                f"  {_escape(result.name)}: {_escape(str(result.error))} (log: {_escape(result.run)}/batch_log.txt)",
+                highlight=False,
+                soft_wrap=True,
+            )
         raise typer.Exit(1)
 
 
@@ -1319,8 +2110,11 @@ def main() -> None:
         if _state["verbose"]:
             traceback.print_exc()
         where = f" ({exc.filename})" if exc.filename else ""
-        console.print(f"[red]error:[/red] {_escape(str(exc.strerror or exc))}{_escape(where)}; free disk space or check permissions and run again",
-                      highlight=False, soft_wrap=True)
+        console.print(
+            f"[red]error:[/red] {_escape(str(exc.strerror or exc))}{_escape(where)}; free disk space or check permissions and run again",
+            highlight=False,
+            soft_wrap=True,
+        )
         sys.exit(1)
     except KeyboardInterrupt:
         console.print("[red]interrupted[/red]")

@@ -24,11 +24,13 @@ def torch_device(name: str) -> "torch.device":
 
 
 def colmap_device(name: str) -> str:
-    """"cpu" or "cuda" for a requested SfM device; "cuda" needs a CUDA build of pycolmap."""
+    """ "cpu" or "cuda" for a requested SfM device; "cuda" needs a CUDA build of pycolmap."""
     import pycolmap
 
     if name == "auto":
         return "cuda" if pycolmap.has_cuda else "cpu"
     if name == "cuda" and not pycolmap.has_cuda:
-        raise NotAvailableError("this pycolmap build has no CUDA support; use --device cpu (or auto), or install a CUDA build of pycolmap")
+        raise NotAvailableError(
+            "this pycolmap build has no CUDA support; use --device cpu (or auto), or install a CUDA build of pycolmap"
+        )
     return name

@@ -28,7 +28,10 @@ class DegradedCapture:
 
     @property
     def truth(self) -> list[str]:
-        return ["blurry" if i in self.blur else "misaligned" if i in self.shift else "clean" for i in range(len(self.frames))]
+        return [
+            "blurry" if i in self.blur else "misaligned" if i in self.shift else "clean"
+            for i in range(len(self.frames))
+        ]
 
 
 def render_tabletop(views: int, size: int) -> list[np.ndarray]:
@@ -92,8 +95,9 @@ def render_tabletop_with_masks(views: int, size: int) -> tuple[list[np.ndarray],
     return images, foreground, backdrop
 
 
-def object_on_backdrop(backdrop: int, gain: float = 1.0, seed: int = 0, h: int = 96,
-                       w: int = 128) -> tuple[np.ndarray, np.ndarray]:
+def object_on_backdrop(
+    backdrop: int, gain: float = 1.0, seed: int = 0, h: int = 96, w: int = 128
+) -> tuple[np.ndarray, np.ndarray]:
     """A textured ellipse (grey 30–220 × ``gain``, clipped to 0–255) on a flat backdrop of grey ``backdrop``.
 
     The texture is coarse noise (shared by the three channels, tinted) plus fine noise, so the

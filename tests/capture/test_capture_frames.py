@@ -43,7 +43,9 @@ def test_quality_bar_on_synthetic_capture_with_known_bad_frames(capture, tmp_pat
     # the measured shift is close to the applied one (within 1 px; colour subsampling reads low)
     for record, truth in zip(result.frames, capture.truth):
         if truth == "misaligned":
-            applied = np.linalg.norm(capture.shift[record["video_frame"] if kind == "video" else int(record["source"][4:-4])], axis=1).max()
+            applied = np.linalg.norm(
+                capture.shift[record["video_frame"] if kind == "video" else int(record["source"][4:-4])], axis=1
+            ).max()
             assert record["misalignment"] == pytest.approx(applied, abs=1.0)
 
 
@@ -105,14 +107,26 @@ def test_overexposed_frames_are_dropped(capture, tmp_path):
 
 def test_a_black_or_white_backdrop_is_not_underexposure(tmp_path):
     # photos of a textured object on black and on white are kept; a crushed and a blown object are not
-    shots = {"black0": (0, 1.0), "black1": (0, 1.0), "white0": (255, 1.0), "white1": (255, 1.0),
-             "crushed": (0, 0.02), "blown": (255, 10.0)}
+    shots = {
+        "black0": (0, 1.0),
+        "black1": (0, 1.0),
+        "white0": (255, 1.0),
+        "white1": (255, 1.0),
+        "crushed": (0, 0.02),
+        "blown": (255, 10.0),
+    }
     for k, (name, (backdrop, gain)) in enumerate(shots.items()):
         write_image(tmp_path / "photos" / f"{name}.png", object_on_backdrop(backdrop, gain, seed=k)[0])
     result = extract_frames(tmp_path / "photos", tmp_path / "data", FramesConfig(num_frames=0, plot=False))
     reasons = {f["source"][:-4]: f["reason"] for f in result.frames}
-    assert reasons == {"black0": None, "black1": None, "white0": None, "white1": None,
-                       "crushed": "underexposed", "blown": "overexposed"}
+    assert reasons == {
+        "black0": None,
+        "black1": None,
+        "white0": None,
+        "white1": None,
+        "crushed": "underexposed",
+        "blown": "overexposed",
+    }
     exposure = {f["source"][:-4]: f["exposure"] for f in result.frames}
     assert max(exposure[n] for n in ("black0", "black1", "white0", "white1")) < 0.05  # the object's own clipping
 
@@ -126,8 +140,17 @@ def test_reference_sharpness_by_hand():
 
 
 def test_decide_order_and_switches():
-    records = [{"sharpness": s, "misalignment": m, "exposure": e} for s, m, e in
-               [(100, 0.1, 0.0), (5, 0.2, 0.0), (100, 4.0, 0.0), (5, 4.0, 0.9), (100, None, 0.0), (100, 0.1, 0.0)]]
+    records = [
+        {"sharpness": s, "misalignment": m, "exposure": e}
+        for s, m, e in [
+            (100, 0.1, 0.0),
+            (5, 0.2, 0.0),
+            (100, 4.0, 0.0),
+            (5, 4.0, 0.9),
+            (100, None, 0.0),
+            (100, 0.1, 0.0),
+        ]
+    ]
     under = np.array([0, 0, 0, 0.9, 0, 0])
     decide(records, under, np.zeros(6), FramesConfig(blur_context=0))
     assert [r["reason"] for r in records] == [None, "blurry", "misaligned", "underexposed", None, None]

@@ -28,7 +28,9 @@ from nerftwin.synthetic.scenes import BACKDROP_GREEN
 
 def test_rgb_to_hsv_opencv_scale_by_hand():
     pixels = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255], [128, 128, 128], [255, 255, 0]], np.uint8)
-    np.testing.assert_array_equal(rgb_to_hsv(pixels), [[0, 255, 255], [60, 255, 255], [120, 255, 255], [0, 0, 128], [30, 255, 255]])
+    np.testing.assert_array_equal(
+        rgb_to_hsv(pixels), [[0, 255, 255], [60, 255, 255], [120, 255, 255], [0, 0, 128], [30, 255, 255]]
+    )
 
 
 def test_rgb_to_hsv_agrees_with_colorsys():
@@ -42,9 +44,15 @@ def test_rgb_to_hsv_agrees_with_colorsys():
 
 
 def test_hsv_in_range_inclusive_and_wrapping():
-    hsv = np.array([[0, 100, 100], [5, 100, 100], [90, 100, 100], [175, 100, 100], [179, 100, 100], [5, 10, 100]], np.uint8)
-    np.testing.assert_array_equal(hsv_in_range(hsv, (5, 50, 50), (90, 255, 255)), [False, True, True, False, False, False])
-    np.testing.assert_array_equal(hsv_in_range(hsv, (175, 50, 50), (5, 255, 255)), [True, True, False, True, True, False])
+    hsv = np.array(
+        [[0, 100, 100], [5, 100, 100], [90, 100, 100], [175, 100, 100], [179, 100, 100], [5, 10, 100]], np.uint8
+    )
+    np.testing.assert_array_equal(
+        hsv_in_range(hsv, (5, 50, 50), (90, 255, 255)), [False, True, True, False, False, False]
+    )
+    np.testing.assert_array_equal(
+        hsv_in_range(hsv, (175, 50, 50), (5, 255, 255)), [True, True, False, True, True, False]
+    )
 
 
 def test_dilate_by_hand():
@@ -134,9 +142,14 @@ def test_write_masks_into_transforms_json_keeping_its_keys(tabletop, tmp_path):
     images, foreground, _ = tabletop
     data = _data_folder(tmp_path / "data", images)
     transforms = {
-        "camera_model": "OPENCV", "fl_x": 80.0, "aabb_scale": 4, "custom": {"keep": [1, 2]},
-        "frames": [{"file_path": f"images/frame_{i:05d}.png", "transform_matrix": np.eye(4).tolist(), "colmap_im_id": i}
-                   for i in range(len(images))],
+        "camera_model": "OPENCV",
+        "fl_x": 80.0,
+        "aabb_scale": 4,
+        "custom": {"keep": [1, 2]},
+        "frames": [
+            {"file_path": f"images/frame_{i:05d}.png", "transform_matrix": np.eye(4).tolist(), "colmap_im_id": i}
+            for i in range(len(images))
+        ],
     }
     (data / "transforms.json").write_text(json.dumps(transforms))
     result = write_masks(data, MasksConfig(dilate=1))
@@ -159,12 +172,19 @@ def test_write_masks_into_transforms_json_keeping_its_keys(tabletop, tmp_path):
 def test_write_masks_without_transforms_writes_an_index(tabletop, tmp_path):
     images, _, _ = tabletop
     data = _data_folder(tmp_path / "data", images[:2])
-    result = write_masks(data, MasksConfig(hsv_lower=(60, 80, 60), hsv_upper=(90, 255, 255), background="keep", plot=False))
+    result = write_masks(
+        data, MasksConfig(hsv_lower=(60, 80, 60), hsv_upper=(90, 255, 255), background="keep", plot=False)
+    )
     assert not (data / "transforms.json").exists() and result.transforms is None
     assert not (data / "masked").exists()
     index = json.loads((data / "masks.json").read_text())
     assert [f["mask_path"] for f in index["frames"]] == ["masks/frame_00000.png", "masks/frame_00001.png"]
-    assert index["hsv"] == {"lower": [60, 80, 60], "upper": [90, 255, 255], "auto": False, "scale": "opencv (H 0-179, S 0-255, V 0-255)"}
+    assert index["hsv"] == {
+        "lower": [60, 80, 60],
+        "upper": [90, 255, 255],
+        "auto": False,
+        "scale": "opencv (H 0-179, S 0-255, V 0-255)",
+    }
     assert 0.05 < result.kept_fraction < 0.9
 
 

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from PIL import Image, ImageOps
 
-from nerftwin.capture.photos import apply_orientation, list_photos, natural_key, photo_windows, read_photo, select_sharpest_photos
+from nerftwin.capture.photos import (
+    apply_orientation,
+    list_photos,
+    natural_key,
+    photo_windows,
+    read_photo,
+    select_sharpest_photos,
+)
 from nerftwin.errors import InputError
 from nerftwin.io.images import write_image
 from nerftwin.synthetic.degrade import gaussian_blur

@@ -98,7 +98,15 @@ def test_display_rotation_is_applied(tmp_path, rotation):
 
 
 def test_rotation_helpers():
-    assert [normalise_rotation(a) for a in (None, 0.0, 89.6, -90.0, 180.0, 270.2, float("nan"))] == [0, 0, 90, 270, 180, 270, 0]
+    assert [normalise_rotation(a) for a in (None, 0.0, 89.6, -90.0, 180.0, 270.2, float("nan"))] == [
+        0,
+        0,
+        90,
+        270,
+        180,
+        270,
+        0,
+    ]
     a = np.arange(6).reshape(2, 3)
     assert rotate_for_display(a, 0) is a
     np.testing.assert_array_equal(rotate_for_display(a, 90), [[2, 5], [1, 4], [0, 3]])

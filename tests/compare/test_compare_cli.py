@@ -17,7 +17,12 @@ from nerftwin.synthetic import build_scene
 
 
 def nerftwin(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *args], capture_output=True, text=True, env={"COLUMNS": "200", "PATH": ""})
+    return subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", *args],
+        capture_output=True,
+        text=True,
+        env={"COLUMNS": "200", "PATH": ""},
+    )
 
 
 def test_pipeline_follows_001_normalise_then_trim():
@@ -61,8 +66,12 @@ def test_compare_files_writes_heatmap_and_histogram(tmp_path):
     scan = scan + rng.normal(scale=0.003, size=scan.shape)
     scan[:30] += [0.0, 0.0, 0.2]  # a bump on the top face
     write_ply(tmp_path / "scan.ply", PointCloud(scan))
-    result = compare_files(tmp_path / "scan.ply", tmp_path / "cad.obj", CompareConfig(samples=20_000, emd="none"),
-                           heatmap=tmp_path / "dev.ply")
+    result = compare_files(
+        tmp_path / "scan.ply",
+        tmp_path / "cad.obj",
+        CompareConfig(samples=20_000, emd="none"),
+        heatmap=tmp_path / "dev.ply",
+    )
     heat = read_ply(tmp_path / "dev.ply")
     assert (tmp_path / "dev_histogram.png").stat().st_size > 1000
     assert result.summary["histogram"].endswith("dev_histogram.png")
@@ -80,8 +89,16 @@ def test_compare_files_writes_heatmap_and_histogram(tmp_path):
 
 def test_config_is_validated():
     pts = np.zeros((3, 3)) + np.arange(3)[:, None]
-    for bad in ({"normalize": "x"}, {"emd": "x"}, {"align": "x"}, {"align_init": "x"}, {"fscore_tau": 0.0}, {"samples": 0},
-                {"emd_cells": 0}, {"heatmap_max": -1.0}):
+    for bad in (
+        {"normalize": "x"},
+        {"emd": "x"},
+        {"align": "x"},
+        {"align_init": "x"},
+        {"fscore_tau": 0.0},
+        {"samples": 0},
+        {"emd_cells": 0},
+        {"heatmap_max": -1.0},
+    ):
         with pytest.raises(InputError):
             compare_clouds(pts, pts, CompareConfig(**bad))
 
@@ -95,8 +112,23 @@ def test_cli_compare_aligns_the_moved_object_and_prints_json(tmp_path):
     moved = part @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + [0.02, 0.01, -0.01]
     write_ply(tmp_path / "ref.ply", PointCloud(ref))
     write_ply(tmp_path / "moved.ply", PointCloud(moved))
-    result = nerftwin("compare", str(tmp_path / "moved.ply"), str(tmp_path / "ref.ply"), "--align", "icp", "--align-init", "identity",
-                      "--emd", "sliced", "--fscore-tau", "0.005", "--heatmap", str(tmp_path / "h.ply"), "-o", str(tmp_path / "c.json"))
+    result = nerftwin(
+        "compare",
+        str(tmp_path / "moved.ply"),
+        str(tmp_path / "ref.ply"),
+        "--align",
+        "icp",
+        "--align-init",
+        "identity",
+        "--emd",
+        "sliced",
+        "--fscore-tau",
+        "0.005",
+        "--heatmap",
+        str(tmp_path / "h.ply"),
+        "-o",
+        str(tmp_path / "c.json"),
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary == json.loads((tmp_path / "c.json").read_text()) | {"seconds": summary["seconds"]}
@@ -105,7 +137,9 @@ def test_cli_compare_aligns_the_moved_object_and_prints_json(tmp_path):
     assert summary["align"]["rotation_deg"] == pytest.approx(7.0, abs=0.5)
     assert summary["fscore"]["f"] > 0.95 and summary["emd_method"] == "sliced"
     assert (tmp_path / "h.ply").exists() and (tmp_path / "h_histogram.png").exists()
-    unaligned = nerftwin("compare", str(tmp_path / "moved.ply"), str(tmp_path / "ref.ply"), "--emd", "none", "--fscore-tau", "0.005")
+    unaligned = nerftwin(
+        "compare", str(tmp_path / "moved.ply"), str(tmp_path / "ref.ply"), "--emd", "none", "--fscore-tau", "0.005"
+    )
     assert json.loads(unaligned.stdout)["chamfer"] > 3 * summary["chamfer"]
 
 
@@ -114,9 +148,11 @@ def test_cli_errors_are_one_line(tmp_path):
     xyz[3] = np.nan
     write_ply(tmp_path / "nan.ply", PointCloud(xyz))
     write_ply(tmp_path / "ok.ply", PointCloud(np.nan_to_num(xyz)))
-    for args, message in (([str(tmp_path / "nan.ply"), str(tmp_path / "ok.ply")], "--drop-nonfinite"),
-                          ([str(tmp_path / "missing.ply"), str(tmp_path / "ok.ply")], "not found"),
-                          ([str(tmp_path / "ok.ply"), str(tmp_path / "ok.ply"), "--emd", "fast"], "--emd must be one of")):
+    for args, message in (
+        ([str(tmp_path / "nan.ply"), str(tmp_path / "ok.ply")], "--drop-nonfinite"),
+        ([str(tmp_path / "missing.ply"), str(tmp_path / "ok.ply")], "not found"),
+        ([str(tmp_path / "ok.ply"), str(tmp_path / "ok.ply"), "--emd", "fast"], "--emd must be one of"),
+    ):
         result = nerftwin("compare", *args)
         assert result.returncode == 1, result.stderr
         assert result.stderr.startswith("error:") and message in result.stderr

@@ -9,7 +9,16 @@ import torch
 
 from nerftwin.synthetic import write_synthetic
 
-TINY_MODEL = {"n_layers": 2, "width": 32, "skip_layer": 0, "view_width": 16, "n_coarse": 8, "n_fine": 8, "pos_freqs": 4, "dir_freqs": 2}
+TINY_MODEL = {
+    "n_layers": 2,
+    "width": 32,
+    "skip_layer": 0,
+    "view_width": 16,
+    "n_coarse": 8,
+    "n_fine": 8,
+    "pos_freqs": 4,
+    "dir_freqs": 2,
+}
 """A reduced NeRF (same code) that trains in a fraction of a second per few steps."""
 
 

@@ -11,11 +11,18 @@ import pytest
 import torch
 
 from nerftwin.cameras import Cameras
+from nerftwin.io.images import read_image
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic.formats import write_capture
-from nerftwin.io.images import read_image
-from nerftwin.train.bounds import (POINTS_PER_FOOTPRINT, RESOLUTION_MIN, backdrop_silhouettes, coarse_pass_box,
-                                   find_bounds, grid_resolution, ndc_resolution)
+from nerftwin.train.bounds import (
+    POINTS_PER_FOOTPRINT,
+    RESOLUTION_MIN,
+    backdrop_silhouettes,
+    coarse_pass_box,
+    find_bounds,
+    grid_resolution,
+    ndc_resolution,
+)
 
 
 @pytest.fixture(scope="module")

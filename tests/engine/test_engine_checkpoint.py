@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
-
 from engine_fixtures import TINY_MODEL, one_thread, tiny_object  # noqa: F401 (autouse fixture)
+
 from nerftwin.errors import CheckpointError
 from nerftwin.render.renderer import render_camera
 from nerftwin.scene.dataset import load_dataset
@@ -54,7 +54,13 @@ def test_corrupt_truncated_foreign_and_other_version(run, tmp_path):
     payload["version"] = CHECKPOINT_VERSION
     payload["model_state"].pop("fine.rgb_head.weight")
     torch.save(payload, tmp_path / "incomplete.pt")
-    for name, match in [("garbage", "corrupt"), ("truncated", "corrupt"), ("foreign", "not a nerftwin"), ("future", "version"), ("incomplete", "incomplete")]:
+    for name, match in [
+        ("garbage", "corrupt"),
+        ("truncated", "corrupt"),
+        ("foreign", "not a nerftwin"),
+        ("future", "version"),
+        ("incomplete", "incomplete"),
+    ]:
         with pytest.raises(CheckpointError, match=match):
             load_checkpoint(tmp_path / f"{name}.pt")
     with pytest.raises(CheckpointError, match="train first"):

@@ -4,21 +4,29 @@ import math
 
 import pytest
 import torch
-
 from engine_fixtures import one_thread  # noqa: F401 (autouse fixture)
 
 from nerftwin.errors import InputError
-from nerftwin.render.contraction import contract
 from nerftwin.field.encodings import PositionalEncoding, positional_encoding
+from nerftwin.render.contraction import contract
 
 
 def test_positional_encoding_hand_values():
     x = torch.tensor([[0.25, -0.5]], dtype=torch.float64)
     out = positional_encoding(x, 2)
     # [x, sin(π x), cos(π x), sin(2π x), cos(2π x)], coordinates innermost
-    expected = [0.25, -0.5,
-                math.sin(math.pi / 4), math.sin(-math.pi / 2), math.cos(math.pi / 4), math.cos(-math.pi / 2),
-                math.sin(math.pi / 2), math.sin(-math.pi), math.cos(math.pi / 2), math.cos(-math.pi)]
+    expected = [
+        0.25,
+        -0.5,
+        math.sin(math.pi / 4),
+        math.sin(-math.pi / 2),
+        math.cos(math.pi / 4),
+        math.cos(-math.pi / 2),
+        math.sin(math.pi / 2),
+        math.sin(-math.pi),
+        math.cos(math.pi / 2),
+        math.cos(-math.pi),
+    ]
     assert torch.allclose(out[0], torch.tensor(expected, dtype=torch.float64), atol=1e-12)
 
 

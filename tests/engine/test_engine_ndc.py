@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nerftwin.render.frame import NDC_DEPTH_EXTENT, NDC_NEAR_MARGIN, SceneFrame, make_frame, ndc_frame
 from nerftwin.cameras import Cameras, look_at
+from nerftwin.render.frame import NDC_DEPTH_EXTENT, NDC_NEAR_MARGIN, SceneFrame, make_frame, ndc_frame
 from nerftwin.scene.rays import camera_rays
 
 

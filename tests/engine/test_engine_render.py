@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from engine_fixtures import TINY_MODEL, one_thread, tiny_object  # noqa: F401 (autouse fixture)
+
 from nerftwin.errors import DatasetError, InputError
 from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
 from nerftwin.evaluate.images import psnr
@@ -63,7 +63,9 @@ def test_write_views_mp4_and_png(trained, tmp_path):
     video = write_views(tmp_path / "orbit.mp4", frames, depth=True)
     assert count_video_frames(video.rgb) == 3 and count_video_frames(video.depth) == 3
     folder = write_views(tmp_path / "frames", frames, depth=True)
-    assert sorted(p.name for p in folder.rgb.iterdir()) == [f"{k}_{i:05d}.png" for k in ("depth", "rgb") for i in range(3)]
+    assert sorted(p.name for p in folder.rgb.iterdir()) == [
+        f"{k}_{i:05d}.png" for k in ("depth", "rgb") for i in range(3)
+    ]
     assert np.allclose(read_image(tmp_path / "frames" / "rgb_00001.png"), frames[1]["rgb"], atol=1 / 255)
     with pytest.raises(InputError):
         write_views(tmp_path / "x.gif", frames)
@@ -78,7 +80,12 @@ def test_eval_json_images_and_lpips(trained, tmp_path, monkeypatch):
     dataset = load_dataset(data)
     result = evaluate_run(ckpt, dataset, run)
     saved = json.loads((run / "eval.json").read_text())
-    assert saved["split"] == "test" and saved["n_images"] == 2 and saved["lpips"] is None and "--lpips-weights" in saved["lpips_reason"]
+    assert (
+        saved["split"] == "test"
+        and saved["n_images"] == 2
+        and saved["lpips"] is None
+        and "--lpips-weights" in saved["lpips_reason"]
+    )
     assert set(saved["psnr"]) == {"mean", "std"} and len(saved["per_image"]) == 2
     # independent check of one entry: render again, compare with the image file
     first = saved["per_image"][0]
@@ -89,7 +96,9 @@ def test_eval_json_images_and_lpips(trained, tmp_path, monkeypatch):
     assert panel.shape == (16, 48, 3)
     torch.manual_seed(0)
     weights = save_lpips(LPIPS("alex"), tmp_path / "lpips.pt")
-    with_lpips = evaluate_run(ckpt, dataset, tmp_path / "run2", EvalConfig(split="val", lpips_weights=str(weights), write_images=False))
+    with_lpips = evaluate_run(
+        ckpt, dataset, tmp_path / "run2", EvalConfig(split="val", lpips_weights=str(weights), write_images=False)
+    )
     assert with_lpips["lpips"] is None and "31 px" in with_lpips["lpips_reason"]  # 16 px images: too small for AlexNet
     assert not (tmp_path / "run2" / "eval").exists()
     with pytest.raises(DatasetError):
@@ -123,7 +132,11 @@ def test_render_an_analytic_sphere_gives_exact_depth_and_silhouette(weight_filte
     cams = camera_path("object", 4, 24)
     frame = make_frame(cams.c2w, scene_box=np.array([[-0.3] * 3, [0.3] * 3]))
     radius_world = 0.15
-    model = VanillaNeRF(VanillaConfig(n_layers=1, width=4, skip_layer=-1, view_width=4, n_coarse=64, n_fine=64, weight_filter=weight_filter))
+    model = VanillaNeRF(
+        VanillaConfig(
+            n_layers=1, width=4, skip_layer=-1, view_width=4, n_coarse=64, n_fine=64, weight_filter=weight_filter
+        )
+    )
     model.coarse = _Sphere(radius_world * frame.scale)
     model.fine = _Sphere(radius_world * frame.scale)
     out = render_camera(model, frame, cams, 1, torch.ones(3))
@@ -133,7 +146,9 @@ def test_render_an_analytic_sphere_gives_exact_depth_and_silhouette(weight_filte
     hit = (disc > 0).reshape(24, 24)
     t_true = (-b - np.sqrt(np.maximum(disc, 0))).reshape(24, 24)
     inner = hit & (disc.reshape(24, 24) > 0.2 * radius_world**2)  # away from the silhouette
-    assert np.allclose(out["accumulation"][inner], 1.0, atol=1e-4) and np.allclose(out["accumulation"][~hit], 0.0, atol=1e-6)
+    assert np.allclose(out["accumulation"][inner], 1.0, atol=1e-4) and np.allclose(
+        out["accumulation"][~hit], 0.0, atol=1e-6
+    )
     assert np.allclose(out["rgb"][inner], [1.0, 0.0, 0.0], atol=1e-3) and np.allclose(out["rgb"][~hit], 1.0, atol=1e-5)
     # coarse intervals are ≈ 0.6 m / 64 ≈ 9 mm: with the weight filter the fine samples straddle the
     # surface (error ≪ 9 mm); the original NeRF can land up to half an interval behind it

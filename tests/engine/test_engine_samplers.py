@@ -3,13 +3,21 @@
 import numpy as np
 import pytest
 import torch
-
 from engine_fixtures import one_thread  # noqa: F401 (autouse fixture)
 
 from nerftwin.errors import InputError
 from nerftwin.render.frame import SceneFrame, make_frame
-from nerftwin.render.samplers import (bin_edges, filter_weights, invert_cdf, merge_samples, ray_aabb, sample_deltas, sample_pdf, sample_pdf_reference,
-                                      stratified_samples)
+from nerftwin.render.samplers import (
+    bin_edges,
+    filter_weights,
+    invert_cdf,
+    merge_samples,
+    ray_aabb,
+    sample_deltas,
+    sample_pdf,
+    sample_pdf_reference,
+    stratified_samples,
+)
 
 
 def test_ray_aabb_by_hand():
@@ -49,7 +57,9 @@ def test_deltas_edges_merge():
     t = torch.tensor([[1.0, 2.0, 4.0]])
     assert torch.allclose(sample_deltas(t, torch.tensor([5.0])), torch.tensor([[1.0, 2.0, 1.0]]))
     assert torch.allclose(bin_edges(t, torch.tensor([0.5]), torch.tensor([5.0])), torch.tensor([[0.5, 1.5, 3.0, 5.0]]))
-    assert torch.equal(merge_samples(torch.tensor([[1.0, 3.0]]), torch.tensor([[2.0, 0.5]])), torch.tensor([[0.5, 1.0, 2.0, 3.0]]))
+    assert torch.equal(
+        merge_samples(torch.tensor([[1.0, 3.0]]), torch.tensor([[2.0, 0.5]])), torch.tensor([[0.5, 1.0, 2.0, 3.0]])
+    )
 
 
 def test_invert_cdf_agrees_with_reference():
@@ -92,7 +102,9 @@ def test_frame_unbounded_and_llff():
     c2w = np.tile(np.eye(4), (3, 1, 1))
     c2w[:, :3, 3] = [[0, 0, 0], [2, 0, 0], [0, 4, 0]]
     frame = make_frame(c2w)
-    assert frame.contraction == "linf" and frame.bounds == "planes" and frame.spacing == "piecewise" and frame.scale == 0.5
+    assert (
+        frame.contraction == "linf" and frame.bounds == "planes" and frame.spacing == "piecewise" and frame.scale == 0.5
+    )
     llff = make_frame(c2w, near_far=np.array([[1.0, 10.0]] * 3))
     assert llff.bounds == "planes" and np.isclose(llff.far_plane, 1.1) and np.isclose(llff.near_plane, 0.09)
     with pytest.raises(InputError):

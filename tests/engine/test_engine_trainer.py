@@ -6,16 +6,16 @@ import shutil
 import numpy as np
 import pytest
 import torch
-
 from engine_fixtures import TINY_MODEL, one_thread, tiny_object  # noqa: F401 (autouse fixture)
-from nerftwin.errors import CheckpointError, DatasetError, FormatError, InputError, PoseError
+
 from nerftwin.cameras import Cameras
+from nerftwin.device import torch_device
+from nerftwin.errors import CheckpointError, DatasetError, FormatError, InputError, PoseError
+from nerftwin.render.frame import make_frame
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.train.checkpoint import load_checkpoint
-from nerftwin.device import torch_device
-from nerftwin.train.trainer import TrainConfig, learning_rate, train
 from nerftwin.train.rays import build_ray_pool
-from nerftwin.render.frame import make_frame
+from nerftwin.train.trainer import TrainConfig, learning_rate, train
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +57,10 @@ def test_training_is_reproducible_and_learns(data, tmp_path):
     log = [json.loads(line) for line in (tmp_path / "a" / "train_log.jsonl").read_text().splitlines()]
     assert np.mean([r["loss"] for r in log[-3:]]) < np.mean([r["loss"] for r in log[:3]])
     c = train(load_dataset(data), tmp_path / "c", _config(max_steps=30, seed=1), TINY_MODEL)
-    assert not torch.equal(_weights(tmp_path / "c")["coarse.trunk.0.weight"], wa["coarse.trunk.0.weight"]) and c.step == a.step
+    assert (
+        not torch.equal(_weights(tmp_path / "c")["coarse.trunk.0.weight"], wa["coarse.trunk.0.weight"])
+        and c.step == a.step
+    )
 
 
 def test_resume_after_interruption_equals_uninterrupted(data, tmp_path):
@@ -83,7 +86,9 @@ def test_resume_from_periodic_checkpoint_after_a_kill(data, tmp_path):
     train(load_dataset(data), tmp_path / "full", _config(), TINY_MODEL)
     train(load_dataset(data), tmp_path / "killed", _config(max_steps=6), TINY_MODEL)
     with open(tmp_path / "killed" / "train_log.jsonl", "a") as f:
-        f.write('{"step": 8, "loss": 1.0, "psnr": 1.0, "lr": 0.1, "time": 1.0}\n{"step": 10, "lo')  # written after the checkpoint, torn
+        f.write(
+            '{"step": 8, "loss": 1.0, "psnr": 1.0, "lr": 0.1, "time": 1.0}\n{"step": 10, "lo'
+        )  # written after the checkpoint, torn
     train(load_dataset(data), tmp_path / "killed", _config(), resume=True)
     full, killed = _weights(tmp_path / "full"), _weights(tmp_path / "killed")
     assert all(torch.equal(full[k], killed[k]) for k in full)
@@ -114,6 +119,7 @@ def test_bad_data_gives_clear_errors(data, tmp_path):
         train(_load_unchecked(missing), tmp_path / "r1", _config(), TINY_MODEL)
     resized = shutil.copytree(data, tmp_path / "resized")
     import cv2
+
     cv2.imwrite(str(resized / "images" / "frame_00001.png"), np.zeros((8, 8, 3), np.uint8))
     with pytest.raises(DatasetError, match="camera says"):
         train(load_dataset(resized), tmp_path / "r2", _config(), TINY_MODEL)
@@ -127,7 +133,15 @@ def test_bad_data_gives_clear_errors(data, tmp_path):
     c2w = good.cameras.c2w.copy()
     c2w[2, 0, 3] = np.nan
     with pytest.raises(PoseError, match="non-finite"):
-        Cameras(c2w, good.cameras.fx, good.cameras.fy, good.cameras.cx, good.cameras.cy, good.cameras.width, good.cameras.height)
+        Cameras(
+            c2w,
+            good.cameras.fx,
+            good.cameras.fy,
+            good.cameras.cx,
+            good.cameras.cy,
+            good.cameras.width,
+            good.cameras.height,
+        )
     empty = load_dataset(data)
     empty.splits["train"] = np.zeros(0, dtype=np.int64)
     with pytest.raises(DatasetError, match="empty"):
@@ -160,7 +174,11 @@ def test_masks_restrict_the_loss_or_become_alpha(data, tmp_path):
 
 def test_learning_rate_and_device():
     c = TrainConfig(lr=5e-4, lr_decay_steps=1000, lr_decay_factor=0.1)
-    assert learning_rate(c, 0) == 5e-4 and np.isclose(learning_rate(c, 1000), 5e-5) and np.isclose(learning_rate(c, 500), 5e-4 * 0.1**0.5)
+    assert (
+        learning_rate(c, 0) == 5e-4
+        and np.isclose(learning_rate(c, 1000), 5e-5)
+        and np.isclose(learning_rate(c, 500), 5e-4 * 0.1**0.5)
+    )
     assert torch_device("cpu").type == "cpu"
     if not torch.cuda.is_available():
         with pytest.raises(InputError, match="CUDA"):
@@ -183,7 +201,9 @@ def test_unbounded_capture_is_contracted_and_renders(data, tmp_path):
 
     dataset = load_dataset(data)
     dataset.scene_box = None  # no box: one is found (train.bounds), and the rest is contracted when asked,
-    train(dataset, tmp_path / "run", _config(max_steps=3, contraction="linf"), TINY_MODEL)  # sampled linearly then in disparity
+    train(
+        dataset, tmp_path / "run", _config(max_steps=3, contraction="linf"), TINY_MODEL
+    )  # sampled linearly then in disparity
     ckpt = load_checkpoint(tmp_path / "run")
     assert ckpt.frame.contraction == "linf" and ckpt.frame.spacing == "piecewise"
     out = render_camera(ckpt.model, ckpt.frame, ckpt.cameras, 0, ckpt.render_background())

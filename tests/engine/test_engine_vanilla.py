@@ -2,13 +2,12 @@
 
 import pytest
 import torch
-
 from engine_fixtures import one_thread  # noqa: F401 (autouse fixture)
 
 from nerftwin.errors import InputError
-from nerftwin.render.model import Field, RadianceModel
 from nerftwin.field.registry import MODELS, build_model, model_config
 from nerftwin.field.vanilla import NeRFMLP, VanillaConfig, VanillaNeRF
+from nerftwin.render.model import Field, RadianceModel
 
 
 def test_default_config_is_the_paper():
@@ -27,13 +26,17 @@ def test_field_interface_shapes_and_density():
     x = torch.randn(10, 3) * 3
     d = torch.nn.functional.normalize(torch.randn(10, 3), dim=-1)
     rgb, sigma = field(x, d)
-    assert rgb.shape == (10, 3) and sigma.shape == (10,) and (rgb >= 0).all() and (rgb <= 1).all() and (sigma >= 0).all()
+    assert (
+        rgb.shape == (10, 3) and sigma.shape == (10,) and (rgb >= 0).all() and (rgb <= 1).all() and (sigma >= 0).all()
+    )
     assert torch.allclose(field.density(x), sigma)
 
 
 def test_render_rays_outputs_and_determinism():
     torch.manual_seed(0)
-    model = build_model("vanilla", VanillaConfig(n_layers=2, width=16, skip_layer=0, view_width=8, n_coarse=8, n_fine=16))
+    model = build_model(
+        "vanilla", VanillaConfig(n_layers=2, width=16, skip_layer=0, view_width=8, n_coarse=8, n_fine=16)
+    )
     assert isinstance(model, RadianceModel) and model.field is model.fine
     o = torch.zeros(6, 3)
     d = torch.nn.functional.normalize(torch.randn(6, 3), dim=-1)
@@ -50,13 +53,17 @@ def test_render_rays_outputs_and_determinism():
 def test_coarse_only_model():
     model = VanillaNeRF(VanillaConfig(n_layers=2, width=16, skip_layer=-1, view_width=8, n_coarse=4, n_fine=0))
     assert model.fine is None and model.field is model.coarse
-    out = model.render_rays(torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 1.0]] * 2), torch.ones(2), torch.full((2,), 2.0), torch.zeros(2, 3))
+    out = model.render_rays(
+        torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 1.0]] * 2), torch.ones(2), torch.full((2,), 2.0), torch.zeros(2, 3)
+    )
     assert out["t"].shape == (2, 4) and "rgb_coarse" not in out
 
 
 def test_registry_and_config_errors():
     assert "vanilla" in MODELS
-    config = model_config("vanilla", {"n_layers": "4", "width": "64", "skip_layer": "2", "density_activation": "softplus"})
+    config = model_config(
+        "vanilla", {"n_layers": "4", "width": "64", "skip_layer": "2", "density_activation": "softplus"}
+    )
     assert config.n_layers == 4 and config.width == 64 and config.density_activation == "softplus"
     with pytest.raises(InputError, match="no option"):
         model_config("vanilla", {"depth": 3})

@@ -4,12 +4,19 @@ import math
 
 import pytest
 import torch
-
 from engine_fixtures import one_thread  # noqa: F401 (autouse fixture)
 
 from nerftwin.errors import InputError
-from nerftwin.render.volume import (alphas, background_colours, composite, compositing_weights, expected_depth, median_depth,
-                                    transmittance, volume_render)
+from nerftwin.render.volume import (
+    alphas,
+    background_colours,
+    composite,
+    compositing_weights,
+    expected_depth,
+    median_depth,
+    transmittance,
+    volume_render,
+)
 
 
 def test_transmittance_and_weights_by_hand():
@@ -54,14 +61,18 @@ def test_empty_and_opaque_rays():
     out = volume_render(rgb, sigma, t, deltas, near, far, torch.ones(2, 3))
     assert torch.allclose(out["rgb"][0], torch.ones(3)) and float(out["accumulation"][0]) == 0.0
     assert float(out["depth"][0]) == 3.5 and float(out["depth_median"][0]) == 3.5  # empty ray: far
-    assert torch.allclose(out["rgb"][1], torch.full((3,), 0.2)) and math.isclose(float(out["depth"][1]), 2.0, rel_tol=1e-5)
+    assert torch.allclose(out["rgb"][1], torch.full((3,), 0.2)) and math.isclose(
+        float(out["depth"][1]), 2.0, rel_tol=1e-5
+    )
     assert float(out["depth_spread"][1]) == 0.0  # all its weight in one sample
 
 
 def test_depth_helpers_clip_and_median():
     w = torch.tensor([[0.1, 0.3, 0.2]])
     t = torch.tensor([[1.0, 2.0, 3.0]])
-    assert math.isclose(float(expected_depth(w, t, torch.tensor([0.0]), torch.tensor([10.0]))), (0.1 + 0.6 + 0.6) / 0.6, rel_tol=1e-6)
+    assert math.isclose(
+        float(expected_depth(w, t, torch.tensor([0.0]), torch.tensor([10.0]))), (0.1 + 0.6 + 0.6) / 0.6, rel_tol=1e-6
+    )
     assert float(expected_depth(w, t, torch.tensor([2.5]), torch.tensor([10.0]))) == 2.5  # clipped to near
     assert float(median_depth(w, t, torch.tensor([9.0]))) == 3.0  # 0.1, 0.4, 0.6: reaches 0.5 at t = 3
     assert float(median_depth(w * 0.5, t, torch.tensor([9.0]))) == 9.0  # never reaches 0.5

@@ -23,9 +23,12 @@ def run(tmp_path_factory):
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        train(load_dataset(root / "data"), root / "run",
-              TrainConfig(model="fast", max_steps=150, batch_size=2048, precrop_steps=0, lr_decay_steps=10_000),
-              {"resolution_start": 24, "resolution": 40, "upsample_steps": "80"})
+        train(
+            load_dataset(root / "data"),
+            root / "run",
+            TrainConfig(model="fast", max_steps=150, batch_size=2048, precrop_steps=0, lr_decay_steps=10_000),
+            {"resolution_start": 24, "resolution": 40, "upsample_steps": "80"},
+        )
     finally:
         torch.set_num_threads(threads)
     return root / "run"
@@ -46,7 +49,9 @@ def test_grid_mesh_cloud_and_plan(run, tmp_path):
     part = trimesh.load(tmp_path / "part.glb", force="mesh")
     extent = part.bounds[1] - part.bounds[0]
     assert 0.3 < extent.max() < 0.6  # the bar with its ball ends is 0.49 m long
-    cloud = nerftwin("export", "cloud", run, "-o", tmp_path / "cloud.ply", "--normals", "--bbox", "-0.3,-0.3,-0.3,0.3,0.3,0.3")
+    cloud = nerftwin(
+        "export", "cloud", run, "-o", tmp_path / "cloud.ply", "--normals", "--bbox", "-0.3,-0.3,-0.3,0.3,0.3,0.3"
+    )
     assert cloud.returncode == 0, cloud.stderr
     points = read_ply(tmp_path / "cloud.ply")
     assert len(points) > 100 and points.normals is not None and (np.abs(points.xyz) <= 0.3 + 1e-6).all()
@@ -69,8 +74,21 @@ def test_export_errors(run, tmp_path):
 
 
 def test_poisson_mesh_from_the_cli(run, tmp_path):
-    pytest.importorskip("open3d", exc_type=ImportError)  # also a broken install (a missing system library such as libusb)
-    made = nerftwin("export", "mesh", run, "-o", tmp_path / "part.ply", "--method", "poisson", "--poisson-depth", "7", "--largest-component")
+    pytest.importorskip(
+        "open3d", exc_type=ImportError
+    )  # also a broken install (a missing system library such as libusb)
+    made = nerftwin(
+        "export",
+        "mesh",
+        run,
+        "-o",
+        tmp_path / "part.ply",
+        "--method",
+        "poisson",
+        "--poisson-depth",
+        "7",
+        "--largest-component",
+    )
     assert made.returncode == 0, made.stderr
     assert "Poisson" in made.stdout
     part = trimesh.load(tmp_path / "part.ply", force="mesh")
@@ -106,7 +124,9 @@ def test_seen_only_drops_hidden_and_empty_space_faces(run, tmp_path):
     assert not seen_faces(ckpt, floating, inner.faces).any()
     culled, _ = export_mesh(ckpt, MeshConfig(resolution=40, seen_only=True, largest_component=True))
     assert 0.5 * len(part.faces) < len(culled.faces) < len(part.faces)
-    done = nerftwin("export", "mesh", run, "-o", tmp_path / "seen.ply", "--resolution", "40", "--seen-only", "--largest-component")
+    done = nerftwin(
+        "export", "mesh", run, "-o", tmp_path / "seen.ply", "--resolution", "40", "--seen-only", "--largest-component"
+    )
     assert done.returncode == 0, done.stderr
     assert len(trimesh.load(tmp_path / "seen.ply", force="mesh").faces) == len(culled.faces)
 
@@ -127,4 +147,6 @@ def test_supersampled_cloud_is_denser_on_the_same_surface(run, tmp_path):
     coverage = [np.median(cKDTree(x).query(truth)[0]) for x in (a, b)]
     assert to_truth[1] < 1.2 * to_truth[0] and coverage[1] < 0.8 * coverage[0]
     bad = nerftwin("export", "cloud", run, "-o", tmp_path / "bad.ply", "--supersample", "0")
-    assert bad.returncode == 1 and "--supersample must be at least 1" in bad.stderr and not (tmp_path / "bad.ply").exists()
+    assert (
+        bad.returncode == 1 and "--supersample must be at least 1" in bad.stderr and not (tmp_path / "bad.ply").exists()
+    )

@@ -3,23 +3,40 @@ import pytest
 from scipy.spatial import cKDTree
 
 from nerftwin.errors import InputError
-from nerftwin.export.pointcloud import (CloudConfig, bbox_mask, cloud_from_views, estimate_normals, obb_mask, radius_inliers,
-                                        statistical_inliers)
+from nerftwin.export.pointcloud import (
+    CloudConfig,
+    bbox_mask,
+    cloud_from_views,
+    estimate_normals,
+    obb_mask,
+    radius_inliers,
+    statistical_inliers,
+)
 from nerftwin.scene.rays import camera_rays, pixel_centres, pixel_grid
 from nerftwin.synthetic import build_scene, camera_path
 
 
 def _exact_render(scene, cameras):
     """A perfect 'field': exact distances along unit rays, opacity 1 where a surface is hit."""
+
     def render(i, pixels):
-        o, d = camera_rays(cameras, i, None if pixels is None else pixel_centres(int(cameras.width[i]), int(cameras.height[i]), pixels))
+        o, d = camera_rays(
+            cameras, i, None if pixels is None else pixel_centres(int(cameras.width[i]), int(cameras.height[i]), pixels)
+        )
         t, label, _ = scene.cast(o, d)
         hit = label > 0
         rgb = np.zeros((len(t), 3))
         rgb[hit] = scene.albedo(o[hit] + d[hit] * t[hit, None], label[hit])
         depth = np.where(hit, t, np.inf)
         spread = np.where(hit, 2.0 * t / float(cameras.fx[i]), 0.0)  # a sharp surface: two pixel footprints
-        return {"rgb": rgb, "depth": depth, "depth_median": depth, "depth_spread": spread, "accumulation": hit.astype(float)}
+        return {
+            "rgb": rgb,
+            "depth": depth,
+            "depth_median": depth,
+            "depth_spread": spread,
+            "accumulation": hit.astype(float),
+        }
+
     return render
 
 
@@ -38,6 +55,7 @@ def _hazy_render(scene, cameras, blur: float = 1.0):
         out["depth_spread"][haze] *= 30.0
         out["depth_spread"] = out["depth_spread"] * blur
         return out
+
     return render
 
 
@@ -51,7 +69,9 @@ def test_spread_filter_drops_haze_and_judges_a_blurrier_field_by_its_own_sharpne
         dist, _ = truth.query(cloud.xyz)
         assert (dist < 0.01).all()  # every hazy point is gone …
         assert 0.94 < counts["sharp"] / counts["cropped"] < 0.96  # … and only they (1 in 20)
-    kept, _, counts = cloud_from_views(_hazy_render(scene, cams), cams, np.arange(6), CloudConfig(outliers="none", spread_ratio=0.0))
+    kept, _, counts = cloud_from_views(
+        _hazy_render(scene, cams), cams, np.arange(6), CloudConfig(outliers="none", spread_ratio=0.0)
+    )
     assert counts["sharp"] == counts["cropped"] and (truth.query(kept.xyz)[0] > 0.05).mean() > 0.04
     with pytest.raises(InputError, match="spread-ratio"):
         CloudConfig(spread_ratio=-1.0)
@@ -78,7 +98,9 @@ def test_crops_and_caps():
     cloud, _, _ = cloud_from_views(render, cams, np.arange(4), CloudConfig(outliers="none", num_points=100), bbox=box)
     assert len(cloud) == 100 and (cloud.xyz[:, 0] >= 0).all()
     with pytest.raises(InputError, match="no point survived"):
-        cloud_from_views(render, cams, np.arange(4), CloudConfig(outliers="none"), bbox=(np.full(3, 5.0), np.full(3, 6.0)))
+        cloud_from_views(
+            render, cams, np.arange(4), CloudConfig(outliers="none"), bbox=(np.full(3, 5.0), np.full(3, 6.0))
+        )
 
 
 def test_pixel_centres_are_the_grid_rows():
@@ -93,7 +115,9 @@ def test_masks_hand_checked():
     with pytest.raises(InputError):
         bbox_mask(xyz, np.ones(3), np.zeros(3))
     # a 2 × 0.2 × 0.2 box turned 90° about z covers the y axis, not the x axis
-    inside = obb_mask(np.array([[0.0, 0.9, 0.0], [0.9, 0.0, 0.0]]), np.zeros(3), np.array([0.0, 0.0, 90.0]), np.array([2.0, 0.2, 0.2]))
+    inside = obb_mask(
+        np.array([[0.0, 0.9, 0.0], [0.9, 0.0, 0.0]]), np.zeros(3), np.array([0.0, 0.0, 90.0]), np.array([2.0, 0.2, 0.2])
+    )
     assert inside.tolist() == [True, False]
 
 

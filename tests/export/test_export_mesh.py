@@ -5,7 +5,14 @@ from scipy.spatial import cKDTree
 
 from nerftwin.errors import InputError
 from nerftwin.export.grid import GridConfig, sample_grid
-from nerftwin.export.mesh import MeshConfig, auto_threshold, largest_component, marching_cubes, mesh_from_grid, write_mesh
+from nerftwin.export.mesh import (
+    MeshConfig,
+    auto_threshold,
+    largest_component,
+    marching_cubes,
+    mesh_from_grid,
+    write_mesh,
+)
 from nerftwin.io.grid import DensityGrid
 from nerftwin.synthetic import build_scene
 from nerftwin.synthetic.field import AnalyticField
@@ -15,7 +22,9 @@ from nerftwin.synthetic.field import AnalyticField
 def part():
     scene = build_scene("object")
     field = AnalyticField(scene, sigma=100.0)
-    grid = sample_grid(field.density, np.array([-0.27, -0.18, -0.07]), np.array([0.27, 0.18, 0.07]), GridConfig(resolution=160))
+    grid = sample_grid(
+        field.density, np.array([-0.27, -0.18, -0.07]), np.array([0.27, 0.18, 0.07]), GridConfig(resolution=160)
+    )
     truth = scene.sample_surfaces(2_000_000.0, np.random.default_rng(0))["xyz"]
     return field, grid, truth
 
@@ -31,7 +40,9 @@ def test_sphere_marching_cubes_hand_checked():
     np.testing.assert_allclose(np.linalg.norm(verts, axis=1), 0.5, atol=1e-3)
     assert (np.einsum("ij,ij->i", normals, verts) > 0).all()  # outward = towards lower density
     sphere = trimesh.Trimesh(verts, faces)
-    assert sphere.is_watertight and sphere.volume == pytest.approx(4 / 3 * np.pi * 0.5**3, rel=0.02)  # positive: outward winding
+    assert sphere.is_watertight and sphere.volume == pytest.approx(
+        4 / 3 * np.pi * 0.5**3, rel=0.02
+    )  # positive: outward winding
 
 
 def test_part_mesh_matches_the_truth(part):
@@ -66,7 +77,9 @@ def test_decimation_and_islands(part):
 def test_texture_bake_and_formats(tmp_path, part):
     field, grid, _ = part
     colour = lambda p, n: field.rgb(p - 4e-3 * n)  # noqa: E731
-    mesh, _ = mesh_from_grid(grid, MeshConfig(threshold=50.0, target_faces=3000, texture=True, texture_size=256), colour_fn=colour)
+    mesh, _ = mesh_from_grid(
+        grid, MeshConfig(threshold=50.0, target_faces=3000, texture=True, texture_size=256), colour_fn=colour
+    )
     assert mesh.uv is not None and mesh.texture.shape == (256, 256, 3)
     # the texture looked up at each vertex's UV reproduces the field's colour there
     px = np.clip(np.round(mesh.uv[:, 0] * 255).astype(int), 0, 255)

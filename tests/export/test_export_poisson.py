@@ -29,7 +29,9 @@ def test_options_are_checked():
 
 
 def test_poisson_surface_of_exact_samples_matches_the_part():
-    pytest.importorskip("open3d", exc_type=ImportError)  # also a broken install (a missing system library such as libusb)
+    pytest.importorskip(
+        "open3d", exc_type=ImportError
+    )  # also a broken install (a missing system library such as libusb)
     scene = build_scene("object")
     samples = scene.sample_surfaces(400_000.0, np.random.default_rng(0))
     truth = scene.sample_surfaces(2_000_000.0, np.random.default_rng(1))["xyz"]

@@ -29,9 +29,21 @@ def test_auto_background_is_learned_only_for_opaque_images_of_unbounded_scenes(d
 def test_training_with_auto_stores_the_resolved_background(data, tmp_path):
     torch.set_num_threads(1)
     for contraction, resolved in (("none", "white"), ("linf", "learned")):
-        config = TrainConfig(model="fast", background="auto", max_steps=2, batch_size=64, checkpoint_every=10, precrop_steps=0,
-                             contraction=contraction)
-        train(load_dataset(data), tmp_path / contraction, config, {"resolution_start": 8, "resolution": 8, "upsample_steps": ""})
+        config = TrainConfig(
+            model="fast",
+            background="auto",
+            max_steps=2,
+            batch_size=64,
+            checkpoint_every=10,
+            precrop_steps=0,
+            contraction=contraction,
+        )
+        train(
+            load_dataset(data),
+            tmp_path / contraction,
+            config,
+            {"resolution_start": 8, "resolution": 8, "upsample_steps": ""},
+        )
         ckpt = load_checkpoint(tmp_path / contraction)
         assert ckpt.train_config["background"] == resolved
         expected = torch.sigmoid(ckpt.model.background_logit.detach()) if resolved == "learned" else torch.ones(3)
@@ -51,7 +63,9 @@ def test_a_learned_background_starts_from_the_border_colour(data, tmp_path):
         centrality = np.maximum(np.abs(cols - w / 2) / (w / 2), np.abs(rows - h / 2) / (h / 2))
         ring.append(image[centrality >= 0.9])
     expected = np.median(np.concatenate(ring), axis=0)
-    config = TrainConfig(model="fast", background="learned", max_steps=0, batch_size=64, checkpoint_every=10, precrop_steps=0)
+    config = TrainConfig(
+        model="fast", background="learned", max_steps=0, batch_size=64, checkpoint_every=10, precrop_steps=0
+    )
     train(dataset, tmp_path / "run", config, {"resolution_start": 8, "resolution": 8, "upsample_steps": ""})
     start = load_checkpoint(tmp_path / "run").model.learned_background()
     np.testing.assert_allclose(start.detach().numpy(), expected, atol=2e-3)

@@ -74,7 +74,11 @@ def test_interpolation_is_exact_on_a_linear_grid():
         grid.density_grid[:, 0] = (0.3 * x + 0.2 * y - 0.5 * z).reshape(-1)
     points = torch.rand(100, 3) * 2 - 1
     # σ = softplus(raw + shift) / final grid spacing (voxel units: 11 spacings over the box's side of 2)
-    expected = torch.nn.functional.softplus(0.3 * points[:, 0] + 0.2 * points[:, 1] - 0.5 * points[:, 2] + grid._shift()) * 11 / 2.0
+    expected = (
+        torch.nn.functional.softplus(0.3 * points[:, 0] + 0.2 * points[:, 1] - 0.5 * points[:, 2] + grid._shift())
+        * 11
+        / 2.0
+    )
     torch.testing.assert_close(grid.density(points), expected, rtol=1e-5, atol=1e-5)
     frame_units = _model(density_per_voxel=False).grid
     assert frame_units._unit() == 1.0
@@ -87,7 +91,9 @@ def test_packed_rendering_equals_dense_compositing():
         model.grid.density_grid.normal_(0, 2)
         model.grid.colour_grid.normal_(0, 1)
     origins = torch.tensor([[0.0, 0.0, 3.0], [0.2, -0.1, 3.0], [3.0, 3.0, 3.0]])
-    directions = torch.nn.functional.normalize(torch.tensor([[0.0, 0.0, -1.0], [0.1, 0.05, -1.0], [1.0, 0.0, 0.0]]), dim=1)
+    directions = torch.nn.functional.normalize(
+        torch.tensor([[0.0, 0.0, -1.0], [0.1, 0.05, -1.0], [1.0, 0.0, 0.0]]), dim=1
+    )
     near, far = torch.full((3,), 0.0), torch.full((3,), 6.0)
     background = torch.tensor([[1.0, 1.0, 1.0]] * 3)
     out = model.render_rays(origins, directions, near, far, background)
@@ -105,7 +111,9 @@ def test_packed_rendering_equals_dense_compositing():
         t = lo + (torch.arange(n, dtype=torch.float32) + 0.5) * step
         pts = origins[r] + directions[r] * t[:, None]
         rgb, sigma = model.grid(pts, directions[r].expand(n, 3))
-        ref = volume_render(rgb[None], sigma[None], t[None], torch.full((1, n), step), near[:1], far[:1], background[:1])
+        ref = volume_render(
+            rgb[None], sigma[None], t[None], torch.full((1, n), step), near[:1], far[:1], background[:1]
+        )
         refs.append(ref["rgb"][0])
     torch.testing.assert_close(out["rgb"], torch.stack(refs), rtol=1e-4, atol=1e-5)
     assert out["accumulation"][2] == 0  # misses the box: background only
@@ -161,9 +169,15 @@ def test_distortion_loss_against_the_double_sum():
     expected = 0.0
     for r in range(4):
         wr, tr, dr = w[ray == r].double(), t[ray == r].double(), delta[ray == r].double()
-        expected += float((wr[:, None] * wr[None, :] * (tr[:, None] - tr[None, :]).abs()).sum() + (wr * wr * dr).sum() / 3)
+        expected += float(
+            (wr[:, None] * wr[None, :] * (tr[:, None] - tr[None, :]).abs()).sum() + (wr * wr * dr).sum() / 3
+        )
     assert float(distortion_loss(w, t, delta, ray, 4)) == pytest.approx(expected / 4, rel=1e-5)
     # a thin opaque surface costs less than the same weight spread over a slab
-    thin = distortion_loss(torch.tensor([0.9]), torch.tensor([1.0]), torch.tensor([0.01]), torch.zeros(1, dtype=torch.long), 1)
-    slab = distortion_loss(torch.full((9,), 0.1), torch.linspace(0.9, 1.1, 9), torch.full((9,), 0.025), torch.zeros(9, dtype=torch.long), 1)
+    thin = distortion_loss(
+        torch.tensor([0.9]), torch.tensor([1.0]), torch.tensor([0.01]), torch.zeros(1, dtype=torch.long), 1
+    )
+    slab = distortion_loss(
+        torch.full((9,), 0.1), torch.linspace(0.9, 1.1, 9), torch.full((9,), 0.025), torch.zeros(9, dtype=torch.long), 1
+    )
     assert float(thin) < float(slab)

@@ -3,7 +3,6 @@
 import math
 
 import pytest
-
 import torch
 
 from nerftwin.field.fast import FastConfig, FastModel
@@ -30,7 +29,9 @@ def _rays(n: int = 32) -> tuple[torch.Tensor, ...]:
 def test_merged_total_variation_equals_the_separate_one_and_its_gradient():
     model = _model(tv_density=1.0, sparsity=0.0, termination=0.0)
     origins, directions, near, far, background = _rays()
-    out = model.render_rays(origins, directions, near, far, background, perturb=True, generator=torch.Generator().manual_seed(5))
+    out = model.render_rays(
+        origins, directions, near, far, background, perturb=True, generator=torch.Generator().manual_seed(5)
+    )
     out["loss_tv"].backward()
     merged_grad = model.grid.density_grid.grad.to_dense()
     # reference: replay the march's draws, then the same pairs through the dense, plain-indexing look-up

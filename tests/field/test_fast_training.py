@@ -26,7 +26,15 @@ def data(tmp_path_factory):
 
 
 def _config(**kw) -> TrainConfig:
-    base = dict(model="fast", max_steps=240, batch_size=2048, lr_decay_steps=10_000, precrop_steps=0, checkpoint_every=80, log_every=20)
+    base = dict(
+        model="fast",
+        max_steps=240,
+        batch_size=2048,
+        lr_decay_steps=10_000,
+        precrop_steps=0,
+        checkpoint_every=80,
+        log_every=20,
+    )
     base.update(kw)
     return TrainConfig(**base)
 

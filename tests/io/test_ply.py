@@ -12,7 +12,10 @@ def _cloud(n: int = 50, seed: int = 0) -> PointCloud:
         xyz=rng.normal(size=(n, 3)),
         rgb=rng.integers(0, 256, size=(n, 3)).astype(np.uint8),
         normals=rng.normal(size=(n, 3)),
-        extra={"label": rng.integers(0, 5, size=n).astype(np.int32), "relevancy": rng.uniform(size=n).astype(np.float32)},
+        extra={
+            "label": rng.integers(0, 5, size=n).astype(np.int32),
+            "relevancy": rng.uniform(size=n).astype(np.float32),
+        },
     )
 
 
@@ -34,8 +37,10 @@ def test_binary_round_trip_keeps_everything(tmp_path):
 
 
 def test_ascii_ply_with_float_colours_is_read(tmp_path):
-    data = np.array([(1.0, 2.0, 3.0, 1.0, 0.5, 0.0), (4.0, 5.0, 6.0, 0.0, 0.0, 1.0)],
-                    dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("red", "f4"), ("green", "f4"), ("blue", "f4")])
+    data = np.array(
+        [(1.0, 2.0, 3.0, 1.0, 0.5, 0.0), (4.0, 5.0, 6.0, 0.0, 0.0, 1.0)],
+        dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("red", "f4"), ("green", "f4"), ("blue", "f4")],
+    )
     PlyData([PlyElement.describe(data, "vertex")], text=True).write(str(tmp_path / "a.ply"))
     cloud = read_ply(tmp_path / "a.ply")
     np.testing.assert_allclose(cloud.xyz, [[1, 2, 3], [4, 5, 6]])
@@ -76,8 +81,10 @@ def test_a_negative_element_count_is_refused_not_a_crash(tmp_path):
 
     path = tmp_path / "negative.ply"
     path.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex -1\nend_header\n" + b"\x00" * 12)
-    code = ("from nerftwin.errors import FormatError\nfrom nerftwin.io.ply import read_ply\n"
-            f"try:\n    read_ply({str(path)!r})\nexcept FormatError as e:\n    print('refused:', e)\n")
+    code = (
+        "from nerftwin.errors import FormatError\nfrom nerftwin.io.ply import read_ply\n"
+        f"try:\n    read_ply({str(path)!r})\nexcept FormatError as e:\n    print('refused:', e)\n"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, (done.returncode, done.stderr)
     assert "refused:" in done.stdout and "negative count -1" in done.stdout

@@ -23,7 +23,9 @@ def test_fox_instant_ngp_with_distortion():
     data = load_dataset(shared_capture("fox"), missing_images="drop")
     assert data.cameras.camera_model == "OPENCV"
     assert len(data) == 50 and len(data.metadata["dropped_missing"]) == 17
-    np.testing.assert_allclose(data.cameras.distortion[0, [0, 1, 4, 5]], [0.0578421, -0.0805099, -0.000980296, 0.00015575])
+    np.testing.assert_allclose(
+        data.cameras.distortion[0, [0, 1, 4, 5]], [0.0578421, -0.0805099, -0.000980296, 0.00015575]
+    )
     assert data.image(0).shape == (1920, 1080, 3)
     np.testing.assert_allclose(data.scene_box, [[-2 / 0.33] * 3, [2 / 0.33] * 3])
 

@@ -3,11 +3,11 @@ import json
 import numpy as np
 import pytest
 
+from nerftwin.cameras import Cameras, look_at
 from nerftwin.errors import FormatError, InputError, UnsafePathError
 from nerftwin.io.images import write_image
 from nerftwin.io.paths import resolve_inside
 from nerftwin.io.transforms import read_blender, read_transforms, write_blender, write_transforms
-from nerftwin.cameras import Cameras, look_at
 
 
 def _cameras(n: int = 3, distortion: bool = False, shared: bool = True) -> Cameras:
@@ -29,8 +29,14 @@ def _write_images(root, n, size=(24, 32)):
 def test_nerfstudio_round_trip(tmp_path, distortion, shared):
     cams = _cameras(3, distortion, shared)
     names = _write_images(tmp_path, 3)
-    write_transforms(tmp_path / "transforms.json", cams, names, mask_paths=[None, "masks/m1.png", None],
-                     extra={"metric": True}, frame_extras=[{"sharpness": float(i)} for i in range(3)])
+    write_transforms(
+        tmp_path / "transforms.json",
+        cams,
+        names,
+        mask_paths=[None, "masks/m1.png", None],
+        extra={"metric": True},
+        frame_extras=[{"sharpness": float(i)} for i in range(3)],
+    )
     raw = json.loads((tmp_path / "transforms.json").read_text())
     assert ("fl_x" in raw) == shared  # shared intrinsics at the top level, else per frame
     data = read_transforms(tmp_path / "transforms.json")
@@ -51,7 +57,9 @@ def test_instant_ngp_keys(tmp_path):
         "aabb_scale": 2,
         "scale": 0.5,
         "offset": [0.5, 0.6, 0.5],
-        "frames": [{"file_path": n, "sharpness": 10.0 + i, "transform_matrix": np.eye(4).tolist()} for i, n in enumerate(names)],
+        "frames": [
+            {"file_path": n, "sharpness": 10.0 + i, "transform_matrix": np.eye(4).tolist()} for i, n in enumerate(names)
+        ],
     }
     (tmp_path / "transforms.json").write_text(json.dumps(doc))
     data = read_transforms(tmp_path / "transforms.json")
@@ -66,8 +74,12 @@ def test_instant_ngp_keys(tmp_path):
 def test_split_filenames(tmp_path):
     cams = _cameras(4)
     names = _write_images(tmp_path, 4)
-    write_transforms(tmp_path / "transforms.json", cams, names,
-                     extra={"train_filenames": names[1:], "val_filenames": names[:1], "test_filenames": ["./" + names[0]]})
+    write_transforms(
+        tmp_path / "transforms.json",
+        cams,
+        names,
+        extra={"train_filenames": names[1:], "val_filenames": names[:1], "test_filenames": ["./" + names[0]]},
+    )
     data = read_transforms(tmp_path / "transforms.json")
     assert data.splits["train"].tolist() == [1, 2, 3] and data.splits["test"].tolist() == [0]
 
@@ -94,13 +106,26 @@ def test_malformed_files(tmp_path):
     path.write_text(json.dumps({"frames": []}))
     with pytest.raises(FormatError, match="no frames"):
         read_transforms(path)
-    path.write_text(json.dumps({"fl_x": 1, "w": 2, "h": 2, "frames": [{"file_path": "a.png", "transform_matrix": [[1, 2]]}]}))
+    path.write_text(
+        json.dumps({"fl_x": 1, "w": 2, "h": 2, "frames": [{"file_path": "a.png", "transform_matrix": [[1, 2]]}]})
+    )
     with pytest.raises(FormatError, match="shape"):
         read_transforms(path)
-    path.write_text(json.dumps({"fl_x": 1, "w": 2, "h": 2, "frames": [{"file_path": "a.png", "transform_matrix": [[float("nan")] * 4] * 4}]}))
+    path.write_text(
+        json.dumps(
+            {
+                "fl_x": 1,
+                "w": 2,
+                "h": 2,
+                "frames": [{"file_path": "a.png", "transform_matrix": [[float("nan")] * 4] * 4}],
+            }
+        )
+    )
     with pytest.raises(FormatError, match="NaN"):
         read_transforms(path)
-    path.write_text(json.dumps({"w": 2, "h": 2, "frames": [{"file_path": "a.png", "transform_matrix": np.eye(4).tolist()}]}))
+    path.write_text(
+        json.dumps({"w": 2, "h": 2, "frames": [{"file_path": "a.png", "transform_matrix": np.eye(4).tolist()}]})
+    )
     with pytest.raises(FormatError, match="focal"):
         read_transforms(path)
 
@@ -124,4 +149,6 @@ def test_blender_round_trip_and_extensionless_paths(tmp_path):
 
 def test_blender_writer_refuses_what_it_cannot_express(tmp_path):
     with pytest.raises(InputError, match="principal point"):
-        write_blender(tmp_path, Cameras(np.eye(4), 40.0, 40.0, 10.0, 12.0, 32, 24), [tmp_path / "a.png"], {"train": np.array([0])})
+        write_blender(
+            tmp_path, Cameras(np.eye(4), 40.0, 40.0, 10.0, 12.0, 32, 24), [tmp_path / "a.png"], {"train": np.array([0])}
+        )

@@ -13,7 +13,12 @@ from nerftwin.synthetic.clouds import tabletop_cloud
 
 
 def nerftwin(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *args], capture_output=True, text=True, env={"COLUMNS": "200", "PATH": ""})
+    return subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", *args],
+        capture_output=True,
+        text=True,
+        env={"COLUMNS": "200", "PATH": ""},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -63,9 +68,28 @@ def test_isolate_takes_the_papers_thresholds_and_options(cloud_file, tmp_path):
     small = tmp_path / "small.ply"  # these ranges keep this screen's green: cluster a small cloud
     write_ply(small, truth.cloud.subset(slice(0, 15_000)))
     out = tmp_path / "paper"
-    result = nerftwin("isolate", str(small), "-o", str(out), "--hsv-lower", "66,24,141", "--hsv-upper", "101,67,206",
-                      "--eps", "0.02", "--min-points", "10", "--recover", "radius", "--recover-radius", "0.02", "--objects", "largest",
-                      "--min-object-points", "50")
+    result = nerftwin(
+        "isolate",
+        str(small),
+        "-o",
+        str(out),
+        "--hsv-lower",
+        "66,24,141",
+        "--hsv-upper",
+        "101,67,206",
+        "--eps",
+        "0.02",
+        "--min-points",
+        "10",
+        "--recover",
+        "radius",
+        "--recover-radius",
+        "0.02",
+        "--objects",
+        "largest",
+        "--min-object-points",
+        "50",
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert [summary["hsv"][k] for k in ("h", "s", "v", "auto")] == [[66, 101], [24, 67], [141, 206], False]

@@ -31,7 +31,11 @@ def test_labels_kinds_and_sizes(truth):
 
 
 def test_deterministic_and_seeded():
-    a, b, c = tabletop_cloud(n_points=5000, seed=1), tabletop_cloud(n_points=5000, seed=1), tabletop_cloud(n_points=5000, seed=2)
+    a, b, c = (
+        tabletop_cloud(n_points=5000, seed=1),
+        tabletop_cloud(n_points=5000, seed=1),
+        tabletop_cloud(n_points=5000, seed=2),
+    )
     np.testing.assert_array_equal(a.cloud.xyz, b.cloud.xyz)
     np.testing.assert_array_equal(a.cloud.rgb, b.cloud.rgb)
     assert len(a.cloud) != len(c.cloud) or not np.array_equal(a.cloud.xyz, c.cloud.xyz)

@@ -39,7 +39,9 @@ def _blobs(seed: int = 0) -> np.ndarray:
 
 def test_reference_hand_example():
     # two groups of three points 1 cm apart and one far point; ε = 1.5 cm, MinPts = 3 (itself included)
-    xyz = np.array([[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0], [1, 0, 0], [1.01, 0, 0], [1.02, 0, 0], [5, 0, 0]], dtype=float)
+    xyz = np.array(
+        [[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0], [1, 0, 0], [1.01, 0, 0], [1.02, 0, 0], [5, 0, 0]], dtype=float
+    )
     np.testing.assert_array_equal(dbscan_reference(xyz, 0.015, 3), [0, 0, 0, 1, 1, 1, NOISE])
     np.testing.assert_array_equal(dbscan(xyz, 0.015, 3), [0, 0, 0, 1, 1, 1, NOISE])
     # MinPts 4: no point has four neighbours, everything is noise

@@ -52,7 +52,19 @@ def test_paper_thresholds_are_accepted_exactly_as_written():
 
 
 def test_mask_bounds_are_inclusive():
-    hsv = np.array([[66, 24, 141], [101, 67, 206], [65, 40, 180], [102, 40, 180], [80, 23, 180], [80, 68, 180], [80, 40, 140], [80, 40, 207]], dtype=np.uint8)
+    hsv = np.array(
+        [
+            [66, 24, 141],
+            [101, 67, 206],
+            [65, 40, 180],
+            [102, 40, 180],
+            [80, 23, 180],
+            [80, 68, 180],
+            [80, 40, 140],
+            [80, 40, 207],
+        ],
+        dtype=np.uint8,
+    )
     np.testing.assert_array_equal(hsv_mask(hsv, PAPER), [True, True, False, False, False, False, False, False])
 
 
@@ -67,7 +79,9 @@ def test_background_mask_on_rgb():
 
 def test_hue_range_wraps_around():
     red = HSVRange(h=(170, 8), s=(100, 255), v=(50, 255))
-    hsv = np.array([[175, 200, 200], [3, 200, 200], [0, 200, 200], [179, 200, 200], [90, 200, 200], [9, 200, 200]], dtype=np.uint8)
+    hsv = np.array(
+        [[175, 200, 200], [3, 200, 200], [0, 200, 200], [179, 200, 200], [90, 200, 200], [9, 200, 200]], dtype=np.uint8
+    )
     np.testing.assert_array_equal(hsv_mask(hsv, red), [True, True, True, True, False, False])
 
 

@@ -107,7 +107,13 @@ def test_given_paper_thresholds_are_used_as_written(tabletop):
 def _two_plates() -> tuple[np.ndarray, np.ndarray]:
     g = np.arange(0.0, 0.1, 0.002)
     plate = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
-    xyz = np.concatenate([np.column_stack([plate, np.zeros(len(plate))]), np.column_stack([plate, np.full(len(plate), 0.03)]), [[0.05, 0.05, 0.015]]])
+    xyz = np.concatenate(
+        [
+            np.column_stack([plate, np.zeros(len(plate))]),
+            np.column_stack([plate, np.full(len(plate), 0.03)]),
+            [[0.05, 0.05, 0.015]],
+        ]
+    )
     rgb = np.tile(np.array([[200, 30, 30]], dtype=np.uint8), (len(xyz), 1))
     return xyz, rgb
 
@@ -151,19 +157,25 @@ def _with_floor_bridge_and_leak(truth: SyntheticCloud) -> tuple[np.ndarray, np.n
     xyz, rgb = truth.cloud.xyz.astype(np.float64), truth.cloud.rgb
     a, b = np.array([-0.12, -0.05]), np.array([0.02, -0.15])  # the two parts' centres on the floor (scenes.py)
     u = rng.random(4000)
-    strip = np.column_stack([a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1]) + rng.normal(0, 0.01, 4000), rng.normal(0, 0.001, 4000)])
-    leak = np.column_stack([rng.uniform(-0.3, 0.3, 3000), rng.uniform(-0.3, 0.3, 3000), -0.04 + rng.normal(0, 0.002, 3000)])
+    strip = np.column_stack(
+        [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1]) + rng.normal(0, 0.01, 4000), rng.normal(0, 0.001, 4000)]
+    )
+    leak = np.column_stack(
+        [rng.uniform(-0.3, 0.3, 3000), rng.uniform(-0.3, 0.3, 3000), -0.04 + rng.normal(0, 0.002, 3000)]
+    )
     extra = np.concatenate([strip, leak])
     colours = np.concatenate([np.full((4000, 3), 40), np.full((3000, 3), 150)]).astype(np.uint8)
     added = np.zeros(len(xyz) + len(extra), dtype=bool)
-    added[len(xyz):] = True
+    added[len(xyz) :] = True
     return np.concatenate([xyz, extra]), np.concatenate([rgb, colours]), added
 
 
 def test_drop_on_planes_keeps_shadows_and_leaks_out_of_the_objects(tabletop):
     xyz, rgb, added = _with_floor_bridge_and_leak(tabletop)
     plain = isolate_objects(xyz, rgb, IsolateConfig())
-    assert plain.n_objects != 4 or (plain.objects[added] != NOISE).any()  # the strip bridges two parts or the leak is an object
+    assert (
+        plain.n_objects != 4 or (plain.objects[added] != NOISE).any()
+    )  # the strip bridges two parts or the leak is an object
     dropped = isolate_objects(xyz, rgb, IsolateConfig(drop_on_planes=True))
     assert (dropped.objects[added] == NOISE).all()
     left_out = dropped.on_plane | dropped.shaded  # the dark strip is the floor in shadow, or else on the floor's plane
@@ -173,7 +185,11 @@ def test_drop_on_planes_keeps_shadows_and_leaks_out_of_the_objects(tabletop):
     scores = _scores(tabletop, dropped.objects[:n])
     assert set(scores) == {tabletop.name(k) for k in tabletop.object_labels}
     for name, (precision, recall) in scores.items():
-        assert precision >= 0.98 and recall >= 0.85, (name, precision, recall)  # the band along the floor costs some recall
+        assert precision >= 0.98 and recall >= 0.85, (
+            name,
+            precision,
+            recall,
+        )  # the band along the floor costs some recall
 
 
 def _two_dense_balls_with_a_skin(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -197,9 +213,13 @@ def test_eps_from_density_splits_what_the_papers_eps_merges():
 
     xyz, rgb, ball = _two_dense_balls_with_a_skin()
     base = dict(hsv_lower=(60, 200, 200), hsv_upper=(61, 201, 201), recover="none", outlier_factor=0.0)
-    assert isolate_objects(xyz, rgb, IsolateConfig(**base)).n_objects == 1  # ε = 2 cm bridges the 1.2 cm gap through the skins
+    assert (
+        isolate_objects(xyz, rgb, IsolateConfig(**base)).n_objects == 1
+    )  # ε = 2 cm bridges the 1.2 cm gap through the skins
     dense = isolate_objects(xyz, rgb, IsolateConfig(**base, eps_density=2.5))
-    reference = np.median(np.sort(np.linalg.norm(xyz[:2000, None] - xyz[None, :2000], axis=2), axis=1)[:, 9])  # brute force: 10 points, itself first
+    reference = np.median(
+        np.sort(np.linalg.norm(xyz[:2000, None] - xyz[None, :2000], axis=2), axis=1)[:, 9]
+    )  # brute force: 10 points, itself first
     sample = neighbour_distance(xyz[:2000], 10, max_samples=10_000)  # all 2000: exact
     assert sample == pytest.approx(reference, rel=1e-9)
     assert dense.eps == pytest.approx(2.5 * neighbour_distance(xyz, 10), rel=1e-9) and dense.eps < 0.01
@@ -208,6 +228,8 @@ def test_eps_from_density_splits_what_the_papers_eps_merges():
     majority = [np.bincount(dense.objects[(ball == k) & surface & (dense.objects >= 0)]).argmax() for k in (0, 1)]
     assert majority[0] != majority[1]
     for k in (0, 1):
-        assert (dense.objects[(ball == k) & surface] == majority[k]).mean() > 0.99  # the skins are noise (no recovery here)
+        assert (
+            dense.objects[(ball == k) & surface] == majority[k]
+        ).mean() > 0.99  # the skins are noise (no recovery here)
     with pytest.raises(InputError, match="eps-density"):
         IsolateConfig(eps_density=-1.0).validate()

@@ -82,15 +82,21 @@ def test_radius_rule_agrees_with_brute_force():
     objects = np.full(len(xyz), NOISE)
     objects[:200] = rng.integers(0, 3, 200)
     candidates = rng.uniform(size=len(xyz)) < 0.7
-    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02, candidates), _brute_force_recovery(xyz, objects, 0.02, candidates))
-    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.03), _brute_force_recovery(xyz, objects, 0.03, np.ones(len(xyz), bool)))
+    np.testing.assert_array_equal(
+        recover_radius(xyz, objects, 0.02, candidates), _brute_force_recovery(xyz, objects, 0.02, candidates)
+    )
+    np.testing.assert_array_equal(
+        recover_radius(xyz, objects, 0.03), _brute_force_recovery(xyz, objects, 0.03, np.ones(len(xyz), bool))
+    )
 
 
 def test_radius_rule_hand_example():
     # object points at x = 0 and 0.01; a chain of free points at 0.025, 0.04, 0.055 and one at 0.2
     xyz = np.array([[0, 0, 0], [0.01, 0, 0], [0.025, 0, 0], [0.04, 0, 0], [0.055, 0, 0], [0.2, 0, 0]], dtype=float)
     objects = np.array([0, 0, NOISE, NOISE, NOISE, NOISE])
-    np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02), [0, 0, 0, NOISE, NOISE, NOISE])  # the paper: one round
+    np.testing.assert_array_equal(
+        recover_radius(xyz, objects, 0.02), [0, 0, 0, NOISE, NOISE, NOISE]
+    )  # the paper: one round
     np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02, steps=2), [0, 0, 0, 0, NOISE, NOISE])
     np.testing.assert_array_equal(recover_radius(xyz, objects, 0.02, steps=0), [0, 0, 0, 0, 0, NOISE])  # until stable
     # a recovered point joins the nearest object: objects 0 at x = 0 and 1 at x = 0.06
@@ -120,7 +126,9 @@ def test_plane_rule_recovers_a_stripe_but_not_the_floor():
     floor = np.concatenate([which == 0, np.zeros(n, bool)])
     assert (ours[on_cylinder] == 0).all()  # the whole stripe is back
     assert (ours[floor] == NOISE).all()  # and no floor point
-    assert (paper[on_cylinder] == 0).all() and (paper[floor] == 0).sum() > 20  # the paper's rule takes the floor ring within τ (about 6000 × π (5.5² − 3.5²) cm² ≈ 34 points)
+    assert (paper[on_cylinder] == 0).all() and (
+        paper[floor] == 0
+    ).sum() > 20  # the paper's rule takes the floor ring within τ (about 6000 × π (5.5² − 3.5²) cm² ≈ 34 points)
 
 
 def test_recovery_errors():
@@ -140,15 +148,17 @@ def test_feet_stand_raised_under_the_part_by_hand():
     # A wall of object 0 in the plane x = 0, from just above the band (z 9 mm) to 3 cm, points 2 mm apart.
     y, z = np.meshgrid(np.arange(0.0, 0.04, 0.002), np.arange(0.009, 0.03, 0.002))
     wall = np.c_[np.zeros(y.size), y.ravel(), z.ravel()]
-    probes = np.array([
-        [0.0005, 0.02, 0.005],  # under the wall, 2.5 σ up: its foot
-        [0.004, 0.02, 0.005],  # 4 mm out along the floor: within 3 σ = 6 mm (more than 2 spacings = 4 mm)
-        [0.0005, 0.02, 0.003],  # 1.5 σ up: as likely the floor's own noise
-        [0.015, 0.02, 0.006],  # 15 mm out: a floor point, however high
-        [0.0, 0.02, -0.006],  # under the floor, the other side
-    ])
+    probes = np.array(
+        [
+            [0.0005, 0.02, 0.005],  # under the wall, 2.5 σ up: its foot
+            [0.004, 0.02, 0.005],  # 4 mm out along the floor: within 3 σ = 6 mm (more than 2 spacings = 4 mm)
+            [0.0005, 0.02, 0.003],  # 1.5 σ up: as likely the floor's own noise
+            [0.015, 0.02, 0.006],  # 15 mm out: a floor point, however high
+            [0.0, 0.02, -0.006],  # under the floor, the other side
+        ]
+    )
     xyz = np.concatenate([wall, probes])
     objects = np.r_[np.zeros(len(wall)), np.full(len(probes), NOISE)].astype(np.int64)
     candidates = np.r_[np.zeros(len(wall), bool), np.ones(len(probes), bool)]
     out = recover_feet(xyz, objects, [floor], candidates, tau=0.02)
-    assert out[len(wall):].tolist() == [0, 0, NOISE, NOISE, NOISE]
+    assert out[len(wall) :].tolist() == [0, 0, NOISE, NOISE, NOISE]

@@ -22,16 +22,31 @@ from nerftwin.synthetic.scenes import BACKDROPS
 GREEN = BACKDROPS["green"]
 
 
-def _scene(parts: list[SceneObject], backdrop: tuple[float, float, float] = GREEN, floor_bands: list[ColourBand] | None = None) -> Scene:
-    floor = SceneObject("floor", "backdrop", backdrop, [Box((0.0, 0.0, -0.01), (0.25, 0.25, 0.01), faces=("+z",))], bands=floor_bands or [])
+def _scene(
+    parts: list[SceneObject], backdrop: tuple[float, float, float] = GREEN, floor_bands: list[ColourBand] | None = None
+) -> Scene:
+    floor = SceneObject(
+        "floor",
+        "backdrop",
+        backdrop,
+        [Box((0.0, 0.0, -0.01), (0.25, 0.25, 0.01), faces=("+z",))],
+        bands=floor_bands or [],
+    )
     wall = SceneObject("wall", "backdrop", backdrop, [Box((0.0, 0.26, 0.15), (0.25, 0.01, 0.15), faces=("-y",))])
     box = np.array([[-0.25, -0.25, -0.02], [0.25, 0.27, 0.3]])
     return Scene("test", [floor, wall] + parts, background=(0.8, 0.8, 0.8), scene_box=box, texture_cell=0.02)
 
 
 def _cloud(scene: Scene, seed: int = 0, noise: float = 0.001):
-    return export_like_cloud(scene, 150_000.0, position_noise=noise, light_ratio=2.0, light_axis=(0.6, 0.8, 0.0),
-                             clump_box=((-0.2, -0.2, 0.12), (0.2, 0.2, 0.25)), seed=seed)
+    return export_like_cloud(
+        scene,
+        150_000.0,
+        position_noise=noise,
+        light_ratio=2.0,
+        light_axis=(0.6, 0.8, 0.0),
+        clump_box=((-0.2, -0.2, 0.12), (0.2, 0.2, 0.25)),
+        seed=seed,
+    )
 
 
 def _cylinder(name: str, centre: tuple[float, float], bands: list[ColourBand], colour=(0.15, 0.25, 0.8)) -> SceneObject:
@@ -65,11 +80,16 @@ def test_one_stripe_wider_than_eps_cuts_a_cylinder_and_the_rejoin_makes_it_whole
     _check(truth)  # and with the defaults (auto HSV)
     assert len(joins) == 1 and len(joins[0].clusters) == 2 and joins[0].object == 0
     side = 2 * np.pi * 0.03 * 0.1
-    assert joins[0].n_linking > 0.5 * int((truth.label == 3).sum()) * (2 * np.pi * 0.03 * 0.03) / (side + np.pi * 0.03**2)  # most of the stripe
+    assert joins[0].n_linking > 0.5 * int((truth.label == 3).sum()) * (2 * np.pi * 0.03 * 0.03) / (
+        side + np.pi * 0.03**2
+    )  # most of the stripe
 
 
 def test_two_stripes_cut_a_part_in_three_and_it_comes_back_whole():
-    bands = [ColourBand(axis=2, lo=0.01, hi=0.04, colour=GREEN), ColourBand(axis=2, lo=0.055, hi=0.085, colour=GREEN)]  # 3 cm each
+    bands = [
+        ColourBand(axis=2, lo=0.01, hi=0.04, colour=GREEN),
+        ColourBand(axis=2, lo=0.055, hi=0.085, colour=GREEN),
+    ]  # 3 cm each
     truth = _cloud(_scene([_cylinder("two_stripes", (0.0, 0.0), bands)]), seed=1)
     joins = _cut_then_rejoined(truth, "two_stripes")
     assert sum(len(j.clusters) for j in joins) == 3 and {j.object for j in joins} == {0}  # three pieces, one object
@@ -78,8 +98,13 @@ def test_two_stripes_cut_a_part_in_three_and_it_comes_back_whole():
 
 def test_a_stripe_at_45_degrees_does_not_split_a_box():
     direction = tuple(np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0))
-    box = SceneObject("slanted", "object", (0.8, 0.2, 0.1), [Box((0.0, 0.0, 0.04), (0.05, 0.03, 0.04))],
-                      bands=[ColourBand(axis=2, lo=0.015, hi=0.04, colour=GREEN, direction=direction)])
+    box = SceneObject(
+        "slanted",
+        "object",
+        (0.8, 0.2, 0.1),
+        [Box((0.0, 0.0, 0.04), (0.05, 0.03, 0.04))],
+        bands=[ColourBand(axis=2, lo=0.015, hi=0.04, colour=GREEN, direction=direction)],
+    )
     truth = _cloud(_scene([box]), seed=2)
     painted = np.all(np.isclose(truth.scene.objects[2].albedo(truth.surface[truth.label == 3]), GREEN), axis=1)
     assert 0.1 < painted.mean() < 0.5  # the stripe is really there, across the part
@@ -90,8 +115,13 @@ def test_a_stripe_at_45_degrees_does_not_split_a_box():
 def test_a_bar_painted_further_than_the_chain_reaches_comes_back_whole(monkeypatch):
     # A bar lying on the floor, its last 10 cm backdrop green: more than the chain's (1 + CHAIN_STEPS) τ.
     assert (1 + CHAIN_STEPS) * 0.02 < 0.10
-    bar = SceneObject("bar", "object", (0.8, 0.3, 0.1), [Box((0.0, 0.0, 0.008), (0.1, 0.008, 0.008))],
-                      bands=[ColourBand(axis=0, lo=0.0, hi=0.2, colour=GREEN)])
+    bar = SceneObject(
+        "bar",
+        "object",
+        (0.8, 0.3, 0.1),
+        [Box((0.0, 0.0, 0.008), (0.1, 0.008, 0.008))],
+        bands=[ColourBand(axis=0, lo=0.0, hi=0.2, colour=GREEN)],
+    )
     truth = _cloud(_scene([bar]), seed=3, noise=0.0005)
     painted = np.all(np.isclose(truth.scene.objects[2].albedo(truth.surface[truth.label == 3]), GREEN), axis=1)
     assert 0.4 < painted.mean() < 0.6
@@ -111,7 +141,11 @@ def test_absorb_painted_by_hand():
     # Object 0: a 10 × 10 patch at z = 0 (5 mm spacing); object 1: one at x ≥ 0.2. Painted (backdrop-coloured)
     # sheets: A touches object 0 only; B touches both; C touches object 0 but has more points than it.
     grid = np.stack(np.meshgrid(np.arange(10), np.arange(10)), -1).reshape(-1, 2) * 0.005
-    flat = lambda x0, n=10: np.c_[np.stack(np.meshgrid(np.arange(n), np.arange(10)), -1).reshape(-1, 2) * 0.005 + [x0, 0], np.zeros(n * 10)]
+
+    def flat(x0, n=10):
+        xy = np.stack(np.meshgrid(np.arange(n), np.arange(10)), -1).reshape(-1, 2) * 0.005 + [x0, 0]
+        return np.c_[xy, np.zeros(n * 10)]
+
     obj0, obj1 = np.c_[grid, np.zeros(100)], np.c_[grid + [0.2, 0], np.zeros(100)]
     a = flat(0.05, 4) + [0, 0, 0.0]  # x 0.05..0.065, next to object 0
     b = flat(0.1, 20) + [0, 0, 0.0]  # x 0.10..0.195: from object 0's reach to object 1's
@@ -139,7 +173,9 @@ def test_two_parts_3cm_apart_with_a_green_band_between_them_on_the_floor_stay_tw
     floor_band = [ColourBand(axis=0, lo=-0.015, hi=0.015, colour=GREEN)]
     truth = _cloud(_scene([left, right], floor_bands=floor_band), seed=3)
     no_planes = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, IsolateConfig(max_planes=0))
-    assert score_isolation(no_planes.objects, truth)["n_found"] == 1  # a rejoin over the floor's green joins them: the trap is real
+    assert (
+        score_isolation(no_planes.objects, truth)["n_found"] == 1
+    )  # a rejoin over the floor's green joins them: the trap is real
     score = _check(truth)
     assert score["n_found"] == 2 and all(len(j.clusters) == 2 for j in score["result"].rejoins)
 
@@ -147,8 +183,12 @@ def test_two_parts_3cm_apart_with_a_green_band_between_them_on_the_floor_stay_tw
 @pytest.mark.parametrize("name", ["white", "grey", "black"])
 def test_hueless_backdrops_are_recognised_and_a_striped_part_isolated(name):
     colour = BACKDROPS[name]
-    parts = [_cylinder("striped", (-0.06, 0.0), [ColourBand(axis=2, lo=0.04, hi=0.065, colour=colour)], colour=(0.2, 0.4, 0.85)),
-             SceneObject("box", "object", (0.85, 0.55, 0.1), [Box((0.07, 0.0, 0.03), (0.03, 0.03, 0.03), yaw=0.4)])]
+    parts = [
+        _cylinder(
+            "striped", (-0.06, 0.0), [ColourBand(axis=2, lo=0.04, hi=0.065, colour=colour)], colour=(0.2, 0.4, 0.85)
+        ),
+        SceneObject("box", "object", (0.85, 0.55, 0.1), [Box((0.07, 0.0, 0.03), (0.03, 0.03, 0.03), yaw=0.4)]),
+    ]
     truth = _cloud(_scene(parts, backdrop=colour), seed=4)
     score = _check(truth)
     assert score["result"].backdrop_kind == name
@@ -160,9 +200,13 @@ def test_rejoin_by_hand_links_only_through_dense_linking_points():
     grid = np.stack(np.meshgrid(np.arange(11) * 0.002, np.arange(11) * 0.002), -1).reshape(-1, 2)
     flat = lambda x0: np.column_stack([grid[:, 0] + x0, grid[:, 1], np.zeros(len(grid))])  # noqa: E731
     a, b = flat(0.0), flat(0.05)
-    bridge = np.column_stack([np.linspace(0.022, 0.048, 14).repeat(11), np.tile(grid[:11, 0], 14), np.zeros(154)])  # a dense strip between
+    bridge = np.column_stack(
+        [np.linspace(0.022, 0.048, 14).repeat(11), np.tile(grid[:11, 0], 14), np.zeros(154)]
+    )  # a dense strip between
     xyz = np.concatenate([a, b, bridge])
-    objects = np.concatenate([np.zeros(121), np.ones(121), np.zeros(77), np.ones(77)]).astype(np.int64)  # the strip half to each
+    objects = np.concatenate([np.zeros(121), np.ones(121), np.zeros(77), np.ones(77)]).astype(
+        np.int64
+    )  # the strip half to each
     linking = np.arange(len(xyz)) >= 242
     clustered = ~linking
     out, joins = rejoin_objects(xyz, objects, linking, clustered, 0.02, 10)
@@ -183,13 +227,22 @@ def test_the_object_preset_isolates_a_product_from_a_white_turntable_and_its_sha
 
     white = BACKDROPS["white"]
     turntable = SceneObject("turntable", "backdrop", white, [Cylinder((0.0, 0.0, 0.01), 0.12, 0.01)])
-    product = SceneObject("product", "object", (0.75, 0.3, 0.1), [Box((0.0, 0.0, 0.05), (0.03, 0.02, 0.03), yaw=0.3)],
-                          bands=[ColourBand(axis=2, lo=0.035, hi=0.06, colour=white)])  # a white label around it
+    product = SceneObject(
+        "product",
+        "object",
+        (0.75, 0.3, 0.1),
+        [Box((0.0, 0.0, 0.05), (0.03, 0.02, 0.03), yaw=0.3)],
+        bands=[ColourBand(axis=2, lo=0.035, hi=0.06, colour=white)],
+    )  # a white label around it
     scene = _scene([product], backdrop=white)
     scene.objects.insert(2, turntable)
-    truth = export_like_cloud(scene, 150_000.0, position_noise=0.001, contact_shadow=0.5, shadow_length=0.02, light_ratio=2.0, seed=6)
+    truth = export_like_cloud(
+        scene, 150_000.0, position_noise=0.001, contact_shadow=0.5, shadow_length=0.02, light_ratio=2.0, seed=6
+    )
     preset = PRESETS["object"]
-    config = IsolateConfig(objects=preset["objects"], drop_on_planes=preset["drop_on_planes"], eps_density=preset["eps_density"])
+    config = IsolateConfig(
+        objects=preset["objects"], drop_on_planes=preset["drop_on_planes"], eps_density=preset["eps_density"]
+    )
     result = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, config)
     assert result.backdrop_kind == "white" and result.n_objects == 1
     score = score_isolation(result.objects, truth)["objects"]["product"]

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nerftwin.evaluate.visibility import visible_mask
 from nerftwin.cameras import Cameras
+from nerftwin.evaluate.visibility import visible_mask
 from nerftwin.scene.rays import project_points
 
 
@@ -39,8 +39,27 @@ def test_visibility_keeps_points_the_depth_map_sees() -> None:
 @pytest.mark.slow
 def test_demo_finds_and_scores_every_object(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    result = subprocess.run([sys.executable, "-m", "nerftwin.cli", "demo", "-o", str(out), "--size", "128", "--views", "60",
-                             "--train-steps", "600", "--train-seconds", "0"], capture_output=True, text=True, timeout=1200)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nerftwin.cli",
+            "demo",
+            "-o",
+            str(out),
+            "--size",
+            "128",
+            "--views",
+            "60",
+            "--train-steps",
+            "600",
+            "--train-seconds",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     demo = json.loads((out / "demo.json").read_text())
     assert demo["n_registered"] >= 50  # COLMAP posed most of the video's frames

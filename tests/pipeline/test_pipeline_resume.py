@@ -19,12 +19,30 @@ EVERY = 20
 
 
 def _run_command(capture: Path, out: Path) -> list[str]:
-    return [sys.executable, "-m", "nerftwin.cli", "run", str(capture), "-o", str(out), "--until", "train", "--train-steps", str(STEPS),
-            "--checkpoint-every", str(EVERY), "--device", "cpu", "--no-report"]
+    return [
+        sys.executable,
+        "-m",
+        "nerftwin.cli",
+        "run",
+        str(capture),
+        "-o",
+        str(out),
+        "--until",
+        "train",
+        "--train-steps",
+        str(STEPS),
+        "--checkpoint-every",
+        str(EVERY),
+        "--device",
+        "cpu",
+        "--no-report",
+    ]
 
 
 def _logged_steps(out: Path) -> list[int]:
-    return [json.loads(line)["step"] for line in (out / "run" / "train_log.jsonl").read_text().splitlines() if line.strip()]
+    return [
+        json.loads(line)["step"] for line in (out / "run" / "train_log.jsonl").read_text().splitlines() if line.strip()
+    ]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
@@ -33,12 +51,16 @@ def test_killed_run_resumes_training(tmp_path: Path, sig: signal.Signals) -> Non
     write_synthetic("tabletop", capture, size=32, views=12, texture=True)
     out = tmp_path / "out"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    process = subprocess.Popen(_run_command(capture, out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        _run_command(capture, out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     checkpoint = out / "run" / "checkpoint.pt"
     deadline = time.monotonic() + 600
     while not checkpoint.is_file() and process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert process.poll() is None, f"the run ended before its first checkpoint: {process.stderr.read() if process.stderr else ''}"
+    assert process.poll() is None, (
+        f"the run ended before its first checkpoint: {process.stderr.read() if process.stderr else ''}"
+    )
     process.send_signal(sig)
     _, stderr = process.communicate(timeout=300)
     assert process.returncode != 0

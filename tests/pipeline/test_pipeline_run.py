@@ -46,7 +46,9 @@ def test_posed_input_runs_every_stage_after_poses(first_run) -> None:  # noqa: A
     assert manifest["kind"] == "posed"
     assert {s["status"] for s in manifest["stages"].values()} == {"done"}
     assert report.summary("train")["steps"] == 40
-    assert json.loads((out / "run" / "config.json").read_text())["model_config"]["sh_degree"] == 0  # tabletop: view-independent colour
+    assert (
+        json.loads((out / "run" / "config.json").read_text())["model_config"]["sh_degree"] == 0
+    )  # tabletop: view-independent colour
     # the synthetic tabletop is metric: DBSCAN used the paper's 0.02 m
     assert report.summary("isolate")["eps"] == pytest.approx(0.02)
 
@@ -63,13 +65,25 @@ def test_rerun_skips_complete_stages(first_run, capture: Path) -> None:  # noqa:
 def test_changed_option_reruns_that_stage_and_downstream_only(first_run, capture: Path) -> None:  # noqa: ANN001
     out, _ = first_run
     changed = run_pipeline(capture, out, _config(min_accumulation=0.6))
-    assert _statuses(changed) == {"train": "skipped", "eval": "skipped", "cloud": "ran", "isolate": "ran", "meshes": "ran"}
+    assert _statuses(changed) == {
+        "train": "skipped",
+        "eval": "skipped",
+        "cloud": "ran",
+        "isolate": "ran",
+        "meshes": "ran",
+    }
 
 
 def test_from_stage_forces_a_rerun(first_run, capture: Path) -> None:  # noqa: ANN001
     out, _ = first_run
     forced = run_pipeline(capture, out, _config(min_accumulation=0.6), from_stage="isolate")
-    assert _statuses(forced) == {"train": "skipped", "eval": "skipped", "cloud": "skipped", "isolate": "ran", "meshes": "ran"}
+    assert _statuses(forced) == {
+        "train": "skipped",
+        "eval": "skipped",
+        "cloud": "skipped",
+        "isolate": "ran",
+        "meshes": "ran",
+    }
 
 
 def test_until_stops_after_the_stage(capture: Path, tmp_path: Path) -> None:
@@ -113,7 +127,9 @@ def test_detect_input_kinds(capture: Path, tmp_path: Path) -> None:
         ({"eps": -1.0}, None, "--eps must be positive"),
     ],
 )
-def test_bad_requests_fail_before_any_work(capture: Path, tmp_path: Path, changes: dict, until: str | None, message: str) -> None:
+def test_bad_requests_fail_before_any_work(
+    capture: Path, tmp_path: Path, changes: dict, until: str | None, message: str
+) -> None:
     with pytest.raises(InputError, match=message):
         run_pipeline(capture, tmp_path / "out", _config(**changes), until=until)
     assert not (tmp_path / "out" / "run").exists()
@@ -157,7 +173,12 @@ def test_room_preset_removes_by_words(tmp_path: Path) -> None:
 def test_presets_fill_drop_on_planes() -> None:
     from nerftwin.pipeline.config import RunConfig, resolve
 
-    assert resolve(RunConfig(preset="tabletop")).drop_on_planes is True  # a green screen: shadows and the marker lie on the floor
+    assert (
+        resolve(RunConfig(preset="tabletop")).drop_on_planes is True
+    )  # a green screen: shadows and the marker lie on the floor
     assert resolve(RunConfig(preset="object")).drop_on_planes is False
     assert resolve(RunConfig(preset="tabletop", drop_on_planes=False)).drop_on_planes is False  # the user's word wins
-    assert resolve(RunConfig(preset="tabletop")).view_dependent is False and resolve(RunConfig(preset="object")).view_dependent is True
+    assert (
+        resolve(RunConfig(preset="tabletop")).view_dependent is False
+        and resolve(RunConfig(preset="object")).view_dependent is True
+    )

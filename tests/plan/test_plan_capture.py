@@ -22,7 +22,9 @@ def test_structured_plan_of_002():
         m = np.array(pose["transform_matrix"])
         eye = m[:3, 3]
         assert np.linalg.norm(eye - centre) == pytest.approx(1.0)
-        np.testing.assert_allclose(-m[:3, 2], (centre - eye) / np.linalg.norm(centre - eye), atol=1e-12)  # looks down -z at the centre
+        np.testing.assert_allclose(
+            -m[:3, 2], (centre - eye) / np.linalg.norm(centre - eye), atol=1e-12
+        )  # looks down -z at the centre
         assert m[2, 1] > 0  # image up points towards world +z
         elevation = np.degrees(np.arcsin((eye - centre)[2]))
         assert elevation == pytest.approx(pose["latitude_deg"])
@@ -64,10 +66,27 @@ def test_errors():
 
 
 def test_cli_capture(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "nerftwin.cli", "plan", "capture", "--bbox", "0,0,0,0.2,0.2,0.2", "-o", str(tmp_path / "poses.json"),
-                             "--csv", str(tmp_path / "poses.csv")], capture_output=True, text=True)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nerftwin.cli",
+            "plan",
+            "capture",
+            "--bbox",
+            "0,0,0,0.2,0.2,0.2",
+            "-o",
+            str(tmp_path / "poses.json"),
+            "--csv",
+            str(tmp_path / "poses.csv"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 0, result.stderr
     assert len(json.loads((tmp_path / "poses.json").read_text())["poses"]) == 108
     assert len((tmp_path / "poses.csv").read_text().splitlines()) == 109
-    bad = subprocess.run([sys.executable, "-m", "nerftwin.cli", "plan", "capture", "--bbox", "0,0,0,1,1"], capture_output=True, text=True)
+    bad = subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", "plan", "capture", "--bbox", "0,0,0,1,1"], capture_output=True, text=True
+    )
     assert bad.returncode == 1 and "--bbox must be 6" in bad.stderr

@@ -29,7 +29,9 @@ def test_grid_index_convention_and_round_trip(tmp_path):
     assert grid.density[i, j, k] == pytest.approx(x + 10 * y + 100 * z, rel=1e-6)
     back = read_density_grid(write_density_grid(tmp_path / "d.npz", grid))
     np.testing.assert_array_equal(back.density, grid.density)
-    assert back.sample(np.array([[x, y, z]]))[0] == pytest.approx(x + 10 * y + 100 * z, rel=1e-5)  # trilinear is exact on a linear field
+    assert back.sample(np.array([[x, y, z]]))[0] == pytest.approx(
+        x + 10 * y + 100 * z, rel=1e-5
+    )  # trilinear is exact on a linear field
 
 
 def test_direction_follows_the_true_axis(object_grid):
@@ -93,7 +95,12 @@ def test_errors():
 
 def test_cli_contact(tmp_path, object_grid):
     write_density_grid(tmp_path / "density.npz", object_grid)
-    run = lambda *a: subprocess.run([sys.executable, "-m", "nerftwin.cli", "plan", "contact", *a], capture_output=True, text=True)  # noqa: E731
+
+    def run(*a):
+        return subprocess.run(
+            [sys.executable, "-m", "nerftwin.cli", "plan", "contact", *a], capture_output=True, text=True
+        )
+
     result = run(str(tmp_path / "density.npz"), "-o", str(tmp_path / "waypoints.json"), "--step", "0.4")
     assert result.returncode == 0, result.stderr
     plan = json.loads((tmp_path / "waypoints.json").read_text())

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from nerftwin.capture.posing import pose_from_model
 from nerftwin.capture.poses import opencv_w2c_to_opengl_c2w, transform_points
+from nerftwin.capture.posing import pose_from_model
 from nerftwin.errors import FormatError, InputError
 from nerftwin.io.colmap import camera_parameters, copy_model, find_models, largest_model, read_colmap_model
 from nerftwin.io.images import write_image
@@ -21,13 +21,15 @@ def write_text_model(folder, n_images=2, camera="1 SIMPLE_RADIAL 64 48 50.0 32.0
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "cameras.txt").write_text(f"# cameras\n{camera}\n")
     images = [
-        f"1 1.0 0.0 0.0 0.0 0.0 0.0 2.0 1 b.png\n10.0 12.0 1 15.0 16.0 2\n",
+        "1 1.0 0.0 0.0 0.0 0.0 0.0 2.0 1 b.png\n10.0 12.0 1 15.0 16.0 2\n",
         f"2 {S} 0.0 {S} 0.0 1.0 0.0 0.0 1 a.png\n20.0 22.0 1 25.0 26.0 2\n",
     ]
     for k in range(2, n_images):
         images.append(f"{k + 1} 1.0 0.0 0.0 0.0 {0.1 * k} 0.0 2.0 1 c{k}.png\n\n")
     (folder / "images.txt").write_text("# images\n" + "".join(images))
-    (folder / "points3D.txt").write_text("# points\n1 0.1 0.2 0.3 255 128 0 0.5 1 0 2 0\n2 -1.0 0.5 4.0 10 20 30 0.25 1 1 2 1\n")
+    (folder / "points3D.txt").write_text(
+        "# points\n1 0.1 0.2 0.3 255 128 0 0.5 1 0 2 0\n2 -1.0 0.5 4.0 10 20 30 0.25 1 1 2 1\n"
+    )
     return folder
 
 
@@ -79,8 +81,16 @@ def test_the_largest_model_is_taken_not_model_0(tmp_path):
         ("PINHOLE", [10, 11, 4, 3], ("PINHOLE", 10, 11, 4, 3, [0, 0, 0, 0, 0, 0])),
         ("RADIAL", [10, 4, 3, 0.1, 0.2], ("OPENCV", 10, 10, 4, 3, [0.1, 0.2, 0, 0, 0, 0])),
         ("OPENCV", [10, 11, 4, 3, 0.1, 0.2, 0.3, 0.4], ("OPENCV", 10, 11, 4, 3, [0.1, 0.2, 0, 0, 0.3, 0.4])),
-        ("FULL_OPENCV", [10, 11, 4, 3, 0.1, 0.2, 0.3, 0.4, 0.5, 0, 0, 0], ("OPENCV", 10, 11, 4, 3, [0.1, 0.2, 0.5, 0, 0.3, 0.4])),
-        ("OPENCV_FISHEYE", [10, 11, 4, 3, 0.1, 0.2, 0.3, 0.4], ("OPENCV_FISHEYE", 10, 11, 4, 3, [0.1, 0.2, 0.3, 0.4, 0, 0])),
+        (
+            "FULL_OPENCV",
+            [10, 11, 4, 3, 0.1, 0.2, 0.3, 0.4, 0.5, 0, 0, 0],
+            ("OPENCV", 10, 11, 4, 3, [0.1, 0.2, 0.5, 0, 0.3, 0.4]),
+        ),
+        (
+            "OPENCV_FISHEYE",
+            [10, 11, 4, 3, 0.1, 0.2, 0.3, 0.4],
+            ("OPENCV_FISHEYE", 10, 11, 4, 3, [0.1, 0.2, 0.3, 0.4, 0, 0]),
+        ),
         ("RADIAL_FISHEYE", [10, 4, 3, 0.1, 0.2], ("OPENCV_FISHEYE", 10, 10, 4, 3, [0.1, 0.2, 0, 0, 0, 0])),
     ],
 )
@@ -123,7 +133,9 @@ def test_skip_sfm_writes_a_z_up_centred_dataset(tmp_path):
     model = read_colmap_model(tmp_path / "model")
     # applied_transform takes COLMAP's world (cameras and points) into the file's world
     np.testing.assert_allclose(posed.cameras.c2w, applied @ opencv_w2c_to_opengl_c2w(model.w2c), atol=1e-9)
-    np.testing.assert_allclose(read_ply(data / "sparse_pc.ply").xyz, transform_points(applied, model.points_xyz), atol=1e-5)
+    np.testing.assert_allclose(
+        read_ply(data / "sparse_pc.ply").xyz, transform_points(applied, model.points_xyz), atol=1e-5
+    )
     np.testing.assert_allclose(posed.cameras.centers.mean(axis=0), 0.0, atol=1e-9)
     up = posed.cameras.c2w[:, :3, 1].mean(axis=0)
     np.testing.assert_allclose(up / np.linalg.norm(up), [0, 0, 1], atol=1e-9)

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from nerftwin.capture.posing import pose_from_csv
 from nerftwin.capture.poses import convert_convention, read_pose_csv, write_pose_csv
+from nerftwin.capture.posing import pose_from_csv
 from nerftwin.errors import DatasetError, FormatError, InputError
 from nerftwin.io.images import write_image
 from nerftwin.io.transforms import read_transforms
@@ -34,7 +34,9 @@ def test_read_csv_by_hand(tmp_path):
     path.write_text(HEADER + f"a.png,1,2,3,0,0,{s},{s}\n# a comment\n\nb.png, 0, 0, 0, 0, 0, 0, 1\n")
     table = read_pose_csv(path)
     assert table.files == ["a.png", "b.png"] and table.lines == [2, 5] and table.intrinsics is None
-    np.testing.assert_allclose(table.c2w[0, :3, :3], [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], atol=1e-12)  # 90° about z
+    np.testing.assert_allclose(
+        table.c2w[0, :3, :3], [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], atol=1e-12
+    )  # 90° about z
     np.testing.assert_allclose(table.c2w[0, :3, 3], [1.0, 2.0, 3.0])
     np.testing.assert_allclose(table.c2w[1], np.eye(4))
 
@@ -126,11 +128,30 @@ def test_csv_intrinsics_columns_and_errors(frames):
 def test_cli_known_poses(frames):
     data, names, gt = frames
     write_pose_csv(data / "poses.csv", names, convert_convention(gt, "opengl", "ros"))
-    run = subprocess.run([sys.executable, "-m", "nerftwin.cli", "poses", str(data), "--from-csv", str(data / "poses.csv"), "--convention", "ros", "--fov-deg", "40"],
-                         capture_output=True, text=True)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nerftwin.cli",
+            "poses",
+            str(data),
+            "--from-csv",
+            str(data / "poses.csv"),
+            "--convention",
+            "ros",
+            "--fov-deg",
+            "40",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr
     meta = json.loads((data / "transforms.json").read_text())
     assert meta["metric"] is True and len(meta["frames"]) == 6
     np.testing.assert_allclose(np.array([f["transform_matrix"] for f in meta["frames"]]), gt, atol=1e-9)
-    bad = subprocess.run([sys.executable, "-m", "nerftwin.cli", "poses", str(data), "--target-csv", str(data / "poses.csv")], capture_output=True, text=True)
+    bad = subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", "poses", str(data), "--target-csv", str(data / "poses.csv")],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 1 and "needs --from-csv" in bad.stderr

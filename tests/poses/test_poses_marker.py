@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.capture.marker import detect_markers, marker_scale, triangulate
 from nerftwin.capture.poses import apply_transform, scale_transform
 from nerftwin.errors import InputError, PoseError
-from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.synthetic import build_scene
 from nerftwin.synthetic.decal import aruco_image, marker_corners
 from nerftwin.synthetic.scenes import MARKER_CENTER
@@ -45,11 +45,20 @@ def test_decal_albedo_reproduces_the_marker_cells():
     decal = scene.objects[-1]
     image, fraction = aruco_image(0)
     assert fraction == pytest.approx(6 / 8)  # 4×4 bits + black border = 6 cells, one white cell of margin each side
-    bits = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50).generateImageMarker(0, 6, borderBits=1) > 127  # one pixel per cell
+    bits = (
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50).generateImageMarker(0, 6, borderBits=1) > 127
+    )  # one pixel per cell
     cell = SIZE / 6
     top_left = np.asarray(marker_corners(decal, SIZE)[0])
     rows, cols = np.meshgrid(np.arange(6), np.arange(6), indexing="ij")
-    points = np.stack([top_left[0] + (cols.ravel() + 0.5) * cell, top_left[1] - (rows.ravel() + 0.5) * cell, np.full(36, top_left[2])], axis=1)
+    points = np.stack(
+        [
+            top_left[0] + (cols.ravel() + 0.5) * cell,
+            top_left[1] - (rows.ravel() + 0.5) * cell,
+            np.full(36, top_left[2]),
+        ],
+        axis=1,
+    )
     label = np.full(36, len(scene.objects))
     albedo = scene.albedo(points, label)  # the scene's noise texture must leave the print alone
     np.testing.assert_array_equal(albedo[:, 0] > 0.5, bits.ravel())
@@ -76,10 +85,23 @@ def test_triangulated_corners_and_scale(views):
     for c in range(4):
         point = triangulate(cameras, list(range(4)), np.stack([f[c] for f in found]))
         assert np.linalg.norm(point - corners[c]) < 1e-3  # 1.25 % of the marker's edge
-    shrunk = Cameras(apply_transform(scale_transform(0.4), cameras.c2w), cameras.fx, cameras.fy, cameras.cx, cameras.cy, cameras.width, cameras.height)
+    shrunk = Cameras(
+        apply_transform(scale_transform(0.4), cameras.c2w),
+        cameras.fx,
+        cameras.fy,
+        cameras.cx,
+        cameras.cy,
+        cameras.width,
+        cameras.height,
+    )
     result = marker_scale(shrunk, iter(images), SIZE)
     assert result.factor == pytest.approx(2.5, rel=0.01)
-    assert result.marker_id == 0 and result.views == [0, 1, 2, 3] and result.edge_spread < 0.02 and result.reprojection_error_px < 0.5
+    assert (
+        result.marker_id == 0
+        and result.views == [0, 1, 2, 3]
+        and result.edge_spread < 0.02
+        and result.reprojection_error_px < 0.5
+    )
 
 
 def test_marker_errors(views):

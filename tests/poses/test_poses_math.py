@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from nerftwin.cameras import look_at
 from nerftwin.capture.poses import (
     CONVENTIONS,
     apply_transform,
@@ -20,7 +21,6 @@ from nerftwin.capture.poses import (
     umeyama,
 )
 from nerftwin.errors import InputError, PoseError
-from nerftwin.cameras import look_at
 from nerftwin.synthetic import camera_path
 
 
@@ -131,7 +131,9 @@ def test_relative_poses_ignore_a_shared_motion():
     cams = np.stack([_rigid(rng) for _ in range(5)])
     targets = np.stack([_rigid(rng) for _ in range(5)])
     motion = _rigid(rng)
-    np.testing.assert_allclose(relative_poses(motion @ cams, motion @ targets), relative_poses(cams, targets), atol=1e-10)
+    np.testing.assert_allclose(
+        relative_poses(motion @ cams, motion @ targets), relative_poses(cams, targets), atol=1e-10
+    )
     with pytest.raises(InputError):
         relative_poses(cams, targets[:3])
 

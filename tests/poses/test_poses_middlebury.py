@@ -9,11 +9,11 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import shared_capture
 from scipy.spatial.transform import Rotation
 
-from nerftwin.capture.posing import pose_from_middlebury
+from conftest import shared_capture
 from nerftwin.capture.poses import read_middlebury_par
+from nerftwin.capture.posing import pose_from_middlebury
 from nerftwin.errors import FormatError, InputError, UnsafePathError
 from nerftwin.io.images import write_image
 from nerftwin.io.transforms import read_transforms
@@ -79,8 +79,12 @@ def test_round_trip_to_the_same_camera_to_world(posed):
     uv = (k[2] @ cam)[:2] / cam[2]
     pose = loaded.cameras.c2w[2]
     local = np.linalg.inv(pose[:3, :3]) @ (point - pose[:3, 3])  # OpenGL camera axes: it looks down −z
-    assert uv == pytest.approx([loaded.cameras.fx[2] * local[0] / -local[2] + loaded.cameras.cx[2],
-                                -loaded.cameras.fy[2] * local[1] / -local[2] + loaded.cameras.cy[2]])
+    assert uv == pytest.approx(
+        [
+            loaded.cameras.fx[2] * local[0] / -local[2] + loaded.cameras.cx[2],
+            -loaded.cameras.fy[2] * local[1] / -local[2] + loaded.cameras.cy[2],
+        ]
+    )
     meta = json.loads(report.transforms.read_text())
     assert "fl_x" not in meta and all({"fl_x", "fl_y", "cx", "cy", "w", "h"} <= set(f) for f in meta["frames"])
     assert meta["nerftwin_poses"]["method"] == "middlebury" and meta["nerftwin_poses"]["source"] == "cams_par.txt"
@@ -107,19 +111,23 @@ def _line3(change):
 
 def _set(index: int, value: str):
     """Set token ``index`` of a line (0: the name, 1–9: K, 10–18: R, 19–21: t)."""
+
     def change(line: str) -> str:
         parts = line.split()
         parts[index] = value
         return " ".join(parts)
+
     return change
 
 
 def _scale(first: int, last: int, factor: float):
     """Multiply tokens ``first``..``last - 1`` of a line by ``factor``."""
+
     def change(line: str) -> str:
         parts = line.split()
         parts[first:last] = [repr(factor * float(v)) for v in parts[first:last]]
         return " ".join(parts)
+
     return change
 
 
@@ -175,8 +183,9 @@ def test_cli_from_middlebury(posed):
     assert info.returncode == 0, info.stderr
     summary = json.loads(info.stdout)
     assert summary["n_images"] == 5 and summary["metric"] is True and summary["resolution"] == [[W, H]]
-    bad = subprocess.run([*cli, "poses", str(data), "--from-middlebury", par, "--focal-px", "30"],
-                         capture_output=True, text=True)
+    bad = subprocess.run(
+        [*cli, "poses", str(data), "--from-middlebury", par, "--focal-px", "30"], capture_output=True, text=True
+    )
     assert bad.returncode == 1 and "own intrinsics" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
 
 

@@ -21,8 +21,8 @@ import pytest
 from test_poses_verify import _half_turn
 
 from nerftwin.capture import sfm
-from nerftwin.capture.posing import pose_with_sfm
 from nerftwin.capture.poses import pose_errors
+from nerftwin.capture.posing import pose_with_sfm
 from nerftwin.capture.repair import REPAIR_ORDER
 from nerftwin.capture.sfm import SfmConfig
 from nerftwin.errors import PoseVerificationError
@@ -39,8 +39,19 @@ BLOCK = range(12, 20)
 def capture(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("repair")
     write_synthetic("tabletop", root / "truth", size=SIZE, views=VIEWS, texture=True, video=True)
-    frames = [{"file": f"images/frame_{i:05d}.png", "source": "video.mp4", "video_frame": i, "time_s": i / 12,
-               "sharpness": 100.0, "misalignment": 0.0, "exposure": 0.5, "kept": True} for i in range(VIEWS)]
+    frames = [
+        {
+            "file": f"images/frame_{i:05d}.png",
+            "source": "video.mp4",
+            "video_frame": i,
+            "time_s": i / 12,
+            "sharpness": 100.0,
+            "misalignment": 0.0,
+            "exposure": 0.5,
+            "kept": True,
+        }
+        for i in range(VIEWS)
+    ]
     (root / "frames.json").write_text(json.dumps({"source": "video.mp4", "kind": "video", "frames": frames}))
     return root
 
@@ -82,10 +93,18 @@ def folding(monkeypatch: pytest.MonkeyPatch):
     real = sfm.map_images
     calls: dict = {"fold": 1, "made": [], "block": BLOCK}
 
-    def mapping(database_path, image_dir, output_dir, config, mapper="incremental",  # noqa: ANN001, ANN202
-                init_pair=None, on_registered=None):
-        mapped = real(database_path, image_dir, output_dir, config, mapper, init_pair=init_pair,
-                      on_registered=on_registered)
+    def mapping(
+        database_path,
+        image_dir,
+        output_dir,
+        config,
+        mapper="incremental",  # noqa: ANN001, ANN202
+        init_pair=None,
+        on_registered=None,
+    ):
+        mapped = real(
+            database_path, image_dir, output_dir, config, mapper, init_pair=init_pair, on_registered=on_registered
+        )
         calls["made"].append((Path(output_dir).parent.name, mapper, init_pair))
         if len(calls["made"]) <= calls["fold"]:
             fold_model(mapped.model_path, calls["block"])
@@ -137,7 +156,9 @@ def test_the_repair_follows_the_stated_order(data, folding):
     order = [n for n in REPAIR_ORDER if n in names[1:]]
     assert names[1:] == order and len(names) == 4  # a subsequence of the stated order
     skipped = [s["name"] for s in repair["skipped"]]
-    assert sorted(names[1:] + skipped, key=REPAIR_ORDER.index) == list(REPAIR_ORDER[:REPAIR_ORDER.index(names[-1]) + 1])
+    assert sorted(names[1:] + skipped, key=REPAIR_ORDER.index) == list(
+        REPAIR_ORDER[: REPAIR_ORDER.index(names[-1]) + 1]
+    )
     assert [a["verdict"] for a in repair["attempts"]] == ["failed", "failed", "failed", "ok"]
     assert repair["attempt"] == names[-1] and report.verification.verdict == "repaired"
     mappers = {name: (mapper, init) for name, mapper, init in folding["made"]}
@@ -206,14 +227,28 @@ def test_the_global_mapper_is_recorded(data):
 
 
 def _cli(*args: object) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True,
-                          env={**os.environ, "COLUMNS": "200"})
+    return subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "COLUMNS": "200"},
+    )
 
 
 def test_run_takes_the_mapper_and_refuses_an_unknown_one(capture, tmp_path):
     out = tmp_path / "out"
-    run = _cli("run", capture / "truth" / "video.mp4", "-o", out, "--until", "poses", "--max-features", "2048",
-               "--mapper", "global")
+    run = _cli(
+        "run",
+        capture / "truth" / "video.mp4",
+        "-o",
+        out,
+        "--until",
+        "poses",
+        "--max-features",
+        "2048",
+        "--mapper",
+        "global",
+    )
     assert run.returncode == 0, run.stderr
     assert _poses(out)["mapper"] == "global"
     bad = _cli("poses", out, "--mapper", "bundle")

@@ -15,16 +15,30 @@ def _attempt(name: str, verdict: str, failed: list[str] | None = None, message: 
 
 
 def test_attempt_phrase_and_record():
-    assert _attempt("first", "failed", ["path_rotation", "plane_side"]).phrase() == \
-        "first: failed (path_rotation, plane_side)"
-    assert _attempt("global", "failed", message="registered only 2 of 40 images").phrase() == \
-        "global: failed (registered only 2 of 40 images)"
+    assert (
+        _attempt("first", "failed", ["path_rotation", "plane_side"]).phrase()
+        == "first: failed (path_rotation, plane_side)"
+    )
+    assert (
+        _attempt("global", "failed", message="registered only 2 of 40 images").phrase()
+        == "global: failed (registered only 2 of 40 images)"
+    )
     assert _attempt("sequential", "ok").phrase() == "sequential: ok"
-    record = Attempt("initial_pair", "sequential", "incremental", "ok", [], 1.23456, 0.5, [40], "",
-                     {"init_pair": ["a.png", "b.png"]}).to_json()
-    assert record == {"name": "initial_pair", "matcher": "sequential", "mapper": "incremental", "verdict": "ok",
-                      "failed_checks": [], "seconds": 1.235, "map_s": 0.5, "model_sizes": [40], "message": "",
-                      "init_pair": ["a.png", "b.png"]}
+    record = Attempt(
+        "initial_pair", "sequential", "incremental", "ok", [], 1.23456, 0.5, [40], "", {"init_pair": ["a.png", "b.png"]}
+    ).to_json()
+    assert record == {
+        "name": "initial_pair",
+        "matcher": "sequential",
+        "mapper": "incremental",
+        "verdict": "ok",
+        "failed_checks": [],
+        "seconds": 1.235,
+        "map_s": 0.5,
+        "model_sizes": [40],
+        "message": "",
+        "init_pair": ["a.png", "b.png"],
+    }
 
 
 def test_repair_result_verdicts():
@@ -33,7 +47,9 @@ def test_repair_result_verdicts():
     assert repaired.repaired and repaired.verified and repaired.seconds() == pytest.approx(1.23456)
     record = repaired.to_json()
     assert record["attempt"] == "sequential" and record["order"] == ["first", *REPAIR_ORDER]
-    assert [a["name"] for a in record["attempts"]] == ["first", "sequential"] and record["skipped"][0]["reason"] == "why"
+    assert [a["name"] for a in record["attempts"]] == ["first", "sequential"] and record["skipped"][0][
+        "reason"
+    ] == "why"
     only = _attempt("first", "ok")
     alone = RepairResult(only, [only])
     assert not alone.repaired and alone.verified and alone.seconds() == 0
@@ -44,11 +60,23 @@ def test_repair_result_verdicts():
 def test_first_attempt_names_what_ran():
     check = Check("path_rotation", False, 180.0, 30.0, ["images/a.png"], "2 jump(s)")
     verification = Verification("failed", ["path_rotation: 2 jump(s)"], [check], seconds=0.25)
-    result = SfmResult(Path("m"), Path("d.db"), [3, 40], 40, "sequential", "cpu", 500.0,
-                       {"extract": 1.0, "match": 2.0, "map": 3.0}, mapper="global", loop_detection=True)
+    result = SfmResult(
+        Path("m"),
+        Path("d.db"),
+        [3, 40],
+        40,
+        "sequential",
+        "cpu",
+        500.0,
+        {"extract": 1.0, "match": 2.0, "map": 3.0},
+        mapper="global",
+        loop_detection=True,
+    )
     first = first_attempt(result, verification)
     assert (first.name, first.matcher, first.mapper, first.verdict) == ("first", "sequential+loops", "global", "failed")
-    assert first.failed_checks == ["path_rotation"] and first.seconds == pytest.approx(6.25) and first.map_seconds == 3.0
+    assert (
+        first.failed_checks == ["path_rotation"] and first.seconds == pytest.approx(6.25) and first.map_seconds == 3.0
+    )
 
 
 def test_mapper_option():

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from nerftwin.capture.posing import NOT_REGISTERED, pose_from_model, pose_with_sfm
 from nerftwin.capture.poses import pose_errors, transform_points
+from nerftwin.capture.posing import NOT_REGISTERED, pose_from_model, pose_with_sfm
 from nerftwin.capture.sfm import SfmConfig
 from nerftwin.io.colmap import read_colmap_model
 from nerftwin.io.images import write_image
@@ -37,10 +37,33 @@ def capture(tmp_path_factory):
     data = root / "data"
     shutil.copytree(truth / "images", data / "images")
     write_image(data / "images" / f"frame_{VIEWS:05d}.png", np.random.default_rng(0).random((SIZE, SIZE, 3)))
-    frames = [{"file": f"images/frame_{i:05d}.png", "source": "video.mp4", "video_frame": 2 * i, "time_s": i / 12, "sharpness": 100.0,
-               "misalignment": 0.0, "exposure": 0.5, "kept": True} for i in range(VIEWS + 1)]
-    frames.insert(5, {"file": "images/blurry.png", "source": "video.mp4", "video_frame": 9, "time_s": 0.75, "sharpness": 1.0,
-                      "misalignment": 0.0, "exposure": 0.5, "kept": False, "reason": "blurry"})
+    frames = [
+        {
+            "file": f"images/frame_{i:05d}.png",
+            "source": "video.mp4",
+            "video_frame": 2 * i,
+            "time_s": i / 12,
+            "sharpness": 100.0,
+            "misalignment": 0.0,
+            "exposure": 0.5,
+            "kept": True,
+        }
+        for i in range(VIEWS + 1)
+    ]
+    frames.insert(
+        5,
+        {
+            "file": "images/blurry.png",
+            "source": "video.mp4",
+            "video_frame": 9,
+            "time_s": 0.75,
+            "sharpness": 1.0,
+            "misalignment": 0.0,
+            "exposure": 0.5,
+            "kept": False,
+            "reason": "blurry",
+        },
+    )
     (data / "frames.json").write_text(json.dumps({"source": "video.mp4", "frames": frames}))
     report = pose_with_sfm(data, SfmConfig(max_features=2048))
     return truth, data, report
@@ -60,7 +83,10 @@ def test_frames_register_and_the_failure_is_marked(capture):
     assert report.n_registered >= 0.95 * VIEWS and report.registered_fraction >= 0.95
     assert f"images/frame_{VIEWS:05d}.png" in report.unregistered
     frames = {f["file"]: f for f in json.loads((data / "frames.json").read_text())["frames"]}
-    assert frames[f"images/frame_{VIEWS:05d}.png"]["kept"] is False and frames[f"images/frame_{VIEWS:05d}.png"]["reason"] == NOT_REGISTERED
+    assert (
+        frames[f"images/frame_{VIEWS:05d}.png"]["kept"] is False
+        and frames[f"images/frame_{VIEWS:05d}.png"]["reason"] == NOT_REGISTERED
+    )
     assert frames["images/blurry.png"]["reason"] == "blurry"  # frames dropped earlier are left alone
     assert sum(f["kept"] for f in frames.values()) == report.n_registered
     assert all(f["reason"] is None for f in frames.values() if f["kept"])  # issue 3's layout: reason null when kept
@@ -102,7 +128,11 @@ def test_marker_scale_recovers_metres(capture, tmp_path):
     run = cli("scale", copy, "--marker-size", MARKER)
     assert run.returncode == 0, run.stderr
     meta = json.loads((copy / "transforms.json").read_text())
-    assert meta["metric"] is True and meta["nerftwin_scale"]["method"] == "marker" and meta["nerftwin_scale"]["n_views"] >= 2
+    assert (
+        meta["metric"] is True
+        and meta["nerftwin_scale"]["method"] == "marker"
+        and meta["nerftwin_scale"]["n_views"] >= 2
+    )
     after = errors_against_truth(truth, copy)
     assert after.scale == pytest.approx(1.0, rel=0.02)  # metric within 2 %
     factor = meta["nerftwin_scale"]["factor"]
@@ -118,7 +148,12 @@ def test_distance_scale(capture, tmp_path):
     gt = read_transforms(truth / "transforms.json")
     i, j = 0, len(posed.cameras) // 2
     gt_index = {p.name: k for k, p in enumerate(gt.image_paths)}
-    metres = float(np.linalg.norm(gt.cameras.centers[gt_index[posed.image_paths[i].name]] - gt.cameras.centers[gt_index[posed.image_paths[j].name]]))
+    metres = float(
+        np.linalg.norm(
+            gt.cameras.centers[gt_index[posed.image_paths[i].name]]
+            - gt.cameras.centers[gt_index[posed.image_paths[j].name]]
+        )
+    )
     run = cli("scale", copy, "--distance", i, posed.image_paths[j].name, metres)
     assert run.returncode == 0, run.stderr
     scaled = read_transforms(copy / "transforms.json")
@@ -147,5 +182,8 @@ def test_loop_detection_closes_the_orbit(capture):
     with pycolmap.Database.open(str(data / "sparse" / "database.db")) as db:
         frame_of = {im.image_id: int(im.name[6:11]) for im in db.read_all_images()}
         pair_ids, geometries = db.read_two_view_geometries()
-    inliers = {tuple(sorted(frame_of[k] for k in pycolmap.pair_id_to_image_pair(p))): len(g.inlier_matches) for p, g in zip(pair_ids, geometries)}
+    inliers = {
+        tuple(sorted(frame_of[k] for k in pycolmap.pair_id_to_image_pair(p))): len(g.inlier_matches)
+        for p, g in zip(pair_ids, geometries)
+    }
     assert inliers.get((0, VIEWS - 1), 0) >= 15

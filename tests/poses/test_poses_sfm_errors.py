@@ -45,7 +45,9 @@ def test_corrupt_image_is_named(tmp_path):
 
 
 def test_mixed_sizes(tmp_path):
-    data = folder(tmp_path, {"a.png": np.zeros((32, 32, 3)), "b.png": np.zeros((32, 32, 3)), "c.png": np.zeros((24, 32, 3))})
+    data = folder(
+        tmp_path, {"a.png": np.zeros((32, 32, 3)), "b.png": np.zeros((32, 32, 3)), "c.png": np.zeros((24, 32, 3))}
+    )
     with pytest.raises(DatasetError, match=r"images/c.png is 32×24 but images/a.png is 32×32"):
         pose_with_sfm(data, SfmConfig())
     untouched(data)
@@ -90,13 +92,27 @@ def test_bad_options(tmp_path):
 def test_frames_json_chooses_the_frames_and_the_matcher(tmp_path):
     data = folder(tmp_path, {f"frame_{i:05d}.png": np.zeros((8, 8, 3)) for i in range(4)})
     assert list_frames(data) == ([f"images/frame_{i:05d}.png" for i in range(4)], False)
-    frames = [{"file": f"images/frame_{i:05d}.png", "video_frame": 10 * i, "kept": i != 1, "reason": None if i != 1 else "blurry"} for i in (3, 1, 0)]
+    frames = [
+        {
+            "file": f"images/frame_{i:05d}.png",
+            "video_frame": 10 * i,
+            "kept": i != 1,
+            "reason": None if i != 1 else "blurry",
+        }
+        for i in (3, 1, 0)
+    ]
     (data / "frames.json").write_text(json.dumps({"source": "v.mp4", "frames": frames}))
     assert list_frames(data) == (["images/frame_00003.png", "images/frame_00000.png"], True)
     assert resolve_matcher("auto", True) == "sequential" and resolve_matcher("auto", False) == "exhaustive"
     assert resolve_matcher("exhaustive", True) == "exhaustive"
-    photos = {"source": "folder", "kind": "photos", "frames": [{"file": "images/frame_00000.png", "video_frame": None, "kept": True},
-                                                               {"file": None, "video_frame": None, "kept": False, "reason": "blurry"}]}
+    photos = {
+        "source": "folder",
+        "kind": "photos",
+        "frames": [
+            {"file": "images/frame_00000.png", "video_frame": None, "kept": True},
+            {"file": None, "video_frame": None, "kept": False, "reason": "blurry"},
+        ],
+    }
     (data / "frames.json").write_text(json.dumps(photos))
     assert list_frames(data) == (["images/frame_00000.png"], False)  # photos: exhaustive matching
     frames.append({"file": "images/gone.png", "kept": True})

@@ -116,24 +116,47 @@ def orbit() -> Orbit:
     w2c_rot = np.array([np.linalg.inv(c @ np.diag([1.0, -1.0, -1.0, 1.0]))[:3, :3] for c in cameras.c2w])
     rotation = np.einsum("mij,mkj->mik", w2c_rot[second], w2c_rot[first])
     pairs = TwoViewPairs(first, second, rotation, matches, np.full(len(first), float(cameras.fx[0])))
-    return Orbit(cameras.c2w.copy(), [f"images/frame_{i:05d}.png" for i in range(N)], points, np.argwhere(seen), pairs,
-                 float(cameras.fx[0]))
+    return Orbit(
+        cameras.c2w.copy(),
+        [f"images/frame_{i:05d}.png" for i in range(N)],
+        points,
+        np.argwhere(seen),
+        pairs,
+        float(cameras.fx[0]),
+    )
 
 
 def verify(orbit: Orbit, c2w: np.ndarray, **changes) -> dict[str, Check]:  # noqa: ANN003
-    args = {"is_video": True, "points": orbit.points, "observations": orbit.observations, "pairs": orbit.pairs,
-            **changes}
+    args = {
+        "is_video": True,
+        "points": orbit.points,
+        "observations": orbit.observations,
+        "pairs": orbit.pairs,
+        **changes,
+    }
     result = verify_reconstruction(c2w, orbit.names, VerifyConfig(window=WINDOW), **args)
     return {c.name: c for c in result.checks}
 
 
 # ------------------------------------------------------------------------------ the correct orbit
 def test_the_correct_orbit_passes_every_check(orbit):
-    result = verify_reconstruction(orbit.c2w, orbit.names, VerifyConfig(window=WINDOW), is_video=True,
-                                   points=orbit.points, observations=orbit.observations, pairs=orbit.pairs)
+    result = verify_reconstruction(
+        orbit.c2w,
+        orbit.names,
+        VerifyConfig(window=WINDOW),
+        is_video=True,
+        points=orbit.points,
+        observations=orbit.observations,
+        pairs=orbit.pairs,
+    )
     assert result.verdict == "ok" and result.reasons == [] and result.flagged == []
-    assert [c.name for c in result.checks] == ["path_rotation", "path_position", "cheirality", "plane_side",
-                                               "loop_closure"]
+    assert [c.name for c in result.checks] == [
+        "path_rotation",
+        "path_position",
+        "cheirality",
+        "plane_side",
+        "loop_closure",
+    ]
     assert all(c.passed and not c.skipped for c in result.checks), [c.line() for c in result.checks]
     checks = {c.name: c for c in result.checks}
     steps = [_angle_deg(orbit.c2w[i, :3, :3], orbit.c2w[i + 1, :3, :3]) for i in range(N - 1)]
@@ -199,8 +222,15 @@ def test_a_wrong_two_view_rotation_the_model_explains_is_no_disagreement(orbit):
 
 
 def test_verdicts(orbit):
-    folded = verify_reconstruction(mirror_fold(orbit.c2w), orbit.names, VerifyConfig(window=WINDOW), is_video=True,
-                                   points=orbit.points, observations=orbit.observations, pairs=orbit.pairs)
+    folded = verify_reconstruction(
+        mirror_fold(orbit.c2w),
+        orbit.names,
+        VerifyConfig(window=WINDOW),
+        is_video=True,
+        points=orbit.points,
+        observations=orbit.observations,
+        pairs=orbit.pairs,
+    )
     assert folded.verdict == "failed"
     assert [r.split(":")[0] for r in folded.reasons] == ["path_rotation", "path_position", "plane_side", "loop_closure"]
     # the true orbit with pairs that contradict it (the folded orbit's rotations, matches moved off the epipolar
@@ -208,8 +238,15 @@ def test_verdicts(orbit):
     rotation, _ = model_relative_poses(mirror_fold(orbit.c2w), orbit.pairs.first, orbit.pairs.second)
     far = [np.asarray(m) + np.array([0.0, 0.0, 0.0, 0.3]) for m in orbit.pairs.matches]
     pairs = TwoViewPairs(orbit.pairs.first, orbit.pairs.second, rotation, far, orbit.pairs.focal)
-    suspect = verify_reconstruction(orbit.c2w, orbit.names, VerifyConfig(window=WINDOW), is_video=True,
-                                    points=orbit.points, observations=orbit.observations, pairs=pairs)
+    suspect = verify_reconstruction(
+        orbit.c2w,
+        orbit.names,
+        VerifyConfig(window=WINDOW),
+        is_video=True,
+        points=orbit.points,
+        observations=orbit.observations,
+        pairs=pairs,
+    )
     assert suspect.verdict == "suspect" and [c.name for c in suspect.failed_checks] == ["loop_closure"]
     refusal = r"did not verify \(verdict failed\): path_rotation \(frame_00011.png"
     with pytest.raises(PoseVerificationError, match=refusal) as caught:
@@ -317,11 +354,13 @@ def test_checks_without_data_are_skipped_and_say_why(orbit):
     assert result.verdict == "ok"
     messages = {c.name: c.message for c in result.checks}
     assert all(c.skipped and c.passed and c.value is None for c in result.checks)
-    assert messages == {"path_rotation": "skipped: not a video: no filming order",
-                        "path_position": "skipped: not a video: no filming order",
-                        "cheirality": "skipped: no sparse points",
-                        "plane_side": "skipped: not a bounded scene (preset room or endoscope)",
-                        "loop_closure": "skipped: no two-view geometries (no COLMAP database)"}
+    assert messages == {
+        "path_rotation": "skipped: not a video: no filming order",
+        "path_position": "skipped: not a video: no filming order",
+        "cheirality": "skipped: no sparse points",
+        "plane_side": "skipped: not a bounded scene (preset room or endoscope)",
+        "loop_closure": "skipped: no two-view geometries (no COLMAP database)",
+    }
     empty = TwoViewPairs(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3, 3)), [], np.zeros(0))
     assert "beyond the sequence window of 10" in loop_closure_check(orbit.c2w, orbit.names, empty).message
     assert path_rotation_check(orbit.c2w[:2], orbit.names[:2]).skipped
@@ -361,8 +400,13 @@ def _write_colmap_text_model(folder: Path, orbit: Orbit, c2w: np.ndarray) -> Pat
         for k, p in enumerate(per_image[i]):
             tracks.setdefault(p, []).append(f"{i + 1} {k}")
     (folder / "images.txt").write_text("\n".join(lines) + "\n")
-    (folder / "points3D.txt").write_text("".join(f"{p + 1} {x} {y} {z} 128 128 128 0.5 {' '.join(tracks[p])}\n"
-                                                 for p, (x, y, z) in enumerate(orbit.points) if p in tracks))
+    (folder / "points3D.txt").write_text(
+        "".join(
+            f"{p + 1} {x} {y} {z} 128 128 128 0.5 {' '.join(tracks[p])}\n"
+            for p, (x, y, z) in enumerate(orbit.points)
+            if p in tracks
+        )
+    )
     return folder
 
 
@@ -371,15 +415,30 @@ def _video_data(root: Path) -> Path:
     frames = []
     for i in range(N):
         write_image(data / "images" / f"frame_{i:05d}.png", np.full((8, 8, 3), 0.5))
-        frames.append({"file": f"images/frame_{i:05d}.png", "source": "video.mp4", "video_frame": i, "time_s": i / 12,
-                       "sharpness": 100.0, "misalignment": 0.0, "exposure": 0.5, "kept": True, "reason": None})
+        frames.append(
+            {
+                "file": f"images/frame_{i:05d}.png",
+                "source": "video.mp4",
+                "video_frame": i,
+                "time_s": i / 12,
+                "sharpness": 100.0,
+                "misalignment": 0.0,
+                "exposure": 0.5,
+                "kept": True,
+                "reason": None,
+            }
+        )
     (data / "frames.json").write_text(json.dumps({"source": "video.mp4", "kind": "video", "frames": frames}))
     return data
 
 
 def cli(*args: object) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True,
-                          env={**os.environ, "COLUMNS": "200"})
+    return subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "COLUMNS": "200"},
+    )
 
 
 def test_poses_refuses_a_folded_model_unless_accepted(orbit, tmp_path):
@@ -407,7 +466,7 @@ def test_poses_refuses_a_folded_model_unless_accepted(orbit, tmp_path):
     from nerftwin.report.page import build_page
 
     cameras = next(s for s in build_page(data).sections if s.key == "cameras")
-    assert 'Pose verdict: <b>suspect</b>' in cameras.body and "--accept-suspect" in cameras.body
+    assert "Pose verdict: <b>suspect</b>" in cameras.body and "--accept-suspect" in cameras.body
     assert "Flagged frames (10): frame_00011.png, frame_00012.png" in cameras.body and "FAILED" in cameras.body
     assert "flagged by the pose verification (red)" in cameras.body
 

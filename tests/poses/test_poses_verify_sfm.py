@@ -23,9 +23,24 @@ def posed(tmp_path_factory):
     write_synthetic("tabletop", root / "capture", size=SIZE, views=VIEWS, texture=True, video=True)
     out = root / "out"
     video = root / "capture" / "video.mp4"
-    run = subprocess.run([sys.executable, "-m", "nerftwin.cli", "run", str(video), "-o", str(out), "--until", "poses",
-                          "--max-features", "2048"], capture_output=True, text=True,
-                         env={**os.environ, "COLUMNS": "200"})  # one table row per line
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "nerftwin.cli",
+            "run",
+            str(video),
+            "-o",
+            str(out),
+            "--until",
+            "poses",
+            "--max-features",
+            "2048",
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "COLUMNS": "200"},
+    )  # one table row per line
     assert run.returncode == 0, run.stderr
     return root, out, run
 

@@ -17,7 +17,14 @@ from nerftwin.io.video import write_video
 from nerftwin.synthetic import write_synthetic
 from nerftwin.synthetic.degrade import degrade_frames
 
-FAST_MODEL = ["--model-option", "resolution=64", "--model-option", "resolution_start=32", "--model-option", "upsample_steps=50"]
+FAST_MODEL = [
+    "--model-option",
+    "resolution=64",
+    "--model-option",
+    "resolution_start=32",
+    "--model-option",
+    "upsample_steps=50",
+]
 BLURRED, OVEREXPOSED = (3, 9), 12
 """Frames of the test video that the frames stage must drop (blurry, overexposed)."""
 
@@ -34,7 +41,9 @@ def _degraded_frames_json(out: Path, work: Path) -> None:
     views = [to_uint8(read_image(p)[:, :, :3]) for p in sorted((out / "images").glob("*.png"))]
     bad = degrade_frames(views, blur={i: 3.0 for i in BLURRED}, gain={OVEREXPOSED: 6.0})
     write_video(work / "degraded.mp4", bad, fps=8)
-    _invoke("frames", str(work / "degraded.mp4"), "-o", str(work / "frames"), "--num-frames", str(len(views)), "--no-plot")
+    _invoke(
+        "frames", str(work / "degraded.mp4"), "-o", str(work / "frames"), "--num-frames", str(len(views)), "--no-plot"
+    )
     (out / "frames.json").write_text((work / "frames" / "frames.json").read_text())
 
 
@@ -45,7 +54,9 @@ def object_meshes(out: Path) -> None:
     for ply in sorted((out / "objects").glob("object_*.ply")):
         cloud = read_ply(ply)
         hull = trimesh.PointCloud(cloud.xyz.astype(np.float64)).convex_hull
-        hull.visual.vertex_colors = np.tile(np.append(cloud.rgb.mean(axis=0).astype(np.uint8), 255), (len(hull.vertices), 1))
+        hull.visual.vertex_colors = np.tile(
+            np.append(cloud.rgb.mean(axis=0).astype(np.uint8), 255), (len(hull.vertices), 1)
+        )
         hull.export(ply.with_suffix(".glb"))
 
 
@@ -61,7 +72,19 @@ def pipeline_run(root: Path) -> Path:
         out = root / "out"
         write_synthetic("tabletop", out, size=48, views=16, supersample=1)
         _degraded_frames_json(out, root)
-        _invoke("train", str(out), "-o", str(out / "run"), "--max-steps", "120", "--batch-size", "512", "--device", "cpu", *FAST_MODEL)
+        _invoke(
+            "train",
+            str(out),
+            "-o",
+            str(out / "run"),
+            "--max-steps",
+            "120",
+            "--batch-size",
+            "512",
+            "--device",
+            "cpu",
+            *FAST_MODEL,
+        )
         _invoke("eval", str(out / "run"), "--device", "cpu")
         _invoke("export", "cloud", str(out / "run"), "-o", str(out / "cloud.ply"), "--num-points", "20000")
         _invoke("export", "mesh", str(out / "run"), "-o", str(out / "mesh.glb"), "--resolution", "32")
@@ -71,7 +94,13 @@ def pipeline_run(root: Path) -> Path:
     object_meshes(out)
     gt = read_ply(out / "gt" / "points.ply")
     write_ply(out / "sparse_pc.ply", gt.subset(np.arange(0, len(gt), max(1, len(gt) // 3000))))
-    demo = {"objects_found": 4, "objects": [{"label": "red box", "fscore": 0.91, "psnr": 27.5}, {"label": "blue <cylinder>", "fscore": 0.84, "psnr": 26.1}]}
+    demo = {
+        "objects_found": 4,
+        "objects": [
+            {"label": "red box", "fscore": 0.91, "psnr": 27.5},
+            {"label": "blue <cylinder>", "fscore": 0.84, "psnr": 26.1},
+        ],
+    }
     (out / "demo.json").write_text(json.dumps(demo))
     _CACHE[key] = out
     return out
@@ -102,8 +131,22 @@ def _compose(out: Path) -> Path:
         name = f"object_{k:03d}.ply"
         write_ply(out / "objects" / name, PointCloud(part.xyz, part.rgb))
         xyz = part.xyz.astype(float)
-        objects.append({"file": name, "n_points": len(part), "centroid": xyz.mean(0).tolist(), "bbox_min": xyz.min(0).tolist(), "bbox_max": xyz.max(0).tolist()})
-    summary = {"input": "cloud.ply", "hsv": {"h": [60, 80], "s": [100, 200], "v": [90, 200], "auto": True, "n_background": 123},
-               "dbscan": {"eps": 0.02, "min_points": 10}, "recover": {"tau": 0.02}, "objects": objects, "removed": {"background": 123, "noise": 4}}
+        objects.append(
+            {
+                "file": name,
+                "n_points": len(part),
+                "centroid": xyz.mean(0).tolist(),
+                "bbox_min": xyz.min(0).tolist(),
+                "bbox_max": xyz.max(0).tolist(),
+            }
+        )
+    summary = {
+        "input": "cloud.ply",
+        "hsv": {"h": [60, 80], "s": [100, 200], "v": [90, 200], "auto": True, "n_background": 123},
+        "dbscan": {"eps": 0.02, "min_points": 10},
+        "recover": {"tau": 0.02},
+        "objects": objects,
+        "removed": {"background": 123, "noise": 4},
+    }
     (out / "objects" / "summary.json").write_text(json.dumps(summary))
     return out

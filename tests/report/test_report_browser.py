@@ -11,18 +11,30 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from report_fixtures import BLURRED, OVEREXPOSED, pipeline_run
+
 from nerftwin.report.html import CSP
 from nerftwin.report.page import write_report
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (apt-get install chromium)")
 
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--disable-default-apps", "--mute-audio", "--hide-scrollbars"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-default-apps",
+    "--mute-audio",
+    "--hide-scrollbars",
+]
 NONCE = "nerftwin-test"
-CHECK = """<script nonce="%s">
+CHECK = (
+    """<script nonce="%s">
 window.addEventListener('load', () => {
   const images = Array.from(document.images);
   const bad = images.filter(i => !(i.complete && i.naturalWidth > 0 && i.naturalHeight > 0)).map(i => i.alt);
@@ -32,7 +44,9 @@ window.addEventListener('load', () => {
                                     sections: Array.from(document.querySelectorAll('section')).map(s => [s.id, s.dataset.present])});
   document.body.appendChild(out);
 });
-</script>""" % NONCE
+</script>"""
+    % NONCE
+)
 
 
 def chromium(args: list[str], tmp: Path, timeout: float = 90) -> subprocess.CompletedProcess:
@@ -44,7 +58,11 @@ def chromium(args: list[str], tmp: Path, timeout: float = 90) -> subprocess.Comp
 
 def console_problems(stderr: str) -> list[str]:
     """Lines of Chromium's log that tell of a page problem (script error, refused or failed load)."""
-    return [line for line in stderr.splitlines() if re.search(r"Uncaught|Refused to|net::ERR_|Content.Security.Policy|Failed to load", line)]
+    return [
+        line
+        for line in stderr.splitlines()
+        if re.search(r"Uncaught|Refused to|net::ERR_|Content.Security.Policy|Failed to load", line)
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -56,11 +74,15 @@ def report(tmp_path_factory) -> Path:
 def test_report_renders_in_chromium(report, tmp_path):
     page = report.read_text(encoding="utf-8")
     n_img = len(re.findall(r"<img\b", page))
-    assert n_img >= 20  # 13 kept + 3 dropped thumbnails, cameras, curves, 2 views, cloud, mesh, hsv, clusters, objects ...
+    assert (
+        n_img >= 20
+    )  # 13 kept + 3 dropped thumbnails, cameras, curves, 2 views, cloud, mesh, hsv, clusters, objects ...
     # A copy with a checking script (allowed by nonce; the report itself runs none) reports what the browser decoded.
     checked = tmp_path / "checked.html"
     assert page.count(CSP) == 1
-    checked.write_text(page.replace(CSP, f"{CSP}; script-src 'nonce-{NONCE}'").replace("</body>", CHECK + "</body>"), encoding="utf-8")
+    checked.write_text(
+        page.replace(CSP, f"{CSP}; script-src 'nonce-{NONCE}'").replace("</body>", CHECK + "</body>"), encoding="utf-8"
+    )
     run = chromium(["--virtual-time-budget=5000", "--dump-dom", checked.as_uri()], tmp_path)
     assert run.returncode == 0, run.stderr[-2000:]
     found = re.search(r'<pre id="nerftwin-check">(.*?)</pre>', run.stdout, re.S)
@@ -69,7 +91,18 @@ def test_report_renders_in_chromium(report, tmp_path):
     assert result["n"] == n_img and result["bad"] == []
     assert console_problems(run.stderr) == []
     present = dict(result["sections"])
-    for key in ("frames", "cameras", "training", "views", "metrics", "exports", "isolation", "objects", "demo", "merit"):
+    for key in (
+        "frames",
+        "cameras",
+        "training",
+        "views",
+        "metrics",
+        "exports",
+        "isolation",
+        "objects",
+        "demo",
+        "merit",
+    ):
         assert present[key] == "true", key
     assert present["removal"] == "false"
     # The real page, as a user sees it: a full-height screenshot.
@@ -89,7 +122,7 @@ def test_report_renders_in_chromium(report, tmp_path):
 
 def test_report_lists_the_dropped_frames(report):
     page = report.read_text(encoding="utf-8")
-    frames = page[page.index('id="frames"'): page.index('id="cameras"')]
+    frames = page[page.index('id="frames"') : page.index('id="cameras"')]
     for i in BLURRED:
         assert f"frame {i}: blurry" in frames
     assert f"frame {OVEREXPOSED}: overexposed" in frames

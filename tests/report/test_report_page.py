@@ -8,20 +8,50 @@ from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+from report_fixtures import composed_run
 from typer.testing import CliRunner
 
-from report_fixtures import composed_run
+from nerftwin.cameras import Cameras
 from nerftwin.cli import app
 from nerftwin.errors import InputError
 from nerftwin.io.ply import read_ply
 from nerftwin.report.page import build_page, write_report
 from nerftwin.report.previews import frustum_corners
 from nerftwin.report.tables import figures_of_merit
-from nerftwin.cameras import Cameras
 
 HOSTILE = '<script>alert("x")</script><img src=x onerror=alert(1)>&'
-ALLOWED_TAGS = {"html", "head", "meta", "title", "style", "body", "header", "h1", "h2", "h3", "div", "nav", "a", "main", "section", "p", "b",
-                "code", "table", "thead", "tbody", "tr", "th", "td", "figure", "figcaption", "img", "footer", "ul", "li"}
+ALLOWED_TAGS = {
+    "html",
+    "head",
+    "meta",
+    "title",
+    "style",
+    "body",
+    "header",
+    "h1",
+    "h2",
+    "h3",
+    "div",
+    "nav",
+    "a",
+    "main",
+    "section",
+    "p",
+    "b",
+    "code",
+    "table",
+    "thead",
+    "tbody",
+    "tr",
+    "th",
+    "td",
+    "figure",
+    "figcaption",
+    "img",
+    "footer",
+    "ul",
+    "li",
+}
 
 
 class _Tags(HTMLParser):
@@ -53,7 +83,7 @@ def test_sections_follow_the_folder(tmp_path):
     assert {k for k, v in present.items() if not v} == {"frames", "training", "views", "metrics", "removal", "demo"}
     html = page.render()
     n_objects = len(set(read_ply(out / "gt" / "points.ply").extra["label"].tolist()) - {0})
-    objects = html[html.index('id="objects"'): html.index('id="removal"')]
+    objects = html[html.index('id="objects"') : html.index('id="removal"')]
     assert n_objects >= 4 and objects.count("<img") == n_objects  # one cloud preview each, no meshes
     assert objects.count("no object_") == n_objects  # ... and a note that each has no mesh
     assert "no frames.json" in html and "run `nerftwin eval RUN`" in html
@@ -63,10 +93,22 @@ def test_removal_demo_and_eval_sections_appear_with_their_files(tmp_path):
     out = composed_run(tmp_path)
     (out / "cloud.ply").rename(out / "cleaned.ply")
     (out / "removal.json").write_text(json.dumps({"query": ["chair"], "n_removed": 321, "threshold": 0.5}))
-    (out / "demo.json").write_text(json.dumps({"objects": [{"name": "box", "fscore": 0.93}, {"name": "ball", "fscore": 0.81}]}))
+    (out / "demo.json").write_text(
+        json.dumps({"objects": [{"name": "box", "fscore": 0.93}, {"name": "ball", "fscore": 0.81}]})
+    )
     (out / "run").mkdir()
-    (out / "run" / "eval.json").write_text(json.dumps({"split": "test", "n_images": 2, "psnr": {"mean": 31.25, "std": 0.5},
-                                                       "ssim": {"mean": 0.9, "std": 0.01}, "lpips": None, "lpips_reason": "no weights"}))
+    (out / "run" / "eval.json").write_text(
+        json.dumps(
+            {
+                "split": "test",
+                "n_images": 2,
+                "psnr": {"mean": 31.25, "std": 0.5},
+                "ssim": {"mean": 0.9, "std": 0.01},
+                "lpips": None,
+                "lpips_reason": "no weights",
+            }
+        )
+    )
     page = build_page(out)
     present = _sections(page)
     assert present["removal"] and present["demo"] and present["metrics"] and not present["exports"]
@@ -80,9 +122,24 @@ def test_hostile_strings_are_escaped(tmp_path):
     summary = json.loads((out / "objects" / "summary.json").read_text())
     (out / "objects" / "summary.json").write_text(json.dumps(summary | {"input": HOSTILE}))
     (out / "demo.json").write_text(json.dumps({HOSTILE: HOSTILE, "objects": [{"label": HOSTILE, "f": 1.0}]}))
-    (out / "frames.json").write_text(json.dumps({"source": HOSTILE, "kind": "video", "frames": [
-        {"file": "images/frame_00000.png", "source": HOSTILE, "video_frame": 0, "kept": True, "reason": None},
-        {"file": None, "source": HOSTILE, "video_frame": 1, "kept": False, "reason": HOSTILE}]}))
+    (out / "frames.json").write_text(
+        json.dumps(
+            {
+                "source": HOSTILE,
+                "kind": "video",
+                "frames": [
+                    {
+                        "file": "images/frame_00000.png",
+                        "source": HOSTILE,
+                        "video_frame": 0,
+                        "kept": True,
+                        "reason": None,
+                    },
+                    {"file": None, "source": HOSTILE, "video_frame": 1, "kept": False, "reason": HOSTILE},
+                ],
+            }
+        )
+    )
     (out / "removal.json").write_text("{not json")
     html = write_report(out).read_text(encoding="utf-8")
     assert "<script" not in html and "onerror=alert" not in html.replace("onerror=alert(1)&gt;", "")
@@ -100,7 +157,9 @@ def test_hostile_strings_are_escaped(tmp_path):
 
 def test_section_errors_stay_in_their_section(tmp_path):
     out = composed_run(tmp_path)
-    (out / "transforms.json").write_text(json.dumps({"frames": [{"file_path": "../../etc/passwd", "transform_matrix": np.eye(4).tolist()}]}))
+    (out / "transforms.json").write_text(
+        json.dumps({"frames": [{"file_path": "../../etc/passwd", "transform_matrix": np.eye(4).tolist()}]})
+    )
     page = build_page(out)
     cameras = next(s for s in page.sections if s.key == "cameras")
     assert not cameras.present and "could not build this section" in cameras.body and "UnsafePathError" in cameras.body
@@ -123,11 +182,24 @@ def test_write_report_cli_and_errors(tmp_path):
 
 
 def test_figures_of_merit_by_hand():
-    doc = {"a": 1, "b": {"c": 2.5, "d": "text", "e": True}, "v": [1, 2, 3], "objects": [{"n": 1}, {"n": 3}],
-           "long": [{"x": i} for i in range(20)], "m": [[0.0, 1.0]] * 9}
+    doc = {
+        "a": 1,
+        "b": {"c": 2.5, "d": "text", "e": True},
+        "v": [1, 2, 3],
+        "objects": [{"n": 1}, {"n": 3}],
+        "long": [{"x": i} for i in range(20)],
+        "m": [[0.0, 1.0]] * 9,
+    }
     rows = figures_of_merit(doc)
-    assert rows == [("a", 1), ("b.c", 2.5), ("v", [1, 2, 3]), ("objects[0].n", 1), ("objects[1].n", 3),
-                    ("long[*].x", "mean 9.5, min 0, max 19 (20 values)"), ("m", "mean 0.5, min 0, max 1 (18 values)")]
+    assert rows == [
+        ("a", 1),
+        ("b.c", 2.5),
+        ("v", [1, 2, 3]),
+        ("objects[0].n", 1),
+        ("objects[1].n", 3),
+        ("long[*].x", "mean 9.5, min 0, max 19 (20 values)"),
+        ("m", "mean 0.5, min 0, max 1 (18 values)"),
+    ]
 
 
 def test_frustum_corners_by_hand():
@@ -139,4 +211,6 @@ def test_frustum_corners_by_hand():
     np.testing.assert_allclose(frustum_corners(cams, 1.0)[0], expected)
     turned = c2w.copy()
     turned[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]  # 90° about z: camera x → world y
-    np.testing.assert_allclose(frustum_corners(Cameras(turned[None], 1.0, 1.0, 1.0, 1.0, 2, 2), 2.0)[0][1], [1 - 2, 2 + 2, 3 - 2])
+    np.testing.assert_allclose(
+        frustum_corners(Cameras(turned[None], 1.0, 1.0, 1.0, 1.0, 2, 2), 2.0)[0][1], [1 - 2, 2 + 2, 3 - 2]
+    )

@@ -12,14 +12,38 @@ from typing import Callable
 
 from hypothesis import strategies as st
 
-NUMBER = st.one_of(st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0, 1, -1, 0.5, 1e300]))
-TOKEN = st.one_of(NUMBER.map(str), st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=12),
-                  st.sampled_from(["nan", "inf", "-inf", "", "../x.png", "/etc/passwd", "a.png", "b.png", "1e999"]))
-JSON = st.recursive(st.one_of(st.none(), st.booleans(), NUMBER, st.text(max_size=10)),
-                    lambda inner: st.one_of(st.lists(inner, max_size=5), st.dictionaries(st.text(max_size=8), inner, max_size=5)), max_leaves=20)
+NUMBER = st.one_of(
+    st.integers(-(10**6), 10**6),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 1, -1, 0.5, 1e300]),
+)
+TOKEN = st.one_of(
+    NUMBER.map(str),
+    st.text(alphabet=st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=12),
+    st.sampled_from(["nan", "inf", "-inf", "", "../x.png", "/etc/passwd", "a.png", "b.png", "1e999"]),
+)
+JSON = st.recursive(
+    st.one_of(st.none(), st.booleans(), NUMBER, st.text(max_size=10)),
+    lambda inner: st.one_of(st.lists(inner, max_size=5), st.dictionaries(st.text(max_size=8), inner, max_size=5)),
+    max_leaves=20,
+)
 
 # ------------------------------------------------------------------------------------------- PLY
-PLY_TYPES = ["char", "uchar", "short", "ushort", "int", "uint", "float", "double", "int8", "uint8", "float32", "float64", "bogus"]
+PLY_TYPES = [
+    "char",
+    "uchar",
+    "short",
+    "ushort",
+    "int",
+    "uint",
+    "float",
+    "double",
+    "int8",
+    "uint8",
+    "float32",
+    "float64",
+    "bogus",
+]
 PLY_NAMES = ["x", "y", "z", "red", "green", "blue", "nx", "label", "r", "x"]
 
 
@@ -57,15 +81,49 @@ def parse_ply(blob: bytes, folder: Path) -> None:
 
 
 # -------------------------------------------------------------------------------- transforms.json
-FRAME_KEYS = ["file_path", "transform_matrix", "mask_path", "w", "h", "fl_x", "fl_y", "cx", "cy", "camera_angle_x", "k1", "p1"]
-TOP_KEYS = FRAME_KEYS + ["frames", "camera_model", "scene_box", "aabb_scale", "scale", "offset", "train_filenames", "metric"]
+FRAME_KEYS = [
+    "file_path",
+    "transform_matrix",
+    "mask_path",
+    "w",
+    "h",
+    "fl_x",
+    "fl_y",
+    "cx",
+    "cy",
+    "camera_angle_x",
+    "k1",
+    "p1",
+]
+TOP_KEYS = FRAME_KEYS + [
+    "frames",
+    "camera_model",
+    "scene_box",
+    "aabb_scale",
+    "scale",
+    "offset",
+    "train_filenames",
+    "metric",
+]
 
 
 def valid_transforms() -> dict:
     rot = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
-    return {"w": 8, "h": 6, "fl_x": 10.0, "fl_y": 10.0, "cx": 4.0, "cy": 3.0, "camera_model": "OPENCV",
-            "scene_box": {"min": [-1, -1, -1], "max": [1, 1, 1]}, "train_filenames": ["images/a.png"],
-            "frames": [{"file_path": "images/a.png", "transform_matrix": rot}, {"file_path": "images/b.png", "transform_matrix": rot, "mask_path": "masks/a.png"}]}
+    return {
+        "w": 8,
+        "h": 6,
+        "fl_x": 10.0,
+        "fl_y": 10.0,
+        "cx": 4.0,
+        "cy": 3.0,
+        "camera_model": "OPENCV",
+        "scene_box": {"min": [-1, -1, -1], "max": [1, 1, 1]},
+        "train_filenames": ["images/a.png"],
+        "frames": [
+            {"file_path": "images/a.png", "transform_matrix": rot},
+            {"file_path": "images/b.png", "transform_matrix": rot, "mask_path": "masks/a.png"},
+        ],
+    }
 
 
 @st.composite
@@ -74,7 +132,11 @@ def transforms_documents(draw) -> str:
         return draw(st.one_of(st.text(max_size=60), JSON.map(json.dumps)))
     doc = valid_transforms()
     for _ in range(draw(st.integers(1, 4))):
-        target = doc if draw(st.booleans()) or not isinstance(doc.get("frames"), list) or not doc["frames"] else draw(st.sampled_from(doc["frames"]))
+        target = (
+            doc
+            if draw(st.booleans()) or not isinstance(doc.get("frames"), list) or not doc["frames"]
+            else draw(st.sampled_from(doc["frames"]))
+        )
         if not isinstance(target, dict):
             continue
         key = draw(st.sampled_from(TOP_KEYS if target is doc else FRAME_KEYS))
@@ -105,9 +167,35 @@ def colmap_models(draw) -> tuple[str, str, str]:
         return "# comment\n" + "\n".join(rows) + "\n"
 
     ids = st.integers(-1, 3)
-    cameras = lines([ids, st.sampled_from(["PINHOLE", "SIMPLE_RADIAL", "OPENCV", "FOO"]), st.integers(-1, 64), st.integers(-1, 64), NUMBER, NUMBER, NUMBER, NUMBER])
-    images = lines([ids, NUMBER, NUMBER, NUMBER, NUMBER, NUMBER, NUMBER, NUMBER, ids, st.sampled_from(["a.png", "../up.png", "/abs.png", "b c.png"])])
-    points = lines([ids, NUMBER, NUMBER, NUMBER, st.integers(-1, 300), st.integers(0, 255), st.integers(0, 255), NUMBER, ids, ids])
+    cameras = lines(
+        [
+            ids,
+            st.sampled_from(["PINHOLE", "SIMPLE_RADIAL", "OPENCV", "FOO"]),
+            st.integers(-1, 64),
+            st.integers(-1, 64),
+            NUMBER,
+            NUMBER,
+            NUMBER,
+            NUMBER,
+        ]
+    )
+    images = lines(
+        [
+            ids,
+            NUMBER,
+            NUMBER,
+            NUMBER,
+            NUMBER,
+            NUMBER,
+            NUMBER,
+            NUMBER,
+            ids,
+            st.sampled_from(["a.png", "../up.png", "/abs.png", "b c.png"]),
+        ]
+    )
+    points = lines(
+        [ids, NUMBER, NUMBER, NUMBER, st.integers(-1, 300), st.integers(0, 255), st.integers(0, 255), NUMBER, ids, ids]
+    )
     return cameras, images, points
 
 
@@ -122,12 +210,21 @@ def parse_colmap(model: tuple[str, str, str], folder: Path) -> None:
 # -------------------------------------------------------------------------------------- pose CSV
 @st.composite
 def pose_csvs(draw) -> str:
-    header = draw(st.one_of(st.just("file,tx,ty,tz,qx,qy,qz,qw"), st.just("file,tx,ty,tz,qx,qy,qz,qw,fl_x,fl_y,cx,cy"),
-                            st.lists(st.sampled_from(["file", "tx", "ty", "tz", "qx", "qy", "qz", "qw", "fl_x", "junk"]), max_size=10).map(",".join)))
+    header = draw(
+        st.one_of(
+            st.just("file,tx,ty,tz,qx,qy,qz,qw"),
+            st.just("file,tx,ty,tz,qx,qy,qz,qw,fl_x,fl_y,cx,cy"),
+            st.lists(
+                st.sampled_from(["file", "tx", "ty", "tz", "qx", "qy", "qz", "qw", "fl_x", "junk"]), max_size=10
+            ).map(",".join),
+        )
+    )
     rows = [header]
     for _ in range(draw(st.integers(0, 6))):
         if draw(st.booleans()):
-            values = [draw(st.sampled_from(["a.png", "b.png", "", "../x.png"]))] + [str(draw(NUMBER)) for _ in range(header.count(","))]
+            values = [draw(st.sampled_from(["a.png", "b.png", "", "../x.png"]))] + [
+                str(draw(NUMBER)) for _ in range(header.count(","))
+            ]
             rows.append(",".join(values))
         else:
             rows.append(",".join(draw(st.lists(TOKEN, max_size=12))))

@@ -13,8 +13,16 @@ from typer.testing import CliRunner
 
 from nerftwin.io.ply import PointCloud, write_ply
 
-
-TINY_MODEL = {"n_layers": 2, "width": 32, "skip_layer": 0, "view_width": 16, "n_coarse": 8, "n_fine": 8, "pos_freqs": 4, "dir_freqs": 2}
+TINY_MODEL = {
+    "n_layers": 2,
+    "width": 32,
+    "skip_layer": 0,
+    "view_width": 16,
+    "n_coarse": 8,
+    "n_fine": 8,
+    "pos_freqs": 4,
+    "dir_freqs": 2,
+}
 """A reduced vanilla NeRF that trains a few steps in a fraction of a second."""
 
 
@@ -75,7 +83,9 @@ def coloured_cloud(n: int = 400, seed: int = 0) -> PointCloud:
     """Two blobs of red points on a green plane (``n`` points)."""
     rng = np.random.default_rng(seed)
     plane = np.c_[rng.uniform(-0.3, 0.3, (n // 2, 2)), np.zeros(n // 2)]
-    blobs = np.r_[rng.normal([0.1, 0, 0.05], 0.01, (n // 4, 3)), rng.normal([-0.1, 0, 0.05], 0.01, (n - n // 2 - n // 4, 3))]
+    blobs = np.r_[
+        rng.normal([0.1, 0, 0.05], 0.01, (n // 4, 3)), rng.normal([-0.1, 0, 0.05], 0.01, (n - n // 2 - n // 4, 3))
+    ]
     rgb = np.r_[np.tile([40, 200, 40], (len(plane), 1)), np.tile([220, 30, 30], (len(blobs), 1))]
     return PointCloud(np.r_[plane, blobs], rgb.astype(np.uint8))
 
@@ -103,7 +113,18 @@ def posed_folder(root: Path, n: int = 3, size: tuple[int, int] = (8, 6)) -> Path
         c2w = np.eye(4)
         c2w[0, 3] = 0.1 * i
         frames.append({"file_path": f"images/frame_{i:05d}.png", "transform_matrix": c2w.tolist()})
-    write_transforms_doc(root, {"w": size[0], "h": size[1], "fl_x": 10.0, "fl_y": 10.0, "cx": size[0] / 2, "cy": size[1] / 2, "frames": frames})
+    write_transforms_doc(
+        root,
+        {
+            "w": size[0],
+            "h": size[1],
+            "fl_x": 10.0,
+            "fl_y": 10.0,
+            "cx": size[0] / 2,
+            "cy": size[1] / 2,
+            "frames": frames,
+        },
+    )
     return root
 
 
@@ -118,7 +139,9 @@ def tiny_video(path: Path, n_frames: int, size: int = 32) -> Path:
     from nerftwin.io.video import write_video
 
     rng = np.random.default_rng(0)
-    grey = [np.repeat(rng.integers(0, 255, (size, size, 1), dtype=np.uint8), 3, axis=2) for _ in range(n_frames)]  # channels aligned
+    grey = [
+        np.repeat(rng.integers(0, 255, (size, size, 1), dtype=np.uint8), 3, axis=2) for _ in range(n_frames)
+    ]  # channels aligned
     return write_video(path, grey, fps=10, preset="ultrafast")
 
 

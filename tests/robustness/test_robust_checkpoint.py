@@ -3,16 +3,21 @@ refused with one line, nothing runs that a file told it to, and the previous goo
 
 import errno
 import shutil
-import warnings
 
 import pytest
 import torch
-
 from robust_helpers import TINY_MODEL, assert_clean_error, assert_no_result, flip_tensor_byte, run_cli
+
 from nerftwin.errors import CheckpointError
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
-from nerftwin.train.checkpoint import CHECKSUM_KEY, PREVIOUS_NAME, CheckpointFallbackWarning, load_checkpoint, payload_digest
+from nerftwin.train.checkpoint import (
+    CHECKSUM_KEY,
+    PREVIOUS_NAME,
+    CheckpointFallbackWarning,
+    load_checkpoint,
+    payload_digest,
+)
 from nerftwin.train.trainer import TrainConfig, train
 
 
@@ -22,7 +27,9 @@ def trained(tmp_path_factory):
     torch.set_num_threads(1)
     data = write_synthetic("object", tmp_path_factory.mktemp("object"), size=12, views=6, supersample=1).root
     run = tmp_path_factory.mktemp("run")
-    train(load_dataset(data), run, TrainConfig(max_steps=4, batch_size=32, device="cpu", checkpoint_every=2), TINY_MODEL)
+    train(
+        load_dataset(data), run, TrainConfig(max_steps=4, batch_size=32, device="cpu", checkpoint_every=2), TINY_MODEL
+    )
     return run
 
 
@@ -68,7 +75,9 @@ def test_corrupt_checkpoint_falls_back_to_the_previous_one(run, tmp_path):
         assert load_checkpoint(run).step == 2
     result = run_cli("export", "grid", run, "--resolution", "8", "-o", tmp_path / "density.npz")
     assert result.code == 0, result.stderr
-    assert "warning:" in result.stderr and "previous checkpoint" in result.stderr and (tmp_path / "density.npz").is_file()
+    assert (
+        "warning:" in result.stderr and "previous checkpoint" in result.stderr and (tmp_path / "density.npz").is_file()
+    )
 
 
 def test_checkpoint_with_the_wrong_layout(run):
@@ -82,7 +91,9 @@ def test_checkpoint_with_the_wrong_layout(run):
     assert_clean_error(result, run / "x.pt", hint="retrain")
 
 
-@pytest.mark.parametrize("option, value", [("--resolution", "0"), ("--resolution", "100000"), ("--bbox", "0.1,0,0,-0.1,0.1,0.1")])
+@pytest.mark.parametrize(
+    "option, value", [("--resolution", "0"), ("--resolution", "100000"), ("--bbox", "0.1,0,0,-0.1,0.1,0.1")]
+)
 def test_absurd_export_grid_options(run, tmp_path, option, value):
     result = run_cli("export", "grid", run, option, value, "-o", tmp_path / "density.npz")
     assert_clean_error(result, option)
@@ -116,4 +127,3 @@ def test_disk_full_while_saving_a_checkpoint_keeps_the_last_one(run, monkeypatch
     assert not [p.name for p in run.iterdir() if ".tmp" in p.name]
     monkeypatch.undo()
     assert load_checkpoint(run).step == 4
-

@@ -7,8 +7,8 @@ import tracemalloc
 
 import numpy as np
 import pytest
-
 from robust_helpers import assert_clean_error, assert_no_result, coloured_cloud, ply_header, run_cli, write_cloud
+
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
 
 
@@ -87,7 +87,9 @@ def test_cloud_with_non_finite_coordinates(tmp_path, bad):
     assert_no_objects(tmp_path / "obj")
 
 
-@pytest.mark.parametrize("option, value", [("--eps", "-0.02"), ("--min-points", "0"), ("--recover-radius", "0"), ("--max-memory", "-1")])
+@pytest.mark.parametrize(
+    "option, value", [("--eps", "-0.02"), ("--min-points", "0"), ("--recover-radius", "0"), ("--max-memory", "-1")]
+)
 def test_absurd_isolate_options(tmp_path, option, value):
     cloud = write_cloud(tmp_path / "c.ply")
     assert_clean_error(isolate(cloud, tmp_path / "obj", option, value), option)

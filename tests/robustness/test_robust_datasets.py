@@ -5,8 +5,8 @@ import json
 
 import numpy as np
 import pytest
-
 from robust_helpers import TINY_MODEL, assert_clean_error, assert_no_result, posed_folder, run_cli, write_transforms_doc
+
 from nerftwin.io.images import write_image
 
 
@@ -68,7 +68,10 @@ def test_transforms_matrix_of_wrong_shape(tmp_path):
     assert_clean_error(run_cli("info", data), data / "transforms.json", hint="4×4")
 
 
-@pytest.mark.parametrize("key, value", [("file_path", "../../../etc/passwd"), ("file_path", "/etc/passwd"), ("mask_path", "../secret_mask.png")])
+@pytest.mark.parametrize(
+    "key, value",
+    [("file_path", "../../../etc/passwd"), ("file_path", "/etc/passwd"), ("mask_path", "../secret_mask.png")],
+)
 def test_transforms_points_outside_the_data_folder(tmp_path, key, value):
     data = posed_folder(tmp_path / "data")
     write_image(tmp_path / "secret_mask.png", np.ones((6, 8, 3), np.float32))
@@ -93,7 +96,22 @@ def test_transforms_with_wrong_value_types(tmp_path):
 
 def train(data, run, *extra):
     tiny = [f"--model-option={k}={v}" for k, v in TINY_MODEL.items()]
-    return run_cli("train", data, "-o", run, "--model", "vanilla", "--max-steps", "2", "--batch-size", "8", "--device", "cpu", *tiny, *extra)
+    return run_cli(
+        "train",
+        data,
+        "-o",
+        run,
+        "--model",
+        "vanilla",
+        "--max-steps",
+        "2",
+        "--batch-size",
+        "8",
+        "--device",
+        "cpu",
+        *tiny,
+        *extra,
+    )
 
 
 def test_train_on_images_of_mixed_sizes(tmp_path):
@@ -125,7 +143,9 @@ def test_frames_json_points_outside_the_data_folder(tmp_path):
     data = posed_folder(tmp_path / "data")
     (data / "transforms.json").unlink()
     write_image(tmp_path / "stolen.png", np.ones((6, 8, 3), np.float32))
-    frames = [{"file": f"images/frame_{i:05d}.png", "kept": True} for i in range(3)] + [{"file": "../stolen.png", "kept": True}]
+    frames = [{"file": f"images/frame_{i:05d}.png", "kept": True} for i in range(3)] + [
+        {"file": "../stolen.png", "kept": True}
+    ]
     (data / "frames.json").write_text(json.dumps({"source": "x", "frames": frames}))
     result = run_cli("poses", data)
     assert_clean_error(result, "../stolen.png", "frames.json", hint="escapes the data folder")

@@ -5,8 +5,8 @@ import errno
 
 import numpy as np
 import pytest
-
 from robust_helpers import assert_clean_error, assert_no_result, run_cli, tiny_video
+
 from nerftwin.io.images import write_image
 
 
@@ -127,8 +127,12 @@ def test_large_video_is_streamed_and_downscaled(tmp_path):
     rng = np.random.default_rng(1)
     smooth = cv2.resize(rng.integers(0, 255, (18, 32), dtype=np.uint8), (2560, 1440), interpolation=cv2.INTER_CUBIC)
     base = np.repeat(smooth[:, :, None], 3, axis=2)  # compressible, so encoding stays cheap
-    video = write_video(tmp_path / "big.mp4", (np.roll(base, 8 * i, axis=1) for i in range(2)), fps=10, preset="ultrafast", crf=35)
-    result = frames(video, tmp_path / "data", "--max-size", "320", "--num-frames", "2", "--keep-blurry", "--keep-exposure")
+    video = write_video(
+        tmp_path / "big.mp4", (np.roll(base, 8 * i, axis=1) for i in range(2)), fps=10, preset="ultrafast", crf=35
+    )
+    result = frames(
+        video, tmp_path / "data", "--max-size", "320", "--num-frames", "2", "--keep-blurry", "--keep-exposure"
+    )
     assert result.code == 0, result.stderr
     written = sorted((tmp_path / "data" / "images").iterdir())
     assert len(written) == 2 and all(read_image_size(p) == (320, 180) for p in written)

@@ -5,11 +5,15 @@ CI runs a modest number of examples; ``benchmarks/fuzz_parsers.py`` runs 2,000 p
 import warnings
 
 import pytest
+from fuzz_targets import TARGETS, run_target
 from hypothesis import HealthCheck, given, settings
 
-from fuzz_targets import TARGETS, run_target
-
-FUZZ = settings(max_examples=150, deadline=5000, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=150,
+    deadline=5000,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
 
 @pytest.mark.parametrize("name", sorted(TARGETS))

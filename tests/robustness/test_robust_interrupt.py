@@ -11,15 +11,28 @@ import time
 
 import pytest
 import torch
-
 from robust_helpers import TINY_MODEL, flip_tensor_byte
+
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
 from nerftwin.train.checkpoint import CHECKSUM_KEY, load_checkpoint, payload_digest
 from nerftwin.train.trainer import TrainConfig, train
 
-ARGS = ["--model", "vanilla", "--batch-size", "32", "--device", "cpu", "--log-every", "1", "--seed", "3", "--background", "white",
-        *[f"--model-option={k}={v}" for k, v in TINY_MODEL.items()]]
+ARGS = [
+    "--model",
+    "vanilla",
+    "--batch-size",
+    "32",
+    "--device",
+    "cpu",
+    "--log-every",
+    "1",
+    "--seed",
+    "3",
+    "--background",
+    "white",
+    *[f"--model-option={k}={v}" for k, v in TINY_MODEL.items()],
+]
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "COLUMNS": "100"}
 
 
@@ -43,7 +56,20 @@ def reference(data, tmp_path_factory):
 
 
 def start_training(data, run, max_steps, every):
-    cmd = [sys.executable, "-m", "nerftwin.cli", "train", str(data), "-o", str(run), "--max-steps", str(max_steps), "--checkpoint-every", str(every), *ARGS]
+    cmd = [
+        sys.executable,
+        "-m",
+        "nerftwin.cli",
+        "train",
+        str(data),
+        "-o",
+        str(run),
+        "--max-steps",
+        str(max_steps),
+        "--checkpoint-every",
+        str(every),
+        *ARGS,
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
 
 
@@ -67,7 +93,19 @@ def log_lines(run):
 
 
 def resume(data, run, max_steps):
-    cmd = [sys.executable, "-m", "nerftwin.cli", "train", str(data), "-o", str(run), "--resume", "--max-steps", str(max_steps), *ARGS]
+    cmd = [
+        sys.executable,
+        "-m",
+        "nerftwin.cli",
+        "train",
+        str(data),
+        "-o",
+        str(run),
+        "--resume",
+        "--max-steps",
+        str(max_steps),
+        *ARGS,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=300)
 
 
@@ -121,7 +159,9 @@ def test_sigkill_leaves_a_whole_checkpoint_and_resume_continues(data, reference,
 def test_resume_from_a_corrupt_checkpoint_uses_the_previous_one(data, reference, tmp_path):
     run = tmp_path / "run"
     torch.set_num_threads(1)
-    config = TrainConfig(model="vanilla", max_steps=10, batch_size=32, device="cpu", seed=3, checkpoint_every=5, log_every=1)
+    config = TrainConfig(
+        model="vanilla", max_steps=10, batch_size=32, device="cpu", seed=3, checkpoint_every=5, log_every=1
+    )
     train(load_dataset(data), run, config, TINY_MODEL)
     flip_tensor_byte(run / "checkpoint.pt", 0xFF)
     done = resume(data, run, TARGET)

@@ -3,8 +3,8 @@ naming the file, exit 1, and leaves no transforms.json (the posed data set) behi
 
 import numpy as np
 import pytest
-
 from robust_helpers import assert_clean_error, assert_no_result, run_cli
+
 from nerftwin.io.images import write_image
 
 CAMERA = "1 PINHOLE 8 6 10.0 10.0 4.0 3.0"
@@ -39,7 +39,9 @@ def test_colmap_model_without_registered_images(tmp_path):
 def test_colmap_image_name_outside_the_data_folder(tmp_path):
     data = images_folder(tmp_path / "data")
     write_image(tmp_path / "secret.png", np.zeros((6, 8, 3), np.float32))
-    model = text_model(tmp_path / "model", images="1 1 0 0 0 0 0 1 1 ../../secret.png\n\n2 1 0 0 0 0.1 0 1 1 f1.png\n\n")
+    model = text_model(
+        tmp_path / "model", images="1 1 0 0 0 0 0 1 1 ../../secret.png\n\n2 1 0 0 0 0.1 0 1 1 f1.png\n\n"
+    )
     assert_clean_error(from_model(data, model), "../../secret.png", "COLMAP image name", hint="escapes the data folder")
     assert_no_result(data, "transforms.json", "sparse_pc.ply")
 

@@ -21,13 +21,33 @@ from nerftwin.synthetic import write_synthetic
 
 # tiny runs: 12 training steps of the fast model (1-2 s a step on a busy 2-core machine), no meshes; a
 # wide DBSCAN radius so the barely trained part still makes one object
-RUN_ARGS = ["--preset", "object", "--background", "white", "--train-steps", "30", "--until", "isolate", "--num-points", "4000", "--eps", "0.05", "--min-points", "3",
-            "--device", "cpu", "--seed", "0"]
+RUN_ARGS = [
+    "--preset",
+    "object",
+    "--background",
+    "white",
+    "--train-steps",
+    "30",
+    "--until",
+    "isolate",
+    "--num-points",
+    "4000",
+    "--eps",
+    "0.05",
+    "--min-points",
+    "3",
+    "--device",
+    "cpu",
+    "--seed",
+    "0",
+]
 
 
 # -------------------------------------------------------------------------------- no Ray needed
 def test_split_batch_args_separates_captures_from_run_options():
-    captures, run_args = split_batch_args(["a.mp4", "--train-steps", "200", "b", "--masks", "--preset=object", "--eps", "-0.5", "c/transforms.json"])
+    captures, run_args = split_batch_args(
+        ["a.mp4", "--train-steps", "200", "b", "--masks", "--preset=object", "--eps", "-0.5", "c/transforms.json"]
+    )
     assert captures == ["a.mp4", "b", "c/transforms.json"]
     assert run_args == ["--train-steps", "200", "--masks", "--preset=object", "--eps", "-0.5"]
     for bad in (["a", "-o", "x"], ["a", "--no-such-option", "1"], ["a", "--train-steps"]):
@@ -73,8 +93,15 @@ def captures(tmp_path_factory):
 def _run_alone(captures: list[Path], outs: list[Path]) -> list[dict]:
     """`nerftwin run` on each capture without Ray (two at a time: the machine has two cores)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}  # as a Ray task with one CPU runs it
-    processes = [subprocess.Popen([sys.executable, "-m", "nerftwin", "run", str(c), "-o", str(o), *RUN_ARGS], env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for c, o in zip(captures, outs)]
+    processes = [
+        subprocess.Popen(
+            [sys.executable, "-m", "nerftwin", "run", str(c), "-o", str(o), *RUN_ARGS],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for c, o in zip(captures, outs)
+    ]
     assert [p.wait(timeout=300) for p in processes] == [0] * len(processes)
     return [read_figures(o) for o in outs]
 
@@ -104,8 +131,20 @@ def test_batch_finishes_good_captures_reports_the_bad_one_and_resumes_a_killed_j
     killed: dict = {}
     killer = threading.Thread(target=_kill_after_training, args=(out / "part", killed), daemon=True)
     killer.start()
-    result = CliRunner().invoke(app, ["batch", str(captures / "part"), str(captures / "corrupt"), str(captures / "part2"), "-o", str(out),
-                                      *RUN_ARGS, "--max-retries", "2"])
+    result = CliRunner().invoke(
+        app,
+        [
+            "batch",
+            str(captures / "part"),
+            str(captures / "corrupt"),
+            str(captures / "part2"),
+            "-o",
+            str(out),
+            *RUN_ARGS,
+            "--max-retries",
+            "2",
+        ],
+    )
     killer.join(timeout=5)
     assert result.exit_code == 1, result.output
     assert "corrupt" in result.output and "1 failed" in result.output
@@ -115,7 +154,9 @@ def test_batch_finishes_good_captures_reports_the_bad_one_and_resumes_a_killed_j
     assert [job["name"] for job in summary["jobs"]] == ["part", "corrupt", "part2"]
     assert summary["n_done"] == 2 and summary["failed"] == ["corrupt"]
     bad = jobs["corrupt"]
-    assert bad["status"] == "failed" and bad["attempts"] == 1 and bad["returncode"] == 1  # a nerftwin error: not retried
+    assert (
+        bad["status"] == "failed" and bad["attempts"] == 1 and bad["returncode"] == 1
+    )  # a nerftwin error: not retried
     assert bad["error"] and "Traceback" not in bad["error"]
 
     # the killed job was rerun and resumed: its checkpoint from the first attempt was not trained again

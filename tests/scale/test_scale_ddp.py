@@ -18,13 +18,17 @@ from nerftwin.train.distributed import DistContext
 from nerftwin.train.losses import radiance_loss
 from nerftwin.train.trainer import TrainConfig, train
 
-pytestmark = [pytest.mark.skipif(not torch.distributed.is_available() or not torch.distributed.is_gloo_available(), reason="torch built without gloo"),
-              pytest.mark.usefixtures("one_thread")]
+pytestmark = [
+    pytest.mark.skipif(
+        not torch.distributed.is_available() or not torch.distributed.is_gloo_available(),
+        reason="torch built without gloo",
+    ),
+    pytest.mark.usefixtures("one_thread"),
+]
 
 TOTAL = 63  # rays in the gradient test's batch: 32 on rank 0, 31 on rank 1 (an uneven split)
 OPTIONS = {"resolution_start": 16, "resolution": 24, "upsample_steps": "12"}
 STEPS = 40
-
 
 
 # ------------------------------------------------------------------------------------ units
@@ -50,13 +54,21 @@ def _setup() -> tuple[FastModel, dict[str, torch.Tensor]]:
     origins = torch.randn(TOTAL, 3, generator=gen) * 0.2 + torch.tensor([0.0, 0.0, 3.0])
     target_points = torch.rand(TOTAL, 3, generator=gen) * 1.2 - 0.6
     directions = torch.nn.functional.normalize(target_points - origins, dim=1)
-    rays = {"o": origins, "d": directions, "near": torch.full((TOTAL,), 1.0), "far": torch.full((TOTAL,), 5.0),
-            "bg": torch.ones(TOTAL, 3), "target": torch.rand(TOTAL, 3, generator=gen)}
+    rays = {
+        "o": origins,
+        "d": directions,
+        "near": torch.full((TOTAL,), 1.0),
+        "far": torch.full((TOTAL,), 5.0),
+        "bg": torch.ones(TOTAL, 3),
+        "target": torch.rand(TOTAL, 3, generator=gen),
+    }
     return model, rays
 
 
 def _loss(model: FastModel, rays: dict[str, torch.Tensor], sl: slice) -> torch.Tensor:
-    out = model.render_rays(rays["o"][sl], rays["d"][sl], rays["near"][sl], rays["far"][sl], rays["bg"][sl], perturb=False)
+    out = model.render_rays(
+        rays["o"][sl], rays["d"][sl], rays["near"][sl], rays["far"][sl], rays["bg"][sl], perturb=False
+    )
     return radiance_loss(out, rays["target"][sl])[0]
 
 
@@ -76,8 +88,15 @@ def _grad_worker(folder: str) -> None:
     touched = {name: g.coalesce().indices()[0] for name, g in grids.items()}
     optimizer = model.make_optimizer(1.0)
     optimizer.step()
-    torch.save({"grads": {k: _dense(g) for k, g in grids.items()}, "touched": touched, "background_grad": model.background_logit.grad,
-                "params": {k: v.detach().clone() for k, v in model.state_dict().items()}}, os.path.join(folder, f"rank{ctx.rank}.pt"))
+    torch.save(
+        {
+            "grads": {k: _dense(g) for k, g in grids.items()},
+            "touched": touched,
+            "background_grad": model.background_logit.grad,
+            "params": {k: v.detach().clone() for k, v in model.state_dict().items()},
+        },
+        os.path.join(folder, f"rank{ctx.rank}.pt"),
+    )
     distributed.shutdown(ctx)
 
 
@@ -114,9 +133,34 @@ def data(tmp_path_factory):
 
 def _cli_train(data, run, *extra: str) -> subprocess.CompletedProcess:
     options = [f"--model-option={k}={v}" for k, v in OPTIONS.items()]
-    command = [sys.executable, "-m", "nerftwin", "--verbose", "train", str(data), "-o", str(run), "--ddp", "--nproc-per-node", "2", "--device", "cpu",
-               "--batch-size", "512", "--log-every", "5", "--checkpoint-every", "1000", "--background", "learned", *options, *extra]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    command = [
+        sys.executable,
+        "-m",
+        "nerftwin",
+        "--verbose",
+        "train",
+        str(data),
+        "-o",
+        str(run),
+        "--ddp",
+        "--nproc-per-node",
+        "2",
+        "--device",
+        "cpu",
+        "--batch-size",
+        "512",
+        "--log-every",
+        "5",
+        "--checkpoint-every",
+        "1000",
+        "--background",
+        "learned",
+        *options,
+        *extra,
+    ]
+    result = subprocess.run(
+        command, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"}
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "drifted" not in result.stderr
     return result
@@ -134,8 +178,17 @@ def test_two_rank_run_matches_one_process_and_resumes(data, tmp_path):
     two single-process runs that differ only in their seed (3× its mean, over 8 logged points).
     """
     # a learned background: its (dense) gradient is all-reduced beside the grids' sparse ones
-    cfg = TrainConfig(model="fast", max_steps=STEPS, batch_size=512, lr_decay_steps=10_000, precrop_steps=0, checkpoint_every=1000, log_every=5,
-                      device="cpu", background="learned")
+    cfg = TrainConfig(
+        model="fast",
+        max_steps=STEPS,
+        batch_size=512,
+        lr_decay_steps=10_000,
+        precrop_steps=0,
+        checkpoint_every=1000,
+        log_every=5,
+        device="cpu",
+        background="learned",
+    )
     dataset = load_dataset(data)
     train(dataset, tmp_path / "seed0", cfg, OPTIONS)
     train(dataset, tmp_path / "seed1", TrainConfig(**{**cfg.__dict__, "seed": 1}), OPTIONS)
@@ -147,7 +200,12 @@ def test_two_rank_run_matches_one_process_and_resumes(data, tmp_path):
     gap = sum(abs(a - b) for a, b in zip(single, ddp)) / len(single)
     assert gap <= 3 * spread, (gap, spread, single, ddp)
     assert ddp[-1] < 0.7 * ddp[0]  # it learned (one process: 0.229 → 0.133 over these 40 steps)
-    assert sorted(p.name for p in (tmp_path / "ddp").iterdir()) == ["checkpoint.pt", "config.json", "curves.png", "train_log.jsonl"]
+    assert sorted(p.name for p in (tmp_path / "ddp").iterdir()) == [
+        "checkpoint.pt",
+        "config.json",
+        "curves.png",
+        "train_log.jsonl",
+    ]
 
     full = torch.load(tmp_path / "ddp" / "checkpoint.pt", weights_only=True)
     assert full["step"] == STEPS and int(full["rng_state"]["ddp_world_size"]) == 2

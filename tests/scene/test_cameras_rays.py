@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from nerftwin.errors import InputError, PoseError
 from nerftwin.cameras import Cameras, focal_from_fov, look_at
+from nerftwin.errors import InputError, PoseError
 from nerftwin.scene.rays import camera_rays, distort, pixel_grid, project_points, undistort
 
 
@@ -32,7 +32,10 @@ def test_projection_hand_computed_and_inverse_of_rays():
     np.testing.assert_allclose(o + d * depth[:, None], [[0, 0, 0], [0.2, 0, 0.1]], atol=1e-9)
 
 
-@pytest.mark.parametrize("model,params", [("OPENCV", [0.12, -0.05, 0.01, 0, 0.002, -0.001]), ("OPENCV_FISHEYE", [0.05, -0.01, 0.002, -0.0005, 0, 0])])
+@pytest.mark.parametrize(
+    "model,params",
+    [("OPENCV", [0.12, -0.05, 0.01, 0, 0.002, -0.001]), ("OPENCV_FISHEYE", [0.05, -0.01, 0.002, -0.0005, 0, 0])],
+)
 def test_undistort_inverts_distort(model, params):
     rng = np.random.default_rng(0)
     xy = rng.uniform(-0.6, 0.6, size=(200, 2))
@@ -49,7 +52,9 @@ def test_distorted_rays_round_trip_through_projection():
     np.testing.assert_allclose(back, pixels, atol=1e-6)
     assert (depth > 0).all()
     # one hand-checked value: with k1 = 0.1 only, a point at normalised x = 0.5 lands at 0.5 * (1 + 0.1 * 0.25)
-    np.testing.assert_allclose(distort(np.array([[0.5, 0.0]]), np.array([0.1, 0, 0, 0, 0, 0]), "OPENCV"), [[0.5125, 0.0]])
+    np.testing.assert_allclose(
+        distort(np.array([[0.5, 0.0]]), np.array([0.1, 0, 0, 0, 0, 0]), "OPENCV"), [[0.5125, 0.0]]
+    )
 
 
 def test_camera_validation_and_helpers():

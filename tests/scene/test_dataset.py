@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import DatasetError, InputError
 from nerftwin.io.images import write_image
 from nerftwin.io.transforms import write_transforms
-from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import background_colour, holdout_splits, load_dataset
 
 

@@ -6,15 +6,23 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nerftwin.errors import InputError
-from nerftwin.scene.bounds import (camera_layout, convergence_point, grid_centres, loose_region, pixel_footprint,
-                                   sparse_points_box, visual_hull_box)
 from nerftwin.cameras import Cameras, look_at
+from nerftwin.errors import InputError
+from nerftwin.scene.bounds import (
+    camera_layout,
+    convergence_point,
+    grid_centres,
+    loose_region,
+    pixel_footprint,
+    sparse_points_box,
+    visual_hull_box,
+)
 from nerftwin.scene.rays import project_points
 
 
-def _orbit(n: int = 24, radius: float = 2.0, center: tuple = (0.3, -0.2, 0.1), size: int = 64,
-           focal: float = 80.0) -> Cameras:
+def _orbit(
+    n: int = 24, radius: float = 2.0, center: tuple = (0.3, -0.2, 0.1), size: int = 64, focal: float = 80.0
+) -> Cameras:
     c = np.asarray(center)
     poses = []
     for k in range(n):
@@ -60,6 +68,7 @@ def _sphere_silhouettes(cams: Cameras, centre: np.ndarray, radius: float):
         t = ((centre - o) * d).sum(axis=1)
         miss = np.linalg.norm(o + t[:, None] * d - centre, axis=1)
         return (miss <= radius).reshape(int(cams.height[i]), int(cams.width[i]))
+
     return silhouette
 
 

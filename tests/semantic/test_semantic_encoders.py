@@ -5,8 +5,8 @@ import pytest
 
 from nerftwin.errors import InputError
 from nerftwin.semantic.encoders import WEIGHTS_ENV, build_encoder, read_state_dict, unit_rows, weights_path
-from nerftwin.synthetic.encoder import SyntheticColourEncoder
 from nerftwin.synthetic import build_scene
+from nerftwin.synthetic.encoder import SyntheticColourEncoder
 
 
 def _colour(scene, category):
@@ -26,7 +26,10 @@ def test_test_encoder_histogram_from_pixels():
     np.testing.assert_allclose(emb, expected / np.linalg.norm(expected), atol=1e-6)
     # shading and the black background
     assert enc.pixel_classes(np.array([wall * 0.55, chair * 1.0, [0.01, 0.01, 0.01]])).tolist() == [
-        enc.classes.index("wall"), enc.classes.index("chair"), enc.classes.index("dark")]
+        enc.classes.index("wall"),
+        enc.classes.index("chair"),
+        enc.classes.index("dark"),
+    ]
     with pytest.raises(InputError):
         enc.encode_images(np.zeros((4, 4, 3)))
 
@@ -70,8 +73,11 @@ def test_state_dict_reading(tmp_path):
         read_state_dict(path)
 
 
-TINY = {"embed_dim": 16, "vision_cfg": {"image_size": 32, "layers": 1, "width": 32, "patch_size": 16, "head_width": 16},
-        "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+TINY = {
+    "embed_dim": 16,
+    "vision_cfg": {"image_size": 32, "layers": 1, "width": 32, "patch_size": 16, "head_width": 16},
+    "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1},
+}
 
 
 def test_openclip_adapter_loads_saved_random_weights(tmp_path, monkeypatch):
@@ -98,7 +104,9 @@ def test_openclip_adapter_loads_saved_random_weights(tmp_path, monkeypatch):
     assert emb.shape == (3, 16)
     np.testing.assert_allclose(np.linalg.norm(emb, axis=1), 1.0, atol=1e-5)
     # the same numbers as the saved model run by hand (resize, CLIP normalisation, unit length)
-    x = torch.nn.functional.interpolate(torch.from_numpy(crops).permute(0, 3, 1, 2), size=(32, 32), mode="bicubic", align_corners=False).clamp(0, 1)
+    x = torch.nn.functional.interpolate(
+        torch.from_numpy(crops).permute(0, 3, 1, 2), size=(32, 32), mode="bicubic", align_corners=False
+    ).clamp(0, 1)
     mean = torch.tensor(open_clip.OPENAI_DATASET_MEAN).view(1, 3, 1, 1)
     std = torch.tensor(open_clip.OPENAI_DATASET_STD).view(1, 3, 1, 1)
     with torch.no_grad():

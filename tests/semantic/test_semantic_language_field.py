@@ -7,7 +7,6 @@ import torch
 from nerftwin.errors import InputError
 from nerftwin.field.language import LanguageConfig, LanguageField, trilinear_lookup
 
-
 pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py: one torch thread
 
 
@@ -48,7 +47,9 @@ def test_head_learns_a_field_that_depends_on_position_and_scale():
     torch.manual_seed(0)
     head = LanguageField(LanguageConfig(resolutions=(8, 16), features=4, hidden=32), 3, [-1, -1, -1], [1, 1, 1])
     head.set_scale_stats(torch.log(torch.tensor([0.1, 1.0])))
-    opt = MultiOptimizer([LazyAdam([{"params": head.grid_parameters(), "lr": 0.05}]), torch.optim.Adam(head.mlp_parameters(), lr=5e-3)])
+    opt = MultiOptimizer(
+        [LazyAdam([{"params": head.grid_parameters(), "lr": 0.05}]), torch.optim.Adam(head.mlp_parameters(), lr=5e-3)]
+    )
 
     def batch(n=512):
         x = torch.rand(n, 3) * 2 - 1

@@ -6,8 +6,17 @@ import numpy as np
 import pytest
 
 from nerftwin.errors import InputError
-from nerftwin.semantic.relevancy import (CANONICAL_PHRASES, HERITAGE_KEEP, HERITAGE_REMOVE, classify, dictionaries, parse_phrases,
-                                         phrase_counts, relevancy, relevancy_reference)
+from nerftwin.semantic.relevancy import (
+    CANONICAL_PHRASES,
+    HERITAGE_KEEP,
+    HERITAGE_REMOVE,
+    classify,
+    dictionaries,
+    parse_phrases,
+    phrase_counts,
+    relevancy,
+    relevancy_reference,
+)
 
 
 def test_relevancy_hand_computed():
@@ -51,8 +60,25 @@ def test_classify_rule_and_margin():
 def test_heritage_preset_is_table_1():
     words = dictionaries("heritage")
     assert words.keep == HERITAGE_KEEP and words.remove == HERITAGE_REMOVE
-    assert set(words.keep) == {"wall", "floor", "door", "doorframe", "ceiling", "structural beam", "window", "windowsill"}
-    assert len(words.remove) == 23 and {"chair", "table", "lamp", "shelf", "bookshelf", "furniture", "instrument"} <= set(words.remove)
+    assert set(words.keep) == {
+        "wall",
+        "floor",
+        "door",
+        "doorframe",
+        "ceiling",
+        "structural beam",
+        "window",
+        "windowsill",
+    }
+    assert len(words.remove) == 23 and {
+        "chair",
+        "table",
+        "lamp",
+        "shelf",
+        "bookshelf",
+        "furniture",
+        "instrument",
+    } <= set(words.remove)
     assert set(CANONICAL_PHRASES) == {"object", "things", "stuff", "texture"}
 
 

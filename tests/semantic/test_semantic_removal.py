@@ -3,11 +3,18 @@
 import numpy as np
 import pytest
 
-from nerftwin.errors import InputError
 from nerftwin.cameras import Cameras, look_at
+from nerftwin.errors import InputError
 from nerftwin.semantic.relevancy import dictionaries
-from nerftwin.semantic.removal import (RemovalConfig, candidate_scales, parse_scale, preview_colours, projection_embedder,
-                                       remove_by_words, sightings)
+from nerftwin.semantic.removal import (
+    RemovalConfig,
+    candidate_scales,
+    parse_scale,
+    preview_colours,
+    projection_embedder,
+    remove_by_words,
+    sightings,
+)
 from nerftwin.synthetic.encoder import SyntheticColourEncoder
 
 
@@ -37,8 +44,12 @@ def test_auto_scores_each_point_at_its_best_scale():
 
 def test_sightings_keep_only_visible_views_and_projection_votes():
     # two cameras 2 m in front of the plane z = 0 looking at it; a depth map of that plane
-    poses = np.stack([look_at(np.array([0.0, 0.0, 2.0]), np.zeros(3), up=np.array([0.0, 1.0, 0.0])),
-                      look_at(np.array([0.5, 0.0, 2.0]), np.array([0.5, 0.0, 0.0]), up=np.array([0.0, 1.0, 0.0]))])
+    poses = np.stack(
+        [
+            look_at(np.array([0.0, 0.0, 2.0]), np.zeros(3), up=np.array([0.0, 1.0, 0.0])),
+            look_at(np.array([0.5, 0.0, 2.0]), np.array([0.5, 0.0, 0.0]), up=np.array([0.0, 1.0, 0.0])),
+        ]
+    )
     cams = Cameras(poses, 20.0, 20.0, 10.0, 10.0, 20, 20)
     from nerftwin.scene.rays import camera_rays
 
@@ -46,7 +57,9 @@ def test_sightings_keep_only_visible_views_and_projection_votes():
         o, d = camera_rays(cams, i)
         return (-o[:, 2] / d[:, 2]).reshape(20, 20)
 
-    points = np.array([[0.1, 0.1, 0.0], [0.1, 0.1, -0.5], [5.0, 0.0, 0.0]])  # on the plane, behind it, outside both views
+    points = np.array(
+        [[0.1, 0.1, 0.0], [0.1, 0.1, -0.5], [5.0, 0.0, 0.0]]
+    )  # on the plane, behind it, outside both views
     seen = sightings(points, cams, [0, 1], depth)
     assert seen.point.tolist() == [0, 0]
     assert seen.size_per_fraction[0] == pytest.approx(20 / 20 * np.linalg.norm(points[0] - [0, 0, 2]))
@@ -62,7 +75,7 @@ def test_sightings_keep_only_visible_views_and_projection_votes():
             return np.eye(2)[image_ids]
 
     emb = projection_embedder(seen, Pyramid, 3)(np.arange(3), 0.1)
-    np.testing.assert_allclose(emb, [[2 ** -0.5, 2 ** -0.5], [0, 0], [0, 0]], atol=1e-6)  # mean of both views; unseen: zero
+    np.testing.assert_allclose(emb, [[2**-0.5, 2**-0.5], [0, 0], [0, 0]], atol=1e-6)  # mean of both views; unseen: zero
 
 
 def test_options_and_helpers():

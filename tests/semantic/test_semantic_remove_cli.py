@@ -17,20 +17,49 @@ from nerftwin.io.ply import read_ply
 from nerftwin.semantic.scoring import removal_scores
 from nerftwin.synthetic import write_synthetic
 
-GRID = ["--model-option", "resolution_start=32", "--model-option", "resolution=48", "--model-option", "upsample_steps=40"]
+GRID = [
+    "--model-option",
+    "resolution_start=32",
+    "--model-option",
+    "resolution=48",
+    "--model-option",
+    "upsample_steps=40",
+]
 
 
 def nerftwin(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True,
-                          env={**os.environ, "OMP_NUM_THREADS": "1", **(env or {})})
+    return subprocess.run(
+        [sys.executable, "-m", "nerftwin.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1", **(env or {})},
+    )
 
 
 @pytest.fixture(scope="module")
 def room(tmp_path_factory):
     root = tmp_path_factory.mktemp("remove")
     write_synthetic("room", root / "data", size=32, views=16, texture=True, supersample=1)
-    done = nerftwin("train", root / "data", "-o", root / "run", "--max-steps", 80, "--batch-size", 2048, "--background", "black",
-                    "--language", "--encoder", "test", "--language-steps", 120, "--checkpoint-every", 1000, *GRID)
+    done = nerftwin(
+        "train",
+        root / "data",
+        "-o",
+        root / "run",
+        "--max-steps",
+        80,
+        "--batch-size",
+        2048,
+        "--background",
+        "black",
+        "--language",
+        "--encoder",
+        "test",
+        "--language-steps",
+        120,
+        "--checkpoint-every",
+        1000,
+        *GRID,
+    )
     assert done.returncode == 0, done.stderr
     shutil.copytree(root / "run", root / "plain")  # the same run without its language head
     (root / "plain" / "language.pt").unlink()
@@ -47,8 +76,14 @@ def test_remove_furniture_from_the_room(room, tmp_path, mode):
     cloud = read_ply(room / "cloud.ply")  # RUN/../cloud.ply is the default input
     summary = json.loads((tmp_path / "removal.json").read_text())
     cleaned = read_ply(out)
-    assert summary["n_points"] == len(cloud) and summary["n_kept"] == len(cleaned) and summary["n_removed"] == len(cloud) - len(cleaned)
-    assert sum(summary["remove"].values()) == summary["n_removed"] and sum(summary["keep"].values()) == summary["n_kept"]
+    assert (
+        summary["n_points"] == len(cloud)
+        and summary["n_kept"] == len(cleaned)
+        and summary["n_removed"] == len(cloud) - len(cleaned)
+    )
+    assert (
+        sum(summary["remove"].values()) == summary["n_removed"] and sum(summary["keep"].values()) == summary["n_kept"]
+    )
     assert summary["mode"] == mode and summary["thresholds"]["margin"] == 0.0 and summary["preset"] == "heritage"
     assert not (tmp_path / "cleaned_removed.ply").exists()  # privacy: removed points only on request
     preview = read_ply(tmp_path / "cleaned_relevancy.ply")
@@ -69,8 +104,23 @@ def test_remove_furniture_from_the_room(room, tmp_path, mode):
 
 def test_save_removed_and_phrase_lists(room, tmp_path):
     out = tmp_path / "c.ply"
-    done = nerftwin("remove", room / "run", "-o", out, "--cloud", room / "cloud.ply", "--preset", "none", "--keep", "wall;floor;door;window;ceiling",
-                    "--remove", "chair", "--scale", "0.3", "--save-removed")
+    done = nerftwin(
+        "remove",
+        room / "run",
+        "-o",
+        out,
+        "--cloud",
+        room / "cloud.ply",
+        "--preset",
+        "none",
+        "--keep",
+        "wall;floor;door;window;ceiling",
+        "--remove",
+        "chair",
+        "--scale",
+        "0.3",
+        "--save-removed",
+    )
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "removal.json").read_text())
     assert list(summary["remove"]) == ["chair"] and summary["scale_candidates"] == [0.3]
@@ -104,16 +154,24 @@ def test_a_run_without_a_cloud_beside_it_is_exported(room, tmp_path):
 def test_remove_errors_say_what_to_do(room, tmp_path):
     out = tmp_path / "c.ply"
     no_head = nerftwin("remove", room / "plain", "-o", out, "--cloud", room / "cloud.ply", "--encoder", "test")
-    assert no_head.returncode == 1 and "trained without --language" in no_head.stderr and "--mode project" in no_head.stderr
+    assert (
+        no_head.returncode == 1
+        and "trained without --language" in no_head.stderr
+        and "--mode project" in no_head.stderr
+    )
     preset = nerftwin("remove", room / "run", "-o", out, "--preset", "museum")
     assert preset.returncode == 1 and "unknown phrase preset 'museum'" in preset.stderr
     empty = nerftwin("remove", room / "run", "-o", out, "--keep", " ; ")
     assert empty.returncode == 1 and "holds no phrase" in empty.stderr
     weights = nerftwin("remove", room / "run", "-o", out, "--mode", "project", env={"NERFTWIN_CLIP_WEIGHTS": ""})
     assert weights.returncode == 1 and "--encoder-weights" in weights.stderr and "huggingface" in weights.stderr
-    other = nerftwin("remove", room / "run", "-o", out, "--encoder", "openclip", "--encoder-weights", tmp_path / "none.bin")
+    other = nerftwin(
+        "remove", room / "run", "-o", out, "--encoder", "openclip", "--encoder-weights", tmp_path / "none.bin"
+    )
     assert other.returncode == 1 and "does not exist" in other.stderr
-    train = nerftwin("train", room / "data", "-o", tmp_path / "r", "--language", "--encoder-weights", tmp_path / "none.bin")
+    train = nerftwin(
+        "train", room / "data", "-o", tmp_path / "r", "--language", "--encoder-weights", tmp_path / "none.bin"
+    )
     assert train.returncode == 1 and "does not exist" in train.stderr and not (tmp_path / "r").exists()
     assert not out.exists()
 
@@ -126,9 +184,13 @@ def test_emd_scores_have_the_oracle_ceiling(room):
     _, furniture = truth_labels(cloud.xyz, room / "data")
     exact = removal_scores(cloud.xyz, furniture, room / "data")
     assert exact["precision"] == 1.0 and exact["recall"] == 1.0
-    assert exact["emd_cleaned"] == pytest.approx(exact["emd_oracle"]) and exact["emd_drop"] == pytest.approx(exact["emd_drop_oracle"])
+    assert exact["emd_cleaned"] == pytest.approx(exact["emd_oracle"]) and exact["emd_drop"] == pytest.approx(
+        exact["emd_drop_oracle"]
+    )
     nothing = removal_scores(cloud.xyz, np.zeros(len(cloud), bool), room / "data")
-    assert nothing["emd_drop"] == pytest.approx(0.0, abs=1e-12) and nothing["emd_oracle"] == pytest.approx(exact["emd_oracle"])
+    assert nothing["emd_drop"] == pytest.approx(0.0, abs=1e-12) and nothing["emd_oracle"] == pytest.approx(
+        exact["emd_oracle"]
+    )
 
 
 def test_emd_scores_against_a_given_empty_room(room):

@@ -34,7 +34,10 @@ def test_sphere_and_cylinder_hits():
     assert np.isinf(t[0])
 
 
-@pytest.mark.parametrize("prim", [Box((0.1, 0.2, 0.3), (0.5, 0.2, 0.1), yaw=0.3), Sphere((0.0, 1.0, 0.0), 0.7), Cylinder((0.0, 0.0, 1.0), 0.3, 0.6)])
+@pytest.mark.parametrize(
+    "prim",
+    [Box((0.1, 0.2, 0.3), (0.5, 0.2, 0.1), yaw=0.3), Sphere((0.0, 1.0, 0.0), 0.7), Cylinder((0.0, 0.0, 1.0), 0.3, 0.6)],
+)
 def test_samples_lie_on_the_surface_and_are_area_uniform(prim):
     rng = np.random.default_rng(0)
     pts, normals = prim.sample_surface(20000, rng)

@@ -4,11 +4,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from nerftwin.cameras import Cameras, look_at
 from nerftwin.errors import InputError
 from nerftwin.io.images import read_image, write_image
 from nerftwin.io.llff import llff_to_opengl, read_llff
 from nerftwin.io.transforms import read_transforms
-from nerftwin.cameras import Cameras, look_at
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.scene.rays import camera_rays
 from nerftwin.synthetic import build_scene, camera_path
@@ -41,8 +41,10 @@ SIZE, VIEWS = 20, 6
 @pytest.fixture(scope="module")
 def captures(tmp_path_factory):
     out = tmp_path_factory.mktemp("formats")
-    return {fmt: write_random_capture(out / fmt, seed, fmt, size=SIZE, views=VIEWS, layout=layout, supersample=1)
-            for fmt, (seed, layout) in CASES.items()}
+    return {
+        fmt: write_random_capture(out / fmt, seed, fmt, size=SIZE, views=VIEWS, layout=layout, supersample=1)
+        for fmt, (seed, layout) in CASES.items()
+    }
 
 
 def _labels(root, i):
@@ -286,8 +288,9 @@ def test_write_capture_plain_blender_of_a_builtin_scene_and_format_errors(tmp_pa
     result = write_capture("object", tmp_path / "obj", "blender", size=12, views=3, supersample=1)
     assert not (result.root / "transforms.json").exists()
     ds = load_dataset(result.root)
-    np.testing.assert_allclose(ds.cameras.c2w[np.argsort([p.name for p in ds.image_paths])],
-                               camera_path("object", 3, 12).c2w, atol=1e-5)
+    np.testing.assert_allclose(
+        ds.cameras.c2w[np.argsort([p.name for p in ds.image_paths])], camera_path("object", 3, 12).c2w, atol=1e-5
+    )
     assert ds.alpha(0) is not None
     with pytest.raises(InputError, match="already holds"):
         write_capture("object", tmp_path / "obj", "nerfstudio", size=12, views=3)
@@ -312,8 +315,25 @@ def test_synth_cli_writes_other_formats(tmp_path):
     from nerftwin.scene.bounds import camera_layout
     from nerftwin.scene.dataset import load_dataset
 
-    result = CliRunner().invoke(app, ["synth", "object", "-o", str(tmp_path / "ff"), "--format", "llff",
-                                      "--layout", "forward", "--size", "16", "--views", "6", "--supersample", "1"])
+    result = CliRunner().invoke(
+        app,
+        [
+            "synth",
+            "object",
+            "-o",
+            str(tmp_path / "ff"),
+            "--format",
+            "llff",
+            "--layout",
+            "forward",
+            "--size",
+            "16",
+            "--views",
+            "6",
+            "--supersample",
+            "1",
+        ],
+    )
     assert result.exit_code == 0, result.output
     dataset = load_dataset(tmp_path / "ff")
     assert dataset.format == "llff" and len(dataset) == 6 and camera_layout(dataset.cameras) == "forward"

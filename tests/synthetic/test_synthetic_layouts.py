@@ -15,7 +15,9 @@ from nerftwin.synthetic.scenes import BACKDROPS
 
 def test_colour_band_along_a_direction_paints_a_slanted_slab():
     band = ColourBand(axis=2, lo=0.0, hi=0.1, colour=(0, 1, 0), direction=(np.sqrt(0.5), 0.0, np.sqrt(0.5)))
-    points = np.array([[0.05, 0, 0.05], [0.1, 0, 0.1], [0.0, 5.0, 0.0], [-0.01, 0, 0]])  # x + z over √2: 0.0707, 0.141, 0, -0.007
+    points = np.array(
+        [[0.05, 0, 0.05], [0.1, 0, 0.1], [0.0, 5.0, 0.0], [-0.01, 0, 0]]
+    )  # x + z over √2: 0.0707, 0.141, 0, -0.007
     assert band.covers(points).tolist() == [True, False, True, False]
     assert ColourBand(axis=1, lo=1.0, hi=6.0, colour=(0, 1, 0)).covers(points).tolist() == [False, False, True, False]
 
@@ -43,7 +45,7 @@ def test_parts_stand_apart_on_the_floor_with_stripes_narrower_than_themselves(se
 def test_layout_cloud_draws_its_noise_density_and_light_as_stated():
     layout = layout_cloud(3, "white", noise=0.002, density_factor=1.0)
     truth = layout.truth
-    floor = (truth.label == 1)
+    floor = truth.label == 1
     offsets = truth.cloud.xyz[floor].astype(np.float64) - truth.surface[floor]
     assert np.std(offsets) == pytest.approx(0.002, rel=0.05)
     area = float(np.prod(2 * np.asarray(truth.scene.objects[0].primitives[0].half[:2])))
@@ -54,15 +56,26 @@ def test_layout_cloud_draws_its_noise_density_and_light_as_stated():
 
 def test_uneven_light_spans_the_ratio_across_the_scene():
     scene = random_layout(0, "grey", n_parts=1)
-    flat = export_like_cloud(scene, 50_000.0, colour_noise=0.0, brightness_drift=0.0, contact_shadow=0.0, contact_bleed=0.0, seed=1)
-    lit = export_like_cloud(scene, 50_000.0, colour_noise=0.0, brightness_drift=0.0, contact_shadow=0.0, contact_bleed=0.0,
-                            light_ratio=2.0, light_axis=(1.0, 0.0, 0.0), seed=1)
+    flat = export_like_cloud(
+        scene, 50_000.0, colour_noise=0.0, brightness_drift=0.0, contact_shadow=0.0, contact_bleed=0.0, seed=1
+    )
+    lit = export_like_cloud(
+        scene,
+        50_000.0,
+        colour_noise=0.0,
+        brightness_drift=0.0,
+        contact_shadow=0.0,
+        contact_bleed=0.0,
+        light_ratio=2.0,
+        light_axis=(1.0, 0.0, 0.0),
+        seed=1,
+    )
     floor = flat.label == 1
     ratio = lit.cloud.rgb[floor, 1].astype(float) / np.maximum(flat.cloud.rgb[floor, 1].astype(float), 1.0)
     x = flat.cloud.xyz[floor, 0]
     lo, hi = scene.scene_box[:, 0]
-    assert np.median(ratio[x < lo + 0.05 * (hi - lo)]) == pytest.approx(2 ** -0.5, rel=0.05)
-    assert np.median(ratio[x > hi - 0.05 * (hi - lo)]) == pytest.approx(2 ** 0.5, rel=0.05)
+    assert np.median(ratio[x < lo + 0.05 * (hi - lo)]) == pytest.approx(2**-0.5, rel=0.05)
+    assert np.median(ratio[x > hi - 0.05 * (hi - lo)]) == pytest.approx(2**0.5, rel=0.05)
 
 
 def test_score_isolation_counts_splits_merges_and_extras():
@@ -100,13 +113,15 @@ def test_seen_from_drops_what_no_camera_of_the_orbit_sees():
     ball = SceneObject("ball", "object", (0.2, 0.2, 0.8), [Sphere((0.0, 0.0, 0.02), 0.02)])
     scene = Scene("test", [ball], background=(1.0, 1.0, 1.0), scene_box=np.array([[-0.1, -0.1, 0.0], [0.1, 0.1, 0.1]]))
     up, down = (0.0, 0.0, 1.0), (0.0, 0.0, -1.0)
-    points = np.array([
-        [0.002, 0.0, 0.0],  # floor at 0.1 r from the contact: every ray from it runs into the ball
-        [0.012, 0.0, 0.0],  # floor at 0.6 r: a low camera looking out sees under the overhang
-        [0.1, 0.0, 0.0],  # floor far away
-        [0.0, 0.0, 0.04],  # the ball's top
-        [0.0, 0.0, 0.0],  # its underside, facing the floor
-    ])
+    points = np.array(
+        [
+            [0.002, 0.0, 0.0],  # floor at 0.1 r from the contact: every ray from it runs into the ball
+            [0.012, 0.0, 0.0],  # floor at 0.6 r: a low camera looking out sees under the overhang
+            [0.1, 0.0, 0.0],  # floor far away
+            [0.0, 0.0, 0.04],  # the ball's top
+            [0.0, 0.0, 0.0],  # its underside, facing the floor
+        ]
+    )
     normals = np.array([up, up, up, up, down])
     # By hand, the 0.6 r floor point and a ray out at 20°: with oc = (0.012, 0, -0.02) and d = (cos 20°, 0, sin 20°),
     # b = oc·d = 0.0044 > 0 (the ball is behind) and b² - |oc|² + r² = -1.25e-4 < 0: no hit. At 0.1 r every

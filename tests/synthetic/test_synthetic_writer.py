@@ -21,8 +21,19 @@ def tabletop(tmp_path_factory):
 
 
 def test_layout_and_both_loaders(tabletop):
-    for rel in ["transforms.json", "transforms_train.json", "transforms_val.json", "transforms_test.json", "video.mp4",
-                "gt/scene.json", "gt/points.ply", "gt/depth.npz", "gt/masks/frame_00008.png", "gt/labels/frame_00008.png", "images/frame_00008.png"]:
+    for rel in [
+        "transforms.json",
+        "transforms_train.json",
+        "transforms_val.json",
+        "transforms_test.json",
+        "video.mp4",
+        "gt/scene.json",
+        "gt/points.ply",
+        "gt/depth.npz",
+        "gt/masks/frame_00008.png",
+        "gt/labels/frame_00008.png",
+        "images/frame_00008.png",
+    ]:
         assert (tabletop / rel).is_file(), rel
     ns = load_dataset(tabletop)
     bl = load_dataset(tabletop / "transforms_train.json")
@@ -99,5 +110,10 @@ def test_object_scene_axis_and_room_empty(tmp_path):
     assert abs(axis @ OBJECT_AXIS) > np.cos(np.deg2rad(1.0))
     furnished = build_scene("room")
     empty = build_scene("room_empty")
-    assert {o.category for o in furnished.objects} - {o.category for o in empty.objects} == {"table", "chair", "lamp", "shelf"}
+    assert {o.category for o in furnished.objects} - {o.category for o in empty.objects} == {
+        "table",
+        "chair",
+        "lamp",
+        "shelf",
+    }
     assert all(o.architectural for o in empty.objects)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 from typer.testing import CliRunner
+from viewer_helpers import listeners
 
 from nerftwin.cli import app
 from nerftwin.errors import InputError, NotAvailableError
@@ -24,10 +25,20 @@ from nerftwin.synthetic import write_synthetic
 from nerftwin.train.checkpoint import load_checkpoint
 from nerftwin.train.trainer import TrainConfig, train
 from nerftwin.viewer.live import LiveViewConfig, preview_camera
-from viewer_helpers import listeners
 
-TINY_MODEL = {"n_layers": 2, "width": 32, "skip_layer": 0, "view_width": 16, "n_coarse": 8, "n_fine": 8, "pos_freqs": 4, "dir_freqs": 2}
-OPTIONS = ["--model", "vanilla", "--batch-size", "64", "--device", "cpu"] + [a for k, v in TINY_MODEL.items() for a in ("--model-option", f"{k}={v}")]
+TINY_MODEL = {
+    "n_layers": 2,
+    "width": 32,
+    "skip_layer": 0,
+    "view_width": 16,
+    "n_coarse": 8,
+    "n_fine": 8,
+    "pos_freqs": 4,
+    "dir_freqs": 2,
+}
+OPTIONS = ["--model", "vanilla", "--batch-size", "64", "--device", "cpu"] + [
+    a for k, v in TINY_MODEL.items() for a in ("--model-option", f"{k}={v}")
+]
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py: one torch thread
@@ -42,7 +53,17 @@ def data(tmp_path_factory) -> Path:
 
 
 def _config(**kw) -> TrainConfig:
-    return TrainConfig(**{"max_steps": 20, "batch_size": 64, "lr": 5e-3, "checkpoint_every": 1000, "log_every": 5, "device": "cpu", **kw})
+    return TrainConfig(
+        **{
+            "max_steps": 20,
+            "batch_size": 64,
+            "lr": 5e-3,
+            "checkpoint_every": 1000,
+            "log_every": 5,
+            "device": "cpu",
+            **kw,
+        }
+    )
 
 
 def _assert_stopped(port: int) -> None:
@@ -82,7 +103,7 @@ def test_live_view_shows_the_current_render_during_training(data, tmp_path):
         if step == 10:
             with urllib.request.urlopen(live.url, timeout=20) as response:
                 seen["http"] = (response.status, b"<html" in response.read().lower())
-            assert f"**step** 10 / 20" in live.text.content and "PSNR" in live.text.content
+            assert "**step** 10 / 20" in live.text.content and "PSNR" in live.text.content
 
     try:
         assert live.host == "127.0.0.1" and live.port > 0 and live.url == f"http://127.0.0.1:{live.port}"
@@ -96,8 +117,14 @@ def test_live_view_shows_the_current_render_during_training(data, tmp_path):
     assert seen["http"] == (200, True)
     # first step, every 5 steps, the step after the camera changed (9), the last step
     assert seen["changed"] == [1, 5, 9, 10, 15, 20]
-    assert live.rendered == [(1, int(train_index[2])), (5, int(train_index[2])), (9, int(train_index[5])), (10, int(train_index[5])),
-                             (15, int(train_index[5])), (20, int(train_index[5]))]
+    assert live.rendered == [
+        (1, int(train_index[2])),
+        (5, int(train_index[2])),
+        (9, int(train_index[5])),
+        (10, int(train_index[5])),
+        (15, int(train_index[5])),
+        (20, int(train_index[5])),
+    ]
     # the last render equals a render of the saved checkpoint (loaded from disk, step 20)
     ckpt = load_checkpoint(tmp_path / "live")
     assert ckpt.step == 20
@@ -133,8 +160,25 @@ def test_cli_train_view_serves_and_stops(data, tmp_path, monkeypatch):
 
     monkeypatch.setattr(live_module, "start_live_view", recording_start)
     run = tmp_path / "run"
-    result = CliRunner().invoke(app, ["train", str(data), "-o", str(run), "--max-steps", "6", "--view", "--view-port", "0",
-                                      "--view-every", "4", "--view-side", "8", *OPTIONS])
+    result = CliRunner().invoke(
+        app,
+        [
+            "train",
+            str(data),
+            "-o",
+            str(run),
+            "--max-steps",
+            "6",
+            "--view",
+            "--view-port",
+            "0",
+            "--view-every",
+            "4",
+            "--view-side",
+            "8",
+            *OPTIONS,
+        ],
+    )
     assert result.exit_code == 0, result.output
     url = re.search(r"live view of training at (http://\S+)", result.output)
     (live,) = started
@@ -143,8 +187,14 @@ def test_cli_train_view_serves_and_stops(data, tmp_path, monkeypatch):
     assert json.loads((run / "config.json").read_text())["step"] == 6
     _assert_stopped(live.port)
     # a training error after the server started (the run exists; no --overwrite) still stops it
-    result = CliRunner().invoke(app, ["train", str(data), "-o", str(run), "--max-steps", "6", "--view", "--view-port", "0", *OPTIONS])
-    assert result.exit_code != 0 and isinstance(result.exception, InputError) and "already holds a checkpoint" in str(result.exception)
+    result = CliRunner().invoke(
+        app, ["train", str(data), "-o", str(run), "--max-steps", "6", "--view", "--view-port", "0", *OPTIONS]
+    )
+    assert (
+        result.exit_code != 0
+        and isinstance(result.exception, InputError)
+        and "already holds a checkpoint" in str(result.exception)
+    )
     assert len(started) == 2 and started[1].rendered == []
     _assert_stopped(started[1].port)
 
@@ -154,7 +204,9 @@ def test_view_errors_come_before_training(data, tmp_path, monkeypatch):
         LiveViewConfig(every=0)
     with pytest.raises(InputError, match="port"):
         LiveViewConfig(port=70000)
-    result = CliRunner().invoke(app, ["train", str(data), "-o", str(tmp_path / "r0"), "--view", "--view-every", "0", *OPTIONS])
+    result = CliRunner().invoke(
+        app, ["train", str(data), "-o", str(tmp_path / "r0"), "--view", "--view-every", "0", *OPTIONS]
+    )
     assert isinstance(result.exception, InputError) and not (tmp_path / "r0").exists()
     monkeypatch.setitem(sys.modules, "viser", None)  # import viser now raises ImportError
     result = CliRunner().invoke(app, ["train", str(data), "-o", str(tmp_path / "r1"), "--view", *OPTIONS])

@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from typer.testing import CliRunner
+from viewer_helpers import listeners
 
+from nerftwin.cameras import look_at
 from nerftwin.cli import app
 from nerftwin.errors import InputError, NotAvailableError
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
-from nerftwin.cameras import look_at
 from nerftwin.synthetic import write_synthetic
-from viewer_helpers import listeners
 
 
 def run_folder(root: Path) -> Path:

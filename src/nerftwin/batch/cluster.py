@@ -30,7 +30,9 @@ def import_ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise NotAvailableError("nerftwin batch needs Ray: pip install 'nerftwin[scale]' (or pip install 'ray>=2.9')") from None
+        raise NotAvailableError(
+            "nerftwin batch needs Ray: pip install 'nerftwin[scale]' (or pip install 'ray>=2.9')"
+        ) from None
     return ray
 
 
@@ -50,8 +52,10 @@ def connect(address: str | None = "local") -> tuple[Any, bool]:
         else:
             ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
     except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise InputError(f"could not reach a Ray cluster at {address!r} ({exc}); start one with `ray start --head`, "
-                         "or use --address local") from None
+        raise InputError(
+            f"could not reach a Ray cluster at {address!r} ({exc}); start one with `ray start --head`, "
+            "or use --address local"
+        ) from None
     return ray, True
 
 
@@ -70,6 +74,7 @@ class _Board:
 
 def _task(capture: str, run_dir: str, run_args: list[str], batch_id: str, name: str, board: Any) -> dict[str, Any]:
     """The Ray task body: one attempt of one capture's job, reporting progress to ``board``."""
+
     def on_stage(attempt: int, stage: str | None) -> None:
         board.update.remote(name, {"status": "running", "attempt": attempt, "stage": stage})
 
@@ -118,15 +123,27 @@ def run_batch(
     out.mkdir(parents=True, exist_ok=True)
     ray, owned = connect(address)
     started = time.time()
-    extra = {"out": str(out), "address": address, "run_args": run_args, "cpus_per_job": cpus_per_job, "gpus_per_job": gpus_per_job,
-             "max_retries": max_retries, "started": started}
-    rows = {name: {"capture": str(capture), "status": "queued", "attempt": 0, "stage": None} for capture, name in zip(captures, names)}
+    extra = {
+        "out": str(out),
+        "address": address,
+        "run_args": run_args,
+        "cpus_per_job": cpus_per_job,
+        "gpus_per_job": gpus_per_job,
+        "max_retries": max_retries,
+        "started": started,
+    }
+    rows = {
+        name: {"capture": str(capture), "status": "queued", "attempt": 0, "stage": None}
+        for capture, name in zip(captures, names)
+    }
     results: dict[str, JobResult] = {}
     pending: list[Any] = []
     try:
         _check_resources(ray, cpus_per_job, gpus_per_job)
         board = ray.remote(num_cpus=0)(_Board).remote()
-        task = ray.remote(_task).options(num_cpus=cpus_per_job, num_gpus=gpus_per_job, max_retries=max_retries, retry_exceptions=list(RETRYABLE))
+        task = ray.remote(_task).options(
+            num_cpus=cpus_per_job, num_gpus=gpus_per_job, max_retries=max_retries, retry_exceptions=list(RETRYABLE)
+        )
         batch_id = uuid.uuid4().hex
         refs = {}
         for capture, name in zip(captures, names):
@@ -138,13 +155,25 @@ def run_batch(
             for ref in ready:
                 name = refs[ref]
                 results[name] = _collect(ray, ref, name, rows[name]["capture"], out, batch_id)
-                rows[name].update({"status": results[name].status, "attempt": results[name].attempts, "stage": None,
-                                   "seconds": results[name].seconds, "error": results[name].error, **results[name].figures})
+                rows[name].update(
+                    {
+                        "status": results[name].status,
+                        "attempt": results[name].attempts,
+                        "stage": None,
+                        "seconds": results[name].seconds,
+                        "error": results[name].error,
+                        **results[name].figures,
+                    }
+                )
             for name, fields in ray.get(board.snapshot.remote()).items():
                 if name not in results:
                     rows[name].update(fields)
             if ready:
-                write_summary(out, [results[n] for n in names if n in results], {**extra, "seconds": time.time() - started, "complete": False})
+                write_summary(
+                    out,
+                    [results[n] for n in names if n in results],
+                    {**extra, "seconds": time.time() - started, "complete": False},
+                )
             if on_update is not None:
                 on_update(rows)
     except KeyboardInterrupt:
@@ -164,8 +193,10 @@ def _check_resources(ray: Any, cpus: float, gpus: float) -> None:
     nodes = [n.get("Resources", {}) for n in ray.nodes() if n.get("Alive")]
     if nodes and not any(r.get("CPU", 0) >= cpus and r.get("GPU", 0) >= gpus for r in nodes):
         most = max(nodes, key=lambda r: (r.get("GPU", 0), r.get("CPU", 0)))
-        raise InputError(f"no Ray node has {cpus:g} CPUs and {gpus:g} GPUs for a job (the largest has {most.get('CPU', 0):g} CPUs, "
-                         f"{most.get('GPU', 0):g} GPUs); lower --cpus-per-job / --gpus-per-job or add a larger node")
+        raise InputError(
+            f"no Ray node has {cpus:g} CPUs and {gpus:g} GPUs for a job (the largest has {most.get('CPU', 0):g} CPUs, "
+            f"{most.get('GPU', 0):g} GPUs); lower --cpus-per-job / --gpus-per-job or add a larger node"
+        )
 
 
 def _collect(ray: Any, ref: Any, name: str, capture: str, out: Path, batch_id: str) -> JobResult:
@@ -177,9 +208,26 @@ def _collect(ray: Any, ref: Any, name: str, capture: str, out: Path, batch_id: s
         outcome = ray.get(ref)
     except ray.exceptions.RayError as exc:  # crashed max_retries + 1 times, or the worker / node died
         attempts = [a for a in previous_attempts(run_dir) if a.get("batch_id") == batch_id]
-        return JobResult(capture, name, str(run_dir), "failed", attempts=len(attempts), figures=read_figures(run_dir),
-                         returncode=attempts[-1].get("returncode") if attempts else None, error=_failure_text(exc),
-                         seconds=float(sum(a.get("seconds", 0.0) for a in attempts)))
+        return JobResult(
+            capture,
+            name,
+            str(run_dir),
+            "failed",
+            attempts=len(attempts),
+            figures=read_figures(run_dir),
+            returncode=attempts[-1].get("returncode") if attempts else None,
+            error=_failure_text(exc),
+            seconds=float(sum(a.get("seconds", 0.0) for a in attempts)),
+        )
     status = "done" if outcome["returncode"] == 0 else "failed"
-    return JobResult(capture, name, str(run_dir), status, attempts=outcome["attempt"], seconds=round(outcome["seconds"], 3),
-                     returncode=outcome["returncode"], figures=outcome["figures"], error=outcome["error"])
+    return JobResult(
+        capture,
+        name,
+        str(run_dir),
+        status,
+        attempts=outcome["attempt"],
+        seconds=round(outcome["seconds"], 3),
+        returncode=outcome["returncode"],
+        figures=outcome["figures"],
+        error=outcome["error"],
+    )

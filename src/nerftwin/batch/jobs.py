@@ -111,7 +111,9 @@ def read_figures(run_dir: Path) -> dict[str, Any]:
         figures["n_objects"] = len(objects["objects"])
     manifest = _read_json(run_dir / "manifest.json")
     if isinstance(manifest, dict) and isinstance(manifest.get("stages"), dict):
-        figures["stages"] = {name: entry.get("status") for name, entry in manifest["stages"].items() if isinstance(entry, dict)}
+        figures["stages"] = {
+            name: entry.get("status") for name, entry in manifest["stages"].items() if isinstance(entry, dict)
+        }
     return figures
 
 
@@ -121,7 +123,7 @@ def error_text(log: str) -> str:
     for line in reversed(lines):
         for prefix in ("error:", "not available:"):
             if line.startswith(prefix):
-                return line[len(prefix):].strip()
+                return line[len(prefix) :].strip()
     return lines[-1] if lines else "no output"
 
 
@@ -143,8 +145,14 @@ def previous_attempts(run_dir: Path) -> list[dict[str, Any]]:
     return list(data.get("attempts", [])) if isinstance(data, dict) else []
 
 
-def run_job(capture: str, run_dir: str, run_args: list[str], batch_id: str,
-            on_stage: Callable[[int, str | None], None] | None = None, poll_s: float = 0.5) -> dict[str, Any]:
+def run_job(
+    capture: str,
+    run_dir: str,
+    run_args: list[str],
+    batch_id: str,
+    on_stage: Callable[[int, str | None], None] | None = None,
+    poll_s: float = 0.5,
+) -> dict[str, Any]:
     """Run one attempt of a capture's job and wait for it.
 
     Args:
@@ -166,11 +174,22 @@ def run_job(capture: str, run_dir: str, run_args: list[str], batch_id: str,
     command = run_command(capture, run_dir, run_args)
     start = time.time()
     with open(folder / LOG_FILE, "a", encoding="utf-8") as log:
-        log.write(f"\n=== attempt {attempt} on {socket.gethostname()} at {time.strftime('%Y-%m-%d %H:%M:%S')}: {' '.join(command)}\n")
+        log.write(
+            f"\n=== attempt {attempt} on {socket.gethostname()} at {time.strftime('%Y-%m-%d %H:%M:%S')}: {' '.join(command)}\n"
+        )
         log.flush()
         env = {**os.environ, "COLUMNS": "200"}  # one-line errors stay on one line
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
-        _record_attempt(folder, {"attempt": attempt, "batch_id": batch_id, "pid": process.pid, "host": socket.gethostname(), "started": start})
+        _record_attempt(
+            folder,
+            {
+                "attempt": attempt,
+                "batch_id": batch_id,
+                "pid": process.pid,
+                "host": socket.gethostname(),
+                "started": start,
+            },
+        )
         while True:
             try:
                 returncode = process.wait(timeout=poll_s)
@@ -185,15 +204,26 @@ def run_job(capture: str, run_dir: str, run_args: list[str], batch_id: str,
         raise JobCrashed(f"{capture}: nerftwin run {reason} (attempt {attempt})")
     log_text = (folder / LOG_FILE).read_text(encoding="utf-8", errors="replace").rsplit("\n=== attempt ", 1)[-1]
     total = sum(float(a.get("seconds", 0.0)) for a in previous_attempts(folder) if a.get("batch_id") == batch_id)
-    return {"attempt": attempt, "returncode": returncode, "seconds": total, "figures": read_figures(folder),
-            "error": None if returncode == 0 else error_text(log_text)}
+    return {
+        "attempt": attempt,
+        "returncode": returncode,
+        "seconds": total,
+        "figures": read_figures(folder),
+        "error": None if returncode == 0 else error_text(log_text),
+    }
 
 
 def write_summary(out: Path, results: list[JobResult], extra: dict[str, Any]) -> Path:
     """Write ``OUT/batch_summary.json``: every job's status, attempts, seconds, figures and error."""
     failed = [r for r in results if r.status != "done"]
-    payload = {**extra, "n_captures": len(results), "n_done": len(results) - len(failed), "n_failed": len(failed),
-               "failed": [r.name for r in failed], "jobs": [r.to_dict() for r in results]}
+    payload = {
+        **extra,
+        "n_captures": len(results),
+        "n_done": len(results) - len(failed),
+        "n_failed": len(failed),
+        "failed": [r.name for r in failed],
+        "jobs": [r.to_dict() for r in results],
+    }
     path = Path(out) / SUMMARY_FILE
     write_json_atomic(path, payload)
     return path

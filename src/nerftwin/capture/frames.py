@@ -88,7 +88,9 @@ class FramesConfig:
         if not 0.0 < self.max_clipped <= 1.0:
             raise InputError(f"--max-clipped must be in (0, 1], got {self.max_clipped}")
         if not 0 <= self.clip_low < self.clip_high <= 255:
-            raise InputError(f"clip levels must satisfy 0 <= clip_low < clip_high <= 255, got {self.clip_low}, {self.clip_high}")
+            raise InputError(
+                f"clip levels must satisfy 0 <= clip_low < clip_high <= 255, got {self.clip_low}, {self.clip_high}"
+            )
 
 
 @dataclass
@@ -151,7 +153,11 @@ def decide(records: list[dict[str, Any]], under: np.ndarray, over: np.ndarray, c
             reasons.append("overexposed" if over[i] >= under[i] else "underexposed")
         if config.drop_blurry and sharp[i] < config.blur_ratio * reference[i]:
             reasons.append("blurry")
-        if config.drop_misaligned and record["misalignment"] is not None and record["misalignment"] > config.max_misalignment:
+        if (
+            config.drop_misaligned
+            and record["misalignment"] is not None
+            and record["misalignment"] > config.max_misalignment
+        ):
             reasons.append("misaligned")
         record["kept"] = not reasons
         record["reason"] = reasons[0] if reasons else None
@@ -187,7 +193,13 @@ def measure_candidate(image: np.ndarray, clip_low: float = 5.0, clip_high: float
     opaque = image[:, :, 3] >= 128 if image.shape[2] == 4 else None
     valid = opaque if opaque is not None and opaque.any() else None
     under, over, _ = subject_clipped_fractions(gray, clip_low, clip_high, valid)
-    return {"sharpness": sharpness(gray), "misalignment": misalignment(rgb), "exposure": under + over, "under": under, "over": over}
+    return {
+        "sharpness": sharpness(gray),
+        "misalignment": misalignment(rgb),
+        "exposure": under + over,
+        "under": under,
+        "over": over,
+    }
 
 
 def _stage_candidate(image: np.ndarray, path: Path, config: FramesConfig) -> dict[str, float]:
@@ -203,11 +215,15 @@ def _check_output(out: Path, source: Path) -> None:
     if out.exists() and not out.is_dir():
         raise InputError(f"output {out} exists and is not a folder; pass a folder with -o")
     if source.is_dir() and os.path.realpath(source) in (os.path.realpath(images), os.path.realpath(out)):
-        raise InputError(f"the photo folder {source} is the output's images folder; choose another output folder with -o")
+        raise InputError(
+            f"the photo folder {source} is the output's images folder; choose another output folder with -o"
+        )
     if images.is_dir():
         foreign = [p.name for p in images.iterdir() if not _is_frame_name(p.name)]
         if foreign:
-            raise InputError(f"{images} already holds files nerftwin did not write ({foreign[0]}, ...); choose an empty output folder")
+            raise InputError(
+                f"{images} already holds files nerftwin did not write ({foreign[0]}, ...); choose an empty output folder"
+            )
 
 
 def _is_frame_name(name: str) -> bool:
@@ -261,8 +277,15 @@ def extract_frames(
     else:
         check_video_file(source)
         info = probe_video(source)
-        video_info = {"width": info.width, "height": info.height, "rotation": info.rotation, "duration_s": info.duration_s,
-                      "fps": info.fps, "n_frames_header": info.n_frames, "codec": info.codec}
+        video_info = {
+            "width": info.width,
+            "height": info.height,
+            "rotation": info.rotation,
+            "duration_s": info.duration_s,
+            "fps": info.fps,
+            "n_frames_header": info.n_frames,
+            "codec": info.codec,
+        }
         n_available = None
         candidates = select_sharpest(source, config.num_frames, config.sharpness_window, progress)
 
@@ -281,21 +304,37 @@ def extract_frames(
                 if is_folder:
                     records.append({"file": None, "source": cand.path.name, "video_frame": None, "time_s": None})
                 else:
-                    records.append({"file": None, "source": source.name, "video_frame": cand.video_frame, "time_s": round(cand.time_s, 6)})
+                    records.append(
+                        {
+                            "file": None,
+                            "source": source.name,
+                            "video_frame": cand.video_frame,
+                            "time_s": round(cand.time_s, 6),
+                        }
+                    )
                 while sum(not f.done() for f in pending) > 2 * WORKERS:  # bound the frames held in memory
                     wait([f for f in pending if not f.done()], return_when=FIRST_COMPLETED)
             measured = [f.result() for f in pending]
         for record, values in zip(records, measured):
             mis = values["misalignment"]
-            record.update({"sharpness": round(values["sharpness"], 4), "misalignment": None if np.isnan(mis) else round(mis, 4),
-                           "exposure": round(values["exposure"], 6), "kept": False, "reason": None})
+            record.update(
+                {
+                    "sharpness": round(values["sharpness"], 4),
+                    "misalignment": None if np.isnan(mis) else round(mis, 4),
+                    "exposure": round(values["exposure"], 6),
+                    "kept": False,
+                    "reason": None,
+                }
+            )
         under = np.array([v["under"] for v in measured])
         over = np.array([v["over"] for v in measured])
         if not records:
             raise DatasetError(f"{source} gave no frames; is the video empty?")
         if not is_folder and n_read[0] < 2:
-            raise DatasetError(f"{source} has only {n_read[0]} decodable frame; a reconstruction needs at least 2 views, "
-                               "so pass a longer video (or a folder of photos)")
+            raise DatasetError(
+                f"{source} has only {n_read[0]} decodable frame; a reconstruction needs at least 2 views, "
+                "so pass a longer video (or a folder of photos)"
+            )
         reference = decide(records, under, over, config)
 
         warnings: list[str] = []
@@ -306,8 +345,10 @@ def extract_frames(
         if n_kept == 0:
             counts = {reason: sum(r["reason"] == reason for r in records) for reason in REASONS}
             summary = ", ".join(f"{n} {reason}" for reason, n in counts.items() if n)
-            raise DatasetError(f"no usable frame in {source}: all {len(records)} candidates were dropped ({summary}); "
-                               "nothing was written (relax --blur-ratio / --max-misalignment / --max-clipped, or use --keep-*)")
+            raise DatasetError(
+                f"no usable frame in {source}: all {len(records)} candidates were dropped ({summary}); "
+                "nothing was written (relax --blur-ratio / --max-misalignment / --max-clipped, or use --keep-*)"
+            )
         if n_kept < len(records):
             warnings.append(f"dropped {len(records) - n_kept} of {len(records)} candidates")
 
@@ -340,10 +381,23 @@ def extract_frames(
     if config.plot:
         from nerftwin.capture.plots import plot_frames
 
-        plot = plot_frames(records, out / "frames.png", config.blur_ratio if config.drop_blurry else None,
-                           config.max_misalignment if config.drop_misaligned else None, reference)
-    return FramesResult(root=out, frames_json=frames_json, frames=records, n_candidates=len(records), n_kept=n_kept,
-                        warnings=warnings, reference=reference, plot=plot)
+        plot = plot_frames(
+            records,
+            out / "frames.png",
+            config.blur_ratio if config.drop_blurry else None,
+            config.max_misalignment if config.drop_misaligned else None,
+            reference,
+        )
+    return FramesResult(
+        root=out,
+        frames_json=frames_json,
+        frames=records,
+        n_candidates=len(records),
+        n_kept=n_kept,
+        warnings=warnings,
+        reference=reference,
+        plot=plot,
+    )
 
 
 def _swap_images(out: Path, new_images: Path, staging: Path) -> None:

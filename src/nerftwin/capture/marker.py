@@ -12,8 +12,8 @@ from typing import Iterable
 
 import numpy as np
 
-from nerftwin.errors import InputError, PoseError
 from nerftwin.cameras import OPENCV_TO_OPENGL, Cameras
+from nerftwin.errors import InputError, PoseError
 from nerftwin.scene.rays import project_points, undistort
 
 DEFAULT_DICTIONARY = "DICT_4X4_50"
@@ -77,7 +77,13 @@ def _cam_from_world(cameras: Cameras, index: int) -> np.ndarray:
 def bearing_vectors(cameras: Cameras, index: int, pixels: np.ndarray) -> np.ndarray:
     """(M, 3) unit viewing directions in OpenCV camera axes of pixels (M, 2), lens distortion removed."""
     pixels = np.asarray(pixels, dtype=np.float64)
-    xy = np.stack([(pixels[:, 0] - cameras.cx[index]) / cameras.fx[index], (pixels[:, 1] - cameras.cy[index]) / cameras.fy[index]], axis=1)
+    xy = np.stack(
+        [
+            (pixels[:, 0] - cameras.cx[index]) / cameras.fx[index],
+            (pixels[:, 1] - cameras.cy[index]) / cameras.fy[index],
+        ],
+        axis=1,
+    )
     xy = undistort(xy, cameras.distortion[index], cameras.camera_model)
     rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
@@ -128,9 +134,13 @@ class MarkerScale:
         return float(np.ptp(self.edge_lengths) / self.edge_lengths.mean())
 
 
-def _triangulate_corners(cameras: Cameras, views: list[int], detections: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def _triangulate_corners(
+    cameras: Cameras, views: list[int], detections: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
     corners = np.stack([triangulate(cameras, views, np.stack([d[c] for d in detections])) for c in range(4)])
-    errors = np.array([np.linalg.norm(project_points(cameras, v, corners)[0] - d, axis=1).mean() for v, d in zip(views, detections)])
+    errors = np.array(
+        [np.linalg.norm(project_points(cameras, v, corners)[0] - d, axis=1).mean() for v, d in zip(views, detections)]
+    )
     return corners, errors
 
 
@@ -160,11 +170,15 @@ def marker_scale(
             seen.setdefault(found_id, []).append((index, quad))
     if marker_id is None:
         if not seen:
-            raise PoseError(f"no {dictionary} ArUco marker was found in the frames; check --dictionary, or use --distance I J METRES")
+            raise PoseError(
+                f"no {dictionary} ArUco marker was found in the frames; check --dictionary, or use --distance I J METRES"
+            )
         marker_id = max(seen, key=lambda k: (len(seen[k]), -k))
     hits = seen.get(marker_id, [])
     if len(hits) < MIN_VIEWS:
-        raise PoseError(f"ArUco marker {marker_id} was found in {len(hits)} frame(s); at least {MIN_VIEWS} posed frames must see it")
+        raise PoseError(
+            f"ArUco marker {marker_id} was found in {len(hits)} frame(s); at least {MIN_VIEWS} posed frames must see it"
+        )
     views = [v for v, _ in hits]
     detections = [q for _, q in hits]
     corners, errors = _triangulate_corners(cameras, views, detections)

@@ -55,7 +55,11 @@ def data_images(data: Path) -> tuple[list[Path], dict[str, Any] | None]:
             transforms = json.loads(transforms_path.read_text(encoding="utf-8"))
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise FormatError(f"{transforms_path} is not valid JSON ({exc})") from exc
-        if not isinstance(transforms, dict) or not isinstance(transforms.get("frames"), list) or not transforms["frames"]:
+        if (
+            not isinstance(transforms, dict)
+            or not isinstance(transforms.get("frames"), list)
+            or not transforms["frames"]
+        ):
             raise FormatError(f"{transforms_path} has no frames list")
         paths = []
         for i, frame in enumerate(transforms["frames"]):
@@ -68,11 +72,19 @@ def data_images(data: Path) -> tuple[list[Path], dict[str, Any] | None]:
         return paths, transforms
     images = data / "images"
     if not images.is_dir():
-        raise InputError(f"{data} has no transforms.json and no images/ folder; run `nerftwin frames VIDEO -o {data}` first")
+        raise InputError(
+            f"{data} has no transforms.json and no images/ folder; run `nerftwin frames VIDEO -o {data}` first"
+        )
     from nerftwin.capture.photos import natural_key
 
-    paths = sorted((p for p in images.iterdir() if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_SUFFIXES),
-                   key=lambda p: natural_key(p.name))
+    paths = sorted(
+        (
+            p
+            for p in images.iterdir()
+            if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_SUFFIXES
+        ),
+        key=lambda p: natural_key(p.name),
+    )
     if not paths:
         raise InputError(f"{images} holds no images")
     return paths, None
@@ -132,8 +144,14 @@ def write_masks(
             masked_rel = relative_to_root(data, masked_file)
         fraction = float(mask.mean())
         kept += fraction
-        entries.append({"file": relative_to_root(data, path), "mask_path": relative_to_root(data, mask_file),
-                        "masked_path": masked_rel, "kept_fraction": round(fraction, 6)})
+        entries.append(
+            {
+                "file": relative_to_root(data, path),
+                "mask_path": relative_to_root(data, mask_file),
+                "masked_path": masked_rel,
+                "kept_fraction": round(fraction, 6),
+            }
+        )
         if on_progress is not None:
             on_progress(i + 1, len(paths))
 
@@ -144,14 +162,22 @@ def write_masks(
         transforms_path = write_json_atomic(data / "transforms.json", transforms)
     settings = asdict(config)
     settings.update({"hsv_lower": list(lower), "hsv_upper": list(upper)})
-    index = write_json_atomic(data / "masks.json", {
-        "hsv": {"lower": list(lower), "upper": list(upper), "auto": auto, "scale": "opencv (H 0-179, S 0-255, V 0-255)"},
-        "invert": config.invert,
-        "dilate": config.dilate,
-        "background": config.background,
-        "config": settings,
-        "frames": entries,
-    })
+    index = write_json_atomic(
+        data / "masks.json",
+        {
+            "hsv": {
+                "lower": list(lower),
+                "upper": list(upper),
+                "auto": auto,
+                "scale": "opencv (H 0-179, S 0-255, V 0-255)",
+            },
+            "invert": config.invert,
+            "dilate": config.dilate,
+            "background": config.background,
+            "config": settings,
+            "frames": entries,
+        },
+    )
     plot = None
     if config.plot and example is not None:
         from nerftwin.capture.plots import plot_hsv
@@ -159,5 +185,15 @@ def write_masks(
         rgb, mask = example
         filled = fill_background(rgb, mask, "black" if config.background == "keep" else config.background)
         plot = plot_hsv(histogram, lower, upper, rgb, mask, filled, data / "masks_hsv.png")
-    return MasksResult(root=data, lower=tuple(lower), upper=tuple(upper), auto=auto, n_images=len(paths),
-                       kept_fraction=kept / len(paths), index=index, transforms=transforms_path, hue_histogram=histogram, plot=plot)
+    return MasksResult(
+        root=data,
+        lower=tuple(lower),
+        upper=tuple(upper),
+        auto=auto,
+        n_images=len(paths),
+        kept_fraction=kept / len(paths),
+        index=index,
+        transforms=transforms_path,
+        hue_histogram=histogram,
+        plot=plot,
+    )

@@ -59,7 +59,9 @@ class MasksConfig:
         if self.hsv_lower is not None and self.hsv_upper is not None:
             for axis, lo, hi in zip("SV", self.hsv_lower[1:], self.hsv_upper[1:]):
                 if lo > hi:
-                    raise InputError(f"{axis} lower bound {lo} is above the upper bound {hi}; only the hue range may wrap")
+                    raise InputError(
+                        f"{axis} lower bound {lo} is above the upper bound {hi}; only the hue range may wrap"
+                    )
         if self.dilate < 0:
             raise InputError(f"--dilate must be 0 or a positive number of pixels, got {self.dilate}")
         if self.background not in BACKGROUNDS:
@@ -150,7 +152,9 @@ def dilate_mask(mask: np.ndarray, pixels: int) -> np.ndarray:
     return cv2.dilate(mask.astype(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
 
 
-def image_mask(rgb: np.ndarray, lower: tuple[int, int, int], upper: tuple[int, int, int], invert: bool = True, dilate: int = 0) -> np.ndarray:
+def image_mask(
+    rgb: np.ndarray, lower: tuple[int, int, int], upper: tuple[int, int, int], invert: bool = True, dilate: int = 0
+) -> np.ndarray:
     """Target mask of one image: HSV threshold, optional inversion, then dilation of the kept region.
 
     Args:
@@ -207,7 +211,9 @@ def hue_histogram(hsv: np.ndarray, min_saturation: int) -> np.ndarray:
     return np.bincount(pixels[chromatic, 0], minlength=180)[:180].astype(np.float64)
 
 
-def auto_hsv_range(hsv_pixels: np.ndarray, config: MasksConfig | None = None) -> tuple[tuple[int, int, int], tuple[int, int, int], dict]:
+def auto_hsv_range(
+    hsv_pixels: np.ndarray, config: MasksConfig | None = None
+) -> tuple[tuple[int, int, int], tuple[int, int, int], dict]:
     """The backdrop's HSV range from the dominant peak of the hue histogram.
 
     Args:
@@ -225,15 +231,19 @@ def auto_hsv_range(hsv_pixels: np.ndarray, config: MasksConfig | None = None) ->
     config = config or MasksConfig()
     hist = hue_histogram(hsv_pixels, config.auto_min_saturation)
     if hist.sum() < 100:
-        raise InputError("auto HSV: the images have almost no saturated pixels (a grey or white backdrop?); "
-                         "give --hsv-lower H,S,V --hsv-upper H,S,V by hand")
+        raise InputError(
+            "auto HSV: the images have almost no saturated pixels (a grey or white backdrop?); "
+            "give --hsv-lower H,S,V --hsv-upper H,S,V by hand"
+        )
     smooth = gaussian_filter1d(hist, sigma=1.5, mode="wrap")
     peak = int(np.argmax(smooth))
     lo, hi = _hue_run(smooth, peak, config.auto_fraction * smooth[peak])
     lo, hi = (lo - config.auto_margin) % 180, (hi + config.auto_margin) % 180
     width = (hi - lo) % 180
     if width >= 179 - 2 * config.auto_margin:
-        raise InputError("auto HSV: the hue histogram has no distinct peak (no single-colour backdrop); give --hsv-lower/--hsv-upper by hand")
+        raise InputError(
+            "auto HSV: the hue histogram has no distinct peak (no single-colour backdrop); give --hsv-lower/--hsv-upper by hand"
+        )
     lower_h, upper_h = int(lo), int(hi)
     in_hue = hsv_in_range(hsv_pixels, (lower_h, config.auto_min_saturation, 0), (upper_h, 255, 255))
     sv = hsv_pixels[in_hue, 1:].astype(np.float64)

@@ -35,7 +35,9 @@ def list_photos(folder: str | os.PathLike[str]) -> list[Path]:
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"photo folder not found: {folder}")
-    photos = [p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_SUFFIXES]
+    photos = [
+        p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_SUFFIXES
+    ]
     if not photos:
         raise InputError(f"{folder} holds no images ({', '.join(IMAGE_SUFFIXES)}); pass a video or a folder of photos")
     return sorted(photos, key=lambda p: natural_key(p.name))
@@ -138,8 +140,10 @@ def select_sharpest_photos(
         if first is None:
             first = (path, image.shape[:2])
         elif image.shape[:2] != first[1]:  # one shared camera: structure from motion and training need one size
-            raise DatasetError(f"{path} is {image.shape[1]}×{image.shape[0]} but {first[0].name} is {first[1][1]}×{first[1][0]}; "
-                               "photos of one capture must all be the same size: resize or remove the odd ones")
+            raise DatasetError(
+                f"{path} is {image.shape[1]}×{image.shape[0]} but {first[0].name} is {first[1][1]}×{first[1][0]}; "
+                "photos of one capture must all be the same size: resize or remove the odd ones"
+            )
         if best is not None and windows[i] != best.window:
             yield best
             best = None

@@ -11,8 +11,13 @@ import numpy as np
 from nerftwin.io.atomic import atomic_path
 
 
-def plot_frames(records: list[dict[str, Any]], path: str | os.PathLike[str], blur_ratio: float | None = None,
-                max_misalignment: float | None = None, reference: np.ndarray | None = None) -> Path:
+def plot_frames(
+    records: list[dict[str, Any]],
+    path: str | os.PathLike[str],
+    blur_ratio: float | None = None,
+    max_misalignment: float | None = None,
+    reference: np.ndarray | None = None,
+) -> Path:
     """Sharpness and colour misalignment of every candidate, kept ones filled, dropped ones marked.
 
     Args:
@@ -32,17 +37,33 @@ def plot_frames(records: list[dict[str, Any]], path: str | os.PathLike[str], blu
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True, constrained_layout=True)
     axes[0].semilogy(x, np.maximum(sharp, 1e-3), color="0.6", lw=0.8)
     axes[0].scatter(x[kept], np.maximum(sharp[kept], 1e-3), s=14, color="tab:green", label="kept", zorder=3)
-    for reason, colour in (("blurry", "tab:red"), ("misaligned", "tab:purple"), ("overexposed", "tab:orange"), ("underexposed", "tab:brown")):
+    for reason, colour in (
+        ("blurry", "tab:red"),
+        ("misaligned", "tab:purple"),
+        ("overexposed", "tab:orange"),
+        ("underexposed", "tab:brown"),
+    ):
         pick = np.array([r["reason"] == reason for r in records], dtype=bool)
         if pick.any():
-            axes[0].scatter(x[pick], np.maximum(sharp[pick], 1e-3), s=22, marker="x", color=colour, label=reason, zorder=4)
+            axes[0].scatter(
+                x[pick], np.maximum(sharp[pick], 1e-3), s=22, marker="x", color=colour, label=reason, zorder=4
+            )
     if reference is not None and blur_ratio is not None:
-        axes[0].semilogy(x, blur_ratio * np.asarray(reference), "--", color="tab:red", lw=0.8, label=f"{blur_ratio:g} × running median")
+        axes[0].semilogy(
+            x,
+            blur_ratio * np.asarray(reference),
+            "--",
+            color="tab:red",
+            lw=0.8,
+            label=f"{blur_ratio:g} × running median",
+        )
     axes[0].set_ylabel("sharpness (var. of Laplacian)")
     axes[0].legend(fontsize=8, loc="best")
     axes[1].plot(x, mis, ".-", color="tab:purple", lw=0.8, ms=4)
     if max_misalignment is not None:
-        axes[1].axhline(max_misalignment, ls="--", color="tab:purple", lw=0.8, label=f"threshold {max_misalignment:g} px")
+        axes[1].axhline(
+            max_misalignment, ls="--", color="tab:purple", lw=0.8, label=f"threshold {max_misalignment:g} px"
+        )
         axes[1].legend(fontsize=8, loc="best")
     axes[1].set_ylabel("colour misalignment (px)")
     axes[1].set_xlabel(xlabel)
@@ -53,8 +74,15 @@ def plot_frames(records: list[dict[str, Any]], path: str | os.PathLike[str], blu
     return Path(path)
 
 
-def plot_hsv(hue_histogram: np.ndarray | None, lower: tuple[int, int, int], upper: tuple[int, int, int],
-             example: np.ndarray, mask: np.ndarray, filled: np.ndarray, path: str | os.PathLike[str]) -> Path:
+def plot_hsv(
+    hue_histogram: np.ndarray | None,
+    lower: tuple[int, int, int],
+    upper: tuple[int, int, int],
+    example: np.ndarray,
+    mask: np.ndarray,
+    filled: np.ndarray,
+    path: str | os.PathLike[str],
+) -> Path:
     """Hue histogram with the threshold's hue range, and one image | its mask | its filled copy.
 
     Args:
@@ -82,7 +110,9 @@ def plot_hsv(hue_histogram: np.ndarray | None, lower: tuple[int, int, int], uppe
     ax.set_xlim(-0.5, 179.5)
     ax.set_xlabel("hue (OpenCV scale 0–179)")
     ax.set_title(f"HSV range H {lower[0]}–{upper[0]}, S {lower[1]}–{upper[1]}, V {lower[2]}–{upper[2]}")
-    for k, (image, title) in enumerate(((example, "image"), (mask, "mask (white = kept)"), (filled, "background filled"))):
+    for k, (image, title) in enumerate(
+        ((example, "image"), (mask, "mask (white = kept)"), (filled, "background filled"))
+    ):
         sub = fig.add_subplot(grid[1, k])
         sub.imshow(image, cmap="gray" if image.ndim == 2 else None, vmin=0, vmax=1 if image.ndim == 2 else None)
         sub.set_title(title, fontsize=9)

@@ -238,14 +238,20 @@ def read_pose_csv(path: str | os.PathLike[str]) -> PoseTable:
     """
     path = Path(path)
     text = _read_text(path, "pose CSV")
-    rows = [(i + 1, row) for i, row in enumerate(csv.reader(text.splitlines())) if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")]
+    rows = [
+        (i + 1, row)
+        for i, row in enumerate(csv.reader(text.splitlines()))
+        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")
+    ]
     if not rows:
         raise FormatError(f"{path} is empty; expected a header line {','.join(CSV_COLUMNS)} and one row per image")
     header_line, header = rows[0]
     names = [c.strip().lower() for c in header]
     missing = [c for c in CSV_COLUMNS if c not in names]
     if missing:
-        raise FormatError(f"{path}:{header_line}: header lacks column(s) {', '.join(missing)}; expected {','.join(CSV_COLUMNS)}")
+        raise FormatError(
+            f"{path}:{header_line}: header lacks column(s) {', '.join(missing)}; expected {','.join(CSV_COLUMNS)}"
+        )
     has_intrinsics = all(c in names for c in CSV_INTRINSICS)
     numeric = CSV_COLUMNS[1:] + (CSV_INTRINSICS if has_intrinsics else ())
     col = {c: names.index(c) for c in CSV_COLUMNS + (CSV_INTRINSICS if has_intrinsics else ())}
@@ -272,7 +278,9 @@ def read_pose_csv(path: str | os.PathLike[str]) -> PoseTable:
         q = np.array(numbers[3:7])
         norm = float(np.linalg.norm(q))
         if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-            raise FormatError(f"{path}:{line}: quaternion (qx, qy, qz, qw) has norm {norm:.6g}, not 1; write unit quaternions")
+            raise FormatError(
+                f"{path}:{line}: quaternion (qx, qy, qz, qw) has norm {norm:.6g}, not 1; write unit quaternions"
+            )
         files.append(name)
         values.append(numbers)
         lines.append(line)
@@ -317,8 +325,11 @@ def write_pose_csv(path: str | os.PathLike[str], files: list[str], c2w: np.ndarr
 
 
 # ------------------------------------------------------------ Middlebury multi-view-stereo cameras
-MIDDLEBURY_FIELDS = tuple(f"k{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + tuple(
-    f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)) + ("t1", "t2", "t3")
+MIDDLEBURY_FIELDS = (
+    tuple(f"k{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
+    + tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
+    + ("t1", "t2", "t3")
+)
 """The 21 numbers after the image name on each line of a Middlebury ``_par.txt`` file."""
 ROTATION_TOLERANCE = 1e-3
 """Largest |RᵀR − I| entry of a Middlebury rotation still accepted (the files print 17 digits)."""
@@ -366,8 +377,9 @@ def read_middlebury_par(path: str | os.PathLike[str]) -> PoseTable:
     for n, (line, values) in enumerate(body):
         where = f"{path}:{line}"
         if len(values) != 1 + len(MIDDLEBURY_FIELDS):
-            raise FormatError(f"{where}: {len(values)} values; expected an image name and 21 numbers "
-                              "(K 3×3, R 3×3, t 3)")
+            raise FormatError(
+                f"{where}: {len(values)} values; expected an image name and 21 numbers (K 3×3, R 3×3, t 3)"
+            )
         name = values[0]
         if name in seen:
             raise FormatError(f"{where}: {name} is already listed on line {seen[name]}")
@@ -388,8 +400,9 @@ def read_middlebury_par(path: str | os.PathLike[str]) -> PoseTable:
             raise FormatError(f"{where}: K has a skew k12 = {k[0, 1]:.6g}; nerfstudio cameras have none")
         error = float(np.abs(rot.T @ rot - np.eye(3)).max())
         if error > ROTATION_TOLERANCE:
-            raise FormatError(f"{where}: R is not a rotation (|RᵀR − I| = {error:.3g}); "
-                              "write the 9 entries of R row by row")
+            raise FormatError(
+                f"{where}: R is not a rotation (|RᵀR − I| = {error:.3g}); write the 9 entries of R row by row"
+            )
         if np.linalg.det(rot) < 0:
             raise FormatError(f"{where}: R has determinant {np.linalg.det(rot):.3g}: a reflection, not a rotation")
         u, _, vt = np.linalg.svd(rot)
@@ -490,7 +503,9 @@ def pose_errors(estimated_c2w: np.ndarray, reference_c2w: np.ndarray) -> PoseErr
     centre_error = np.linalg.norm(aligned[:, :3, 3] - ref[:, :3, 3], axis=1)
     radius = float(np.linalg.norm(ref[:, :3, 3] - ref[:, :3, 3].mean(axis=0), axis=1).max())
     scale = float(np.cbrt(np.linalg.det(transform[:3, :3])))
-    return PoseErrors(transform, scale, rotation_angle_deg(aligned[:, :3, :3], ref[:, :3, :3]), centre_error, max(radius, 1e-12))
+    return PoseErrors(
+        transform, scale, rotation_angle_deg(aligned[:, :3, :3], ref[:, :3, :3]), centre_error, max(radius, 1e-12)
+    )
 
 
 # --------------------------------------------------------------------------------- metric scale

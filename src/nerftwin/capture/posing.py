@@ -21,12 +21,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from nerftwin.cameras import Cameras, focal_from_fov
 from nerftwin.capture.poses import (
+    PoseTable,
     apply_transform,
     convert_convention,
     opencv_w2c_to_opengl_c2w,
     orient_and_centre,
-    PoseTable,
     read_middlebury_par,
     read_pose_csv,
     relative_poses,
@@ -53,7 +54,6 @@ from nerftwin.io.jsonfile import read_frames_document
 from nerftwin.io.paths import resolve_inside
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
 from nerftwin.io.transforms import write_transforms
-from nerftwin.cameras import Cameras, focal_from_fov
 
 NOT_REGISTERED = "not registered"
 """frames.json ``reason`` of a frame that structure from motion could not place."""
@@ -127,11 +127,17 @@ def list_frames(data: Path) -> tuple[list[str], bool]:
                     raise DatasetError(f"frames.json lists {rel}; frames must be in {images_dir}")
                 files.append(rel)
         kind = meta.get("kind")
-        is_video = kind == "video" if kind is not None else any(f.get("video_frame") is not None for f in meta["frames"])
+        is_video = (
+            kind == "video" if kind is not None else any(f.get("video_frame") is not None for f in meta["frames"])
+        )
         return files, is_video
     if not images_dir.is_dir():
-        raise InputError(f"{data} has no images/ folder; put the photos in {images_dir} (or extract video frames with `nerftwin frames`)")
-    files = sorted(f"images/{p.name}" for p in images_dir.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        raise InputError(
+            f"{data} has no images/ folder; put the photos in {images_dir} (or extract video frames with `nerftwin frames`)"
+        )
+    files = sorted(
+        f"images/{p.name}" for p in images_dir.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
+    )
     return files, False
 
 
@@ -157,7 +163,9 @@ def check_images(data: Path, files: list[str]) -> tuple[int, int]:
         if size is None:
             size, first = this, rel
         elif this != size:
-            raise DatasetError(f"{rel} is {this[0]}×{this[1]} but {first} is {size[0]}×{size[1]}; one shared camera needs images of one size")
+            raise DatasetError(
+                f"{rel} is {this[0]}×{this[1]} but {first} is {size[0]}×{size[1]}; one shared camera needs images of one size"
+            )
     assert size is not None
     return size
 
@@ -194,7 +202,9 @@ def _mask_path(data: Path, rel: str) -> str | None:
 
 
 # ----------------------------------------------------------------------------- COLMAP → dataset
-def model_to_dataset(data: Path, model: ColmapModel, files: list[str] | None, details: dict[str, Any]) -> tuple[Path, list[str], dict[str, Any]]:
+def model_to_dataset(
+    data: Path, model: ColmapModel, files: list[str] | None, details: dict[str, Any]
+) -> tuple[Path, list[str], dict[str, Any]]:
     """Write transforms.json and sparse_pc.ply from a COLMAP model (oriented z up, centred).
 
     Args:
@@ -209,11 +219,34 @@ def model_to_dataset(data: Path, model: ColmapModel, files: list[str] | None, de
     c2w = opencv_w2c_to_opengl_c2w(model.w2c[sel])
     transform = orient_and_centre(c2w)
     c2w = apply_transform(transform, c2w)
-    cameras = Cameras(c2w, model.fx[sel], model.fy[sel], model.cx[sel], model.cy[sel], model.width[sel], model.height[sel], model.distortion[sel], model.camera_model)
+    cameras = Cameras(
+        c2w,
+        model.fx[sel],
+        model.fy[sel],
+        model.cx[sel],
+        model.cy[sel],
+        model.width[sel],
+        model.height[sel],
+        model.distortion[sel],
+        model.camera_model,
+    )
     points = transform_points(transform, model.points_xyz)
-    cloud = PointCloud(points, model.points_rgb, extra={"error": model.points_error.astype(np.float32), "track_length": model.points_track_length.astype(np.int32)})
-    details = {**details, "n_images": len(files) if files is not None else len(model), "n_registered": len(order), "n_points": len(points),
-               "mean_reprojection_error_px": model.mean_reprojection_error, "colmap_camera_model": model.colmap_camera_model}
+    cloud = PointCloud(
+        points,
+        model.points_rgb,
+        extra={
+            "error": model.points_error.astype(np.float32),
+            "track_length": model.points_track_length.astype(np.int32),
+        },
+    )
+    details = {
+        **details,
+        "n_images": len(files) if files is not None else len(model),
+        "n_registered": len(order),
+        "n_points": len(points),
+        "mean_reprojection_error_px": model.mean_reprojection_error,
+        "colmap_camera_model": model.colmap_camera_model,
+    }
     extra = {
         "metric": False,
         "applied_transform": transform[:3].tolist(),
@@ -224,13 +257,20 @@ def model_to_dataset(data: Path, model: ColmapModel, files: list[str] | None, de
     if (data / "frames.json").is_file():
         unregistered = update_frames_json(data, set(rel_paths))
     masks = [_mask_path(data, r) for r in rel_paths]
-    path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra,
-                            frame_extras=[{"colmap_im_id": int(model.image_ids[i])} for i in order])
+    path = write_transforms(
+        data / "transforms.json",
+        cameras,
+        rel_paths,
+        mask_paths=masks,
+        extra=extra,
+        frame_extras=[{"colmap_im_id": int(model.image_ids[i])} for i in order],
+    )
     return path, unregistered, details
 
 
-def registered_frames(data: Path, model: ColmapModel,
-                      files: list[str] | None) -> tuple[list[int], list[str], list[str]]:
+def registered_frames(
+    data: Path, model: ColmapModel, files: list[str] | None
+) -> tuple[list[int], list[str], list[str]]:
     """The model's images in frame order: (their indices in the model, their paths relative to ``data``, the
     frames of ``files`` without a pose); ``files`` None takes the model's own order."""
     by_name = {}
@@ -241,8 +281,9 @@ def registered_frames(data: Path, model: ColmapModel,
             if resolve_inside(data, name, what=f"COLMAP image name in {model.path}").is_file():
                 rel = Path(name).as_posix()
             else:
-                raise DatasetError(f"the COLMAP model registers {name}, which is neither {data / 'images' / name} "
-                                   f"nor {data / name}")
+                raise DatasetError(
+                    f"the COLMAP model registers {name}, which is neither {data / 'images' / name} nor {data / name}"
+                )
         by_name[rel] = i
     order = [by_name[f] for f in files if f in by_name] if files is not None else list(range(len(model)))
     rels = {i: rel for rel, i in by_name.items()}
@@ -251,8 +292,14 @@ def registered_frames(data: Path, model: ColmapModel,
     return order, rel_paths, unregistered
 
 
-def verify_model(data: Path, model: ColmapModel, files: list[str] | None, is_video: bool, config: VerifyConfig,
-                 database: Path | None = None) -> Verification:
+def verify_model(
+    data: Path,
+    model: ColmapModel,
+    files: list[str] | None,
+    is_video: bool,
+    config: VerifyConfig,
+    database: Path | None = None,
+) -> Verification:
     """Verify a COLMAP model (:mod:`nerftwin.capture.verify`) in the frame order transforms.json will have.
 
     Args:
@@ -273,8 +320,16 @@ def verify_model(data: Path, model: ColmapModel, files: list[str] | None, is_vid
     pairs = None
     if database is not None and Path(database).is_file():
         pairs = read_two_view_pairs(database, model.path, [model.names[i] for i in order], positions, config.window)
-    verification = verify_reconstruction(c2w, rel_paths, config, is_video=is_video, positions=positions,
-                                         points=model.points_xyz, observations=observations, pairs=pairs)
+    verification = verify_reconstruction(
+        c2w,
+        rel_paths,
+        config,
+        is_video=is_video,
+        positions=positions,
+        points=model.points_xyz,
+        observations=observations,
+        pairs=pairs,
+    )
     verification.seconds = time.perf_counter() - start
     return verification
 
@@ -324,20 +379,31 @@ def pose_with_sfm(
     verify.validate()
     files, is_video = list_frames(data)
     if len(files) < 3:
-        raise InputError(f"{data / 'images'} holds {len(files)} usable image(s); structure from motion needs at least 3 overlapping images")
+        raise InputError(
+            f"{data / 'images'} holds {len(files)} usable image(s); structure from motion needs at least 3 overlapping images"
+        )
     check_images(data, files)
     work = temporary_work_dir(data)
     try:
         names = [Path(f).name for f in files]
-        result = run_sfm(data / "images", names, work, config, is_video=is_video, on_step=on_step, on_registered=on_registered)
+        result = run_sfm(
+            data / "images", names, work, config, is_video=is_video, on_step=on_step, on_registered=on_registered
+        )
         model = read_colmap_model(result.model_path)
         verification = verify_model(data, model, files, is_video, verify, database=result.database_path)
 
         def check(model_path: Path, database_path: Path) -> Verification:
             return verify_model(data, read_colmap_model(model_path), files, is_video, verify, database=database_path)
 
-        repair = repair_reconstruction(data / "images", work, config, result, verification, check,
-                                       on_attempt=(lambda name: on_step(f"repair: {name}")) if on_step else None)
+        repair = repair_reconstruction(
+            data / "images",
+            work,
+            config,
+            result,
+            verification,
+            check,
+            on_attempt=(lambda name: on_step(f"repair: {name}")) if on_step else None,
+        )
         kept = repair.kept
         assert kept.verification is not None and kept.model_path is not None and kept.database_path is not None
         if kept is not repair.attempts[0]:
@@ -357,21 +423,44 @@ def pose_with_sfm(
         model.path = result.model_path
     finally:
         remove_tree(work)
-    details = {"method": "colmap", "matcher": result.matcher, "camera_model": config.camera_model.upper(), "max_features": config.max_features,
-               "device": result.device, "model_sizes": result.model_sizes, "median_features": result.median_features,
-               "mapper": result.mapper, "repair": repair.to_json(),
-               "timings_s": {k: round(v, 3) for k, v in {**result.timings, "verify": verification.seconds,
-                                                         "repair": repair.seconds()}.items()}}
+    details = {
+        "method": "colmap",
+        "matcher": result.matcher,
+        "camera_model": config.camera_model.upper(),
+        "max_features": config.max_features,
+        "device": result.device,
+        "model_sizes": result.model_sizes,
+        "median_features": result.median_features,
+        "mapper": result.mapper,
+        "repair": repair.to_json(),
+        "timings_s": {
+            k: round(v, 3)
+            for k, v in {**result.timings, "verify": verification.seconds, "repair": repair.seconds()}.items()
+        },
+    }
     path, unregistered, details = model_to_dataset(data, model, files, {**details, **verification.to_json()})
-    report = PoseReport(path, len(files), len(files) - len(unregistered), unregistered, "colmap", sfm=result,
-                        details=details, verification=verification, repair=repair)
+    report = PoseReport(
+        path,
+        len(files),
+        len(files) - len(unregistered),
+        unregistered,
+        "colmap",
+        sfm=result,
+        details=details,
+        verification=verification,
+        repair=repair,
+    )
     _warn_registration(report)
     _warn_verification(report)
     return report
 
 
-def pose_from_model(data: str | os.PathLike[str], colmap_model: str | os.PathLike[str],
-                    verify: VerifyConfig | None = None, accept_suspect: bool = False) -> PoseReport:
+def pose_from_model(
+    data: str | os.PathLike[str],
+    colmap_model: str | os.PathLike[str],
+    verify: VerifyConfig | None = None,
+    accept_suspect: bool = False,
+) -> PoseReport:
     """Reuse an existing COLMAP model (binary or text; the largest under a ``sparse/`` folder), verified first.
 
     A model from outside ``DATA/sparse/`` is copied (binary) into ``DATA/sparse/0``; one already
@@ -399,12 +488,18 @@ def pose_from_model(data: str | os.PathLike[str], colmap_model: str | os.PathLik
     sparse = (data / "sparse").resolve()
     if sparse not in model.path.resolve().parents:
         copy_model(model.path, data / "sparse" / "0")
-    details = {"method": "colmap", "source_model": str(colmap_model), "model_sizes": [len(model)],
-               "timings_s": {"verify": round(verification.seconds, 3)}, **verification.to_json()}
+    details = {
+        "method": "colmap",
+        "source_model": str(colmap_model),
+        "model_sizes": [len(model)],
+        "timings_s": {"verify": round(verification.seconds, 3)},
+        **verification.to_json(),
+    }
     path, unregistered, details = model_to_dataset(data, model, files, details)
     n_images = len(files) if files is not None else len(model)
-    report = PoseReport(path, n_images, n_images - len(unregistered), unregistered, "colmap", details=details,
-                        verification=verification)
+    report = PoseReport(
+        path, n_images, n_images - len(unregistered), unregistered, "colmap", details=details, verification=verification
+    )
     _warn_registration(report)
     _warn_verification(report)
     return report
@@ -415,21 +510,27 @@ def _warn_verification(report: PoseReport) -> None:
     verification = report.verification
     if report.repair is not None and report.repair.repaired:
         first = report.repair.attempts[0]
-        report.warnings.append(f"the first reconstruction did not verify ({', '.join(first.failed_checks)}); "
-                               f"kept repair attempt {report.repair.kept.name}, which does "
-                               f"({len(report.repair.attempts)} attempts: nerftwin_poses.repair)")
+        report.warnings.append(
+            f"the first reconstruction did not verify ({', '.join(first.failed_checks)}); "
+            f"kept repair attempt {report.repair.kept.name}, which does "
+            f"({len(report.repair.attempts)} attempts: nerftwin_poses.repair)"
+        )
     if verification is not None and verification.verdict not in ("ok", "repaired"):
         kept = " (kept with --accept-suspect)" if verification.accepted else ""
         failed = len(verification.failed_checks)
-        report.warnings.append(f"poses verdict {verification.verdict}{kept}: {failed} check(s) failed; "
-                               "the twin may be wrong where they point")
+        report.warnings.append(
+            f"poses verdict {verification.verdict}{kept}: {failed} check(s) failed; "
+            "the twin may be wrong where they point"
+        )
         report.warnings.extend(f"check {line}" for line in (c.line() for c in verification.failed_checks))
 
 
 def _warn_registration(report: PoseReport) -> None:
     if report.registered_fraction < WARN_REGISTERED_FRACTION:
-        report.warnings.append(f"only {report.n_registered} of {report.n_images} frames ({100 * report.registered_fraction:.0f} %) registered; "
-                               "the twin will cover part of the scene. Try --matcher exhaustive or more --max-features")
+        report.warnings.append(
+            f"only {report.n_registered} of {report.n_images} frames ({100 * report.registered_fraction:.0f} %) registered; "
+            "the twin will cover part of the scene. Try --matcher exhaustive or more --max-features"
+        )
 
 
 def _replace_dir(source: Path, target: Path) -> None:
@@ -478,14 +579,18 @@ def pose_from_csv(
         fx, fy, cx, cy = table.intrinsics.T
     else:
         if (focal_px is None) == (fov_deg is None):
-            raise InputError(f"{csv_path.name} has no fl_x, fl_y, cx, cy columns: give the focal length with --focal-px or --fov-deg (one of them)")
+            raise InputError(
+                f"{csv_path.name} has no fl_x, fl_y, cx, cy columns: give the focal length with --focal-px or --fov-deg (one of them)"
+            )
         if focal_px is not None:
             if focal_px <= 0:
                 raise InputError(f"--focal-px must be positive, got {focal_px}")
             fx = np.full(len(size), float(focal_px))
         else:
             if not 0.0 < float(fov_deg) < 180.0:
-                raise InputError(f"--fov-deg must be between 0 and 180 degrees (horizontal field of view), got {fov_deg}")
+                raise InputError(
+                    f"--fov-deg must be between 0 and 180 degrees (horizontal field of view), got {fov_deg}"
+                )
             fx = np.array([focal_from_fov(np.deg2rad(float(fov_deg)), w) for w in size[:, 0]])
         fy = fx.copy()
         cx, cy = size[:, 0] / 2.0, size[:, 1] / 2.0
@@ -498,7 +603,9 @@ def pose_from_csv(
         missing = [(n, line) for n, line in zip(table.files, table.lines) if n not in index]
         if missing:
             name, line = missing[0]
-            raise DatasetError(f"{target_csv} has no pose for {name} ({csv_path.name} line {line}); the target CSV needs a row per camera row")
+            raise DatasetError(
+                f"{target_csv} has no pose for {name} ({csv_path.name} line {line}); the target CSV needs a row per camera row"
+            )
         target_c2w = target.c2w[[index[n] for n in table.files]]
         c2w = relative_poses(c2w, target_c2w)
         details["relative_to"] = target_csv.name
@@ -506,8 +613,9 @@ def pose_from_csv(
     return _write_known_poses(data, cameras, rel_paths, details, accept_suspect)
 
 
-def pose_from_middlebury(data: str | os.PathLike[str], par_path: str | os.PathLike[str],
-                         accept_suspect: bool = False) -> PoseReport:
+def pose_from_middlebury(
+    data: str | os.PathLike[str], par_path: str | os.PathLike[str], accept_suspect: bool = False
+) -> PoseReport:
     """Write transforms.json from calibrated cameras in a Middlebury multi-view-stereo file (``*_par.txt``).
 
     The cameras are written as the file gives them (its world frame and units, ``metric: true``),
@@ -533,17 +641,20 @@ def pose_from_middlebury(data: str | os.PathLike[str], par_path: str | os.PathLi
     outside = (cx <= 0) | (cx >= size[:, 0]) | (cy <= 0) | (cy >= size[:, 1])
     if outside.any():
         k = int(np.flatnonzero(outside)[0])
-        raise InputError(f"{par_path}:{table.lines[k]}: principal point ({cx[k]:g}, {cy[k]:g}) lies outside the "
-                         f"{size[k, 0]:.0f}×{size[k, 1]:.0f} image {rel_paths[k]}; "
-                         "were the images resized after calibration?")
+        raise InputError(
+            f"{par_path}:{table.lines[k]}: principal point ({cx[k]:g}, {cy[k]:g}) lies outside the "
+            f"{size[k, 0]:.0f}×{size[k, 1]:.0f} image {rel_paths[k]}; "
+            "were the images resized after calibration?"
+        )
     c2w = convert_convention(table.c2w, "opencv", "opengl")
     cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
     details: dict[str, Any] = {"method": "middlebury", "source": par_path.name, "convention": "opencv"}
     return _write_known_poses(data, cameras, rel_paths, details, accept_suspect)
 
 
-def _known_images(data: Path, table: PoseTable, source: Path, error: type[Exception],
-                  what: str = "CSV file name") -> tuple[list[str], np.ndarray]:
+def _known_images(
+    data: Path, table: PoseTable, source: Path, error: type[Exception], what: str = "CSV file name"
+) -> tuple[list[str], np.ndarray]:
     """Image paths (relative to ``data``) and (N, 2) float sizes (w, h) of a pose file's rows.
 
     ``what`` names an image name in messages; ``{line}`` in it becomes the row's line number.
@@ -563,16 +674,18 @@ def _known_images(data: Path, table: PoseTable, source: Path, error: type[Except
     return rel_paths, np.array(sizes, dtype=np.float64)
 
 
-def _write_known_poses(data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any],
-                       accept_suspect: bool = False) -> PoseReport:
+def _write_known_poses(
+    data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any], accept_suspect: bool = False
+) -> PoseReport:
     """Verify known poses (the checks that apply), write transforms.json (as given, ``metric: true``) and report it."""
     verification = _known_pose_verification(data, cameras.c2w, rel_paths, VerifyConfig()).require(accept_suspect)
     details.update({"n_images": len(rel_paths), "n_registered": len(rel_paths), **verification.to_json()})
     extra = {"metric": True, "applied_transform": np.eye(4)[:3].tolist(), "nerftwin_poses": details}
     masks = [_mask_path(data, r) for r in rel_paths]
     path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra)
-    report = PoseReport(path, len(rel_paths), len(rel_paths), [], details["method"], details=details,
-                        verification=verification)
+    report = PoseReport(
+        path, len(rel_paths), len(rel_paths), [], details["method"], details=details, verification=verification
+    )
     _warn_verification(report)
     return report
 
@@ -643,4 +756,6 @@ def camera_index(names: list[str], key: str) -> int:
     for i, name in enumerate(names):
         if name == key or Path(name).name == key or Path(name).stem == key:
             return i
-    raise InputError(f"no frame called {key!r}; give a frame index (0..{len(names) - 1}) or a file name from transforms.json")
+    raise InputError(
+        f"no frame called {key!r}; give a frame index (0..{len(names) - 1}) or a file name from transforms.json"
+    )

@@ -108,8 +108,9 @@ def clipped_fractions(image: np.ndarray, low: float = 5.0, high: float = 250.0) 
     return float(np.count_nonzero(gray <= low)) / n, float(np.count_nonzero(gray >= high)) / n
 
 
-def backdrop_mask(image: np.ndarray, low: float = 5.0, high: float = 250.0,
-                  valid: np.ndarray | None = None) -> np.ndarray:
+def backdrop_mask(
+    image: np.ndarray, low: float = 5.0, high: float = 250.0, valid: np.ndarray | None = None
+) -> np.ndarray:
     """Pixels of a uniform black or white backdrop: clipped regions connected to the image border.
 
     The under-exposed (≤ ``low``) and the over-exposed (≥ ``high``) pixels are each closed
@@ -154,8 +155,9 @@ def _backdrop(gray: np.ndarray, low: float, high: float, valid: np.ndarray | Non
     return out
 
 
-def subject_clipped_fractions(image: np.ndarray, low: float = 5.0, high: float = 250.0,
-                              valid: np.ndarray | None = None) -> tuple[float, float, float]:
+def subject_clipped_fractions(
+    image: np.ndarray, low: float = 5.0, high: float = 250.0, valid: np.ndarray | None = None
+) -> tuple[float, float, float]:
     """Fractions of under- and over-exposed pixels of the subject, a uniform clipped backdrop left out.
 
     The backdrop is :func:`backdrop_mask`; it is left out only when the subject (the valid pixels
@@ -219,7 +221,9 @@ def _hann(h: int, w: int) -> np.ndarray:
     return np.outer(np.hanning(h), np.hanning(w)).astype(np.float32)
 
 
-def _correlate_spectra(fa: np.ndarray, fb: np.ndarray, shape: tuple[int, int], cutoff: float | None) -> tuple[tuple[float, float], float]:
+def _correlate_spectra(
+    fa: np.ndarray, fb: np.ndarray, shape: tuple[int, int], cutoff: float | None
+) -> tuple[tuple[float, float], float]:
     """Peak of the (weighted) normalised cross-power spectrum of two rfft2 spectra; see :func:`weighted_phase_correlation`."""
     from scipy import fft
 
@@ -247,7 +251,9 @@ def _correlate_spectra(fa: np.ndarray, fb: np.ndarray, shape: tuple[int, int], c
     return (float(dx), float(dy)), peak
 
 
-def weighted_phase_correlation(a: np.ndarray, b: np.ndarray, cutoff: float | None = CUTOFF) -> tuple[tuple[float, float], float]:
+def weighted_phase_correlation(
+    a: np.ndarray, b: np.ndarray, cutoff: float | None = CUTOFF
+) -> tuple[tuple[float, float], float]:
     """Translation of ``b`` relative to ``a`` by phase correlation, optionally low-pass weighted.
 
     The normalised cross-power spectrum is multiplied by a Gaussian exp(-f² / 2 cutoff²)

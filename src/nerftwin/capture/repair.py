@@ -82,10 +82,18 @@ class Attempt:
 
     def to_json(self) -> dict[str, Any]:
         """The record in ``transforms.json``'s ``nerftwin_poses.repair.attempts``."""
-        return {"name": self.name, "matcher": self.matcher, "mapper": self.mapper, "verdict": self.verdict,
-                "failed_checks": list(self.failed_checks), "seconds": round(self.seconds, 3),
-                "map_s": round(self.map_seconds, 3), "model_sizes": list(self.model_sizes), "message": self.message,
-                **self.details}
+        return {
+            "name": self.name,
+            "matcher": self.matcher,
+            "mapper": self.mapper,
+            "verdict": self.verdict,
+            "failed_checks": list(self.failed_checks),
+            "seconds": round(self.seconds, 3),
+            "map_s": round(self.map_seconds, 3),
+            "model_sizes": list(self.model_sizes),
+            "message": self.message,
+            **self.details,
+        }
 
     def phrase(self) -> str:
         """``name: verdict (checks)`` for a one-line summary of the attempts."""
@@ -121,26 +129,62 @@ class RepairResult:
 
     def to_json(self) -> dict[str, Any]:
         """``nerftwin_poses.repair``: the attempt kept (None when none verified), every attempt, the skipped ones."""
-        return {"attempt": self.kept.name if self.verified else None, "order": ["first", *REPAIR_ORDER],
-                "attempts": [a.to_json() for a in self.attempts], "skipped": list(self.skipped)}
+        return {
+            "attempt": self.kept.name if self.verified else None,
+            "order": ["first", *REPAIR_ORDER],
+            "attempts": [a.to_json() for a in self.attempts],
+            "skipped": list(self.skipped),
+        }
 
 
-def _verified_attempt(name: str, matcher: str, mapper: str, start: float, mapped: sfm.MapResult, database: Path,
-                      verify: Verifier, details: dict[str, Any] | None = None) -> Attempt:
+def _verified_attempt(
+    name: str,
+    matcher: str,
+    mapper: str,
+    start: float,
+    mapped: sfm.MapResult,
+    database: Path,
+    verify: Verifier,
+    details: dict[str, Any] | None = None,
+) -> Attempt:
     verification = verify(mapped.model_path, database)
     failed = verification.failed_checks
-    return Attempt(name, matcher, mapper, verification.verdict, [c.name for c in failed], time.perf_counter() - start,
-                   mapped.seconds, list(mapped.model_sizes), "; ".join(verification.reasons), dict(details or {}),
-                   mapped.model_path, database, verification)
+    return Attempt(
+        name,
+        matcher,
+        mapper,
+        verification.verdict,
+        [c.name for c in failed],
+        time.perf_counter() - start,
+        mapped.seconds,
+        list(mapped.model_sizes),
+        "; ".join(verification.reasons),
+        dict(details or {}),
+        mapped.model_path,
+        database,
+        verification,
+    )
 
 
 def first_attempt(result: SfmResult, verification: Verification) -> Attempt:
     """The record of the SfM as configured."""
     matcher = "sequential+loops" if result.loop_detection else result.matcher
     seconds = sum(result.timings.get(k, 0.0) for k in ("extract", "match", "map")) + verification.seconds
-    return Attempt("first", matcher, result.mapper, verification.verdict, [c.name for c in verification.failed_checks],
-                   seconds, result.timings.get("map", 0.0), list(result.model_sizes), "; ".join(verification.reasons),
-                   {}, result.model_path, result.database_path, verification)
+    return Attempt(
+        "first",
+        matcher,
+        result.mapper,
+        verification.verdict,
+        [c.name for c in verification.failed_checks],
+        seconds,
+        result.timings.get("map", 0.0),
+        list(result.model_sizes),
+        "; ".join(verification.reasons),
+        {},
+        result.model_path,
+        result.database_path,
+        verification,
+    )
 
 
 def _positions(ids: dict[str, int]) -> dict[int, int]:
@@ -221,16 +265,33 @@ def repair_reconstruction(
     base = result.database_path  # the cleanest matches so far
     seq_attempt: Attempt | None = None
 
-    def attempt(name: str, matcher: str, database: Path, use_mapper: str, init: tuple[int, int] | None = None,
-                details: dict[str, Any] | None = None, extra_seconds: float = 0.0, announce: bool = True) -> Attempt:
+    def attempt(
+        name: str,
+        matcher: str,
+        database: Path,
+        use_mapper: str,
+        init: tuple[int, int] | None = None,
+        details: dict[str, Any] | None = None,
+        extra_seconds: float = 0.0,
+        announce: bool = True,
+    ) -> Attempt:
         if on_attempt and announce:
             on_attempt(name)
         start = time.perf_counter() - extra_seconds
         try:
             mapped = sfm.map_images(database, image_dir, work / name / "sparse", config, use_mapper, init_pair=init)
         except (PoseError, RuntimeError) as error:  # too few registered, or COLMAP gave up (its RuntimeError)
-            made = Attempt(name, matcher, use_mapper, "failed", [], time.perf_counter() - start, message=str(error),
-                           details=dict(details or {}), database_path=database)
+            made = Attempt(
+                name,
+                matcher,
+                use_mapper,
+                "failed",
+                [],
+                time.perf_counter() - start,
+                message=str(error),
+                details=dict(details or {}),
+                database_path=database,
+            )
         else:
             made = _verified_attempt(name, matcher, use_mapper, start, mapped, database, verify, details)
         attempts.append(made)
@@ -254,25 +315,36 @@ def repair_reconstruction(
             if seq_attempt is None or seq_attempt.model_path is None:
                 skip(name, "no sequential model to check the non-sequential pairs against")
                 continue
-            check = next(c for c in verify(seq_attempt.model_path, result.database_path).checks
-                         if c.name == "loop_closure")
+            check = next(
+                c for c in verify(seq_attempt.model_path, result.database_path).checks if c.name == "loop_closure"
+            )
             agree = {pair_id(a, b) for a, b in check.pairs.get("agree", [])}
             disagree = {pair_id(a, b) for a, b in check.pairs.get("disagree", [])}
             position = _positions(ids)
             near = {p for p in loops if _gap(p, position) <= window}
             drop = loops - near - agree
             if not drop:
-                skip(name, f"all {len(loops)} non-sequential pairs verify against the sequential model: the first "
-                           "attempt's matches")
+                skip(
+                    name,
+                    f"all {len(loops)} non-sequential pairs verify against the sequential model: the first "
+                    "attempt's matches",
+                )
                 continue
             if drop == loops:
-                skip(name, f"none of the {len(loops)} non-sequential pairs verifies against the sequential model: "
-                           "the sequential attempt's matches")
+                skip(
+                    name,
+                    f"none of the {len(loops)} non-sequential pairs verifies against the sequential model: "
+                    "the sequential attempt's matches",
+                )
                 continue
             database = sfm.copy_without_pairs(result.database_path, work / name / "database.db", drop)
-            details = {"loop_pairs": len(loops), "loop_pairs_near": len(near),
-                       "loop_pairs_agree": len((loops - near) & agree),
-                       "loop_pairs_rejected": len(loops & disagree), "pairs_left_out": len(drop)}
+            details = {
+                "loop_pairs": len(loops),
+                "loop_pairs_near": len(near),
+                "loop_pairs_agree": len((loops - near) & agree),
+                "loop_pairs_rejected": len(loops & disagree),
+                "pairs_left_out": len(drop),
+            }
             attempt(name, "sequential+verified loops", database, mapper, details=details)
             base = database
         elif name == "initial_pair":
@@ -298,8 +370,15 @@ def repair_reconstruction(
             if on_attempt:
                 on_attempt(name)
             seconds = sfm.match_exhaustive_rest(database, config)
-            attempt(name, "exhaustive", database, mapper, details={"match_s": round(seconds, 3)},
-                    extra_seconds=seconds, announce=False)
+            attempt(
+                name,
+                "exhaustive",
+                database,
+                mapper,
+                details={"match_s": round(seconds, 3)},
+                extra_seconds=seconds,
+                announce=False,
+            )
         if attempts[-1].verified:
             kept = attempts[-1]
             assert kept.verification is not None

@@ -40,10 +40,19 @@ def scale_by_marker(
                 on_view(k + 1, len(dataset))
 
     result = marker_scale(dataset.cameras, images(), float(marker_size), dictionary=dictionary, marker_id=marker_id)
-    info = {"method": "marker", "marker_size": float(marker_size), "dictionary": dictionary, "marker_id": result.marker_id,
-            "n_views": len(result.views), "edge_spread": result.edge_spread, "reprojection_error_px": result.reprojection_error_px}
+    info = {
+        "method": "marker",
+        "marker_size": float(marker_size),
+        "dictionary": dictionary,
+        "marker_id": result.marker_id,
+        "n_views": len(result.views),
+        "edge_spread": result.edge_spread,
+        "reprojection_error_px": result.reprojection_error_px,
+    }
     warnings = []
     if result.edge_spread > EDGE_SPREAD_WARNING:
-        warnings.append(f"the triangulated marker's edges differ by {100 * result.edge_spread:.0f} %; the scale may be off (poses or detections are poor)")
+        warnings.append(
+            f"the triangulated marker's edges differ by {100 * result.edge_spread:.0f} %; the scale may be off (poses or detections are poor)"
+        )
     rescale_dataset(path, result.factor, info)
     return result.factor, info, warnings

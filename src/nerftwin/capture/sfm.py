@@ -15,13 +15,13 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from nerftwin.capture.verify import TwoViewPairs
-from nerftwin.errors import InputError, NotAvailableError, PoseError
 from nerftwin.device import colmap_device
+from nerftwin.errors import InputError, PoseError
 
 MATCHERS = ("auto", "sequential", "exhaustive")
 MAPPERS = ("auto", "incremental", "global")
@@ -175,7 +175,11 @@ def build_vocabulary(database_path: Path, out_path: Path, config: SfmConfig) -> 
     rng = np.random.default_rng(config.seed)
     with pycolmap.Database.open(str(database_path)) as db:
         descriptors = [db.read_descriptors(im.image_id).data for im in db.read_all_images()]
-    data = np.concatenate([d for d in descriptors if len(d)], axis=0) if any(len(d) for d in descriptors) else np.zeros((0, 128), np.uint8)
+    data = (
+        np.concatenate([d for d in descriptors if len(d)], axis=0)
+        if any(len(d) for d in descriptors)
+        else np.zeros((0, 128), np.uint8)
+    )
     if len(data) > config.vocab_train_descriptors:
         data = data[rng.choice(len(data), config.vocab_train_descriptors, replace=False)]
     words = int(np.clip(len(data) // 40, 16, config.vocab_words))
@@ -190,7 +194,9 @@ def build_vocabulary(database_path: Path, out_path: Path, config: SfmConfig) -> 
     options.num_threads = config.num_threads
     pycolmap.set_random_seed(config.seed)
     with _stderr_to_devnull():
-        index.build(options, pycolmap.FeatureDescriptorsFloat(pycolmap.FeatureExtractorType.SIFT, data.astype(np.float32)))
+        index.build(
+            options, pycolmap.FeatureDescriptorsFloat(pycolmap.FeatureExtractorType.SIFT, data.astype(np.float32))
+        )
     index.write(str(out_path))
     return out_path
 
@@ -243,17 +249,28 @@ def run_sfm(
         extraction.max_image_size = config.max_image_size
         extraction.num_threads = config.num_threads
         extraction.use_gpu = device_name == "cuda"
-        pycolmap.extract_features(str(database), str(image_dir), image_names=list(image_names), camera_mode=pycolmap.CameraMode.SINGLE,
-                                  reader_options=reader, extraction_options=extraction, device=device)
+        pycolmap.extract_features(
+            str(database),
+            str(image_dir),
+            image_names=list(image_names),
+            camera_mode=pycolmap.CameraMode.SINGLE,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=device,
+        )
         with pycolmap.Database.open(str(database)) as db:
             counts = {im.name: db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()}
         skipped = [n for n in image_names if n not in counts]
         if skipped:
-            raise PoseError(f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; check or remove them")
+            raise PoseError(
+                f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; check or remove them"
+            )
         median_features = float(np.median(list(counts.values())))
         if median_features < MIN_FEATURES_PER_IMAGE:
-            raise PoseError(f"the images have only {median_features:.0f} SIFT features each (median); they look textureless or blurred. "
-                            "Film a textured scene (or add texture), use sharper or larger frames, or give known poses with --from-csv")
+            raise PoseError(
+                f"the images have only {median_features:.0f} SIFT features each (median); they look textureless or blurred. "
+                "Film a textured scene (or add texture), use sharper or larger frames, or give known poses with --from-csv"
+            )
         timings["extract"] = time.perf_counter() - start
 
         start = time.perf_counter()
@@ -270,9 +287,17 @@ def run_sfm(
                 pairing.loop_detection_period = config.loop_detection_period
                 pairing.loop_detection_num_images = config.loop_detection_num_images
                 pairing.loop_detection_num_checks = min(64, config.vocab_words)
-            pycolmap.match_sequential(str(database), matching_options=matching, pairing_options=pairing, verification_options=verification, device=device)
+            pycolmap.match_sequential(
+                str(database),
+                matching_options=matching,
+                pairing_options=pairing,
+                verification_options=verification,
+                device=device,
+            )
         else:
-            pycolmap.match_exhaustive(str(database), matching_options=matching, verification_options=verification, device=device)
+            pycolmap.match_exhaustive(
+                str(database), matching_options=matching, verification_options=verification, device=device
+            )
         timings["match"] = time.perf_counter() - start
 
     if on_step:
@@ -294,8 +319,7 @@ def run_sfm(
     )
 
 
-def matching_options(config: SfmConfig, device_name: str) -> tuple["pycolmap.FeatureMatchingOptions",  # noqa: F821
-                                                                   "pycolmap.TwoViewGeometryOptions"]:  # noqa: F821
+def matching_options(config: SfmConfig, device_name: str) -> tuple[Any, Any]:
     """COLMAP's matching and two-view verification options for a resolved device ("cpu" or "cuda")."""
     import pycolmap
 
@@ -388,17 +412,20 @@ def map_images(
                 if on_registered:
                     on_registered(registered[0])
 
-            models = pycolmap.incremental_mapping(str(database_path), str(image_dir), str(out), options=options,
-                                                  next_image_callback=next_image)
+            models = pycolmap.incremental_mapping(
+                str(database_path), str(image_dir), str(out), options=options, next_image_callback=next_image
+            )
         else:
             raise InputError(f"the mapper must be incremental or global, got {mapper!r}")
     seconds = time.perf_counter() - start
     sizes = [models[k].num_reg_images() for k in sorted(models)]
     if not sizes or max(sizes) < MIN_REGISTERED:
         best = max(sizes) if sizes else 0
-        raise PoseError(f"structure from motion registered only {best} of {n_images} images; "
-                        "try --matcher exhaustive, more --max-features, more overlap between frames, a textured "
-                        "scene, or known poses (--from-csv)")
+        raise PoseError(
+            f"structure from motion registered only {best} of {n_images} images; "
+            "try --matcher exhaustive, more --max-features, more overlap between frames, a textured "
+            "scene, or known poses (--from-csv)"
+        )
     best_key = sorted(models)[int(np.argmax(sizes))]
     return MapResult(out / str(best_key), sizes, seconds)
 
@@ -429,8 +456,9 @@ def database_image_ids(database_path: str | os.PathLike[str]) -> dict[str, int]:
         return {image.name: int(image.image_id) for image in db.read_all_images()}
 
 
-def copy_without_pairs(database_path: str | os.PathLike[str], target: str | os.PathLike[str],
-                       pair_ids: set[int] | list[int]) -> Path:
+def copy_without_pairs(
+    database_path: str | os.PathLike[str], target: str | os.PathLike[str], pair_ids: set[int] | list[int]
+) -> Path:
     """Copy a COLMAP database leaving out the matches and two-view geometries of ``pair_ids``; return the copy."""
     import pycolmap
 
@@ -453,8 +481,12 @@ def match_exhaustive_rest(database_path: str | os.PathLike[str], config: SfmConf
     matching, verification = matching_options(config, device_name)
     start = time.perf_counter()
     with quiet_colmap():
-        pycolmap.match_exhaustive(str(database_path), matching_options=matching, verification_options=verification,
-                                  device=pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu)
+        pycolmap.match_exhaustive(
+            str(database_path),
+            matching_options=matching,
+            verification_options=verification,
+            device=pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu,
+        )
     return time.perf_counter() - start
 
 
@@ -462,8 +494,13 @@ TWO_VIEW_CONFIGS = ("CALIBRATED", "UNCALIBRATED", "PLANAR", "PANORAMIC", "PLANAR
 """Two-view geometry configurations a relative pose can be decomposed from (COLMAP's)."""
 
 
-def read_two_view_pairs(database_path: str | os.PathLike[str], model_path: str | os.PathLike[str], names: list[str],
-                        positions: np.ndarray, window: int) -> TwoViewPairs:
+def read_two_view_pairs(
+    database_path: str | os.PathLike[str],
+    model_path: str | os.PathLike[str],
+    names: list[str],
+    positions: np.ndarray,
+    window: int,
+) -> TwoViewPairs:
     """The verified image pairs matched beyond the sequence window, with their own relative rotation and matches.
 
     COLMAP's database stores each verified pair's F, E or H and its inlier matches, not its
@@ -519,9 +556,13 @@ def read_two_view_pairs(database_path: str | os.PathLike[str], model_path: str |
             normalised2 = camera2.cam_from_img(points(id2)[pairs[:, 1]])
             matches.append(np.concatenate([normalised1, normalised2], axis=1))
             focal.append(0.5 * (camera1.mean_focal_length() + camera2.mean_focal_length()))
-    return TwoViewPairs(np.array(first, dtype=np.int64), np.array(second, dtype=np.int64),
-                        np.array(rotations, dtype=np.float64).reshape(-1, 3, 3), matches,
-                        np.array(focal, dtype=np.float64))
+    return TwoViewPairs(
+        np.array(first, dtype=np.int64),
+        np.array(second, dtype=np.int64),
+        np.array(rotations, dtype=np.float64).reshape(-1, 3, 3),
+        matches,
+        np.array(focal, dtype=np.float64),
+    )
 
 
 def temporary_work_dir(parent: str | os.PathLike[str]) -> Path:

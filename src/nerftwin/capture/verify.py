@@ -85,8 +85,15 @@ class VerifyConfig:
 
     def validate(self) -> None:
         """Raise InputError for out-of-range thresholds."""
-        positive = ("rotation_factor", "rotation_floor_deg", "rotation_ceiling_deg", "position_factor",
-                    "plane_tolerance", "loop_max_deg", "loop_max_px")
+        positive = (
+            "rotation_factor",
+            "rotation_floor_deg",
+            "rotation_ceiling_deg",
+            "position_factor",
+            "plane_tolerance",
+            "loop_max_deg",
+            "loop_max_px",
+        )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InputError(f"verification threshold {name} must be positive, got {getattr(self, name)}")
@@ -126,9 +133,16 @@ class Check:
 
     def to_json(self) -> dict[str, Any]:
         """The record written into ``transforms.json`` (``nerftwin_poses.checks``)."""
-        return {"name": self.name, "passed": self.passed, "skipped": self.skipped, "value": _num(self.value),
-                "limit": _num(self.limit), "flagged": list(self.flagged), "message": self.message,
-                "details": self.details}
+        return {
+            "name": self.name,
+            "passed": self.passed,
+            "skipped": self.skipped,
+            "value": _num(self.value),
+            "limit": _num(self.limit),
+            "flagged": list(self.flagged),
+            "message": self.message,
+            "details": self.details,
+        }
 
     def line(self) -> str:
         """``name: message`` for one line of output."""
@@ -171,23 +185,48 @@ def _path_order(n: int, positions: np.ndarray | None) -> tuple[np.ndarray, np.nd
     return order, gaps
 
 
-def _jumps(name: str, steps: np.ndarray, allowed: np.ndarray, order: np.ndarray, names: list[str], unit: str, what: str,
-           details: dict[str, Any]) -> Check:
+def _jumps(
+    name: str,
+    steps: np.ndarray,
+    allowed: np.ndarray,
+    order: np.ndarray,
+    names: list[str],
+    unit: str,
+    what: str,
+    details: dict[str, Any],
+) -> Check:
     """A path check from per-step values and bounds (both (n − 1,), in filming order)."""
     bad = np.flatnonzero(steps > allowed)
     flagged = [names[order[k]] for k in sorted({int(k) for b in bad for k in (b, b + 1)})]  # in filming order
     worst = int(np.argmax(steps / allowed))
     value, limit = float(steps[worst]), float(allowed[worst])
     if not len(bad):
-        return Check(name, True, value, limit, [], f"every {what} between consecutive frames within its bound "
-                     f"(largest {value:.3g}{unit} of {limit:.3g}{unit} allowed)", details=details)
+        return Check(
+            name,
+            True,
+            value,
+            limit,
+            [],
+            f"every {what} between consecutive frames within its bound "
+            f"(largest {value:.3g}{unit} of {limit:.3g}{unit} allowed)",
+            details=details,
+        )
     shown = [f"{_short(names[order[b]])} → {_short(names[order[b + 1]])} {steps[b]:.3g}{unit}" for b in bad]
-    return Check(name, False, value, limit, flagged, f"{len(bad)} jump(s) in {what} between consecutive frames: "
-                 f"{_listed(shown)} (allowed {limit:.3g}{unit} at the worst)", details=details)
+    return Check(
+        name,
+        False,
+        value,
+        limit,
+        flagged,
+        f"{len(bad)} jump(s) in {what} between consecutive frames: "
+        f"{_listed(shown)} (allowed {limit:.3g}{unit} at the worst)",
+        details=details,
+    )
 
 
-def path_rotation_check(c2w: np.ndarray, names: list[str], positions: np.ndarray | None = None,
-                        config: VerifyConfig | None = None) -> Check:
+def path_rotation_check(
+    c2w: np.ndarray, names: list[str], positions: np.ndarray | None = None, config: VerifyConfig | None = None
+) -> Check:
     """Rotation between consecutive video frames within ``rotation_factor`` × the median step.
 
     Args:
@@ -215,8 +254,9 @@ def path_rotation_check(c2w: np.ndarray, names: list[str], positions: np.ndarray
     return _jumps("path_rotation", steps, allowed, order, names, "°", "rotation", details)
 
 
-def path_position_check(c2w: np.ndarray, names: list[str], positions: np.ndarray | None = None,
-                        config: VerifyConfig | None = None) -> Check:
+def path_position_check(
+    c2w: np.ndarray, names: list[str], positions: np.ndarray | None = None, config: VerifyConfig | None = None
+) -> Check:
     """Centre step between consecutive video frames within ``position_factor`` × the median step.
 
     Args:
@@ -267,8 +307,13 @@ def _observations(observations: np.ndarray | None, n_cameras: int, n_points: int
     return obs
 
 
-def cheirality_check(c2w: np.ndarray, names: list[str], points: np.ndarray | None, observations: np.ndarray | None,
-                     config: VerifyConfig | None = None) -> Check:
+def cheirality_check(
+    c2w: np.ndarray,
+    names: list[str],
+    points: np.ndarray | None,
+    observations: np.ndarray | None,
+    config: VerifyConfig | None = None,
+) -> Check:
     """Every camera sees most of the points it observes in front of it.
 
     Args:
@@ -296,14 +341,30 @@ def cheirality_check(c2w: np.ndarray, names: list[str], points: np.ndarray | Non
     share[seen == 0] = np.nan
     bad = np.flatnonzero(share < config.min_front_share)
     value = float(np.nanmin(share))
-    details = {"cameras_without_points": int((seen == 0).sum()),
-               "median_front_share": round(float(np.nanmedian(share)), 4)}
+    details = {
+        "cameras_without_points": int((seen == 0).sum()),
+        "median_front_share": round(float(np.nanmedian(share)), 4),
+    }
     if not len(bad):
-        return Check("cheirality", True, value, config.min_front_share, [],
-                     f"every camera sees its points in front of it (lowest share {100 * value:.0f} %)", details=details)
+        return Check(
+            "cheirality",
+            True,
+            value,
+            config.min_front_share,
+            [],
+            f"every camera sees its points in front of it (lowest share {100 * value:.0f} %)",
+            details=details,
+        )
     shown = [f"{_short(names[k])} ({100 * share[k]:.0f} % in front)" for k in bad]
-    return Check("cheirality", False, value, config.min_front_share, [names[k] for k in bad],
-                 f"{len(bad)} camera(s) see most of their points behind them: {_listed(shown)}", details=details)
+    return Check(
+        "cheirality",
+        False,
+        value,
+        config.min_front_share,
+        [names[k] for k in bad],
+        f"{len(bad)} camera(s) see most of their points behind them: {_listed(shown)}",
+        details=details,
+    )
 
 
 # ------------------------------------------------------------------------------ the dominant plane
@@ -328,8 +389,9 @@ class Plane:
         return np.asarray(x, dtype=np.float64) @ self.normal - self.offset
 
 
-def fit_plane(points: np.ndarray, tolerance: float, iterations: int = 256, seed: int = 0,
-              max_sample: int = 20_000) -> Plane:
+def fit_plane(
+    points: np.ndarray, tolerance: float, iterations: int = 256, seed: int = 0, max_sample: int = 20_000
+) -> Plane:
     """The plane holding the most points within ``tolerance`` (RANSAC on three points, refined by SVD on its inliers).
 
     Args:
@@ -365,8 +427,13 @@ def _robust_extent(points: np.ndarray) -> float:
     return float(np.linalg.norm(hi - lo))
 
 
-def plane_side_check(c2w: np.ndarray, names: list[str], points: np.ndarray | None,
-                     observations: np.ndarray | None = None, config: VerifyConfig | None = None) -> Check:
+def plane_side_check(
+    c2w: np.ndarray,
+    names: list[str],
+    points: np.ndarray | None,
+    observations: np.ndarray | None = None,
+    config: VerifyConfig | None = None,
+) -> Check:
     """The cameras that see the dominant plane of a bounded scene all lie on one side of it.
 
     An opaque floor or table is seen from one side only; a camera on the other side of it (the
@@ -400,11 +467,16 @@ def plane_side_check(c2w: np.ndarray, names: list[str], points: np.ndarray | Non
     span_all = np.ptp(np.percentile(points @ axes, [5.0, 95.0], axis=0), axis=0)
     span_in = np.ptp(np.percentile(points[plane.inliers] @ axes, [5.0, 95.0], axis=0), axis=0)
     span = float(np.min(span_in / np.maximum(span_all, 1e-12)))
-    details: dict[str, Any] = {"plane_share": round(share, 4), "plane_span": round(span, 4),
-                               "normal": np.round(plane.normal, 6).tolist()}
+    details: dict[str, Any] = {
+        "plane_share": round(share, 4),
+        "plane_span": round(span, 4),
+        "normal": np.round(plane.normal, 6).tolist(),
+    }
     if share < config.plane_min_share or span < config.plane_min_span:
-        text = (f"skipped: no dominant plane (the largest holds {100 * share:.0f} % of the points across "
-                f"{100 * span:.0f} % of their extent)")
+        text = (
+            f"skipped: no dominant plane (the largest holds {100 * share:.0f} % of the points across "
+            f"{100 * span:.0f} % of their extent)"
+        )
         return Check("plane_side", True, None, None, [], text, skipped=True, details=details)
     if obs is not None and len(obs):
         on_plane = plane.inliers[obs[:, 1]]
@@ -422,15 +494,30 @@ def plane_side_check(c2w: np.ndarray, names: list[str], points: np.ndarray | Non
         off = plane.distance(points[~plane.inliers])
         wrong = below if np.sum(np.sign(off)) >= 0 else above
     bad = np.flatnonzero(wrong)
-    details.update({"cameras_seeing_plane": int(sees.sum()), "cameras_above": int(above.sum()),
-                    "cameras_below": int(below.sum())})
+    details.update(
+        {"cameras_seeing_plane": int(sees.sum()), "cameras_above": int(above.sum()), "cameras_below": int(below.sum())}
+    )
     where = f"the dominant plane (it holds {100 * share:.0f} % of the sparse points)"
     if not len(bad):
-        return Check("plane_side", True, 0.0, 0.0, [],
-                     f"the {int(sees.sum())} cameras that see {where} lie on one side of it", details=details)
-    return Check("plane_side", False, float(len(bad)), 0.0, [names[k] for k in bad],
-                 f"{len(bad)} of {int(sees.sum())} camera(s) lie on the wrong side of {where}: "
-                 f"{_listed([_short(names[k]) for k in bad])}", details=details)
+        return Check(
+            "plane_side",
+            True,
+            0.0,
+            0.0,
+            [],
+            f"the {int(sees.sum())} cameras that see {where} lie on one side of it",
+            details=details,
+        )
+    return Check(
+        "plane_side",
+        False,
+        float(len(bad)),
+        0.0,
+        [names[k] for k in bad],
+        f"{len(bad)} of {int(sees.sum())} camera(s) lie on the wrong side of {where}: "
+        f"{_listed([_short(names[k]) for k in bad])}",
+        details=details,
+    )
 
 
 # ------------------------------------------------------------------------------------ loop pairs
@@ -494,8 +581,9 @@ def epipolar_errors(rotation: np.ndarray, translation: np.ndarray, matches: np.n
     return np.abs(residual) / np.sqrt(ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2 + 1e-300)
 
 
-def loop_closure_check(c2w: np.ndarray, names: list[str], pairs: TwoViewPairs | None,
-                       config: VerifyConfig | None = None) -> Check:
+def loop_closure_check(
+    c2w: np.ndarray, names: list[str], pairs: TwoViewPairs | None, config: VerifyConfig | None = None
+) -> Check:
     """Non-sequential pairs' own two-view geometry agrees with the model's cameras.
 
     A pair disagrees when its two-view rotation differs from the model's by more than
@@ -524,35 +612,58 @@ def loop_closure_check(c2w: np.ndarray, names: list[str], pairs: TwoViewPairs | 
     if min(first.min(), second.min()) < 0 or max(first.max(), second.max()) >= len(c2w):
         raise InputError(f"two-view pairs index {len(c2w)} cameras; some are out of range")
     if len(pairs.matches) != len(first) or len(pairs.focal) != len(first):
-        raise InputError(f"{len(first)} two-view pairs but {len(pairs.matches)} match arrays "
-                         f"and {len(pairs.focal)} focal lengths")
+        raise InputError(
+            f"{len(first)} two-view pairs but {len(pairs.matches)} match arrays and {len(pairs.focal)} focal lengths"
+        )
     rotation, translation = model_relative_poses(c2w, first, second)
     angle = rotation_angle_deg(rotation, np.asarray(pairs.rotation, dtype=np.float64))
     focal = np.asarray(pairs.focal, dtype=np.float64)
     matches = [np.asarray(m, dtype=np.float64).reshape(-1, 4) for m in pairs.matches]
-    pixels = np.array([float(np.median(epipolar_errors(r, t, m))) * f if len(m) else np.inf
-                       for r, t, m, f in zip(rotation, translation, matches, focal)])
+    pixels = np.array(
+        [
+            float(np.median(epipolar_errors(r, t, m))) * f if len(m) else np.inf
+            for r, t, m, f in zip(rotation, translation, matches, focal)
+        ]
+    )
     bad = np.flatnonzero((angle > config.loop_max_deg) & (pixels > config.loop_max_px))
     tolerated = max(1, int(np.floor(config.loop_max_share * len(pairs))))
     order = bad[np.argsort(-angle[bad])]
-    details = {"n_pairs": len(pairs), "n_disagree": int(len(bad)),
-               "median_rotation_error_deg": round(float(np.median(angle)), 4),
-               "median_epipolar_error_px": round(float(np.median(pixels)), 4),
-               "n_rotation_over_limit": int((angle > config.loop_max_deg).sum()),
-               "disagreeing_pairs": [[names[first[b]], names[second[b]], round(float(angle[b]), 2),
-                                      round(float(pixels[b]), 2)] for b in order[:50]]}
+    details = {
+        "n_pairs": len(pairs),
+        "n_disagree": int(len(bad)),
+        "median_rotation_error_deg": round(float(np.median(angle)), 4),
+        "median_epipolar_error_px": round(float(np.median(pixels)), 4),
+        "n_rotation_over_limit": int((angle > config.loop_max_deg).sum()),
+        "disagreeing_pairs": [
+            [names[first[b]], names[second[b]], round(float(angle[b]), 2), round(float(pixels[b]), 2)]
+            for b in order[:50]
+        ],
+    }
     flagged = [names[k] for k in sorted({int(k) for b in bad for k in (first[b], second[b])})]
-    shown = [f"{_short(names[first[b]])}–{_short(names[second[b]])} {angle[b]:.0f}° ({pixels[b]:.2g} px)"
-             for b in order]
+    shown = [
+        f"{_short(names[first[b]])}–{_short(names[second[b]])} {angle[b]:.0f}° ({pixels[b]:.2g} px)" for b in order
+    ]
     tail = f": {_listed(shown)}" if len(bad) else f"; median rotation difference {float(np.median(angle)):.2g}°"
-    text = (f"{len(bad)} of {len(pairs)} non-sequential pair(s) disagree with the model (rotation over "
-            f"{config.loop_max_deg:g}° and matches off by over {config.loop_max_px:g} px){tail}")
+    text = (
+        f"{len(bad)} of {len(pairs)} non-sequential pair(s) disagree with the model (rotation over "
+        f"{config.loop_max_deg:g}° and matches off by over {config.loop_max_px:g} px){tail}"
+    )
     disagree = np.zeros(len(first), dtype=bool)
     disagree[bad] = True
-    outcomes = {key: [(names[i], names[j]) for i, j, d in zip(first, second, disagree) if d == want]
-                for key, want in (("agree", False), ("disagree", True))}
-    return Check("loop_closure", len(bad) <= tolerated, float(len(bad)), float(tolerated), flagged, text,
-                 details=details, pairs=outcomes)
+    outcomes = {
+        key: [(names[i], names[j]) for i, j, d in zip(first, second, disagree) if d == want]
+        for key, want in (("agree", False), ("disagree", True))
+    }
+    return Check(
+        "loop_closure",
+        len(bad) <= tolerated,
+        float(len(bad)),
+        float(tolerated),
+        flagged,
+        text,
+        details=details,
+        pairs=outcomes,
+    )
 
 
 # ----------------------------------------------------------------------------------- the verdict
@@ -585,8 +696,12 @@ class Verification:
 
     def to_json(self) -> dict[str, Any]:
         """``verdict``, ``reasons``, ``checks`` (and ``accepted``) for ``transforms.json``'s ``nerftwin_poses``."""
-        return {"verdict": self.verdict, "reasons": list(self.reasons), "accepted": self.accepted,
-                "checks": [c.to_json() for c in self.checks]}
+        return {
+            "verdict": self.verdict,
+            "reasons": list(self.reasons),
+            "accepted": self.accepted,
+            "checks": [c.to_json() for c in self.checks],
+        }
 
     def require(self, accept_suspect: bool = False, tried: list[str] | None = None) -> "Verification":
         """Return self when ok; else mark it accepted (verdict ``suspect``) or raise.
@@ -604,14 +719,16 @@ class Verification:
             self.accepted = True
             self.verdict = "suspect"
             return self
-        names = ", ".join(f"{c.name} ({_listed([_short(f) for f in c.flagged]) or 'no frame named'})"
-                          for c in self.failed_checks)
+        names = ", ".join(
+            f"{c.name} ({_listed([_short(f) for f in c.flagged]) or 'no frame named'})" for c in self.failed_checks
+        )
         attempts = f" after {len(tried)} attempt(s) ({'; '.join(tried)})" if tried else ""
         raise PoseVerificationError(
             f"the reconstruction did not verify{attempts} (verdict {self.verdict}): {names}; nothing was written. "
             "Look at the flagged frames (a fold, a look-alike view), or rerun with --accept-suspect to write "
             "it marked suspect",
-            [c.line() for c in self.failed_checks])
+            [c.line() for c in self.failed_checks],
+        )
 
 
 def verdict_of(checks: list[Check]) -> tuple[str, list[str]]:
@@ -652,12 +769,16 @@ def verify_reconstruction(
     c2w = _as_poses(c2w, "c2w")
     _check_names(c2w, names)
     if is_video:
-        checks = [path_rotation_check(c2w, names, positions, config),
-                  path_position_check(c2w, names, positions, config)]
+        checks = [
+            path_rotation_check(c2w, names, positions, config),
+            path_position_check(c2w, names, positions, config),
+        ]
     else:
         checks = [_skip(name, "not a video: no filming order") for name in ("path_rotation", "path_position")]
-    checks += [cheirality_check(c2w, names, points, observations, config),
-               plane_side_check(c2w, names, points, observations, config),
-               loop_closure_check(c2w, names, pairs, config)]
+    checks += [
+        cheirality_check(c2w, names, points, observations, config),
+        plane_side_check(c2w, names, points, observations, config),
+        loop_closure_check(c2w, names, pairs, config),
+    ]
     verdict, reasons = verdict_of(checks)
     return Verification(verdict, reasons, checks, seconds=time.perf_counter() - start)

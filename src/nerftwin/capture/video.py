@@ -96,8 +96,10 @@ def _stream_rotation(container, stream) -> int:
         for frame in container.decode(stream):
             return normalise_rotation(frame.rotation)
     except Exception as exc:
-        raise FormatError(f"{container.name} has no decodable video frame ({type(exc).__name__}: {exc}); "
-                          "the file is damaged or incomplete: copy or export it again") from exc
+        raise FormatError(
+            f"{container.name} has no decodable video frame ({type(exc).__name__}: {exc}); "
+            "the file is damaged or incomplete: copy or export it again"
+        ) from exc
     raise FormatError(f"{container.name} has a video stream but no decodable frames; copy or export the video again")
 
 
@@ -132,8 +134,16 @@ def probe_video(path: str | os.PathLike[str]) -> VideoInfo:
         rotation = _stream_rotation(container, stream)
     if rotation in (90, 270):
         width, height = height, width
-    return VideoInfo(path=path, width=width, height=height, rotation=rotation, duration_s=duration if duration and duration > 0 else None,
-                     fps=fps, n_frames=n_frames, codec=codec)
+    return VideoInfo(
+        path=path,
+        width=width,
+        height=height,
+        rotation=rotation,
+        duration_s=duration if duration and duration > 0 else None,
+        fps=fps,
+        n_frames=n_frames,
+        codec=codec,
+    )
 
 
 def rotate_for_display(image: np.ndarray, rotation: int) -> np.ndarray:
@@ -147,7 +157,21 @@ def rotate_for_display(image: np.ndarray, rotation: int) -> np.ndarray:
     return np.ascontiguousarray(np.rot90(image, k=k)) if k else image
 
 
-_LUMA_FORMATS = ("yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "yuv440p", "yuvj440p", "yuv411p", "yuv410p", "nv12", "nv21", "gray")
+_LUMA_FORMATS = (
+    "yuv420p",
+    "yuvj420p",
+    "yuv422p",
+    "yuvj422p",
+    "yuv444p",
+    "yuvj444p",
+    "yuv440p",
+    "yuvj440p",
+    "yuv411p",
+    "yuv410p",
+    "nv12",
+    "nv21",
+    "gray",
+)
 
 
 def luma_sharpness(frame) -> float:
@@ -183,7 +207,9 @@ def window_of(time_s: float, duration_s: float, num_windows: int) -> int:
     return min(num_windows - 1, max(0, int(math.floor(time_s / duration_s * num_windows + _EPS))))
 
 
-def in_scoring_window(time_s: float, window: int, duration_s: float, num_windows: int, half_width_s: float | None) -> bool:
+def in_scoring_window(
+    time_s: float, window: int, duration_s: float, num_windows: int, half_width_s: float | None
+) -> bool:
     """Whether a frame takes part in its window's comparison (all, or those near the centre)."""
     if half_width_s is None:
         return True
@@ -283,7 +309,9 @@ def select_sharpest(
 
             if not isinstance(exc, av.FFmpegError):
                 raise
-            raise FormatError(f"{info.path} could not be decoded past frame {index + 1} ({exc}); the file is damaged: copy or export it again") from exc
+            raise FormatError(
+                f"{info.path} could not be decoded past frame {index + 1} ({exc}); the file is damaged: copy or export it again"
+            ) from exc
         if best is not None:
             yield _emit(best, info.rotation)
         if on_progress is not None:
@@ -309,4 +337,7 @@ def decode_all(path: str | os.PathLike[str]) -> list[tuple[float, np.ndarray]]:
     with container:
         stream = container.streams.video[0]
         start = _stream_start(stream)
-        return [(_frame_time(f, i, info.fps, start), _to_display(f, info.rotation)) for i, f in enumerate(container.decode(stream))]
+        return [
+            (_frame_time(f, i, info.fps, start), _to_display(f, info.rotation))
+            for i, f in enumerate(container.decode(stream))
+        ]

@@ -54,9 +54,16 @@ class AlignResult:
 
     def as_dict(self) -> dict:
         """JSON form."""
-        return {"matrix": self.matrix.tolist(), "scale": self.scale, "rmse": self.rmse, "iterations": self.iterations,
-                "converged": self.converged, "init": self.init,
-                "rotation_deg": rotation_angle_deg(self.rotation, np.eye(3)), "translation": self.matrix[:3, 3].tolist()}
+        return {
+            "matrix": self.matrix.tolist(),
+            "scale": self.scale,
+            "rmse": self.rmse,
+            "iterations": self.iterations,
+            "converged": self.converged,
+            "init": self.init,
+            "rotation_deg": rotation_angle_deg(self.rotation, np.eye(3)),
+            "translation": self.matrix[:3, 3].tolist(),
+        }
 
 
 def transform_points(xyz: np.ndarray, matrix: np.ndarray) -> np.ndarray:
@@ -112,8 +119,16 @@ def _procrustes(source: np.ndarray, target: np.ndarray, scale: bool) -> np.ndarr
     return procrustes(source, target, reflection=False, translation=True, scale=scale, return_cost=False)
 
 
-def _icp_run(source: np.ndarray, index: NearestIndex, start: np.ndarray, scale: bool, max_iterations: int,
-             tolerance: float, trim: float, size: float) -> tuple[np.ndarray, float, int, bool]:
+def _icp_run(
+    source: np.ndarray,
+    index: NearestIndex,
+    start: np.ndarray,
+    scale: bool,
+    max_iterations: int,
+    tolerance: float,
+    trim: float,
+    size: float,
+) -> tuple[np.ndarray, float, int, bool]:
     """One ICP run from ``start``; returns (matrix, rmse, iterations, converged)."""
     lo, hi = source.min(axis=0), source.max(axis=0)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -126,7 +141,9 @@ def _icp_run(source: np.ndarray, index: NearestIndex, start: np.ndarray, scale: 
             keep = dist <= np.quantile(dist, 1.0 - trim)
         rmse = float(np.sqrt(np.mean(np.square(dist[keep]))))
         new = _procrustes(source[keep], index.ref[match[keep]], scale)
-        moved = float(np.max(np.linalg.norm(transform_points(corners, new) - transform_points(corners, matrix), axis=1)))
+        moved = float(
+            np.max(np.linalg.norm(transform_points(corners, new) - transform_points(corners, matrix), axis=1))
+        )
         matrix = new
         if moved <= tolerance * size:
             dist, _ = index.query(transform_points(source, matrix))
@@ -136,7 +153,9 @@ def _icp_run(source: np.ndarray, index: NearestIndex, start: np.ndarray, scale: 
     return matrix, rmse, max_iterations, False
 
 
-def _symmetric_mean_distance(source: np.ndarray, index: NearestIndex, target_sample: np.ndarray, matrix: np.ndarray) -> float:
+def _symmetric_mean_distance(
+    source: np.ndarray, index: NearestIndex, target_sample: np.ndarray, matrix: np.ndarray
+) -> float:
     """Chamfer-style score of a candidate: mean source→target plus mean target→source distance."""
     moved = transform_points(source, matrix)
     there = index.query(moved)[0].mean()
@@ -144,8 +163,18 @@ def _symmetric_mean_distance(source: np.ndarray, index: NearestIndex, target_sam
     return float(there + back)
 
 
-def icp(source: np.ndarray, target: np.ndarray, scale: bool = False, init: str = "auto", max_iterations: int = 60,
-        tolerance: float = 1e-6, max_points: int = 20_000, trim: float = 0.0, seed: int = 0, workers: int = -1) -> AlignResult:
+def icp(
+    source: np.ndarray,
+    target: np.ndarray,
+    scale: bool = False,
+    init: str = "auto",
+    max_iterations: int = 60,
+    tolerance: float = 1e-6,
+    max_points: int = 20_000,
+    trim: float = 0.0,
+    seed: int = 0,
+    workers: int = -1,
+) -> AlignResult:
     """Align ``source`` to ``target`` by point-to-point ICP.
 
     Args:

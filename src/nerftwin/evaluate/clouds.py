@@ -44,8 +44,10 @@ def check_points(xyz: np.ndarray, name: str = "points", drop_nonfinite: bool = F
     finite = np.isfinite(xyz).all(axis=1)
     if not finite.all():
         if not drop_nonfinite:
-            raise InputError(f"{name} has {int((~finite).sum())} points with NaN or infinite coordinates; "
-                             "clean the file or pass --drop-nonfinite")
+            raise InputError(
+                f"{name} has {int((~finite).sum())} points with NaN or infinite coordinates; "
+                "clean the file or pass --drop-nonfinite"
+            )
         xyz = xyz[finite]
     if len(xyz) == 0:
         raise InputError(f"{name} has no points; check the file (a mesh needs faces, a cloud needs vertices)")
@@ -104,9 +106,9 @@ def nearest_distances_brute(query: np.ndarray, ref: np.ndarray, chunk: int = 204
     dist = np.empty(len(query))
     idx = np.empty(len(query), dtype=np.int64)
     for start in range(0, len(query), chunk):
-        d = cdist(query[start:start + chunk], ref)
-        idx[start:start + chunk] = d.argmin(axis=1)
-        dist[start:start + chunk] = d[np.arange(len(d)), idx[start:start + chunk]]
+        d = cdist(query[start : start + chunk], ref)
+        idx[start : start + chunk] = d.argmin(axis=1)
+        dist[start : start + chunk] = d[np.arange(len(d)), idx[start : start + chunk]]
     return dist, idx
 
 

@@ -119,12 +119,22 @@ class CompareResult:
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:
-    return {"mean": float(np.mean(values)), "median": float(np.median(values)), "p95": float(np.percentile(values, 95)),
-            "max": float(np.max(values))}
+    return {
+        "mean": float(np.mean(values)),
+        "median": float(np.median(values)),
+        "p95": float(np.percentile(values, 95)),
+        "max": float(np.max(values)),
+    }
 
 
-def compare_clouds(a: np.ndarray, b: np.ndarray, config: CompareConfig | None = None, b_normals: np.ndarray | None = None,
-                   on_step: Callable[[str], None] | None = None, labels: tuple[str, str] = ("A", "B")) -> CompareResult:
+def compare_clouds(
+    a: np.ndarray,
+    b: np.ndarray,
+    config: CompareConfig | None = None,
+    b_normals: np.ndarray | None = None,
+    on_step: Callable[[str], None] | None = None,
+    labels: tuple[str, str] = ("A", "B"),
+) -> CompareResult:
     """Compare cloud ``a`` (under test) with reference ``b``.
 
     Args:
@@ -158,8 +168,17 @@ def compare_clouds(a: np.ndarray, b: np.ndarray, config: CompareConfig | None = 
     alignment = None
     if config.align != "none":
         step(f"aligning A to B ({config.align}, start {config.align_init})")
-        alignment = icp(a_pts, b_pts, scale=config.align == "sim3", init=config.align_init, max_iterations=config.icp_max_iterations,
-                        max_points=config.icp_max_points, trim=config.icp_trim, seed=config.seed, workers=config.workers)
+        alignment = icp(
+            a_pts,
+            b_pts,
+            scale=config.align == "sim3",
+            init=config.align_init,
+            max_iterations=config.icp_max_iterations,
+            max_points=config.icp_max_points,
+            trim=config.icp_trim,
+            seed=config.seed,
+            workers=config.workers,
+        )
         a_pts = transform_points(a_pts, alignment.matrix)
 
     trimmed = {"a": 0, "b": 0}
@@ -184,9 +203,17 @@ def compare_clouds(a: np.ndarray, b: np.ndarray, config: CompareConfig | None = 
     emd_part: dict = {"emd": None, "emd_method": "none", "emd_error_bound": None, "emd_details": {}}
     if config.emd != "none":
         step(f"Earth Mover's distance ({config.emd})")
-        emd = earth_movers_distance(a_pts, b_pts, config.emd, exact_max_points=config.emd_exact_max_points, cells=config.emd_cells,
-                                    sinkhorn_cells=config.sinkhorn_cells, sinkhorn_reg=config.sinkhorn_reg,
-                                    sliced_projections=config.sliced_projections, seed=config.seed)
+        emd = earth_movers_distance(
+            a_pts,
+            b_pts,
+            config.emd,
+            exact_max_points=config.emd_exact_max_points,
+            cells=config.emd_cells,
+            sinkhorn_cells=config.sinkhorn_cells,
+            sinkhorn_reg=config.sinkhorn_reg,
+            sliced_projections=config.sliced_projections,
+            seed=config.seed,
+        )
         emd_part = emd.as_dict()
 
     summary = {
@@ -213,11 +240,18 @@ def compare_clouds(a: np.ndarray, b: np.ndarray, config: CompareConfig | None = 
         "deviation": {"a_to_b": _stats(d_ab), "b_to_a": _stats(d_ba)},
         "config": asdict(config),
     }
-    return CompareResult(summary=summary, a=a_pts, b=b_pts, d_ab=d_ab, d_ba=d_ba, signed_ab=signed, alignment=alignment, index_a=index_a)
+    return CompareResult(
+        summary=summary, a=a_pts, b=b_pts, d_ab=d_ab, d_ba=d_ba, signed_ab=signed, alignment=alignment, index_a=index_a
+    )
 
 
-def compare_files(path_a: str | os.PathLike[str], path_b: str | os.PathLike[str], config: CompareConfig | None = None,
-                  heatmap: str | os.PathLike[str] | None = None, on_step: Callable[[str], None] | None = None) -> CompareResult:
+def compare_files(
+    path_a: str | os.PathLike[str],
+    path_b: str | os.PathLike[str],
+    config: CompareConfig | None = None,
+    heatmap: str | os.PathLike[str] | None = None,
+    on_step: Callable[[str], None] | None = None,
+) -> CompareResult:
     """Load two clouds or meshes, compare them, and optionally write the deviation heatmap and histogram.
 
     Args:
@@ -239,8 +273,14 @@ def compare_files(path_a: str | os.PathLike[str], path_b: str | os.PathLike[str]
     geo_a = load_geometry(path_a, config.samples, config.seed)
     step(f"loading {Path(path_b).name}")
     geo_b = load_geometry(path_b, config.samples, config.seed + 1)
-    result = compare_clouds(geo_a.cloud.xyz, geo_b.cloud.xyz, config, b_normals=geo_b.cloud.normals, on_step=on_step,
-                            labels=(f"A ({path_a})", f"B ({path_b})"))
+    result = compare_clouds(
+        geo_a.cloud.xyz,
+        geo_b.cloud.xyz,
+        config,
+        b_normals=geo_b.cloud.normals,
+        on_step=on_step,
+        labels=(f"A ({path_a})", f"B ({path_b})"),
+    )
     result.summary["inputs"] = {"a": geo_a.as_dict(), "b": geo_b.as_dict()}
     result.summary["heatmap"] = None
     result.summary["histogram"] = None

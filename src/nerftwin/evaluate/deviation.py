@@ -11,7 +11,9 @@ from nerftwin.io.atomic import atomic_path
 from nerftwin.io.ply import PointCloud, write_ply
 
 
-def signed_deviation(xyz: np.ndarray, ref: np.ndarray, ref_normals: np.ndarray, distance: np.ndarray, match: np.ndarray) -> np.ndarray:
+def signed_deviation(
+    xyz: np.ndarray, ref: np.ndarray, ref_normals: np.ndarray, distance: np.ndarray, match: np.ndarray
+) -> np.ndarray:
     """Nearest-neighbour distance signed by the reference's normal: > 0 outside, < 0 inside.
 
     Args:
@@ -44,8 +46,9 @@ def deviation_colours(values: np.ndarray, vmax: float, colormap: str = "viridis"
     return (np.asarray(colormaps[colormap](t))[:, :3] * 255.0 + 0.5).astype(np.uint8)
 
 
-def write_heatmap(path: str | os.PathLike[str], xyz: np.ndarray, deviation: np.ndarray, vmax: float,
-                  signed: np.ndarray | None = None) -> Path:
+def write_heatmap(
+    path: str | os.PathLike[str], xyz: np.ndarray, deviation: np.ndarray, vmax: float, signed: np.ndarray | None = None
+) -> Path:
     """Write a deviation heatmap PLY: the points, coloured by deviation, with the values as properties.
 
     Args:
@@ -67,8 +70,14 @@ def histogram_path(heatmap: str | os.PathLike[str]) -> Path:
     return heatmap.with_name(f"{heatmap.stem}_histogram.png")
 
 
-def plot_deviation_histogram(path: str | os.PathLike[str], d_ab: np.ndarray, d_ba: np.ndarray, tau: float, vmax: float,
-                             units: str = "the clouds' units") -> Path:
+def plot_deviation_histogram(
+    path: str | os.PathLike[str],
+    d_ab: np.ndarray,
+    d_ba: np.ndarray,
+    tau: float,
+    vmax: float,
+    units: str = "the clouds' units",
+) -> Path:
     """Histogram PNG of the two directions' nearest-neighbour distances, with τ and the means marked.
 
     Args:
@@ -87,8 +96,15 @@ def plot_deviation_histogram(path: str | os.PathLike[str], d_ab: np.ndarray, d_b
     axes = figure.add_subplot()
     for values, label, colour in ((d_ab, "A → B (accuracy)", "tab:blue"), (d_ba, "B → A (completeness)", "tab:orange")):
         weights = np.full(len(values), 100.0 / max(len(values), 1))
-        axes.hist(np.clip(values, 0.0, top), bins=bins, weights=weights, histtype="step", linewidth=1.5, color=colour,
-                  label=f"{label}, mean {np.mean(values):.4g}")
+        axes.hist(
+            np.clip(values, 0.0, top),
+            bins=bins,
+            weights=weights,
+            histtype="step",
+            linewidth=1.5,
+            color=colour,
+            label=f"{label}, mean {np.mean(values):.4g}",
+        )
         axes.axvline(float(np.mean(values)), color=colour, linestyle=":", linewidth=1)
     axes.axvline(tau, color="black", linestyle="--", linewidth=1, label=f"τ = {tau:g}")
     axes.set_xlabel(f"distance to the nearest point of the other cloud ({units}; last bin: ≥ {top:.3g})")

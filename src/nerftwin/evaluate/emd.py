@@ -55,7 +55,12 @@ class EmdResult:
 
     def as_dict(self) -> dict:
         """JSON form (``emd``, ``emd_method``, ``emd_error_bound``, ``emd_details``)."""
-        return {"emd": self.emd, "emd_method": self.method, "emd_error_bound": self.error_bound, "emd_details": self.details}
+        return {
+            "emd": self.emd,
+            "emd_method": self.method,
+            "emd_error_bound": self.error_bound,
+            "emd_details": self.details,
+        }
 
 
 def _uniform(n: int) -> np.ndarray:
@@ -89,8 +94,10 @@ def emd_exact(a: np.ndarray, b: np.ndarray, max_points: int = 5000) -> EmdResult
         max_points: refuse clouds larger than this (memory and time grow as N·M).
     """
     if max(len(a), len(b)) > max_points:
-        raise InputError(f"exact EMD of {len(a)} × {len(b)} points is too large (limit {max_points} each); "
-                         "use --emd grid (or sinkhorn / sliced), or subsample")
+        raise InputError(
+            f"exact EMD of {len(a)} × {len(b)} points is too large (limit {max_points} each); "
+            "use --emd grid (or sinkhorn / sliced), or subsample"
+        )
     value = _emd_weighted(_uniform(len(a)), _uniform(len(b)), _cost_matrix(a, b))
     return EmdResult(value, "exact", 0.0, {})
 
@@ -189,7 +196,11 @@ def grid_cell_size(a: np.ndarray, b: np.ndarray, cells: int, seed: int = 0) -> t
 def _quantized_pair(a: np.ndarray, b: np.ndarray, cells: int, seed: int) -> tuple[Quantized, Quantized, float]:
     if len(a) <= cells and len(b) <= cells:
         # Already small: every point is its own "cell" (no quantisation error).
-        return Quantized(np.asarray(a, float), _uniform(len(a)), 0.0), Quantized(np.asarray(b, float), _uniform(len(b)), 0.0), 0.0
+        return (
+            Quantized(np.asarray(a, float), _uniform(len(a)), 0.0),
+            Quantized(np.asarray(b, float), _uniform(len(b)), 0.0),
+            0.0,
+        )
     origin, cell = grid_cell_size(a, b, cells, seed)
     return quantize(a, origin, cell), quantize(b, origin, cell), cell
 
@@ -209,8 +220,9 @@ def emd_grid(a: np.ndarray, b: np.ndarray, cells: int = 4096, seed: int = 0) -> 
     return EmdResult(value, "grid", bound, {"cells_a": len(qa.weights), "cells_b": len(qb.weights), "cell_size": cell})
 
 
-def emd_sinkhorn(a: np.ndarray, b: np.ndarray, cells: int = 2048, reg: float = 0.01, max_iter: int = 5000,
-                 seed: int = 0) -> EmdResult:
+def emd_sinkhorn(
+    a: np.ndarray, b: np.ndarray, cells: int = 2048, reg: float = 0.01, max_iter: int = 5000, seed: int = 0
+) -> EmdResult:
     """EMD approximated by entropic OT (POT, log-domain Sinkhorn) between shared-grid cell centroids.
 
     Args:
@@ -240,11 +252,20 @@ def emd_sinkhorn(a: np.ndarray, b: np.ndarray, cells: int = 2048, reg: float = 0
         # The plain (kernel) iteration is ~8x faster than the log-domain one; it is safe while
         # exp(-cost / epsilon) stays far from float64 underflow.
         solver = "sinkhorn" if float(cost.max()) / epsilon < 600 else "sinkhorn_log"
-        plan, log = ot.sinkhorn(qa.weights, qb.weights, cost, epsilon, method=solver, numItermax=max_iter,
-                                stopThr=1e-6, log=True)
+        plan, log = ot.sinkhorn(
+            qa.weights, qb.weights, cost, epsilon, method=solver, numItermax=max_iter, stopThr=1e-6, log=True
+        )
     value = float(np.sum(plan * cost) / np.sum(plan))
-    details = {"cells_a": len(qa.weights), "cells_b": len(qb.weights), "cell_size": cell, "reg": reg, "epsilon": epsilon,
-               "solver": solver, "iterations": int(log.get("niter", max_iter)), "converged": not any("converge" in str(w.message).lower() for w in caught)}
+    details = {
+        "cells_a": len(qa.weights),
+        "cells_b": len(qb.weights),
+        "cell_size": cell,
+        "reg": reg,
+        "epsilon": epsilon,
+        "solver": solver,
+        "iterations": int(log.get("niter", max_iter)),
+        "converged": not any("converge" in str(w.message).lower() for w in caught),
+    }
     details["quantization_bound"] = qa.mean_error + qb.mean_error
     return EmdResult(value, "sinkhorn", None, details)
 
@@ -262,12 +283,14 @@ def sliced_projected(a: np.ndarray, b: np.ndarray, directions: np.ndarray) -> fl
     """
     total = 0.0
     for start in range(0, directions.shape[1], 16):  # bounded memory: (N, 16) projections at a time
-        batch = directions[:, start:start + 16]
+        batch = directions[:, start : start + 16]
         total += float(np.abs(np.sort(a @ batch, axis=0) - np.sort(b @ batch, axis=0)).mean(axis=0).sum())
     return total / directions.shape[1]
 
 
-def emd_sliced(a: np.ndarray, b: np.ndarray, projections: int = 200, max_points: int = 200_000, seed: int = 0) -> EmdResult:
+def emd_sliced(
+    a: np.ndarray, b: np.ndarray, projections: int = 200, max_points: int = 200_000, seed: int = 0
+) -> EmdResult:
     """Sliced Wasserstein-1: mean 1-D EMD of the clouds projected on random directions.
 
     Not an estimate of the EMD (it is smaller: half of it for a pure translation in 3-D); use it to
@@ -292,9 +315,18 @@ def emd_sliced(a: np.ndarray, b: np.ndarray, projections: int = 200, max_points:
     return EmdResult(value, "sliced", None, {"projections": projections, "points": n})
 
 
-def earth_movers_distance(a: np.ndarray, b: np.ndarray, method: str = "auto", exact_max_points: int = 3000,
-                          cells: int = 4096, sinkhorn_cells: int = 2048, sinkhorn_reg: float = 0.01,
-                          sinkhorn_max_iter: int = 5000, sliced_projections: int = 200, seed: int = 0) -> EmdResult:
+def earth_movers_distance(
+    a: np.ndarray,
+    b: np.ndarray,
+    method: str = "auto",
+    exact_max_points: int = 3000,
+    cells: int = 4096,
+    sinkhorn_cells: int = 2048,
+    sinkhorn_reg: float = 0.01,
+    sinkhorn_max_iter: int = 5000,
+    sliced_projections: int = 200,
+    seed: int = 0,
+) -> EmdResult:
     """EMD by the chosen method; ``auto`` is ``exact`` up to ``exact_max_points`` per cloud, else ``grid``.
 
     Args:

@@ -35,7 +35,13 @@ class Geometry:
 
     def as_dict(self) -> dict:
         """JSON form."""
-        return {"path": str(self.path), "kind": self.kind, "n_points": len(self.cloud), "n_faces": self.n_faces, "area": self.area}
+        return {
+            "path": str(self.path),
+            "kind": self.kind,
+            "n_points": len(self.cloud),
+            "n_faces": self.n_faces,
+            "area": self.area,
+        }
 
 
 def _ply_has_faces(path: Path) -> bool:

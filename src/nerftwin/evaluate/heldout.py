@@ -74,7 +74,9 @@ def evaluate_run(
     config = config or EvalConfig()
     run = Path(run)
     if len(dataset) != len(checkpoint.cameras):
-        raise DatasetError(f"the run was trained on {len(checkpoint.cameras)} images but {dataset.root} has {len(dataset)}; evaluate on the same data set")
+        raise DatasetError(
+            f"the run was trained on {len(checkpoint.cameras)} images but {dataset.root} has {len(dataset)}; evaluate on the same data set"
+        )
     index = dataset.split(config.split)
     dataset.check_images()
     reason = ""
@@ -86,10 +88,14 @@ def evaluate_run(
     cameras = training_cameras(dataset.cameras, downscale)
     smallest = int(min(cameras.width[index].min(), cameras.height[index].min()))
     if lpips_model is not None and smallest < lpips_model.min_size:
-        reason = f"images are {smallest} px, LPIPS ({lpips_model.net}) needs at least {lpips_model.min_size} px per side"
+        reason = (
+            f"images are {smallest} px, LPIPS ({lpips_model.net}) needs at least {lpips_model.min_size} px per side"
+        )
         lpips_model = None
     background = checkpoint.render_background()
-    truth_bg = background.cpu().numpy() if checkpoint.train_config.get("background") != "learned" else dataset.background
+    truth_bg = (
+        background.cpu().numpy() if checkpoint.train_config.get("background") != "learned" else dataset.background
+    )
     mask_mode = checkpoint.train_config.get("mask_mode", "loss")
     per_image = []
     start = time.perf_counter()
@@ -98,8 +104,15 @@ def evaluate_run(
         truth = np.clip(premultiplied + (1.0 - alpha)[..., None] * truth_bg[None, None, :], 0.0, 1.0)
         rendered = render_camera(checkpoint.model, checkpoint.frame, cameras, int(i), background, config.chunk)["rgb"]
         if truth.shape != rendered.shape:
-            raise DatasetError(f"frame {i}: image {truth.shape[1]}×{truth.shape[0]} but render {rendered.shape[1]}×{rendered.shape[0]}")
-        entry = {"index": int(i), "file": str(dataset.image_paths[i].name), "psnr": psnr(truth, rendered), "ssim": ssim(truth, rendered)}
+            raise DatasetError(
+                f"frame {i}: image {truth.shape[1]}×{truth.shape[0]} but render {rendered.shape[1]}×{rendered.shape[0]}"
+            )
+        entry = {
+            "index": int(i),
+            "file": str(dataset.image_paths[i].name),
+            "psnr": psnr(truth, rendered),
+            "ssim": ssim(truth, rendered),
+        }
         entry["lpips"] = lpips_model.distance(truth, rendered) if lpips_model is not None else None
         per_image.append(entry)
         if config.write_images:

@@ -76,11 +76,26 @@ def ssim(a: np.ndarray | torch.Tensor, b: np.ndarray | torch.Tensor, data_range:
 
     x, y = _pair(a, b)
     _check(tuple(x.shape), 11)
-    return float(structural_similarity(x.numpy(), y.numpy(), gaussian_weights=True, sigma=1.5, use_sample_covariance=False,
-                                       data_range=data_range, channel_axis=-1))
+    return float(
+        structural_similarity(
+            x.numpy(),
+            y.numpy(),
+            gaussian_weights=True,
+            sigma=1.5,
+            use_sample_covariance=False,
+            data_range=data_range,
+            channel_axis=-1,
+        )
+    )
 
 
-def ssim_torch(a: torch.Tensor | np.ndarray, b: torch.Tensor | np.ndarray, data_range: float = 1.0, window: int = 11, sigma: float = 1.5) -> float:
+def ssim_torch(
+    a: torch.Tensor | np.ndarray,
+    b: torch.Tensor | np.ndarray,
+    data_range: float = 1.0,
+    window: int = 11,
+    sigma: float = 1.5,
+) -> float:
     """``ssim`` in torch (on the tensors' device; float64), for images already on a GPU."""
     x = torch.as_tensor(a, dtype=torch.float64)
     y = torch.as_tensor(b, dtype=torch.float64, device=x.device)

@@ -21,10 +21,32 @@ LPIPS_VERSION = 1
 ENV_VAR = "NERFTWIN_LPIPS_WEIGHTS"
 NETS = {
     # (out channels, kernel, stride, padding, max-pool before this conv), taps after each listed ReLU
-    "alex": {"convs": [(64, 11, 4, 2, False), (192, 5, 1, 2, True), (384, 3, 1, 1, True), (256, 3, 1, 1, False), (256, 3, 1, 1, False)], "taps": [0, 1, 2, 3, 4]},
+    "alex": {
+        "convs": [
+            (64, 11, 4, 2, False),
+            (192, 5, 1, 2, True),
+            (384, 3, 1, 1, True),
+            (256, 3, 1, 1, False),
+            (256, 3, 1, 1, False),
+        ],
+        "taps": [0, 1, 2, 3, 4],
+    },
     "vgg": {
-        "convs": [(64, 3, 1, 1, False), (64, 3, 1, 1, False), (128, 3, 1, 1, True), (128, 3, 1, 1, False), (256, 3, 1, 1, True), (256, 3, 1, 1, False),
-                  (256, 3, 1, 1, False), (512, 3, 1, 1, True), (512, 3, 1, 1, False), (512, 3, 1, 1, False), (512, 3, 1, 1, True), (512, 3, 1, 1, False), (512, 3, 1, 1, False)],
+        "convs": [
+            (64, 3, 1, 1, False),
+            (64, 3, 1, 1, False),
+            (128, 3, 1, 1, True),
+            (128, 3, 1, 1, False),
+            (256, 3, 1, 1, True),
+            (256, 3, 1, 1, False),
+            (256, 3, 1, 1, False),
+            (512, 3, 1, 1, True),
+            (512, 3, 1, 1, False),
+            (512, 3, 1, 1, False),
+            (512, 3, 1, 1, True),
+            (512, 3, 1, 1, False),
+            (512, 3, 1, 1, False),
+        ],
         "taps": [1, 3, 6, 9, 12],
     },
 }
@@ -82,7 +104,9 @@ class LPIPS(nn.Module):
     def distance(self, a, b) -> float:
         """LPIPS between two (H, W, 3) images in [0, 1] (numpy or torch), each side ≥ ``min_size``."""
         if min(a.shape[0], a.shape[1]) < self.min_size:
-            raise InputError(f"LPIPS ({self.net}) needs images of at least {self.min_size} px per side, got {a.shape[1]}×{a.shape[0]}")
+            raise InputError(
+                f"LPIPS ({self.net}) needs images of at least {self.min_size} px per side, got {a.shape[1]}×{a.shape[0]}"
+            )
         device = self.shift.device
         ta = torch.as_tensor(a, dtype=torch.float32, device=device).permute(2, 0, 1)[None]
         tb = torch.as_tensor(b, dtype=torch.float32, device=device).permute(2, 0, 1)[None]
@@ -93,7 +117,12 @@ def save_lpips(model: LPIPS, path: str | os.PathLike[str]) -> Path:
     """Write a tensors-only LPIPS weights file (atomically)."""
     from nerftwin.io.atomic import atomic_path
 
-    payload = {"format": LPIPS_FORMAT, "version": LPIPS_VERSION, "net": model.net, "state": {k: v.detach().cpu() for k, v in model.state_dict().items() if k not in ("shift", "scale")}}
+    payload = {
+        "format": LPIPS_FORMAT,
+        "version": LPIPS_VERSION,
+        "net": model.net,
+        "state": {k: v.detach().cpu() for k, v in model.state_dict().items() if k not in ("shift", "scale")},
+    }
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
     return Path(path)
@@ -107,11 +136,17 @@ def load_lpips(path: str | os.PathLike[str], device: torch.device | str = "cpu")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise CheckpointError(f"{path} is not a readable LPIPS weights file ({type(exc).__name__}); convert it with python -m nerftwin.evaluate.lpips_weights") from exc
+        raise CheckpointError(
+            f"{path} is not a readable LPIPS weights file ({type(exc).__name__}); convert it with python -m nerftwin.evaluate.lpips_weights"
+        ) from exc
     if not isinstance(payload, dict) or payload.get("format") != LPIPS_FORMAT:
-        raise CheckpointError(f"{path} is not a nerftwin LPIPS weights file; convert it with python -m nerftwin.evaluate.lpips_weights")
+        raise CheckpointError(
+            f"{path} is not a nerftwin LPIPS weights file; convert it with python -m nerftwin.evaluate.lpips_weights"
+        )
     if payload.get("version") != LPIPS_VERSION:
-        raise CheckpointError(f"{path} is LPIPS weights version {payload.get('version')}, this nerftwin reads {LPIPS_VERSION}; convert it again")
+        raise CheckpointError(
+            f"{path} is LPIPS weights version {payload.get('version')}, this nerftwin reads {LPIPS_VERSION}; convert it again"
+        )
     model = LPIPS(payload["net"])
     try:
         model.load_state_dict(payload["state"], strict=False)
@@ -134,4 +169,7 @@ def lpips_weights_path(explicit: str | os.PathLike[str] | None = None) -> tuple[
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env), ""
-    return None, f"no LPIPS weights: pass --lpips-weights PATH or set {ENV_VAR} (convert them with python -m nerftwin.evaluate.lpips_weights)"
+    return (
+        None,
+        f"no LPIPS weights: pass --lpips-weights PATH or set {ENV_VAR} (convert them with python -m nerftwin.evaluate.lpips_weights)",
+    )

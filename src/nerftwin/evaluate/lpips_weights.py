@@ -31,9 +31,16 @@ from nerftwin.evaluate.lpips import LPIPS, NETS, save_lpips
 PICKLE_NAMES = {"alex": "alexnet.ckpt", "vgg": "vgg16.ckpt"}
 FLAX_BACKBONE = {"alex": "AlexNet_0", "vgg": "VGG16_0"}
 _ALLOWED = {
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
-    ("collections", "OrderedDict"), ("builtins", "dict"), ("builtins", "list"), ("builtins", "tuple"),
+    ("numpy.core.multiarray", "_reconstruct"),
+    ("numpy._core.multiarray", "_reconstruct"),
+    ("numpy", "ndarray"),
+    ("numpy", "dtype"),
+    ("numpy.core.multiarray", "scalar"),
+    ("numpy._core.multiarray", "scalar"),
+    ("collections", "OrderedDict"),
+    ("builtins", "dict"),
+    ("builtins", "list"),
+    ("builtins", "tuple"),
 }
 
 
@@ -81,13 +88,17 @@ def flax_to_state(tree: dict[str, Any], net: str) -> dict[str, torch.Tensor]:
         conv = backbone.get(f"Conv_{k}")
         if conv is None:
             raise FormatError(f"{FLAX_BACKBONE[net]}/Conv_{k} is missing")
-        state[f"convs.{k}.weight"] = torch.from_numpy(np.ascontiguousarray(np.asarray(conv["kernel"], dtype=np.float32).transpose(3, 2, 0, 1)))
+        state[f"convs.{k}.weight"] = torch.from_numpy(
+            np.ascontiguousarray(np.asarray(conv["kernel"], dtype=np.float32).transpose(3, 2, 0, 1))
+        )
         state[f"convs.{k}.bias"] = torch.from_numpy(np.asarray(conv["bias"], dtype=np.float32).copy())
     for k in range(5):
         lin = tree.get(f"NetLinLayer_{k}", {}).get("Conv_0")
         if lin is None:
             raise FormatError(f"NetLinLayer_{k}/Conv_0 is missing")
-        state[f"lins.{k}.weight"] = torch.from_numpy(np.ascontiguousarray(np.asarray(lin["kernel"], dtype=np.float32).transpose(3, 2, 0, 1)))
+        state[f"lins.{k}.weight"] = torch.from_numpy(
+            np.ascontiguousarray(np.asarray(lin["kernel"], dtype=np.float32).transpose(3, 2, 0, 1))
+        )
     return state
 
 

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from nerftwin.errors import InputError
 from nerftwin.cameras import Cameras
+from nerftwin.errors import InputError
 from nerftwin.scene.rays import project_points
 
 
-def visible_mask(xyz: np.ndarray, cameras: Cameras, depth_maps: np.ndarray, tolerance: float = 0.003, pixels: float = 2.0) -> np.ndarray:
+def visible_mask(
+    xyz: np.ndarray, cameras: Cameras, depth_maps: np.ndarray, tolerance: float = 0.003, pixels: float = 2.0
+) -> np.ndarray:
     """(N,) True for points seen by at least one camera.
 
     Args:

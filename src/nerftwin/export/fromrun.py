@@ -11,13 +11,13 @@ from typing import Callable
 
 import numpy as np
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import InputError
 from nerftwin.export.grid import GridConfig, sample_grid
 from nerftwin.export.mesh import FaceFilter, Mesh, MeshConfig, finish_mesh, mesh_from_grid
 from nerftwin.export.pointcloud import CloudConfig, cloud_from_views, estimate_normals, obb_mask
 from nerftwin.io.grid import DensityGrid
 from nerftwin.io.ply import PointCloud
-from nerftwin.cameras import Cameras
 from nerftwin.train.checkpoint import Checkpoint
 
 Progress = Callable[[int, int], None]
@@ -34,7 +34,9 @@ def check_box(lo: np.ndarray, hi: np.ndarray, scene_box: np.ndarray) -> tuple[np
     if not (lo < hi).all():
         raise InputError(f"--bbox min {lo.tolist()} must be below max {hi.tolist()} on every axis")
     if (hi <= scene_box[0]).any() or (lo >= scene_box[1]).any():
-        raise InputError(f"--bbox {lo.tolist()}..{hi.tolist()} lies outside the scene box {scene_box[0].tolist()}..{scene_box[1].tolist()}")
+        raise InputError(
+            f"--bbox {lo.tolist()}..{hi.tolist()} lies outside the scene box {scene_box[0].tolist()}..{scene_box[1].tolist()}"
+        )
     return lo, hi
 
 
@@ -46,7 +48,9 @@ def field_colour(ckpt: Checkpoint) -> Callable[[np.ndarray, np.ndarray], np.ndar
         out = []
         with torch.no_grad():
             for s in range(0, len(points), CHUNK):
-                x = torch.as_tensor(ckpt.frame.points_to_model(points[s : s + CHUNK]), dtype=torch.float32, device=ckpt.device)
+                x = torch.as_tensor(
+                    ckpt.frame.points_to_model(points[s : s + CHUNK]), dtype=torch.float32, device=ckpt.device
+                )
                 d = torch.as_tensor(-normals[s : s + CHUNK], dtype=torch.float32, device=ckpt.device)
                 d = torch.nn.functional.normalize(d, dim=1)
                 out.append(ckpt.model.field(x, d)[0].cpu().numpy())
@@ -55,8 +59,13 @@ def field_colour(ckpt: Checkpoint) -> Callable[[np.ndarray, np.ndarray], np.ndar
     return colour
 
 
-def field_grid(ckpt: Checkpoint, box: tuple[np.ndarray, np.ndarray] | None, resolution: int, with_rgb: bool = False,
-               on_chunk: Progress | None = None) -> DensityGrid:
+def field_grid(
+    ckpt: Checkpoint,
+    box: tuple[np.ndarray, np.ndarray] | None,
+    resolution: int,
+    with_rgb: bool = False,
+    on_chunk: Progress | None = None,
+) -> DensityGrid:
     """The field's world density (and optionally colour seen from above) on a grid over ``box`` (default: scene box)."""
     lo, hi = check_box(*(box if box is not None else ckpt.frame.scene_box_world), ckpt.frame.scene_box_world)
     rgb_fn = None
@@ -75,9 +84,17 @@ def split_indices(ckpt: Checkpoint, split: str) -> np.ndarray:
     raise InputError(f"--split must be train, val, test or all (and not empty), got {split!r}")
 
 
-def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: str = "train", downscale: int = 1,
-                 box: tuple[np.ndarray, np.ndarray] | None = None, obb: list[float] | None = None, normals: bool = False,
-                 on_view: Progress | None = None, supersample: int = 1) -> tuple[PointCloud, dict]:
+def export_cloud(
+    ckpt: Checkpoint,
+    config: CloudConfig = CloudConfig(),
+    split: str = "train",
+    downscale: int = 1,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
+    obb: list[float] | None = None,
+    normals: bool = False,
+    on_view: Progress | None = None,
+    supersample: int = 1,
+) -> tuple[PointCloud, dict]:
     """Back-project rendered median depth of a split's cameras into a coloured world cloud.
 
     Args:
@@ -104,7 +121,9 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
         lo, hi = scene[0] + inset, scene[1] - inset
         box = (lo, hi) if box is None else (np.maximum(box[0], lo), np.minimum(box[1], hi))
         if not (box[0] < box[1]).all():
-            raise InputError(f"--bbox lies within {inset:.3g} of the scene box's faces, which are left out (face_inset)")
+            raise InputError(
+                f"--bbox lies within {inset:.3g} of the scene box's faces, which are left out (face_inset)"
+            )
     keep_fn = None
     if obb is not None:
         if len(obb) != 9:
@@ -112,14 +131,23 @@ def export_cloud(ckpt: Checkpoint, config: CloudConfig = CloudConfig(), split: s
         keep_fn = lambda xyz: obb_mask(xyz, obb[0:3], obb[3:6], obb[6:9])  # noqa: E731
     cameras = ckpt.cameras.scaled(supersample / downscale)
     background = ckpt.render_background()
-    cloud, eyes, counts = cloud_from_views(lambda i, pixels: render_pixels(ckpt.model, ckpt.frame, cameras, i, background, pixels), cameras, indices,
-                                           config, box, keep_fn, on_view=on_view)
+    cloud, eyes, counts = cloud_from_views(
+        lambda i, pixels: render_pixels(ckpt.model, ckpt.frame, cameras, i, background, pixels),
+        cameras,
+        indices,
+        config,
+        box,
+        keep_fn,
+        on_view=on_view,
+    )
     if normals:
         cloud.normals = estimate_normals(cloud.xyz.astype(np.float64), eyes.astype(np.float64)).astype(np.float32)
     return cloud, counts
 
 
-def rendered_distances(ckpt: Checkpoint, cameras: Cameras, min_accumulation: float = 0.5) -> Callable[[int], np.ndarray]:
+def rendered_distances(
+    ckpt: Checkpoint, cameras: Cameras, min_accumulation: float = 0.5
+) -> Callable[[int], np.ndarray]:
     """Frame index → (H, W) rendered median distance along each pixel's ray (world units; inf where
     the accumulation is below ``min_accumulation``), for ``cameras`` at their resolution."""
     from nerftwin.render.renderer import render_camera
@@ -137,8 +165,14 @@ SEEN_MAX_SIDE = 256
 """``seen_faces`` renders the views at most this many pixels on their longer side."""
 
 
-def seen_faces(ckpt: Checkpoint, vertices: np.ndarray, faces: np.ndarray, tolerance: float = 0.01, split: str = "train",
-               on_view: Progress | None = None) -> np.ndarray:
+def seen_faces(
+    ckpt: Checkpoint,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    tolerance: float = 0.01,
+    split: str = "train",
+    on_view: Progress | None = None,
+) -> np.ndarray:
     """(F,) True for faces whose three vertices some camera of ``split`` sees.
 
     A vertex (world, (V, 3)) is seen by a camera when it projects into the image and its distance
@@ -163,8 +197,12 @@ def seen_faces(ckpt: Checkpoint, vertices: np.ndarray, faces: np.ndarray, tolera
     return seen[np.asarray(faces)].all(axis=1)
 
 
-def export_mesh(ckpt: Checkpoint, config: MeshConfig = MeshConfig(), box: tuple[np.ndarray, np.ndarray] | None = None,
-                on_chunk: Progress | None = None) -> tuple[Mesh, float]:
+def export_mesh(
+    ckpt: Checkpoint,
+    config: MeshConfig = MeshConfig(),
+    box: tuple[np.ndarray, np.ndarray] | None = None,
+    on_chunk: Progress | None = None,
+) -> tuple[Mesh, float]:
     """Marching cubes on the field's density over ``box`` (default: scene box), coloured by the field;
     or, with ``config.method == "poisson"``, Poisson on the exported cloud (with normals) cropped to the box.
 
@@ -177,8 +215,13 @@ def export_mesh(ckpt: Checkpoint, config: MeshConfig = MeshConfig(), box: tuple[
         open3d_module()  # fail before rendering when Open3D is missing
         lo, hi = check_box(*(box if box is not None else ckpt.frame.scene_box_world), ckpt.frame.scene_box_world)
         cloud, _ = export_cloud(ckpt, CloudConfig(), box=(lo, hi), normals=True)
-        vertices, faces = poisson_mesh(cloud.xyz.astype(np.float64), cloud.normals.astype(np.float64), config.poisson_depth,
-                                       config.poisson_trim, (lo, hi))
+        vertices, faces = poisson_mesh(
+            cloud.xyz.astype(np.float64),
+            cloud.normals.astype(np.float64),
+            config.poisson_depth,
+            config.poisson_trim,
+            (lo, hi),
+        )
         return finish_mesh(vertices, faces, config, field_colour(ckpt), mesh_face_filter(ckpt, config)), float("nan")
     grid = field_grid(ckpt, box, config.resolution, on_chunk=on_chunk)
     return mesh_from_grid(grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config))

@@ -81,10 +81,14 @@ class Mesh:
             from PIL import Image
 
             image = Image.fromarray(np.clip(self.texture * 255 + 0.5, 0, 255).astype(np.uint8))
-            material = trimesh.visual.material.PBRMaterial(baseColorTexture=image, metallicFactor=0.0, roughnessFactor=1.0)
+            material = trimesh.visual.material.PBRMaterial(
+                baseColorTexture=image, metallicFactor=0.0, roughnessFactor=1.0
+            )
             visual = trimesh.visual.TextureVisuals(uv=self.uv, material=material)
             return trimesh.Trimesh(self.vertices, self.faces, visual=visual, process=False)
-        colors = None if self.vertex_colors is None else np.clip(self.vertex_colors * 255 + 0.5, 0, 255).astype(np.uint8)
+        colors = (
+            None if self.vertex_colors is None else np.clip(self.vertex_colors * 255 + 0.5, 0, 255).astype(np.uint8)
+        )
         return trimesh.Trimesh(self.vertices, self.faces, vertex_colors=colors, process=False)
 
 
@@ -120,8 +124,12 @@ def marching_cubes(grid: DensityGrid, level: float) -> tuple[np.ndarray, np.ndar
 
     density = np.pad(grid.density, 1, mode="constant", constant_values=0.0)
     if not density.min() < level < density.max():
-        raise InputError(f"iso-level {level:.4g} is outside the grid's density range [{density.min():.4g}, {density.max():.4g}]")
-    verts, faces, normals, _ = measure.marching_cubes(density, level=level, spacing=tuple(grid.spacing), gradient_direction="descent", allow_degenerate=False)
+        raise InputError(
+            f"iso-level {level:.4g} is outside the grid's density range [{density.min():.4g}, {density.max():.4g}]"
+        )
+    verts, faces, normals, _ = measure.marching_cubes(
+        density, level=level, spacing=tuple(grid.spacing), gradient_direction="descent", allow_degenerate=False
+    )
     verts = (verts - grid.spacing + grid.bbox_min).astype(np.float64)  # undo the padding, move to world
     faces = faces.astype(np.int64)
     normals = normals.astype(np.float64)
@@ -162,7 +170,9 @@ def decimate(vertices: np.ndarray, faces: np.ndarray, target_faces: int) -> tupl
         raise InputError(f"--target-faces must be at least 4, got {target_faces}")
     if target_faces >= len(faces):
         return vertices, faces
-    v, f = fast_simplification.simplify(vertices.astype(np.float32), faces.astype(np.int32), target_count=int(target_faces))
+    v, f = fast_simplification.simplify(
+        vertices.astype(np.float32), faces.astype(np.int32), target_count=int(target_faces)
+    )
     return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
 
 
@@ -175,7 +185,9 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
 
 
-def bake_texture(vertices: np.ndarray, faces: np.ndarray, colour_fn: ColourFn, size: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def bake_texture(
+    vertices: np.ndarray, faces: np.ndarray, colour_fn: ColourFn, size: int = 1024
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Unwrap UVs with xatlas and bake a texture by evaluating ``colour_fn`` at every covered texel.
 
     Returns:
@@ -209,8 +221,14 @@ def bake_texture(vertices: np.ndarray, faces: np.ndarray, colour_fn: ColourFn, s
     w2 = np.clip((d00 * d21 - d01 * d20) / denom, 0, 1 - w1)
     w0 = 1 - w1 - w2
     tri = new_faces[ids]
-    points = w0[:, None] * new_vertices[tri[:, 0]] + w1[:, None] * new_vertices[tri[:, 1]] + w2[:, None] * new_vertices[tri[:, 2]]
-    face_normals = np.cross(new_vertices[tri[:, 1]] - new_vertices[tri[:, 0]], new_vertices[tri[:, 2]] - new_vertices[tri[:, 0]])
+    points = (
+        w0[:, None] * new_vertices[tri[:, 0]]
+        + w1[:, None] * new_vertices[tri[:, 1]]
+        + w2[:, None] * new_vertices[tri[:, 2]]
+    )
+    face_normals = np.cross(
+        new_vertices[tri[:, 1]] - new_vertices[tri[:, 0]], new_vertices[tri[:, 2]] - new_vertices[tri[:, 0]]
+    )
     face_normals /= np.maximum(np.linalg.norm(face_normals, axis=1, keepdims=True), 1e-12)
     texture = np.zeros((size, size, 3), dtype=np.float32)
     texture[rows, cols] = np.clip(colour_fn(points, face_normals), 0, 1)
@@ -225,8 +243,12 @@ FaceFilter = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """vertices (V, 3), faces (F, 3) → (F,) True for the faces to keep."""
 
 
-def mesh_from_grid(grid: DensityGrid, config: MeshConfig = MeshConfig(), colour_fn: ColourFn | None = None,
-                   face_filter: FaceFilter | None = None) -> tuple[Mesh, float]:
+def mesh_from_grid(
+    grid: DensityGrid,
+    config: MeshConfig = MeshConfig(),
+    colour_fn: ColourFn | None = None,
+    face_filter: FaceFilter | None = None,
+) -> tuple[Mesh, float]:
     """Marching cubes at the configured or automatic level, then islands, decimation and colour.
 
     Args:
@@ -243,8 +265,13 @@ def mesh_from_grid(grid: DensityGrid, config: MeshConfig = MeshConfig(), colour_
     return finish_mesh(vertices, faces, config, colour_fn, face_filter), level
 
 
-def finish_mesh(vertices: np.ndarray, faces: np.ndarray, config: MeshConfig, colour_fn: ColourFn | None,
-                face_filter: FaceFilter | None = None) -> Mesh:
+def finish_mesh(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    config: MeshConfig,
+    colour_fn: ColourFn | None,
+    face_filter: FaceFilter | None = None,
+) -> Mesh:
     """Face filter, islands, decimation, then vertex colours or a baked texture: vertices (V, 3), faces (F, 3) → ``Mesh``.
 
     Raises:

@@ -12,9 +12,9 @@ from typing import Callable
 
 import numpy as np
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import InputError
 from nerftwin.io.ply import PointCloud
-from nerftwin.cameras import Cameras
 from nerftwin.scene.rays import camera_rays, pixel_centres
 
 OUTLIER_METHODS = ("std", "radius", "none")
@@ -107,7 +107,9 @@ def obb_mask(xyz: np.ndarray, center: np.ndarray, rpy_deg: np.ndarray, size: np.
     return (np.abs(local) <= size / 2.0).all(axis=1)
 
 
-def statistical_inliers(xyz: np.ndarray, neighbours: int = 16, std_ratio: float = 2.0, footprint: np.ndarray | None = None) -> np.ndarray:
+def statistical_inliers(
+    xyz: np.ndarray, neighbours: int = 16, std_ratio: float = 2.0, footprint: np.ndarray | None = None
+) -> np.ndarray:
     """(N,) True for points whose mean distance to their neighbours is ≤ mean + std_ratio · std.
 
     Args:
@@ -180,8 +182,9 @@ def pixel_footprints(cameras: Cameras, xyz: np.ndarray, view: np.ndarray) -> np.
     return np.linalg.norm(np.asarray(xyz, dtype=np.float64) - cameras.c2w[view, :3, 3], axis=1) / cameras.fx[view]
 
 
-def _survivors(out: dict[str, np.ndarray], origins: np.ndarray, directions: np.ndarray, key: str,
-               config: CloudConfig) -> tuple[np.ndarray, np.ndarray]:
+def _survivors(
+    out: dict[str, np.ndarray], origins: np.ndarray, directions: np.ndarray, key: str, config: CloudConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """(M,) mask of rendered pixels that are opaque enough, and their back-projected points (M, 3)."""
     acc, depth = out["accumulation"].reshape(-1), out[key].reshape(-1)
     keep = (acc >= config.min_accumulation) & np.isfinite(depth)
@@ -189,8 +192,14 @@ def _survivors(out: dict[str, np.ndarray], origins: np.ndarray, directions: np.n
     return keep, xyz
 
 
-def pixel_fraction(render: RenderFn, cameras: Cameras, indices: np.ndarray, config: CloudConfig,
-                   bbox: tuple[np.ndarray, np.ndarray] | None = None, keep_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> float:
+def pixel_fraction(
+    render: RenderFn,
+    cameras: Cameras,
+    indices: np.ndarray,
+    config: CloudConfig,
+    bbox: tuple[np.ndarray, np.ndarray] | None = None,
+    keep_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> float:
     """Fraction (0, 1] of each view's pixels to render so that about ``OVERSAMPLE`` · num_points survive.
 
     A probe of ``PROBE_RAYS`` random pixels, spread over the views, measures the share that passes
@@ -206,7 +215,9 @@ def pixel_fraction(render: RenderFn, cameras: Cameras, indices: np.ndarray, conf
     probed = passed = 0
     for i, n_pix, n in zip(indices, pixels, per_view):
         pick = np.sort(rng.choice(n_pix, size=min(n, n_pix), replace=False))
-        origins, directions = camera_rays(cameras, int(i), pixel_centres(int(cameras.width[int(i)]), int(cameras.height[int(i)]), pick))
+        origins, directions = camera_rays(
+            cameras, int(i), pixel_centres(int(cameras.width[int(i)]), int(cameras.height[int(i)]), pick)
+        )
         keep, xyz = _survivors(render(int(i), pick), origins, directions, key, config)
         if bbox is not None:
             keep &= bbox_mask(xyz, *bbox)
@@ -248,18 +259,26 @@ def cloud_from_views(
     key = "depth_median" if config.depth == "median" else "depth"
     pixels = _view_pixels(cameras, indices)
     total_pixels = int(pixels.sum())
-    thin = config.max_candidates / total_pixels if config.max_candidates and total_pixels > config.max_candidates else 1.0
+    thin = (
+        config.max_candidates / total_pixels if config.max_candidates and total_pixels > config.max_candidates else 1.0
+    )
     if thin < 1.0:
         import warnings
 
         from nerftwin.errors import NerftwinWarning
 
-        warnings.warn(f"{len(indices)} views of {total_pixels:,} pixels exceed the memory limit ({config.max_candidates:,} points); "
-                      f"keeping a random {100 * thin:.1f} % of each view's pixels (raise --max-memory or --downscale)", NerftwinWarning, stacklevel=2)
+        warnings.warn(
+            f"{len(indices)} views of {total_pixels:,} pixels exceed the memory limit ({config.max_candidates:,} points); "
+            f"keeping a random {100 * thin:.1f} % of each view's pixels (raise --max-memory or --downscale)",
+            NerftwinWarning,
+            stacklevel=2,
+        )
     share = min(thin, pixel_fraction(render, cameras, indices, config, bbox, keep_fn))
     rng = np.random.default_rng(config.seed + 1)
     for n, (i, n_pix) in enumerate(zip(indices, pixels)):
-        pick = None if share >= 1.0 else np.sort(rng.choice(n_pix, size=max(1, int(round(share * n_pix))), replace=False))
+        pick = (
+            None if share >= 1.0 else np.sort(rng.choice(n_pix, size=max(1, int(round(share * n_pix))), replace=False))
+        )
         out = render(int(i), pick)
         grid = None if pick is None else pixel_centres(int(cameras.width[int(i)]), int(cameras.height[int(i)]), pick)
         origins, directions = camera_rays(cameras, int(i), grid)

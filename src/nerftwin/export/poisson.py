@@ -19,13 +19,20 @@ def open3d_module():  # noqa: ANN201 - the open3d module
     try:
         import open3d
     except ImportError as exc:
-        raise NotAvailableError(f"--method poisson needs Open3D, an optional extra: pip install 'nerftwin[poisson]' (or pip install open3d); "
-                                f"importing it failed: {exc}") from exc
+        raise NotAvailableError(
+            f"--method poisson needs Open3D, an optional extra: pip install 'nerftwin[poisson]' (or pip install open3d); "
+            f"importing it failed: {exc}"
+        ) from exc
     return open3d
 
 
-def poisson_mesh(xyz: np.ndarray, normals: np.ndarray, depth: int = 9, trim: float = 0.05,
-                 box: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def poisson_mesh(
+    xyz: np.ndarray,
+    normals: np.ndarray,
+    depth: int = 9,
+    trim: float = 0.05,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Poisson surface of points (N, 3) with outward unit normals (N, 3) → vertices (V, 3), faces (F, 3).
 
     Args:
@@ -53,6 +60,8 @@ def poisson_mesh(xyz: np.ndarray, normals: np.ndarray, depth: int = 9, trim: flo
         keep &= ((vertices >= np.asarray(box[0])) & (vertices <= np.asarray(box[1]))).all(axis=1)
     faces = faces[keep[faces].all(axis=1)]
     if len(faces) == 0:
-        raise InputError("the Poisson surface is empty after trimming and cropping; lower --poisson-trim or widen --bbox")
+        raise InputError(
+            "the Poisson surface is empty after trimming and cropping; lower --poisson-trim or widen --bbox"
+        )
     vertices, faces, _ = remove_unused_vertices(vertices, faces)
     return vertices, faces

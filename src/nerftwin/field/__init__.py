@@ -6,7 +6,7 @@ turns rays into colours with ``render_rays``. Both interfaces live in ``render.m
 renderer that calls them; samplers, renderer, exporters and planners depend on them only.
 """
 
-from nerftwin.render.model import Field, RadianceModel
 from nerftwin.field.registry import MODELS, build_model, model_config
+from nerftwin.render.model import Field, RadianceModel
 
 __all__ = ["Field", "RadianceModel", "MODELS", "build_model", "model_config"]

@@ -22,7 +22,7 @@ covers the contracted cube [−2, 2]³ and samples are spaced evenly in contract
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -30,9 +30,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from nerftwin.errors import InputError
-from nerftwin.render.model import RadianceModel
-from nerftwin.render.contraction import contract
 from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear
+from nerftwin.render.contraction import contract
+from nerftwin.render.model import RadianceModel
 
 SEGMENT = 4
 """Samples per segment of the two-level march (a segment is skipped when its neighbourhood is empty)."""
@@ -50,7 +50,13 @@ def sh_basis(d: torch.Tensor, degree: int) -> torch.Tensor:
     if degree >= 1:
         out += [-SH_C1 * y, SH_C1 * z, -SH_C1 * x]
     if degree >= 2:
-        out += [SH_C2[0] * x * y, SH_C2[1] * y * z, SH_C2[2] * (2 * z * z - x * x - y * y), SH_C2[3] * x * z, SH_C2[4] * (x * x - y * y)]
+        out += [
+            SH_C2[0] * x * y,
+            SH_C2[1] * y * z,
+            SH_C2[2] * (2 * z * z - x * x - y * y),
+            SH_C2[3] * x * z,
+            SH_C2[4] * (x * x - y * y),
+        ]
     return torch.stack(out, dim=-1)
 
 
@@ -117,7 +123,9 @@ class FastConfig:
             steps = self.upsample_steps.split(",") if isinstance(self.upsample_steps, str) else self.upsample_steps
             self.upsample_steps = tuple(int(s) for s in steps if str(s).strip())
         if not 4 <= self.resolution_start <= self.resolution:
-            raise InputError(f"need 4 ≤ resolution_start ≤ resolution, got {self.resolution_start} and {self.resolution}")
+            raise InputError(
+                f"need 4 ≤ resolution_start ≤ resolution, got {self.resolution_start} and {self.resolution}"
+            )
         if self.sh_degree not in (0, 1, 2):
             raise InputError(f"sh_degree must be 0, 1 or 2, got {self.sh_degree}")
         if not 0 < self.step_ratio <= 2:
@@ -252,7 +260,9 @@ class FastField(nn.Module):
         f = u - i0
         sy, sz = int(shape[1]), int(shape[2])
         base = (i0[:, 0] * sy + i0[:, 1]) * sz + i0[:, 2]
-        offsets = torch.tensor([(dx * sy + dy) * sz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], device=g.device)
+        offsets = torch.tensor(
+            [(dx * sy + dy) * sz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], device=g.device
+        )
         index = base[:, None] + offsets[None, :]
         fx, fy, fz = f[:, 0:1], f[:, 1:2], f[:, 2:3]
         wx = torch.cat([1 - fx, fx], dim=1)
@@ -310,6 +320,7 @@ class FastField(nn.Module):
         old = tuple(self.shape.tolist())
         if tuple(shape) == old:
             return
+
         def grow(table: torch.Tensor) -> torch.Tensor:
             c = table.shape[1]
             if not interpolate:
@@ -317,6 +328,7 @@ class FastField(nn.Module):
             volume = table.T.reshape(1, c, *old)
             bigger = F.interpolate(volume, size=tuple(shape), mode="trilinear", align_corners=True)
             return bigger.reshape(c, -1).T.contiguous()
+
         self.density_grid = nn.Parameter(grow(self.density_grid.data))
         self.colour_grid = nn.Parameter(grow(self.colour_grid.data))
         self.shape = torch.tensor(shape, device=self.shape.device)
@@ -410,7 +422,11 @@ class FastModel(RadianceModel):
         dense = [p for n, p in self.named_parameters() if not n.startswith("grid.") and p.requires_grad]
         opts: list[torch.optim.Optimizer] = [LazyAdam(grids, betas=(0.9, 0.99), eps=1e-15)]
         if dense:
-            opts.append(torch.optim.Adam([{"params": dense, "lr": self.config.background_lr, "base_lr": self.config.background_lr}]))
+            opts.append(
+                torch.optim.Adam(
+                    [{"params": dense, "lr": self.config.background_lr, "base_lr": self.config.background_lr}]
+                )
+            )
         return MultiOptimizer(opts)
 
     def before_step(self, step: int) -> bool:
@@ -426,8 +442,16 @@ class FastModel(RadianceModel):
         return changed
 
     # ---------------------------------------------------------------------------- sampling
-    def _march(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
-               perturb: bool, generator: torch.Generator | None, skip: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _march(
+        self,
+        origins: torch.Tensor,
+        directions: torch.Tensor,
+        near: torch.Tensor,
+        far: torch.Tensor,
+        perturb: bool,
+        generator: torch.Generator | None,
+        skip: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """Packed samples in occupied space: ray index (M,), t (M,), delta (M,), points (M, 3).
 
         With ``skip`` (bounded scenes, mostly empty occupancy) rays are first cut into segments of
@@ -493,12 +517,21 @@ class FastModel(RadianceModel):
             reach = int(math.floor((SEGMENT - 1) / 2 * self.config.step_ratio)) + 1
             dilated = None
             if self.grid.contraction == "none" and float(occ.float().mean()) < 0.5:
-                dilated = F.max_pool3d(occ[None, None].float(), kernel_size=2 * reach + 1, stride=1, padding=reach)[0, 0] > 0
+                dilated = (
+                    F.max_pool3d(occ[None, None].float(), kernel_size=2 * reach + 1, stride=1, padding=reach)[0, 0] > 0
+                )
             self._segment_cache = (key, dilated)
         return self._segment_cache[1]
 
-    def _occupied_segments(self, origins: torch.Tensor, directions: torch.Tensor, lo: torch.Tensor, jitter: torch.Tensor,
-                           counts: torch.Tensor, coarse: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _occupied_segments(
+        self,
+        origins: torch.Tensor,
+        directions: torch.Tensor,
+        lo: torch.Tensor,
+        jitter: torch.Tensor,
+        counts: torch.Tensor,
+        coarse: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Ray index (M,) and sample number k (M,) of the samples in segments whose midpoint ``coarse`` marks."""
         device = origins.device
         step = self.grid.step_size
@@ -514,8 +547,15 @@ class FastModel(RadianceModel):
         within = torch.arange(len(owner), device=device) - (torch.cumsum(n_in, 0) - n_in)[owner]
         return seg_ray[owner], seg[owner] * SEGMENT + within
 
-    def _contracted_samples(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
-                            perturb: bool, generator: torch.Generator | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _contracted_samples(
+        self,
+        origins: torch.Tensor,
+        directions: torch.Tensor,
+        near: torch.Tensor,
+        far: torch.Tensor,
+        perturb: bool,
+        generator: torch.Generator | None,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Samples spaced evenly in contracted space: uniform in t up to distance 1, then in 1/t."""
         step = self.grid.step_size
         n_inner = int(math.ceil(2.0 / step))
@@ -524,6 +564,7 @@ class FastModel(RadianceModel):
         split = n_inner / (n_inner + n_outer)
         far_c = far.clamp_min(near + 1e-6)
         inner_end = torch.minimum(near + 2.0, far_c)
+
         # piecewise map s ∈ [0, 1] → t: linear to inner_end, then linear in disparity to far
         def to_t(u: torch.Tensor) -> torch.Tensor:
             a = (u / split).clamp(max=1.0)
@@ -531,6 +572,7 @@ class FastModel(RadianceModel):
             t_in = near[:, None] + a * (inner_end - near)[:, None]
             inv = 1.0 / inner_end[:, None] * (1 - b) + 1.0 / far_c[:, None] * b
             return torch.where(u <= split, t_in, 1.0 / inv)
+
         if perturb:
             u = torch.rand(len(origins), len(s) - 1, generator=generator, device=origins.device)
         else:
@@ -543,9 +585,17 @@ class FastModel(RadianceModel):
         return t, delta, valid
 
     # --------------------------------------------------------------------------- rendering
-    def render_rays(self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor,
-                    background: torch.Tensor, spacing: str = "linear", perturb: bool = False,
-                    generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+    def render_rays(
+        self,
+        origins: torch.Tensor,
+        directions: torch.Tensor,
+        near: torch.Tensor,
+        far: torch.Tensor,
+        background: torch.Tensor,
+        spacing: str = "linear",
+        perturb: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> dict[str, torch.Tensor]:
         """See ``RadianceModel.render_rays``; adds "n_samples" (samples evaluated) and, in training, "loss_tv"."""
         n_rays = len(origins)
         grid = self.grid
@@ -566,11 +616,16 @@ class FastModel(RadianceModel):
         # up in the same call, so the density grid gets one sparse gradient (adding two costs a sort)
         tv = self.training and self.config.tv_density > 0
         if tv:
-            pairs, signs = grid.tv_pairs(generator if generator is not None and generator.device == origins.device else None)
+            pairs, signs = grid.tv_pairs(
+                generator if generator is not None and generator.device == origins.device else None
+            )
             pad = index.shape[1] - 2  # zero-weight corners on a row the pair already touches
-            lookup = grid._interp(grid.density_grid, torch.cat([index, torch.cat([pairs, pairs[:, :1].expand(-1, pad)], dim=1)]),
-                                  torch.cat([weights, torch.cat([signs, signs.new_zeros(len(pairs), pad)], dim=1)]))[:, 0]
-            raw, differences = lookup[: len(index)], lookup[len(index):]
+            lookup = grid._interp(
+                grid.density_grid,
+                torch.cat([index, torch.cat([pairs, pairs[:, :1].expand(-1, pad)], dim=1)]),
+                torch.cat([weights, torch.cat([signs, signs.new_zeros(len(pairs), pad)], dim=1)]),
+            )[:, 0]
+            raw, differences = lookup[: len(index)], lookup[len(index) :]
         else:
             raw = grid._interp(grid.density_grid, index, weights)[:, 0]
         sigma = grid.sigma(raw)
@@ -600,23 +655,38 @@ class FastModel(RadianceModel):
                 at = t[crossed] - 0.5 * delta[crossed] + torch.minimum(inside.clamp_min(0.0), delta[crossed])
                 median = median.scatter_reduce(0, ray[crossed], at, reduce="amin")
             median = torch.where(torch.isfinite(median), median, far)
-        out = {"rgb": rgb, "accumulation": acc, "depth": depth, "depth_median": median,
-               "n_samples": torch.tensor(float(len(ray)))}
+        out = {
+            "rgb": rgb,
+            "accumulation": acc,
+            "depth": depth,
+            "depth_median": median,
+            "n_samples": torch.tensor(float(len(ray))),
+        }
         if not self.training:  # rendering for export and evaluation: the training step has no use for it
             with torch.no_grad():
-                out["depth_spread"] = _weight_quantile(cum, acc, t, ray, n_rays, 0.75, far) - _weight_quantile(cum, acc, t, ray, n_rays, 0.25, far)
+                out["depth_spread"] = _weight_quantile(cum, acc, t, ray, n_rays, 0.75, far) - _weight_quantile(
+                    cum, acc, t, ray, n_rays, 0.25, far
+                )
         self.last_samples_per_ray = len(ray) / max(n_rays, 1)  # diagnostics (benchmarks)
         if self.training and self.config.sparsity > 0 and len(optical):
-            out["loss_sparsity"] = self.config.sparsity * (optical.sum() / n_rays if self.config.sparsity_mean == "ray" else optical.mean())
+            out["loss_sparsity"] = self.config.sparsity * (
+                optical.sum() / n_rays if self.config.sparsity_mean == "ray" else optical.mean()
+            )
         if tv:
             out["loss_tv"] = self.config.tv_density * (differences**2).mean() * 3.0
-        if self.training and self.config.distortion > 0 and len(w) and self.current_step >= self.config.distortion_start:
+        if (
+            self.training
+            and self.config.distortion > 0
+            and len(w)
+            and self.current_step >= self.config.distortion_start
+        ):
             out["loss_distortion"] = self.config.distortion * distortion_loss(w, t, delta, ray, n_rays)
         return out
 
 
-def _weight_quantile(cum: torch.Tensor, acc: torch.Tensor, t: torch.Tensor, ray: torch.Tensor, n_rays: int, q: float,
-                     far: torch.Tensor) -> torch.Tensor:
+def _weight_quantile(
+    cum: torch.Tensor, acc: torch.Tensor, t: torch.Tensor, ray: torch.Tensor, n_rays: int, q: float, far: torch.Tensor
+) -> torch.Tensor:
     """(R,) distance t of the first sample whose inclusive accumulated weight ``cum`` (M,) reaches
     ``q`` of its ray's accumulation ``acc`` (R,) (``far`` where the ray has no weight)."""
     crossed = cum >= q * acc[ray] - 1e-12
@@ -626,7 +696,9 @@ def _weight_quantile(cum: torch.Tensor, acc: torch.Tensor, t: torch.Tensor, ray:
     return torch.where(torch.isfinite(at) & (acc > 1e-6), at, far)
 
 
-def distortion_loss(w: torch.Tensor, t: torch.Tensor, delta: torch.Tensor, ray: torch.Tensor, n_rays: int) -> torch.Tensor:
+def distortion_loss(
+    w: torch.Tensor, t: torch.Tensor, delta: torch.Tensor, ray: torch.Tensor, n_rays: int
+) -> torch.Tensor:
     """mip-NeRF 360's distortion loss of packed samples, averaged over rays (scalar).
 
     Per ray: Σ_ij w_i w_j |t_i − t_j| + ⅓ Σ_i w_i² δ_i, in O(samples) as

@@ -19,8 +19,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from nerftwin.errors import InputError
-from nerftwin.render.contraction import contract
 from nerftwin.field.sparse_grid import gather_trilinear
+from nerftwin.render.contraction import contract
 
 _CORNERS = torch.tensor([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])
 

@@ -86,10 +86,23 @@ def _register_builtin() -> None:
     from nerftwin.field.fast import FastConfig, FastModel
     from nerftwin.field.vanilla import VanillaConfig, VanillaNeRF
 
-    register_model(ModelSpec("fast", FastConfig, lambda config, contraction: FastModel(config, contraction),
-                             "voxel grids + occupancy grid, coarse-to-fine, sparse updates: minutes on a CPU",
-                             train_defaults={"batch_size": 4096, "max_steps": 5000, "lr_decay_steps": 10_000, "precrop_steps": 0}))
-    register_model(ModelSpec("vanilla", VanillaConfig, lambda config, contraction: VanillaNeRF(config, contraction), "reference NeRF: 8×256 coarse + fine MLPs"))
+    register_model(
+        ModelSpec(
+            "fast",
+            FastConfig,
+            lambda config, contraction: FastModel(config, contraction),
+            "voxel grids + occupancy grid, coarse-to-fine, sparse updates: minutes on a CPU",
+            train_defaults={"batch_size": 4096, "max_steps": 5000, "lr_decay_steps": 10_000, "precrop_steps": 0},
+        )
+    )
+    register_model(
+        ModelSpec(
+            "vanilla",
+            VanillaConfig,
+            lambda config, contraction: VanillaNeRF(config, contraction),
+            "reference NeRF: 8×256 coarse + fine MLPs",
+        )
+    )
 
 
 _register_builtin()

@@ -28,7 +28,9 @@ class _GatherTrilinear(torch.autograd.Function):
         if not ctx.needs_input_grad[0]:
             return None, None, None
         values = (weights[:, :, None] * grad_out[:, None, :]).reshape(-1, grad_out.shape[1])
-        grad = torch.sparse_coo_tensor(index.reshape(1, -1), values, ctx.table_shape, is_coalesced=False, check_invariants=False)
+        grad = torch.sparse_coo_tensor(
+            index.reshape(1, -1), values, ctx.table_shape, is_coalesced=False, check_invariants=False
+        )
         return grad, None, None
 
 
@@ -68,7 +70,9 @@ class LazyAdam(torch.optim.Optimizer):
         betas, eps: as ``torch.optim.Adam``.
     """
 
-    def __init__(self, params: Any, lr: float = 1e-2, betas: tuple[float, float] = (0.9, 0.99), eps: float = 1e-15) -> None:
+    def __init__(
+        self, params: Any, lr: float = 1e-2, betas: tuple[float, float] = (0.9, 0.99), eps: float = 1e-15
+    ) -> None:
         super().__init__(params, {"lr": lr, "betas": betas, "eps": eps})
 
     @torch.no_grad()

@@ -15,10 +15,17 @@ import torch
 from torch import nn
 
 from nerftwin.errors import InputError
-from nerftwin.render.model import RadianceModel
-from nerftwin.render.contraction import contract
 from nerftwin.field.encodings import PositionalEncoding
-from nerftwin.render.samplers import bin_edges, filter_weights, merge_samples, sample_deltas, sample_pdf, stratified_samples
+from nerftwin.render.contraction import contract
+from nerftwin.render.model import RadianceModel
+from nerftwin.render.samplers import (
+    bin_edges,
+    filter_weights,
+    merge_samples,
+    sample_deltas,
+    sample_pdf,
+    stratified_samples,
+)
 from nerftwin.render.volume import volume_render
 
 DENSITY_ACTIVATIONS = ("relu", "softplus")
@@ -115,7 +122,9 @@ class NeRFMLP(nn.Module):
         return rgb, sigma
 
 
-def _query(field: NeRFMLP, origins: torch.Tensor, directions: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _query(
+    field: NeRFMLP, origins: torch.Tensor, directions: torch.Tensor, t: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Evaluate ``field`` at samples t (R, S) → rgb (R, S, 3), σ (R, S)."""
     r, s = t.shape
     points = origins[:, None, :] + t[..., None] * directions[:, None, :]

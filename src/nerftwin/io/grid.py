@@ -36,9 +36,13 @@ class DensityGrid:
         self.bbox_min = np.asarray(self.bbox_min, dtype=np.float64).reshape(3)
         self.bbox_max = np.asarray(self.bbox_max, dtype=np.float64).reshape(3)
         if self.density.ndim != 3 or min(self.density.shape) < 2:
-            raise InputError(f"density grid must be (X, Y, Z) with at least 2 samples per axis, got {self.density.shape}")
+            raise InputError(
+                f"density grid must be (X, Y, Z) with at least 2 samples per axis, got {self.density.shape}"
+            )
         if not (self.bbox_min < self.bbox_max).all():
-            raise InputError(f"bbox_min {self.bbox_min.tolist()} must be below bbox_max {self.bbox_max.tolist()} on every axis")
+            raise InputError(
+                f"bbox_min {self.bbox_min.tolist()} must be below bbox_max {self.bbox_max.tolist()} on every axis"
+            )
         if self.rgb is not None:
             self.rgb = np.asarray(self.rgb, dtype=np.float32)
             if self.rgb.shape != self.density.shape + (3,):
@@ -87,6 +91,8 @@ def read_density_grid(path: str | os.PathLike[str]) -> DensityGrid:
             missing = {"density", "bbox_min", "bbox_max"} - set(data.files)
             if missing:
                 raise FormatError(f"{path} lacks {', '.join(sorted(missing))}; is it a nerftwin density grid?")
-            return DensityGrid(data["density"], data["bbox_min"], data["bbox_max"], data["rgb"] if "rgb" in data.files else None)
+            return DensityGrid(
+                data["density"], data["bbox_min"], data["bbox_max"], data["rgb"] if "rgb" in data.files else None
+            )
     except (zipfile.BadZipFile, ValueError, OSError) as exc:
         raise FormatError(f"{path} is not a readable .npz density grid ({exc})") from exc

@@ -27,7 +27,9 @@ def read_image(path: str | os.PathLike[str]) -> np.ndarray:
         raise InputError(f"image not found: {path}")
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if raw is None:
-        raise FormatError(f"{path} is not a readable image (corrupt, truncated or not an image); replace or re-extract it")
+        raise FormatError(
+            f"{path} is not a readable image (corrupt, truncated or not an image); replace or re-extract it"
+        )
     scale = 65535.0 if raw.dtype == np.uint16 else (1.0 if np.issubdtype(raw.dtype, np.floating) else 255.0)
     image = raw.astype(np.float32) / scale
     if image.ndim == 2:

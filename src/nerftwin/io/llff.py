@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import FormatError, InputError
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
-from nerftwin.cameras import Cameras
 
 
 @dataclass
@@ -41,14 +41,18 @@ def _image_folder(root: Path, n: int, folder: str | None) -> tuple[Path, list[Pa
     if folder is not None:
         candidates = [root / folder]
     else:
+
         def factor(p: Path) -> int:
-            suffix = p.name[len("images_"):]
+            suffix = p.name[len("images_") :]
             return int(suffix) if suffix.isdigit() else 1_000_000
+
         candidates = sorted((p for p in root.glob("images_*") if p.is_dir()), key=factor)
         if (root / "images").is_dir():
             candidates.insert(0, root / "images")
     for candidate in candidates:
-        files = sorted(p for p in candidate.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if candidate.is_dir() else []
+        files = (
+            sorted(p for p in candidate.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if candidate.is_dir() else []
+        )
         if len(files) == n:
             return candidate, files
     names = ", ".join(c.name for c in candidates) or "none"
@@ -75,7 +79,9 @@ def read_llff(root: str | os.PathLike[str], image_folder: str | None = None) -> 
     img_w, img_h = read_image_size(files[0])
     factor = img_w / width[0]
     if not np.isclose(img_h / height[0], factor, rtol=0.02):
-        raise FormatError(f"{folder} images are {img_w}×{img_h}, not a uniform downscale of {width[0]:.0f}×{height[0]:.0f}")
+        raise FormatError(
+            f"{folder} images are {img_w}×{img_h}, not a uniform downscale of {width[0]:.0f}×{height[0]:.0f}"
+        )
     c2w = llff_to_opengl(mats[:, :, :4])
     cameras = Cameras(c2w, focal * factor, focal * factor, img_w / 2.0, img_h / 2.0, img_w, img_h)
     return LLFFData(cameras=cameras, image_paths=files, bounds=raw[:, 15:17].copy(), image_folder=folder)

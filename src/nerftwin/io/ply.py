@@ -128,8 +128,24 @@ def _ply_scalar_dtype(dtype: np.dtype) -> str:
     raise InputError(f"extra PLY property of dtype {dtype} is not a scalar number")
 
 
-_SCALAR_BYTES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
-                 "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+_SCALAR_BYTES = {
+    "char": 1,
+    "int8": 1,
+    "uchar": 1,
+    "uint8": 1,
+    "short": 2,
+    "int16": 2,
+    "ushort": 2,
+    "uint16": 2,
+    "int": 4,
+    "int32": 4,
+    "uint": 4,
+    "uint32": 4,
+    "float": 4,
+    "float32": 4,
+    "double": 8,
+    "float64": 8,
+}
 
 
 def _header_count(path: Path) -> str:
@@ -164,16 +180,20 @@ def _check_size(path: Path) -> None:
         elif len(parts) == 3 and parts[0] == b"element":
             need += count * row
             if parts[2].lstrip(b"-").isdigit() and int(parts[2]) < 0:  # plyfile then crashes the process (SIGFPE)
-                raise FormatError(f"{path} is not a readable PLY file: element {parts[1].decode('ascii', 'replace')} "
-                                  f"has a negative count {int(parts[2])}")
+                raise FormatError(
+                    f"{path} is not a readable PLY file: element {parts[1].decode('ascii', 'replace')} "
+                    f"has a negative count {int(parts[2])}"
+                )
             count, row = (int(parts[2]) if parts[2].isdigit() else 0), 0
         elif len(parts) >= 3 and parts[0] == b"property":
             kind = parts[2] if parts[1] == b"list" else parts[1]
             row += 2 if fmt == b"ascii" else _SCALAR_BYTES.get(kind.decode("ascii", "replace"), 1)
     need += count * row
     if need > body:
-        raise FormatError(f"{path} is truncated: its header promises {_header_count(path)} points ({need:,} bytes or more), "
-                          f"but the file holds {max(body, 0):,} bytes after the header; export or copy it again")
+        raise FormatError(
+            f"{path} is truncated: its header promises {_header_count(path)} points ({need:,} bytes or more), "
+            f"but the file holds {max(body, 0):,} bytes after the header; export or copy it again"
+        )
 
 
 def read_ply(path: str | os.PathLike[str], max_points: int | None = None, seed: int = 0) -> PointCloud:
@@ -202,8 +222,10 @@ def read_ply(path: str | os.PathLike[str], max_points: int | None = None, seed: 
         ply = PlyData.read(str(path))
     except Exception as exc:  # plyfile raises several types on malformed input
         if "early end-of-file" in str(exc):
-            raise FormatError(f"{path} is truncated: its header promises {_header_count(path)} points, more than the file holds ({exc}); "
-                              "export or copy it again") from exc
+            raise FormatError(
+                f"{path} is truncated: its header promises {_header_count(path)} points, more than the file holds ({exc}); "
+                "export or copy it again"
+            ) from exc
         raise FormatError(f"{path} is not a readable PLY file ({exc}); check that it is a point cloud PLY") from exc
     if "vertex" not in ply:
         raise FormatError(f"{path} has no 'vertex' element")
@@ -216,8 +238,12 @@ def read_ply(path: str | os.PathLike[str], max_points: int | None = None, seed: 
 
         from nerftwin.errors import NerftwinWarning
 
-        warnings.warn(f"{path} has {len(vertex):,} points, more than the {max_points:,} that fit the memory limit; "
-                      f"using a random {max_points:,} of them (raise --max-memory to use more)", NerftwinWarning, stacklevel=2)
+        warnings.warn(
+            f"{path} has {len(vertex):,} points, more than the {max_points:,} that fit the memory limit; "
+            f"using a random {max_points:,} of them (raise --max-memory to use more)",
+            NerftwinWarning,
+            stacklevel=2,
+        )
         pick = np.sort(np.random.default_rng(seed).choice(len(vertex), max_points, replace=False))
         vertex = vertex[pick]
     xyz = np.stack([vertex[k] for k in _XYZ], axis=1).astype(np.float32)

@@ -17,19 +17,32 @@ from typing import Any
 
 import numpy as np
 
+from nerftwin.cameras import DISTORTION_KEYS, Cameras, focal_from_fov
 from nerftwin.errors import FormatError, InputError
 from nerftwin.io.atomic import write_json_atomic
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
 from nerftwin.io.jsonfile import read_frames_document
 from nerftwin.io.paths import relative_to_root, resolve_inside
-from nerftwin.cameras import DISTORTION_KEYS, Cameras, focal_from_fov
 
 SPLITS = ("train", "val", "test")
 BLENDER_SCENE_BOX = np.array([[-1.5, -1.5, -1.5], [1.5, 1.5, 1.5]])
 """The NeRF-synthetic scenes lie inside this box (nerfstudio's Blender parser uses the same)."""
 RIGID_TOLERANCE = 1e-2
 """Largest |RᵀR − I| entry of a frame's rotation still accepted (float rounding of real files is ~1e-6)."""
-_FRAME_KEYS = {"file_path", "transform_matrix", "mask_path", "w", "h", "fl_x", "fl_y", "cx", "cy", "camera_angle_x", "camera_angle_y", *DISTORTION_KEYS}
+_FRAME_KEYS = {
+    "file_path",
+    "transform_matrix",
+    "mask_path",
+    "w",
+    "h",
+    "fl_x",
+    "fl_y",
+    "cx",
+    "cy",
+    "camera_angle_x",
+    "camera_angle_y",
+    *DISTORTION_KEYS,
+}
 
 
 @dataclass
@@ -92,8 +105,10 @@ def _matrix(frame: dict[str, Any], source: Path, index: int) -> np.ndarray:
     rotation = matrix[:3, :3]
     error = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
     if error > RIGID_TOLERANCE or np.linalg.det(rotation) <= 0:
-        raise FormatError(f"{source}: frame {index} transform_matrix is not a rigid camera-to-world pose (its 3×3 part is not a rotation: "
-                          f"|RᵀR − I| = {error:.3g}, det {np.linalg.det(rotation):.3g}); write poses without scale, shear or mirroring")
+        raise FormatError(
+            f"{source}: frame {index} transform_matrix is not a rigid camera-to-world pose (its 3×3 part is not a rotation: "
+            f"|RᵀR − I| = {error:.3g}, det {np.linalg.det(rotation):.3g}); write poses without scale, shear or mirroring"
+        )
     return matrix[:3]
 
 
@@ -102,8 +117,10 @@ _MALFORMED = (TypeError, ValueError, KeyError, AttributeError, IndexError)
 
 
 def _malformed(path: Path, exc: Exception) -> FormatError:
-    return FormatError(f"{path} is malformed: a value has the wrong type or shape ({type(exc).__name__}: {exc}); "
-                       "numbers must be numbers and frames a list of objects, as in nerfstudio's transforms.json")
+    return FormatError(
+        f"{path} is malformed: a value has the wrong type or shape ({type(exc).__name__}: {exc}); "
+        "numbers must be numbers and frames a list of objects, as in nerfstudio's transforms.json"
+    )
 
 
 def read_transforms(path: str | os.PathLike[str]) -> TransformsData:
@@ -139,7 +156,9 @@ def _read_transforms(path: Path) -> TransformsData:
             raise FormatError(f"{path}: frame {i} has no file_path")
         image_paths.append(_image_path(root, str(frame["file_path"]), path, i))
         mask = frame.get("mask_path")
-        mask_paths.append(None if mask is None else resolve_inside(root, str(mask), what=f"frame {i} mask_path in {path.name}"))
+        mask_paths.append(
+            None if mask is None else resolve_inside(root, str(mask), what=f"frame {i} mask_path in {path.name}")
+        )
         c2w[i] = _matrix(frame, path, i)
         get = lambda key: frame.get(key, data.get(key))  # noqa: E731 - per-frame overrides the top level
         w, h = get("w"), get("h")
@@ -162,7 +181,9 @@ def _read_transforms(path: Path) -> TransformsData:
     camera_model = str(data.get("camera_model", "OPENCV" if np.any(distortion) else "PINHOLE")).upper()
     if camera_model == "SIMPLE_PINHOLE":
         camera_model = "PINHOLE"
-    cameras = Cameras(c2w, intr["fl_x"], intr["fl_y"], intr["cx"], intr["cy"], intr["w"], intr["h"], distortion, camera_model)
+    cameras = Cameras(
+        c2w, intr["fl_x"], intr["fl_y"], intr["cx"], intr["cy"], intr["w"], intr["h"], distortion, camera_model
+    )
     splits = _filename_splits(data, root, image_paths, path)
     metadata = {k: v for k, v in data.items() if k not in _FRAME_KEYS and k != "frames" and k != "camera_model"}
     return TransformsData(
@@ -179,7 +200,9 @@ def _read_transforms(path: Path) -> TransformsData:
     )
 
 
-def _filename_splits(data: dict[str, Any], root: Path, image_paths: list[Path], source: Path) -> dict[str, np.ndarray] | None:
+def _filename_splits(
+    data: dict[str, Any], root: Path, image_paths: list[Path], source: Path
+) -> dict[str, np.ndarray] | None:
     """nerfstudio's optional ``{split}_filenames`` lists, as frame indices."""
     if not any(f"{s}_filenames" in data for s in SPLITS):
         return None
@@ -343,7 +366,9 @@ def write_transforms(
     return write_json_atomic(path, out)
 
 
-def write_blender(root: str | os.PathLike[str], cameras: Cameras, image_paths: list[Path], splits: dict[str, np.ndarray]) -> list[Path]:
+def write_blender(
+    root: str | os.PathLike[str], cameras: Cameras, image_paths: list[Path], splits: dict[str, np.ndarray]
+) -> list[Path]:
     """Write ``transforms_{train,val,test}.json`` (Blender format) into ``root``, atomically.
 
     Needs square pixels and a centred principal point, as the format has only ``camera_angle_x``.
@@ -363,5 +388,7 @@ def write_blender(root: str | os.PathLike[str], cameras: Cameras, image_paths: l
             if rel.lower().endswith(".png"):
                 rel = rel[:-4]
             frames.append({"file_path": "./" + rel, "transform_matrix": cameras.c2w[int(i)].tolist()})
-        written.append(write_json_atomic(Path(root) / f"transforms_{split}.json", {"camera_angle_x": angle_x, "frames": frames}))
+        written.append(
+            write_json_atomic(Path(root) / f"transforms_{split}.json", {"camera_angle_x": angle_x, "frames": frames})
+        )
     return written

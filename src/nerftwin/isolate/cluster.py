@@ -42,7 +42,9 @@ def _check(xyz: np.ndarray, eps: float, min_points: int) -> np.ndarray:
     return xyz
 
 
-def dbscan_reference(xyz: np.ndarray, eps: float, min_points: int, sample_weight: np.ndarray | None = None) -> np.ndarray:
+def dbscan_reference(
+    xyz: np.ndarray, eps: float, min_points: int, sample_weight: np.ndarray | None = None
+) -> np.ndarray:
     """Plain scikit-learn DBSCAN (the reference; memory grows with N × neighbours).
 
     Args:
@@ -59,7 +61,11 @@ def dbscan_reference(xyz: np.ndarray, eps: float, min_points: int, sample_weight
     xyz = _check(xyz, eps, min_points)
     if len(xyz) == 0:
         return np.zeros(0, dtype=np.int64)
-    return DBSCAN(eps=eps, min_samples=min_points, n_jobs=-1).fit_predict(xyz, sample_weight=sample_weight).astype(np.int64)
+    return (
+        DBSCAN(eps=eps, min_samples=min_points, n_jobs=-1)
+        .fit_predict(xyz, sample_weight=sample_weight)
+        .astype(np.int64)
+    )
 
 
 def mean_neighbours(xyz: np.ndarray, radius: float, n_sample: int = 2000, seed: int = 0, tree=None) -> float:
@@ -92,11 +98,16 @@ def voxel_downsample(xyz: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndar
     else:
         _, inverse, counts = np.unique(cell, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
-    centroids = np.stack([np.bincount(inverse, weights=xyz[:, i], minlength=len(counts)) for i in range(3)], axis=1) / counts[:, None]
+    centroids = (
+        np.stack([np.bincount(inverse, weights=xyz[:, i], minlength=len(counts)) for i in range(3)], axis=1)
+        / counts[:, None]
+    )
     return centroids, counts, inverse
 
 
-def dbscan(xyz: np.ndarray, eps: float, min_points: int, voxel: float = 0.0, memory_budget: float = 5.0e8) -> np.ndarray:
+def dbscan(
+    xyz: np.ndarray, eps: float, min_points: int, voxel: float = 0.0, memory_budget: float = 5.0e8
+) -> np.ndarray:
     """DBSCAN that stays fast and within a memory budget on dense clouds.
 
     Args:
@@ -124,7 +135,10 @@ def dbscan(xyz: np.ndarray, eps: float, min_points: int, voxel: float = 0.0, mem
             return dbscan_reference(xyz, eps, min_points)
         for ratio in (4.0, 3.0, 2.0, 1.5, 1.0):
             centroids, counts, inverse = voxel_downsample(xyz, eps / ratio)
-            if _neighbourhood_bytes(len(centroids), mean_neighbours(centroids, eps, tree=cKDTree(centroids))) <= memory_budget:
+            if (
+                _neighbourhood_bytes(len(centroids), mean_neighbours(centroids, eps, tree=cKDTree(centroids)))
+                <= memory_budget
+            ):
                 break
     else:
         centroids, counts, inverse = voxel_downsample(xyz, voxel)

@@ -36,7 +36,9 @@ class HSVRange:
     def __post_init__(self) -> None:
         for name, (lo, hi), top in (("H", self.h, H_MAX), ("S", self.s, SV_MAX), ("V", self.v, SV_MAX)):
             if not (0 <= lo <= top and 0 <= hi <= top):
-                raise InputError(f"{name} range [{lo}, {hi}] is outside 0–{top} (OpenCV 8-bit HSV scale: H 0–179, S and V 0–255)")
+                raise InputError(
+                    f"{name} range [{lo}, {hi}] is outside 0–{top} (OpenCV 8-bit HSV scale: H 0–179, S and V 0–255)"
+                )
         for name, (lo, hi) in (("S", self.s), ("V", self.v)):
             if lo > hi:
                 raise InputError(f"{name} range [{lo}, {hi}] has its lower bound above its upper bound; swap them")
@@ -173,8 +175,15 @@ def chromaticity(rgb: np.ndarray) -> np.ndarray:
     return rgb[:, :2] / rgb.sum(axis=1, keepdims=True)
 
 
-def closer_to_backdrop(xyz: np.ndarray, rgb: np.ndarray, candidates: np.ndarray, backdrop: np.ndarray, neighbours: np.ndarray,
-                       radius: float, k: int = 8) -> np.ndarray:
+def closer_to_backdrop(
+    xyz: np.ndarray,
+    rgb: np.ndarray,
+    candidates: np.ndarray,
+    backdrop: np.ndarray,
+    neighbours: np.ndarray,
+    radius: float,
+    k: int = 8,
+) -> np.ndarray:
     """Which candidate points look more like the backdrop than like the surface beside them.
 
     A point on the floor next to a part that the colour ranges did not call backdrop (a shadow
@@ -236,7 +245,9 @@ def _smooth(hist: np.ndarray, circular: bool) -> np.ndarray:
     return gaussian_filter1d(hist.astype(np.float64), sigma=1.0, mode="wrap" if circular else "nearest")
 
 
-def peak_extent(hist: np.ndarray, circular: bool = False, tail: float = 0.002, valley: float = 0.1, start: int | None = None) -> tuple[int, int]:
+def peak_extent(
+    hist: np.ndarray, circular: bool = False, tail: float = 0.002, valley: float = 0.1, start: int | None = None
+) -> tuple[int, int]:
     """The bins of the histogram's dominant peak.
 
     From the highest bin of the (lightly smoothed) histogram, walk outwards on each side while the
@@ -309,7 +320,13 @@ def hue_is_concentrated(hue: np.ndarray, width: int = 15, share: float = 0.6) ->
     return bool(window.max() >= share * len(hue))
 
 
-def auto_hsv_range(rgb: np.ndarray, tail: float = 0.002, valley: float = 0.1, margin: tuple[int, int, int] = (2, 8, 8), iterations: int = 3) -> HSVRange:
+def auto_hsv_range(
+    rgb: np.ndarray,
+    tail: float = 0.002,
+    valley: float = 0.1,
+    margin: tuple[int, int, int] = (2, 8, 8),
+    iterations: int = 3,
+) -> HSVRange:
     """Find the backdrop's HSV ranges from the histograms (the paper's Fig. 7, without hand-tuning).
 
     The backdrop is the cloud's dominant colour. Its mode is the densest cell of a coarse H×S×V
@@ -337,7 +354,9 @@ def auto_hsv_range(rgb: np.ndarray, tail: float = 0.002, valley: float = 0.1, ma
     if len(hsv) == 0:
         raise InputError("cannot find HSV ranges of an empty cloud")
     h, s, v = (hsv[:, i].astype(np.int64) for i in range(3))
-    coarse, _ = np.histogramdd(np.stack([h // 10, s // 16, v // 16], axis=1), bins=(18, 16, 16), range=((0, 18), (0, 16), (0, 16)))
+    coarse, _ = np.histogramdd(
+        np.stack([h // 10, s // 16, v // 16], axis=1), bins=(18, 16, 16), range=((0, 18), (0, 16), (0, 16))
+    )
     from scipy.ndimage import uniform_filter
 
     coarse = uniform_filter(coarse, size=3, mode=("wrap", "nearest", "nearest"))
@@ -362,10 +381,19 @@ def auto_hsv_range(rgb: np.ndarray, tail: float = 0.002, valley: float = 0.1, ma
         in_h = in_range(h, *h_rng, circular=True)
         if not dark:
             hist = np.bincount(s[in_h & in_range(v, *v_rng)], minlength=256)
-            s_rng = _widen(*peak_extent(hist, False, tail, valley, start=_local_max(hist, _centre(s_rng))), margin[1], SV_MAX, False)
+            s_rng = _widen(
+                *peak_extent(hist, False, tail, valley, start=_local_max(hist, _centre(s_rng))),
+                margin[1],
+                SV_MAX,
+                False,
+            )
         hist = np.bincount(v[in_h & in_range(s, *s_rng)], minlength=256)
-        v_rng = _widen(*peak_extent(hist, False, tail, valley, start=_local_max(hist, _centre(v_rng))), margin[2], SV_MAX, False)
-    return HSVRange(h=tuple(int(x) for x in h_rng), s=tuple(int(x) for x in s_rng), v=tuple(int(x) for x in v_rng), auto=True)  # type: ignore[arg-type]
+        v_rng = _widen(
+            *peak_extent(hist, False, tail, valley, start=_local_max(hist, _centre(v_rng))), margin[2], SV_MAX, False
+        )
+    return HSVRange(
+        h=tuple(int(x) for x in h_rng), s=tuple(int(x) for x in s_rng), v=tuple(int(x) for x in v_rng), auto=True
+    )  # type: ignore[arg-type]
 
 
 def _centre(rng: tuple[int, int]) -> int:

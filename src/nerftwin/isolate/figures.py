@@ -35,7 +35,9 @@ def plot_hsv_histograms(hsv: np.ndarray, thresholds: HSVRange, path: str | os.Pa
         edges = np.arange(len(counts) + 1) - 0.5
         ax.stairs(counts, edges, fill=True, color=(0.35, 0.35, 0.4), lw=0)
         if key == "h":  # a strip of the hues themselves under the axis
-            strip = mcolors.hsv_to_rgb(np.stack([np.arange(180) / 180.0, np.full(180, 0.8), np.full(180, 0.9)], axis=1))[None]
+            strip = mcolors.hsv_to_rgb(
+                np.stack([np.arange(180) / 180.0, np.full(180, 0.8), np.full(180, 0.9)], axis=1)
+            )[None]
             ax.imshow(strip, extent=(-0.5, top + 0.5, -0.06 * counts.max(), 0), aspect="auto", interpolation="nearest")
             ax.set_ylim(-0.06 * counts.max(), 1.05 * counts.max())
         lo, hi = getattr(thresholds, key)
@@ -53,7 +55,9 @@ def plot_hsv_histograms(hsv: np.ndarray, thresholds: HSVRange, path: str | os.Pa
     return _save(fig, path)
 
 
-def plot_clusters(xyz: np.ndarray, objects: np.ndarray, background: np.ndarray, path: str | os.PathLike[str], seed: int = 0) -> Path:
+def plot_clusters(
+    xyz: np.ndarray, objects: np.ndarray, background: np.ndarray, path: str | os.PathLike[str], seed: int = 0
+) -> Path:
     """Save a top view (x–y) of the whole cloud and top and front (x–z) close-ups of the objects found.
 
     Args:
@@ -67,10 +71,14 @@ def plot_clusters(xyz: np.ndarray, objects: np.ndarray, background: np.ndarray, 
     from matplotlib.figure import Figure
 
     rng = np.random.default_rng(seed)
-    pick = rng.choice(len(xyz), size=min(len(xyz), _MAX_PLOTTED), replace=False) if len(xyz) else np.zeros(0, dtype=np.int64)
+    pick = (
+        rng.choice(len(xyz), size=min(len(xyz), _MAX_PLOTTED), replace=False)
+        if len(xyz)
+        else np.zeros(0, dtype=np.int64)
+    )
     in_object = objects != NOISE
     # Every object point is worth drawing; subsample the rest.
-    pick = np.union1d(pick[~in_object[pick]], np.flatnonzero(in_object)[: _MAX_PLOTTED])
+    pick = np.union1d(pick[~in_object[pick]], np.flatnonzero(in_object)[:_MAX_PLOTTED])
     p, o, b = xyz[pick], objects[pick], background[pick]
     n_objects = int(objects.max(initial=-1)) + 1
     cmap = colormaps["tab10" if n_objects <= 10 else "tab20"]
@@ -80,7 +88,11 @@ def plot_clusters(xyz: np.ndarray, objects: np.ndarray, background: np.ndarray, 
         lo, hi = xyz[in_object].min(axis=0), xyz[in_object].max(axis=0)
         pad = 0.1 * float((hi - lo).max()) + 1e-9
         lo, hi = lo - pad, hi + pad
-    views = (((0, 1), "whole cloud, top view (x, y)", None), ((0, 1), "objects, top view (x, y)", 1), ((0, 2), "objects, front view (x, z)", 1))
+    views = (
+        ((0, 1), "whole cloud, top view (x, y)", None),
+        ((0, 1), "objects, top view (x, y)", 1),
+        ((0, 2), "objects, front view (x, z)", 1),
+    )
     for ax, ((i, j), title, zoom) in zip(axes, views):
         sel_view = np.ones(len(p), dtype=bool)
         if zoom and n_objects:
@@ -91,7 +103,14 @@ def plot_clusters(xyz: np.ndarray, objects: np.ndarray, background: np.ndarray, 
         ax.scatter(p[sel, i], p[sel, j], s=1.5, c=[(0.45, 0.45, 0.45)], label="noise / fragments", rasterized=True)
         for k in range(n_objects):
             sel = o == k
-            ax.scatter(p[sel, i], p[sel, j], s=1.5, color=cmap(k % cmap.N), label=f"object_{k:03d} ({int((objects == k).sum()):,})", rasterized=True)
+            ax.scatter(
+                p[sel, i],
+                p[sel, j],
+                s=1.5,
+                color=cmap(k % cmap.N),
+                label=f"object_{k:03d} ({int((objects == k).sum()):,})",
+                rasterized=True,
+            )
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("xyz"[i])

@@ -47,11 +47,23 @@ def build_summary(cloud: PointCloud, result: IsolateResult, config: IsolateConfi
     return {
         "input": source,
         "n_points": len(cloud),
-        "hsv": result.thresholds.to_json() | {"backdrop": result.backdrop_kind, "n_background": int(result.background.sum()),
-                                              "n_shaded": int(result.shaded.sum()) if result.shaded is not None else 0},
-        "dbscan": {"eps": result.eps if result.eps is not None else config.eps, "eps_density": config.eps_density, "min_points": config.min_points,
-                   "voxel": config.voxel, "n_clusters": len(sizes)},
-        "selection": {"objects": config.objects, "min_object_points": object_threshold(sizes, config.min_object_points)},
+        "hsv": result.thresholds.to_json()
+        | {
+            "backdrop": result.backdrop_kind,
+            "n_background": int(result.background.sum()),
+            "n_shaded": int(result.shaded.sum()) if result.shaded is not None else 0,
+        },
+        "dbscan": {
+            "eps": result.eps if result.eps is not None else config.eps,
+            "eps_density": config.eps_density,
+            "min_points": config.min_points,
+            "voxel": config.voxel,
+            "n_clusters": len(sizes),
+        },
+        "selection": {
+            "objects": config.objects,
+            "min_object_points": object_threshold(sizes, config.min_object_points),
+        },
         "recover": {
             "tau": config.recover_radius if config.recover != "none" else None,
             "method": config.recover,
@@ -67,7 +79,9 @@ def build_summary(cloud: PointCloud, result: IsolateResult, config: IsolateConfi
     }
 
 
-def write_isolation(folder: str | os.PathLike[str], cloud: PointCloud, result: IsolateResult, config: IsolateConfig, source: str = "") -> dict:
+def write_isolation(
+    folder: str | os.PathLike[str], cloud: PointCloud, result: IsolateResult, config: IsolateConfig, source: str = ""
+) -> dict:
     """Write one PLY per object (all of the input's properties kept), the pictures and the summary.
 
     Returns:

@@ -14,8 +14,26 @@ import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, object_threshold, select_objects, smooth_positions
-from nerftwin.isolate.colour import HSVRange, auto_hsv_range, backdrop_kind, closer_to_backdrop, hsv_mask, rgb_to_hsv, shading_mask
-from nerftwin.isolate.recover import Plane, Rejoin, absorb_painted, chain_recover, fit_backdrop_planes, on_planes, recover_feet, recover_radius, rejoin_objects
+from nerftwin.isolate.colour import (
+    HSVRange,
+    auto_hsv_range,
+    backdrop_kind,
+    closer_to_backdrop,
+    hsv_mask,
+    rgb_to_hsv,
+    shading_mask,
+)
+from nerftwin.isolate.recover import (
+    Plane,
+    Rejoin,
+    absorb_painted,
+    chain_recover,
+    fit_backdrop_planes,
+    on_planes,
+    recover_feet,
+    recover_radius,
+    rejoin_objects,
+)
 
 RECOVER_METHODS = ("plane", "radius", "none")
 
@@ -86,7 +104,9 @@ class IsolateConfig:
         if self.min_points < 1:
             raise InputError(f"--min-points must be at least 1, got {self.min_points}")
         if self.outlier_factor < 0:
-            raise InputError(f"--outlier-factor must be positive, or 0 to switch the test off, got {self.outlier_factor}")
+            raise InputError(
+                f"--outlier-factor must be positive, or 0 to switch the test off, got {self.outlier_factor}"
+            )
         if self.smooth_neighbours < 0:
             raise InputError(f"--smooth-neighbours must be 0 (off) or positive, got {self.smooth_neighbours}")
         if self.outlier_neighbours < 1:
@@ -98,7 +118,9 @@ class IsolateConfig:
         if self.recover != "none" and not self.recover_radius > 0:
             raise InputError(f"--recover-radius must be positive, got {self.recover_radius}")
         if self.recover_steps < 0:
-            raise InputError(f"--recover-steps must be 0 (until nothing is added) or positive, got {self.recover_steps}")
+            raise InputError(
+                f"--recover-steps must be 0 (until nothing is added) or positive, got {self.recover_steps}"
+            )
         if self.plane_threshold < 0:
             raise InputError(f"--plane-threshold must be positive, or 0 for eps / 2, got {self.plane_threshold}")
         if self.max_planes < 0:
@@ -159,8 +181,12 @@ class IsolateResult:
         out = self.objects == NOISE
         flat = np.zeros_like(out) if self.on_plane is None else self.on_plane
         shaded = np.zeros_like(out) if self.shaded is None else self.shaded
-        return {"background": int((out & self.background).sum()), "shaded": int((out & shaded).sum()), "on_plane": int((out & flat).sum()),
-                "noise": int((out & ~self.background & ~flat).sum())}
+        return {
+            "background": int((out & self.background).sum()),
+            "shaded": int((out & shaded).sum()),
+            "on_plane": int((out & flat).sum()),
+            "noise": int((out & ~self.background & ~flat).sum()),
+        }
 
 
 def neighbour_distance(xyz: np.ndarray, k: int, max_samples: int = 20_000, seed: int = 0) -> float:
@@ -193,7 +219,12 @@ def _final_index(objects: np.ndarray, members: np.ndarray) -> int | None:
     return int(labels[0]) if len(labels) and labels[0] != NOISE else None
 
 
-def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConfig | None = None, on_step: Callable[[str], None] | None = None) -> IsolateResult:
+def isolate_objects(
+    xyz: np.ndarray,
+    rgb: np.ndarray | None,
+    config: IsolateConfig | None = None,
+    on_step: Callable[[str], None] | None = None,
+) -> IsolateResult:
     """Find every object in a coloured cloud.
 
     Args:
@@ -238,7 +269,11 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
         )
 
     planes: list[Plane] = []
-    if (config.recover == "plane" or config.drop_on_planes or config.drop_shading) and background.any() and config.max_planes > 0:
+    if (
+        (config.recover == "plane" or config.drop_on_planes or config.drop_shading)
+        and background.any()
+        and config.max_planes > 0
+    ):
         threshold = config.plane_threshold or config.eps / 2.0
         planes = fit_backdrop_planes(xyz[background], threshold, max_planes=config.max_planes, seed=config.seed)
     in_band = on_planes(xyz, planes)  # all False without planes
@@ -246,7 +281,9 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     if config.drop_shading and planes:
         shaded = shading_mask(hsv, thresholds) & in_band & ~background
         parts = ~background & ~shaded & ~in_band
-        shaded |= closer_to_backdrop(xyz, rgb, in_band & ~background & ~shaded, background, parts, config.recover_radius)
+        shaded |= closer_to_backdrop(
+            xyz, rgb, in_band & ~background & ~shaded, background, parts, config.recover_radius
+        )
         background = background | shaded
         kept = np.flatnonzero(~background)
     behind = behind_plane(xyz, planes[0], ~background) if planes else np.zeros(len(xyz), dtype=bool)
@@ -261,7 +298,9 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
     clusters = np.full(len(xyz), NOISE, dtype=np.int64)
     eps = config.eps
     if config.eps_density > 0 and len(clustered) > config.min_points:
-        eps = min(config.eps, config.eps_density * neighbour_distance(xyz[clustered], config.min_points, seed=config.seed))
+        eps = min(
+            config.eps, config.eps_density * neighbour_distance(xyz[clustered], config.min_points, seed=config.seed)
+        )
     place = xyz  # where each point is clustered
     if config.smooth_neighbours > 1:
         movable = np.flatnonzero(~(background & in_band))  # the parts and their stripes, not the backdrop
@@ -290,16 +329,45 @@ def isolate_objects(xyz: np.ndarray, rgb: np.ndarray | None, config: IsolateConf
             candidates = ~in_band & ~behind
         objects = recover_radius(xyz, objects, config.recover_radius, candidates=candidates, steps=config.recover_steps)
         if config.recover == "plane" and config.rejoin:
-            objects = chain_recover(xyz, objects, config.recover_radius, candidates, candidates & background, (objects != NOISE) & (before == NOISE))
+            objects = chain_recover(
+                xyz,
+                objects,
+                config.recover_radius,
+                candidates,
+                candidates & background,
+                (objects != NOISE) & (before == NOISE),
+            )
             objects = absorb_painted(xyz, objects, candidates & background, eps, config.min_points)
             grown = (objects != NOISE) & (before == NOISE)
             objects = np.where((labels != NOISE) & (objects == NOISE), labels, objects)  # the fragments, as themselves
-            objects, rejoins = rejoin_objects(xyz, objects, grown & background, labels != NOISE, eps, config.min_points,
-                                              config.outlier_neighbours, config.outlier_factor, place=place, anchors=anchors)
+            objects, rejoins = rejoin_objects(
+                xyz,
+                objects,
+                grown & background,
+                labels != NOISE,
+                eps,
+                config.min_points,
+                config.outlier_neighbours,
+                config.outlier_factor,
+                place=place,
+                anchors=anchors,
+            )
             objects = recover_feet(xyz, objects, planes, in_band & background, config.recover_radius)
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object
     rejoins = [replace(join, object=_final_index(objects, joined == join.clusters[0])) for join in rejoins]
     recovered = (objects != NOISE) & (before == NOISE)
-    return IsolateResult(objects=objects, background=background, outliers=outliers, clusters=clusters, recovered=recovered, hsv=hsv, thresholds=thresholds,
-                         planes=planes, on_plane=flat, eps=eps, shaded=shaded, rejoins=rejoins)
+    return IsolateResult(
+        objects=objects,
+        background=background,
+        outliers=outliers,
+        clusters=clusters,
+        recovered=recovered,
+        hsv=hsv,
+        thresholds=thresholds,
+        planes=planes,
+        on_plane=flat,
+        eps=eps,
+        shaded=shaded,
+        rejoins=rejoins,
+    )

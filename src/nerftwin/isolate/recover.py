@@ -40,7 +40,13 @@ class Plane:
         return np.abs(np.asarray(xyz, dtype=np.float64) @ np.asarray(self.normal) + self.offset)
 
     def to_json(self) -> dict:
-        return {"normal": list(self.normal), "offset": self.offset, "band": self.band, "sigma": self.sigma, "n_inliers": self.n_inliers}
+        return {
+            "normal": list(self.normal),
+            "offset": self.offset,
+            "band": self.band,
+            "sigma": self.sigma,
+            "n_inliers": self.n_inliers,
+        }
 
 
 class _PlaneModel:
@@ -125,7 +131,15 @@ def fit_backdrop_planes(
     for _ in range(4 * max_planes):  # layers merged into earlier planes do not count against max_planes
         if len(fits) >= max_planes or len(rest) < need:
             break
-        model, inliers = ransac(rest, _PlaneModel, min_samples=3, residual_threshold=threshold, max_trials=500, stop_probability=0.999, rng=rng)
+        model, inliers = ransac(
+            rest,
+            _PlaneModel,
+            min_samples=3,
+            residual_threshold=threshold,
+            max_trials=500,
+            stop_probability=0.999,
+            rng=rng,
+        )
         if not model or inliers is None or inliers.sum() < need:
             break
         refit = _PlaneModel()
@@ -148,15 +162,19 @@ def fit_backdrop_planes(
     return sorted(planes, key=lambda plane: -plane.n_inliers)  # merged layers can make a later plane the largest
 
 
-def _layer_of(plane: "_PlaneModel", inliers: np.ndarray, earlier: list["_PlaneModel"], threshold: float,
-              members: list[np.ndarray]) -> int | None:
+def _layer_of(
+    plane: "_PlaneModel", inliers: np.ndarray, earlier: list["_PlaneModel"], threshold: float, members: list[np.ndarray]
+) -> int | None:
     """Index of the earlier plane that ``plane`` (fitted to ``inliers`` (K, 3)) is a parallel layer of, or None.
 
     A layer is parallel, near, and spread as widely as the earlier plane's points ``members``: the
     upper skin of a thick reconstructed floor is, a turntable's top 2 cm above the floor is not.
     """
     for k, other in enumerate(earlier):
-        if abs(float(plane.normal @ other.normal)) >= LAYER_COS and float(np.median(other.residuals(inliers))) <= LAYER_GAP * threshold:
+        if (
+            abs(float(plane.normal @ other.normal)) >= LAYER_COS
+            and float(np.median(other.residuals(inliers))) <= LAYER_GAP * threshold
+        ):
             if _spread(inliers, other.normal) >= LAYER_SPREAD * _spread(members[k], other.normal):
                 return k
     return None
@@ -230,7 +248,9 @@ def recover_radius(
     return out
 
 
-def recover_off_planes(xyz: np.ndarray, objects: np.ndarray, tau: float, planes: list[Plane], steps: int = 1) -> np.ndarray:
+def recover_off_planes(
+    xyz: np.ndarray, objects: np.ndarray, tau: float, planes: list[Plane], steps: int = 1
+) -> np.ndarray:
     """Recovery that spares the backdrop: the radius rule, but no point on a backdrop plane.
 
     Args:
@@ -264,7 +284,12 @@ class Rejoin:
     """The object it became (``select_objects``' final numbering); None while unknown or when it is none."""
 
     def to_json(self) -> dict:
-        return {"clusters": list(self.clusters), "n_points": list(self.n_points), "n_linking": self.n_linking, "object": self.object}
+        return {
+            "clusters": list(self.clusters),
+            "n_points": list(self.n_points),
+            "n_linking": self.n_linking,
+            "object": self.object,
+        }
 
 
 CHAIN_STEPS = 3
@@ -273,7 +298,9 @@ wide, 8τ from both; a backdrop surface off the fitted planes (an unfitted wall,
 upper layer) is never crawled over further."""
 
 
-def chain_recover(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: np.ndarray, chain: np.ndarray, recovered: np.ndarray) -> np.ndarray:
+def chain_recover(
+    xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: np.ndarray, chain: np.ndarray, recovered: np.ndarray
+) -> np.ndarray:
     """Grow the recovery on across backdrop-coloured bands wider than 2τ.
 
     From the recovered points of the ``chain`` kind (backdrop-coloured, off the planes), for
@@ -299,7 +326,9 @@ def chain_recover(xyz: np.ndarray, objects: np.ndarray, tau: float, candidates: 
     return recover_radius(xyz, objects, tau, candidates=candidates, steps=CHAIN_STEPS, frontier=start, spreads=chain)
 
 
-def absorb_painted(xyz: np.ndarray, objects: np.ndarray, painted: np.ndarray, eps: float, min_points: int) -> np.ndarray:
+def absorb_painted(
+    xyz: np.ndarray, objects: np.ndarray, painted: np.ndarray, eps: float, min_points: int
+) -> np.ndarray:
     """Give an object the rest of a backdrop-coloured surface that its recovery reached.
 
     A stripe at 45° across a thin bar, or a bar's painted end, can run further than the chain's
@@ -342,7 +371,9 @@ FOOT_REACH_SIGMAS = 3.0
 """How far (in σ, or two point spacings where the cloud is sparser) a foot lies from the part above it, along the plane."""
 
 
-def recover_feet(xyz: np.ndarray, objects: np.ndarray, planes: list[Plane], candidates: np.ndarray, tau: float) -> np.ndarray:
+def recover_feet(
+    xyz: np.ndarray, objects: np.ndarray, planes: list[Plane], candidates: np.ndarray, tau: float
+) -> np.ndarray:
     """Bring back the foot of a part, inside a backdrop plane's band.
 
     Where a backdrop-coloured stripe runs down to the floor, its last few millimetres lie within
@@ -452,7 +483,7 @@ def rejoin_objects(
     near = cKDTree(place[chain]).query(place[others], k=1, distance_upper_bound=2.0 * eps)[0]
     zone = np.concatenate([chain, others[np.isfinite(near)]])
     lone = local_outliers(xyz[zone], outlier_neighbours, outlier_factor)
-    lone[len(chain):] = False
+    lone[len(chain) :] = False
     chain, zone = chain[~lone[: len(chain)]], zone[~lone]
     labels = dbscan(place[zone], eps, min_points)
     # A graph over objects 0..K-1 and zone components K..: object k -- component c when a point of

@@ -131,10 +131,38 @@ class RunConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "tabletop": {"objects_step": "isolate", "objects": "all", "texture": False, "drop_on_planes": True, "eps_density": 2.5, "view_dependent": False},
-    "object": {"objects_step": "isolate", "objects": "largest", "texture": True, "drop_on_planes": False, "eps_density": 0.0, "view_dependent": True},
-    "room": {"objects_step": "remove", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0, "view_dependent": True},
-    "endoscope": {"objects_step": "none", "objects": "all", "texture": False, "drop_on_planes": False, "eps_density": 0.0, "view_dependent": True},
+    "tabletop": {
+        "objects_step": "isolate",
+        "objects": "all",
+        "texture": False,
+        "drop_on_planes": True,
+        "eps_density": 2.5,
+        "view_dependent": False,
+    },
+    "object": {
+        "objects_step": "isolate",
+        "objects": "largest",
+        "texture": True,
+        "drop_on_planes": False,
+        "eps_density": 0.0,
+        "view_dependent": True,
+    },
+    "room": {
+        "objects_step": "remove",
+        "objects": "all",
+        "texture": False,
+        "drop_on_planes": False,
+        "eps_density": 0.0,
+        "view_dependent": True,
+    },
+    "endoscope": {
+        "objects_step": "none",
+        "objects": "all",
+        "texture": False,
+        "drop_on_planes": False,
+        "eps_density": 0.0,
+        "view_dependent": True,
+    },
 }
 """Per-use-case values of the options left at ``None``: a green-screen tabletop of parts (000), one
 product (002, textured mesh), a room whose furniture is removed by words (001), an endoscope video

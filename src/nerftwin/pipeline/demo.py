@@ -92,8 +92,18 @@ def render_capture(out: Path, config: DemoConfig, on_view: Callable[[int, int], 
     """Render the demo's synthetic tabletop and its video into ``out``; returns the video's path."""
     from nerftwin.synthetic import write_synthetic
 
-    result = write_synthetic("tabletop", out, size=config.size, views=config.views, video=True, texture=True, seed=config.seed,
-                             marker=DEMO_MARKER, backdrop=config.backdrop, on_view=on_view)
+    result = write_synthetic(
+        "tabletop",
+        out,
+        size=config.size,
+        views=config.views,
+        video=True,
+        texture=True,
+        seed=config.seed,
+        marker=DEMO_MARKER,
+        backdrop=config.backdrop,
+        on_view=on_view,
+    )
     assert result.video is not None
     return result.video
 
@@ -118,7 +128,11 @@ def camera_alignment(run: Path, capture: Path) -> tuple[np.ndarray, float, int]:
     pairs = []
     for k, path in enumerate(estimated.image_paths):
         frame = frames.get(Path(path).name)
-        if frame is not None and frame.get("video_frame") is not None and 0 <= int(frame["video_frame"]) < len(truth.cameras):
+        if (
+            frame is not None
+            and frame.get("video_frame") is not None
+            and 0 <= int(frame["video_frame"]) < len(truth.cameras)
+        ):
             pairs.append((k, int(frame["video_frame"])))
     if len(pairs) < 3:
         raise InputError(f"only {len(pairs)} estimated cameras could be paired with true ones; cannot align")
@@ -160,7 +174,11 @@ def score_objects(run: Path, capture: Path, matrix: np.ndarray, tau: float) -> t
         f = fscore_from_distances(d_ab, d_ba, tau)
         c = chamfer_from_distances(d_ab, d_ba)
         matched.add(label)
-        scores.append(ObjectScore(item["file"], names[label], len(xyz), float(f.f), float(f.precision), float(f.recall), float(c.chamfer)))
+        scores.append(
+            ObjectScore(
+                item["file"], names[label], len(xyz), float(f.f), float(f.precision), float(f.recall), float(c.chamfer)
+            )
+        )
     missing = [names[label] for label in foreground if label not in matched]
     return scores, missing, len(foreground)
 
@@ -189,8 +207,16 @@ def run_demo(
     if not capture_complete(capture):
         video = render_capture(capture, config, on_capture)
     seconds["capture"] = time.perf_counter() - start
-    run_config = RunConfig(preset="tabletop", num_frames=config.views, max_size=config.size, marker_size=DEMO_MARKER,
-                           train_seconds=config.train_seconds, train_steps=config.train_steps, seed=config.seed, report=False)
+    run_config = RunConfig(
+        preset="tabletop",
+        num_frames=config.views,
+        max_size=config.size,
+        marker_size=DEMO_MARKER,
+        train_seconds=config.train_seconds,
+        train_steps=config.train_steps,
+        seed=config.seed,
+        report=False,
+    )
     start = time.perf_counter()
     report = runner(video, out, run_config)
     seconds["pipeline"] = time.perf_counter() - start
@@ -199,8 +225,17 @@ def run_demo(
     scores, missing, n_true = score_objects(out, capture, matrix, config.tau)
     evaluation = report.summary("eval")
     seconds["scoring"] = time.perf_counter() - start
-    result = DemoResult(out=out, n_true_objects=n_true, objects=scores, psnr=evaluation.get("psnr"), ssim=evaluation.get("ssim"),
-                        camera_alignment_rmse=rmse, n_registered=n_pairs, missing=missing, seconds={k: round(v, 1) for k, v in seconds.items()})
+    result = DemoResult(
+        out=out,
+        n_true_objects=n_true,
+        objects=scores,
+        psnr=evaluation.get("psnr"),
+        ssim=evaluation.get("ssim"),
+        camera_alignment_rmse=rmse,
+        n_registered=n_pairs,
+        missing=missing,
+        seconds={k: round(v, 1) for k, v in seconds.items()},
+    )
     write_json_atomic(out / "demo.json", {"tau": config.tau, **result.to_json()})
     runner(video, out, dataclasses.replace(run_config, report=True))  # only the report stage runs: the rest is complete
     return result

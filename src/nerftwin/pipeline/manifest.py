@@ -87,7 +87,11 @@ class Manifest:
             data = json.loads(path.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise InputError(f"{path} is not readable JSON ({exc}); delete it to rerun every stage") from None
-        if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT or not isinstance(data.get("stages"), dict):
+        if (
+            not isinstance(data, dict)
+            or data.get("format") != MANIFEST_FORMAT
+            or not isinstance(data.get("stages"), dict)
+        ):
             raise InputError(f"{path} is not a nerftwin run manifest; delete it to rerun every stage")
         return cls(Path(out), data)
 
@@ -120,13 +124,26 @@ class Manifest:
 
     def mark_done(self, name: str, key: str, outputs: list[str], seconds: float, summary: dict[str, Any]) -> None:
         """Record that stage ``name`` finished under ``key``, with its outputs (relative paths)."""
-        self.stages[name] = {"status": "done", "key": key, "resume_key": self.resume_key(name) or key, "outputs": outputs, "seconds": round(seconds, 3),
-                             "summary": summary, "finished": time.time()}
+        self.stages[name] = {
+            "status": "done",
+            "key": key,
+            "resume_key": self.resume_key(name) or key,
+            "outputs": outputs,
+            "seconds": round(seconds, 3),
+            "summary": summary,
+            "finished": time.time(),
+        }
         self.save()
 
     def mark_failed(self, name: str, key: str, error: str) -> None:
         """Record that stage ``name`` failed (the error's one-line message)."""
-        self.stages[name] = {"status": "failed", "key": key, "resume_key": self.resume_key(name) or key, "error": error, "finished": time.time()}
+        self.stages[name] = {
+            "status": "failed",
+            "key": key,
+            "resume_key": self.resume_key(name) or key,
+            "error": error,
+            "finished": time.time(),
+        }
         self.save()
 
     def forget(self, names: Iterable[str]) -> None:

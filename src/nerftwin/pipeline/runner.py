@@ -50,7 +50,9 @@ def detect_input(path: Path, out: Path) -> tuple[str, Path, Path]:
         InputError: the input does not exist or is neither a video, a folder of photos nor a posed data set.
     """
     if not path.exists():
-        raise InputError(f"{path} does not exist; give a video, a folder of photos or a posed data set (transforms.json)")
+        raise InputError(
+            f"{path} does not exist; give a video, a folder of photos or a posed data set (transforms.json)"
+        )
     if path.is_file():
         if path.suffix.lower() == ".json":
             return "posed", path.parent, path
@@ -73,7 +75,9 @@ def _check_stage_name(name: str | None, option: str, stages: list[Stage]) -> Non
     if name not in STAGES:
         raise InputError(f"{option} must be one of {', '.join(STAGES)}, got {name!r}")
     if name not in [s.name for s in stages]:
-        raise InputError(f"{option} {name}: this run has no {name} stage (its stages: {', '.join(s.name for s in stages)})")
+        raise InputError(
+            f"{option} {name}: this run has no {name} stage (its stages: {', '.join(s.name for s in stages)})"
+        )
 
 
 def run_pipeline(
@@ -103,10 +107,20 @@ def run_pipeline(
     input_path, out = Path(input_path), Path(out)
     kind, data, transforms = detect_input(input_path, out)
     if kind == "posed" and config.marker_size is not None:
-        raise InputError(f"{input_path} is already posed; scale it with `nerftwin scale {data} --marker-size M` first (nerftwin run never edits its input)")
+        raise InputError(
+            f"{input_path} is already posed; scale it with `nerftwin scale {data} --marker-size M` first (nerftwin run never edits its input)"
+        )
     out.mkdir(parents=True, exist_ok=True)
-    ctx = RunContext(input=input_path.resolve(), out=out, kind=kind, data=data, transforms=transforms, config=config,
-                     progress=on_progress or (lambda done, total, text: None), warn=on_warning or (lambda message: None))
+    ctx = RunContext(
+        input=input_path.resolve(),
+        out=out,
+        kind=kind,
+        data=data,
+        transforms=transforms,
+        config=config,
+        progress=on_progress or (lambda done, total, text: None),
+        warn=on_warning or (lambda message: None),
+    )
     stages = plan_stages(ctx)
     _check_stage_name(until, "--until", stages)
     _check_stage_name(from_stage, "--from", stages)
@@ -114,13 +128,17 @@ def run_pipeline(
     manifest.data.update({"input": str(ctx.input), "kind": kind, "config": asdict(config)})
     if from_stage is not None:
         names = [s.name for s in stages]
-        manifest.forget(names[names.index(from_stage):])
+        manifest.forget(names[names.index(from_stage) :])
     manifest.save()
     keys: dict[str, str] = {}
     reports: list[StageReport] = []
     for index, stage in enumerate(stages):
         external = inputs_digest(stage.external(ctx), out)
-        identity = {"stage": stage.name, "options": stage.options(ctx), "depends": [keys[d] for d in stage.depends if d in keys]}
+        identity = {
+            "stage": stage.name,
+            "options": stage.options(ctx),
+            "depends": [keys[d] for d in stage.depends if d in keys],
+        }
         resume_key = stage_key(external, identity)
         budget = stage.budget(ctx)
         key = stage_key(external, {**identity, "budget": budget}) if budget else resume_key

@@ -87,39 +87,66 @@ def _frames(ctx: RunContext) -> StageResult:
     if images.is_dir():
         shutil.rmtree(images)  # a rerun with other options must not leave stale frames behind
     config = FramesConfig(num_frames=c.num_frames, max_size=c.max_size, drop_misaligned=c.drop_misaligned)
-    result = extract_frames(ctx.input, ctx.out, config, on_progress=lambda done, total: ctx.progress(done, total, f"reading {ctx.input.name}"))
+    result = extract_frames(
+        ctx.input,
+        ctx.out,
+        config,
+        on_progress=lambda done, total: ctx.progress(done, total, f"reading {ctx.input.name}"),
+    )
     for warning in result.warnings:
         ctx.warn(warning)
     reasons: dict[str, int] = {}
     for frame in result.frames:
         if frame.get("reason"):
             reasons[frame["reason"]] = reasons.get(frame["reason"], 0) + 1
-    return StageResult(["images", "frames.json"], {"n_candidates": result.n_candidates, "n_kept": result.n_kept, "dropped": reasons})
+    return StageResult(
+        ["images", "frames.json"], {"n_candidates": result.n_candidates, "n_kept": result.n_kept, "dropped": reasons}
+    )
 
 
 # ------------------------------------------------------------------------------------------- poses
 def _poses(ctx: RunContext) -> StageResult:
     from nerftwin.capture.posing import pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig, check_config, resolve_mapper
-    from nerftwin.capture.verify import BOUNDED_PRESETS as VERIFY_BOUNDED, VerifyConfig
+    from nerftwin.capture.verify import BOUNDED_PRESETS as VERIFY_BOUNDED
+    from nerftwin.capture.verify import VerifyConfig
 
     c = ctx.config
-    config = SfmConfig(matcher=c.matcher, camera_model=c.camera_model, max_features=c.max_features, device=c.device,
-                       seed=c.seed, mapper=c.mapper)
+    config = SfmConfig(
+        matcher=c.matcher,
+        camera_model=c.camera_model,
+        max_features=c.max_features,
+        device=c.device,
+        seed=c.seed,
+        mapper=c.mapper,
+    )
     check_config(config)
-    steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": f"{resolve_mapper(c.mapper)} mapping"}
+    steps = {
+        "extract": "extracting SIFT features",
+        "match": "matching image pairs",
+        "map": f"{resolve_mapper(c.mapper)} mapping",
+    }
     verify = VerifyConfig(bounded=c.preset in VERIFY_BOUNDED, seed=c.seed)
-    report = pose_with_sfm(ctx.out, config, on_step=lambda step: ctx.progress(None, None, steps.get(step, step)),
-                           on_registered=lambda n: ctx.progress(None, None, f"incremental mapping ({n} images registered)"),
-                           verify=verify, accept_suspect=c.accept_suspect)
+    report = pose_with_sfm(
+        ctx.out,
+        config,
+        on_step=lambda step: ctx.progress(None, None, steps.get(step, step)),
+        on_registered=lambda n: ctx.progress(None, None, f"incremental mapping ({n} images registered)"),
+        verify=verify,
+        accept_suspect=c.accept_suspect,
+    )
     for warning in report.warnings:
         ctx.warn(warning)
     outputs = ["transforms.json"] + [name for name in ("sparse", "sparse_pc.ply") if (ctx.out / name).exists()]
     verification = report.verification
-    summary = {"n_images": report.n_images, "n_registered": report.n_registered, "unregistered": report.unregistered,
-               "verdict": verification.verdict if verification else None,
-               "failed_checks": [check.name for check in verification.failed_checks] if verification else [],
-               "flagged": verification.flagged if verification else []}
+    summary = {
+        "n_images": report.n_images,
+        "n_registered": report.n_registered,
+        "unregistered": report.unregistered,
+        "verdict": verification.verdict if verification else None,
+        "failed_checks": [check.name for check in verification.failed_checks] if verification else [],
+        "flagged": verification.flagged if verification else [],
+    }
     if report.repair is not None and report.repair.repaired:
         summary["repaired_by"] = report.repair.kept.name
     if c.preset in BOUNDED_PRESETS and (ctx.out / "sparse_pc.ply").is_file():
@@ -133,7 +160,9 @@ SPARSE_BOX_PERCENTILE = 1.0
 SPARSE_BOX_MARGIN = 0.1
 
 
-def sparse_scene_box(xyz: np.ndarray, percentile: float = SPARSE_BOX_PERCENTILE, margin: float = SPARSE_BOX_MARGIN) -> np.ndarray:
+def sparse_scene_box(
+    xyz: np.ndarray, percentile: float = SPARSE_BOX_PERCENTILE, margin: float = SPARSE_BOX_MARGIN
+) -> np.ndarray:
     """(2, 3) the sparse points' box (``scene.bounds.sparse_points_box``) with the run's percentile and margin."""
     from nerftwin.scene.bounds import sparse_points_box
 
@@ -159,8 +188,11 @@ def write_sparse_scene_box(transforms: Path, sparse_ply: Path) -> np.ndarray:
 def _scale(ctx: RunContext) -> StageResult:
     from nerftwin.capture.scaling import scale_by_marker
 
-    factor, info, warnings = scale_by_marker(ctx.transforms, float(ctx.config.marker_size),  # type: ignore[arg-type]
-                                             on_view=lambda done, total: ctx.progress(done, total, "finding the ArUco marker"))
+    factor, info, warnings = scale_by_marker(
+        ctx.transforms,
+        float(ctx.config.marker_size),  # type: ignore[arg-type]
+        on_view=lambda done, total: ctx.progress(done, total, "finding the ArUco marker"),
+    )
     for warning in warnings:
         ctx.warn(warning)
     return StageResult(["transforms.json"], {"factor": factor, **info})
@@ -170,9 +202,18 @@ def _masks(ctx: RunContext) -> StageResult:
     from nerftwin.capture.masking import write_masks
     from nerftwin.capture.masks import MasksConfig
 
-    result = write_masks(ctx.data, MasksConfig(), on_progress=lambda done, total: ctx.progress(done, total, "masking the backdrop"))
-    return StageResult(["masks"], {"n_images": result.n_images, "kept_fraction": result.kept_fraction,
-                                   "hsv_lower": list(result.lower), "hsv_upper": list(result.upper)})
+    result = write_masks(
+        ctx.data, MasksConfig(), on_progress=lambda done, total: ctx.progress(done, total, "masking the backdrop")
+    )
+    return StageResult(
+        ["masks"],
+        {
+            "n_images": result.n_images,
+            "kept_fraction": result.kept_fraction,
+            "hsv_lower": list(result.lower),
+            "hsv_upper": list(result.upper),
+        },
+    )
 
 
 # ------------------------------------------------------------------------------------------- train
@@ -184,8 +225,17 @@ def _train_config(ctx: RunContext):  # noqa: ANN202
     defaults = train_defaults(c.model)
     if c.train_steps is not None:
         defaults["max_steps"] = c.train_steps
-    return TrainConfig(model=c.model, max_seconds=c.train_seconds, seed=c.seed, device=c.device, background=c.background,
-                       mask_mode="loss" if c.masks else "ignore", downscale=c.downscale, checkpoint_every=c.checkpoint_every, **defaults)
+    return TrainConfig(
+        model=c.model,
+        max_seconds=c.train_seconds,
+        seed=c.seed,
+        device=c.device,
+        background=c.background,
+        mask_mode="loss" if c.masks else "ignore",
+        downscale=c.downscale,
+        checkpoint_every=c.checkpoint_every,
+        **defaults,
+    )
 
 
 def _train(ctx: RunContext) -> StageResult:
@@ -196,13 +246,29 @@ def _train(ctx: RunContext) -> StageResult:
     run = ctx.out / RUN_FOLDER
     resume = "train" in ctx.resume and (run / CHECKPOINT_NAME).is_file()
     dataset = load_dataset(ctx.transforms, missing_images="drop")
-    result = train(dataset, run, _train_config(ctx), _model_overrides(ctx), resume=resume, overwrite=not resume,
-                   on_step=lambda step, total, m: ctx.progress(step, total, f"training  loss {m['loss']:.5f}  PSNR {m['psnr']:.2f} dB"))
+    result = train(
+        dataset,
+        run,
+        _train_config(ctx),
+        _model_overrides(ctx),
+        resume=resume,
+        overwrite=not resume,
+        on_step=lambda step, total, m: ctx.progress(
+            step, total, f"training  loss {m['loss']:.5f}  PSNR {m['psnr']:.2f} dB"
+        ),
+    )
     if result.stopped == "interrupted":
         raise KeyboardInterrupt
-    return StageResult([f"{RUN_FOLDER}/{CHECKPOINT_NAME}", f"{RUN_FOLDER}/config.json"],
-                       {"steps": result.step, "seconds": result.elapsed_s, "stopped": result.stopped, "train_psnr": result.psnr,
-                        "resumed": resume})
+    return StageResult(
+        [f"{RUN_FOLDER}/{CHECKPOINT_NAME}", f"{RUN_FOLDER}/config.json"],
+        {
+            "steps": result.step,
+            "seconds": result.elapsed_s,
+            "stopped": result.stopped,
+            "train_psnr": result.psnr,
+            "resumed": resume,
+        },
+    )
 
 
 TRAIN_BUDGET = ("max_steps", "max_seconds")
@@ -233,8 +299,8 @@ def _train_budget(ctx: RunContext) -> dict[str, Any]:
 
 # -------------------------------------------------------------------------------------------- eval
 def _checkpoint(ctx: RunContext):  # noqa: ANN202
-    from nerftwin.train.checkpoint import load_checkpoint
     from nerftwin.device import torch_device
+    from nerftwin.train.checkpoint import load_checkpoint
 
     return load_checkpoint(ctx.out / RUN_FOLDER, torch_device(ctx.config.device))
 
@@ -246,11 +312,24 @@ def _eval(ctx: RunContext) -> StageResult:
     ckpt = _checkpoint(ctx)
     dataset = load_dataset(ctx.transforms, missing_images="drop")
     split = "test" if len(dataset.split("test")) else "train"
-    result = evaluate_run(ckpt, dataset, ctx.out / RUN_FOLDER, EvalConfig(split=split, lpips_weights=ctx.config.lpips_weights),
-                          on_image=lambda done, total: ctx.progress(done, total, f"evaluating {split} views"))
+    result = evaluate_run(
+        ckpt,
+        dataset,
+        ctx.out / RUN_FOLDER,
+        EvalConfig(split=split, lpips_weights=ctx.config.lpips_weights),
+        on_image=lambda done, total: ctx.progress(done, total, f"evaluating {split} views"),
+    )
     lpips = result["lpips"]["mean"] if result["lpips"] else None
-    return StageResult([f"{RUN_FOLDER}/eval.json"], {"split": split, "n_images": result["n_images"], "psnr": result["psnr"]["mean"],
-                                                     "ssim": result["ssim"]["mean"], "lpips": lpips})
+    return StageResult(
+        [f"{RUN_FOLDER}/eval.json"],
+        {
+            "split": split,
+            "n_images": result["n_images"],
+            "psnr": result["psnr"]["mean"],
+            "ssim": result["ssim"]["mean"],
+            "lpips": lpips,
+        },
+    )
 
 
 # ------------------------------------------------------------------------------------------- cloud
@@ -265,9 +344,17 @@ def _cloud(ctx: RunContext) -> StageResult:
         inset = SPARSE_BOX_MARGIN / 2.0 / (1.0 + 2.0 * SPARSE_BOX_MARGIN)  # leave out the outer half of that margin
     # the world-unit std filter and no spread filter: isolation's defaults were measured without them
     # (CloudConfig.std_per_footprint, .spread_ratio: the demo's box F 0.811 → 0.802 with spread_ratio 6)
-    config = CloudConfig(num_points=ctx.config.num_points, min_accumulation=ctx.config.min_accumulation, seed=ctx.config.seed, face_inset=inset,
-                         std_per_footprint=False, spread_ratio=0.0)
-    cloud, counts = export_cloud(ckpt, config, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"))
+    config = CloudConfig(
+        num_points=ctx.config.num_points,
+        min_accumulation=ctx.config.min_accumulation,
+        seed=ctx.config.seed,
+        face_inset=inset,
+        std_per_footprint=False,
+        spread_ratio=0.0,
+    )
+    cloud, counts = export_cloud(
+        ckpt, config, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views")
+    )
     if len(cloud) == 0:
         raise InputError("no point survived the export filters; train longer or lower --min-accumulation")
     write_ply(ctx.out / "cloud.ply", cloud)
@@ -294,8 +381,15 @@ def _isolate(ctx: RunContext) -> StageResult:
     from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
 
     eps = scene_eps(ctx)
-    config = IsolateConfig(eps=eps, recover_radius=eps, min_points=ctx.config.min_points, objects=str(ctx.config.objects), seed=ctx.config.seed,
-                           drop_on_planes=bool(ctx.config.drop_on_planes), eps_density=float(ctx.config.eps_density or 0.0))
+    config = IsolateConfig(
+        eps=eps,
+        recover_radius=eps,
+        min_points=ctx.config.min_points,
+        objects=str(ctx.config.objects),
+        seed=ctx.config.seed,
+        drop_on_planes=bool(ctx.config.drop_on_planes),
+        eps_density=float(ctx.config.eps_density or 0.0),
+    )
     config.validate()
     folder = ctx.out / OBJECTS_FOLDER
     if folder.is_dir():
@@ -303,26 +397,38 @@ def _isolate(ctx: RunContext) -> StageResult:
     points = read_ply(ctx.out / "cloud.ply")
     result = isolate_objects(points.xyz, points.rgb, config, on_step=lambda name: ctx.progress(None, None, name))
     summary = write_isolation(folder, points, result, config, source="cloud.ply")
-    return StageResult([f"{OBJECTS_FOLDER}/summary.json"], {"eps": eps, "n_objects": len(summary["objects"]),
-                                                            "objects": [o["file"] for o in summary["objects"]]})
+    return StageResult(
+        [f"{OBJECTS_FOLDER}/summary.json"],
+        {"eps": eps, "n_objects": len(summary["objects"]), "objects": [o["file"] for o in summary["objects"]]},
+    )
 
 
 def _remove(ctx: RunContext) -> StageResult:
     """001's removal by words, ConceptFusion-style (``--mode project``): no language head to train."""
+    from nerftwin.device import torch_device
     from nerftwin.io.ply import read_ply
     from nerftwin.semantic.pipeline import remove_from_run, write_removal
     from nerftwin.semantic.relevancy import dictionaries
     from nerftwin.semantic.removal import RemovalConfig
-    from nerftwin.device import torch_device
 
     c = ctx.config
     words = dictionaries("heritage", keep=c.keep, remove=c.remove)
     cloud = read_ply(ctx.out / "cloud.ply")
-    result = remove_from_run(ctx.out / RUN_FOLDER, cloud, words, RemovalConfig(mode="project"), encoder_kind=c.encoder,
-                             encoder_weights=c.encoder_weights, data=ctx.data, device=torch_device(c.device).type,
-                             on_progress=lambda stage, done, total: ctx.progress(done, total, stage))
+    result = remove_from_run(
+        ctx.out / RUN_FOLDER,
+        cloud,
+        words,
+        RemovalConfig(mode="project"),
+        encoder_kind=c.encoder,
+        encoder_weights=c.encoder_weights,
+        data=ctx.data,
+        device=torch_device(c.device).type,
+        on_progress=lambda stage, done, total: ctx.progress(done, total, stage),
+    )
     summary = write_removal(ctx.out / "cleaned.ply", cloud, result, source="cloud.ply")
-    return StageResult(["cleaned.ply", "removal.json"], {k: summary[k] for k in ("n_points", "n_kept", "n_removed", "n_unseen")})
+    return StageResult(
+        ["cleaned.ply", "removal.json"], {k: summary[k] for k in ("n_points", "n_kept", "n_removed", "n_unseen")}
+    )
 
 
 # ------------------------------------------------------------------------------------------- meshes
@@ -330,7 +436,9 @@ def _mesh_config(ctx: RunContext):  # noqa: ANN202
     from nerftwin.export.mesh import MeshConfig
 
     c = ctx.config
-    return MeshConfig(resolution=c.mesh_resolution, texture=bool(c.texture), target_faces=c.target_faces, largest_component=True)
+    return MeshConfig(
+        resolution=c.mesh_resolution, texture=bool(c.texture), target_faces=c.target_faces, largest_component=True
+    )
 
 
 def object_density(ckpt, xyz: np.ndarray, margin: float, radius: float):  # noqa: ANN001, ANN201
@@ -366,7 +474,9 @@ def _meshes(ctx: RunContext) -> StageResult:
     config = _mesh_config(ctx)
     suffix = ctx.config.mesh_format
     ctx.progress(None, None, "meshing the whole scene")
-    scene_config = dataclasses.replace(config, resolution=max(config.resolution, 256), texture=False, largest_component=False)
+    scene_config = dataclasses.replace(
+        config, resolution=max(config.resolution, 256), texture=False, largest_component=False
+    )
     mesh, level = export_mesh(ckpt, scene_config)
     write_mesh(ctx.out / f"mesh.{suffix}", mesh)
     outputs = [f"mesh.{suffix}"]
@@ -380,7 +490,9 @@ def _meshes(ctx: RunContext) -> StageResult:
             ctx.progress(k, len(objects), f"meshing {item['file']}")
             xyz = read_ply(ctx.out / OBJECTS_FOLDER / item["file"]).xyz.astype(np.float64)
             extent = float(np.max(xyz.max(axis=0) - xyz.min(axis=0)))
-            density, (lo, hi) = object_density(ckpt, xyz, margin=0.5 * eps, radius=max(0.5 * eps, 3 * extent / config.resolution))
+            density, (lo, hi) = object_density(
+                ckpt, xyz, margin=0.5 * eps, radius=max(0.5 * eps, 3 * extent / config.resolution)
+            )
             try:
                 if not (lo < hi).all():
                     raise InputError("the object lies outside the scene box the field was trained in")
@@ -429,20 +541,61 @@ def _posed_input(ctx: RunContext) -> list[Path]:
 
 
 STAGE_LIST: tuple[Stage, ...] = (
-    Stage("frames", (), _config_subset("num_frames", "max_size", "drop_misaligned"), _has_images_to_pose, _frames,
-          external=lambda ctx: [ctx.input]),
-    Stage("poses", ("frames",),
-          _poses_options, _has_images_to_pose, _poses),
-    Stage("scale", ("poses",), _config_subset("marker_size"), lambda ctx: ctx.config.marker_size is not None, _scale,
-          external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else []),
+    Stage(
+        "frames",
+        (),
+        _config_subset("num_frames", "max_size", "drop_misaligned"),
+        _has_images_to_pose,
+        _frames,
+        external=lambda ctx: [ctx.input],
+    ),
+    Stage("poses", ("frames",), _poses_options, _has_images_to_pose, _poses),
+    Stage(
+        "scale",
+        ("poses",),
+        _config_subset("marker_size"),
+        lambda ctx: ctx.config.marker_size is not None,
+        _scale,
+        external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else [],
+    ),
     Stage("masks", ("poses", "scale"), _config_subset("masks"), lambda ctx: ctx.config.masks, _masks),
-    Stage("train", ("poses", "scale", "masks"), _train_options, lambda ctx: True, _train, external=_posed_input, budget=_train_budget),
+    Stage(
+        "train",
+        ("poses", "scale", "masks"),
+        _train_options,
+        lambda ctx: True,
+        _train,
+        external=_posed_input,
+        budget=_train_budget,
+    ),
     Stage("eval", ("train",), _config_subset("lpips_weights"), lambda ctx: True, _eval),
     Stage("cloud", ("train",), _config_subset("num_points", "min_accumulation", "seed"), lambda ctx: True, _cloud),
-    Stage("isolate", ("cloud",), _config_subset("eps", "eps_density", "min_points", "objects", "drop_on_planes", "seed"), lambda ctx: ctx.config.objects_step == "isolate", _isolate),
-    Stage("remove", ("cloud",), _config_subset("keep", "remove", "encoder", "encoder_weights"), lambda ctx: ctx.config.objects_step == "remove", _remove),
-    Stage("meshes", ("train", "isolate"), _config_subset("mesh_resolution", "mesh_format", "texture", "target_faces", "objects_step"),
-          lambda ctx: True, _meshes),
-    Stage("report", ("frames", "poses", "train", "eval", "cloud", "isolate", "remove", "meshes"), lambda ctx: {},
-          lambda ctx: ctx.config.report, _report),
+    Stage(
+        "isolate",
+        ("cloud",),
+        _config_subset("eps", "eps_density", "min_points", "objects", "drop_on_planes", "seed"),
+        lambda ctx: ctx.config.objects_step == "isolate",
+        _isolate,
+    ),
+    Stage(
+        "remove",
+        ("cloud",),
+        _config_subset("keep", "remove", "encoder", "encoder_weights"),
+        lambda ctx: ctx.config.objects_step == "remove",
+        _remove,
+    ),
+    Stage(
+        "meshes",
+        ("train", "isolate"),
+        _config_subset("mesh_resolution", "mesh_format", "texture", "target_faces", "objects_step"),
+        lambda ctx: True,
+        _meshes,
+    ),
+    Stage(
+        "report",
+        ("frames", "poses", "train", "eval", "cloud", "isolate", "remove", "meshes"),
+        lambda ctx: {},
+        lambda ctx: ctx.config.report,
+        _report,
+    ),
 )

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from nerftwin.errors import InputError
 from nerftwin.cameras import look_at
+from nerftwin.errors import InputError
 
 
 @dataclass
@@ -52,11 +52,15 @@ def plan_capture(bbox_min: np.ndarray, bbox_max: np.ndarray, config: CaptureConf
     if not (bbox_min < bbox_max).all():
         raise InputError("bbox min must be below max on every axis")
     if config.longitudes < 1 or config.latitudes < 1:
-        raise InputError(f"--longitudes and --latitudes must each be at least 1, got {config.longitudes} and {config.latitudes}")
+        raise InputError(
+            f"--longitudes and --latitudes must each be at least 1, got {config.longitudes} and {config.latitudes}"
+        )
     lo, hi = config.lat_range
     if not -90 < lo <= hi < 90:
         raise InputError(f"latitude range must lie strictly inside (-90, 90) with low <= high, got {config.lat_range}")
-    radius = config.radius if config.radius is not None else capture_radius(bbox_min, bbox_max, config.fov_deg, config.fill)
+    radius = (
+        config.radius if config.radius is not None else capture_radius(bbox_min, bbox_max, config.fov_deg, config.fill)
+    )
     if radius <= 0:
         raise InputError(f"radius must be positive, got {radius}")
     centre = 0.5 * (bbox_min + bbox_max)
@@ -67,8 +71,14 @@ def plan_capture(bbox_min: np.ndarray, bbox_max: np.ndarray, config: CaptureConf
         for lon in lons:
             la, lo_ = np.deg2rad(lat), np.deg2rad(lon)
             eye = centre + radius * np.array([np.cos(la) * np.cos(lo_), np.cos(la) * np.sin(lo_), np.sin(la)])
-            poses.append({"name": f"capture_{len(poses):03d}", "longitude_deg": float(lon), "latitude_deg": float(lat),
-                          "transform_matrix": look_at(eye, centre).tolist()})
+            poses.append(
+                {
+                    "name": f"capture_{len(poses):03d}",
+                    "longitude_deg": float(lon),
+                    "latitude_deg": float(lat),
+                    "transform_matrix": look_at(eye, centre).tolist(),
+                }
+            )
     return {
         "convention": "opengl camera-to-world, world z up",
         "bbox_min": bbox_min.tolist(),

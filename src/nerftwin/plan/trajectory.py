@@ -107,7 +107,11 @@ def plan_contact(grid: DensityGrid, config: ContactConfig = ContactConfig(), for
     points = occupied_points(grid, config.threshold)
     centroid, axes, values = principal_axes(points)
     variance = float(values.sum())
-    limit = config.max_variance if config.max_variance is not None else config.dust_ratio * uniform_box_variance(grid.bbox_min, grid.bbox_max)
+    limit = (
+        config.max_variance
+        if config.max_variance is not None
+        else config.dust_ratio * uniform_box_variance(grid.bbox_min, grid.bbox_max)
+    )
     if variance > limit and not force:
         raise DustError(
             f"the {len(points)} occupied points have variance {variance:.4g} > {limit:.4g}: the field is full of floaters "

@@ -81,8 +81,11 @@ class SceneFrame:
 
     def _ndc_factors(self) -> tuple[float, float, float]:
         ndc = self.ndc
-        return (2.0 * float(ndc["fx"]) / float(ndc["width"]), 2.0 * float(ndc["fy"]) / float(ndc["height"]),
-                float(ndc["near"]))
+        return (
+            2.0 * float(ndc["fx"]) / float(ndc["width"]),
+            2.0 * float(ndc["fy"]) / float(ndc["height"]),
+            float(ndc["near"]),
+        )
 
     @property
     def world_to_model(self) -> np.ndarray:
@@ -145,12 +148,17 @@ class SceneFrame:
         oz = np.minimum(o[:, 2], -1e-9)
         extent = self._extent()
         o_ndc = np.stack([-ax * o[:, 0] / oz, -ay * o[:, 1] / oz, 1.0 + 2.0 * near / oz], axis=1) * extent
-        d_ndc = np.stack([-ax * (d[:, 0] / dz - o[:, 0] / oz), -ay * (d[:, 1] / dz - o[:, 1] / oz), -2.0 * near / oz],
-                         axis=1) * extent
+        d_ndc = (
+            np.stack(
+                [-ax * (d[:, 0] / dz - o[:, 0] / oz), -ay * (d[:, 1] / dz - o[:, 1] / oz), -2.0 * near / oz], axis=1
+            )
+            * extent
+        )
         return o_ndc, d_ndc / np.linalg.norm(d_ndc, axis=-1, keepdims=True)
 
-    def distances_to_world(self, origins_world: np.ndarray, origins: np.ndarray, directions: np.ndarray,
-                           t: np.ndarray) -> np.ndarray:
+    def distances_to_world(
+        self, origins_world: np.ndarray, origins: np.ndarray, directions: np.ndarray, t: np.ndarray
+    ) -> np.ndarray:
         """(N,) model-frame distances ``t`` along model rays (origins, directions (N, 3)) → world distances
         from the world ray origins (N, 3) (NDC frames: through the world point; inf beyond the far face)."""
         if not self.is_ndc:
@@ -195,8 +203,7 @@ class SceneFrame:
     def from_dict(cls, data: dict[str, Any]) -> "SceneFrame":
         """Inverse of ``to_dict``."""
         keys = ("center", "scale", "box_min", "box_max", "contraction", "bounds", "near_plane", "far_plane", "spacing")
-        return cls(**{k: data[k] for k in keys}, choice=dict(data.get("choice") or {}),
-                   ndc=dict(data.get("ndc") or {}))
+        return cls(**{k: data[k] for k in keys}, choice=dict(data.get("choice") or {}), ndc=dict(data.get("ndc") or {}))
 
 
 def make_frame(
@@ -238,7 +245,9 @@ def make_frame(
         center = box.mean(axis=0)
         scale = 1.0 / float((box[1] - box[0]).max() / 2.0)
         kind = "none" if contraction == "auto" else contraction
-        frame = SceneFrame(center, scale, (box[0] - center) * scale, (box[1] - center) * scale, kind, "box", near_plane, far_plane)
+        frame = SceneFrame(
+            center, scale, (box[0] - center) * scale, (box[1] - center) * scale, kind, "box", near_plane, far_plane
+        )
         if kind != "none":
             frame.bounds, frame.spacing = "planes", "piecewise"
         return frame
@@ -260,7 +269,9 @@ def make_frame(
         raise InputError("cannot bound the scene: all cameras are at one point and the data set gives no scene box")
     scale = 1.0 / half
     kind = "linf" if contraction == "auto" else contraction
-    frame = SceneFrame(center, scale, (lo - center) * scale, (hi - center) * scale, kind, "planes", near_plane, far_plane, "piecewise")
+    frame = SceneFrame(
+        center, scale, (lo - center) * scale, (hi - center) * scale, kind, "planes", near_plane, far_plane, "piecewise"
+    )
     if kind == "none":
         frame.bounds, frame.spacing = "box", "linear"
     return frame
@@ -299,13 +310,22 @@ def ndc_frame(cameras_c2w: np.ndarray, near_far: np.ndarray, camera: tuple[float
     far = 1.1 * float(bounds[:, 1].max()) * scale
     fx, fy, width, height = camera
     extent = np.array([1.0, float(height) / float(width), NDC_DEPTH_EXTENT])
-    ndc = {"rotation": rotation.tolist(), "fx": float(fx), "fy": float(fy), "width": int(width), "height": int(height),
-           "near": 1.0, "far": far, "extent": extent.tolist()}
-    frame = SceneFrame(c2w[:, :3, 3].mean(axis=0), scale, -extent, extent, "none", "box", 0.0, 1000.0, "linear",
-                       ndc=ndc)
+    ndc = {
+        "rotation": rotation.tolist(),
+        "fx": float(fx),
+        "fy": float(fy),
+        "width": int(width),
+        "height": int(height),
+        "near": 1.0,
+        "far": far,
+        "extent": extent.tolist(),
+    }
+    frame = SceneFrame(
+        c2w[:, :3, 3].mean(axis=0), scale, -extent, extent, "none", "box", 0.0, 1000.0, "linear", ndc=ndc
+    )
     # widen x and y to every camera's view (the reference camera's frustum is NDC's ±1): image corners at both bounds
-    from nerftwin.scene.bounds import frustum_corners
     from nerftwin.cameras import Cameras
+    from nerftwin.scene.bounds import frustum_corners
 
     views = Cameras(c2w, fx, fy, width / 2.0, height / 2.0, int(width), int(height))
     reach = np.abs(frame.points_to_model(frustum_corners(views, bounds))[:, :2]) / extent[:2]

@@ -7,9 +7,9 @@ from typing import Callable
 import numpy as np
 import torch
 
-from nerftwin.render.model import RadianceModel
-from nerftwin.render.frame import SceneFrame
 from nerftwin.cameras import Cameras
+from nerftwin.render.frame import SceneFrame
+from nerftwin.render.model import RadianceModel
 from nerftwin.scene.rays import camera_rays, pixel_centres
 
 IMAGE_KEYS = ("rgb", "depth", "depth_median", "depth_spread", "accumulation")
@@ -41,7 +41,9 @@ def render_rays_chunked(
         for start in range(0, len(origins), chunk):
             o, d = origins[start : start + chunk], directions[start : start + chunk]
             near, far = frame.near_far(o, d)
-            out = model.render_rays(o, d, near, far, background[None, :].expand(len(o), 3), spacing=frame.spacing, perturb=False)
+            out = model.render_rays(
+                o, d, near, far, background[None, :].expand(len(o), 3), spacing=frame.spacing, perturb=False
+            )
             for k in keys:
                 parts[k].append(out[k])
     finally:
@@ -66,8 +68,12 @@ def render_camera(
     """
     h, w = int(cameras.height[index]), int(cameras.width[index])
     out = render_pixels(model, frame, cameras, index, background, None, chunk)
-    return {"rgb": out["rgb"].reshape(h, w, 3), "depth": out["depth"].reshape(h, w), "depth_median": out["depth_median"].reshape(h, w),
-            "accumulation": out["accumulation"].reshape(h, w)}
+    return {
+        "rgb": out["rgb"].reshape(h, w, 3),
+        "depth": out["depth"].reshape(h, w),
+        "depth_median": out["depth_median"].reshape(h, w),
+        "accumulation": out["accumulation"].reshape(h, w),
+    }
 
 
 def render_pixels(
@@ -92,14 +98,24 @@ def render_pixels(
     origins, directions = frame.rays_to_model(world_origins, world_directions)
     o = torch.as_tensor(origins, dtype=torch.float32, device=device)
     d = torch.as_tensor(directions, dtype=torch.float32, device=device)
-    out = {k: v.cpu().numpy().astype(np.float32) for k, v in render_rays_chunked(model, frame, o, d, background, chunk).items()}
+    out = {
+        k: v.cpu().numpy().astype(np.float32)
+        for k, v in render_rays_chunked(model, frame, o, d, background, chunk).items()
+    }
+
     def world(t: np.ndarray) -> np.ndarray:
         return frame.distances_to_world(world_origins, origins, directions, t).astype(np.float32)
+
     median = world(out["depth_median"])
     if frame.is_ndc:
         spread = np.abs(world(out["depth_median"] + out["depth_spread"]) - median)
     else:
         spread = out["depth_spread"] / frame.scale
     spread = np.where(np.isfinite(spread), spread, np.inf).astype(np.float32)
-    return {"rgb": np.clip(out["rgb"], 0.0, 1.0), "depth": world(out["depth"]), "depth_median": median,
-            "depth_spread": spread, "accumulation": out["accumulation"]}
+    return {
+        "rgb": np.clip(out["rgb"], 0.0, 1.0),
+        "depth": world(out["depth"]),
+        "depth_median": median,
+        "depth_spread": spread,
+        "accumulation": out["accumulation"],
+    }

@@ -17,7 +17,9 @@ SPACINGS = ("linear", "disparity", "piecewise")
 half out to the far plane, for unbounded, contracted scenes."""
 
 
-def ray_aabb(origins: torch.Tensor, directions: torch.Tensor, box_min: torch.Tensor, box_max: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def ray_aabb(
+    origins: torch.Tensor, directions: torch.Tensor, box_min: torch.Tensor, box_max: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Entry and exit distances of rays through an axis-aligned box (slab method).
 
     Args:
@@ -52,7 +54,9 @@ def _spaced(near: torch.Tensor, far: torch.Tensor, u: torch.Tensor, spacing: str
     raise InputError(f"spacing must be one of {', '.join(SPACINGS)}, got {spacing!r}")
 
 
-def _stratified_unit(r: int, n_samples: int, like: torch.Tensor, perturb: bool, generator: torch.Generator | None) -> torch.Tensor:
+def _stratified_unit(
+    r: int, n_samples: int, like: torch.Tensor, perturb: bool, generator: torch.Generator | None
+) -> torch.Tensor:
     """(r, n_samples) positions in [0, 1): bin k's centre, or a uniform draw in bin k when ``perturb``."""
     base = torch.arange(n_samples, dtype=like.dtype, device=like.device)
     if perturb:

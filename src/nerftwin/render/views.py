@@ -9,13 +9,15 @@ from typing import Callable
 
 import numpy as np
 
+from nerftwin.cameras import Cameras, look_at
 from nerftwin.errors import InputError
 from nerftwin.io.images import write_image
 from nerftwin.io.video import write_video
-from nerftwin.cameras import Cameras, look_at
 
 
-def orbit_cameras(cameras: Cameras, center: np.ndarray, n_views: int, elevation_deg: float | None = None, radius: float | None = None) -> Cameras:
+def orbit_cameras(
+    cameras: Cameras, center: np.ndarray, n_views: int, elevation_deg: float | None = None, radius: float | None = None
+) -> Cameras:
     """``n_views`` cameras on a circle around ``center``, looking at it, with the data set's intrinsics.
 
     The up axis is the mean of the data-set cameras' up vectors (world z for a level capture);
@@ -36,7 +38,9 @@ def orbit_cameras(cameras: Cameras, center: np.ndarray, n_views: int, elevation_
     if radius is None:
         radius = float(np.linalg.norm(offsets, axis=1).mean())
     if elevation_deg is None:
-        elevation = float(np.arcsin(np.clip(heights / np.maximum(np.linalg.norm(offsets, axis=1), 1e-12), -1, 1)).mean())
+        elevation = float(
+            np.arcsin(np.clip(heights / np.maximum(np.linalg.norm(offsets, axis=1), 1e-12), -1, 1)).mean()
+        )
     else:
         elevation = np.deg2rad(elevation_deg)
     first = offsets[0] - heights[0] * up
@@ -50,7 +54,17 @@ def orbit_cameras(cameras: Cameras, center: np.ndarray, n_views: int, elevation_
         eye = center + radius * (np.cos(elevation) * (np.cos(a) * e1 + np.sin(a) * e2) + np.sin(elevation) * up)
         poses.append(look_at(eye, center, up))
     i = 0
-    return Cameras(np.stack(poses), cameras.fx[i], cameras.fy[i], cameras.cx[i], cameras.cy[i], cameras.width[i], cameras.height[i], cameras.distortion[i], cameras.camera_model)
+    return Cameras(
+        np.stack(poses),
+        cameras.fx[i],
+        cameras.fy[i],
+        cameras.cx[i],
+        cameras.cy[i],
+        cameras.width[i],
+        cameras.height[i],
+        cameras.distortion[i],
+        cameras.camera_model,
+    )
 
 
 def colourise_depth(depth: np.ndarray, lo: float, hi: float, accumulation: np.ndarray | None = None) -> np.ndarray:
@@ -105,7 +119,9 @@ def write_views(
     return RenderedViews(out, out if depth else None, len(frames))
 
 
-def render_views(checkpoint, cameras: Cameras, on_view: Callable[[int, int], None] | None = None, chunk: int = 8192) -> list[dict[str, np.ndarray]]:
+def render_views(
+    checkpoint, cameras: Cameras, on_view: Callable[[int, int], None] | None = None, chunk: int = 8192
+) -> list[dict[str, np.ndarray]]:
     """Render every camera of ``cameras`` (world frame) from a loaded ``train.checkpoint.Checkpoint``."""
     from nerftwin.render.renderer import render_camera
 

@@ -46,7 +46,9 @@ def expected_depth(weights: torch.Tensor, t: torch.Tensor, near: torch.Tensor, f
     return torch.minimum(torch.maximum(depth, near), far)
 
 
-def _first_reaching(cumulative: torch.Tensor, level: torch.Tensor | float, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _first_reaching(
+    cumulative: torch.Tensor, level: torch.Tensor | float, t: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """t of the first sample whose accumulated weight reaches ``level`` (R,), and whether any does (R,).
 
     cumulative, t: (R, S); level: a scalar or (R, 1).

@@ -69,15 +69,23 @@ def frames_section(run: RunFolder, video_thumbnails: bool = True) -> Section:
     """Thumbnails of kept and dropped frames and a table of every candidate with its measurements and reason."""
     doc = run.json("frames.json")
     if not isinstance(doc, dict) or not isinstance(doc.get("frames"), list):
-        return Section("frames", "Frames", note("no frames.json: the frames stage did not run (posed data or photos given directly)"), False)
+        return Section(
+            "frames",
+            "Frames",
+            note("no frames.json: the frames stage did not run (posed data or photos given directly)"),
+            False,
+        )
     records = [r for r in doc["frames"] if isinstance(r, dict)]
     kept = [r for r in records if r.get("kept")]
     dropped = [r for r in records if not r.get("kept")]
     reasons: dict[str, int] = {}
     for r in dropped:
         reasons[str(r.get("reason"))] = reasons.get(str(r.get("reason")), 0) + 1
-    parts = [f"<p>{len(kept)} of {len(records)} candidate frames kept from <code>{esc(doc.get('source', '?'))}</code>"
-             + (f"; dropped: {esc(', '.join(f'{n} {reason}' for reason, n in reasons.items()))}" if reasons else "") + ".</p>"]
+    parts = [
+        f"<p>{len(kept)} of {len(records)} candidate frames kept from <code>{esc(doc.get('source', '?'))}</code>"
+        + (f"; dropped: {esc(', '.join(f'{n} {reason}' for reason, n in reasons.items()))}" if reasons else "")
+        + ".</p>"
+    ]
     picks = np.unique(np.linspace(0, len(kept) - 1, min(len(kept), MAX_THUMBS)).round().astype(int)) if kept else []
     thumbs = []
     for i in picks:
@@ -87,7 +95,10 @@ def frames_section(run: RunFolder, video_thumbnails: bool = True) -> Section:
         except NerftwinError:
             continue
         thumbs.append(_thumb(uri, Path(str(record.get("file"))).name, False))
-    parts.append("<h3>Kept frames</h3>" + (f'<div class="strip">{"".join(thumbs)}</div>' if thumbs else note("no kept frame image found")))
+    parts.append(
+        "<h3>Kept frames</h3>"
+        + (f'<div class="strip">{"".join(thumbs)}</div>' if thumbs else note("no kept frame image found"))
+    )
     if dropped:
         shown = dropped[:MAX_THUMBS]
         uris = _dropped_images(doc, shown, video_thumbnails)
@@ -98,13 +109,49 @@ def frames_section(run: RunFolder, video_thumbnails: bool = True) -> Section:
                 except NerftwinError:
                     pass
         thumbs = [_thumb(uris[k], f"{_where(r)}: {r.get('reason')}", True) for k, r in enumerate(shown) if k in uris]
-        parts.append("<h3>Dropped frames</h3>" + (f'<div class="strip">{"".join(thumbs)}</div>' if thumbs else note("the dropped frames' source is not at hand, so no thumbnails")))
-    header = ["#", "file", "source", "video frame", "time (s)", "sharpness", "misalignment (px)", "exposure", "kept", "reason"]
-    rows = [[i, r.get("file") or "", r.get("source", ""), r.get("video_frame"), r.get("time_s"), r.get("sharpness"), r.get("misalignment"),
-             r.get("exposure"), bool(r.get("kept")), r.get("reason") or ""] for i, r in enumerate(records)]
-    parts.append("<h3>Every candidate</h3>" + table(header, rows, ["" if r.get("kept") else "dropped" for r in records], scroll=True))
+        parts.append(
+            "<h3>Dropped frames</h3>"
+            + (
+                f'<div class="strip">{"".join(thumbs)}</div>'
+                if thumbs
+                else note("the dropped frames' source is not at hand, so no thumbnails")
+            )
+        )
+    header = [
+        "#",
+        "file",
+        "source",
+        "video frame",
+        "time (s)",
+        "sharpness",
+        "misalignment (px)",
+        "exposure",
+        "kept",
+        "reason",
+    ]
+    rows = [
+        [
+            i,
+            r.get("file") or "",
+            r.get("source", ""),
+            r.get("video_frame"),
+            r.get("time_s"),
+            r.get("sharpness"),
+            r.get("misalignment"),
+            r.get("exposure"),
+            bool(r.get("kept")),
+            r.get("reason") or "",
+        ]
+        for i, r in enumerate(records)
+    ]
+    parts.append(
+        "<h3>Every candidate</h3>"
+        + table(header, rows, ["" if r.get("kept") else "dropped" for r in records], scroll=True)
+    )
     if run.exists("frames.png"):
-        parts.append(figure(image_file_uri(run.path("frames.png"), 1100), "sharpness and misalignment over time (frames.png)"))
+        parts.append(
+            figure(image_file_uri(run.path("frames.png"), 1100), "sharpness and misalignment over time (frames.png)")
+        )
     return Section("frames", "Frames", "".join(parts))
 
 
@@ -133,16 +180,21 @@ def cameras_section(run: RunFolder) -> Section:
     checks = [c for c in poses.get("checks", []) if isinstance(c, dict)] if isinstance(poses, dict) else []
     flagged_names = list(dict.fromkeys(str(name) for c in checks for name in c.get("flagged", []) or []))
     by_name = {Path(p).name: k for k, p in enumerate(data.image_paths)}
-    flagged = np.array(sorted({by_name[Path(n).name] for n in flagged_names if Path(n).name in by_name}),
-                       dtype=np.int64)
-    text = f"{len(cameras)} cameras" + (f" and {len(points):,} sparse points (sparse_pc.ply)" if points is not None
-                                        else " (no sparse_pc.ply)")
+    flagged = np.array(
+        sorted({by_name[Path(n).name] for n in flagged_names if Path(n).name in by_name}), dtype=np.int64
+    )
+    text = f"{len(cameras)} cameras" + (
+        f" and {len(points):,} sparse points (sparse_pc.ply)" if points is not None else " (no sparse_pc.ply)"
+    )
     text += f"; {len(flagged)} flagged by the pose verification (red)" if len(flagged) else ""
     plot = figure(figure_uri(plot_cameras(cameras, test, points, colours, flagged), dpi=90), text)
-    rows: list[list[Any]] = [["cameras", len(cameras)], ["camera model", cameras.camera_model],
-                             ["image size (px)", f"{int(cameras.width[0])} × {int(cameras.height[0])}"],
-                             ["focal length (px)", f"{cameras.fx[0]:.1f}, {cameras.fy[0]:.1f}"],
-                             ["metric", "unknown" if data.metric is None else str(data.metric).lower()]]
+    rows: list[list[Any]] = [
+        ["cameras", len(cameras)],
+        ["camera model", cameras.camera_model],
+        ["image size (px)", f"{int(cameras.width[0])} × {int(cameras.height[0])}"],
+        ["focal length (px)", f"{cameras.fx[0]:.1f}, {cameras.fy[0]:.1f}"],
+        ["metric", "unknown" if data.metric is None else str(data.metric).lower()],
+    ]
     centres = cameras.c2w[:, :3, 3]
     if len(cameras) > 1:
         rows.append(["camera path length", float(np.linalg.norm(np.diff(centres, axis=0), axis=1).sum())])
@@ -150,8 +202,12 @@ def cameras_section(run: RunFolder) -> Section:
         rows.extend([f"poses: {k}", v] for k, v in poses.items() if not isinstance(v, (dict, list)))
     parts = [verification_html(poses if isinstance(poses, dict) else None, checks, flagged_names)]
     parts.append(f'<div class="grid">{plot}<div>{table(["property", "value"], rows)}</div></div>')
-    parts.append(caption("Frustums at the camera centres, looking down their −z axis (OpenGL); blue: training, "
-                         "orange: held out" + (", red: flagged by the pose verification." if len(flagged) else ".")))
+    parts.append(
+        caption(
+            "Frustums at the camera centres, looking down their −z axis (OpenGL); blue: training, "
+            "orange: held out" + (", red: flagged by the pose verification." if len(flagged) else ".")
+        )
+    )
     if checks:
         header = ["check", "result", "value", "limit", "flagged frames", "message"]
         classes = ["" if c.get("passed", True) or c.get("skipped") else "dropped" for c in checks]
@@ -178,18 +234,25 @@ def verification_html(poses: dict | None, checks: list[dict], flagged: list[str]
     verdict = str(poses.get("verdict"))
     ran = [c for c in checks if not c.get("skipped")]
     if verdict == "ok":
-        return f"<p>Pose verdict: <b>ok</b> ({sum(bool(c.get('passed')) for c in ran)} of {len(ran)} checks passed, " \
-               f"{len(checks) - len(ran)} without data).</p>"
+        return (
+            f"<p>Pose verdict: <b>ok</b> ({sum(bool(c.get('passed')) for c in ran)} of {len(ran)} checks passed, "
+            f"{len(checks) - len(ran)} without data).</p>"
+        )
     if verdict == "repaired":
         repair = poses.get("repair") or {}
         first = next(iter(repair.get("attempts") or []), {})
-        return (f"<p>Pose verdict: <b>repaired</b>: the first reconstruction did not verify "
-                f"({esc(', '.join(first.get('failed_checks') or []))}); repair attempt "
-                f"<b>{esc(str(repair.get('attempt')))}</b> did ({sum(bool(c.get('passed')) for c in ran)} of "
-                f"{len(ran)} checks passed, {len(checks) - len(ran)} without data).</p>")
+        return (
+            f"<p>Pose verdict: <b>repaired</b>: the first reconstruction did not verify "
+            f"({esc(', '.join(first.get('failed_checks') or []))}); repair attempt "
+            f"<b>{esc(str(repair.get('attempt')))}</b> did ({sum(bool(c.get('passed')) for c in ran)} of "
+            f"{len(ran)} checks passed, {len(checks) - len(ran)} without data).</p>"
+        )
     reasons = [str(r) for r in poses.get("reasons", []) or []]
-    accepted = (" — kept with <code>--accept-suspect</code>; the twin may be wrong where the flagged frames point"
-                if poses.get("accepted") else "")
+    accepted = (
+        " — kept with <code>--accept-suspect</code>; the twin may be wrong where the flagged frames point"
+        if poses.get("accepted")
+        else ""
+    )
     text = f'<p class="bad">Pose verdict: <b>{esc(verdict)}</b>{accepted}.</p>'
     if reasons:
         text += "<ul>" + "".join(f"<li>{esc(r)}</li>" for r in reasons) + "</ul>"

@@ -25,16 +25,27 @@ def training_section(run: RunFolder) -> Section:
         return Section("training", "Training", note("no run/ folder: the field was not trained"), False)
     parts = []
     if run.exists("run/curves.png"):
-        parts.append(figure(image_file_uri(run.path("run/curves.png"), 1100), "loss and PSNR of the training batches (run/curves.png)"))
+        parts.append(
+            figure(
+                image_file_uri(run.path("run/curves.png"), 1100),
+                "loss and PSNR of the training batches (run/curves.png)",
+            )
+        )
     else:
         parts.append(note("no run/curves.png"))
     rows: list[list[Any]] = []
     if isinstance(config, dict):
-        rows += [["model", config.get("model", "?")], ["steps", config.get("step")], ["training time (s)", config.get("elapsed_s")],
-                 ["images", config.get("n_images")]]
+        rows += [
+            ["model", config.get("model", "?")],
+            ["steps", config.get("step")],
+            ["training time (s)", config.get("elapsed_s")],
+            ["images", config.get("n_images")],
+        ]
     if log:
         last = log[-1]
-        rows += [[f"last logged {key}", last[key]] for key in ("step", "loss", "psnr", "lr") if is_number(last.get(key))]
+        rows += [
+            [f"last logged {key}", last[key]] for key in ("step", "loss", "psnr", "lr") if is_number(last.get(key))
+        ]
     tables = [f"<div><h3>Run</h3>{table(['property', 'value'], rows)}</div>"] if rows else []
     for key, title in (("train_config", "Training settings"), ("model_config", "Model settings")):
         if isinstance(config, dict) and isinstance(config.get(key), dict):
@@ -58,8 +69,16 @@ def views_section(run: RunFolder) -> Section:
     parts = []
     for path in panels[:MAX_VIEWS]:
         entry = per_image.get(path.name, {})
-        scores = ", ".join(f"{key.upper()} {entry[key]:.{2 if key == 'psnr' else 3}f}" for key in ("psnr", "ssim", "lpips") if is_number(entry.get(key)))
-        label = f"{path.name}" + (f" ({entry.get('file')})" if entry.get("file") else "") + (f": {scores}" if scores else "")
+        scores = ", ".join(
+            f"{key.upper()} {entry[key]:.{2 if key == 'psnr' else 3}f}"
+            for key in ("psnr", "ssim", "lpips")
+            if is_number(entry.get(key))
+        )
+        label = (
+            f"{path.name}"
+            + (f" ({entry.get('file')})" if entry.get("file") else "")
+            + (f": {scores}" if scores else "")
+        )
         parts.append(_panel(path, label))
     if len(panels) > MAX_VIEWS:
         parts.append(note(f"{len(panels) - MAX_VIEWS} more views in run/eval/ not shown"))
@@ -90,8 +109,10 @@ def metrics_section(run: RunFolder) -> Section:
             rows.append([key.upper(), value["mean"], value.get("std"), unit])
         else:
             rows.append([key.upper(), "—", "—", doc.get(f"{key}_reason", "not measured")])
-    parts = [f"<p>split <b>{_text(doc.get('split'))}</b>, {_text(doc.get('n_images'))} images, model {_text(doc.get('model'))} at step {_text(doc.get('step'))}.</p>",
-             table(["metric", "mean", "std", "unit / note"], rows)]
+    parts = [
+        f"<p>split <b>{_text(doc.get('split'))}</b>, {_text(doc.get('n_images'))} images, model {_text(doc.get('model'))} at step {_text(doc.get('step'))}.</p>",
+        table(["metric", "mean", "std", "unit / note"], rows),
+    ]
     if isinstance(doc.get("per_image"), list) and doc["per_image"]:
         parts.append("<h3>Per image</h3>" + records_table([e for e in doc["per_image"] if isinstance(e, dict)]))
     return Section("metrics", "Image metrics", "".join(parts))

@@ -39,7 +39,12 @@ def mesh_preview(path: Path, title: str) -> tuple[str, dict[str, Any]]:
     if len(mesh.faces) == 0:
         raise NerftwinError(f"{path.name} holds no faces")
     info = {"faces": len(mesh.faces), "vertices": len(mesh.vertices), "watertight": bool(mesh.is_watertight)}
-    fig = plot_mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), mesh_face_colours(mesh), f"{title}: {len(mesh.faces):,} faces")
+    fig = plot_mesh(
+        np.asarray(mesh.vertices),
+        np.asarray(mesh.faces),
+        mesh_face_colours(mesh),
+        f"{title}: {len(mesh.faces):,} faces",
+    )
     return figure_uri(fig, PREVIEW_DPI), info
 
 
@@ -57,7 +62,12 @@ def exports_section(run: RunFolder) -> Section:
     items = [("cloud", "cloud.ply", "scene cloud"), ("mesh", "mesh.glb", "scene mesh")]
     present = [(k, f, t) for k, f, t in items if run.exists(f)]
     if not present:
-        return Section("exports", "Scene cloud and mesh", note("no cloud.ply or mesh.glb: run `nerftwin export cloud|mesh RUN`"), False)
+        return Section(
+            "exports",
+            "Scene cloud and mesh",
+            note("no cloud.ply or mesh.glb: run `nerftwin export cloud|mesh RUN`"),
+            False,
+        )
     figures, rows = [], []
     for kind, name, title in present:
         markup, info = _preview(kind, run.path(name), title)
@@ -73,18 +83,37 @@ def exports_section(run: RunFolder) -> Section:
 def isolation_section(run: RunFolder) -> Section:
     """The HSV histograms with the backdrop thresholds, the clusters picture and the isolation settings."""
     summary = run.json("objects/summary.json")
-    pictures = [(name, text) for name, text in (("objects/hsv.png", "H, S, V histograms with the backdrop range removed (objects/hsv.png)"),
-                                                 ("objects/clusters.png", "DBSCAN clusters: the objects found (objects/clusters.png)")) if run.exists(name)]
+    pictures = [
+        (name, text)
+        for name, text in (
+            ("objects/hsv.png", "H, S, V histograms with the backdrop range removed (objects/hsv.png)"),
+            ("objects/clusters.png", "DBSCAN clusters: the objects found (objects/clusters.png)"),
+        )
+        if run.exists(name)
+    ]
     if not isinstance(summary, dict) and not pictures:
-        return Section("isolation", "Isolation: colour and clusters", note("no objects/ folder: run `nerftwin isolate CLOUD -o OUT/objects`"), False)
+        return Section(
+            "isolation",
+            "Isolation: colour and clusters",
+            note("no objects/ folder: run `nerftwin isolate CLOUD -o OUT/objects`"),
+            False,
+        )
     parts = [figure(image_file_uri(run.path(name), 1200), text) for name, text in pictures]
     if isinstance(summary, dict):
         hsv = summary.get("hsv") if isinstance(summary.get("hsv"), dict) else {}
         rows = [[channel.upper(), *(list(hsv.get(channel) or []) + ["—", "—"])[:2]] for channel in ("h", "s", "v")]
-        colour = ("<div><h3>Backdrop colour</h3>" + table(["channel", "lower", "upper"], rows)
-                  + caption(f"OpenCV scale: H 0–179, S and V 0–255; {'found automatically' if hsv.get('auto') else 'given'}; "
-                            f"{fmt(hsv.get('n_background', '?'))} backdrop-coloured points removed.") + "</div>")
-        parts.append(f'<div class="grid">{colour}<div><h3>Summary</h3>{json_tables(summary, skip=("objects", "config"))}</div></div>')
+        colour = (
+            "<div><h3>Backdrop colour</h3>"
+            + table(["channel", "lower", "upper"], rows)
+            + caption(
+                f"OpenCV scale: H 0–179, S and V 0–255; {'found automatically' if hsv.get('auto') else 'given'}; "
+                f"{fmt(hsv.get('n_background', '?'))} backdrop-coloured points removed."
+            )
+            + "</div>"
+        )
+        parts.append(
+            f'<div class="grid">{colour}<div><h3>Summary</h3>{json_tables(summary, skip=("objects", "config"))}</div></div>'
+        )
     return Section("isolation", "Isolation: colour and clusters", "".join(parts))
 
 
@@ -120,7 +149,9 @@ def objects_section(run: RunFolder) -> Section:
         if isinstance(entry.get("bbox_min"), list) and isinstance(entry.get("bbox_max"), list):
             size = np.asarray(entry["bbox_max"], dtype=float) - np.asarray(entry["bbox_min"], dtype=float)
             rows.append(["bounding box size", size.tolist()])
-        parts.append(f'<div class="object"><h3>{esc(stem)}</h3><div class="grid">{"".join(figures)}<div>{table(["property", "value"], rows)}</div></div></div>')
+        parts.append(
+            f'<div class="object"><h3>{esc(stem)}</h3><div class="grid">{"".join(figures)}<div>{table(["property", "value"], rows)}</div></div></div>'
+        )
     if len(names) > MAX_OBJECTS:
         parts.append(note(f"{len(names) - MAX_OBJECTS} more objects not shown"))
     return Section("objects", "Objects", "".join(parts))
@@ -130,7 +161,9 @@ def removal_section(run: RunFolder) -> Section:
     """Language removal: the cleaned cloud (cleaned.ply) and what removal.json says."""
     doc = run.json("removal.json")
     if doc is None and not run.exists("cleaned.ply"):
-        return Section("removal", "Removal by words", note("no removal.json or cleaned.ply: `nerftwin remove` did not run"), False)
+        return Section(
+            "removal", "Removal by words", note("no removal.json or cleaned.ply: `nerftwin remove` did not run"), False
+        )
     parts = []
     if run.exists("cleaned.ply"):
         markup, _ = _preview("cloud", run.path("cleaned.ply"), "cleaned cloud")

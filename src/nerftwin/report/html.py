@@ -85,13 +85,17 @@ def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def table(header: Sequence[str], rows: Iterable[Sequence[Any]], row_classes: Sequence[str] | None = None, scroll: bool = False) -> str:
+def table(
+    header: Sequence[str], rows: Iterable[Sequence[Any]], row_classes: Sequence[str] | None = None, scroll: bool = False
+) -> str:
     """An HTML table; cells are formatted with :func:`fmt` and escaped, numbers right-aligned."""
     head = "".join(f"<th>{esc(h)}</th>" for h in header)
     body = []
     for k, row in enumerate(rows):
         cls = f' class="{esc(row_classes[k])}"' if row_classes and row_classes[k] else ""
-        cells = "".join(f'<td class="num">{esc(fmt(c))}</td>' if is_number(c) else f"<td>{esc(fmt(c))}</td>" for c in row)
+        cells = "".join(
+            f'<td class="num">{esc(fmt(c))}</td>' if is_number(c) else f"<td>{esc(fmt(c))}</td>" for c in row
+        )
         body.append(f"<tr{cls}>{cells}</tr>")
     markup = f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
     return f'<div class="scroll">{markup}</div>' if scroll else markup
@@ -122,7 +126,10 @@ def caption(text: str) -> str:
 
 def cards(items: Sequence[tuple[str, Any]]) -> str:
     """A row of headline figures: (label, value)."""
-    inner = "".join(f'<div class="card"><div class="v">{esc(fmt(v, 3) if is_number(v) else v)}</div><div class="k">{esc(k)}</div></div>' for k, v in items)
+    inner = "".join(
+        f'<div class="card"><div class="v">{esc(fmt(v, 3) if is_number(v) else v)}</div><div class="k">{esc(k)}</div></div>'
+        for k, v in items
+    )
     return f'<div class="cards">{inner}</div>'
 
 
@@ -156,11 +163,15 @@ class Page:
     def render(self) -> str:
         """The complete, self-contained HTML document (no script, no external resource)."""
         links = "".join(f'<a href="#{esc(s.key)}">{esc(s.title)}</a>' for s in self.sections)
-        body = "".join(f'<section id="{esc(s.key)}" data-present="{str(s.present).lower()}"><h2>{esc(s.title)}</h2>{s.body}</section>'
-                       for s in self.sections)
-        return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-                f'<meta http-equiv="Content-Security-Policy" content="{CSP}">'
-                '<meta name="viewport" content="width=device-width, initial-scale=1">'
-                f"<title>{esc(self.title)}</title><style>{CSS}</style></head><body>"
-                f'<header><h1>{esc(self.title)}</h1><div class="sub">{esc(self.subtitle)}</div>{cards(self.headline) if self.headline else ""}</header>'
-                f"<nav>{links}</nav><main>{body}</main><footer>{esc(self.footer)}</footer></body></html>\n")
+        body = "".join(
+            f'<section id="{esc(s.key)}" data-present="{str(s.present).lower()}"><h2>{esc(s.title)}</h2>{s.body}</section>'
+            for s in self.sections
+        )
+        return (
+            '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+            f'<meta http-equiv="Content-Security-Policy" content="{CSP}">'
+            '<meta name="viewport" content="width=device-width, initial-scale=1">'
+            f"<title>{esc(self.title)}</title><style>{CSS}</style></head><body>"
+            f'<header><h1>{esc(self.title)}</h1><div class="sub">{esc(self.subtitle)}</div>{cards(self.headline) if self.headline else ""}</header>'
+            f"<nav>{links}</nav><main>{body}</main><footer>{esc(self.footer)}</footer></body></html>\n"
+        )

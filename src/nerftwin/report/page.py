@@ -119,13 +119,24 @@ def build_page(out_dir: str | os.PathLike[str], config: ReportConfig | None = No
             section = Section(key, title, note(f"could not build this section: {type(exc).__name__}: {exc}"), False)
         sections.append(section)
     if not any(s.present for s in sections):
-        raise InputError(f"nothing to report in {run.root}: it holds none of frames.json, transforms.json, run/, cloud.ply, objects/ "
-                         "(give the -o folder of `nerftwin run`)")
+        raise InputError(
+            f"nothing to report in {run.root}: it holds none of frames.json, transforms.json, run/, cloud.ply, objects/ "
+            "(give the -o folder of `nerftwin run`)"
+        )
     if run.problems:
-        sections.append(Section("problems", "Unreadable files", "<ul>" + "".join(f"<li>{note(p)}</li>" for p in run.problems) + "</ul>"))
+        sections.append(
+            Section(
+                "problems", "Unreadable files", "<ul>" + "".join(f"<li>{note(p)}</li>" for p in run.problems) + "</ul>"
+            )
+        )
     root = run.root.resolve()
-    return Page(title=f"nerftwin report: {root.name}", subtitle=str(root), sections=sections, headline=_headline(run),
-                footer=f"nerftwin {__version__} · written {time.strftime('%Y-%m-%d %H:%M:%S')} · sections without inputs say so")
+    return Page(
+        title=f"nerftwin report: {root.name}",
+        subtitle=str(root),
+        sections=sections,
+        headline=_headline(run),
+        footer=f"nerftwin {__version__} · written {time.strftime('%Y-%m-%d %H:%M:%S')} · sections without inputs say so",
+    )
 
 
 def write_report(out_dir: Path, output: Path | None = None, config: ReportConfig | None = None) -> Path:

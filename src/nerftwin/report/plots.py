@@ -30,7 +30,9 @@ def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 120) -> Path:
     return Path(path)
 
 
-def plot_contact_plan(points: np.ndarray, plan: dict[str, Any], path: str | os.PathLike[str], max_points: int = 20000) -> Path:
+def plot_contact_plan(
+    points: np.ndarray, plan: dict[str, Any], path: str | os.PathLike[str], max_points: int = 20000
+) -> Path:
     """3D scatter of the occupied points with the fitted line and the two waypoints."""
     rng = np.random.default_rng(0)
     shown = points if len(points) <= max_points else points[rng.choice(len(points), max_points, replace=False)]

@@ -20,8 +20,12 @@ def frustum_corners(cameras: Cameras, depth: float) -> np.ndarray:
     Returns:
         (N, 4, 3) corners in the order (0, 0), (w, 0), (w, h), (0, h) in pixels.
     """
-    u = np.stack([np.zeros_like(cameras.width), cameras.width, cameras.width, np.zeros_like(cameras.width)], axis=1).astype(np.float64)
-    v = np.stack([np.zeros_like(cameras.height), np.zeros_like(cameras.height), cameras.height, cameras.height], axis=1).astype(np.float64)
+    u = np.stack(
+        [np.zeros_like(cameras.width), cameras.width, cameras.width, np.zeros_like(cameras.width)], axis=1
+    ).astype(np.float64)
+    v = np.stack(
+        [np.zeros_like(cameras.height), np.zeros_like(cameras.height), cameras.height, cameras.height], axis=1
+    ).astype(np.float64)
     x = (u - cameras.cx[:, None]) / cameras.fx[:, None] * depth
     y = -(v - cameras.cy[:, None]) / cameras.fy[:, None] * depth  # OpenGL: y up, looking down -z
     local = np.stack([x, y, np.full_like(x, -depth)], axis=-1)
@@ -44,8 +48,13 @@ def subsample_indices(n: int, limit: int, seed: int = 0) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, size=limit, replace=False))
 
 
-def plot_cameras(cameras: Cameras, test: np.ndarray | None = None, points: np.ndarray | None = None,
-                 colours: np.ndarray | None = None, flagged: np.ndarray | None = None) -> Any:
+def plot_cameras(
+    cameras: Cameras,
+    test: np.ndarray | None = None,
+    points: np.ndarray | None = None,
+    colours: np.ndarray | None = None,
+    flagged: np.ndarray | None = None,
+) -> Any:
     """Camera frustums (training blue, held-out orange, flagged by the pose verification red) with the sparse points,
     in 3D and from above.
 
@@ -82,15 +91,47 @@ def plot_cameras(cameras: Cameras, test: np.ndarray | None = None, points: np.nd
         ax3.plot(*quad.T, color=colour, lw=0.7)
         for corner in corners[i]:
             ax3.plot(*np.stack([centres[i], corner]).T, color=colour, lw=0.5)
-        fan = np.stack([corners[i][0], centres[i], corners[i][1], corners[i][2], centres[i], corners[i][3], corners[i][0], corners[i][1]])
+        fan = np.stack(
+            [
+                corners[i][0],
+                centres[i],
+                corners[i][1],
+                corners[i][2],
+                centres[i],
+                corners[i][3],
+                corners[i][0],
+                corners[i][1],
+            ]
+        )
         ax2.plot(fan[:, 0], fan[:, 1], color=colour, lw=0.6, alpha=0.8)
     ax2.plot(centres[:, 0], centres[:, 1], "-", color="0.75", lw=0.6, zorder=0)
-    ax2.scatter(centres[~held, 0], centres[~held, 1], s=9, color="tab:blue", label=f"training cameras ({int((~held).sum())})", zorder=3)
+    ax2.scatter(
+        centres[~held, 0],
+        centres[~held, 1],
+        s=9,
+        color="tab:blue",
+        label=f"training cameras ({int((~held).sum())})",
+        zorder=3,
+    )
     if held.any():
-        ax2.scatter(centres[held, 0], centres[held, 1], s=12, color="tab:orange", label=f"held-out cameras ({int(held.sum())})", zorder=3)
+        ax2.scatter(
+            centres[held, 0],
+            centres[held, 1],
+            s=12,
+            color="tab:orange",
+            label=f"held-out cameras ({int(held.sum())})",
+            zorder=3,
+        )
     if bad.any():
-        ax2.scatter(centres[bad, 0], centres[bad, 1], s=22, color="tab:red", marker="x",
-                    label=f"flagged by verification ({int(bad.sum())})", zorder=4)
+        ax2.scatter(
+            centres[bad, 0],
+            centres[bad, 1],
+            s=22,
+            color="tab:red",
+            marker="x",
+            label=f"flagged by verification ({int(bad.sum())})",
+            zorder=4,
+        )
     if points is not None and len(points):
         ax2.scatter([], [], s=4, color="0.6", label=f"sparse points ({len(points):,})")
     _equal_axes(ax3, np.concatenate([extent_pts, corners.reshape(-1, 3)]))
@@ -174,7 +215,9 @@ def plot_mesh(vertices: np.ndarray, faces: np.ndarray, face_colours: np.ndarray,
     shade = 0.35 + 0.65 * np.abs(normals @ _LIGHT)
     fig = Figure(figsize=(size, size))
     ax = fig.add_subplot(projection="3d")
-    ax.add_collection3d(Poly3DCollection(tri, facecolors=np.clip(colours * shade[:, None], 0, 1), edgecolors="none", linewidths=0))
+    ax.add_collection3d(
+        Poly3DCollection(tri, facecolors=np.clip(colours * shade[:, None], 0, 1), edgecolors="none", linewidths=0)
+    )
     _equal_axes(ax, tri.reshape(-1, 3))
     ax.view_init(elev=28, azim=-60)
     _quiet_axes(ax)

@@ -11,8 +11,17 @@ from typing import Any
 from nerftwin.errors import InputError
 from nerftwin.io.paths import resolve_inside
 
-JSON_FILES = ("frames.json", "transforms.json", "masks.json", "run/config.json", "run/eval.json", "objects/summary.json",
-              "removal.json", "demo.json", "manifest.json")
+JSON_FILES = (
+    "frames.json",
+    "transforms.json",
+    "masks.json",
+    "run/config.json",
+    "run/eval.json",
+    "objects/summary.json",
+    "removal.json",
+    "demo.json",
+    "manifest.json",
+)
 """The run folder's JSON outputs, in pipeline order (their numbers are the report's figures of merit)."""
 
 
@@ -38,7 +47,9 @@ class RunFolder:
         """
         root = Path(root)
         if not root.is_dir():
-            raise InputError(f"run folder not found: {root} (give the -o folder of `nerftwin run`, or a folder with the stages' outputs)")
+            raise InputError(
+                f"run folder not found: {root} (give the -o folder of `nerftwin run`, or a folder with the stages' outputs)"
+            )
         return cls(root=root)
 
     def path(self, relative: str) -> Path:

@@ -35,7 +35,9 @@ def _flat_numbers(value: Any) -> list[float] | None:
 
 
 def _summary(values: list[float]) -> str:
-    return f"mean {fmt(sum(values) / len(values))}, min {fmt(min(values))}, max {fmt(max(values))} ({len(values)} values)"
+    return (
+        f"mean {fmt(sum(values) / len(values))}, min {fmt(min(values))}, max {fmt(max(values))} ({len(values)} values)"
+    )
 
 
 def figures_of_merit(doc: Any, prefix: str = "") -> list[tuple[str, Any]]:
@@ -75,7 +77,12 @@ def _scalars(doc: dict, prefix: str = "") -> list[tuple[str, Any]]:
         path = f"{prefix}.{key}" if prefix else str(key)
         if isinstance(value, dict):
             rows.extend(_scalars(value, path))
-        elif not isinstance(value, list) or not value or _short_list(value) or all(not isinstance(v, (dict, list)) for v in value):
+        elif (
+            not isinstance(value, list)
+            or not value
+            or _short_list(value)
+            or all(not isinstance(v, (dict, list)) for v in value)
+        ):
             rows.append((path, value))
     return rows
 

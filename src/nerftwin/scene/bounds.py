@@ -17,8 +17,8 @@ from typing import Callable
 
 import numpy as np
 
-from nerftwin.errors import InputError
 from nerftwin.cameras import Cameras
+from nerftwin.errors import InputError
 from nerftwin.scene.rays import project_points
 
 LAYOUTS = ("inward", "forward", "outward")
@@ -59,7 +59,7 @@ def convergence_point(cameras: Cameras) -> np.ndarray:
 
 
 def camera_layout(cameras: Cameras) -> str:
-    """"inward", "forward" or "outward" (see the module docstring), from the poses alone.
+    """ "inward", "forward" or "outward" (see the module docstring), from the poses alone.
 
     Forward: all optical axes within ``FORWARD_SPREAD_DEG`` of their mean. Inward: the axes pass
     within ``INWARD_MAX_MISS`` of the camera distance (median) of a point in front of at least 90 %
@@ -138,8 +138,9 @@ def grid_centres(box: np.ndarray, resolution: int) -> tuple[np.ndarray, np.ndarr
     return centres, shape, side
 
 
-def _hull_pass(cameras: Cameras, outside_distance: list[np.ndarray], box: np.ndarray,
-               resolution: int) -> np.ndarray | None:
+def _hull_pass(
+    cameras: Cameras, outside_distance: list[np.ndarray], box: np.ndarray, resolution: int
+) -> np.ndarray | None:
     """One carving pass over ``box``: the box of the voxels that stay, or None when none does."""
     import scipy.ndimage as ndi
 
@@ -152,8 +153,12 @@ def _hull_pass(cameras: Cameras, outside_distance: list[np.ndarray], box: np.nda
         uv, depth = project_points(cameras, i, centres)
         front = depth > 1e-9
         radius_px = np.where(front, radius_world * float(cameras.fx[i]) / np.maximum(depth, 1e-9), 0.0)
-        in_frame = ((uv[:, 0] >= -radius_px) & (uv[:, 0] < w + radius_px)
-                    & (uv[:, 1] >= -radius_px) & (uv[:, 1] < h + radius_px))
+        in_frame = (
+            (uv[:, 0] >= -radius_px)
+            & (uv[:, 0] < w + radius_px)
+            & (uv[:, 1] >= -radius_px)
+            & (uv[:, 1] < h + radius_px)
+        )
         inside = front & (radius_px < HULL_MAX_RADIUS * max(h, w)) & in_frame
         u = np.clip(uv[inside, 0], 0, w - 1).astype(np.int64)
         v = np.clip(uv[inside, 1], 0, h - 1).astype(np.int64)
@@ -214,8 +219,9 @@ def sparse_points_box(xyz: np.ndarray, percentile: float = 1.0, margin: float = 
         xyz: (N, 3) sparse points, N ≥ 4.
     """
     if len(xyz) < 4:
-        raise InputError(f"only {len(xyz)} sparse points: cannot bound the scene; "
-                         "run `nerftwin poses` with more frames")
+        raise InputError(
+            f"only {len(xyz)} sparse points: cannot bound the scene; run `nerftwin poses` with more frames"
+        )
     lo, hi = np.percentile(xyz, percentile, axis=0), np.percentile(xyz, 100.0 - percentile, axis=0)
     pad = margin * max(float((hi - lo).max()), 1e-6)
     return np.stack([lo - pad, hi + pad])

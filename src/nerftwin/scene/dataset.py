@@ -14,11 +14,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import DatasetError, InputError
 from nerftwin.io.images import composite, read_image, read_mask
 from nerftwin.io.llff import read_llff
 from nerftwin.io.transforms import SPLITS, TransformsData, read_blender, read_transforms
-from nerftwin.cameras import Cameras
 
 BACKGROUNDS = {"white": (1.0, 1.0, 1.0), "black": (0.0, 0.0, 0.0)}
 HOLDOUT_EVERY = 8
@@ -80,7 +80,9 @@ class Dataset:
     def __post_init__(self) -> None:
         n = len(self.cameras)
         if len(self.image_paths) != n or len(self.mask_paths) != n:
-            raise DatasetError(f"{n} cameras but {len(self.image_paths)} images and {len(self.mask_paths)} mask entries")
+            raise DatasetError(
+                f"{n} cameras but {len(self.image_paths)} images and {len(self.mask_paths)} mask entries"
+            )
         for name, index in self.splits.items():
             if len(index) and (index.min() < 0 or index.max() >= n):
                 raise DatasetError(f"split {name!r} refers to frames outside 0..{n - 1}")
@@ -113,7 +115,9 @@ class Dataset:
         image = composite(read_image(path), self.background)
         expected = (int(self.cameras.height[index]), int(self.cameras.width[index]))
         if image.shape[:2] != expected:
-            raise DatasetError(f"{path} is {image.shape[1]}×{image.shape[0]}, but its camera says {expected[1]}×{expected[0]}")
+            raise DatasetError(
+                f"{path} is {image.shape[1]}×{image.shape[0]}, but its camera says {expected[1]}×{expected[0]}"
+            )
         return image
 
     def image(self, index: int) -> np.ndarray:
@@ -135,7 +139,9 @@ class Dataset:
         mask = read_mask(path)
         expected = (int(self.cameras.height[index]), int(self.cameras.width[index]))
         if mask.shape != expected:
-            raise DatasetError(f"mask {path} is {mask.shape[1]}×{mask.shape[0]}, but its image is {expected[1]}×{expected[0]}")
+            raise DatasetError(
+                f"mask {path} is {mask.shape[1]}×{mask.shape[0]}, but its image is {expected[1]}×{expected[0]}"
+            )
         return mask
 
     def missing_images(self) -> list[int]:
@@ -204,7 +210,9 @@ def _from_transforms(data: TransformsData, background: np.ndarray) -> Dataset:
     )
 
 
-def load_dataset(path: str | os.PathLike[str], background: str | Sequence[float] = "white", missing_images: str = "error") -> Dataset:
+def load_dataset(
+    path: str | os.PathLike[str], background: str | Sequence[float] = "white", missing_images: str = "error"
+) -> Dataset:
     """Load a posed data set from a folder or a transforms file.
 
     Looks for, in order: ``transforms.json`` (nerfstudio / instant-ngp), Blender
@@ -262,4 +270,6 @@ def _load(path: Path, bg: np.ndarray) -> Dataset:
             format="llff",
             metadata={"image_folder": llff.image_folder.name},
         )
-    raise InputError(f"{path} holds no transforms.json, transforms_train.json or poses_bounds.npy; run `nerftwin poses` first")
+    raise InputError(
+        f"{path} holds no transforms.json, transforms_train.json or poses_bounds.npy; run `nerftwin poses` first"
+    )

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nerftwin.errors import InputError
 from nerftwin.cameras import Cameras
+from nerftwin.errors import InputError
 
 
 def pixel_grid(width: int, height: int) -> np.ndarray:
@@ -86,7 +86,9 @@ def undistort(xy_distorted: np.ndarray, params: np.ndarray, camera_model: str, i
     return xy
 
 
-def camera_rays(cameras: Cameras, index: int, pixels: np.ndarray | None = None, normalize: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def camera_rays(
+    cameras: Cameras, index: int, pixels: np.ndarray | None = None, normalize: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """World-space rays through pixels of camera ``index``.
 
     Args:
@@ -102,7 +104,13 @@ def camera_rays(cameras: Cameras, index: int, pixels: np.ndarray | None = None, 
     if pixels is None:
         pixels = pixel_grid(int(cameras.width[index]), int(cameras.height[index]))
     pixels = np.asarray(pixels, dtype=np.float64)
-    xy = np.stack([(pixels[:, 0] - cameras.cx[index]) / cameras.fx[index], (pixels[:, 1] - cameras.cy[index]) / cameras.fy[index]], axis=1)
+    xy = np.stack(
+        [
+            (pixels[:, 0] - cameras.cx[index]) / cameras.fx[index],
+            (pixels[:, 1] - cameras.cy[index]) / cameras.fy[index],
+        ],
+        axis=1,
+    )
     xy = undistort(xy, cameras.distortion[index], cameras.camera_model)
     dirs_cam = np.stack([xy[:, 0], -xy[:, 1], -np.ones(len(xy))], axis=1)
     rotation = cameras.c2w[index, :3, :3]
@@ -130,12 +138,15 @@ def project_points(cameras: Cameras, index: int, points: np.ndarray) -> tuple[np
     safe = np.where(np.abs(depth) < 1e-12, 1e-12, depth)
     xy = np.stack([cam[:, 0] / safe, -cam[:, 1] / safe], axis=1)
     xy = distort(xy, cameras.distortion[index], cameras.camera_model)
-    pixels = np.stack([xy[:, 0] * cameras.fx[index] + cameras.cx[index], xy[:, 1] * cameras.fy[index] + cameras.cy[index]], axis=1)
+    pixels = np.stack(
+        [xy[:, 0] * cameras.fx[index] + cameras.cx[index], xy[:, 1] * cameras.fy[index] + cameras.cy[index]], axis=1
+    )
     return pixels, depth
 
 
-def seen_on_distance_map(cameras: Cameras, index: int, points: np.ndarray, distances: np.ndarray, tolerance: float,
-                         pixels: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def seen_on_distance_map(
+    cameras: Cameras, index: int, points: np.ndarray, distances: np.ndarray, tolerance: float, pixels: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The points camera ``index`` sees on its rendered distance map.
 
     A point is seen when it projects into the image and its distance to the camera agrees with the

@@ -95,13 +95,15 @@ def read_state_dict(path: Path) -> dict:
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch / safetensors raise many kinds on a bad file
-        raise InputError(f"{path} is not a readable OpenCLIP weights file ({type(exc).__name__}: {exc}). {WEIGHTS_HELP}") from exc
+        raise InputError(
+            f"{path} is not a readable OpenCLIP weights file ({type(exc).__name__}: {exc}). {WEIGHTS_HELP}"
+        ) from exc
     if isinstance(state, dict) and isinstance(state.get("state_dict"), dict):
         state = state["state_dict"]
     if not isinstance(state, dict) or not state or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise InputError(f"{path} holds no OpenCLIP state dict (a mapping of names to tensors)")
     if all(k.startswith("module.") for k in state):
-        state = {k[len("module."):]: v for k, v in state.items()}
+        state = {k[len("module.") :]: v for k, v in state.items()}
     return state
 
 
@@ -126,20 +128,30 @@ class OpenClipEncoder:
         batch_size: crops per forward pass.
     """
 
-    def __init__(self, weights: str | os.PathLike[str] | None = None, arch: str = DEFAULT_ARCH, device: str = "cpu", batch_size: int = 64) -> None:
+    def __init__(
+        self,
+        weights: str | os.PathLike[str] | None = None,
+        arch: str = DEFAULT_ARCH,
+        device: str = "cpu",
+        batch_size: int = 64,
+    ) -> None:
         import torch
 
         self.weights = weights_path(weights)  # first: a missing file is the likelier problem, and says what to do
         open_clip = _import_open_clip()
         if arch not in open_clip.list_models():
-            raise InputError(f"unknown OpenCLIP architecture {arch!r}; choose one of open_clip.list_models() (LERF uses {DEFAULT_ARCH})")
+            raise InputError(
+                f"unknown OpenCLIP architecture {arch!r}; choose one of open_clip.list_models() (LERF uses {DEFAULT_ARCH})"
+            )
         state = read_state_dict(self.weights)
         model = open_clip.create_model(arch, pretrained=None, device="cpu")
         try:
             model.load_state_dict(state, strict=True)
         except RuntimeError as exc:
             first = str(exc).splitlines()[0]
-            raise InputError(f"{self.weights} does not fit OpenCLIP {arch} ({first}); pass the weights of that architecture or --encoder-arch") from exc
+            raise InputError(
+                f"{self.weights} does not fit OpenCLIP {arch} ({first}); pass the weights of that architecture or --encoder-arch"
+            ) from exc
         self.model = model.to(device).eval()
         self.arch = arch
         self.device = torch.device(device)
@@ -185,7 +197,9 @@ class OpenClipEncoder:
             return unit_rows(self.model.encode_text(tokens).float().cpu().numpy())
 
 
-def build_encoder(kind: str, weights: str | os.PathLike[str] | None = None, arch: str = DEFAULT_ARCH, device: str = "cpu") -> ImageTextEncoder:
+def build_encoder(
+    kind: str, weights: str | os.PathLike[str] | None = None, arch: str = DEFAULT_ARCH, device: str = "cpu"
+) -> ImageTextEncoder:
     """The encoder called ``kind``: "openclip" (local weights) or "test" (synthetic calibration encoder).
 
     Raises:

@@ -23,8 +23,16 @@ from nerftwin.errors import InputError
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
 from nerftwin.semantic.encoders import DEFAULT_ARCH, ImageTextEncoder, build_encoder
 from nerftwin.semantic.relevancy import Dictionaries
-from nerftwin.semantic.removal import (RemovalConfig, RemovalResult, candidate_scales, field_embedder, preview_colours,
-                                       projection_embedder, remove_by_words, sightings)
+from nerftwin.semantic.removal import (
+    RemovalConfig,
+    RemovalResult,
+    candidate_scales,
+    field_embedder,
+    preview_colours,
+    projection_embedder,
+    remove_by_words,
+    sightings,
+)
 from nerftwin.train.checkpoint import Checkpoint, checkpoint_path, load_checkpoint
 
 Stage = Callable[[str, int, int], None]
@@ -36,8 +44,12 @@ def run_folder(run: str | os.PathLike[str]) -> Path:
     return checkpoint_path(run).parent
 
 
-def input_cloud(ckpt: Checkpoint, run: str | os.PathLike[str], cloud: str | os.PathLike[str] | None = None,
-                on_progress: Stage | None = None) -> tuple[PointCloud, str]:
+def input_cloud(
+    ckpt: Checkpoint,
+    run: str | os.PathLike[str],
+    cloud: str | os.PathLike[str] | None = None,
+    on_progress: Stage | None = None,
+) -> tuple[PointCloud, str]:
     """The cloud to clean: ``cloud``, else ``RUN/../cloud.ply`` when present, else exported now (export cloud defaults).
 
     Returns:
@@ -53,7 +65,9 @@ def input_cloud(ckpt: Checkpoint, run: str | os.PathLike[str], cloud: str | os.P
         return read_ply(beside), str(beside)
     from nerftwin.export.fromrun import export_cloud
 
-    exported, _ = export_cloud(ckpt, on_view=None if on_progress is None else (lambda d, t: on_progress("exporting the cloud", d, t)))
+    exported, _ = export_cloud(
+        ckpt, on_view=None if on_progress is None else (lambda d, t: on_progress("exporting the cloud", d, t))
+    )
     return exported, f"exported from {run_folder(run)} (export cloud defaults)"
 
 
@@ -111,26 +125,55 @@ def remove_from_run(
         kind = encoder_kind or "openclip"
         encoder = encoder or build_encoder(kind, encoder_weights, encoder_arch, device)
         if data is None and not Path(ckpt.data_root).exists():
-            raise InputError(f"--mode project needs the run's images: its data set {ckpt.data_root} is not found from here; pass --data DATA")
+            raise InputError(
+                f"--mode project needs the run's images: its data set {ckpt.data_root} is not found from here; pass --data DATA"
+            )
         dataset = load_dataset(data if data is not None else ckpt.data_root)
         if len(dataset) != len(ckpt.cameras):
-            raise InputError(f"the data set has {len(dataset)} images but the run was trained on {len(ckpt.cameras)}; pass --data with the run's data set")
+            raise InputError(
+                f"the data set has {len(dataset)} images but the run was trained on {len(ckpt.cameras)}; pass --data with the run's data set"
+            )
         downscale = int(ckpt.train_config.get("downscale", 1))
         train_index = np.asarray(ckpt.splits.get("train", np.arange(len(ckpt.cameras))))
-        pyramid = dataset_pyramid(dataset, train_index, encoder, PyramidConfig(downscale=downscale),
-                                  on_image=lambda d, t: progress("crop pyramid", d, t), on_status=on_status)
+        pyramid = dataset_pyramid(
+            dataset,
+            train_index,
+            encoder,
+            PyramidConfig(downscale=downscale),
+            on_image=lambda d, t: progress("crop pyramid", d, t),
+            on_status=on_status,
+        )
         cameras = ckpt.cameras.scaled(1.0 / downscale) if downscale != 1 else ckpt.cameras
-        seen = sightings(xyz, cameras, train_index, rendered_distances(ckpt, cameras), config.depth_tolerance,
-                         on_view=lambda d, t: progress("finding the points in the views", d, t))
+        seen = sightings(
+            xyz,
+            cameras,
+            train_index,
+            rendered_distances(ckpt, cameras),
+            config.depth_tolerance,
+            on_view=lambda d, t: progress("finding the points in the views", d, t),
+        )
         embed = projection_embedder(seen, pyramid, len(xyz))
         fr = pyramid.config.fractions
         if len(seen.point) == 0:
-            raise InputError("no point of the cloud is visible in any training view; is it the cloud of this run (world frame)?")
-        candidates = candidate_scales(float(np.percentile(seen.size_per_fraction, 5) * fr[0]),
-                                      float(np.percentile(seen.size_per_fraction, 95) * fr[-1]), config.auto_scales)
+            raise InputError(
+                "no point of the cloud is visible in any training view; is it the cloud of this run (world frame)?"
+            )
+        candidates = candidate_scales(
+            float(np.percentile(seen.size_per_fraction, 5) * fr[0]),
+            float(np.percentile(seen.size_per_fraction, 95) * fr[-1]),
+            config.auto_scales,
+        )
         n_unseen = int(len(xyz) - len(np.unique(seen.point)))
         extra["sightings"] = int(len(seen.point))
-    result = remove_by_words(len(xyz), embed, encoder, words, candidates, config, on_progress=lambda d, t: progress("scoring the points", d, t))
+    result = remove_by_words(
+        len(xyz),
+        embed,
+        encoder,
+        words,
+        candidates,
+        config,
+        on_progress=lambda d, t: progress("scoring the points", d, t),
+    )
     result.unseen = n_unseen
     result.extra.update(extra, encoder=encoder.identity(), encoder_kind=kind, config=dataclasses.asdict(config))
     return result
@@ -141,11 +184,17 @@ def output_paths(output: str | os.PathLike[str]) -> dict[str, Path]:
     output = Path(output)
     if output.suffix.lower() != ".ply":
         raise InputError(f"-o must name a .ply file, got {output}")
-    return {"cleaned": output, "removal": output.parent / "removal.json", "preview": output.with_name(output.stem + "_relevancy.ply"),
-            "removed": output.with_name(output.stem + "_removed.ply")}
+    return {
+        "cleaned": output,
+        "removal": output.parent / "removal.json",
+        "preview": output.with_name(output.stem + "_relevancy.ply"),
+        "removed": output.with_name(output.stem + "_removed.ply"),
+    }
 
 
-def write_removal(output: str | os.PathLike[str], cloud: PointCloud, result: RemovalResult, source: str, save_removed: bool = False) -> dict[str, Any]:
+def write_removal(
+    output: str | os.PathLike[str], cloud: PointCloud, result: RemovalResult, source: str, save_removed: bool = False
+) -> dict[str, Any]:
     """Write cleaned cloud, preview, optional removed cloud and (last) ``removal.json``; returns the summary."""
     from nerftwin.io.atomic import write_json_atomic
 
@@ -155,8 +204,15 @@ def write_removal(output: str | os.PathLike[str], cloud: PointCloud, result: Rem
     write_ply(paths["cleaned"], cloud.subset(~removed))
     c = result.classification
     shown = np.ones(len(removed), dtype=bool) if save_removed else ~removed  # privacy: removed points only when asked
-    preview = PointCloud(cloud.xyz, preview_colours(c.best_keep, c.best_remove), extra={
-        "relevancy_keep": c.best_keep.astype(np.float32), "relevancy_remove": c.best_remove.astype(np.float32), "removed": removed.astype(np.uint8)})
+    preview = PointCloud(
+        cloud.xyz,
+        preview_colours(c.best_keep, c.best_remove),
+        extra={
+            "relevancy_keep": c.best_keep.astype(np.float32),
+            "relevancy_remove": c.best_remove.astype(np.float32),
+            "removed": removed.astype(np.uint8),
+        },
+    )
     write_ply(paths["preview"], preview.subset(shown))
     written = {"cleaned": str(paths["cleaned"]), "preview": str(paths["preview"])}
     if save_removed:

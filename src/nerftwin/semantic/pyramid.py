@@ -52,7 +52,9 @@ class PyramidConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.min_fraction <= self.max_fraction <= 1:
-            raise InputError(f"need 0 < min_fraction ≤ max_fraction ≤ 1, got {self.min_fraction} and {self.max_fraction}")
+            raise InputError(
+                f"need 0 < min_fraction ≤ max_fraction ≤ 1, got {self.min_fraction} and {self.max_fraction}"
+            )
         if self.n_scales < 1 or (self.n_scales == 1 and self.min_fraction != self.max_fraction):
             raise InputError("n_scales must be ≥ 1 (1 only when min_fraction = max_fraction)")
         if not 0 <= self.overlap < 1:
@@ -66,7 +68,9 @@ class PyramidConfig:
         return np.linspace(self.min_fraction, self.max_fraction, self.n_scales)
 
 
-def crop_layout(height: int, width: int, fraction: float, config: PyramidConfig) -> tuple[int, float, np.ndarray, np.ndarray]:
+def crop_layout(
+    height: int, width: int, fraction: float, config: PyramidConfig
+) -> tuple[int, float, np.ndarray, np.ndarray]:
     """Crop size, stride and the top-left corners of the crops of one scale.
 
     Returns:
@@ -145,8 +149,12 @@ class CropPyramid:
             fy, fx = (gy - iy)[:, None], (gx - ix)[:, None]
             iy1, ix1 = np.minimum(iy + 1, len(y0) - 1), np.minimum(ix + 1, len(x0) - 1)
             r = rows[sel]
-            value = ((1 - fy) * (1 - fx) * table[r, iy, ix] + (1 - fy) * fx * table[r, iy, ix1]
-                     + fy * (1 - fx) * table[r, iy1, ix] + fy * fx * table[r, iy1, ix1])
+            value = (
+                (1 - fy) * (1 - fx) * table[r, iy, ix]
+                + (1 - fy) * fx * table[r, iy, ix1]
+                + fy * (1 - fx) * table[r, iy1, ix]
+                + fy * fx * table[r, iy1, ix1]
+            )
             out[sel] = value
         return out
 
@@ -173,8 +181,13 @@ class CropPyramid:
         return unit_rows(out)
 
 
-def build_pyramid(images: Sequence[np.ndarray] | Callable[[int], np.ndarray], image_ids: Sequence[int], encoder: ImageTextEncoder,
-                  config: PyramidConfig = PyramidConfig(), on_image: Progress | None = None) -> CropPyramid:
+def build_pyramid(
+    images: Sequence[np.ndarray] | Callable[[int], np.ndarray],
+    image_ids: Sequence[int],
+    encoder: ImageTextEncoder,
+    config: PyramidConfig = PyramidConfig(),
+    on_image: Progress | None = None,
+) -> CropPyramid:
     """Embed the crops of every image.
 
     Args:
@@ -208,7 +221,9 @@ def build_pyramid(images: Sequence[np.ndarray] | Callable[[int], np.ndarray], im
         for r, p in enumerate(per_image):
             table[r, : p[k].shape[0], : p[k].shape[1]] = p[k]
         levels.append(table)
-    return CropPyramid(np.asarray(ids, dtype=np.int64), np.asarray(sizes, dtype=np.int64), levels, config, encoder.identity())
+    return CropPyramid(
+        np.asarray(ids, dtype=np.int64), np.asarray(sizes, dtype=np.int64), levels, config, encoder.identity()
+    )
 
 
 def cache_key(encoder: ImageTextEncoder, config: PyramidConfig, image_files: Sequence[str | os.PathLike[str]]) -> str:
@@ -216,7 +231,12 @@ def cache_key(encoder: ImageTextEncoder, config: PyramidConfig, image_files: Seq
     from nerftwin.semantic.encoders import file_sha256
 
     digest = hashlib.sha256()
-    digest.update(json.dumps({"version": CACHE_VERSION, "encoder": encoder.identity(), "config": dataclasses.asdict(config)}, sort_keys=True).encode())
+    digest.update(
+        json.dumps(
+            {"version": CACHE_VERSION, "encoder": encoder.identity(), "config": dataclasses.asdict(config)},
+            sort_keys=True,
+        ).encode()
+    )
     for path in image_files:
         digest.update(file_sha256(path).encode())
     return digest.hexdigest()
@@ -246,8 +266,15 @@ def load_pyramid(path: str | os.PathLike[str], key: str | None = None) -> CropPy
         return None
 
 
-def dataset_pyramid(dataset, indices: Sequence[int], encoder: ImageTextEncoder, config: PyramidConfig = PyramidConfig(),  # noqa: ANN001
-                    cache: bool = True, on_image: Progress | None = None, on_status: Callable[[str], None] | None = None) -> CropPyramid:
+def dataset_pyramid(
+    dataset,
+    indices: Sequence[int],
+    encoder: ImageTextEncoder,
+    config: PyramidConfig = PyramidConfig(),  # noqa: ANN001
+    cache: bool = True,
+    on_image: Progress | None = None,
+    on_status: Callable[[str], None] | None = None,
+) -> CropPyramid:
     """The crop pyramid of frames ``indices`` of a ``scene.dataset.Dataset``, from the cache when it matches.
 
     The cache lives in ``DATA/language/``; when that folder cannot be written the pyramid is

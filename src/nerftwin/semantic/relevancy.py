@@ -26,8 +26,29 @@ CANONICAL_PHRASES = ("object", "things", "stuff", "texture")
 HERITAGE_KEEP = ("wall", "floor", "door", "doorframe", "ceiling", "structural beam", "window", "windowsill")
 """001 Table 1, positive phrases (conserved)."""
 HERITAGE_REMOVE = (
-    "object", "stuff", "things", "texture", "desk", "table", "furniture", "bookshelf", "computer", "couch", "curtains", "bed",
-    "chair", "box", "lamp", "light fixture", "cable", "poster", "artwork", "television", "shelf", "plant", "instrument",
+    "object",
+    "stuff",
+    "things",
+    "texture",
+    "desk",
+    "table",
+    "furniture",
+    "bookshelf",
+    "computer",
+    "couch",
+    "curtains",
+    "bed",
+    "chair",
+    "box",
+    "lamp",
+    "light fixture",
+    "cable",
+    "poster",
+    "artwork",
+    "television",
+    "shelf",
+    "plant",
+    "instrument",
 )
 """001 Table 1, negative phrases (removed), in the table's order ("Bookshelf", listed twice there, once)."""
 PRESETS = {"heritage": (HERITAGE_KEEP, HERITAGE_REMOVE)}
@@ -44,14 +65,16 @@ class Dictionaries:
 
 
 def parse_phrases(text: str, option: str = "--keep") -> tuple[str, ...]:
-    """"wall; floor;door" → ("wall", "floor", "door") (``;``-separated, blanks dropped, order kept, no repeats)."""
+    """ "wall; floor;door" → ("wall", "floor", "door") (``;``-separated, blanks dropped, order kept, no repeats)."""
     phrases = []
     for part in text.split(";"):
         phrase = " ".join(part.split())
         if phrase and phrase not in phrases:
             phrases.append(phrase)
     if not phrases:
-        raise InputError(f"{option} {text!r} holds no phrase; give phrases separated by ';', e.g. {option} \"wall;floor;door\"")
+        raise InputError(
+            f"{option} {text!r} holds no phrase; give phrases separated by ';', e.g. {option} \"wall;floor;door\""
+        )
     return tuple(phrases)
 
 
@@ -70,13 +93,15 @@ def dictionaries(preset: str | None = "heritage", keep: str | None = None, remov
     elif preset in PRESETS:
         base = PRESETS[preset]
     else:
-        raise InputError(f"unknown phrase preset {preset!r}; choose one of {', '.join(PRESETS)} or none (then give --keep and --remove)")
+        raise InputError(
+            f"unknown phrase preset {preset!r}; choose one of {', '.join(PRESETS)} or none (then give --keep and --remove)"
+        )
     kept = parse_phrases(keep, "--keep") if keep is not None else base[0]
     removed = parse_phrases(remove, "--remove") if remove is not None else base[1]
     if not kept:
-        raise InputError("the keep dictionary is empty; give --keep \"wall;floor;...\" or --preset heritage")
+        raise InputError('the keep dictionary is empty; give --keep "wall;floor;..." or --preset heritage')
     if not removed:
-        raise InputError("the remove dictionary is empty; give --remove \"chair;table;...\" or --preset heritage")
+        raise InputError('the remove dictionary is empty; give --remove "chair;table;..." or --preset heritage')
     both = sorted(set(kept) & set(removed))
     if both:
         raise InputError(f"phrases in both --keep and --remove: {', '.join(both)}; each phrase belongs to one list")
@@ -108,7 +133,9 @@ def relevancy_reference(embeddings: np.ndarray, queries: np.ndarray, canonical: 
     out = np.zeros((len(embeddings), len(queries)))
     for n, phi in enumerate(np.asarray(embeddings, dtype=np.float64)):
         for m, q in enumerate(np.asarray(queries, dtype=np.float64)):
-            out[n, m] = min(np.exp(phi @ q) / (np.exp(phi @ c) + np.exp(phi @ q)) for c in np.asarray(canonical, dtype=np.float64))
+            out[n, m] = min(
+                np.exp(phi @ q) / (np.exp(phi @ c) + np.exp(phi @ q)) for c in np.asarray(canonical, dtype=np.float64)
+            )
     return out
 
 

@@ -25,7 +25,14 @@ import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.semantic.encoders import ImageTextEncoder, unit_rows
-from nerftwin.semantic.relevancy import CANONICAL_PHRASES, Classification, Dictionaries, classify, phrase_counts, relevancy
+from nerftwin.semantic.relevancy import (
+    CANONICAL_PHRASES,
+    Classification,
+    Dictionaries,
+    classify,
+    phrase_counts,
+    relevancy,
+)
 
 MODES = ("field", "project")
 CHUNK = 65536
@@ -122,13 +129,22 @@ def candidate_scales(lo: float, hi: float, n: int) -> np.ndarray:
     return np.geomspace(lo, hi, n) if n > 1 else np.array([np.sqrt(lo * hi)])
 
 
-def _relevancies(embed: EmbedFn, index: np.ndarray, scale: float, text: np.ndarray, canonical: np.ndarray) -> np.ndarray:
+def _relevancies(
+    embed: EmbedFn, index: np.ndarray, scale: float, text: np.ndarray, canonical: np.ndarray
+) -> np.ndarray:
     out = [relevancy(embed(index[s : s + CHUNK], scale), text, canonical) for s in range(0, len(index), CHUNK)]
     return np.concatenate(out) if out else np.zeros((0, len(text)), np.float32)
 
 
-def remove_by_words(n_points: int, embed: EmbedFn, encoder: ImageTextEncoder, words: Dictionaries, candidates: np.ndarray,
-                    config: RemovalConfig = RemovalConfig(), on_progress: Callable[[int, int], None] | None = None) -> RemovalResult:
+def remove_by_words(
+    n_points: int,
+    embed: EmbedFn,
+    encoder: ImageTextEncoder,
+    words: Dictionaries,
+    candidates: np.ndarray,
+    config: RemovalConfig = RemovalConfig(),
+    on_progress: Callable[[int, int], None] | None = None,
+) -> RemovalResult:
     """Decide, for each of ``n_points`` points, keep or remove.
 
     Args:
@@ -158,7 +174,9 @@ def remove_by_words(n_points: int, embed: EmbedFn, encoder: ImageTextEncoder, wo
     for j, phrase in enumerate(phrases):
         win = (result.keep_phrase == j) & ~result.removed if j < p else (result.remove_phrase == j - p) & result.removed
         used[phrase] = float(np.median(scales[best[win, j]])) if win.any() else None
-    return RemovalResult(result, words, used, [float(s) for s in scales], extra={"margin": config.margin, "mode": config.mode})
+    return RemovalResult(
+        result, words, used, [float(s) for s in scales], extra={"margin": config.margin, "mode": config.mode}
+    )
 
 
 def field_embedder(head: Any, frame: Any, xyz: np.ndarray) -> EmbedFn:
@@ -166,7 +184,9 @@ def field_embedder(head: Any, frame: Any, xyz: np.ndarray) -> EmbedFn:
     import torch
 
     device = head.field.box_min.device
-    model_points = torch.as_tensor(frame.points_to_model(np.asarray(xyz, np.float64)), dtype=torch.float32, device=device)
+    model_points = torch.as_tensor(
+        frame.points_to_model(np.asarray(xyz, np.float64)), dtype=torch.float32, device=device
+    )
 
     def embed(index: np.ndarray, scale: float) -> np.ndarray:
         with torch.no_grad():
@@ -189,8 +209,14 @@ class Sightings:
     """Crop size in world units per unit crop fraction at the point's distance: min(H, W) / f_y · distance."""
 
 
-def sightings(xyz: np.ndarray, cameras: Any, indices: Sequence[int], depth_maps: Callable[[int], np.ndarray], tolerance: float = 0.03,
-              on_view: Callable[[int, int], None] | None = None) -> Sightings:
+def sightings(
+    xyz: np.ndarray,
+    cameras: Any,
+    indices: Sequence[int],
+    depth_maps: Callable[[int], np.ndarray],
+    tolerance: float = 0.03,
+    on_view: Callable[[int, int], None] | None = None,
+) -> Sightings:
     """Project world points (N, 3) into cameras ``indices`` and keep the views where they are visible.
 
     Args:
@@ -215,7 +241,13 @@ def sightings(xyz: np.ndarray, cameras: Any, indices: Sequence[int], depth_maps:
             on_view(n + 1, len(indices))
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
     order = np.argsort(cat["p"], kind="stable")
-    return Sightings(cat["p"][order].astype(np.int64), cat["i"][order].astype(np.int64), cat["u"][order], cat["v"][order], cat["s"][order])
+    return Sightings(
+        cat["p"][order].astype(np.int64),
+        cat["i"][order].astype(np.int64),
+        cat["u"][order],
+        cat["v"][order],
+        cat["s"][order],
+    )
 
 
 def projection_embedder(seen: Sightings, pyramid: Any, n_points: int) -> EmbedFn:
@@ -235,7 +267,12 @@ def projection_embedder(seen: Sightings, pyramid: Any, n_points: int) -> EmbedFn
         f = np.clip(scale / seen.size_per_fraction[pairs], fractions[0], fractions[-1])
         targets = pyramid.targets(seen.image_id[pairs], seen.u[pairs], seen.v[pairs], f)
         owner = np.repeat(np.arange(len(index)), counts)
-        mean = csr_matrix((np.ones(len(pairs), np.float32), (owner, np.arange(len(pairs)))), shape=(len(index), len(pairs))) @ targets
+        mean = (
+            csr_matrix(
+                (np.ones(len(pairs), np.float32), (owner, np.arange(len(pairs)))), shape=(len(index), len(pairs))
+            )
+            @ targets
+        )
         return unit_rows(np.asarray(mean))
 
     return embed

@@ -27,7 +27,11 @@ from nerftwin.errors import InputError
 
 def _furniture_labels(gt: Path) -> list[int]:
     scene = json.loads((gt / "scene.json").read_text())
-    return sorted(int(o["label"]) for o in scene["objects"] if not o.get("architectural", False) and o["category"] not in ("backdrop", "marker"))
+    return sorted(
+        int(o["label"])
+        for o in scene["objects"]
+        if not o.get("architectural", False) and o["category"] not in ("backdrop", "marker")
+    )
 
 
 def pixel_labels(xyz: np.ndarray, data: str | os.PathLike[str], tolerance: float = 1e-3) -> np.ndarray:
@@ -47,7 +51,9 @@ def pixel_labels(xyz: np.ndarray, data: str | os.PathLike[str], tolerance: float
     label = np.zeros(len(xyz), dtype=np.int64)
     best = np.full(len(xyz), np.inf)
     for i in range(len(dataset)):
-        image = cv2.imread(str(Path(data) / "gt" / "labels" / (Path(dataset.image_paths[i]).stem + ".png")), cv2.IMREAD_UNCHANGED)
+        image = cv2.imread(
+            str(Path(data) / "gt" / "labels" / (Path(dataset.image_paths[i]).stem + ".png")), cv2.IMREAD_UNCHANGED
+        )
         if image is None:
             raise InputError(f"no ground-truth label image for frame {i} in {Path(data) / 'gt' / 'labels'}")
         pixels, depth = project_points(dataset.cameras, i, xyz)
@@ -60,7 +66,9 @@ def pixel_labels(xyz: np.ndarray, data: str | os.PathLike[str], tolerance: float
     return label
 
 
-def truth_labels(xyz: np.ndarray, data: str | os.PathLike[str], method: str = "pixel", tau: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+def truth_labels(
+    xyz: np.ndarray, data: str | os.PathLike[str], method: str = "pixel", tau: float = 0.05
+) -> tuple[np.ndarray, np.ndarray]:
     """(N,) ground-truth label of each point (0: none) and (N,) True for furniture points.
 
     Args:
@@ -85,8 +93,15 @@ def truth_labels(xyz: np.ndarray, data: str | os.PathLike[str], method: str = "p
     return label, np.isin(label, _furniture_labels(gt))
 
 
-def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike[str], method: str = "pixel", emd: bool = True,
-                   empty: np.ndarray | None = None, labels: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
+def removal_scores(
+    xyz: np.ndarray,
+    removed: np.ndarray,
+    data: str | os.PathLike[str],
+    method: str = "pixel",
+    emd: bool = True,
+    empty: np.ndarray | None = None,
+    labels: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict[str, Any]:
     """Precision and recall of the removed furniture, share of architecture kept, EMD / Chamfer to the empty room
     (and ``emd_oracle``: the EMD with exactly the true furniture removed, the best a removal can do).
 
@@ -106,8 +121,12 @@ def removal_scores(xyz: np.ndarray, removed: np.ndarray, data: str | os.PathLike
     architecture = (label > 0) & ~furniture
     tp = int((removed & furniture).sum())
     out: dict[str, Any] = {
-        "n_points": int(len(xyz)), "n_furniture": int(furniture.sum()), "n_architecture": int(architecture.sum()),
-        "n_unlabelled": int((label == 0).sum()), "labels": method, "n_removed": int(removed.sum()),
+        "n_points": int(len(xyz)),
+        "n_furniture": int(furniture.sum()),
+        "n_architecture": int(architecture.sum()),
+        "n_unlabelled": int((label == 0).sum()),
+        "labels": method,
+        "n_removed": int(removed.sum()),
         "precision": tp / max(int(removed.sum()), 1),
         "precision_of_labelled": tp / max(int((removed & (label > 0)).sum()), 1),
         "recall": tp / max(int(furniture.sum()), 1),
@@ -138,7 +157,11 @@ def distance_scores(xyz: np.ndarray, removed: np.ndarray, furniture: np.ndarray,
     after = compare_clouds(xyz[~np.asarray(removed, bool)], empty, config)
     oracle = compare_clouds(xyz[~np.asarray(furniture, bool)], empty, config)
     return {
-        "emd_filled": before.summary["emd"], "emd_cleaned": after.summary["emd"], "emd_drop": 1.0 - after.summary["emd"] / before.summary["emd"],
-        "chamfer_filled": before.summary["chamfer"], "chamfer_cleaned": after.summary["chamfer"],
-        "emd_oracle": oracle.summary["emd"], "emd_drop_oracle": 1.0 - oracle.summary["emd"] / before.summary["emd"],
+        "emd_filled": before.summary["emd"],
+        "emd_cleaned": after.summary["emd"],
+        "emd_drop": 1.0 - after.summary["emd"] / before.summary["emd"],
+        "chamfer_filled": before.summary["chamfer"],
+        "chamfer_cleaned": after.summary["chamfer"],
+        "emd_oracle": oracle.summary["emd"],
+        "emd_drop_oracle": 1.0 - oracle.summary["emd"] / before.summary["emd"],
     }

@@ -84,8 +84,13 @@ class SurfacePixels:
     crop_scale: np.ndarray
 
 
-def surface_pixels(ckpt: Checkpoint, indices: np.ndarray, downscale: int, min_accumulation: float = 0.5,
-                   on_view: Progress | None = None) -> SurfacePixels:
+def surface_pixels(
+    ckpt: Checkpoint,
+    indices: np.ndarray,
+    downscale: int,
+    min_accumulation: float = 0.5,
+    on_view: Progress | None = None,
+) -> SurfacePixels:
     """Render frames ``indices`` at training resolution and keep each opaque pixel's median-depth point."""
     from nerftwin.render.renderer import render_camera
     from nerftwin.scene.rays import camera_rays, pixel_grid
@@ -112,7 +117,9 @@ def surface_pixels(ckpt: Checkpoint, indices: np.ndarray, downscale: int, min_ac
             on_view(n + 1, len(indices))
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
     if len(cat["i"]) == 0:
-        raise InputError("the trained field renders no opaque pixel in the training views; train longer or lower min_accumulation")
+        raise InputError(
+            "the trained field renders no opaque pixel in the training views; train longer or lower min_accumulation"
+        )
     return SurfacePixels(cat["i"], cat["u"], cat["v"], cat["p"].reshape(-1, 3), cat["d"], cat["s"])
 
 
@@ -165,27 +172,50 @@ def train_language(
     progress = on_progress or (lambda stage, done, total: None)
     ckpt = load_checkpoint(run, device=device)
     if len(ckpt.cameras) != len(dataset):
-        raise CheckpointError(f"{run} was trained on {len(ckpt.cameras)} images but the data set has {len(dataset)}; use the run's data set")
+        raise CheckpointError(
+            f"{run} was trained on {len(ckpt.cameras)} images but the data set has {len(dataset)}; use the run's data set"
+        )
     downscale = int(ckpt.train_config.get("downscale", 1))
     pyramid_config = dataclasses.replace(config.pyramid, downscale=downscale)
     train_index = np.asarray(ckpt.splits.get("train", np.arange(len(ckpt.cameras))))
     clock = time.perf_counter()
-    pyramid = dataset_pyramid(dataset, train_index, encoder, pyramid_config, on_image=lambda d, t: progress("pyramid", d, t), on_status=status)
+    pyramid = dataset_pyramid(
+        dataset, train_index, encoder, pyramid_config, on_image=lambda d, t: progress("pyramid", d, t), on_status=status
+    )
     pyramid_s = time.perf_counter() - clock
-    pixels = surface_pixels(ckpt, train_index, downscale, config.min_accumulation, on_view=lambda d, t: progress("surfaces", d, t))
+    pixels = surface_pixels(
+        ckpt, train_index, downscale, config.min_accumulation, on_view=lambda d, t: progress("surfaces", d, t)
+    )
     head = fit_language_head(pixels, pyramid, ckpt, config, device, on_step)
     world_scales = pixels.crop_scale * pixels.depth / ckpt.frame.scale
     fractions = pyramid_config.fractions
-    scale_range = np.array([np.percentile(world_scales * fractions[0], 5), np.percentile(world_scales * fractions[-1], 95)])
-    info = {"steps": config.steps, "batch_size": config.batch_size, "loss": head["loss"], "pixels": len(pixels.image_ids),
-            "images": len(train_index), "pyramid_seconds": pyramid_s, "train_seconds": head["seconds"]}
-    save_language(language_path(run), head["field"], encoder.identity(), encoder_kind, pyramid_config, scale_range, info)
+    scale_range = np.array(
+        [np.percentile(world_scales * fractions[0], 5), np.percentile(world_scales * fractions[-1], 95)]
+    )
+    info = {
+        "steps": config.steps,
+        "batch_size": config.batch_size,
+        "loss": head["loss"],
+        "pixels": len(pixels.image_ids),
+        "images": len(train_index),
+        "pyramid_seconds": pyramid_s,
+        "train_seconds": head["seconds"],
+    }
+    save_language(
+        language_path(run), head["field"], encoder.identity(), encoder_kind, pyramid_config, scale_range, info
+    )
     status(f"language head written to {language_path(run)}")
     return load_language(run, device)
 
 
-def fit_language_head(pixels: SurfacePixels, pyramid: CropPyramid, ckpt: Checkpoint, config: LanguageTrainConfig,
-                      device: str | torch.device = "cpu", on_step: Callable[[int, int, float], None] | None = None) -> dict[str, Any]:
+def fit_language_head(
+    pixels: SurfacePixels,
+    pyramid: CropPyramid,
+    ckpt: Checkpoint,
+    config: LanguageTrainConfig,
+    device: str | torch.device = "cpu",
+    on_step: Callable[[int, int, float], None] | None = None,
+) -> dict[str, Any]:
     """The optimisation loop: returns {"field", "loss" (mean of the last 10 % of steps), "seconds"}."""
     device = torch.device(device)
     torch.manual_seed(config.seed)
@@ -195,11 +225,20 @@ def fit_language_head(pixels: SurfacePixels, pyramid: CropPyramid, ckpt: Checkpo
     points = torch.as_tensor(pixels.points, device=device)
     size_per_fraction = torch.as_tensor(pixels.crop_scale * pixels.depth, device=device)
     mid = torch.log(size_per_fraction * float(np.mean(fractions)))
-    head.set_scale_stats(torch.cat([mid + float(np.log(fractions[0] / np.mean(fractions))), mid + float(np.log(fractions[-1] / np.mean(fractions)))]))
-    optimizer = MultiOptimizer([
-        LazyAdam([{"params": head.grid_parameters(), "lr": config.grid_lr}], betas=(0.9, 0.99), eps=1e-15),
-        torch.optim.Adam([{"params": head.mlp_parameters(), "lr": config.mlp_lr}]),
-    ])
+    head.set_scale_stats(
+        torch.cat(
+            [
+                mid + float(np.log(fractions[0] / np.mean(fractions))),
+                mid + float(np.log(fractions[-1] / np.mean(fractions))),
+            ]
+        )
+    )
+    optimizer = MultiOptimizer(
+        [
+            LazyAdam([{"params": head.grid_parameters(), "lr": config.grid_lr}], betas=(0.9, 0.99), eps=1e-15),
+            torch.optim.Adam([{"params": head.mlp_parameters(), "lr": config.mlp_lr}]),
+        ]
+    )
     rng = np.random.default_rng(config.seed)
     losses: list[float] = []
     clock = time.perf_counter()
@@ -207,7 +246,9 @@ def fit_language_head(pixels: SurfacePixels, pyramid: CropPyramid, ckpt: Checkpo
     for step in range(config.steps):
         index = rng.integers(0, len(pixels.image_ids), config.batch_size)
         fraction = rng.uniform(fractions[0], fractions[-1], config.batch_size)
-        target = torch.as_tensor(pyramid.targets(pixels.image_ids[index], pixels.u[index], pixels.v[index], fraction), device=device)
+        target = torch.as_tensor(
+            pyramid.targets(pixels.image_ids[index], pixels.u[index], pixels.v[index], fraction), device=device
+        )
         idx = torch.as_tensor(index, device=device)
         scale = size_per_fraction[idx] * torch.as_tensor(fraction, dtype=torch.float32, device=device)
         pred = head(points[idx], scale)
@@ -219,16 +260,32 @@ def fit_language_head(pixels: SurfacePixels, pyramid: CropPyramid, ckpt: Checkpo
         if on_step is not None:
             on_step(step + 1, config.steps, losses[-1])
     head.eval()
-    tail = losses[-max(1, len(losses) // 10):]
+    tail = losses[-max(1, len(losses) // 10) :]
     return {"field": head, "loss": float(np.mean(tail)), "seconds": time.perf_counter() - clock}
 
 
-def save_language(path: Path, head: LanguageField, encoder: str, encoder_kind: str, pyramid: PyramidConfig,
-                  scale_range: np.ndarray, info: dict[str, Any]) -> Path:
+def save_language(
+    path: Path,
+    head: LanguageField,
+    encoder: str,
+    encoder_kind: str,
+    pyramid: PyramidConfig,
+    scale_range: np.ndarray,
+    info: dict[str, Any],
+) -> Path:
     """Write ``language.pt`` (tensors and plain values only) and ``language.json`` atomically."""
-    meta = {"format": LANGUAGE_FORMAT, "version": LANGUAGE_VERSION, "encoder": encoder, "encoder_kind": encoder_kind,
-            "dim": head.dim, "contraction": head.contraction, "head": dataclasses.asdict(head.config),
-            "pyramid": dataclasses.asdict(pyramid), "scale_range": [float(s) for s in scale_range], "info": info}
+    meta = {
+        "format": LANGUAGE_FORMAT,
+        "version": LANGUAGE_VERSION,
+        "encoder": encoder,
+        "encoder_kind": encoder_kind,
+        "dim": head.dim,
+        "contraction": head.contraction,
+        "head": dataclasses.asdict(head.config),
+        "pyramid": dataclasses.asdict(pyramid),
+        "scale_range": [float(s) for s in scale_range],
+        "info": info,
+    }
     payload = {**meta, "state": {k: v.detach().cpu() for k, v in head.state_dict().items()}}
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
@@ -252,13 +309,29 @@ def load_language(run: str | os.PathLike[str], device: str | torch.device = "cpu
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
         if payload.get("format") != LANGUAGE_FORMAT or payload.get("version") != LANGUAGE_VERSION:
-            raise CheckpointError(f"{path} is not a nerftwin language head of version {LANGUAGE_VERSION}; retrain with --language")
+            raise CheckpointError(
+                f"{path} is not a nerftwin language head of version {LANGUAGE_VERSION}; retrain with --language"
+            )
         state = payload["state"]
-        head = LanguageField(LanguageConfig(**payload["head"]), int(payload["dim"]), state["box_min"], state["box_max"], payload["contraction"])
+        head = LanguageField(
+            LanguageConfig(**payload["head"]),
+            int(payload["dim"]),
+            state["box_min"],
+            state["box_max"],
+            payload["contraction"],
+        )
         head.load_state_dict(state)
     except CheckpointError:
         raise
     except Exception as exc:  # torch.load and load_state_dict raise many kinds on bad files
-        raise CheckpointError(f"{path} is corrupt or does not match ({type(exc).__name__}: {exc}); retrain with --language") from exc
-    return LanguageHead(head.to(device).eval(), payload["encoder"], payload["encoder_kind"], PyramidConfig(**payload["pyramid"]),
-                        np.asarray(payload["scale_range"], dtype=np.float64), dict(payload["info"]))
+        raise CheckpointError(
+            f"{path} is corrupt or does not match ({type(exc).__name__}: {exc}); retrain with --language"
+        ) from exc
+    return LanguageHead(
+        head.to(device).eval(),
+        payload["encoder"],
+        payload["encoder_kind"],
+        PyramidConfig(**payload["pyramid"]),
+        np.asarray(payload["scale_range"], dtype=np.float64),
+        dict(payload["info"]),
+    )

@@ -75,7 +75,9 @@ def orbit_directions(elevations_deg: tuple[float, ...] = (20.0, 37.5, 55.0), n_a
     """(len(elevations) × n_azimuths, 3) unit directions towards cameras on a full orbit (z up)."""
     elevation = np.radians(np.repeat(np.asarray(elevations_deg, dtype=np.float64), n_azimuths))
     azimuth = np.tile(np.arange(n_azimuths) * 2.0 * np.pi / n_azimuths, len(elevations_deg))
-    return np.stack([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)], axis=1)
+    return np.stack(
+        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)], axis=1
+    )
 
 
 def seen_from(scene: Scene, xyz: np.ndarray, normal: np.ndarray, directions: np.ndarray) -> np.ndarray:
@@ -102,7 +104,9 @@ def seen_from(scene: Scene, xyz: np.ndarray, normal: np.ndarray, directions: np.
     return seen
 
 
-def tabletop_cloud(n_points: int = 100_000, backdrop_colour: tuple[float, float, float] | None = None, seed: int = 0, **effects) -> SyntheticCloud:
+def tabletop_cloud(
+    n_points: int = 100_000, backdrop_colour: tuple[float, float, float] | None = None, seed: int = 0, **effects
+) -> SyntheticCloud:
     """A NeRF-export-like cloud of the textured ``tabletop`` scene (``export_like_cloud``).
 
     Args:
@@ -228,12 +232,18 @@ def export_like_cloud(
         lo_n, hi_n = (max(5, int(round(c * n_points / 100_000))) for c in clump_points)
         air.append(centre + rng.normal(0.0, 0.005, size=(int(rng.integers(lo_n, hi_n + 1)), 3)))
     floaters = np.concatenate(air)
-    floater_rgb = np.concatenate([rng.uniform(size=(n_scattered, 3))] + [np.broadcast_to(rng.uniform(size=3), (len(a), 3)) for a in air[1:]])
+    floater_rgb = np.concatenate(
+        [rng.uniform(size=(n_scattered, 3))] + [np.broadcast_to(rng.uniform(size=3), (len(a), 3)) for a in air[1:]]
+    )
     floater_rgb = floater_rgb + rng.normal(0.0, colour_noise, size=floater_rgb.shape)
 
     categories = np.array(["floater"] + [obj.category for obj in scene.objects])
     all_label = np.concatenate([label, np.full(len(floaters), FLOATER)]).astype(np.int32)
-    kind = np.where(categories[all_label] == "floater", KIND_FLOATER, np.where(categories[all_label] == "backdrop", KIND_BACKDROP, KIND_OBJECT)).astype(np.int8)
+    kind = np.where(
+        categories[all_label] == "floater",
+        KIND_FLOATER,
+        np.where(categories[all_label] == "backdrop", KIND_BACKDROP, KIND_OBJECT),
+    ).astype(np.int8)
     cloud = PointCloud(
         xyz=np.concatenate([xyz, floaters]),
         rgb=np.clip(np.concatenate([rgb, floater_rgb]), 0.0, 1.0),
@@ -241,4 +251,6 @@ def export_like_cloud(
         extra={"label": all_label},
     )
     order = rng.permutation(len(cloud))  # a real export has no meaningful order
-    return SyntheticCloud(cloud=cloud.subset(order), scene=scene, kind=kind[order], surface=np.concatenate([surface, floaters])[order])
+    return SyntheticCloud(
+        cloud=cloud.subset(order), scene=scene, kind=kind[order], surface=np.concatenate([surface, floaters])[order]
+    )

@@ -59,7 +59,9 @@ class Decal(SceneObject):
         return out
 
 
-def aruco_image(marker_id: int, dictionary: str = "DICT_4X4_50", cell_pixels: int = 32, margin_cells: int = 1) -> tuple[np.ndarray, float]:
+def aruco_image(
+    marker_id: int, dictionary: str = "DICT_4X4_50", cell_pixels: int = 32, margin_cells: int = 1
+) -> tuple[np.ndarray, float]:
     """A black-on-white ArUco marker image with a white margin (OpenCV's ``generateImageMarker``).
 
     Returns:
@@ -80,7 +82,14 @@ def aruco_image(marker_id: int, dictionary: str = "DICT_4X4_50", cell_pixels: in
     return image, cells / (cells + 2 * margin_cells)
 
 
-def aruco_decal(size: float, center: tuple[float, float, float], marker_id: int = 0, dictionary: str = "DICT_4X4_50", yaw: float = 0.0, name: str = "marker") -> Decal:
+def aruco_decal(
+    size: float,
+    center: tuple[float, float, float],
+    marker_id: int = 0,
+    dictionary: str = "DICT_4X4_50",
+    yaw: float = 0.0,
+    name: str = "marker",
+) -> Decal:
     """An ArUco marker whose black square has edge ``size`` metres, lying on the plane z = center[2].
 
     The decal's box sits on the surface; its top face is at ``center[2] + 2 * DECAL_THICKNESS``.
@@ -89,7 +98,9 @@ def aruco_decal(size: float, center: tuple[float, float, float], marker_id: int 
         raise InputError(f"the marker size must be positive, got {size}")
     image, fraction = aruco_image(marker_id, dictionary)
     half = 0.5 * size / fraction
-    box = Box((center[0], center[1], center[2] + DECAL_THICKNESS), (half, half, DECAL_THICKNESS), yaw=yaw, faces=("+z",))
+    box = Box(
+        (center[0], center[1], center[2] + DECAL_THICKNESS), (half, half, DECAL_THICKNESS), yaw=yaw, faces=("+z",)
+    )
     top = (center[0], center[1], center[2] + 2 * DECAL_THICKNESS)
     return Decal(name, "marker", (1.0, 1.0, 1.0), [box], image=image, center=top, half=half, yaw=yaw)
 

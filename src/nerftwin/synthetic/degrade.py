@@ -28,7 +28,13 @@ def gaussian_blur(image: np.ndarray, sigma: float) -> np.ndarray:
     if sigma <= 0:
         raise InputError(f"blur sigma must be positive, got {sigma}")
     radius = max(1, int(np.ceil(4.0 * sigma)))
-    return cv2.GaussianBlur(np.ascontiguousarray(image), (2 * radius + 1, 2 * radius + 1), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT_101)
+    return cv2.GaussianBlur(
+        np.ascontiguousarray(image),
+        (2 * radius + 1, 2 * radius + 1),
+        sigmaX=sigma,
+        sigmaY=sigma,
+        borderType=cv2.BORDER_REFLECT_101,
+    )
 
 
 def shift_channels(image: np.ndarray, shifts: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
@@ -58,7 +64,13 @@ def shift_channels(image: np.ndarray, shifts: Sequence[Sequence[float]] | np.nda
         if not shifts[c].any():
             continue
         matrix = np.array([[1.0, 0.0, shifts[c, 0]], [0.0, 1.0, shifts[c, 1]]])
-        out[:, :, c] = cv2.warpAffine(np.ascontiguousarray(array[:, :, c]), matrix, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        out[:, :, c] = cv2.warpAffine(
+            np.ascontiguousarray(array[:, :, c]),
+            matrix,
+            (w, h),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
     return out
 
 
@@ -95,7 +107,7 @@ def degrade_frames(
     """
     out = list(frames)
     for name, table in (("blur", blur), ("shift", shift), ("gain", gain)):
-        for index in (table or {}):
+        for index in table or {}:
             if not 0 <= index < len(out):
                 raise InputError(f"{name} names frame {index}, but there are only {len(out)} frames")
     for index, sigma in (blur or {}).items():

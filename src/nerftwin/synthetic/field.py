@@ -23,8 +23,14 @@ class AnalyticField:
         floater_radius: radius of each blob.
     """
 
-    def __init__(self, scene: Scene, sigma: float = 100.0, objects: list[int] | None = None,
-                 floaters: np.ndarray | None = None, floater_radius: float = 0.01) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        sigma: float = 100.0,
+        objects: list[int] | None = None,
+        floaters: np.ndarray | None = None,
+        floater_radius: float = 0.01,
+    ) -> None:
         self.scene = scene
         self.sigma = sigma
         self.objects = list(range(len(scene.objects))) if objects is None else list(objects)

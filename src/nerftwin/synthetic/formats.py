@@ -32,11 +32,11 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.errors import InputError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.images import IMAGE_SUFFIXES
 from nerftwin.io.transforms import SPLITS, write_blender, write_transforms
-from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.scene.dataset import holdout_splits
 from nerftwin.synthetic.scene import Scene
 from nerftwin.synthetic.scenes import CAMERA_PATHS, OBJECT_AXIS, SCENES, build_scene, camera_path
@@ -53,8 +53,12 @@ VIEWS_RANGE = (40, 80)
 AABB_SCALES = (1, 2, 4)
 NEAR_FAR_WIDEN = (0.9, 1.1)
 """LLFF bounds: near = 0.9 × the nearest and far = 1.1 × the farthest rendered depth of the image."""
-_MARKERS = {"blender": [f"transforms_{s}.json" for s in SPLITS], "llff": ["poses_bounds.npy"],
-            "instant_ngp": ["transforms.json"], "nerfstudio": ["transforms.json"]}
+_MARKERS = {
+    "blender": [f"transforms_{s}.json" for s in SPLITS],
+    "llff": ["poses_bounds.npy"],
+    "instant_ngp": ["transforms.json"],
+    "nerfstudio": ["transforms.json"],
+}
 
 
 @dataclass(frozen=True)
@@ -82,8 +86,9 @@ class ForwardPath:
 
 
 FORWARD_PATHS = {
-    "tabletop": ForwardPath(fov_deg=50.0, target=CAMERA_PATHS["tabletop"].center, distance=0.55,
-                            azimuth_deg=-90.0, elevation_deg=35.0),
+    "tabletop": ForwardPath(
+        fov_deg=50.0, target=CAMERA_PATHS["tabletop"].center, distance=0.55, azimuth_deg=-90.0, elevation_deg=35.0
+    ),
     "object": ForwardPath(fov_deg=40.0, target=(0.0, 0.0, 0.0), distance=1.0, azimuth_deg=-60.0, elevation_deg=20.0),
 }
 """Forward-facing paths: the tabletop seen from the front (its wall behind), the part across its long axis."""
@@ -166,8 +171,9 @@ def opengl_to_llff(c2w: np.ndarray) -> np.ndarray:
     return np.concatenate([-c2w[:, :, 1:2], c2w[:, :, 0:1], c2w[:, :, 2:4]], axis=2)
 
 
-def write_llff(root: str | os.PathLike[str], cameras: Cameras, image_paths: Sequence[str | os.PathLike[str]],
-               near_far: np.ndarray) -> Path:
+def write_llff(
+    root: str | os.PathLike[str], cameras: Cameras, image_paths: Sequence[str | os.PathLike[str]], near_far: np.ndarray
+) -> Path:
     """Write an LLFF folder: ``poses_bounds.npy`` and the images in ``images/``.
 
     Images already in ``root/images`` whose names sort in camera order are kept as they are; any
@@ -210,8 +216,10 @@ def write_llff(root: str | os.PathLike[str], cameras: Cameras, image_paths: Sequ
         targets = [folder / f"frame_{i:0{digits}d}{src.suffix.lower()}" for i, src in enumerate(sources)]
         others = set(present) - {t.resolve() for t in targets}
         if others:
-            raise InputError(f"{folder} holds other images ({sorted(others)[0].name}, ...), which LLFF readers "
-                             "would pair with the poses; write into an empty folder")
+            raise InputError(
+                f"{folder} holds other images ({sorted(others)[0].name}, ...), which LLFF readers "
+                "would pair with the poses; write into an empty folder"
+            )
         for src, target in zip(sources, targets):
             if src.resolve() != target.resolve():
                 with atomic_path(target) as tmp:
@@ -241,8 +249,14 @@ def instant_ngp_params(scene_box: np.ndarray, margin: float = 1.1) -> tuple[floa
     return scale, 0.5 - scale * box.mean(axis=0)
 
 
-def write_instant_ngp(path: str | os.PathLike[str], cameras: Cameras, file_paths: list[str], aabb_scale: int,
-                      scale: float, offset: Sequence[float] | np.ndarray) -> Path:
+def write_instant_ngp(
+    path: str | os.PathLike[str],
+    cameras: Cameras,
+    file_paths: list[str],
+    aabb_scale: int,
+    scale: float,
+    offset: Sequence[float] | np.ndarray,
+) -> Path:
     """Write instant-ngp's ``transforms.json``: nerfstudio's camera keys plus ``aabb_scale``, ``scale``,
     ``offset`` and ``camera_angle_x`` / ``camera_angle_y`` (shared intrinsics only), no ``scene_box``.
 
@@ -293,8 +307,10 @@ def _check_out(root: Path, fmt: str) -> None:
     ours = set(_MARKERS[fmt])
     stale = [name for names in _MARKERS.values() for name in names if name not in ours and (root / name).exists()]
     if stale:
-        raise InputError(f"{root} already holds {stale[0]} of another format, which loaders would read first; "
-                         "write into an empty folder")
+        raise InputError(
+            f"{root} already holds {stale[0]} of another format, which loaders would read first; "
+            "write into an empty folder"
+        )
 
 
 def write_scene_capture(
@@ -326,8 +342,9 @@ def write_scene_capture(
     n = len(cameras)
     foreground = foreground_labels(scene)
     image_names = [f"images/frame_{i:05d}.png" for i in range(n)]
-    depth, _ = render_views(scene, cameras, root, image_names, foreground, supersample=supersample, on_view=on_view,
-                            alpha=fmt == "blender")
+    depth, _ = render_views(
+        scene, cameras, root, image_names, foreground, supersample=supersample, on_view=on_view, alpha=fmt == "blender"
+    )
     splits = holdout_splits(n)
     if fmt == "blender":
         write_blender(root, cameras, [root / p for p in image_names], splits)
@@ -341,14 +358,32 @@ def write_scene_capture(
         write_transforms(root / "transforms.json", cameras, image_names, extra=names)
     n_gt_points = write_gt_points(root / "gt" / "points.ply", scene, density, np.random.default_rng(seed))
     with atomic_path(root / "gt" / "cameras.npz") as tmp:
-        np.savez_compressed(tmp, c2w=cameras.c2w, fx=cameras.fx, fy=cameras.fy, cx=cameras.cx, cy=cameras.cy,
-                            width=cameras.width, height=cameras.height, image_names=np.array(image_names))
+        np.savez_compressed(
+            tmp,
+            c2w=cameras.c2w,
+            fx=cameras.fx,
+            fy=cameras.fy,
+            cx=cameras.cx,
+            cy=cameras.cy,
+            width=cameras.width,
+            height=cameras.height,
+            image_names=np.array(image_names),
+        )
     extent = scene_extent(scene)
     info = scene.describe()
     fg_extent = scene_extent(scene, [int(k) - 1 for k in foreground]).tolist() if len(foreground) else None
-    info.update({"format": fmt, "n_views": n, "size": int(cameras.width[0]), "seed": seed,
-                 "foreground_labels": foreground.tolist(), "gt_density_per_m2": density, "extent": extent.tolist(),
-                 "foreground_extent": fg_extent})
+    info.update(
+        {
+            "format": fmt,
+            "n_views": n,
+            "size": int(cameras.width[0]),
+            "seed": seed,
+            "foreground_labels": foreground.tolist(),
+            "gt_density_per_m2": density,
+            "extent": extent.tolist(),
+            "foreground_extent": fg_extent,
+        }
+    )
     info.update(description or {})
     write_json_atomic(root / "gt" / "scene.json", info)
     return CaptureResult(root, fmt, cameras, np.asarray(scene.scene_box, dtype=np.float64).copy(), extent, n_gt_points)
@@ -379,8 +414,18 @@ def write_capture(
     description: dict[str, Any] = {"layout": layout, "texture": texture}
     if name == "object":
         description["principal_axis"] = OBJECT_AXIS.tolist()
-    return write_scene_capture(scene, cameras, out, fmt, GT_DENSITY[name], seed=seed, supersample=supersample,
-                               aabb_scale=aabb_scale, description=description, on_view=on_view)
+    return write_scene_capture(
+        scene,
+        cameras,
+        out,
+        fmt,
+        GT_DENSITY[name],
+        seed=seed,
+        supersample=supersample,
+        aabb_scale=aabb_scale,
+        description=description,
+        on_view=on_view,
+    )
 
 
 @dataclass(frozen=True)
@@ -430,8 +475,9 @@ def _jittered(spec: CaptureSpec) -> Scene:
     if not spec.jitter:
         return base
     if len(spec.jitter) != len(base.objects):
-        raise InputError(f"the spec jitters {len(spec.jitter)} objects but the {spec.scene} scene has "
-                         f"{len(base.objects)}")
+        raise InputError(
+            f"the spec jitters {len(spec.jitter)} objects but the {spec.scene} scene has {len(base.objects)}"
+        )
     objects = [scale_object(obj, 1.0, shift) if any(shift) else obj for obj, shift in zip(base.objects, spec.jitter)]
     return replace(base, objects=objects)
 
@@ -461,9 +507,20 @@ def random_capture(seed: int) -> CaptureSpec:
     for obj in base.objects:
         move = rng.uniform(-0.01, 0.01, size=2) if kind == "tabletop" and obj.category == "object" else np.zeros(2)
         jitter.append((float(move[0]), float(move[1]), 0.0))
-    spec = CaptureSpec(seed=int(seed), scene=kind, extent_m=extent_m, scale=1.0, size=size, views=views, layout=layout,
-                       offset=(float(offset[0]), float(offset[1]), float(offset[2])), azimuth_deg=azimuth,
-                       radius_factor=radius_factor, jitter=tuple(jitter), aabb_scale=aabb_scale)
+    spec = CaptureSpec(
+        seed=int(seed),
+        scene=kind,
+        extent_m=extent_m,
+        scale=1.0,
+        size=size,
+        views=views,
+        layout=layout,
+        offset=(float(offset[0]), float(offset[1]), float(offset[2])),
+        azimuth_deg=azimuth,
+        radius_factor=radius_factor,
+        jitter=tuple(jitter),
+        aabb_scale=aabb_scale,
+    )
     box = scene_extent(_jittered(spec))
     return replace(spec, scale=extent_m / float((box[1] - box[0]).max()))
 
@@ -511,13 +568,27 @@ def write_spec_capture(
     """
     scene = capture_scene(spec)
     cameras = capture_cameras(spec, size=size, views=views)
-    description: dict[str, Any] = {"layout": spec.layout, "texture": spec.texture, "capture": spec.to_dict(),
-                                   "scale": spec.scale, "offset": list(spec.offset)}
+    description: dict[str, Any] = {
+        "layout": spec.layout,
+        "texture": spec.texture,
+        "capture": spec.to_dict(),
+        "scale": spec.scale,
+        "offset": list(spec.offset),
+    }
     if spec.scene == "object":
         description["principal_axis"] = OBJECT_AXIS.tolist()
-    result = write_scene_capture(scene, cameras, out, fmt, GT_DENSITY[spec.scene] / spec.scale**2,
-                                 seed=spec.seed if seed is None else seed, supersample=supersample,
-                                 aabb_scale=spec.aabb_scale, description=description, on_view=on_view)
+    result = write_scene_capture(
+        scene,
+        cameras,
+        out,
+        fmt,
+        GT_DENSITY[spec.scene] / spec.scale**2,
+        seed=spec.seed if seed is None else seed,
+        supersample=supersample,
+        aabb_scale=spec.aabb_scale,
+        description=description,
+        on_view=on_view,
+    )
     result.spec = spec
     return result
 

@@ -60,7 +60,9 @@ def _part_colour(rng: np.random.Generator, backdrop: str) -> tuple[float, float,
         hue = float(rng.uniform())
         if backdrop_hue is None or min(abs(hue - backdrop_hue), 1.0 - abs(hue - backdrop_hue)) >= 40.0 / 360.0:
             break
-    return tuple(float(c) for c in colorsys.hsv_to_rgb(hue, float(rng.uniform(0.55, 0.9)), float(rng.uniform(0.6, 0.95))))  # type: ignore[return-value]
+    return tuple(
+        float(c) for c in colorsys.hsv_to_rgb(hue, float(rng.uniform(0.55, 0.9)), float(rng.uniform(0.6, 0.95)))
+    )  # type: ignore[return-value]
 
 
 def _part(kind: str, rng: np.random.Generator) -> tuple[list[Primitive], float]:
@@ -68,7 +70,9 @@ def _part(kind: str, rng: np.random.Generator) -> tuple[list[Primitive], float]:
     yaw = float(rng.uniform(0.0, np.pi))
     if kind == "box":
         half = rng.uniform([0.015, 0.015, 0.015], [0.04, 0.04, 0.04])
-        return [Box((0.0, 0.0, float(half[2])), tuple(float(h) for h in half), yaw=yaw)], float(np.hypot(half[0], half[1]))  # type: ignore[arg-type]
+        return [Box((0.0, 0.0, float(half[2])), tuple(float(h) for h in half), yaw=yaw)], float(
+            np.hypot(half[0], half[1])
+        )  # type: ignore[arg-type]
     if kind == "cylinder":
         radius, half_height = float(rng.uniform(0.015, 0.04)), float(rng.uniform(0.02, 0.06))
         return [Cylinder((0.0, 0.0, half_height), radius, half_height)], radius
@@ -76,7 +80,9 @@ def _part(kind: str, rng: np.random.Generator) -> tuple[list[Primitive], float]:
         radius = float(rng.uniform(0.02, 0.045))
         return [Sphere((0.0, 0.0, radius), radius)], radius
     if kind == "bracket":
-        length, width, thick, height = (float(v) for v in rng.uniform([0.03, 0.015, 0.006, 0.025], [0.05, 0.03, 0.01, 0.05]))
+        length, width, thick, height = (
+            float(v) for v in rng.uniform([0.03, 0.015, 0.006, 0.025], [0.05, 0.03, 0.01, 0.05])
+        )
         base = Box((0.0, 0.0, thick), (length, width, thick), yaw=yaw)
         offset = np.array([np.cos(yaw), np.sin(yaw)]) * (length - thick)
         upright = Box((float(offset[0]), float(offset[1]), 2 * thick + height), (thick, width, height), yaw=yaw)
@@ -97,7 +103,9 @@ def _moved(prim: Primitive, shift: np.ndarray) -> Primitive:
     return replace(prim, center=tuple(float(c) for c in np.asarray(prim.center) + shift))  # type: ignore[arg-type]
 
 
-def _stripes(rng: np.random.Generator, bounds: np.ndarray, colour: tuple[float, float, float], count: int) -> list[ColourBand]:
+def _stripes(
+    rng: np.random.Generator, bounds: np.ndarray, colour: tuple[float, float, float], count: int
+) -> list[ColourBand]:
     """``count`` backdrop-coloured stripes across a part with (2, 3) ``bounds``, 0.5–3 cm wide.
 
     A stripe is at most 0.4 of the part's extent across it and leaves a tenth on either side in the
@@ -118,7 +126,15 @@ def _stripes(rng: np.random.Generator, bounds: np.ndarray, colour: tuple[float, 
         lo, hi = along.min(), along.max()
         width = min(float(rng.uniform(0.005, 0.03)), 0.4 * (hi - lo))  # never the whole part
         centre = float(rng.uniform(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo)))
-        bands.append(ColourBand(axis=2, lo=centre - width / 2.0, hi=centre + width / 2.0, colour=colour, direction=tuple(float(d) for d in direction)))  # type: ignore[arg-type]
+        bands.append(
+            ColourBand(
+                axis=2,
+                lo=centre - width / 2.0,
+                hi=centre + width / 2.0,
+                colour=colour,
+                direction=tuple(float(d) for d in direction),
+            )
+        )  # type: ignore[arg-type]
     return bands
 
 
@@ -152,7 +168,9 @@ def random_layout(seed: int, backdrop: str = "green", n_parts: int | None = None
                 break
             anchor, anchor_radius = placed[int(rng.integers(len(placed)))]
             angle = rng.uniform(0.0, 2.0 * np.pi)
-            centre = anchor + (anchor_radius + radius + rng.uniform(*GAP_RANGE)) * np.array([np.cos(angle), np.sin(angle)])
+            centre = anchor + (anchor_radius + radius + rng.uniform(*GAP_RANGE)) * np.array(
+                [np.cos(angle), np.sin(angle)]
+            )
             if all(np.linalg.norm(centre - c) - r - radius >= GAP_RANGE[0] for c, r in placed):
                 break
         placed.append((centre, radius))
@@ -164,15 +182,35 @@ def random_layout(seed: int, backdrop: str = "green", n_parts: int | None = None
     hi = np.max([c + r for c, r in placed], axis=0) + 0.12
     centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
     height = float(max(0.25, max(p.bounds[1, 2] for p in parts) + 0.1))
-    floor = SceneObject("floor", "backdrop", colour, [Box((float(centre[0]), float(centre[1]), -0.01), (float(half[0]), float(half[1]), 0.01), faces=("+z",))])
-    wall = SceneObject("wall", "backdrop", colour, [Box((float(centre[0]), float(hi[1]) + 0.01, height / 2.0), (float(half[0]), 0.01, height / 2.0), faces=("-y",))])
+    floor = SceneObject(
+        "floor",
+        "backdrop",
+        colour,
+        [Box((float(centre[0]), float(centre[1]), -0.01), (float(half[0]), float(half[1]), 0.01), faces=("+z",))],
+    )
+    wall = SceneObject(
+        "wall",
+        "backdrop",
+        colour,
+        [
+            Box(
+                (float(centre[0]), float(hi[1]) + 0.01, height / 2.0),
+                (float(half[0]), 0.01, height / 2.0),
+                faces=("-y",),
+            )
+        ],
+    )
     box = np.array([[lo[0], lo[1], -0.02], [hi[0], hi[1] + 0.02, height]])
     return Scene("layout", [floor, wall] + parts, background=(0.82, 0.82, 0.84), scene_box=box, texture_cell=0.02)
 
 
 def layout_cloud(
-    seed: int, backdrop: str = "green", n_parts: int | None = None, density_factor: float | None = None,
-    noise: float | None = None, seen_only: bool = True,
+    seed: int,
+    backdrop: str = "green",
+    n_parts: int | None = None,
+    density_factor: float | None = None,
+    noise: float | None = None,
+    seen_only: bool = True,
 ) -> LayoutCloud:
     """A NeRF-export-like cloud of ``random_layout(seed, backdrop)`` with randomised capture effects.
 
@@ -196,10 +234,16 @@ def layout_cloud(
     sigma = float(rng.uniform(0.0, 0.003)) if noise is None else float(noise)
     azimuth = float(rng.uniform(0.0, 2.0 * np.pi))
     truth = export_like_cloud(
-        scene, BASE_DENSITY * factor, position_noise=sigma, contact_shadow=float(rng.uniform(0.3, 0.5)),
-        shadow_length=float(rng.uniform(0.01, 0.03)), light_ratio=2.0, light_axis=(np.cos(azimuth), np.sin(azimuth), 0.0),
+        scene,
+        BASE_DENSITY * factor,
+        position_noise=sigma,
+        contact_shadow=float(rng.uniform(0.3, 0.5)),
+        shadow_length=float(rng.uniform(0.01, 0.03)),
+        light_ratio=2.0,
+        light_axis=(np.cos(azimuth), np.sin(azimuth), 0.0),
         clump_box=(tuple(scene.scene_box[0] + [0.05, 0.05, 0.1]), tuple(scene.scene_box[1] - [0.05, 0.05, 0.05])),  # type: ignore[arg-type]
-        view_directions=orbit_directions() if seen_only else None, seed=seed,
+        view_directions=orbit_directions() if seen_only else None,
+        seed=seed,
     )
     parts = [obj for obj in scene.objects if obj.category == "object"]
     return LayoutCloud(truth, backdrop, len(parts), sum(len(p.bands) for p in parts), sigma, factor)
@@ -236,7 +280,11 @@ def score_isolation(objects: np.ndarray, truth: SyntheticCloud, keep: np.ndarray
     per_part = {}
     for k in truth.object_labels:
         best = max(found[k], key=lambda pr: pr[1]) if found[k] else (0.0, 0.0)
-        per_part[truth.name(k)] = {"precision": round(best[0], 4), "recall": round(best[1], 4), "n_objects": len(found[k])}
+        per_part[truth.name(k)] = {
+            "precision": round(best[0], 4),
+            "recall": round(best[1], 4),
+            "n_objects": len(found[k]),
+        }
     extra = sum(len(v) for k, v in found.items() if k not in truth.object_labels)
     count_ok = extra == 0 and all(len(found[k]) == 1 for k in truth.object_labels)
     return {

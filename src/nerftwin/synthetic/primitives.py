@@ -114,7 +114,9 @@ class Box:
     @property
     def bounds(self) -> np.ndarray:
         rot = _rot_z(self.yaw)
-        corners = np.array(np.meshgrid(*[[-v, v] for v in self.half])).reshape(3, -1).T @ rot.T + np.asarray(self.center)
+        corners = np.array(np.meshgrid(*[[-v, v] for v in self.half])).reshape(3, -1).T @ rot.T + np.asarray(
+            self.center
+        )
         return np.array([corners.min(axis=0), corners.max(axis=0)])
 
 
@@ -175,7 +177,11 @@ class Cylinder:
             z_side = o[:, 2] + t_side * d[:, 2]
             side_ok = (a > 1e-18) & (disc >= 0) & (t_side > EPS_T) & (np.abs(z_side) <= self.half_height)
             t_side = np.where(side_ok, t_side, np.inf)
-            best_t, best_n = t_side, np.stack([o[:, 0] + t_side * d[:, 0], o[:, 1] + t_side * d[:, 1], np.zeros(len(o))], axis=1) / self.radius
+            best_t, best_n = (
+                t_side,
+                np.stack([o[:, 0] + t_side * d[:, 0], o[:, 1] + t_side * d[:, 1], np.zeros(len(o))], axis=1)
+                / self.radius,
+            )
             for sign in (-1.0, 1.0):
                 t_cap = (sign * self.half_height - o[:, 2]) / d[:, 2]
                 x = o[:, 0] + t_cap * d[:, 0]
@@ -203,7 +209,11 @@ class Cylinder:
         kind = rng.choice(3, size=n, p=np.array([side, cap, cap]) / (side + 2 * cap))
         angle = rng.uniform(0.0, 2.0 * np.pi, size=n)
         radius = np.where(kind == 0, self.radius, self.radius * np.sqrt(rng.uniform(size=n)))
-        z = np.where(kind == 0, rng.uniform(-self.half_height, self.half_height, size=n), np.where(kind == 1, -self.half_height, self.half_height))
+        z = np.where(
+            kind == 0,
+            rng.uniform(-self.half_height, self.half_height, size=n),
+            np.where(kind == 1, -self.half_height, self.half_height),
+        )
         points = np.stack([radius * np.cos(angle), radius * np.sin(angle), z], axis=1) + np.asarray(self.center)
         normals = np.zeros((n, 3))
         normals[kind == 0, 0] = np.cos(angle[kind == 0])

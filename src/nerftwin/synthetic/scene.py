@@ -32,7 +32,9 @@ class ColourBand:
 
     def covers(self, points: np.ndarray) -> np.ndarray:
         """(M,) bool: the points (M, 3) lie in the band."""
-        coordinate = points[:, self.axis] if self.direction is None else points @ np.asarray(self.direction, dtype=np.float64)
+        coordinate = (
+            points[:, self.axis] if self.direction is None else points @ np.asarray(self.direction, dtype=np.float64)
+        )
         return (coordinate >= self.lo) & (coordinate < self.hi)
 
 
@@ -93,7 +95,11 @@ class ValueNoise:
         for dx in (0, 1):
             for dy in (0, 1):
                 for dz in (0, 1):
-                    w = (f[:, 0] if dx else 1 - f[:, 0]) * (f[:, 1] if dy else 1 - f[:, 1]) * (f[:, 2] if dz else 1 - f[:, 2])
+                    w = (
+                        (f[:, 0] if dx else 1 - f[:, 0])
+                        * (f[:, 1] if dy else 1 - f[:, 1])
+                        * (f[:, 2] if dz else 1 - f[:, 2])
+                    )
                     out += w * self._hash(base[:, 0] + dx, base[:, 1] + dy, base[:, 2] + dz)
         return out
 
@@ -194,7 +200,9 @@ class Scene:
         """
         width, height = int(cameras.width[index]), int(cameras.height[index])
         centres = pixel_grid(width, height)
-        offsets = (np.stack(np.meshgrid(np.arange(supersample), np.arange(supersample)), -1).reshape(-1, 2) + 0.5) / supersample - 0.5
+        offsets = (
+            np.stack(np.meshgrid(np.arange(supersample), np.arange(supersample)), -1).reshape(-1, 2) + 0.5
+        ) / supersample - 0.5
         rgb = np.zeros((len(centres), 3))
         for offset in offsets:
             origins, dirs = camera_rays(cameras, index, centres + offset)
@@ -212,7 +220,9 @@ class Scene:
             "label": label.reshape(height, width).astype(np.uint16),
         }
 
-    def sample_surfaces(self, density: float, rng: np.random.Generator, objects: list[int] | None = None, min_points: int = 500) -> dict[str, np.ndarray]:
+    def sample_surfaces(
+        self, density: float, rng: np.random.Generator, objects: list[int] | None = None, min_points: int = 500
+    ) -> dict[str, np.ndarray]:
         """Area-uniform samples of the objects' visible surfaces.
 
         Points inside (or on the boundary of) another primitive are dropped, so faces that touch
@@ -245,7 +255,12 @@ class Scene:
                 labels.append(np.full(int((~hidden).sum()), k + 1))
         xyz_all = np.concatenate(xyz)
         label_all = np.concatenate(labels)
-        return {"xyz": xyz_all, "normal": np.concatenate(normals), "rgb": self.albedo(xyz_all, label_all), "label": label_all}
+        return {
+            "xyz": xyz_all,
+            "normal": np.concatenate(normals),
+            "rgb": self.albedo(xyz_all, label_all),
+            "label": label_all,
+        }
 
     def describe(self) -> dict:
         """JSON-ready description: objects with label, name, category, colour and bounds."""
@@ -263,7 +278,10 @@ class Scene:
                     "colour": list(obj.colour),
                     "bbox_min": obj.bounds[0].tolist(),
                     "bbox_max": obj.bounds[1].tolist(),
-                    "primitives": [{"type": type(p).__name__, **{f: _jsonable(getattr(p, f)) for f in p.__dataclass_fields__}} for p in obj.primitives],  # type: ignore[attr-defined]
+                    "primitives": [
+                        {"type": type(p).__name__, **{f: _jsonable(getattr(p, f)) for f in p.__dataclass_fields__}}
+                        for p in obj.primitives
+                    ],  # type: ignore[attr-defined]
                     "bands": [band.__dict__ for band in obj.bands],
                 }
                 for k, obj in enumerate(self.objects)

@@ -14,8 +14,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from nerftwin.errors import InputError
 from nerftwin.cameras import Cameras, focal_from_fov, look_at
+from nerftwin.errors import InputError
 from nerftwin.synthetic.primitives import Box, Cylinder, Sphere
 from nerftwin.synthetic.scene import ColourBand, Scene, SceneObject
 
@@ -60,7 +60,9 @@ def repaint_backdrop(scene: Scene, colour: tuple[float, float, float]) -> Scene:
     return replace(scene, objects=objects)
 
 
-def tabletop_scene(texture: bool = False, marker: float | None = None, marker_id: int = 0, backdrop: str = "green") -> Scene:
+def tabletop_scene(
+    texture: bool = False, marker: float | None = None, marker_id: int = 0, backdrop: str = "green"
+) -> Scene:
     """Objects on a green screen (metres). Label order: floor, wall, red_box, blue_cylinder, yellow_sphere, grey_bracket.
 
     Args:
@@ -75,7 +77,12 @@ def tabletop_scene(texture: bool = False, marker: float | None = None, marker_id
     objects = [
         SceneObject("floor", "backdrop", green, [Box((0.0, 0.0, -0.01), (0.6, 0.6, 0.01), faces=("+z",))]),
         SceneObject("wall", "backdrop", green, [Box((0.0, 0.61, 0.3), (0.6, 0.01, 0.3), faces=("-y",))]),
-        SceneObject("red_box", "object", (0.80, 0.16, 0.12), [Box((-0.12, -0.05, 0.04), (0.04, 0.03, 0.04), yaw=np.deg2rad(20.0))]),
+        SceneObject(
+            "red_box",
+            "object",
+            (0.80, 0.16, 0.12),
+            [Box((-0.12, -0.05, 0.04), (0.04, 0.03, 0.04), yaw=np.deg2rad(20.0))],
+        ),
         SceneObject(
             "blue_cylinder",
             "object",
@@ -96,19 +103,36 @@ def tabletop_scene(texture: bool = False, marker: float | None = None, marker_id
 
         objects.append(aruco_decal(marker, MARKER_CENTER, marker_id=marker_id))
     box = np.array([[-0.6, -0.6, -0.02], [0.6, 0.62, 0.6]])
-    scene = Scene("tabletop", objects, background=(0.82, 0.82, 0.84), scene_box=box, texture_cell=0.02 if texture else None)
+    scene = Scene(
+        "tabletop", objects, background=(0.82, 0.82, 0.84), scene_box=box, texture_cell=0.02 if texture else None
+    )
     if backdrop == "green":
         return scene
     scene = repaint_backdrop(scene, BACKDROPS[backdrop])
-    return replace(scene, objects=[replace(obj, colour=BRACKET_COPPER) if obj.name == "grey_bracket" else obj for obj in scene.objects])
+    return replace(
+        scene,
+        objects=[replace(obj, colour=BRACKET_COPPER) if obj.name == "grey_bracket" else obj for obj in scene.objects],
+    )
 
 
 def room_scene(texture: bool = False, furnished: bool = True) -> Scene:
     """A room 4 × 3 × 2.5 m (interior x ∈ [−2, 2], y ∈ [−1.5, 1.5], z ∈ [0, 2.5])."""
     wall, t = (0.86, 0.82, 0.72), 0.05
     arch = [
-        SceneObject("floor", "floor", (0.52, 0.44, 0.36), [Box((0.0, 0.0, -t), (2.0 + 2 * t, 1.5 + 2 * t, t), faces=("+z",))], architectural=True),
-        SceneObject("ceiling", "ceiling", (0.95, 0.95, 0.95), [Box((0.0, 0.0, 2.5 + t), (2.0 + 2 * t, 1.5 + 2 * t, t), faces=("-z",))], architectural=True),
+        SceneObject(
+            "floor",
+            "floor",
+            (0.52, 0.44, 0.36),
+            [Box((0.0, 0.0, -t), (2.0 + 2 * t, 1.5 + 2 * t, t), faces=("+z",))],
+            architectural=True,
+        ),
+        SceneObject(
+            "ceiling",
+            "ceiling",
+            (0.95, 0.95, 0.95),
+            [Box((0.0, 0.0, 2.5 + t), (2.0 + 2 * t, 1.5 + 2 * t, t), faces=("-z",))],
+            architectural=True,
+        ),
         SceneObject(
             "walls",
             "wall",
@@ -121,37 +145,76 @@ def room_scene(texture: bool = False, furnished: bool = True) -> Scene:
             ],
             architectural=True,
         ),
-        SceneObject("door", "door", (0.45, 0.29, 0.15), [Box((-1.99, -0.05, 1.0), (0.01, 0.45, 1.0), faces=("+x",))], architectural=True),
-        SceneObject("window", "window", (0.60, 0.76, 0.92), [Box((0.9, 1.49, 1.4), (0.6, 0.01, 0.5), faces=("-y",))], architectural=True),
+        SceneObject(
+            "door",
+            "door",
+            (0.45, 0.29, 0.15),
+            [Box((-1.99, -0.05, 1.0), (0.01, 0.45, 1.0), faces=("+x",))],
+            architectural=True,
+        ),
+        SceneObject(
+            "window",
+            "window",
+            (0.60, 0.76, 0.92),
+            [Box((0.9, 1.49, 1.4), (0.6, 0.01, 0.5), faces=("-y",))],
+            architectural=True,
+        ),
     ]
     furniture: list[SceneObject] = []
     if furnished:
         legs = [Box((1.2 + sx * 0.45, -0.6 + sy * 0.3, 0.36), (0.025, 0.025, 0.36)) for sx in (-1, 1) for sy in (-1, 1)]
-        furniture.append(SceneObject("table", "table", (0.62, 0.22, 0.14), [Box((1.2, -0.6, 0.74), (0.5, 0.35, 0.02)), *legs]))
-        chair_legs = [Box((0.45 + sx * 0.18, -0.75 + sy * 0.18, 0.21), (0.02, 0.02, 0.21)) for sx in (-1, 1) for sy in (-1, 1)]
         furniture.append(
-            SceneObject("chair", "chair", (0.20, 0.30, 0.72), [Box((0.45, -0.75, 0.445), (0.22, 0.22, 0.025)), Box((0.45, -0.95, 0.77), (0.22, 0.02, 0.3)), *chair_legs])
+            SceneObject("table", "table", (0.62, 0.22, 0.14), [Box((1.2, -0.6, 0.74), (0.5, 0.35, 0.02)), *legs])
+        )
+        chair_legs = [
+            Box((0.45 + sx * 0.18, -0.75 + sy * 0.18, 0.21), (0.02, 0.02, 0.21)) for sx in (-1, 1) for sy in (-1, 1)
+        ]
+        furniture.append(
+            SceneObject(
+                "chair",
+                "chair",
+                (0.20, 0.30, 0.72),
+                [
+                    Box((0.45, -0.75, 0.445), (0.22, 0.22, 0.025)),
+                    Box((0.45, -0.95, 0.77), (0.22, 0.02, 0.3)),
+                    *chair_legs,
+                ],
+            )
         )
         furniture.append(
             SceneObject(
                 "lamp",
                 "lamp",
                 (0.92, 0.86, 0.30),
-                [Cylinder((-1.5, 1.05, 0.02), 0.15, 0.02), Cylinder((-1.5, 1.05, 0.77), 0.02, 0.73), Cylinder((-1.5, 1.05, 1.62), 0.2, 0.12)],
+                [
+                    Cylinder((-1.5, 1.05, 0.02), 0.15, 0.02),
+                    Cylinder((-1.5, 1.05, 0.77), 0.02, 0.73),
+                    Cylinder((-1.5, 1.05, 1.62), 0.2, 0.12),
+                ],
             )
         )
         sides = [Box((x, -1.33, 0.9), (0.02, 0.15, 0.9)) for x in (-1.22, -0.38)]
         boards = [Box((-0.8, -1.33, z), (0.4, 0.15, 0.015)) for z in (0.1, 0.6, 1.2, 1.785)]
         furniture.append(SceneObject("shelf", "shelf", (0.50, 0.30, 0.60), [*sides, *boards]))
     box = np.array([[-2.1, -1.6, -0.1], [2.1, 1.6, 2.6]])
-    return Scene("room", arch + furniture, background=(0.0, 0.0, 0.0), scene_box=box, light_direction=(0.3, 0.2, 0.9), ambient=0.55, texture_cell=0.12 if texture else None)
+    return Scene(
+        "room",
+        arch + furniture,
+        background=(0.0, 0.0, 0.0),
+        scene_box=box,
+        light_direction=(0.3, 0.2, 0.9),
+        ambient=0.55,
+        texture_cell=0.12 if texture else None,
+    )
 
 
 def object_scene(texture: bool = False) -> Scene:
     """An elongated part along ``OBJECT_AXIS``: a bar 0.4 m long with two ball ends, centred on the origin."""
     ends = [Sphere(tuple(float(v) for v in s * 0.2 * OBJECT_AXIS), 0.045) for s in (-1.0, 1.0)]
     objects = [
-        SceneObject("bar", "object", (0.90, 0.45, 0.10), [Box((0.0, 0.0, 0.0), (0.2, 0.03, 0.03), yaw=float(OBJECT_YAW))]),
+        SceneObject(
+            "bar", "object", (0.90, 0.45, 0.10), [Box((0.0, 0.0, 0.0), (0.2, 0.03, 0.03), yaw=float(OBJECT_YAW))]
+        ),
         SceneObject("ball_ends", "object", (0.35, 0.20, 0.75), ends),
     ]
     box = np.array([[-0.3, -0.3, -0.3], [0.3, 0.3, 0.3]])
@@ -177,9 +240,15 @@ def build_scene(name: str, texture: bool = False, marker: float | None = None, b
 
 
 CAMERA_PATHS = {
-    "tabletop": CameraPath(fov_deg=50.0, kind="orbit", center=(0.02, -0.03, 0.04), radius=0.5, elevation_deg=(22.0, 48.0)),
-    "room": CameraPath(fov_deg=75.0, kind="walkthrough", center=(0.0, 0.0, 1.45), radius=0.5, elevation_deg=(-28.0, -8.0)),
-    "room_empty": CameraPath(fov_deg=75.0, kind="walkthrough", center=(0.0, 0.0, 1.45), radius=0.5, elevation_deg=(-28.0, -8.0)),
+    "tabletop": CameraPath(
+        fov_deg=50.0, kind="orbit", center=(0.02, -0.03, 0.04), radius=0.5, elevation_deg=(22.0, 48.0)
+    ),
+    "room": CameraPath(
+        fov_deg=75.0, kind="walkthrough", center=(0.0, 0.0, 1.45), radius=0.5, elevation_deg=(-28.0, -8.0)
+    ),
+    "room_empty": CameraPath(
+        fov_deg=75.0, kind="walkthrough", center=(0.0, 0.0, 1.45), radius=0.5, elevation_deg=(-28.0, -8.0)
+    ),
     "object": CameraPath(fov_deg=40.0, kind="orbit", center=(0.0, 0.0, 0.0), radius=1.0, elevation_deg=(-35.0, 60.0)),
 }
 
@@ -206,11 +275,15 @@ def camera_path(name: str, n_views: int, size: int) -> Cameras:
         azimuth = 2.0 * np.pi * phase
         elevation = lo + (hi - lo) * 0.5 * (1.0 - np.cos(4.0 * np.pi * phase))
         if path.kind == "orbit":
-            eye = center + path.radius * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+            eye = center + path.radius * np.array(
+                [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+            )
             poses.append(look_at(eye, center))
         else:
             eye = center + path.radius * np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
             heading = azimuth + 0.35 * np.sin(6.0 * np.pi * phase)
-            forward = np.array([np.cos(elevation) * np.cos(heading), np.cos(elevation) * np.sin(heading), np.sin(elevation)])
+            forward = np.array(
+                [np.cos(elevation) * np.cos(heading), np.cos(elevation) * np.sin(heading), np.sin(elevation)]
+            )
             poses.append(look_at(eye, eye + forward))
     return Cameras(np.stack(poses), focal, focal, size / 2.0, size / 2.0, size, size)

@@ -12,8 +12,8 @@ from typing import Sequence
 
 import numpy as np
 
-from nerftwin.errors import InputError
 from nerftwin.cameras import Cameras
+from nerftwin.errors import InputError
 from nerftwin.synthetic.primitives import Box, Cylinder, Primitive, Sphere
 from nerftwin.synthetic.scene import ColourBand, Scene, SceneObject
 
@@ -45,8 +45,12 @@ def scale_primitive(prim: Primitive, factor: float, offset: Sequence[float] | np
     if isinstance(prim, Sphere):
         return replace(prim, center=_point(prim.center, factor, shift), radius=factor * prim.radius)
     if isinstance(prim, Cylinder):
-        return replace(prim, center=_point(prim.center, factor, shift), radius=factor * prim.radius,
-                       half_height=factor * prim.half_height)
+        return replace(
+            prim,
+            center=_point(prim.center, factor, shift),
+            radius=factor * prim.radius,
+            half_height=factor * prim.half_height,
+        )
     raise InputError(f"cannot scale a primitive of type {type(prim).__name__}; add it to scale_primitive")
 
 

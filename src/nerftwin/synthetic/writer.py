@@ -23,16 +23,16 @@ from typing import Callable
 
 import numpy as np
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import InputError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.images import write_image
 from nerftwin.io.ply import PointCloud, write_ply
 from nerftwin.io.transforms import write_blender, write_transforms
 from nerftwin.io.video import write_video
-from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import holdout_splits
-from nerftwin.synthetic.scenes import OBJECT_AXIS, build_scene, camera_path
 from nerftwin.synthetic.scene import Scene
+from nerftwin.synthetic.scenes import OBJECT_AXIS, build_scene, camera_path
 
 GT_DENSITY = {"tabletop": 100_000.0, "room": 5_000.0, "room_empty": 5_000.0, "object": 200_000.0}
 """Ground-truth surface samples per square metre, per scene."""
@@ -51,7 +51,14 @@ class SyntheticResult:
 
 def foreground_labels(scene: Scene) -> np.ndarray:
     """Labels (1-based) of the scene's foreground: objects, furniture or the part."""
-    return np.array([k + 1 for k, obj in enumerate(scene.objects) if obj.category not in ("backdrop", "marker") and not obj.architectural], dtype=np.int64)
+    return np.array(
+        [
+            k + 1
+            for k, obj in enumerate(scene.objects)
+            if obj.category not in ("backdrop", "marker") and not obj.architectural
+        ],
+        dtype=np.int64,
+    )
 
 
 def render_views(
@@ -98,8 +105,9 @@ def render_views(
     return depth, frames
 
 
-def write_gt_points(path: Path, scene: Scene, density: float, rng: np.random.Generator,
-                    objects: list[int] | None = None) -> int:
+def write_gt_points(
+    path: Path, scene: Scene, density: float, rng: np.random.Generator, objects: list[int] | None = None
+) -> int:
     """Write surface samples of ``scene`` (``density`` per square unit) as a PLY with ``label``; returns the count."""
     samples = scene.sample_surfaces(density, rng, objects=objects)
     labels = {"label": samples["label"].astype(np.int32)}
@@ -140,15 +148,21 @@ def write_synthetic(
     root.mkdir(parents=True, exist_ok=True)
     foreground = foreground_labels(scene)
     image_names = [f"images/frame_{i:05d}.png" for i in range(views)]
-    _, frames = render_views(scene, cameras, root, image_names, foreground, supersample=supersample, on_view=on_view,
-                             keep_frames=video)
+    _, frames = render_views(
+        scene, cameras, root, image_names, foreground, supersample=supersample, on_view=on_view, keep_frames=video
+    )
 
     splits = holdout_splits(views)
     extra = {
         "metric": scene.metric,
         "scene_box": {"min": scene.scene_box[0].tolist(), "max": scene.scene_box[1].tolist()},
         **{f"{s}_filenames": [image_names[int(i)] for i in splits[s]] for s in ("train", "val", "test")},
-        "nerftwin_synthetic": {"scene": name, "texture": texture, "background": list(scene.background), "backdrop": backdrop},
+        "nerftwin_synthetic": {
+            "scene": name,
+            "texture": texture,
+            "background": list(scene.background),
+            "backdrop": backdrop,
+        },
     }
     write_transforms(root / "transforms.json", cameras, image_names, extra=extra)
     write_blender(root, cameras, [root / p for p in image_names], splits)
@@ -157,13 +171,26 @@ def write_synthetic(
     density = GT_DENSITY[name]
     n_gt_points = write_gt_points(root / "gt" / "points.ply", scene, density, rng)
     description = scene.describe()
-    description.update({"n_views": views, "size": size, "seed": seed, "foreground_labels": foreground.tolist(), "gt_density_per_m2": density})
+    description.update(
+        {
+            "n_views": views,
+            "size": size,
+            "seed": seed,
+            "foreground_labels": foreground.tolist(),
+            "gt_density_per_m2": density,
+        }
+    )
     if marker is not None:
         from nerftwin.synthetic.decal import marker_corners
 
         decal = scene.objects[-1]
-        description["marker"] = {"id": 0, "dictionary": "DICT_4X4_50", "size": marker, "label": len(scene.objects),
-                                 "corners": marker_corners(decal, marker).tolist()}  # type: ignore[arg-type]
+        description["marker"] = {
+            "id": 0,
+            "dictionary": "DICT_4X4_50",
+            "size": marker,
+            "label": len(scene.objects),
+            "corners": marker_corners(decal, marker).tolist(),
+        }  # type: ignore[arg-type]
     if name == "object":
         description["principal_axis"] = OBJECT_AXIS.tolist()
     if name == "room":

@@ -31,8 +31,14 @@ import torch
 
 from nerftwin.errors import InputError
 from nerftwin.render.frame import make_frame
-from nerftwin.scene.bounds import (camera_layout, frusta_box, loose_region, pixel_footprint, sparse_points_box,
-                                   visual_hull_box)
+from nerftwin.scene.bounds import (
+    camera_layout,
+    frusta_box,
+    loose_region,
+    pixel_footprint,
+    sparse_points_box,
+    visual_hull_box,
+)
 from nerftwin.scene.dataset import Dataset
 
 METHODS = ("given", "data_set", "sparse_points", "visual_hull", "coarse_pass", "near_far", "cameras")
@@ -116,8 +122,13 @@ class BoundsChoice:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (``config.json``'s ``bounds``)."""
-        return {"box": None if self.box is None else self.box.tolist(), "method": self.method, "layout": self.layout,
-                "region": None if self.region is None else self.region.tolist(), "seconds": round(self.seconds, 3)}
+        return {
+            "box": None if self.box is None else self.box.tolist(),
+            "method": self.method,
+            "layout": self.layout,
+            "region": None if self.region is None else self.region.tolist(),
+            "seconds": round(self.seconds, 3),
+        }
 
 
 def _fmt(v: np.ndarray) -> str:
@@ -197,8 +208,9 @@ def find_bounds(
     if given is not None:
         box = np.asarray(given, dtype=np.float64)
         if box.shape != (2, 3) or not np.all(box[1] > box[0]):
-            raise InputError("--scene-box must be min_x,min_y,min_z,max_x,max_y,max_z with max > min, "
-                             f"got {box.ravel().tolist()}")
+            raise InputError(
+                f"--scene-box must be min_x,min_y,min_z,max_x,max_y,max_z with max > min, got {box.ravel().tolist()}"
+            )
         return BoundsChoice(box, "given", layout)
     if dataset.scene_box is not None and not dataset.scene_box_is_loose:
         return BoundsChoice(np.asarray(dataset.scene_box, dtype=np.float64), "data_set", layout)
@@ -248,8 +260,9 @@ def _grow(box: np.ndarray, region: np.ndarray) -> np.ndarray:
     return np.stack([np.maximum(box[0] - pad, region[0]), np.minimum(box[1] + pad, region[1])])
 
 
-def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, background: str, device: torch.device,
-                    seed: int = 0) -> np.ndarray | None:
+def coarse_pass_box(
+    dataset: Dataset, region: np.ndarray, mask_mode: str, background: str, device: torch.device, seed: int = 0
+) -> np.ndarray | None:
     """DVGO's coarse geometry search: a coarse grid over ``region`` trained for ``COARSE_STEPS`` steps on
     shrunk images; the (2, 3) world box of where ``COARSE_RAYS`` of its training rays end (their median
     depth, on rays it renders at least half opaque whose colour is not the background's), between the
@@ -272,8 +285,12 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
     opaque = bool(torch.all(pool.alpha > 0.999))
     background = "learned" if opaque else (background if background in ("white", "black") else "white")
     torch.manual_seed(seed)
-    model = FastModel(FastConfig(resolution=COARSE_RESOLUTION, resolution_start=COARSE_RESOLUTION, upsample_steps=(),
-                                 keep_faces=False), "none")
+    model = FastModel(
+        FastConfig(
+            resolution=COARSE_RESOLUTION, resolution_start=COARSE_RESOLUTION, upsample_steps=(), keep_faces=False
+        ),
+        "none",
+    )
     model.set_box(frame.box_min, frame.box_max)
     model = model.to(device)
     if opaque:
@@ -283,17 +300,22 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
     batch_gen = torch.Generator().manual_seed(seed)
     sample_gen = torch.Generator(device=device).manual_seed(seed + 1)
     model.train()
-    clock = time.perf_counter()
     for step in range(COARSE_STEPS):
         model.before_step(step)
         train_step(model, optimizer, pool, None, COARSE_BATCH, background, frame, batch_gen, sample_gen, device)
-    trained = time.perf_counter() - clock
     model.eval()
     index = torch.randperm(len(pool), generator=batch_gen)[:COARSE_RAYS].to(device)
     with torch.no_grad():
         white = torch.ones(len(index), 3, device=device)
-        out = model.render_rays(pool.origins[index], pool.directions[index], pool.near[index], pool.far[index], white,
-                                spacing=frame.spacing, perturb=False)
+        out = model.render_rays(
+            pool.origins[index],
+            pool.directions[index],
+            pool.near[index],
+            pool.far[index],
+            white,
+            spacing=frame.spacing,
+            perturb=False,
+        )
     fixed = torch.full((3,), 0.0 if background == "black" else 1.0, device=device)
     behind = model.learned_background() if opaque else fixed
     target = pool.target(index, behind.expand(len(index), 3))
@@ -309,8 +331,9 @@ def coarse_pass_box(dataset: Dataset, region: np.ndarray, mask_mode: str, backgr
     return np.stack([np.maximum(lo, region[0]), np.minimum(hi, region[1])])
 
 
-def grid_resolution(box: np.ndarray, cameras: Any, downscale: int, max_memory_bytes: int,
-                    n_sh: int = 4) -> tuple[int, str]:
+def grid_resolution(
+    box: np.ndarray, cameras: Any, downscale: int, max_memory_bytes: int, n_sh: int = 4
+) -> tuple[int, str]:
     """Grid points along ``box``'s longest side: ``POINTS_PER_FOOTPRINT`` per pixel footprint at the typical camera
     distance (``scene.bounds.pixel_footprint`` at training resolution), at least ``RESOLUTION_MIN``,
     at most what ``max_memory_bytes`` holds at ``BYTES_PER_GRID_POINT``; and why, in words."""

@@ -26,12 +26,12 @@ import numpy as np
 import torch
 
 from nerftwin import __version__
+from nerftwin.cameras import Cameras
 from nerftwin.errors import CheckpointError, NerftwinError, NerftwinWarning
-from nerftwin.render.model import RadianceModel
 from nerftwin.field.registry import build_model, model_config
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.render.frame import SceneFrame
-from nerftwin.cameras import Cameras
+from nerftwin.render.model import RadianceModel
 
 CHECKPOINT_FORMAT = "nerftwin-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -208,22 +208,25 @@ def save_checkpoint(
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
         _keep_previous(path)
-    write_json_atomic(path.parent / CONFIG_NAME, {
-        "format": CHECKPOINT_FORMAT,
-        "version": CHECKPOINT_VERSION,
-        "nerftwin_version": __version__,
-        "model": model_name,
-        "model_config": payload["model_config"],
-        "train_config": payload["train_config"],
-        "frame": payload["frame"],
-        "scene_box": frame.scene_box_world.tolist(),
-        "world_to_model": frame.world_to_model.tolist(),
-        "data": str(data_root),
-        "n_images": len(image_names),
-        "splits": {k: int(len(v)) for k, v in splits.items()},
-        "step": int(step),
-        "elapsed_s": float(elapsed_s),
-    })
+    write_json_atomic(
+        path.parent / CONFIG_NAME,
+        {
+            "format": CHECKPOINT_FORMAT,
+            "version": CHECKPOINT_VERSION,
+            "nerftwin_version": __version__,
+            "model": model_name,
+            "model_config": payload["model_config"],
+            "train_config": payload["train_config"],
+            "frame": payload["frame"],
+            "scene_box": frame.scene_box_world.tolist(),
+            "world_to_model": frame.world_to_model.tolist(),
+            "data": str(data_root),
+            "n_images": len(image_names),
+            "splits": {k: int(len(v)) for k, v in splits.items()},
+            "step": int(step),
+            "elapsed_s": float(elapsed_s),
+        },
+    )
     return path
 
 
@@ -280,7 +283,11 @@ def load_checkpoint(run: str | os.PathLike[str], device: torch.device | str = "c
 def _fallback(previous: Path, device: torch.device | str, why: str) -> Checkpoint:
     """Load ``checkpoint.prev.pt``, warning that the newer checkpoint was not used."""
     checkpoint = _load_file(previous, device)
-    warnings.warn(f"{why}; loaded the previous checkpoint {previous} (step {checkpoint.step}) instead", CheckpointFallbackWarning, stacklevel=3)
+    warnings.warn(
+        f"{why}; loaded the previous checkpoint {previous} (step {checkpoint.step}) instead",
+        CheckpointFallbackWarning,
+        stacklevel=3,
+    )
     return checkpoint
 
 
@@ -290,11 +297,17 @@ def _load_file(path: Path, device: torch.device | str) -> Checkpoint:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         if "unsupported global" not in str(exc).lower():  # a refused class, not a damaged byte stream
-            raise CheckpointError(f"{path} is corrupt, truncated or not a PyTorch file (UnpicklingError); retrain or restore it") from exc
-        raise CheckpointError(f"{path} was refused: it holds Python objects other than tensors and plain values, which could run code; "
-                              "nerftwin never unpickles those, so use a checkpoint written by nerftwin train") from exc
+            raise CheckpointError(
+                f"{path} is corrupt, truncated or not a PyTorch file (UnpicklingError); retrain or restore it"
+            ) from exc
+        raise CheckpointError(
+            f"{path} was refused: it holds Python objects other than tensors and plain values, which could run code; "
+            "nerftwin never unpickles those, so use a checkpoint written by nerftwin train"
+        ) from exc
     except Exception as exc:  # torch raises RuntimeError, EOFError, ... on bad files
-        raise CheckpointError(f"{path} is corrupt, truncated or not a PyTorch file ({type(exc).__name__}); retrain or restore it") from exc
+        raise CheckpointError(
+            f"{path} is corrupt, truncated or not a PyTorch file ({type(exc).__name__}); retrain or restore it"
+        ) from exc
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not a nerftwin checkpoint")
     version = payload.get("version")
@@ -305,8 +318,10 @@ def _load_file(path: Path, device: torch.device | str) -> Checkpoint:
         )
     stored = payload.get(CHECKSUM_KEY)  # absent only in checkpoints written before checksums were added
     if stored is not None and stored != payload_digest(payload):
-        raise CheckpointError(f"{path} is corrupt or incomplete: its contents do not match the SHA-256 stored with them; "
-                              f"restore it, or resume from {PREVIOUS_NAME} / retrain")
+        raise CheckpointError(
+            f"{path} is corrupt or incomplete: its contents do not match the SHA-256 stored with them; "
+            f"restore it, or resume from {PREVIOUS_NAME} / retrain"
+        )
     _check_schema(payload, path)
     try:
         name = payload["model_name"]
@@ -336,13 +351,25 @@ def _load_file(path: Path, device: torch.device | str) -> Checkpoint:
     except NerftwinError as exc:
         raise CheckpointError(f"{path} cannot be used: {exc}") from exc
     except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as exc:
-        raise CheckpointError(f"{path} is incomplete or does not match its model ({type(exc).__name__}: {exc}); retrain") from exc
+        raise CheckpointError(
+            f"{path} is incomplete or does not match its model ({type(exc).__name__}: {exc}); retrain"
+        ) from exc
     return checkpoint
 
 
 _SCHEMA: dict[str, type | tuple[type, ...]] = {
-    "model_name": str, "model_config": dict, "train_config": dict, "model_state": dict, "frame": dict, "cameras": dict,
-    "image_names": list, "splits": dict, "data_root": str, "step": int, "elapsed_s": (int, float), "dataset_background": list,
+    "model_name": str,
+    "model_config": dict,
+    "train_config": dict,
+    "model_state": dict,
+    "frame": dict,
+    "cameras": dict,
+    "image_names": list,
+    "splits": dict,
+    "data_root": str,
+    "step": int,
+    "elapsed_s": (int, float),
+    "dataset_background": list,
 }
 """Required top-level entries of a checkpoint payload and their types."""
 
@@ -353,10 +380,14 @@ def _check_schema(payload: dict[str, Any], path: Path) -> None:
         if key not in payload:
             raise CheckpointError(f"{path} is incomplete: it has no {key!r}; retrain")
         if not isinstance(payload[key], kind) or isinstance(payload[key], bool):
-            raise CheckpointError(f"{path} is incomplete or malformed: {key!r} is a {type(payload[key]).__name__}; retrain")
+            raise CheckpointError(
+                f"{path} is incomplete or malformed: {key!r} is a {type(payload[key]).__name__}; retrain"
+            )
     if not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in payload["model_state"].items()):
         raise CheckpointError(f"{path} is malformed: model_state must map names to tensors; retrain")
-    if not all(isinstance(v, torch.Tensor) for v in payload["splits"].values()) or not all(isinstance(n, str) for n in payload["image_names"]):
+    if not all(isinstance(v, torch.Tensor) for v in payload["splits"].values()) or not all(
+        isinstance(n, str) for n in payload["image_names"]
+    ):
         raise CheckpointError(f"{path} is malformed: splits must be tensors and image_names strings; retrain")
     if payload["step"] < 0:
         raise CheckpointError(f"{path} is malformed: step {payload['step']} is negative; retrain")

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import numpy as np
 import torch
 import torch.distributed as dist
 
@@ -62,16 +63,22 @@ class DistContext:
         one is exactly a single-process run), a well-mixed function of (seed, rank, step) otherwise."""
         if self.rank == 0 and step == 0:
             return seed
-        mixed = (seed * 0x9E3779B97F4A7C15 + (self.rank + 1) * 0xBF58476D1CE4E5B9 + step * 0x94D049BB133111EB) % (2**63 - 1)
+        mixed = (seed * 0x9E3779B97F4A7C15 + (self.rank + 1) * 0xBF58476D1CE4E5B9 + step * 0x94D049BB133111EB) % (
+            2**63 - 1
+        )
         return int(mixed)
 
     def local_batch(self, total: int) -> int:
         """Rays this rank draws of a ``total`` batch (the remainder goes to the lowest ranks)."""
         if total < self.world_size:
-            raise InputError(f"batch size {total} is smaller than the {self.world_size} training processes; raise --batch-size")
+            raise InputError(
+                f"batch size {total} is smaller than the {self.world_size} training processes; raise --batch-size"
+            )
         return total // self.world_size + (1 if self.rank < total % self.world_size else 0)
 
-    def restore_rng(self, generator: torch.Generator, states: dict[str, torch.Tensor], key: str, seed: int, step: int) -> None:
+    def restore_rng(
+        self, generator: torch.Generator, states: dict[str, torch.Tensor], key: str, seed: int, step: int
+    ) -> None:
         """Set ``generator`` to this rank's saved state (key, or key@rank), else reseed it for (seed, rank, step)."""
         name = key if self.rank == 0 else f"{key}@{self.rank}"
         if name in states:
@@ -104,12 +111,10 @@ class DistContext:
             for tensor in list(model.parameters()) + list(model.buffers()):
                 self._broadcast_(tensor.data)
 
-    def broadcast_array(self, array: "np.ndarray") -> "np.ndarray":
+    def broadcast_array(self, array: np.ndarray) -> np.ndarray:
         """Rank 0's float array of the same shape on every rank (collective); the array itself when alone."""
         if not self.active:
             return array
-        import numpy as np
-
         tensor = torch.as_tensor(np.asarray(array, dtype=np.float64), device=self._device()).clone()
         self._broadcast_(tensor)
         return tensor.cpu().numpy()
@@ -133,7 +138,11 @@ class DistContext:
         if not self.active:
             return
         params = [p for p in model.parameters() if p.requires_grad]
-        kinds = torch.tensor([0 if p.grad is None else (2 if p.grad.is_sparse else 1) for p in params], dtype=torch.float32, device=self._device())
+        kinds = torch.tensor(
+            [0 if p.grad is None else (2 if p.grad.is_sparse else 1) for p in params],
+            dtype=torch.float32,
+            device=self._device(),
+        )
         dist.all_reduce(kinds, op=dist.ReduceOp.MAX)
         dense = [p for p, kind in zip(params, kinds.tolist()) if kind == 1]
         if dense:
@@ -151,19 +160,25 @@ class DistContext:
     def _reduce_sparse(self, p: torch.Tensor, weight: float) -> torch.Tensor:
         """All-reduce a (V, C) table's row-sparse gradient densely with a touched-row mask; sparse again after."""
         if p.dim() != 2:
-            raise NerftwinError(f"distributed training supports row-sparse gradients of 2-D tables only, got a {tuple(p.shape)} parameter")
+            raise NerftwinError(
+                f"distributed training supports row-sparse gradients of 2-D tables only, got a {tuple(p.shape)} parameter"
+            )
         width = p.shape[1]
         buffer = torch.zeros(p.shape[0], width + 1, dtype=p.dtype, device=p.device)
         grad = p.grad
         if grad is not None:
             if not grad.is_sparse:
-                raise NerftwinError("a parameter has sparse gradients on some ranks and dense ones on others; report this as a bug")
+                raise NerftwinError(
+                    "a parameter has sparse gradients on some ranks and dense ones on others; report this as a bug"
+                )
             rows = grad._indices()[0]
             buffer[:, :width].index_add_(0, rows, grad._values().reshape(len(rows), width) * weight)
             buffer[rows, width] = 1.0
         dist.all_reduce(buffer)
         touched = (buffer[:, width] > 0).nonzero().squeeze(1)
-        return torch.sparse_coo_tensor(touched[None], buffer[touched, :width], p.shape, is_coalesced=True, check_invariants=False)
+        return torch.sparse_coo_tensor(
+            touched[None], buffer[touched, :width], p.shape, is_coalesced=True, check_invariants=False
+        )
 
     def average(self, values: Sequence[float], weight: float) -> list[float]:
         """Σ_r weight_r · values_r over ranks (the whole batch's mean of per-rank means); collective."""
@@ -188,7 +203,9 @@ class DistContext:
             return True
         with torch.no_grad():
             tensors = list(model.parameters()) + list(model.buffers())
-            local = torch.stack([t.detach().double().sum() for t in tensors] + [t.detach().double().abs().sum() for t in tensors]).to(self._device())
+            local = torch.stack(
+                [t.detach().double().sum() for t in tensors] + [t.detach().double().abs().sum() for t in tensors]
+            ).to(self._device())
         parts = [torch.empty_like(local) for _ in range(self.world_size)]
         dist.all_gather(parts, local)
         in_sync = all(torch.equal(parts[0], part) for part in parts[1:])
@@ -226,7 +243,9 @@ def context_from_env(device: str = "auto") -> DistContext:
         if not torch.cuda.is_available():
             raise InputError("--device cuda: no CUDA GPU is available to PyTorch here; use --device cpu or auto")
         if local_rank >= torch.cuda.device_count():
-            raise InputError(f"process {local_rank} on this node has no GPU ({torch.cuda.device_count()} visible); start at most one process per GPU")
+            raise InputError(
+                f"process {local_rank} on this node has no GPU ({torch.cuda.device_count()} visible); start at most one process per GPU"
+            )
         torch.cuda.set_device(local_rank)
     backend = "nccl" if cuda else "gloo"
     if not dist.is_initialized():
@@ -247,9 +266,18 @@ def default_nproc(device: str) -> int:
     return 2
 
 
-def _spawned(local_rank: int, world: int, init: str, error_dir: str, threads: int, target: Callable[..., Any], args: tuple) -> None:
-    os.environ.update({"RANK": str(local_rank), "LOCAL_RANK": str(local_rank), "WORLD_SIZE": str(world),
-                       "LOCAL_WORLD_SIZE": str(world), INIT_ENV: init})
+def _spawned(
+    local_rank: int, world: int, init: str, error_dir: str, threads: int, target: Callable[..., Any], args: tuple
+) -> None:
+    os.environ.update(
+        {
+            "RANK": str(local_rank),
+            "LOCAL_RANK": str(local_rank),
+            "WORLD_SIZE": str(world),
+            "LOCAL_WORLD_SIZE": str(world),
+            INIT_ENV: init,
+        }
+    )
     if threads > 0:
         torch.set_num_threads(threads)
     try:
@@ -280,7 +308,13 @@ def spawn(nproc: int, target: Callable[..., Any], args: tuple = (), device: str 
     try:
         init = Path(folder, "rendezvous").as_uri()
         try:
-            mp.start_processes(_spawned, args=(nproc, init, folder, threads, target, tuple(args)), nprocs=nproc, join=True, start_method="spawn")
+            mp.start_processes(
+                _spawned,
+                args=(nproc, init, folder, threads, target, tuple(args)),
+                nprocs=nproc,
+                join=True,
+                start_method="spawn",
+            )
         except ProcessException as exc:
             raise _rank_error(Path(folder), exc) from None
     finally:
@@ -295,4 +329,6 @@ def _rank_error(folder: Path, exc: Exception) -> NerftwinError:
         if not (isinstance(kind, type) and issubclass(kind, NerftwinError)):
             kind = NerftwinError
         return kind(f"training process {path.stem[4:]}: {message}")
-    return NerftwinError(f"a training process failed ({exc}); run again with --verbose, or with torchrun, to see its traceback")
+    return NerftwinError(
+        f"a training process failed ({exc}); run again with --verbose, or with torchrun, to see its traceback"
+    )

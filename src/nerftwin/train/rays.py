@@ -8,10 +8,10 @@ from typing import Callable
 import numpy as np
 import torch
 
-from nerftwin.errors import DatasetError, InputError
-from nerftwin.render.frame import SceneFrame
 from nerftwin.cameras import Cameras
+from nerftwin.errors import DatasetError, InputError
 from nerftwin.io.images import resize_image
+from nerftwin.render.frame import SceneFrame
 from nerftwin.scene.dataset import Dataset
 from nerftwin.scene.rays import camera_rays, pixel_grid
 
@@ -53,7 +53,9 @@ class RayPool:
         return self.premultiplied[index] + (1.0 - self.alpha[index])[:, None] * background
 
 
-def load_frame(dataset: Dataset, index: int, downscale: int = 1, mask_mode: str = "loss") -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+def load_frame(
+    dataset: Dataset, index: int, downscale: int = 1, mask_mode: str = "loss"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """One frame at training resolution.
 
     Returns:
@@ -99,7 +101,9 @@ def build_ray_pool(
     for done, i in enumerate(indices):
         premultiplied, alpha, mask = load_frame(dataset, int(i), downscale, mask_mode)
         if premultiplied.shape[:2] != (int(cameras.height[i]), int(cameras.width[i])):
-            raise DatasetError(f"frame {i} resized to {premultiplied.shape[1]}×{premultiplied.shape[0]} does not match its camera")
+            raise DatasetError(
+                f"frame {i} resized to {premultiplied.shape[1]}×{premultiplied.shape[0]} does not match its camera"
+            )
         origins, directions = camera_rays(cameras, int(i))
         origins, directions = frame.rays_to_model(origins, directions)
         keep = np.ones(len(origins), dtype=bool) if mask is None else mask.reshape(-1)
@@ -109,7 +113,10 @@ def build_ray_pool(
         parts["a"].append(alpha.reshape(-1)[keep])
         parts["i"].append(np.full(int(keep.sum()), int(i), dtype=np.int64))
         uv = pixel_grid(int(cameras.width[i]), int(cameras.height[i]))
-        centrality = np.maximum(np.abs(uv[:, 0] - cameras.cx[i]) / (0.5 * cameras.width[i]), np.abs(uv[:, 1] - cameras.cy[i]) / (0.5 * cameras.height[i]))
+        centrality = np.maximum(
+            np.abs(uv[:, 0] - cameras.cx[i]) / (0.5 * cameras.width[i]),
+            np.abs(uv[:, 1] - cameras.cy[i]) / (0.5 * cameras.height[i]),
+        )
         parts["c"].append(centrality[keep])
         if on_image is not None:
             on_image(done + 1, len(indices))
@@ -119,7 +126,17 @@ def build_ray_pool(
     to = lambda a, dtype=torch.float32: torch.as_tensor(a, dtype=dtype, device=device)  # noqa: E731
     origins, directions = to(cat["o"]), to(cat["d"])
     near, far = frame.near_far(origins, directions)
-    return RayPool(origins, directions, near, far, to(cat["rgb"]), to(cat["a"]), to(cat["i"], torch.int64), to(dataset.background), to(cat["c"]))
+    return RayPool(
+        origins,
+        directions,
+        near,
+        far,
+        to(cat["rgb"]),
+        to(cat["a"]),
+        to(cat["i"], torch.int64),
+        to(dataset.background),
+        to(cat["c"]),
+    )
 
 
 def training_cameras(cameras: Cameras, downscale: int) -> Cameras:

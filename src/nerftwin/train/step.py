@@ -52,8 +52,16 @@ def train_step(
     # a learned background is the model's business: the target keeps the images' own background
     behind = pool.dataset_background.expand(n, 3) if background_kind == "learned" else background
     target = pool.target(index, behind)
-    outputs = model.render_rays(pool.origins[index], pool.directions[index], pool.near[index], pool.far[index], background,
-                                spacing=frame.spacing, perturb=True, generator=sample_gen)
+    outputs = model.render_rays(
+        pool.origins[index],
+        pool.directions[index],
+        pool.near[index],
+        pool.far[index],
+        background,
+        spacing=frame.spacing,
+        perturb=True,
+        generator=sample_gen,
+    )
     loss, terms = radiance_loss(outputs, target)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()

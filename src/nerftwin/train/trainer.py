@@ -20,18 +20,18 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-from nerftwin.errors import CheckpointError, InputError
 from nerftwin.device import torch_device
+from nerftwin.errors import CheckpointError, InputError
 from nerftwin.field.registry import MODELS, build_model, model_config
 from nerftwin.io.atomic import write_text_atomic
 from nerftwin.render.frame import SceneFrame, make_frame
-from nerftwin.render.volume import BACKGROUNDS, background_colours
+from nerftwin.render.volume import BACKGROUNDS
 from nerftwin.scene.dataset import Dataset
 from nerftwin.train.checkpoint import CHECKPOINT_NAME, Checkpoint, load_checkpoint, save_checkpoint
 from nerftwin.train.distributed import SINGLE, DistContext
 from nerftwin.train.interrupt import DeferredInterrupt
-from nerftwin.train.losses import psnr_from_mse, radiance_loss
-from nerftwin.train.rays import MASK_MODES, RayPool, build_ray_pool
+from nerftwin.train.losses import psnr_from_mse
+from nerftwin.train.rays import MASK_MODES, build_ray_pool
 from nerftwin.train.step import DEFAULT_LR, border_colour, train_step
 
 LOG_NAME = "train_log.jsonl"
@@ -93,7 +93,13 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise InputError(f"unknown model {self.model!r}; choose one of {', '.join(sorted(MODELS))}")
-        if self.max_steps < 0 or self.batch_size < 1 or self.checkpoint_every < 1 or self.log_every < 1 or self.chunk < 1:
+        if (
+            self.max_steps < 0
+            or self.batch_size < 1
+            or self.checkpoint_every < 1
+            or self.log_every < 1
+            or self.chunk < 1
+        ):
             raise InputError("max_steps must be ≥ 0 and batch_size, checkpoint_every, log_every, chunk ≥ 1")
         if self.max_seconds < 0:
             raise InputError(f"max_seconds must be ≥ 0, got {self.max_seconds}")
@@ -112,8 +118,9 @@ class TrainConfig:
         if self.scene_box is not None:
             box = tuple(float(v) for v in self.scene_box)
             if len(box) != 6 or not all(hi > lo for lo, hi in zip(box[:3], box[3:])):
-                raise InputError("scene_box must be 6 numbers min_x,min_y,min_z,max_x,max_y,max_z with max > min, "
-                                 f"got {list(box)}")
+                raise InputError(
+                    f"scene_box must be 6 numbers min_x,min_y,min_z,max_x,max_y,max_z with max > min, got {list(box)}"
+                )
             self.scene_box = box
         if self.max_memory < 0:
             raise InputError(f"max_memory must be ≥ 0 GB, got {self.max_memory}")
@@ -210,11 +217,15 @@ def train(
         if not ckpt_file.is_file():
             raise CheckpointError(f"nothing to resume: {ckpt_file} does not exist; run without --resume")
         previous = load_checkpoint(ckpt_file)
-        saved = {k: v for k, v in previous.train_config.items() if k in {f.name for f in dataclasses.fields(TrainConfig)}}
+        saved = {
+            k: v for k, v in previous.train_config.items() if k in {f.name for f in dataclasses.fields(TrainConfig)}
+        }
         saved.update({k: getattr(config, k) for k in RESUME_OVERRIDES})
         config = TrainConfig(**saved)
     elif ckpt_file.is_file() and not overwrite:
-        raise InputError(f"{run} already holds a checkpoint; pass --resume to continue it or --overwrite to start again")
+        raise InputError(
+            f"{run} already holds a checkpoint; pass --resume to continue it or --overwrite to start again"
+        )
     device = torch_device(config.device)
 
     train_index = dataset.split("train")
@@ -222,7 +233,9 @@ def train(
     if previous is not None:
         frame: SceneFrame = previous.frame
         if len(previous.cameras) != len(dataset):
-            raise CheckpointError(f"{ckpt_file} was trained on {len(previous.cameras)} images but the data set has {len(dataset)}; resume on the same data")
+            raise CheckpointError(
+                f"{ckpt_file} was trained on {len(previous.cameras)} images but the data set has {len(dataset)}; resume on the same data"
+            )
         mconfig = previous.model_config
     else:
         frame, mconfig = _choose_frame(dataset, config, model_overrides, device, status, ctx)
@@ -230,7 +243,9 @@ def train(
         chosen = auto_background(dataset, config.mask_mode, frame.contraction, frame.is_ndc)
         config = dataclasses.replace(config, background=chosen)
     if config.background == "random" and not _has_alpha(dataset, config.mask_mode):
-        raise InputError("background 'random' needs images with alpha or masks with mask_mode 'alpha'; use white, black or learned")
+        raise InputError(
+            "background 'random' needs images with alpha or masks with mask_mode 'alpha'; use white, black or learned"
+        )
 
     status(f"loading {len(train_index)} training images")
     pool = build_ray_pool(dataset, train_index, frame, config.downscale, config.mask_mode, device)
@@ -268,8 +283,17 @@ def train(
     image_names = _image_names(dataset)
 
     # what a checkpoint holds of the run, besides the step, the time and the optimiser and generator states
-    run_state = {"model": model, "model_name": config.model, "train_config": cfg_dict, "frame": frame, "cameras": dataset.cameras,
-                 "image_names": image_names, "splits": dataset.splits, "data_root": str(dataset.root), "dataset_background": dataset.background}
+    run_state = {
+        "model": model,
+        "model_name": config.model,
+        "train_config": cfg_dict,
+        "frame": frame,
+        "cameras": dataset.cameras,
+        "image_names": image_names,
+        "splits": dataset.splits,
+        "data_root": str(dataset.root),
+        "dataset_background": dataset.background,
+    }
 
     def checkpoint(step: int, elapsed: float, collective: bool = True) -> None:
         rng = {"batch": batch_gen.get_state(), f"sample_{device.type}": sample_gen.get_state()}
@@ -279,8 +303,15 @@ def train(
                 status("training processes had drifted apart; continuing from rank 0's weights")
         if not ctx.is_main:
             return
-        save_checkpoint(ckpt_file, **run_state, model_config_obj=mconfig, step=step, elapsed_s=elapsed, optimizer_state=optimizer.state_dict(),
-                        rng_state=rng)
+        save_checkpoint(
+            ckpt_file,
+            **run_state,
+            model_config_obj=mconfig,
+            step=step,
+            elapsed_s=elapsed,
+            optimizer_state=optimizer.state_dict(),
+            rng_state=rng,
+        )
         status(f"checkpoint at step {step}")
 
     def live_state(step: int, elapsed: float) -> Checkpoint:
@@ -308,10 +339,24 @@ def train(
             for group in optimizer.param_groups:
                 group["lr"] = group.get("base_lr", config.lr) * lr / config.lr
             candidates = central if step < config.precrop_steps else None
-            loss, terms = train_step(model, optimizer, pool, candidates, config.batch_size, config.background, frame, batch_gen, sample_gen, device, ctx)
+            loss, terms = train_step(
+                model,
+                optimizer,
+                pool,
+                candidates,
+                config.batch_size,
+                config.background,
+                frame,
+                batch_gen,
+                sample_gen,
+                device,
+                ctx,
+            )
             step += 1
             elapsed = elapsed0 + time.perf_counter() - clock
-            loss_value, rgb_mse = ctx.average((float(loss), terms["rgb"]), ctx.local_batch(config.batch_size) / config.batch_size)
+            loss_value, rgb_mse = ctx.average(
+                (float(loss), terms["rgb"]), ctx.local_batch(config.batch_size) / config.batch_size
+            )
             psnr_value = psnr_from_mse(rgb_mse)
             metrics = {"loss": loss_value, "psnr": psnr_value, "lr": lr, "time": elapsed}
             if step % config.log_every == 0 or step == config.max_steps:
@@ -341,14 +386,21 @@ def train(
     return TrainResult(run, step, elapsed, loss_value, psnr_value, stopped)
 
 
-def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[str, Any] | None, device: torch.device,
-                  status: Callable[[str], None], ctx: DistContext = SINGLE) -> tuple[SceneFrame, Any]:
+def _choose_frame(
+    dataset: Dataset,
+    config: TrainConfig,
+    model_overrides: dict[str, Any] | None,
+    device: torch.device,
+    status: Callable[[str], None],
+    ctx: DistContext = SINGLE,
+) -> tuple[SceneFrame, Any]:
     """The normalised frame (box found by ``train.bounds.find_bounds``) and the model config, whose
     grid resolution follows the pixel footprint unless the user set it; both recorded in ``frame.choice``.
     In a distributed run every rank takes rank 0's box (a coarse pass on a GPU need not repeat exactly)."""
     from nerftwin.train.bounds import coarse_pass_box, find_bounds, grid_memory_bytes, grid_resolution, ndc_resolution
 
     given = None if config.scene_box is None else np.reshape(np.asarray(config.scene_box, dtype=np.float64), (2, 3))
+
     def coarse(region: np.ndarray) -> np.ndarray | None:
         return coarse_pass_box(dataset, region, config.mask_mode, config.background, device, config.seed)
 
@@ -357,10 +409,21 @@ def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[s
         choice.box = ctx.broadcast_array(choice.box)
     near_far = dataset.near_far if choice.method == "near_far" else None
     cams = dataset.cameras
-    reference = (float(np.median(cams.fx)), float(np.median(cams.fy)), int(np.median(cams.width)),
-                 int(np.median(cams.height)))
-    frame = make_frame(cams.c2w, choice.box, near_far, config.contraction, config.near_plane, config.far_plane,
-                       ndc_camera=reference if choice.layout == "forward" and near_far is not None else None)
+    reference = (
+        float(np.median(cams.fx)),
+        float(np.median(cams.fy)),
+        int(np.median(cams.width)),
+        int(np.median(cams.height)),
+    )
+    frame = make_frame(
+        cams.c2w,
+        choice.box,
+        near_far,
+        config.contraction,
+        config.near_plane,
+        config.far_plane,
+        ndc_camera=reference if choice.layout == "forward" and near_far is not None else None,
+    )
     mconfig = model_config(config.model, model_overrides)
     record = choice.to_dict()
     user_set = "resolution" in (model_overrides or {})
@@ -371,8 +434,9 @@ def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[s
         width = int(round(reference[2] / config.downscale))
         resolution, why = ndc_resolution(width, frame.box_max, grid_memory_bytes(config.max_memory), n_sh)
     elif automatic and choice.box is not None:
-        resolution, why = grid_resolution(choice.box, dataset.cameras, config.downscale,
-                                          grid_memory_bytes(config.max_memory), n_sh)
+        resolution, why = grid_resolution(
+            choice.box, dataset.cameras, config.downscale, grid_memory_bytes(config.max_memory), n_sh
+        )
     if resolution is not None:
         start = min(getattr(mconfig, "resolution_start", resolution), resolution)
         mconfig = dataclasses.replace(mconfig, resolution=resolution, resolution_start=start)
@@ -387,11 +451,15 @@ def _choose_frame(dataset: Dataset, config: TrainConfig, model_overrides: dict[s
         record.setdefault("resolution_reason", "set by the user" if user_set else "the model's default")
     frame.choice = record
     if "voxel_size" in record:
-        grid = (f"; grid {record['resolution']} along its longest side, voxel {record['voxel_size']:.3g}"
-                f" ({record['resolution_reason']})")
+        grid = (
+            f"; grid {record['resolution']} along its longest side, voxel {record['voxel_size']:.3g}"
+            f" ({record['resolution_reason']})"
+        )
     elif "voxel_size_px" in record:
-        grid = (f"; NDC grid {record['resolution']} across the image, {record['voxel_size_px']:.2g} px a voxel"
-                f" ({record['resolution_reason']})")
+        grid = (
+            f"; NDC grid {record['resolution']} across the image, {record['voxel_size_px']:.2g} px a voxel"
+            f" ({record['resolution_reason']})"
+        )
     else:
         grid = ""
     status(choice.describe() + grid)

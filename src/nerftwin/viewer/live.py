@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import InputError
 from nerftwin.io.images import to_uint8
 from nerftwin.render.renderer import render_camera
-from nerftwin.cameras import Cameras
 from nerftwin.scene.dataset import Dataset
 from nerftwin.train.checkpoint import Checkpoint
 from nerftwin.viewer.scene import FRUSTUM_COLOUR, SceneLayers, add_camera_frustums
@@ -70,7 +70,14 @@ def render_preview(state: Checkpoint, index: int, max_side: int, chunk: int = 81
         (h, w, 3) uint8 RGB, h and w at most ``max_side``.
     """
     with torch.no_grad():
-        out = render_camera(state.model, state.frame, preview_camera(state.cameras, index, max_side), 0, state.render_background(), chunk)
+        out = render_camera(
+            state.model,
+            state.frame,
+            preview_camera(state.cameras, index, max_side),
+            0,
+            state.render_background(),
+            chunk,
+        )
     return to_uint8(out["rgb"])
 
 
@@ -165,8 +172,10 @@ class LiveView:
             self._text_time = now
             last = f" · render of step {self.rendered[-1][0]}" if self.rendered else ""
             timing = f" in {render_s:.2f} s" if render_s is not None else ""
-            self.text.content = (f"**step** {step:,} / {total:,} · **loss** {metrics.get('loss', float('nan')):.5f} · "
-                                 f"**PSNR** {metrics.get('psnr', float('nan')):.2f} dB{last}{timing}")
+            self.text.content = (
+                f"**step** {step:,} / {total:,} · **loss** {metrics.get('loss', float('nan')):.5f} · "
+                f"**PSNR** {metrics.get('psnr', float('nan')):.2f} dB{last}{timing}"
+            )
 
     def _show(self, step: int, chosen: int, state: Checkpoint) -> None:
         index = int(self.train_index[chosen])
@@ -196,7 +205,9 @@ class LiveView:
         self.stop()
 
 
-def start_live_view(dataset: Dataset, config: LiveViewConfig | None = None, label: str = "nerftwin: training") -> LiveView:
+def start_live_view(
+    dataset: Dataset, config: LiveViewConfig | None = None, label: str = "nerftwin: training"
+) -> LiveView:
     """Serve a live view of training on ``dataset`` and return at once (the server runs in threads).
 
     Pass ``LiveView.on_state`` as the trainer's ``on_state`` and call ``stop`` when training ends

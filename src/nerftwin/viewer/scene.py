@@ -9,15 +9,28 @@ from typing import Any
 
 import numpy as np
 
+from nerftwin.cameras import Cameras
 from nerftwin.errors import NerftwinError
 from nerftwin.report.previews import subsample_indices
 from nerftwin.report.run_folder import RunFolder
-from nerftwin.cameras import Cameras
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 """viser draws frustums looking down +z with y down (OpenCV); our cameras look down −z with y up."""
-OBJECT_COLOURS = np.array([[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75],
-                           [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207]], dtype=np.uint8)
+OBJECT_COLOURS = np.array(
+    [
+        [31, 119, 180],
+        [255, 127, 14],
+        [44, 160, 44],
+        [214, 39, 40],
+        [148, 103, 189],
+        [140, 86, 75],
+        [227, 119, 194],
+        [127, 127, 127],
+        [188, 189, 34],
+        [23, 190, 207],
+    ],
+    dtype=np.uint8,
+)
 """One colour per object (matplotlib's tab10), cycled."""
 
 
@@ -73,8 +86,14 @@ FRUSTUM_COLOUR = (40, 90, 200)
 """Colour of the camera frustums."""
 
 
-def add_camera_frustums(server: Any, cameras: Cameras, image_paths: list[Path], indices: np.ndarray, added: SceneLayers,
-                        images: list[np.ndarray | None] | None = None) -> np.ndarray:
+def add_camera_frustums(
+    server: Any,
+    cameras: Cameras,
+    image_paths: list[Path],
+    indices: np.ndarray,
+    added: SceneLayers,
+    images: list[np.ndarray | None] | None = None,
+) -> np.ndarray:
     """One frustum per camera ``indices`` of ``cameras``, named ``/cameras/KKKKK_<image stem>``
     by position k in ``indices``, sized to 5 % of the cameras' spread, with ``images[k]`` shown in it when given.
 
@@ -88,8 +107,16 @@ def add_camera_frustums(server: Any, cameras: Cameras, image_paths: list[Path], 
         wxyz, position = frustum_pose(cameras.c2w[i])
         name = f"/cameras/{k:05d}_{image_paths[i].stem}"
         fov = 2.0 * np.arctan2(cameras.height[i] / 2.0, cameras.fy[i])
-        server.scene.add_camera_frustum(name, fov=float(fov), aspect=float(cameras.width[i] / cameras.height[i]), scale=scale,
-                                        image=None if images is None else images[k], wxyz=wxyz, position=position, color=FRUSTUM_COLOUR)
+        server.scene.add_camera_frustum(
+            name,
+            fov=float(fov),
+            aspect=float(cameras.width[i] / cameras.height[i]),
+            scale=scale,
+            image=None if images is None else images[k],
+            wxyz=wxyz,
+            position=position,
+            color=FRUSTUM_COLOUR,
+        )
         added.add("cameras", name)
     return centres
 
@@ -101,12 +128,18 @@ def _add_cameras(server: Any, run: RunFolder, config: ViewerConfig, added: Scene
         return None
     data = read_transforms(run.path("transforms.json"))
     paths = data.image_paths
-    images = [_thumbnail(paths[i], config.thumbnail_side) if config.thumbnail_side and i < config.max_thumbnails and paths[i].is_file() else None
-              for i in range(len(data.cameras))]
+    images = [
+        _thumbnail(paths[i], config.thumbnail_side)
+        if config.thumbnail_side and i < config.max_thumbnails and paths[i].is_file()
+        else None
+        for i in range(len(data.cameras))
+    ]
     return add_camera_frustums(server, data.cameras, paths, np.arange(len(data.cameras)), added, images)
 
 
-def _add_cloud(server: Any, name: str, path: Path, config: ViewerConfig, colour: np.ndarray | None, size: float) -> np.ndarray:
+def _add_cloud(
+    server: Any, name: str, path: Path, config: ViewerConfig, colour: np.ndarray | None, size: float
+) -> np.ndarray:
     from nerftwin.io.ply import read_ply
 
     cloud = read_ply(path)
@@ -151,7 +184,11 @@ def populate_scene(server: Any, run: RunFolder, config: ViewerConfig | None = No
         extent = float(np.ptp(centres, axis=0).max())
     added.extent = extent
     size = 0.003 * extent
-    for layer, name, file in (("sparse points", "/sparse_pc", "sparse_pc.ply"), ("cloud", "/cloud", "cloud.ply"), ("cleaned", "/cleaned", "cleaned.ply")):
+    for layer, name, file in (
+        ("sparse points", "/sparse_pc", "sparse_pc.ply"),
+        ("cloud", "/cloud", "cloud.ply"),
+        ("cleaned", "/cleaned", "cleaned.ply"),
+    ):
         if run.exists(file):
             _add_cloud(server, name, run.path(file), config, None, size * (2.0 if layer == "sparse points" else 1.0))
             added.add(layer, name)
@@ -184,7 +221,11 @@ def add_layer_controls(server: Any, added: SceneLayers) -> dict[str, Any]:
                     item = server.gui.add_checkbox(f"  {name.rsplit('/', 1)[-1]}", initial_value=True)
                     _bind_visibility(item, [handle])
                     controls[name] = item
-    clouds = [server.scene.get_handle_by_name(n) for layer in ("cloud", "objects", "cleaned", "sparse points") for n in added.layers.get(layer, [])]
+    clouds = [
+        server.scene.get_handle_by_name(n)
+        for layer in ("cloud", "objects", "cleaned", "sparse points")
+        for n in added.layers.get(layer, [])
+    ]
     if clouds:
         base = 0.003 * added.extent
         slider = server.gui.add_slider("point size", min=base / 10, max=base * 10, step=base / 10, initial_value=base)

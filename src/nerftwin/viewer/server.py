@@ -22,7 +22,9 @@ def import_viser() -> Any:
     try:
         import viser
     except ImportError as exc:
-        raise NotAvailableError(f"the viewer needs viser, which is not installed ({exc}); install it with: pip install 'nerftwin[viewer]'") from exc
+        raise NotAvailableError(
+            f"the viewer needs viser, which is not installed ({exc}); install it with: pip install 'nerftwin[viewer]'"
+        ) from exc
     return viser
 
 
@@ -53,7 +55,9 @@ class Viewer:
         self.server.stop()
 
 
-def start_viewer(out_dir: str | os.PathLike[str], host: str = DEFAULT_HOST, port: int = 8080, config: ViewerConfig | None = None) -> Viewer:
+def start_viewer(
+    out_dir: str | os.PathLike[str], host: str = DEFAULT_HOST, port: int = 8080, config: ViewerConfig | None = None
+) -> Viewer:
     """Serve the run folder ``out_dir`` in the browser and return at once (the server runs in threads).
 
     ``port`` 0 picks a free port; a busy port is replaced by the next free one (see ``Viewer.port``).
@@ -68,7 +72,9 @@ def start_viewer(out_dir: str | os.PathLike[str], host: str = DEFAULT_HOST, port
     try:
         layers = populate_scene(server, run, config)
         if not layers.names:
-            raise InputError(f"nothing to show in {run.root}: no transforms.json, sparse_pc.ply, cloud.ply, objects/ or meshes")
+            raise InputError(
+                f"nothing to show in {run.root}: no transforms.json, sparse_pc.ply, cloud.ply, objects/ or meshes"
+            )
         controls = add_layer_controls(server, layers)
     except BaseException:
         server.stop()
