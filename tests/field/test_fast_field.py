@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from nerftwin.errors import InputError
-from nerftwin.field.fast import FastConfig, FastModel, _segment_exclusive_cumsum, sh_basis
+from nerftwin.field.fast import FastConfig, FastModel, sh_basis
 from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear, gather_trilinear_reference
 from nerftwin.render.volume import volume_render
 
@@ -48,12 +48,6 @@ def test_lazy_adam_equals_adam_on_touched_rows_and_leaves_the_rest():
     assert changed.tolist() == [i == 3 for i in range(40)]
 
 
-def test_segment_cumsum_against_a_loop():
-    ray = torch.tensor([0, 0, 0, 2, 2, 5])
-    values = torch.tensor([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
-    np.testing.assert_allclose(_segment_exclusive_cumsum(values, ray, 6).numpy(), [0, 1, 3, 0, 4, 0])
-
-
 def test_sh_basis_values():
     d = torch.tensor([[0.0, 0.0, 1.0]])
     np.testing.assert_allclose(sh_basis(d, 1)[0].numpy(), [0.28209479, 0.0, 0.48860251, 0.0], rtol=1e-6)
@@ -85,38 +79,57 @@ def test_interpolation_is_exact_on_a_linear_grid():
 
 
 def test_packed_rendering_equals_dense_compositing():
+    # every output, on the gradient path (training) and the no-gradient one (export, evaluation)
     torch.manual_seed(0)
     model = _model(termination=0.0, init_alpha=0.05)
     with torch.no_grad():
         model.grid.density_grid.normal_(0, 2)
         model.grid.colour_grid.normal_(0, 1)
-    origins = torch.tensor([[0.0, 0.0, 3.0], [0.2, -0.1, 3.0], [3.0, 3.0, 3.0]])
+    origins = torch.tensor([[0.0, 0.0, 3.0], [0.2, -0.1, 3.0], [3.0, 3.0, 3.0], [-0.3, 0.4, 3.0]])
     directions = torch.nn.functional.normalize(
-        torch.tensor([[0.0, 0.0, -1.0], [0.1, 0.05, -1.0], [1.0, 0.0, 0.0]]), dim=1
+        torch.tensor([[0.0, 0.0, -1.0], [0.1, 0.05, -1.0], [1.0, 0.0, 0.0], [0.05, -0.1, -1.0]]), dim=1
     )
-    near, far = torch.full((3,), 0.0), torch.full((3,), 6.0)
-    background = torch.tensor([[1.0, 1.0, 1.0]] * 3)
-    out = model.render_rays(origins, directions, near, far, background)
+    near, far = torch.full((4,), 0.0), torch.full((4,), 6.0)
+    background = torch.tensor([[1.0, 1.0, 1.0]] * 4)
+    model.eval()
+    with torch.enable_grad():
+        slow = model.render_rays(origins, directions, near, far, background)
+    with torch.no_grad():
+        fast = model.render_rays(origins, directions, near, far, background)
     # reference: the same evenly spaced samples through the box, composited densely (R, S)
     step = model.grid.step_size
-    refs = []
-    for r in range(3):
+    keys = ("rgb", "accumulation", "depth", "depth_median", "depth_spread")
+    refs = {key: [] for key in keys}
+    for r in range(4):
         inv = 1.0 / torch.where(directions[r].abs() < 1e-12, torch.full((3,), 1e-12), directions[r])
         t0, t1 = (-1 - origins[r]) * inv, (1 - origins[r]) * inv
         lo, hi = max(0.0, float(torch.minimum(t0, t1).max())), min(6.0, float(torch.maximum(t0, t1).min()))
         n = max(0, math.ceil((hi - lo) / step - 0.5))
         if n == 0:
-            refs.append(background[r])
+            for key, value in zip(keys, (background[r], 0.0, far[r], far[r], 0.0)):
+                refs[key].append(torch.as_tensor(value))
             continue
         t = lo + (torch.arange(n, dtype=torch.float32) + 0.5) * step
         pts = origins[r] + directions[r] * t[:, None]
-        rgb, sigma = model.grid(pts, directions[r].expand(n, 3))
+        with torch.no_grad():
+            rgb, sigma = model.grid(pts, directions[r].expand(n, 3))
         ref = volume_render(
             rgb[None], sigma[None], t[None], torch.full((1, n), step), near[:1], far[:1], background[:1]
         )
-        refs.append(ref["rgb"][0])
-    torch.testing.assert_close(out["rgb"], torch.stack(refs), rtol=1e-4, atol=1e-5)
-    assert out["accumulation"][2] == 0  # misses the box: background only
+        for key in keys:
+            refs[key].append(ref[key][0])
+    ref = {key: torch.stack(value).float() for key, value in refs.items()}
+    for out in (slow, fast):
+        torch.testing.assert_close(out["accumulation"], ref["accumulation"], rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(out["depth"], ref["depth"], rtol=1e-4, atol=1e-4)
+        torch.testing.assert_close(out["depth_spread"], ref["depth_spread"], rtol=1e-4, atol=1e-4)
+        # the fast model places the median inside the crossing sample; volume returns the sample's t
+        assert ((out["depth_median"] - ref["depth_median"]).abs() <= 0.5 * step + 1e-5).all()
+    torch.testing.assert_close(slow["rgb"], ref["rgb"], rtol=1e-4, atol=1e-5)
+    n_samples = float(fast["n_samples"])
+    torch.testing.assert_close(fast["rgb"], ref["rgb"], rtol=0.0, atol=1e-5 + 1e-4 * n_samples)  # COLOUR_MIN_WEIGHT
+    acc = slow["accumulation"].detach()
+    assert acc[2] == 0 and 0.05 < float(acc[0]) < 1.0  # a miss; a partial hit
 
 
 def test_upsampling_keeps_the_field_and_checkpoints_reload():
@@ -155,29 +168,3 @@ def test_distortion_loss_starts_at_its_step():
     model.before_step(10)
     out = model.render_rays(origins, directions, near, far, background)
     assert float(out["loss_distortion"].detach()) > 0.0
-
-
-def test_distortion_loss_against_the_double_sum():
-    from nerftwin.field.fast import distortion_loss
-
-    gen = torch.Generator().manual_seed(3)
-    counts = [5, 1, 0, 9]
-    ray = torch.repeat_interleave(torch.arange(4), torch.tensor(counts))
-    delta = torch.rand(len(ray), generator=gen) * 0.1 + 0.01
-    t = torch.cat([torch.cumsum(delta[ray == r], 0) for r in range(4)])
-    w = torch.rand(len(ray), generator=gen) * 0.3
-    expected = 0.0
-    for r in range(4):
-        wr, tr, dr = w[ray == r].double(), t[ray == r].double(), delta[ray == r].double()
-        expected += float(
-            (wr[:, None] * wr[None, :] * (tr[:, None] - tr[None, :]).abs()).sum() + (wr * wr * dr).sum() / 3
-        )
-    assert float(distortion_loss(w, t, delta, ray, 4)) == pytest.approx(expected / 4, rel=1e-5)
-    # a thin opaque surface costs less than the same weight spread over a slab
-    thin = distortion_loss(
-        torch.tensor([0.9]), torch.tensor([1.0]), torch.tensor([0.01]), torch.zeros(1, dtype=torch.long), 1
-    )
-    slab = distortion_loss(
-        torch.full((9,), 0.1), torch.linspace(0.9, 1.1, 9), torch.full((9,), 0.025), torch.zeros(9, dtype=torch.long), 1
-    )
-    assert float(thin) < float(slab)

@@ -31,6 +31,7 @@ from torch import nn
 
 from nerftwin.errors import InputError
 from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear
+from nerftwin.render import packed
 from nerftwin.render.contraction import contract
 from nerftwin.render.model import RadianceModel
 
@@ -359,7 +360,8 @@ class FastField(nn.Module):
         return (gather_trilinear(self.density_grid, pairs, signs) ** 2).mean() * 3.0
 
     def tv_pairs(self, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Flat indices (3n, 2) of ``tv_points`` random grid points and their +x, +y, +z neighbours, and signs (3n, 2) = (−1, 1)."""
+        """Flat indices (3n, 2) of ``tv_points`` random grid points and their +x, +y, +z neighbours, and signs
+        (3n, 2) = (−1, 1)."""
         shape = self.shape
         device = self.density_grid.device
         n = self.config.tv_points
@@ -371,20 +373,6 @@ class FastField(nn.Module):
         pairs = torch.cat([torch.stack([base, base + step], dim=1) for step in (sy * sz, sz, 1)])
         signs = torch.tensor([[-1.0, 1.0]], device=device).expand(len(pairs), 2)
         return pairs, signs
-
-
-def _segment_exclusive_cumsum(values: torch.Tensor, ray: torch.Tensor, n_rays: int) -> torch.Tensor:
-    """Per-ray exclusive cumulative sum of packed ``values`` (M,) whose rays ``ray`` (M,) are contiguous.
-
-    Summed in float64 so long packed lists keep their precision.
-    """
-    v = values.double()
-    before = torch.cumsum(v, dim=0) - v  # running total before each sample
-    first = torch.ones_like(ray, dtype=torch.bool)
-    first[1:] = ray[1:] != ray[:-1]
-    start = torch.zeros(n_rays, dtype=v.dtype, device=v.device)
-    start = start.index_put((ray[first],), before[first])
-    return (before - start[ray]).to(values.dtype)
 
 
 class FastModel(RadianceModel):
@@ -606,7 +594,7 @@ class FastModel(RadianceModel):
                 index, weights = grid._corners(grid.to_grid(points))
                 sigma = grid.sigma(grid._interp(grid.density_grid.detach(), index, weights)[:, 0])
                 optical = sigma * delta
-                trans = torch.exp(-_segment_exclusive_cumsum(optical, ray, n_rays))
+                trans = packed.transmittance(optical, ray, n_rays)
                 alive = ((trans > self.config.termination) & (optical > 1e-7)).nonzero().squeeze(1)
             ray, t, delta, index, weights = ray[alive], t[alive], delta[alive], index[alive], weights[alive]
         else:
@@ -629,32 +617,20 @@ class FastModel(RadianceModel):
         else:
             raw = grid._interp(grid.density_grid, index, weights)[:, 0]
         sigma = grid.sigma(raw)
-        optical = sigma * delta
-        trans = torch.exp(-_segment_exclusive_cumsum(optical, ray, n_rays))
-        w = trans * (1.0 - torch.exp(-optical))
-        acc = torch.zeros(n_rays, device=origins.device).index_add(0, ray, w)
+        w, trans, optical = packed.compositing_weights(sigma, delta, ray, n_rays)
+        acc = packed.sum_per_ray(w, ray, n_rays)
         if torch.is_grad_enabled():
             rgb_samples = grid._colour(index, weights, directions[ray])
-            rgb = torch.zeros(n_rays, 3, device=origins.device).index_add(0, ray, w[:, None] * rgb_samples)
+            rgb = packed.sum_per_ray(w[:, None] * rgb_samples, ray, n_rays)
         else:  # rendering only: samples of negligible weight cannot change the colour (< 1e-4 · samples)
             seen = (w > COLOUR_MIN_WEIGHT).nonzero().squeeze(1)
             rgb_samples = grid._colour(index[seen], weights[seen], directions[ray[seen]])
-            rgb = torch.zeros(n_rays, 3, device=origins.device).index_add(0, ray[seen], w[seen, None] * rgb_samples)
+            rgb = packed.sum_per_ray(w[seen, None] * rgb_samples, ray[seen], n_rays)
         rgb = rgb + (1.0 - acc)[:, None] * background
-        depth_sum = torch.zeros(n_rays, device=origins.device).index_add(0, ray, w * t)
-        depth = torch.where(acc > 1e-6, depth_sum / acc.clamp_min(1e-6), far)
-        depth = torch.minimum(torch.maximum(depth, near), far)
+        depth = packed.expected_depth(w, t, ray, acc, near, far)
         with torch.no_grad():
-            cum = _segment_exclusive_cumsum(w.detach(), ray, n_rays) + w.detach()
-            crossed = cum >= 0.5
-            median = torch.full((n_rays,), float("inf"), device=origins.device)
-            if crossed.any():
-                # where inside the first crossing sample's interval [t − δ/2, t + δ/2] the weight reaches
-                # 0.5, for a constant σ there: T (1 − exp(−σ x)) = 0.5 − (1 − T) → x = ln(2T) / σ
-                inside = torch.log(2.0 * trans.detach()[crossed]) / sigma.detach()[crossed].clamp_min(1e-10)
-                at = t[crossed] - 0.5 * delta[crossed] + torch.minimum(inside.clamp_min(0.0), delta[crossed])
-                median = median.scatter_reduce(0, ray[crossed], at, reduce="amin")
-            median = torch.where(torch.isfinite(median), median, far)
+            cum = packed.inclusive_cumsum(w.detach(), ray, n_rays)
+            median = packed.interpolated_median_depth(cum, trans.detach(), sigma.detach(), t, delta, ray, far)
         out = {
             "rgb": rgb,
             "accumulation": acc,
@@ -664,9 +640,7 @@ class FastModel(RadianceModel):
         }
         if not self.training:  # rendering for export and evaluation: the training step has no use for it
             with torch.no_grad():
-                out["depth_spread"] = _weight_quantile(cum, acc, t, ray, n_rays, 0.75, far) - _weight_quantile(
-                    cum, acc, t, ray, n_rays, 0.25, far
-                )
+                out["depth_spread"] = packed.depth_spread(cum, acc, t, ray, far)
         self.last_samples_per_ray = len(ray) / max(n_rays, 1)  # diagnostics (benchmarks)
         if self.training and self.config.sparsity > 0 and len(optical):
             out["loss_sparsity"] = self.config.sparsity * (
@@ -680,37 +654,5 @@ class FastModel(RadianceModel):
             and len(w)
             and self.current_step >= self.config.distortion_start
         ):
-            out["loss_distortion"] = self.config.distortion * distortion_loss(w, t, delta, ray, n_rays)
+            out["loss_distortion"] = self.config.distortion * packed.distortion_loss(w, t, delta, ray, n_rays)
         return out
-
-
-def _weight_quantile(
-    cum: torch.Tensor, acc: torch.Tensor, t: torch.Tensor, ray: torch.Tensor, n_rays: int, q: float, far: torch.Tensor
-) -> torch.Tensor:
-    """(R,) distance t of the first sample whose inclusive accumulated weight ``cum`` (M,) reaches
-    ``q`` of its ray's accumulation ``acc`` (R,) (``far`` where the ray has no weight)."""
-    crossed = cum >= q * acc[ray] - 1e-12
-    at = torch.full((n_rays,), float("inf"), device=t.device)
-    if crossed.any():
-        at = at.scatter_reduce(0, ray[crossed], t[crossed], reduce="amin")
-    return torch.where(torch.isfinite(at) & (acc > 1e-6), at, far)
-
-
-def distortion_loss(
-    w: torch.Tensor, t: torch.Tensor, delta: torch.Tensor, ray: torch.Tensor, n_rays: int
-) -> torch.Tensor:
-    """mip-NeRF 360's distortion loss of packed samples, averaged over rays (scalar).
-
-    Per ray: Σ_ij w_i w_j |t_i − t_j| + ⅓ Σ_i w_i² δ_i, in O(samples) as
-    2 Σ_i w_i (t_i W_<i − S_<i) + ⅓ Σ_i w_i² δ_i with W_<i = Σ_{j<i} w_j and S_<i = Σ_{j<i} w_j t_j
-    (samples of a ray contiguous and in increasing t). It pulls each ray's weight together:
-    a semi-transparent slab in front of a surface costs, a thin opaque surface does not.
-
-    Args:
-        w, t, delta, ray: (M,) weights, sample distances, sample lengths and ray indices.
-    """
-    before_w = _segment_exclusive_cumsum(w, ray, n_rays)
-    before_wt = _segment_exclusive_cumsum(w * t, ray, n_rays)
-    pairs = 2.0 * (w * (t * before_w - before_wt)).sum()
-    own = (w * w * delta).sum() / 3.0
-    return (pairs + own) / n_rays
