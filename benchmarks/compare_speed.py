@@ -1,8 +1,8 @@
 """Time `compare` on 1 M vs 1 M points (synthetic furnished room vs the emptied room, 001's setting).
 
-Prints JSON: wall-clock and CPU seconds (all threads; the honest figure on a shared machine) for the nearest-neighbour part (Chamfer + F-score, both directions) and for
-each EMD approximation, with the values. Goals (issue 10, 2 cores): Chamfer < 20 s, EMD
-approximation < 60 s.
+Prints JSON: wall-clock and CPU seconds (all threads; the honest figure on a shared machine) for the nearest-neighbour
+part (Chamfer + F-score, both directions) and for each EMD approximation, with the values. Goals (issue 10, 2 cores):
+Chamfer < 20 s, EMD approximation < 60 s.
 
 Usage: python benchmarks/compare_speed.py [--points 1000000] [--methods grid,sliced] [--repeats 1]
 """

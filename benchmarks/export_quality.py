@@ -65,7 +65,10 @@ def main() -> None:
         "--box-margin",
         type=float,
         default=0.0,
-        help="widen the data set's scene box by this many metres on every side (the tabletop's backdrop lies on its faces)",
+        help=(
+            "widen the data set's scene box by this many metres on every side "
+            "(the tabletop's backdrop lies on its faces)"
+        ),
     )
     parser.add_argument(
         "--std-ratio", type=float, default=2.0, help="cloud std filter ratio (export cloud --std-ratio)"
@@ -118,7 +121,10 @@ def main() -> None:
     parser.add_argument(
         "--reuse",
         action="store_true",
-        help="score the data and run already in --keep (made by this script; an interrupted training counts at its checkpoint)",
+        help=(
+            "score the data and run already in --keep "
+            "(made by this script; an interrupted training counts at its checkpoint)"
+        ),
     )
     args = parser.parse_args()
     import torch

@@ -5,7 +5,8 @@ frames.json so it is treated as a video: sequential matching with loop detection
 ``pose_with_sfm`` with the defaults on a fresh copy and measures the poses against the exact
 ground truth after a similarity alignment. Prints one JSON object.
 
-    python benchmarks/poses_speed.py [--data DIR] [--views 100] [--width 640] [--height 480] [--matcher auto] [--marker 0.08]
+    python benchmarks/poses_speed.py [--data DIR] [--views 100] [--width 640] [--height 480] [--matcher auto]
+        [--marker 0.08]
 
 With ``--marker SIZE`` the floor carries an ArUco marker of that edge (metres) and the metric
 scale it gives (``nerftwin scale --marker-size``) is measured against the truth too.

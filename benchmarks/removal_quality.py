@@ -9,8 +9,8 @@ two empty rooms: its exact surfaces (``gt/points_empty.ply``) and, as 001 did (i
 the LERF model of the physically emptied room), a reconstruction of the emptied room: ``synth
 room_empty`` (the same cameras) → ``train`` with the same settings → ``export cloud``.
 
-Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 800] [--work DIR [--reuse]]
-       [--references surfaces,reconstruction] [--margins 0,-0.005,-0.01]
+Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 800]
+       [--work DIR [--reuse]] [--references surfaces,reconstruction] [--margins 0,-0.005,-0.01]
 """
 
 from __future__ import annotations
@@ -85,7 +85,10 @@ def main() -> None:
     parser.add_argument(
         "--references",
         default="surfaces,reconstruction",
-        help="empty rooms to measure the EMD against: surfaces (exact), reconstruction (the emptied room captured and trained alike)",
+        help=(
+            "empty rooms to measure the EMD against: surfaces (exact), "
+            "reconstruction (the emptied room captured and trained alike)"
+        ),
     )
     args = parser.parse_args()
 

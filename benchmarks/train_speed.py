@@ -6,7 +6,7 @@ Each budget runs in its own process (so its peak memory is its own):
 Usage:
     python benchmarks/train_speed.py --scene object --size 100 --views 69 --budgets 10,120,300
     python benchmarks/train_speed.py --data ../shared/data/lego_100 --budgets 300
-    python benchmarks/train_speed.py --data ../shared/data/lego_200 --budgets 120 --device cuda   # GPU: adds peak_gpu_mb
+    python benchmarks/train_speed.py --data ../shared/data/lego_200 --budgets 120 --device cuda  # GPU: adds peak_gpu_mb
     python benchmarks/train_speed.py ... --peer-venv /tmp/peer      # also nerfstudio's nerfacto (separate venv)
 
 ``--views 69`` gives 60 training views (every 8th view is held out for test).

@@ -92,8 +92,8 @@ def synth(
         "nerftwin",
         "--format",
         help="nerftwin (transforms.json with its scene_box, and the Blender files), or as "
-        "another tool ships it, without a scene box: blender (RGBA), llff (poses_bounds.npy), instant_ngp (aabb_scale), "
-        "nerfstudio.",
+        "another tool ships it, without a scene box: blender (RGBA), llff (poses_bounds.npy), "
+        "instant_ngp (aabb_scale), nerfstudio.",
     ),
     layout: str = typer.Option(
         "orbit",
@@ -164,7 +164,8 @@ def synth(
             on_view=lambda done, total: progress.update(task, completed=done),
         )
     out.print(
-        f"wrote {result.n_views} views ({size}×{size}) and {result.n_gt_points} ground-truth points to {result.root} in {time.perf_counter() - start:.1f} s"
+        f"wrote {result.n_views} views ({size}×{size}) and {result.n_gt_points} ground-truth points to {result.root} "
+        f"in {time.perf_counter() - start:.1f} s"
     )
     if result.video is not None:
         out.print(f"video: {result.video}")
@@ -217,7 +218,8 @@ def demo(
         "green", help="Backdrop colour of the filmed tabletop: green (the paper's screen), white, grey or black."
     ),
 ) -> None:
-    """Film a synthetic green-screen tabletop, run `nerftwin run` on the video, and score every object against the truth."""
+    """Film a synthetic green-screen tabletop, run `nerftwin run` on the video, and score every object against the
+    truth."""
     from nerftwin.pipeline.demo import DemoConfig, capture_complete, render_capture, run_demo
 
     config = DemoConfig(
@@ -255,7 +257,8 @@ def demo(
     if result.missing:
         console.print(f"[yellow]warning:[/yellow] not found: {', '.join(result.missing)}")
     out.print(
-        f"{result.n_registered} cameras posed by COLMAP, aligned to the true ones within {1000 * result.camera_alignment_rmse:.1f} mm RMS; "
+        f"{result.n_registered} cameras posed by COLMAP, aligned to the true ones within "
+        f"{1000 * result.camera_alignment_rmse:.1f} mm RMS; "
         f"{time.perf_counter() - start:.0f} s in all; outputs in {output.resolve()} (demo.json, report.html)"
     )
 
@@ -305,7 +308,8 @@ def frames(
     ),
     plot: bool = typer.Option(True, "--plot/--no-plot", help="Draw frames.png (sharpness and misalignment over time)."),
 ) -> None:
-    """Video (or photos) → the frames worth reconstructing from: sharpest per window, blurry / misaligned / badly exposed ones dropped."""
+    """Video (or photos) → the frames worth reconstructing from: sharpest per window, blurry / misaligned / badly
+    exposed ones dropped."""
     from nerftwin.capture.frames import REASONS, FramesConfig, extract_frames
 
     config = FramesConfig(
@@ -338,7 +342,8 @@ def frames(
             table.add_row(f"dropped: {reason}", str(n))
     out.print(table)
     out.print(
-        f"wrote {result.n_kept} frames to {result.root / 'images'} and {result.frames_json} in {time.perf_counter() - start:.1f} s"
+        f"wrote {result.n_kept} frames to {result.root / 'images'} and {result.frames_json} in "
+        f"{time.perf_counter() - start:.1f} s"
     )
 
 
@@ -381,7 +386,8 @@ def masks(
         )
     how = "auto" if result.auto else "given"
     out.print(
-        f"HSV range ({how}): H {result.lower[0]}–{result.upper[0]}, S {result.lower[1]}–{result.upper[1]}, V {result.lower[2]}–{result.upper[2]}"
+        f"HSV range ({how}): H {result.lower[0]}–{result.upper[0]}, S {result.lower[1]}–{result.upper[1]}, "
+        f"V {result.lower[2]}–{result.upper[2]}"
     )
     where = (
         f"mask_path in {result.transforms}" if result.transforms else f"index {result.index} (no transforms.json yet)"
@@ -397,7 +403,8 @@ def poses(
     data: Path = typer.Argument(..., help="Data folder with images/ (and frames.json for a video's frames)."),
     matcher: str = typer.Option(
         "auto",
-        help="sequential (video order, loop detection), exhaustive (photo sets) or auto (sequential when frames.json comes from a video).",
+        help="sequential (video order, loop detection), exhaustive (photo sets) or auto (sequential when frames.json "
+        "comes from a video).",
     ),
     camera_model: str = typer.Option(
         "OPENCV", "--camera-model", help="COLMAP camera model shared by all frames: OPENCV, PINHOLE or SIMPLE_RADIAL."
@@ -429,7 +436,8 @@ def poses(
     ),
     convention: str = typer.Option(
         "opencv",
-        help="Camera axes of the CSV poses: opencv (x right, y down, z forward), opengl (x right, y up, z back) or ros (x forward, y left, z up).",
+        help="Camera axes of the CSV poses: opencv (x right, y down, z forward), opengl (x right, y up, z back) or ros "
+        "(x forward, y left, z up).",
     ),
     focal_px: Optional[float] = typer.Option(
         None, "--focal-px", help="Known poses: focal length in pixels (when the CSV has no fl_x, fl_y, cx, cy columns)."
@@ -655,7 +663,9 @@ def train(
     ),
     background: str = typer.Option(
         "auto",
-        help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images of an unbounded (contracted) scene, white otherwise (a learned colour in a box takes the floor colour of a green screen and leaves the floor transparent).",
+        help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images of an unbounded "
+        "(contracted) scene, white otherwise (a learned colour in a box takes the floor colour of a green screen and "
+        "leaves the floor transparent).",
     ),
     mask_mode: str = typer.Option(
         "loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."
@@ -664,7 +674,8 @@ def train(
     downscale: int = typer.Option(1, help="Shrink training images by this whole factor."),
     precrop_steps: Optional[int] = typer.Option(
         None,
-        help="Draw rays from the images' central crop for the first N steps (NeRF's warm-up; default: fast 0, vanilla 500).",
+        help="Draw rays from the images' central crop for the first N steps "
+        "(NeRF's warm-up; default: fast 0, vanilla 500).",
     ),
     precrop_fraction: float = typer.Option(0.5, help="Side of that central crop as a fraction of the image."),
     near_plane: float = typer.Option(
@@ -681,7 +692,8 @@ def train(
     ddp: bool = typer.Option(
         False,
         "--ddp",
-        help="Data-parallel training in --nproc-per-node processes started here (NCCL on GPUs, gloo on the CPU); --batch-size is the total over them. Under torchrun this is automatic.",
+        help="Data-parallel training in --nproc-per-node processes started here (NCCL on GPUs, gloo on the CPU); "
+        "--batch-size is the total over them. Under torchrun this is automatic.",
     ),
     nproc_per_node: int = typer.Option(
         0, "--nproc-per-node", help="Processes for --ddp (0: one per GPU, 2 on the CPU)."
@@ -706,7 +718,8 @@ def train(
     view: bool = typer.Option(
         False,
         "--view",
-        help="Serve a live view (viser) while training: the training cameras and the current render from a chosen one, with step, loss and PSNR. With --ddp, rank 0 serves it.",
+        help="Serve a live view (viser) while training: the training cameras and the current render from a chosen one, "
+        "with step, loss and PSNR. With --ddp, rank 0 serves it.",
     ),
     view_port: int = typer.Option(
         8080, "--view-port", help="--view: port (the next free one if it is taken; 0 = any free port)."
@@ -714,7 +727,8 @@ def train(
     view_host: str = typer.Option(
         "127.0.0.1",
         "--view-host",
-        help="--view: address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the renders.",
+        help="--view: address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who "
+        "can reach it sees the renders.",
     ),
     view_every: int = typer.Option(
         100, "--view-every", help="--view: render the chosen camera every N steps (and when another one is chosen)."
@@ -736,7 +750,8 @@ def train(
         "The grid's resolution otherwise follows the pixel footprint.",
     ),
 ) -> None:
-    """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several GPUs; --view to watch it live)."""
+    """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several
+    GPUs; --view to watch it live)."""
     from nerftwin.field.registry import train_defaults
     from nerftwin.train.trainer import TrainConfig
 
@@ -852,7 +867,8 @@ def _train_process(
         distributed.shutdown(ctx)
     if ctx.is_main:
         out.print(
-            f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR {result.psnr:.2f} dB; run in {result.run}"
+            f"trained {result.step} steps in {result.elapsed_s:.0f} s ({result.stopped}); last batch PSNR "
+            f"{result.psnr:.2f} dB; run in {result.run}"
         )
 
 
@@ -929,7 +945,8 @@ def render(
     if cameras:
         if cameras not in checkpoint.splits or len(checkpoint.splits[cameras]) == 0:
             raise InputError(
-                f"the run has no {cameras!r} cameras; use one of {', '.join(k for k, v in checkpoint.splits.items() if len(v))}"
+                f"the run has no {cameras!r} cameras; use one of "
+                f"{', '.join(k for k, v in checkpoint.splits.items() if len(v))}"
             )
         views = base[checkpoint.splits[cameras]]
     else:
@@ -958,7 +975,8 @@ def isolate(
     hsv: str = typer.Option(
         "auto",
         "--hsv",
-        help="'auto': find the backdrop colour from the H, S, V histograms. Ignored when --hsv-lower/--hsv-upper are given.",
+        help="'auto': find the backdrop colour from the H, S, V histograms. Ignored when --hsv-lower/--hsv-upper are "
+        "given.",
     ),
     hsv_lower: Optional[str] = typer.Option(
         None,
@@ -975,12 +993,14 @@ def isolate(
     eps_density: float = typer.Option(
         0.0,
         "--eps-density",
-        help="DBSCAN ε = this × the median distance to the MinPts-th neighbour, at most --eps (dense NeRF clouds; e.g. 2.5); 0 = --eps as given.",
+        help="DBSCAN ε = this × the median distance to the MinPts-th neighbour, at most --eps "
+        "(dense NeRF clouds; e.g. 2.5); 0 = --eps as given.",
     ),
     recover: str = typer.Option(
         "plane",
         "--recover",
-        help="Recovery: 'plane' (τ rule, never on the backdrop's RANSAC planes), 'radius' (the paper's τ rule), 'none'.",
+        help="Recovery: 'plane' (τ rule, never on the backdrop's RANSAC planes), 'radius' (the paper's τ rule), "
+        "'none'.",
     ),
     recover_radius: float = typer.Option(
         0.02, "--recover-radius", help="Recovery radius τ in the cloud's units (paper: 0.02 m)."
@@ -1001,13 +1021,15 @@ def isolate(
     outlier_factor: float = typer.Option(
         2.0,
         "--outlier-factor",
-        help="Keep points whose Local Outlier Factor exceeds this out of DBSCAN (lone floaters that would bridge two objects); 0 = off.",
+        help="Keep points whose Local Outlier Factor exceeds this out of DBSCAN (lone floaters that would bridge two "
+        "objects); 0 = off.",
     ),
     outlier_neighbours: int = typer.Option(10, "--outlier-neighbours", help="k of the Local Outlier Factor."),
     smooth_neighbours: int = typer.Option(
         16,
         "--smooth-neighbours",
-        help="Cluster each point at the mean of its k nearest points off the backdrop planes (noise does not close real gaps); 0 = off.",
+        help="Cluster each point at the mean of its k nearest points off the backdrop planes (noise does not close "
+        "real gaps); 0 = off.",
     ),
     voxel: float = typer.Option(
         0.0,
@@ -1021,23 +1043,27 @@ def isolate(
     drop_on_planes: bool = typer.Option(
         False,
         "--drop-on-planes/--keep-on-planes",
-        help="Keep every point on a backdrop plane out of DBSCAN, whatever its colour (shadows, markers, off-colour floor).",
+        help="Keep every point on a backdrop plane out of DBSCAN, whatever its colour (shadows, markers, off-colour "
+        "floor).",
     ),
     rejoin: bool = typer.Option(
         True,
         "--rejoin/--no-rejoin",
-        help="With --recover plane: recover across backdrop-coloured stripes of any width and join the clusters they connect.",
+        help="With --recover plane: recover across backdrop-coloured stripes of any width and join the clusters they "
+        "connect.",
     ),
     drop_shading: bool = typer.Option(
         True,
         "--drop-shading/--keep-shading",
-        help="Points on a backdrop plane with the backdrop's hue and saturation but another value (shadows, a lit corner) are backdrop.",
+        help="Points on a backdrop plane with the backdrop's hue and saturation but another value (shadows, a lit "
+        "corner) are backdrop.",
     ),
     seed: int = typer.Option(0, "--seed", help="Random seed (RANSAC)."),
     max_memory: float = typer.Option(
         0.0,
         "--max-memory",
-        help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the available memory).",
+        help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the "
+        "available memory).",
     ),
 ) -> None:
     """Isolate every object of a coloured cloud: HSV backdrop removal → DBSCAN → recovery."""
@@ -1091,12 +1117,15 @@ def isolate(
         progress.update(task, completed=5, description="done")
     thresholds = summary["hsv"]
     out.print(
-        f"HSV backdrop ({'auto' if thresholds['auto'] else 'given'}, {thresholds['backdrop']}): H {thresholds['h']}, S {thresholds['s']}, V {thresholds['v']} "
-        f"→ {thresholds['n_background']:,} of {len(points):,} points ({thresholds['n_shaded']:,} of them the backdrop in shadow or brighter light)"
+        f"HSV backdrop ({'auto' if thresholds['auto'] else 'given'}, {thresholds['backdrop']}): "
+        f"H {thresholds['h']}, S {thresholds['s']}, V {thresholds['v']} "
+        f"→ {thresholds['n_background']:,} of {len(points):,} points "
+        f"({thresholds['n_shaded']:,} of them the backdrop in shadow or brighter light)"
     )
     if thresholds["auto"] and thresholds["n_background"] < 0.3 * len(points):
         console.print(
-            "[yellow]warning:[/yellow] the automatic backdrop colour covers under 30 % of the points; if the cloud has no backdrop, give --hsv-lower/--hsv-upper"
+            "[yellow]warning:[/yellow] the automatic backdrop colour covers under 30 % of the points; if the cloud has "
+            "no backdrop, give --hsv-lower/--hsv-upper"
         )
     rec = summary["recover"]
     if rec["method"] != "none":
@@ -1106,7 +1135,8 @@ def isolate(
             became = f"object_{join['object']:03d}" if join["object"] is not None else "no object (too small)"
             parts = " + ".join(f"{n:,}" for n in join["n_points"])
             out.print(
-                f"rejoined {len(join['clusters'])} clusters ({parts} points) through {join['n_linking']:,} recovered backdrop-coloured points → {became}"
+                f"rejoined {len(join['clusters'])} clusters ({parts} points) through {join['n_linking']:,} recovered "
+                f"backdrop-coloured points → {became}"
             )
     table = Table(title=f"{len(summary['objects'])} object(s) in {output}")
     for column in ("file", "points", "recovered", "centroid"):
@@ -1121,7 +1151,8 @@ def isolate(
     out.print(table)
     removed = summary["removed"]
     out.print(
-        f"left out: {removed['background']:,} backdrop-coloured, {removed['noise']:,} noise/fragment points; {time.perf_counter() - start:.1f} s"
+        f"left out: {removed['background']:,} backdrop-coloured, {removed['noise']:,} noise/fragment points; "
+        f"{time.perf_counter() - start:.1f} s"
     )
 
 
@@ -1133,7 +1164,8 @@ def compare(
     normalize: str = typer.Option(
         "none",
         "--normalize",
-        help="Per-cloud normalisation: none, center (subtract the centroid) or unit (centre, farthest point at 1; 001).",
+        help="Per-cloud normalisation: none, center (subtract the centroid) or unit (centre, farthest point at 1; "
+        "001).",
     ),
     trim_to_equal: bool = typer.Option(
         False,
@@ -1187,7 +1219,8 @@ def compare(
     seed: int = typer.Option(0, "--seed", help="Seed of mesh sampling and subsampling."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Also write the JSON to this file."),
 ) -> None:
-    """Compare two clouds or meshes: Chamfer (001), EMD, F-score; optional ICP alignment and deviation heatmap. Prints JSON."""
+    """Compare two clouds or meshes: Chamfer (001), EMD, F-score; optional ICP alignment and deviation heatmap.
+    Prints JSON."""
     from nerftwin.evaluate.compare import CompareConfig, compare_files
     from nerftwin.io.atomic import _json_default, write_json_atomic
 
@@ -1227,7 +1260,8 @@ def compare(
         else f"{summary['emd']:.6g} ({summary['emd_method']}{'' if not bound else f', ±{bound:.3g}'})"
     )
     console.print(
-        f"Chamfer {summary['chamfer']:.6g} · EMD {emd_text} · F-score@{config.fscore_tau:g} {summary['fscore']['f']:.4f} · "
+        f"Chamfer {summary['chamfer']:.6g} · EMD {emd_text} · F-score@{config.fscore_tau:g} "
+        f"{summary['fscore']['f']:.4f} · "
         f"{summary['n_a']:,} vs {summary['n_b']:,} points · {summary['seconds']:.1f} s",
         highlight=False,
     )
@@ -1290,11 +1324,13 @@ def export_cloud_command(
     std_per_footprint: bool = typer.Option(
         True,
         "--std-per-footprint/--std-in-metres",
-        help="std filter: measure neighbour distances in each point's pixel footprint (keeps far, sparsely sampled surfaces), or in world units.",
+        help="std filter: measure neighbour distances in each point's pixel footprint (keeps far, sparsely sampled "
+        "surfaces), or in world units.",
     ),
     spread_ratio: float = typer.Option(
         6.0,
-        help="Drop points whose ray ends over a depth spread (interquartile range, in pixel footprints) above this many times the cloud's median: painted haze (0 = keep all).",
+        help="Drop points whose ray ends over a depth spread (interquartile range, in pixel footprints) above this "
+        "many times the cloud's median: painted haze (0 = keep all).",
     ),
     normals: bool = typer.Option(
         False,
@@ -1305,12 +1341,14 @@ def export_cloud_command(
     downscale: int = typer.Option(1, help="Render the views this many times smaller (faster, fewer points)."),
     supersample: int = typer.Option(
         1,
-        help="Render the views this many times larger (supersample² rays a pixel): more points from small images (raise --num-points with it).",
+        help="Render the views this many times larger (supersample² rays a pixel): more points from small images "
+        "(raise --num-points with it).",
     ),
     max_memory: float = typer.Option(
         0.0,
         "--max-memory",
-        help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a warning (0 = half the available memory).",
+        help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a "
+        "warning (0 = half the available memory).",
     ),
 ) -> None:
     """A dense coloured point cloud from rendered median depth, in the world frame of transforms.json."""
@@ -1369,7 +1407,8 @@ def export_grid_command(
     grid = _field_grid(run, bbox, resolution, with_rgb=rgb)[1]
     write_density_grid(output, grid)
     out.print(
-        f"grid {list(grid.density.shape)} over {np.round(grid.bbox_min, 4).tolist()}..{np.round(grid.bbox_max, 4).tolist()}, "
+        f"grid {list(grid.density.shape)} over "
+        f"{np.round(grid.bbox_min, 4).tolist()}..{np.round(grid.bbox_max, 4).tolist()}, "
         f"density up to {float(grid.density.max()):.4g} → {output}"
     )
 
@@ -1394,7 +1433,8 @@ def export_mesh_command(
     seen_only: bool = typer.Option(
         False,
         "--seen-only",
-        help="Keep only faces the training cameras see (drops surfaces hidden inside and behind objects; the mesh is open there).",
+        help="Keep only faces the training cameras see (drops surfaces hidden inside and behind objects; the mesh is "
+        "open there).",
     ),
     method: str = typer.Option(
         "marching-cubes", help="marching-cubes (on the density) or poisson (on the exported cloud; needs Open3D)."
@@ -1402,7 +1442,8 @@ def export_mesh_command(
     poisson_depth: int = typer.Option(9, help="Poisson: octree depth."),
     poisson_trim: float = typer.Option(0.05, help="Poisson: drop vertices in this lowest quantile of sample density."),
 ) -> None:
-    """Marching cubes on the field's density (or Poisson on its cloud), coloured or textured by the field: a CAD-ready mesh."""
+    """Marching cubes on the field's density (or Poisson on its cloud), coloured or textured by the field: a
+    CAD-ready mesh."""
     from nerftwin.errors import InputError
     from nerftwin.export.fromrun import export_mesh, field_colour, mesh_face_filter
     from nerftwin.export.mesh import MESH_SUFFIXES, MeshConfig, mesh_from_grid, write_mesh
@@ -1474,7 +1515,8 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
         if checkpoint_path(source).is_file():
             return _field_grid(source, bbox, resolution)[1]
         raise InputError(
-            f"{source} is neither a density grid (.npz), a folder holding density.npz, nor a run folder with a checkpoint"
+            f"{source} is neither a density grid (.npz), a folder holding density.npz, nor a run folder with a "
+            "checkpoint"
         )
     grid = read_density_grid(npz)
     if bbox is None:
@@ -1487,7 +1529,8 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
     last = np.floor((hi - grid.bbox_min) / grid.spacing + 1e-9).astype(int).clip(0, np.array(grid.density.shape) - 1)
     if ((last - first) < 1).any():
         raise InputError(
-            f"--bbox {values} does not overlap the grid's box {grid.bbox_min.tolist()}..{grid.bbox_max.tolist()} by two samples"
+            f"--bbox {values} does not overlap the grid's box {grid.bbox_min.tolist()}..{grid.bbox_max.tolist()} by "
+            "two samples"
         )
     crop = tuple(slice(a, b + 1) for a, b in zip(first, last))
     return DensityGrid(
@@ -1529,7 +1572,8 @@ def plan_contact_command(
     figure = plot_contact_plan(occupied_points(grid, threshold), plan, output.with_suffix(".png"))
     clearance = plan["clearance"]["max_density_before_target"]
     out.print(
-        f"{plan['n_points']} occupied points, variance {plan['variance']:.4g}, direction {np.round(plan['direction'], 4).tolist()}"
+        f"{plan['n_points']} occupied points, variance {plan['variance']:.4g}, direction "
+        f"{np.round(plan['direction'], 4).tolist()}"
     )
     out.print(f"waypoints {np.round(plan['waypoints'], 4).tolist()}; highest density before the target {clearance:.3g}")
     out.print(f"wrote {output} and {figure}")
@@ -1563,7 +1607,8 @@ def plan_capture_command(
     plan = plan_capture(np.array(values[:3]), np.array(values[3:]), config)
     write_json_atomic(output, plan)
     out.print(
-        f"{len(plan['poses'])} poses at radius {plan['radius']:.4g} around {np.round(plan['center'], 4).tolist()}: wrote {output}"
+        f"{len(plan['poses'])} poses at radius {plan['radius']:.4g} around {np.round(plan['center'], 4).tolist()}: "
+        f"wrote {output}"
     )
     if csv is not None:
         write_capture_csv(csv, plan)
@@ -1581,7 +1626,8 @@ def run_command(
     ),
     preset: str = typer.Option(
         "tabletop",
-        help="object (one product, textured mesh), tabletop (green-screen parts), room (furniture removed by words), endoscope.",
+        help="object (one product, textured mesh), tabletop (green-screen parts), room (furniture removed by words), "
+        "endoscope.",
     ),
     until: Optional[str] = typer.Option(
         None,
@@ -1610,13 +1656,15 @@ def run_command(
     train_seconds: float = typer.Option(0.0, help="train: also stop after this many seconds (0: no limit)."),
     background: str = typer.Option(
         "auto",
-        help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned.",
+        help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, "
+        "random or learned.",
     ),
     downscale: int = typer.Option(1, help="train: shrink images by this whole factor."),
     view_dependent: Optional[bool] = typer.Option(
         None,
         "--view-dependent/--view-independent",
-        help="train: view-dependent colour (default: the preset's; off for tabletop, where a matte floor would otherwise become a slab).",
+        help="train: view-dependent colour (default: the preset's; off for tabletop, where a matte floor would "
+        "otherwise become a slab).",
     ),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
     checkpoint_every: int = typer.Option(
@@ -1638,7 +1686,8 @@ def run_command(
     eps_density: Optional[float] = typer.Option(
         None,
         "--eps-density",
-        help="isolate: DBSCAN ε from the cloud's density, × the MinPts-th neighbour distance, at most --eps (default: the preset's; 2.5 for tabletop, 0 = off).",
+        help="isolate: DBSCAN ε from the cloud's density, × the MinPts-th neighbour distance, at most --eps "
+        "(default: the preset's; 2.5 for tabletop, 0 = off).",
     ),
     objects: Optional[str] = typer.Option(None, help="isolate: all, largest or N (default: the preset's)."),
     drop_on_planes: Optional[bool] = typer.Option(
@@ -1662,7 +1711,8 @@ def run_command(
     target_faces: Optional[int] = typer.Option(None, help="meshes: decimate to about this many faces."),
     report: bool = typer.Option(True, "--report/--no-report", help="Write OUT/report.html."),
 ) -> None:
-    """Video (or photos, or a posed data set) → frames → poses → field → clouds → objects → meshes → report, in one run folder.
+    """Video (or photos, or a posed data set) → frames → poses → field → clouds → objects → meshes → report, in one
+    run folder.
 
     Stages whose inputs and options did not change are skipped (OUT/manifest.json); an interrupted
     run continues where it stopped (training from its last checkpoint).
@@ -1839,7 +1889,8 @@ def remove(
     margin: float = typer.Option(
         0.0,
         "--margin",
-        help="Remove only when the best remove relevancy beats the best keep relevancy by more than this (below 0: near-ties are removed too).",
+        help="Remove only when the best remove relevancy beats the best keep relevancy by more than this "
+        "(below 0: near-ties are removed too).",
     ),
     save_removed: bool = typer.Option(
         False, "--save-removed", help="Also write the removed points (<stem>_removed.ply); off by default for privacy."
@@ -1913,7 +1964,8 @@ def report(
         help="Decode dropped frames from the source video to show them.",
     ),
 ) -> None:
-    """A self-contained HTML page about a run: frames, poses, training, test views, metrics, objects, figures of merit."""
+    """A self-contained HTML page about a run: frames, poses, training, test views, metrics, objects, figures of
+    merit."""
     from nerftwin.report.page import ReportConfig, write_report
 
     path = write_report(out_dir, output, ReportConfig(video_thumbnails=video_thumbnails))
@@ -1928,14 +1980,16 @@ def view(
     port: int = typer.Option(8080, help="Port to serve on (the next free one if it is taken; 0 = any free port)."),
     host: str = typer.Option(
         "127.0.0.1",
-        help="Address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach it sees the scene.",
+        help="Address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach "
+        "it sees the scene.",
     ),
     max_points: int = typer.Option(500_000, help="Most points sent per cloud (a random subset of bigger clouds)."),
     thumbnails: int = typer.Option(
         96, help="Longest side of the image shown in each camera frustum, in pixels; 0 = none."
     ),
 ) -> None:
-    """A browser viewer (viser) of a run: camera frustums, point clouds, one toggle per object, meshes. Ctrl-C stops it."""
+    """A browser viewer (viser) of a run: camera frustums, point clouds, one toggle per object, meshes. Ctrl-C stops
+    it."""
     from nerftwin.viewer.scene import ViewerConfig
     from nerftwin.viewer.server import start_viewer
 
@@ -1973,7 +2027,8 @@ def split_batch_args(tokens: list[str]) -> tuple[list[str], list[str]]:
             name, eq, _ = token.partition("=")
             if name in _BATCH_REFUSED or name not in takes_value:
                 raise typer.BadParameter(
-                    f"{name} is not a `nerftwin run` option (see nerftwin run --help); batch writes each run to OUT/<capture name>"
+                    f"{name} is not a `nerftwin run` option (see nerftwin run --help); batch writes each run to "
+                    "OUT/<capture name>"
                 )
             run_args.append(token)
             if takes_value[name] and not eq:
@@ -2022,7 +2077,8 @@ def batch_command(
     ),
     address: str = typer.Option(
         "local",
-        help="local (start Ray on this machine, all cores), auto (the cluster `ray start --head` runs here) or ray://HOST:PORT.",
+        help="local (start Ray on this machine, all cores), auto (the cluster `ray start --head` runs here) or "
+        "ray://HOST:PORT.",
     ),
     gpus_per_job: float = typer.Option(0.0, help="GPUs each job reserves (fractions share a GPU)."),
     cpus_per_job: float = typer.Option(1.0, help="CPU cores each job reserves."),
@@ -2111,7 +2167,8 @@ def main() -> None:
             traceback.print_exc()
         where = f" ({exc.filename})" if exc.filename else ""
         console.print(
-            f"[red]error:[/red] {_escape(str(exc.strerror or exc))}{_escape(where)}; free disk space or check permissions and run again",
+            f"[red]error:[/red] {_escape(str(exc.strerror or exc))}{_escape(where)}; free disk space or check "
+            "permissions and run again",
             highlight=False,
             soft_wrap=True,
         )

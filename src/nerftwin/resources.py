@@ -31,7 +31,8 @@ def memory_limit_bytes(max_memory_gb: float) -> int:
     limit = int(max_memory_gb * 2**30)
     if limit <= BASELINE_BYTES:
         raise InputError(
-            f"--max-memory {max_memory_gb} GB is below the {BASELINE_BYTES / 2**30:.2f} GB nerftwin needs before any data; give more"
+            f"--max-memory {max_memory_gb} GB is below the {BASELINE_BYTES / 2**30:.2f} GB nerftwin needs "
+            "before any data; give more"
         )
     return limit
 

@@ -48,7 +48,8 @@ def test_reference_nerf_reaches_25_db_on_the_object_scene(tmp_path):
     weights = save_lpips(LPIPS("alex"), tmp_path / "lpips.pt")  # random weights: exercises the LPIPS path only
     result = evaluate_run(ckpt, dataset, tmp_path / "run", EvalConfig(split="test", lpips_weights=str(weights)))
     print(
-        f"object 40 px, 400 steps: test PSNR {result['psnr']['mean']:.2f} ± {result['psnr']['std']:.2f} dB, SSIM {result['ssim']['mean']:.3f}"
+        f"object 40 px, 400 steps: test PSNR {result['psnr']['mean']:.2f} ± {result['psnr']['std']:.2f} dB, "
+        f"SSIM {result['ssim']['mean']:.3f}"
     )
     assert result["psnr"]["mean"] >= 25.0
     assert result["ssim"]["mean"] >= 0.9

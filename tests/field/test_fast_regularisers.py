@@ -1,4 +1,5 @@
-"""The fast model's training-time pieces: total variation merged into the look-up, sparsity, two-level march, median depth, pruning."""
+"""The fast model's training-time pieces: total variation merged into the look-up, sparsity, two-level march, median
+depth, pruning."""
 
 import math
 

@@ -31,7 +31,8 @@ def test_planes_of_a_floor_and_a_wall():
 
 
 def test_a_thick_floor_is_one_plane_and_a_shelf_another():
-    """A floor reconstructed 3 cm thick is one plane (not three stacked bands); a parallel shelf 10 cm up stays its own."""
+    """A floor reconstructed 3 cm thick is one plane (not three stacked bands); a parallel shelf 10 cm up stays its
+    own."""
     rng = np.random.default_rng(2)
     floor = np.column_stack([rng.uniform(-0.5, 0.5, 8000), rng.uniform(-0.5, 0.5, 8000), rng.uniform(0.0, 0.03, 8000)])
     shelf = np.column_stack([rng.uniform(-0.5, 0.5, 3000), rng.uniform(0.2, 0.5, 3000), rng.normal(0.13, 0.001, 3000)])

@@ -93,7 +93,8 @@ def test_until_stops_after_the_stage(capture: Path, tmp_path: Path) -> None:
 
 
 def test_a_longer_training_budget_continues_the_run(capture: Path, tmp_path: Path) -> None:
-    """More --train-steps on a finished run trains on from its checkpoint (not from scratch, not skipped); the same again skips."""
+    """More --train-steps on a finished run trains on from its checkpoint (not from scratch, not skipped); the same
+    again skips."""
     import json as _json
 
     out = tmp_path / "out"

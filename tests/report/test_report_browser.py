@@ -41,7 +41,8 @@ window.addEventListener('load', () => {
   const out = document.createElement('pre');
   out.id = 'nerftwin-check';
   out.textContent = JSON.stringify({n: images.length, bad: bad, height: document.documentElement.scrollHeight,
-                                    sections: Array.from(document.querySelectorAll('section')).map(s => [s.id, s.dataset.present])});
+                                    sections: Array.from(document.querySelectorAll('section'))\
+.map(s => [s.id, s.dataset.present])});
   document.body.appendChild(out);
 });
 </script>"""

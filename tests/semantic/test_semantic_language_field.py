@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from nerftwin.errors import InputError
-from nerftwin.field.language import LanguageConfig, LanguageField, trilinear_lookup
+from nerftwin.field.language import LanguageConfig, LanguageField
+from nerftwin.field.sparse_grid import trilinear_lookup
 
 pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py: one torch thread
 

@@ -27,7 +27,8 @@ JOB_FILE = "batch_job.json"
 LOG_FILE = "batch_log.txt"
 SUMMARY_FILE = "batch_summary.json"
 FAILED_CODES = (1, 2, 130)
-"""Exit codes of ``nerftwin`` that mean the run itself failed (error, usage / not available, interrupted): not retried."""
+"""Exit codes of ``nerftwin`` that mean the run itself failed (error, usage / not available, interrupted): not
+retried."""
 
 
 class JobCrashed(Exception):
@@ -175,7 +176,8 @@ def run_job(
     start = time.time()
     with open(folder / LOG_FILE, "a", encoding="utf-8") as log:
         log.write(
-            f"\n=== attempt {attempt} on {socket.gethostname()} at {time.strftime('%Y-%m-%d %H:%M:%S')}: {' '.join(command)}\n"
+            f"\n=== attempt {attempt} on {socket.gethostname()} at {time.strftime('%Y-%m-%d %H:%M:%S')}: "
+            f"{' '.join(command)}\n"
         )
         log.flush()
         env = {**os.environ, "COLUMNS": "200"}  # one-line errors stay on one line

@@ -222,7 +222,8 @@ def _check_output(out: Path, source: Path) -> None:
         foreign = [p.name for p in images.iterdir() if not _is_frame_name(p.name)]
         if foreign:
             raise InputError(
-                f"{images} already holds files nerftwin did not write ({foreign[0]}, ...); choose an empty output folder"
+                f"{images} already holds files nerftwin did not write ({foreign[0]}, ...); "
+                "choose an empty output folder"
             )
 
 

@@ -171,7 +171,8 @@ def marker_scale(
     if marker_id is None:
         if not seen:
             raise PoseError(
-                f"no {dictionary} ArUco marker was found in the frames; check --dictionary, or use --distance I J METRES"
+                f"no {dictionary} ArUco marker was found in the frames; "
+                "check --dictionary, or use --distance I J METRES"
             )
         marker_id = max(seen, key=lambda k: (len(seen[k]), -k))
     hits = seen.get(marker_id, [])

@@ -242,7 +242,8 @@ def auto_hsv_range(
     width = (hi - lo) % 180
     if width >= 179 - 2 * config.auto_margin:
         raise InputError(
-            "auto HSV: the hue histogram has no distinct peak (no single-colour backdrop); give --hsv-lower/--hsv-upper by hand"
+            "auto HSV: the hue histogram has no distinct peak (no single-colour backdrop); "
+            "give --hsv-lower/--hsv-upper by hand"
         )
     lower_h, upper_h = int(lo), int(hi)
     in_hue = hsv_in_range(hsv_pixels, (lower_h, config.auto_min_saturation, 0), (upper_h, 255, 255))

@@ -133,7 +133,8 @@ def list_frames(data: Path) -> tuple[list[str], bool]:
         return files, is_video
     if not images_dir.is_dir():
         raise InputError(
-            f"{data} has no images/ folder; put the photos in {images_dir} (or extract video frames with `nerftwin frames`)"
+            f"{data} has no images/ folder; put the photos in {images_dir} "
+            "(or extract video frames with `nerftwin frames`)"
         )
     files = sorted(
         f"images/{p.name}" for p in images_dir.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
@@ -164,7 +165,8 @@ def check_images(data: Path, files: list[str]) -> tuple[int, int]:
             size, first = this, rel
         elif this != size:
             raise DatasetError(
-                f"{rel} is {this[0]}×{this[1]} but {first} is {size[0]}×{size[1]}; one shared camera needs images of one size"
+                f"{rel} is {this[0]}×{this[1]} but {first} is {size[0]}×{size[1]}; "
+                "one shared camera needs images of one size"
             )
     assert size is not None
     return size
@@ -380,7 +382,8 @@ def pose_with_sfm(
     files, is_video = list_frames(data)
     if len(files) < 3:
         raise InputError(
-            f"{data / 'images'} holds {len(files)} usable image(s); structure from motion needs at least 3 overlapping images"
+            f"{data / 'images'} holds {len(files)} usable image(s); "
+            "structure from motion needs at least 3 overlapping images"
         )
     check_images(data, files)
     work = temporary_work_dir(data)
@@ -528,7 +531,8 @@ def _warn_verification(report: PoseReport) -> None:
 def _warn_registration(report: PoseReport) -> None:
     if report.registered_fraction < WARN_REGISTERED_FRACTION:
         report.warnings.append(
-            f"only {report.n_registered} of {report.n_images} frames ({100 * report.registered_fraction:.0f} %) registered; "
+            f"only {report.n_registered} of {report.n_images} frames "
+            f"({100 * report.registered_fraction:.0f} %) registered; "
             "the twin will cover part of the scene. Try --matcher exhaustive or more --max-features"
         )
 
@@ -580,7 +584,8 @@ def pose_from_csv(
     else:
         if (focal_px is None) == (fov_deg is None):
             raise InputError(
-                f"{csv_path.name} has no fl_x, fl_y, cx, cy columns: give the focal length with --focal-px or --fov-deg (one of them)"
+                f"{csv_path.name} has no fl_x, fl_y, cx, cy columns: "
+                "give the focal length with --focal-px or --fov-deg (one of them)"
             )
         if focal_px is not None:
             if focal_px <= 0:
@@ -604,7 +609,8 @@ def pose_from_csv(
         if missing:
             name, line = missing[0]
             raise DatasetError(
-                f"{target_csv} has no pose for {name} ({csv_path.name} line {line}); the target CSV needs a row per camera row"
+                f"{target_csv} has no pose for {name} ({csv_path.name} line {line}); "
+                "the target CSV needs a row per camera row"
             )
         target_c2w = target.c2w[[index[n] for n in table.files]]
         c2w = relative_poses(c2w, target_c2w)

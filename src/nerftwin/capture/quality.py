@@ -224,7 +224,8 @@ def _hann(h: int, w: int) -> np.ndarray:
 def _correlate_spectra(
     fa: np.ndarray, fb: np.ndarray, shape: tuple[int, int], cutoff: float | None
 ) -> tuple[tuple[float, float], float]:
-    """Peak of the (weighted) normalised cross-power spectrum of two rfft2 spectra; see :func:`weighted_phase_correlation`."""
+    """Peak of the (weighted) normalised cross-power spectrum of two rfft2 spectra; see
+    :func:`weighted_phase_correlation`."""
     from scipy import fft
 
     h, w = shape

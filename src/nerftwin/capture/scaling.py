@@ -52,7 +52,8 @@ def scale_by_marker(
     warnings = []
     if result.edge_spread > EDGE_SPREAD_WARNING:
         warnings.append(
-            f"the triangulated marker's edges differ by {100 * result.edge_spread:.0f} %; the scale may be off (poses or detections are poor)"
+            f"the triangulated marker's edges differ by {100 * result.edge_spread:.0f} %; "
+            "the scale may be off (poses or detections are poor)"
         )
     rescale_dataset(path, result.factor, info)
     return result.factor, info, warnings

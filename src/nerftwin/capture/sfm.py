@@ -263,13 +263,16 @@ def run_sfm(
         skipped = [n for n in image_names if n not in counts]
         if skipped:
             raise PoseError(
-                f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; check or remove them"
+                f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; "
+                "check or remove them"
             )
         median_features = float(np.median(list(counts.values())))
         if median_features < MIN_FEATURES_PER_IMAGE:
             raise PoseError(
-                f"the images have only {median_features:.0f} SIFT features each (median); they look textureless or blurred. "
-                "Film a textured scene (or add texture), use sharper or larger frames, or give known poses with --from-csv"
+                f"the images have only {median_features:.0f} SIFT features each (median); "
+                "they look textureless or blurred. "
+                "Film a textured scene (or add texture), use sharper or larger frames, "
+                "or give known poses with --from-csv"
             )
         timings["extract"] = time.perf_counter() - start
 

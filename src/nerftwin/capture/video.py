@@ -310,7 +310,8 @@ def select_sharpest(
             if not isinstance(exc, av.FFmpegError):
                 raise
             raise FormatError(
-                f"{info.path} could not be decoded past frame {index + 1} ({exc}); the file is damaged: copy or export it again"
+                f"{info.path} could not be decoded past frame {index + 1} ({exc}); "
+                "the file is damaged: copy or export it again"
             ) from exc
         if best is not None:
             yield _emit(best, info.rotation)

@@ -75,7 +75,8 @@ def evaluate_run(
     run = Path(run)
     if len(dataset) != len(checkpoint.cameras):
         raise DatasetError(
-            f"the run was trained on {len(checkpoint.cameras)} images but {dataset.root} has {len(dataset)}; evaluate on the same data set"
+            f"the run was trained on {len(checkpoint.cameras)} images but {dataset.root} has {len(dataset)}; "
+            "evaluate on the same data set"
         )
     index = dataset.split(config.split)
     dataset.check_images()

@@ -105,7 +105,8 @@ class LPIPS(nn.Module):
         """LPIPS between two (H, W, 3) images in [0, 1] (numpy or torch), each side ≥ ``min_size``."""
         if min(a.shape[0], a.shape[1]) < self.min_size:
             raise InputError(
-                f"LPIPS ({self.net}) needs images of at least {self.min_size} px per side, got {a.shape[1]}×{a.shape[0]}"
+                f"LPIPS ({self.net}) needs images of at least {self.min_size} px per side, "
+                f"got {a.shape[1]}×{a.shape[0]}"
             )
         device = self.shift.device
         ta = torch.as_tensor(a, dtype=torch.float32, device=device).permute(2, 0, 1)[None]
@@ -137,7 +138,8 @@ def load_lpips(path: str | os.PathLike[str], device: torch.device | str = "cpu")
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
         raise CheckpointError(
-            f"{path} is not a readable LPIPS weights file ({type(exc).__name__}); convert it with python -m nerftwin.evaluate.lpips_weights"
+            f"{path} is not a readable LPIPS weights file ({type(exc).__name__}); "
+            "convert it with python -m nerftwin.evaluate.lpips_weights"
         ) from exc
     if not isinstance(payload, dict) or payload.get("format") != LPIPS_FORMAT:
         raise CheckpointError(
@@ -145,7 +147,8 @@ def load_lpips(path: str | os.PathLike[str], device: torch.device | str = "cpu")
         )
     if payload.get("version") != LPIPS_VERSION:
         raise CheckpointError(
-            f"{path} is LPIPS weights version {payload.get('version')}, this nerftwin reads {LPIPS_VERSION}; convert it again"
+            f"{path} is LPIPS weights version {payload.get('version')}, this nerftwin reads {LPIPS_VERSION}; "
+            "convert it again"
         )
     model = LPIPS(payload["net"])
     try:
@@ -171,5 +174,6 @@ def lpips_weights_path(explicit: str | os.PathLike[str] | None = None) -> tuple[
         return Path(env), ""
     return (
         None,
-        f"no LPIPS weights: pass --lpips-weights PATH or set {ENV_VAR} (convert them with python -m nerftwin.evaluate.lpips_weights)",
+        f"no LPIPS weights: pass --lpips-weights PATH or set {ENV_VAR} "
+        "(convert them with python -m nerftwin.evaluate.lpips_weights)",
     )

@@ -35,7 +35,8 @@ def check_box(lo: np.ndarray, hi: np.ndarray, scene_box: np.ndarray) -> tuple[np
         raise InputError(f"--bbox min {lo.tolist()} must be below max {hi.tolist()} on every axis")
     if (hi <= scene_box[0]).any() or (lo >= scene_box[1]).any():
         raise InputError(
-            f"--bbox {lo.tolist()}..{hi.tolist()} lies outside the scene box {scene_box[0].tolist()}..{scene_box[1].tolist()}"
+            f"--bbox {lo.tolist()}..{hi.tolist()} lies outside the scene box "
+            f"{scene_box[0].tolist()}..{scene_box[1].tolist()}"
         )
     return lo, hi
 

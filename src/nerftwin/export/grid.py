@@ -39,7 +39,8 @@ def grid_shape(bbox_min: np.ndarray, bbox_max: np.ndarray, resolution: int) -> t
     shape = tuple(int(max(2, round(s / spacing) + 1)) for s in size)
     if int(np.prod(shape, dtype=np.float64)) > MAX_GRID_POINTS:
         raise InputError(
-            f"--resolution {resolution} gives a {shape[0]}×{shape[1]}×{shape[2]} grid ({np.prod(shape, dtype=np.float64):.3g} samples, "
+            f"--resolution {resolution} gives a {shape[0]}×{shape[1]}×{shape[2]} grid "
+            f"({np.prod(shape, dtype=np.float64):.3g} samples, "
             f"over the {MAX_GRID_POINTS:.3g} that fit in memory); lower --resolution or crop with --bbox"
         )
     return shape  # type: ignore[return-value]

@@ -272,7 +272,8 @@ def finish_mesh(
     colour_fn: ColourFn | None,
     face_filter: FaceFilter | None = None,
 ) -> Mesh:
-    """Face filter, islands, decimation, then vertex colours or a baked texture: vertices (V, 3), faces (F, 3) → ``Mesh``.
+    """Face filter, islands, decimation, then vertex colours or a baked texture: vertices (V, 3),
+    faces (F, 3) → ``Mesh``.
 
     Raises:
         InputError: the face filter keeps no face.

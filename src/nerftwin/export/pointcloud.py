@@ -268,7 +268,8 @@ def cloud_from_views(
         from nerftwin.errors import NerftwinWarning
 
         warnings.warn(
-            f"{len(indices)} views of {total_pixels:,} pixels exceed the memory limit ({config.max_candidates:,} points); "
+            f"{len(indices)} views of {total_pixels:,} pixels exceed the memory limit "
+            f"({config.max_candidates:,} points); "
             f"keeping a random {100 * thin:.1f} % of each view's pixels (raise --max-memory or --downscale)",
             NerftwinWarning,
             stacklevel=2,

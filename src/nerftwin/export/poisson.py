@@ -20,7 +20,8 @@ def open3d_module():  # noqa: ANN201 - the open3d module
         import open3d
     except ImportError as exc:
         raise NotAvailableError(
-            f"--method poisson needs Open3D, an optional extra: pip install 'nerftwin[poisson]' (or pip install open3d); "
+            f"--method poisson needs Open3D, an optional extra: pip install 'nerftwin[poisson]' "
+            "(or pip install open3d); "
             f"importing it failed: {exc}"
         ) from exc
     return open3d

@@ -30,7 +30,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from nerftwin.errors import InputError
-from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear
+from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear, grid_shape, trilinear_lookup
 from nerftwin.render import packed
 from nerftwin.render.contraction import contract
 from nerftwin.render.model import RadianceModel
@@ -139,12 +139,6 @@ class FastConfig:
             raise InputError(f"sparsity_mean must be sample or ray, got {self.sparsity_mean!r}")
 
 
-def _shape_for(box_min: torch.Tensor, box_max: torch.Tensor, resolution: int) -> tuple[int, int, int]:
-    size = (box_max - box_min).tolist()
-    spacing = max(size) / (resolution - 1)
-    return tuple(max(4, int(round(s / spacing)) + 1) for s in size)  # type: ignore[return-value]
-
-
 def _resolution_schedule(config: FastConfig) -> list[int]:
     """Grid resolution after each upsampling step (geometric from start to final)."""
     n = len(config.upsample_steps)
@@ -192,7 +186,9 @@ class FastField(nn.Module):
         extent = 2.0 if contraction != "none" else 1.0
         self.register_buffer("box_min", torch.full((3,), -extent))
         self.register_buffer("box_max", torch.full((3,), extent))
-        self.register_buffer("shape", torch.tensor(_shape_for(self.box_min, self.box_max, config.resolution_start)))
+        self.register_buffer(
+            "shape", torch.tensor(grid_shape(self.box_max - self.box_min, config.resolution_start, minimum=4))
+        )
         self.n_sh = (config.sh_degree + 1) ** 2
         n = int(self.shape.prod())
         self.density_grid = nn.Parameter(torch.zeros(n, 1))
@@ -207,7 +203,10 @@ class FastField(nn.Module):
             return
         self.box_min.copy_(torch.as_tensor(box_min, dtype=torch.float32))
         self.box_max.copy_(torch.as_tensor(box_max, dtype=torch.float32))
-        self._resize(_shape_for(self.box_min, self.box_max, int(round(self._longest_resolution()))), interpolate=False)
+        self._resize(
+            grid_shape(self.box_max - self.box_min, int(round(self._longest_resolution())), minimum=4),
+            interpolate=False,
+        )
         self.occupied_box.copy_(torch.stack([self.box_min, self.box_max]))
 
     def _longest_resolution(self) -> int:
@@ -256,21 +255,7 @@ class FastField(nn.Module):
         """Flat indices (N, 8) and trilinear weights (N, 8) of grid-frame points g (N, 3)."""
         shape = self.shape.to(g.device)
         u = (g - self.box_min) / (self.box_max - self.box_min) * (shape - 1)
-        u = torch.minimum(torch.maximum(u, torch.zeros_like(u)), (shape - 1).to(u.dtype))
-        i0 = torch.minimum(u.floor().long(), shape - 2)
-        f = u - i0
-        sy, sz = int(shape[1]), int(shape[2])
-        base = (i0[:, 0] * sy + i0[:, 1]) * sz + i0[:, 2]
-        offsets = torch.tensor(
-            [(dx * sy + dy) * sz + dz for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], device=g.device
-        )
-        index = base[:, None] + offsets[None, :]
-        fx, fy, fz = f[:, 0:1], f[:, 1:2], f[:, 2:3]
-        wx = torch.cat([1 - fx, fx], dim=1)
-        wy = torch.cat([1 - fy, fy], dim=1)
-        wz = torch.cat([1 - fz, fz], dim=1)
-        weights = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).reshape(-1, 8)
-        return index, weights
+        return trilinear_lookup(u, tuple(int(n) for n in self.shape))
 
     def _interp(self, table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
         return gather_trilinear(table, index, weights)
@@ -339,7 +324,7 @@ class FastField(nn.Module):
         """Grow the grids to ``resolution`` points along the longest side (trilinear), keeping the field;
         then refresh the occupancy (``occupancy``) or leave everything occupied."""
         old_shift = self._shift()
-        self._resize(_shape_for(self.box_min, self.box_max, resolution))
+        self._resize(grid_shape(self.box_max - self.box_min, resolution, minimum=4))
         # keep σ (per unit length) unchanged: the density offset depends on the step size
         with torch.no_grad():
             sigma = self.sigma(self.density_grid[:, 0], old_shift)

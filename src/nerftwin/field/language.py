@@ -19,10 +19,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from nerftwin.errors import InputError
-from nerftwin.field.sparse_grid import gather_trilinear
+from nerftwin.field.sparse_grid import gather_trilinear, grid_shape, trilinear_lookup
 from nerftwin.render.contraction import contract
-
-_CORNERS = torch.tensor([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])
 
 
 @dataclass
@@ -48,25 +46,6 @@ class LanguageConfig:
             raise InputError(f"language grid resolutions must be ≥ 2, got {self.resolutions}")
         if self.features < 1 or self.hidden < 1 or self.layers < 1:
             raise InputError("language features, hidden and layers must be ≥ 1")
-
-
-def grid_shape(size: torch.Tensor, resolution: int) -> tuple[int, int, int]:
-    """Grid points per axis for a box of ``size`` (3,) with ``resolution`` points along its longest side."""
-    spacing = float(size.max()) / (resolution - 1)
-    return tuple(max(2, int(round(float(s) / spacing)) + 1) for s in size)  # type: ignore[return-value]
-
-
-def trilinear_lookup(u: torch.Tensor, shape: tuple[int, int, int]) -> tuple[torch.Tensor, torch.Tensor]:
-    """Flat corner indices (N, 8) and weights (N, 8) of continuous grid coordinates u (N, 3) ∈ [0, shape − 1]."""
-    dims = torch.tensor(shape, device=u.device)
-    u = torch.minimum(u.clamp_min(0.0), (dims - 1).to(u.dtype))
-    base = torch.minimum(u.floor().long(), dims - 2)
-    frac = u - base
-    corners = _CORNERS.to(u.device)
-    cell = base[:, None, :] + corners[None, :, :]  # (N, 8, 3)
-    index = (cell[..., 0] * shape[1] + cell[..., 1]) * shape[2] + cell[..., 2]
-    weights = torch.where(corners[None].bool(), frac[:, None, :], 1.0 - frac[:, None, :]).prod(dim=-1)
-    return index, weights
 
 
 class LanguageField(nn.Module):

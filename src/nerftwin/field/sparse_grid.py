@@ -117,3 +117,26 @@ class LazyAdam(torch.optim.Optimizer):
         for entry in state["state"].values():
             entry.pop("scratch", None)
         return state
+
+
+_CORNERS = torch.tensor([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])
+
+
+def grid_shape(size: torch.Tensor, resolution: int, minimum: int = 2) -> tuple[int, int, int]:
+    """Grid points per axis for a box of ``size`` (3,) with ``resolution`` points along its longest side
+    (at least ``minimum`` per axis)."""
+    spacing = float(size.max()) / (resolution - 1)
+    return tuple(max(minimum, int(round(float(s) / spacing)) + 1) for s in size)  # type: ignore[return-value]
+
+
+def trilinear_lookup(u: torch.Tensor, shape: tuple[int, int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flat corner indices (N, 8) and weights (N, 8) of continuous grid coordinates u (N, 3) ∈ [0, shape − 1]."""
+    dims = torch.tensor(shape, device=u.device)
+    u = torch.minimum(u.clamp_min(0.0), (dims - 1).to(u.dtype))
+    base = torch.minimum(u.floor().long(), dims - 2)
+    frac = u - base
+    corners = _CORNERS.to(u.device)
+    cell = base[:, None, :] + corners[None, :, :]  # (N, 8, 3)
+    index = (cell[..., 0] * shape[1] + cell[..., 1]) * shape[2] + cell[..., 2]
+    weights = torch.where(corners[None].bool(), frac[:, None, :], 1.0 - frac[:, None, :]).prod(dim=-1)
+    return index, weights

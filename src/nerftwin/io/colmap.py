@@ -128,7 +128,8 @@ def camera_parameters(model_name: str, params: np.ndarray) -> tuple[str, float, 
     """
     if model_name not in _COLMAP_MODELS:
         raise FormatError(
-            f"COLMAP camera model {model_name} is not supported; use one of {', '.join(_COLMAP_MODELS)} or undistort the images first (colmap image_undistorter)"
+            f"COLMAP camera model {model_name} is not supported; use one of {', '.join(_COLMAP_MODELS)} "
+            "or undistort the images first (colmap image_undistorter)"
         )
     model, names = _COLMAP_MODELS[model_name]
     params = np.asarray(params, dtype=np.float64)
@@ -139,7 +140,8 @@ def camera_parameters(model_name: str, params: np.ndarray) -> tuple[str, float, 
     fy = p.get("fy", p.get("f"))
     if model_name == "FULL_OPENCV" and any(p[k] != 0.0 for k in ("k4", "k5", "k6")):
         raise FormatError(
-            "COLMAP FULL_OPENCV cameras with rational terms k4..k6 are not supported; undistort the images first (colmap image_undistorter)"
+            "COLMAP FULL_OPENCV cameras with rational terms k4..k6 are not supported; "
+            "undistort the images first (colmap image_undistorter)"
         )
     k = {key: p.get(key, 0.0) for key in ("k1", "k2", "k3", "k4", "p1", "p2")}
     if model == "OPENCV":
@@ -180,7 +182,8 @@ def read_colmap_model(path: str | os.PathLike[str]) -> ColmapModel:
         colmap_models.add(colmap_name)
     if len(models) > 1:
         raise FormatError(
-            f"the COLMAP model at {folder} mixes camera models {sorted(colmap_models)}; nerftwin needs one model for all images"
+            f"the COLMAP model at {folder} mixes camera models {sorted(colmap_models)}; "
+            "nerftwin needs one model for all images"
         )
     points = [point for _, point in sorted(rec.points3D.items(), key=lambda item: item[0])]
     xyz = np.array([p.xyz for p in points], dtype=np.float64).reshape(-1, 3)

@@ -223,7 +223,8 @@ def read_ply(path: str | os.PathLike[str], max_points: int | None = None, seed: 
     except Exception as exc:  # plyfile raises several types on malformed input
         if "early end-of-file" in str(exc):
             raise FormatError(
-                f"{path} is truncated: its header promises {_header_count(path)} points, more than the file holds ({exc}); "
+                f"{path} is truncated: its header promises {_header_count(path)} points, "
+                f"more than the file holds ({exc}); "
                 "export or copy it again"
             ) from exc
         raise FormatError(f"{path} is not a readable PLY file ({exc}); check that it is a point cloud PLY") from exc

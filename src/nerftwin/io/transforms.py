@@ -106,8 +106,9 @@ def _matrix(frame: dict[str, Any], source: Path, index: int) -> np.ndarray:
     error = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
     if error > RIGID_TOLERANCE or np.linalg.det(rotation) <= 0:
         raise FormatError(
-            f"{source}: frame {index} transform_matrix is not a rigid camera-to-world pose (its 3×3 part is not a rotation: "
-            f"|RᵀR − I| = {error:.3g}, det {np.linalg.det(rotation):.3g}); write poses without scale, shear or mirroring"
+            f"{source}: frame {index} transform_matrix is not a rigid camera-to-world pose "
+            f"(its 3×3 part is not a rotation: |RᵀR − I| = {error:.3g}, det {np.linalg.det(rotation):.3g}); "
+            "write poses without scale, shear or mirroring"
         )
     return matrix[:3]
 

@@ -56,7 +56,8 @@ class IsolateConfig:
     (a million points over a table) links neighbouring parts through the fuzz at their surfaces at
     the paper's 2 cm, which suits sparser clouds. 0 = ``eps`` as given. Recovery keeps its τ."""
     outlier_factor: float = 2.0
-    """Points whose Local Outlier Factor exceeds this are kept out of DBSCAN (lone floaters that would bridge two objects); 0 = off."""
+    """Points whose Local Outlier Factor exceeds this are kept out of DBSCAN (lone floaters that would bridge two
+    objects); 0 = off."""
     outlier_neighbours: int = 10
     """k of the Local Outlier Factor."""
     smooth_neighbours: int = 16
@@ -69,7 +70,8 @@ class IsolateConfig:
     min_object_points: int = 0
     """Smallest cluster that counts as an object; 0 = 5 % of the largest cluster."""
     recover: str = "plane"
-    """Recovery: 'plane' (radius rule, but never points on the backdrop's RANSAC planes), 'radius' (the paper's rule) or 'none'."""
+    """Recovery: 'plane' (radius rule, but never points on the backdrop's RANSAC planes), 'radius' (the paper's rule)
+    or 'none'."""
     recover_radius: float = 0.02
     """Recovery radius τ: a point this close to an object is re-added to it (the paper: 0.02 m)."""
     recover_steps: int = 1
@@ -264,7 +266,8 @@ def isolate_objects(
     kept = np.flatnonzero(~background)
     if len(kept) == 0:
         raise InputError(
-            f"the HSV ranges H {list(thresholds.h)}, S {list(thresholds.s)}, V {list(thresholds.v)} remove all {len(xyz)} points; "
+            f"the HSV ranges H {list(thresholds.h)}, S {list(thresholds.s)}, V {list(thresholds.v)} "
+            f"remove all {len(xyz)} points; "
             "narrow them (--hsv-lower/--hsv-upper) or check that the cloud is not only backdrop"
         )
 
@@ -316,7 +319,8 @@ def isolate_objects(
     anchors = sizes >= object_threshold(sizes, config.min_object_points)
     if not anchors.any():
         raise InputError(
-            f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} points left after the HSV filter; "
+            f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} "
+            "points left after the HSV filter; "
             "raise --eps (the cloud's units) or lower --min-points"
         )
     objects = np.where((labels != NOISE) & anchors[np.maximum(labels, 0)], labels, NOISE)

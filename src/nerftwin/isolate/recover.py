@@ -368,7 +368,8 @@ FOOT_SIGMAS = 2.0
 """A band point higher than this many of the backdrop's noise σ, beside a part, is the part's foot."""
 
 FOOT_REACH_SIGMAS = 3.0
-"""How far (in σ, or two point spacings where the cloud is sparser) a foot lies from the part above it, along the plane."""
+"""How far (in σ, or two point spacings where the cloud is sparser) a foot lies from the part above it, along the
+plane."""
 
 
 def recover_feet(

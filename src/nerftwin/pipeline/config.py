@@ -51,7 +51,8 @@ class RunConfig:
     train_seconds: float = 0.0
     """Also stop training after this many seconds (0: no limit)."""
     background: str = "auto"
-    """Training background: auto (learned for opaque images of an unbounded scene, else white), white, black, random or learned."""
+    """Training background: auto (learned for opaque images of an unbounded scene, else white), white, black, random
+    or learned."""
     view_dependent: bool | None = None
     """train: view-dependent colour (the fast model's spherical harmonics of degree 1). Off for matte
     scenes (the tabletop preset): a view-independent colour cannot fake a surface with a

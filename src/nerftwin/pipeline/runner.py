@@ -108,7 +108,8 @@ def run_pipeline(
     kind, data, transforms = detect_input(input_path, out)
     if kind == "posed" and config.marker_size is not None:
         raise InputError(
-            f"{input_path} is already posed; scale it with `nerftwin scale {data} --marker-size M` first (nerftwin run never edits its input)"
+            f"{input_path} is already posed; scale it with `nerftwin scale {data} --marker-size M` first "
+            "(nerftwin run never edits its input)"
         )
     out.mkdir(parents=True, exist_ok=True)
     ctx = RunContext(

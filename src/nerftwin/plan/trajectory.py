@@ -42,7 +42,8 @@ def occupied_points(grid: DensityGrid, threshold: float) -> np.ndarray:
     index = np.argwhere(grid.density > threshold)
     if len(index) == 0:
         raise InputError(
-            f"no grid point has density above {threshold} (max {float(grid.density.max()):.3g}); lower --threshold or check the box"
+            f"no grid point has density above {threshold} (max {float(grid.density.max()):.3g}); "
+            "lower --threshold or check the box"
         )
     return grid.points(index)
 
@@ -114,7 +115,8 @@ def plan_contact(grid: DensityGrid, config: ContactConfig = ContactConfig(), for
     )
     if variance > limit and not force:
         raise DustError(
-            f"the {len(points)} occupied points have variance {variance:.4g} > {limit:.4g}: the field is full of floaters "
+            f"the {len(points)} occupied points have variance {variance:.4g} > {limit:.4g}: "
+            "the field is full of floaters "
             "('NeRF dust') or the scene is unsuitable; retrain, tighten --bbox or raise --threshold (or --force)"
         )
     direction = axes[config.principal_axis]

@@ -110,7 +110,8 @@ def metrics_section(run: RunFolder) -> Section:
         else:
             rows.append([key.upper(), "—", "—", doc.get(f"{key}_reason", "not measured")])
     parts = [
-        f"<p>split <b>{_text(doc.get('split'))}</b>, {_text(doc.get('n_images'))} images, model {_text(doc.get('model'))} at step {_text(doc.get('step'))}.</p>",
+        f"<p>split <b>{_text(doc.get('split'))}</b>, {_text(doc.get('n_images'))} images, "
+        f"model {_text(doc.get('model'))} at step {_text(doc.get('step'))}.</p>",
         table(["metric", "mean", "std", "unit / note"], rows),
     ]
     if isinstance(doc.get("per_image"), list) and doc["per_image"]:

@@ -112,7 +112,8 @@ def isolation_section(run: RunFolder) -> Section:
             + "</div>"
         )
         parts.append(
-            f'<div class="grid">{colour}<div><h3>Summary</h3>{json_tables(summary, skip=("objects", "config"))}</div></div>'
+            f'<div class="grid">{colour}<div><h3>Summary</h3>'
+            f"{json_tables(summary, skip=('objects', 'config'))}</div></div>"
         )
     return Section("isolation", "Isolation: colour and clusters", "".join(parts))
 
@@ -150,7 +151,8 @@ def objects_section(run: RunFolder) -> Section:
             size = np.asarray(entry["bbox_max"], dtype=float) - np.asarray(entry["bbox_min"], dtype=float)
             rows.append(["bounding box size", size.tolist()])
         parts.append(
-            f'<div class="object"><h3>{esc(stem)}</h3><div class="grid">{"".join(figures)}<div>{table(["property", "value"], rows)}</div></div></div>'
+            f'<div class="object"><h3>{esc(stem)}</h3><div class="grid">{"".join(figures)}'
+            f"<div>{table(['property', 'value'], rows)}</div></div></div>"
         )
     if len(names) > MAX_OBJECTS:
         parts.append(note(f"{len(names) - MAX_OBJECTS} more objects not shown"))

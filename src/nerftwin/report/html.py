@@ -15,9 +15,11 @@ CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
 """Content-Security-Policy of the page: nothing is fetched, nothing runs; only inline styles and data-URI images."""
 
 CSS = """
-:root { --ink: #1d2330; --muted: #5f6b7a; --line: #dde2ea; --panel: #f6f8fb; --accent: #2f6fdf; --bad: #b23b3b; --good: #2d7d46; }
+:root { --ink: #1d2330; --muted: #5f6b7a; --line: #dde2ea; --panel: #f6f8fb; --accent: #2f6fdf; \
+--bad: #b23b3b; --good: #2d7d46; }
 * { box-sizing: border-box; }
-body { margin: 0; font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; color: var(--ink); background: #fff; }
+body { margin: 0; font: 14px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; \
+color: var(--ink); background: #fff; }
 header { padding: 20px 32px 14px; border-bottom: 1px solid var(--line); background: var(--panel); }
 header h1 { margin: 0 0 4px; font-size: 22px; }
 header .sub { color: var(--muted); font-size: 13px; word-break: break-all; }
@@ -39,7 +41,8 @@ th { background: var(--panel); font-weight: 600; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 tr.dropped td { color: var(--bad); }
 p.bad { color: var(--bad); }
-.scroll { max-height: 420px; overflow: auto; display: inline-block; max-width: 100%; border-bottom: 1px solid var(--line); }
+.scroll { max-height: 420px; overflow: auto; display: inline-block; max-width: 100%; \
+border-bottom: 1px solid var(--line); }
 .strip { display: flex; flex-wrap: wrap; gap: 6px; margin: 6px 0 12px; }
 .thumb { margin: 0; width: 132px; font-size: 11px; color: var(--muted); }
 .thumb img { width: 132px; height: auto; display: block; border: 1px solid var(--line); border-radius: 3px; }
@@ -127,7 +130,8 @@ def caption(text: str) -> str:
 def cards(items: Sequence[tuple[str, Any]]) -> str:
     """A row of headline figures: (label, value)."""
     inner = "".join(
-        f'<div class="card"><div class="v">{esc(fmt(v, 3) if is_number(v) else v)}</div><div class="k">{esc(k)}</div></div>'
+        f'<div class="card"><div class="v">{esc(fmt(v, 3) if is_number(v) else v)}</div>'
+        f'<div class="k">{esc(k)}</div></div>'
         for k, v in items
     )
     return f'<div class="cards">{inner}</div>'
@@ -164,7 +168,8 @@ class Page:
         """The complete, self-contained HTML document (no script, no external resource)."""
         links = "".join(f'<a href="#{esc(s.key)}">{esc(s.title)}</a>' for s in self.sections)
         body = "".join(
-            f'<section id="{esc(s.key)}" data-present="{str(s.present).lower()}"><h2>{esc(s.title)}</h2>{s.body}</section>'
+            f'<section id="{esc(s.key)}" data-present="{str(s.present).lower()}">'
+            f"<h2>{esc(s.title)}</h2>{s.body}</section>"
             for s in self.sections
         )
         return (
@@ -172,6 +177,7 @@ class Page:
             f'<meta http-equiv="Content-Security-Policy" content="{CSP}">'
             '<meta name="viewport" content="width=device-width, initial-scale=1">'
             f"<title>{esc(self.title)}</title><style>{CSS}</style></head><body>"
-            f'<header><h1>{esc(self.title)}</h1><div class="sub">{esc(self.subtitle)}</div>{cards(self.headline) if self.headline else ""}</header>'
+            f'<header><h1>{esc(self.title)}</h1><div class="sub">{esc(self.subtitle)}</div>'
+            f"{cards(self.headline) if self.headline else ''}</header>"
             f"<nav>{links}</nav><main>{body}</main><footer>{esc(self.footer)}</footer></body></html>\n"
         )

@@ -20,7 +20,8 @@ from nerftwin.report.run_folder import JSON_FILES, RunFolder
 from nerftwin.report.tables import json_tables, merit_table
 
 _SECTION_ERRORS = (NerftwinError, KeyError, TypeError, ValueError, IndexError, OSError)
-"""What a malformed input file can raise while its section is built: that section shows the error, the rest of the page stands."""
+"""What a malformed input file can raise while its section is built: that section shows the error, the rest of the
+page stands."""
 
 
 @dataclass
@@ -120,7 +121,8 @@ def build_page(out_dir: str | os.PathLike[str], config: ReportConfig | None = No
         sections.append(section)
     if not any(s.present for s in sections):
         raise InputError(
-            f"nothing to report in {run.root}: it holds none of frames.json, transforms.json, run/, cloud.ply, objects/ "
+            f"nothing to report in {run.root}: "
+            "it holds none of frames.json, transforms.json, run/, cloud.ply, objects/ "
             "(give the -o folder of `nerftwin run`)"
         )
     if run.problems:
@@ -135,7 +137,9 @@ def build_page(out_dir: str | os.PathLike[str], config: ReportConfig | None = No
         subtitle=str(root),
         sections=sections,
         headline=_headline(run),
-        footer=f"nerftwin {__version__} · written {time.strftime('%Y-%m-%d %H:%M:%S')} · sections without inputs say so",
+        footer=(
+            f"nerftwin {__version__} · written {time.strftime('%Y-%m-%d %H:%M:%S')} · sections without inputs say so"
+        ),
     )
 
 

@@ -48,7 +48,8 @@ class RunFolder:
         root = Path(root)
         if not root.is_dir():
             raise InputError(
-                f"run folder not found: {root} (give the -o folder of `nerftwin run`, or a folder with the stages' outputs)"
+                f"run folder not found: {root} "
+                "(give the -o folder of `nerftwin run`, or a folder with the stages' outputs)"
             )
         return cls(root=root)
 

@@ -112,7 +112,8 @@ def _import_open_clip():  # noqa: ANN202 - the module
         import open_clip
     except Exception as exc:  # ImportError, or a broken torchvision raising RuntimeError on import
         raise NotAvailableError(
-            f"the OpenCLIP encoder needs open_clip_torch (and a torchvision matching your torch): pip install 'nerftwin[language]' "
+            f"the OpenCLIP encoder needs open_clip_torch (and a torchvision matching your torch): "
+            f"pip install 'nerftwin[language]' "
             f"({type(exc).__name__}: {exc}); synthetic scenes can use --encoder test"
         ) from exc
     return open_clip
@@ -141,7 +142,8 @@ class OpenClipEncoder:
         open_clip = _import_open_clip()
         if arch not in open_clip.list_models():
             raise InputError(
-                f"unknown OpenCLIP architecture {arch!r}; choose one of open_clip.list_models() (LERF uses {DEFAULT_ARCH})"
+                f"unknown OpenCLIP architecture {arch!r}; "
+                f"choose one of open_clip.list_models() (LERF uses {DEFAULT_ARCH})"
             )
         state = read_state_dict(self.weights)
         model = open_clip.create_model(arch, pretrained=None, device="cpu")
@@ -150,7 +152,8 @@ class OpenClipEncoder:
         except RuntimeError as exc:
             first = str(exc).splitlines()[0]
             raise InputError(
-                f"{self.weights} does not fit OpenCLIP {arch} ({first}); pass the weights of that architecture or --encoder-arch"
+                f"{self.weights} does not fit OpenCLIP {arch} ({first}); "
+                "pass the weights of that architecture or --encoder-arch"
             ) from exc
         self.model = model.to(device).eval()
         self.arch = arch

@@ -111,7 +111,8 @@ def remove_from_run(
         encoder = encoder or build_encoder(kind, encoder_weights, encoder_arch, device)
         if encoder.identity() != head.encoder:
             raise InputError(
-                f"the language head of {run_folder(run)} was trained with encoder {head.encoder}, not {encoder.identity()}; "
+                f"the language head of {run_folder(run)} was trained with encoder {head.encoder}, "
+                f"not {encoder.identity()}; "
                 f"pass the same --encoder (and --encoder-weights) it was trained with"
             )
         embed = field_embedder(head, ckpt.frame, xyz)
@@ -126,12 +127,14 @@ def remove_from_run(
         encoder = encoder or build_encoder(kind, encoder_weights, encoder_arch, device)
         if data is None and not Path(ckpt.data_root).exists():
             raise InputError(
-                f"--mode project needs the run's images: its data set {ckpt.data_root} is not found from here; pass --data DATA"
+                f"--mode project needs the run's images: its data set {ckpt.data_root} is not found from here; "
+                "pass --data DATA"
             )
         dataset = load_dataset(data if data is not None else ckpt.data_root)
         if len(dataset) != len(ckpt.cameras):
             raise InputError(
-                f"the data set has {len(dataset)} images but the run was trained on {len(ckpt.cameras)}; pass --data with the run's data set"
+                f"the data set has {len(dataset)} images but the run was trained on {len(ckpt.cameras)}; "
+                "pass --data with the run's data set"
             )
         downscale = int(ckpt.train_config.get("downscale", 1))
         train_index = np.asarray(ckpt.splits.get("train", np.arange(len(ckpt.cameras))))

@@ -94,7 +94,8 @@ def dictionaries(preset: str | None = "heritage", keep: str | None = None, remov
         base = PRESETS[preset]
     else:
         raise InputError(
-            f"unknown phrase preset {preset!r}; choose one of {', '.join(PRESETS)} or none (then give --keep and --remove)"
+            f"unknown phrase preset {preset!r}; choose one of {', '.join(PRESETS)} "
+            "or none (then give --keep and --remove)"
         )
     kept = parse_phrases(keep, "--keep") if keep is not None else base[0]
     removed = parse_phrases(remove, "--remove") if remove is not None else base[1]

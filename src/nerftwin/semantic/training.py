@@ -173,7 +173,8 @@ def train_language(
     ckpt = load_checkpoint(run, device=device)
     if len(ckpt.cameras) != len(dataset):
         raise CheckpointError(
-            f"{run} was trained on {len(ckpt.cameras)} images but the data set has {len(dataset)}; use the run's data set"
+            f"{run} was trained on {len(ckpt.cameras)} images but the data set has {len(dataset)}; "
+            "use the run's data set"
         )
     downscale = int(ckpt.train_config.get("downscale", 1))
     pyramid_config = dataclasses.replace(config.pyramid, downscale=downscale)
@@ -303,7 +304,8 @@ def load_language(run: str | os.PathLike[str], device: str | torch.device = "cpu
     if not path.is_file():
         raise CheckpointError(
             f"{checkpoint_path(run).parent} has no language head ({LANGUAGE_NAME}): it was trained without --language. "
-            f"Add one with `nerftwin train DATA -o RUN --resume --max-steps <the run's steps> --language` (the radiance field is kept), "
+            f"Add one with `nerftwin train DATA -o RUN --resume --max-steps <the run's steps> --language` "
+            f"(the radiance field is kept), "
             f"or use `nerftwin remove --mode project`, which needs no language training"
         )
     try:

@@ -63,7 +63,8 @@ def repaint_backdrop(scene: Scene, colour: tuple[float, float, float]) -> Scene:
 def tabletop_scene(
     texture: bool = False, marker: float | None = None, marker_id: int = 0, backdrop: str = "green"
 ) -> Scene:
-    """Objects on a green screen (metres). Label order: floor, wall, red_box, blue_cylinder, yellow_sphere, grey_bracket.
+    """Objects on a green screen (metres). Label order: floor, wall, red_box, blue_cylinder, yellow_sphere,
+    grey_bracket.
 
     Args:
         marker: edge in metres of an ArUco marker (DICT_4X4_50, id ``marker_id``) laid on the floor

@@ -161,7 +161,8 @@ class DistContext:
         """All-reduce a (V, C) table's row-sparse gradient densely with a touched-row mask; sparse again after."""
         if p.dim() != 2:
             raise NerftwinError(
-                f"distributed training supports row-sparse gradients of 2-D tables only, got a {tuple(p.shape)} parameter"
+                f"distributed training supports row-sparse gradients of 2-D tables only, "
+                f"got a {tuple(p.shape)} parameter"
             )
         width = p.shape[1]
         buffer = torch.zeros(p.shape[0], width + 1, dtype=p.dtype, device=p.device)
@@ -244,7 +245,8 @@ def context_from_env(device: str = "auto") -> DistContext:
             raise InputError("--device cuda: no CUDA GPU is available to PyTorch here; use --device cpu or auto")
         if local_rank >= torch.cuda.device_count():
             raise InputError(
-                f"process {local_rank} on this node has no GPU ({torch.cuda.device_count()} visible); start at most one process per GPU"
+                f"process {local_rank} on this node has no GPU ({torch.cuda.device_count()} visible); "
+                "start at most one process per GPU"
             )
         torch.cuda.set_device(local_rank)
     backend = "nccl" if cuda else "gloo"

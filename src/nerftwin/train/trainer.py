@@ -234,7 +234,8 @@ def train(
         frame: SceneFrame = previous.frame
         if len(previous.cameras) != len(dataset):
             raise CheckpointError(
-                f"{ckpt_file} was trained on {len(previous.cameras)} images but the data set has {len(dataset)}; resume on the same data"
+                f"{ckpt_file} was trained on {len(previous.cameras)} images but the data set has {len(dataset)}; "
+                "resume on the same data"
             )
         mconfig = previous.model_config
     else:
