@@ -140,7 +140,7 @@ def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int
 # ------------------------------------------------------------------------------------------- real
 def real_capture(name: str, shared: Path) -> Capture | None:
     """A capture of ``../shared/data`` with the cameras it ships, or None when it is absent."""
-    from nerftwin.capture.poses import convert_convention, read_middlebury_par
+    from nerftwin.capture.pose_math import convert_convention, read_middlebury_par
     from nerftwin.scene.dataset import load_dataset
 
     folder = shared / name
@@ -173,8 +173,8 @@ def real_capture(name: str, shared: Path) -> Capture | None:
 # ------------------------------------------------------------------------------------------ posing
 def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str, Any]:
     """Pose one capture in ``work`` and measure it against its true cameras."""
-    from nerftwin.capture.poses import pose_errors
-    from nerftwin.capture.posing import pose_with_sfm
+    from nerftwin.capture.pose_folder import pose_with_sfm
+    from nerftwin.capture.pose_math import pose_errors
     from nerftwin.capture.sfm import SfmConfig
     from nerftwin.capture.verify import BOUNDED_PRESETS, VerifyConfig
     from nerftwin.errors import NerftwinError

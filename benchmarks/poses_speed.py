@@ -89,8 +89,8 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    from nerftwin.capture.poses import pose_errors
-    from nerftwin.capture.posing import pose_with_sfm
+    from nerftwin.capture.pose_folder import pose_with_sfm
+    from nerftwin.capture.pose_math import pose_errors
     from nerftwin.capture.sfm import SfmConfig
     from nerftwin.io.transforms import read_transforms
 

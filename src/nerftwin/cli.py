@@ -370,8 +370,8 @@ def masks(
     ),
 ) -> None:
     """HSV image masks: threshold the backdrop colour, invert, dilate; write masks/ and mask_path (003 §3.2.2)."""
-    from nerftwin.capture.masking import write_masks
-    from nerftwin.capture.masks import MasksConfig, parse_hsv
+    from nerftwin.capture.hsv_masks import MasksConfig, parse_hsv
+    from nerftwin.capture.mask_folder import write_masks
 
     lower, upper = parse_hsv(hsv_lower, "--hsv-lower"), parse_hsv(hsv_upper, "--hsv-upper")
     if (lower is None) != (upper is None):
@@ -466,7 +466,13 @@ def poses(
     """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV
     or a Middlebury camera file. Every reconstruction is verified (path jumps, cheirality, plane side, loop pairs)
     before it is written; one that does not verify exits 1 naming the failed checks, unless --accept-suspect."""
-    from nerftwin.capture.posing import list_frames, pose_from_csv, pose_from_middlebury, pose_from_model, pose_with_sfm
+    from nerftwin.capture.pose_folder import (
+        list_frames,
+        pose_from_csv,
+        pose_from_middlebury,
+        pose_from_model,
+        pose_with_sfm,
+    )
     from nerftwin.capture.sfm import SfmConfig, check_config
     from nerftwin.capture.verify import BOUNDED_PRESETS, VerifyConfig
     from nerftwin.errors import InputError
@@ -587,8 +593,8 @@ def scale(
     ),
 ) -> None:
     """Metric scale: rescale a posed data set to metres from an ArUco marker or a known camera distance."""
-    from nerftwin.capture.poses import scale_from_distance
-    from nerftwin.capture.posing import camera_index, rescale_dataset
+    from nerftwin.capture.pose_folder import camera_index, rescale_dataset
+    from nerftwin.capture.pose_math import scale_from_distance
     from nerftwin.errors import InputError
     from nerftwin.io.paths import relative_to_root
     from nerftwin.io.transforms import read_transforms

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from capture_testdata import render_tabletop_with_masks
 
-from nerftwin.capture.masking import write_masks
-from nerftwin.capture.masks import (
+from nerftwin.capture.hsv_masks import (
     MasksConfig,
     auto_hsv_range,
     dilate_mask,
@@ -21,6 +20,7 @@ from nerftwin.capture.masks import (
     rgb_to_hsv,
     sample_pixels,
 )
+from nerftwin.capture.mask_folder import write_masks
 from nerftwin.errors import InputError
 from nerftwin.io.images import read_image, read_mask, write_image
 from nerftwin.synthetic.scenes import BACKDROP_GREEN

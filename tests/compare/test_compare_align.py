@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from nerftwin.capture.pose_math import rotation_angle_deg, transform_points
 from nerftwin.errors import InputError
-from nerftwin.evaluate.align import icp, principal_axes_starts, rotation_angle_deg, transform_points
+from nerftwin.evaluate.align import icp, principal_axes_starts
 from nerftwin.synthetic import build_scene
 
 
@@ -26,7 +27,7 @@ def test_rigid_icp_recovers_a_known_motion_of_the_object_part():
     moved = source @ rotation.T + shift
     result = icp(moved, target, init="identity", max_points=5000)
     # The truth takes `moved` back onto `source`: R^T (x − t).
-    assert rotation_angle_deg(result.rotation, rotation.T) < 0.5
+    assert rotation_angle_deg(result.rotation[None], rotation.T[None])[0] < 0.5
     error_mm = 1000 * np.linalg.norm(result.apply(moved) - source, axis=1).max()
     assert error_mm < 1.0
     assert result.scale == 1.0 and result.init == "identity"
@@ -43,7 +44,7 @@ def test_similarity_icp_with_principal_axes_start_when_frames_differ():
     result = icp(moved, target, scale=True, init="auto", max_points=5000)
     assert result.init == "pca"
     assert result.scale == pytest.approx(1.0 / scale, rel=1e-3)
-    assert rotation_angle_deg(result.rotation, rotation.T) < 0.5
+    assert rotation_angle_deg(result.rotation[None], rotation.T[None])[0] < 0.5
     assert 1000 * np.linalg.norm(result.apply(moved) - source, axis=1).max() < 1.0
 
 
@@ -54,7 +55,7 @@ def test_trimmed_icp_ignores_clutter():
     clutter = rng.uniform(-0.3, 0.3, size=(len(source) // 8, 3)) + [0.0, 0.0, 0.4]
     moved = np.concatenate([source @ rotation.T, clutter])
     result = icp(moved, target, init="identity", trim=0.2, max_points=6000)
-    assert rotation_angle_deg(result.rotation, rotation.T) < 0.5
+    assert rotation_angle_deg(result.rotation[None], rotation.T[None])[0] < 0.5
     assert 1000 * np.linalg.norm(result.apply(moved[: len(source)]) - source, axis=1).max() < 1.0
 
 
@@ -68,7 +69,7 @@ def test_principal_axes_starts_are_proper_rotations_onto_the_target_axes():
     for m in starts:
         assert np.linalg.det(m[:3, :3] / 2.0) == pytest.approx(1.0, rel=1e-2)
     # One of the four is the true transform (up to sampling noise of the axes).
-    errors = [np.abs(transform_points(source, m) - target).max() for m in starts]
+    errors = [np.abs(transform_points(m, source) - target).max() for m in starts]
     assert min(errors) < 0.2
 
 

@@ -38,7 +38,7 @@ def test_radius_from_fov_fills_the_view():
 
 
 def test_csv_round_trip(tmp_path):
-    from nerftwin.capture.poses import read_pose_csv
+    from nerftwin.capture.pose_math import read_pose_csv
 
     plan = plan_capture(np.zeros(3), np.ones(3), CaptureConfig(longitudes=4, latitudes=2, radius=2.0))
     path = write_capture_csv(tmp_path / "poses.csv", plan)

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from nerftwin.capture.poses import opencv_w2c_to_opengl_c2w, transform_points
-from nerftwin.capture.posing import pose_from_model
+from nerftwin.capture.pose_folder import pose_from_model
+from nerftwin.capture.pose_math import opencv_w2c_to_opengl_c2w, transform_points
 from nerftwin.errors import FormatError, InputError
 from nerftwin.io.colmap import camera_parameters, copy_model, find_models, largest_model, read_colmap_model
 from nerftwin.io.images import write_image

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from nerftwin.capture.poses import convert_convention, read_pose_csv, write_pose_csv
-from nerftwin.capture.posing import pose_from_csv
+from nerftwin.capture.pose_folder import pose_from_csv
+from nerftwin.capture.pose_math import convert_convention, read_pose_csv, write_pose_csv
 from nerftwin.errors import DatasetError, FormatError, InputError
 from nerftwin.io.images import write_image
 from nerftwin.io.transforms import read_transforms

@@ -5,7 +5,7 @@ import pytest
 
 from nerftwin.cameras import Cameras, focal_from_fov, look_at
 from nerftwin.capture.marker import detect_markers, marker_scale, triangulate
-from nerftwin.capture.poses import apply_transform, scale_transform
+from nerftwin.capture.pose_math import apply_transform, scale_transform
 from nerftwin.errors import InputError, PoseError
 from nerftwin.synthetic import build_scene
 from nerftwin.synthetic.decal import aruco_image, marker_corners

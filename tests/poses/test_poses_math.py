@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from nerftwin.cameras import look_at
-from nerftwin.capture.poses import (
+from nerftwin.capture.pose_math import (
     CONVENTIONS,
     apply_transform,
     convert_convention,

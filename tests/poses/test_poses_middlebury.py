@@ -12,8 +12,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import shared_capture
-from nerftwin.capture.poses import read_middlebury_par
-from nerftwin.capture.posing import pose_from_middlebury
+from nerftwin.capture.pose_folder import pose_from_middlebury
+from nerftwin.capture.pose_math import read_middlebury_par
 from nerftwin.errors import FormatError, InputError, UnsafePathError
 from nerftwin.io.images import write_image
 from nerftwin.io.transforms import read_transforms

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import shared_capture
-from nerftwin.capture.posing import pose_with_sfm
+from nerftwin.capture.pose_folder import pose_with_sfm
 from nerftwin.capture.sfm import SfmConfig
 from nerftwin.io.transforms import read_transforms
 

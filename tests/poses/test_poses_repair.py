@@ -21,8 +21,8 @@ import pytest
 from test_poses_verify import _half_turn
 
 from nerftwin.capture import sfm
-from nerftwin.capture.poses import pose_errors
-from nerftwin.capture.posing import pose_with_sfm
+from nerftwin.capture.pose_folder import pose_with_sfm
+from nerftwin.capture.pose_math import pose_errors
 from nerftwin.capture.repair import REPAIR_ORDER
 from nerftwin.capture.sfm import SfmConfig
 from nerftwin.errors import PoseVerificationError

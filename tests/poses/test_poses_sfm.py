@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from nerftwin.capture.poses import pose_errors, transform_points
-from nerftwin.capture.posing import NOT_REGISTERED, pose_from_model, pose_with_sfm
+from nerftwin.capture.pose_folder import NOT_REGISTERED, pose_from_model, pose_with_sfm
+from nerftwin.capture.pose_math import pose_errors, transform_points
 from nerftwin.capture.sfm import SfmConfig
 from nerftwin.io.colmap import read_colmap_model
 from nerftwin.io.images import write_image

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from nerftwin.capture.posing import list_frames, pose_with_sfm
+from nerftwin.capture.pose_folder import list_frames, pose_with_sfm
 from nerftwin.capture.sfm import SfmConfig, resolve_matcher
 from nerftwin.errors import DatasetError, FormatError, InputError, NotAvailableError, PoseError
 from nerftwin.io.images import write_image

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from nerftwin.capture.poses import pose_errors
+from nerftwin.capture.pose_math import pose_errors
 from nerftwin.io.transforms import read_transforms
 from nerftwin.report.page import build_page
 from nerftwin.synthetic import write_synthetic

@@ -232,7 +232,7 @@ def pose_csvs(draw) -> str:
 
 
 def parse_csv(text: str, folder: Path) -> None:
-    from nerftwin.capture.poses import read_pose_csv
+    from nerftwin.capture.pose_math import read_pose_csv
 
     (folder / "poses.csv").write_text(text, encoding="utf-8", errors="replace")
     read_pose_csv(folder / "poses.csv")

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from nerftwin.capture.marker import DEFAULT_DICTIONARY, marker_scale
-from nerftwin.capture.posing import rescale_dataset
+from nerftwin.capture.pose_folder import rescale_dataset
 
 EDGE_SPREAD_WARNING = 0.05
 """Relative spread of the triangulated marker's edges above which the scale is flagged as doubtful."""

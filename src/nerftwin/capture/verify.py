@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from nerftwin.capture.poses import _as_poses, rotation_angle_deg
+from nerftwin.capture.pose_math import _as_poses, rotation_angle_deg
 from nerftwin.errors import InputError, PoseVerificationError
 
 VERDICTS = ("ok", "repaired", "suspect", "failed")

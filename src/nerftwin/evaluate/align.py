@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nerftwin.capture.pose_math import rotation_angle_deg, transform_points
 from nerftwin.errors import InputError
 from nerftwin.evaluate.clouds import NearestIndex
 
@@ -45,7 +46,7 @@ class AlignResult:
 
     def apply(self, xyz: np.ndarray) -> np.ndarray:
         """(N, 3) points mapped into the reference frame."""
-        return transform_points(xyz, self.matrix)
+        return transform_points(self.matrix, xyz)
 
     @property
     def rotation(self) -> np.ndarray:
@@ -61,21 +62,9 @@ class AlignResult:
             "iterations": self.iterations,
             "converged": self.converged,
             "init": self.init,
-            "rotation_deg": rotation_angle_deg(self.rotation, np.eye(3)),
+            "rotation_deg": float(rotation_angle_deg(self.rotation[None], np.eye(3)[None])[0]),
             "translation": self.matrix[:3, 3].tolist(),
         }
-
-
-def transform_points(xyz: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """Apply a (4, 4) affine transform to (N, 3) points."""
-    xyz = np.asarray(xyz, dtype=np.float64)
-    return xyz @ matrix[:3, :3].T + matrix[:3, 3]
-
-
-def rotation_angle_deg(r1: np.ndarray, r2: np.ndarray) -> float:
-    """Angle in degrees of the rotation taking ``r2`` to ``r1`` (both (3, 3))."""
-    cos = (np.trace(np.asarray(r1).T @ np.asarray(r2)) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
 
 def _principal_axes(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -135,18 +124,18 @@ def _icp_run(
     matrix = start
     rmse = np.inf
     for iteration in range(1, max_iterations + 1):
-        dist, match = index.query(transform_points(source, matrix))
+        dist, match = index.query(transform_points(matrix, source))
         keep = np.ones(len(source), dtype=bool)
         if trim > 0:
             keep = dist <= np.quantile(dist, 1.0 - trim)
         rmse = float(np.sqrt(np.mean(np.square(dist[keep]))))
         new = _procrustes(source[keep], index.ref[match[keep]], scale)
         moved = float(
-            np.max(np.linalg.norm(transform_points(corners, new) - transform_points(corners, matrix), axis=1))
+            np.max(np.linalg.norm(transform_points(new, corners) - transform_points(matrix, corners), axis=1))
         )
         matrix = new
         if moved <= tolerance * size:
-            dist, _ = index.query(transform_points(source, matrix))
+            dist, _ = index.query(transform_points(matrix, source))
             if trim > 0:
                 dist = dist[dist <= np.quantile(dist, 1.0 - trim)]
             return matrix, float(np.sqrt(np.mean(np.square(dist)))), iteration, True
@@ -157,7 +146,7 @@ def _symmetric_mean_distance(
     source: np.ndarray, index: NearestIndex, target_sample: np.ndarray, matrix: np.ndarray
 ) -> float:
     """Chamfer-style score of a candidate: mean source→target plus mean target→source distance."""
-    moved = transform_points(source, matrix)
+    moved = transform_points(matrix, source)
     there = index.query(moved)[0].mean()
     back = NearestIndex(moved, workers=1).query(target_sample)[0].mean()
     return float(there + back)

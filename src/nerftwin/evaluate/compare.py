@@ -14,8 +14,9 @@ from typing import Callable
 
 import numpy as np
 
+from nerftwin.capture.pose_math import transform_points
 from nerftwin.errors import InputError
-from nerftwin.evaluate.align import ALIGN_INITS, ALIGN_METHODS, AlignResult, icp, transform_points
+from nerftwin.evaluate.align import ALIGN_INITS, ALIGN_METHODS, AlignResult, icp
 from nerftwin.evaluate.clouds import (
     NORMALIZE_MODES,
     NearestIndex,
@@ -179,7 +180,7 @@ def compare_clouds(
             seed=config.seed,
             workers=config.workers,
         )
-        a_pts = transform_points(a_pts, alignment.matrix)
+        a_pts = transform_points(alignment.matrix, a_pts)
 
     trimmed = {"a": 0, "b": 0}
     if config.trim_to_equal:

@@ -118,3 +118,26 @@ def resize_image(image: np.ndarray, downscale: int) -> np.ndarray:
     h, w = image.shape[:2]
     size = (max(1, int(round(w / downscale))), max(1, int(round(h / downscale))))
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+
+
+def rgb_to_hsv(rgb: np.ndarray) -> np.ndarray:
+    """RGB to HSV on OpenCV's 8-bit scale (``cv2.cvtColor``).
+
+    Args:
+        rgb: (..., 3) colours (extra channels after the third are ignored): uint8, other integers in
+            0–255, or float in [0, 1] (rounded to 8 bits).
+
+    Returns:
+        The same leading shape, uint8 H (0–179), S and V (0–255).
+    """
+    import cv2
+
+    array = np.asarray(rgb)[..., :3]
+    if np.issubdtype(array.dtype, np.integer) and array.dtype != np.uint8:
+        array = np.clip(array, 0, 255).astype(np.uint8)
+    else:
+        array = to_uint8(array)
+    if array.size == 0:
+        return np.zeros(array.shape, dtype=np.uint8)
+    hsv = cv2.cvtColor(np.ascontiguousarray(array.reshape(-1, 1, 3)), cv2.COLOR_RGB2HSV)
+    return hsv.reshape(array.shape)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerftwin.errors import InputError
+from nerftwin.io.images import rgb_to_hsv
 
 H_MAX, SV_MAX = 179, 255
 """Largest hue and saturation/value in OpenCV's 8-bit HSV scale."""
@@ -70,23 +71,6 @@ def parse_hsv_triplet(text: str) -> tuple[int, int, int]:
     if not (0 <= h <= H_MAX and 0 <= s <= SV_MAX and 0 <= v <= SV_MAX):
         raise InputError(f"HSV bound {text!r} is out of range: H must be 0–179, S and V 0–255 (OpenCV 8-bit scale)")
     return h, s, v
-
-
-def rgb_to_hsv(rgb: np.ndarray) -> np.ndarray:
-    """Point colours to HSV in OpenCV's 8-bit scale (through ``cv2.cvtColor``).
-
-    Args:
-        rgb: (N, 3) uint8 colours (float colours are taken to be in [0, 1]).
-
-    Returns:
-        (N, 3) uint8 H (0–179), S, V (0–255).
-    """
-    import cv2
-
-    rgb = _as_uint8(rgb)
-    if len(rgb) == 0:
-        return np.zeros((0, 3), dtype=np.uint8)
-    return cv2.cvtColor(np.ascontiguousarray(rgb).reshape(-1, 1, 3), cv2.COLOR_RGB2HSV).reshape(-1, 3)
 
 
 def _as_uint8(rgb: np.ndarray) -> np.ndarray:

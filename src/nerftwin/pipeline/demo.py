@@ -119,7 +119,7 @@ def camera_alignment(run: Path, capture: Path) -> tuple[np.ndarray, float, int]:
     Estimated and true cameras are paired through frames.json's ``video_frame`` (the synthetic video
     shows view k as frame k).
     """
-    from nerftwin.capture.poses import umeyama
+    from nerftwin.capture.pose_math import umeyama
     from nerftwin.io.transforms import read_transforms
 
     estimated = read_transforms(run / "transforms.json")

@@ -106,7 +106,7 @@ def _frames(ctx: RunContext) -> StageResult:
 
 # ------------------------------------------------------------------------------------------- poses
 def _poses(ctx: RunContext) -> StageResult:
-    from nerftwin.capture.posing import pose_with_sfm
+    from nerftwin.capture.pose_folder import pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig, check_config, resolve_mapper
     from nerftwin.capture.verify import BOUNDED_PRESETS as VERIFY_BOUNDED
     from nerftwin.capture.verify import VerifyConfig
@@ -199,8 +199,8 @@ def _scale(ctx: RunContext) -> StageResult:
 
 
 def _masks(ctx: RunContext) -> StageResult:
-    from nerftwin.capture.masking import write_masks
-    from nerftwin.capture.masks import MasksConfig
+    from nerftwin.capture.hsv_masks import MasksConfig
+    from nerftwin.capture.mask_folder import write_masks
 
     result = write_masks(
         ctx.data, MasksConfig(), on_progress=lambda done, total: ctx.progress(done, total, "masking the backdrop")

@@ -94,8 +94,8 @@ def plan_capture(bbox_min: np.ndarray, bbox_max: np.ndarray, config: CaptureConf
 
 def write_capture_csv(path: str | os.PathLike[str], plan: dict[str, Any], suffix: str = ".png") -> Path:
     """Write the plan as the pose CSV ``nerftwin poses --from-csv --convention opengl`` reads
-    (``file, tx, ty, tz, qx, qy, qz, qw``, camera-to-world; ``capture.poses.write_pose_csv``)."""
-    from nerftwin.capture.poses import write_pose_csv
+    (``file, tx, ty, tz, qx, qy, qz, qw``, camera-to-world; ``capture.pose_math.write_pose_csv``)."""
+    from nerftwin.capture.pose_math import write_pose_csv
 
     files = [pose["name"] + suffix for pose in plan["poses"]]
     return write_pose_csv(path, files, np.array([pose["transform_matrix"] for pose in plan["poses"]]))

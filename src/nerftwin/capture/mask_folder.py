@@ -18,7 +18,14 @@ from typing import Any, Callable
 
 import numpy as np
 
-from nerftwin.capture.masks import MasksConfig, auto_hsv_range, fill_background, image_mask, rgb_to_hsv, sample_pixels
+from nerftwin.capture.hsv_masks import (
+    MasksConfig,
+    auto_hsv_range,
+    fill_background,
+    image_mask,
+    rgb_to_hsv,
+    sample_pixels,
+)
 from nerftwin.errors import FormatError, InputError
 from nerftwin.io.atomic import write_json_atomic
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image, to_uint8, write_image

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerftwin.errors import InputError
+from nerftwin.io.images import rgb_to_hsv
 
 BACKGROUNDS = ("black", "white", "keep")
 HSV_MAX = (179, 255, 255)
@@ -93,27 +94,6 @@ def parse_hsv(text: str, name: str = "HSV") -> tuple[int, int, int] | None:
     except ValueError as exc:
         raise InputError(f"{name} must be H,S,V numbers (e.g. 66,24,141) or auto, got {text!r}") from exc
     return check_hsv(values, name)
-
-
-def rgb_to_hsv(rgb: np.ndarray) -> np.ndarray:
-    """RGB to HSV on OpenCV's 8-bit scale.
-
-    Args:
-        rgb: (H, W, 3) or (N, 3) RGB, uint8 or float in [0, 1].
-
-    Returns:
-        Same leading shape, uint8 H (0–179), S, V (0–255).
-    """
-    import cv2
-
-    from nerftwin.io.images import to_uint8
-
-    array = to_uint8(np.asarray(rgb)[..., :3])
-    flat = array.ndim == 2
-    if flat:
-        array = array[None]
-    hsv = cv2.cvtColor(np.ascontiguousarray(array), cv2.COLOR_RGB2HSV)
-    return hsv[0] if flat else hsv
 
 
 def hsv_in_range(hsv: np.ndarray, lower: tuple[int, int, int], upper: tuple[int, int, int]) -> np.ndarray:

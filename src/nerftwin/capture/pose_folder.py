@@ -22,7 +22,7 @@ from typing import Any, Callable
 import numpy as np
 
 from nerftwin.cameras import Cameras, focal_from_fov
-from nerftwin.capture.poses import (
+from nerftwin.capture.pose_math import (
     PoseTable,
     apply_transform,
     convert_convention,
@@ -630,7 +630,7 @@ def pose_from_middlebury(
 
     Args:
         par_path: lines ``name k11 … k33 r11 … r33 t1 t2 t3``
-            (:func:`~nerftwin.capture.poses.read_middlebury_par`); ``name`` is relative to ``data``
+            (:func:`~nerftwin.capture.pose_math.read_middlebury_par`); ``name`` is relative to ``data``
             or to ``data/images``.
 
     Raises:
