@@ -2,7 +2,7 @@
 
 For each parser: examples run, failures (any exception other than NerftwinError, or an example
 slower than the deadline), the slowest example and the seconds taken. The strategies are the test
-suite's (``tests/robustness/fuzz_targets.py``); the suite runs 150 examples each, this 2,000.
+suite's (``tests/helpers/fuzz_targets.py``); the suite runs 150 examples each, this 2,000.
 
     python benchmarks/fuzz_parsers.py [--examples 2000] [--deadline-ms 10000] [--seed 0]
 """
@@ -17,7 +17,7 @@ import time
 import warnings
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "robustness"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "helpers"))
 
 
 def fuzz(name: str, examples: int, deadline_ms: int, seed: int) -> dict:

@@ -9,7 +9,7 @@
 #   bash benchmarks/gpu_check.sh            # JSON lines on stdout; about 8 minutes
 #
 # What it prints:
-#   1. the CUDA test of the trainer (tests/engine/test_engine_trainer.py::test_trains_on_cuda_with_the_same_code);
+#   1. the CUDA test of the trainer (tests/train/test_train_trainer.py::test_trains_on_cuda_with_the_same_code);
 #   2. train_speed.py on lego_200 (200 × 200) for 120 s with --device cuda: test PSNR, steps, peak GPU memory;
 #   3. train_speed.py on the synthetic object at 400 × 400, 114 views (100 train), 120 s on CUDA (lego at 800 × 800,
 #      the bar's data set, is not in ../shared/data: it is a stand-in, not the bar).
@@ -24,7 +24,7 @@ fi
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader || true
 python3 -c "import torch; print({'torch': torch.__version__, 'cuda': torch.cuda.is_available()})"
-python3 -m pytest -q -p no:cacheprovider "tests/engine/test_engine_trainer.py::test_trains_on_cuda_with_the_same_code" 2>&1 | tail -3
+python3 -m pytest -q -p no:cacheprovider "tests/train/test_train_trainer.py::test_trains_on_cuda_with_the_same_code" 2>&1 | tail -3
 if [ -d .gpu_data/lego_200 ]; then
   python3 benchmarks/train_speed.py --data .gpu_data/lego_200 --budgets 120 --device cuda --threads 8
 else
