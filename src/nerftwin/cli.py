@@ -19,6 +19,7 @@ from rich.table import Table
 
 from nerftwin import __version__
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
+from nerftwin.pipeline.stages import STAGES
 
 BOUNDS_MESSAGES = ("finding the scene", "scene")
 """Trainer status lines shown without --verbose: where the grid goes, and why."""
@@ -1638,9 +1639,11 @@ def run_command(
     until: Optional[str] = typer.Option(
         None,
         "--until",
-        help="Stop after this stage: frames, poses, scale, masks, train, eval, cloud, isolate, remove, meshes, report.",
+        help=f"Stop after this stage: {', '.join(STAGES)}.",
     ),
-    from_stage: Optional[str] = typer.Option(None, "--from", help="Rerun from this stage on, even where complete."),
+    from_stage: Optional[str] = typer.Option(
+        None, "--from", help=f"Rerun from this stage on, even where complete ({', '.join(STAGES)})."
+    ),
     num_frames: int = typer.Option(120, help="frames: candidate frames spread over a video."),
     max_size: int = typer.Option(1600, help="frames: longest side of the extracted frames (pixels)."),
     drop_misaligned: bool = typer.Option(

@@ -8,9 +8,6 @@ from typing import Any
 
 from nerftwin.errors import InputError
 
-STAGES = ("frames", "poses", "scale", "masks", "train", "eval", "cloud", "isolate", "remove", "meshes", "report")
-"""Every stage of a run, in order (a run uses those its input and preset need)."""
-
 OBJECT_STEPS = ("isolate", "remove", "none")
 
 

@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import Any, Callable
 
 from nerftwin.errors import InputError, NerftwinError
-from nerftwin.pipeline.config import STAGES, RunConfig, resolve
+from nerftwin.pipeline.config import RunConfig, resolve
 from nerftwin.pipeline.manifest import Manifest, inputs_digest, stage_key
-from nerftwin.pipeline.stages import STAGE_LIST, Progress, RunContext, Stage
+from nerftwin.pipeline.stages import STAGE_LIST, STAGES, Progress, RunContext, Stage
 
 
 @dataclass

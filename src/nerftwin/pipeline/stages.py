@@ -64,7 +64,7 @@ class StageResult:
 @dataclass
 class Stage:
     name: str
-    """Stage name (``config.STAGES``), as in ``--from`` / ``--until`` and manifest.json."""
+    """Stage name (one of ``STAGES``), as in ``--from`` / ``--until`` and manifest.json."""
     depends: tuple[str, ...]
     """Stages whose keys enter this stage's key (those that ran in this run)."""
     options: Callable[[RunContext], dict[str, Any]]
@@ -599,3 +599,7 @@ STAGE_LIST: tuple[Stage, ...] = (
         _report,
     ),
 )
+
+STAGES: tuple[str, ...] = tuple(stage.name for stage in STAGE_LIST)
+"""Every stage of a run, in order (a run uses those its input and preset need): ``--until`` and
+``--from`` take these. A new stage is one more entry in ``STAGE_LIST`` and its function."""
