@@ -311,7 +311,7 @@ def frames(
 ) -> None:
     """Video (or photos) → the frames worth reconstructing from: sharpest per window, blurry / misaligned / badly
     exposed ones dropped."""
-    from nerftwin.capture.frames import REASONS, FramesConfig, extract_frames
+    from nerftwin.capture.frames import REASONS, UNREADABLE, FramesConfig, extract_frames
 
     config = FramesConfig(
         num_frames=num_frames,
@@ -337,7 +337,7 @@ def frames(
     table = Table(title=f"frames from {source.name}", show_header=False)
     table.add_row("candidates", str(result.n_candidates))
     table.add_row("kept", str(result.n_kept))
-    for reason in REASONS:
+    for reason in (*REASONS, UNREADABLE):
         n = sum(r["reason"] == reason for r in result.frames)
         if n:
             table.add_row(f"dropped: {reason}", str(n))

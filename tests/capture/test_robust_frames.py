@@ -1,7 +1,9 @@
 """Bad inputs to `nerftwin frames`: each fails with one line naming the file, exit code 1, and no
-frames.json (the file that marks a finished frames stage) or half-written image is left behind."""
+frames.json (the file that marks a finished frames stage) or half-written image is left behind —
+except unreadable photos among enough readable ones, which are skipped with a warning."""
 
 import errno
+import json
 
 import numpy as np
 import pytest
@@ -78,9 +80,24 @@ def test_corrupt_photo(tmp_path, suffix, magic):
     photos.mkdir()
     write_image(photos / f"a{suffix}", np.full((24, 32, 3), 0.5, np.float32))
     (photos / f"b{suffix}").write_bytes(magic + b"\x00garbage" * 10)  # right signature, broken body
-    result = frames(photos, tmp_path / "data")
-    assert_clean_error(result, photos / f"b{suffix}", hint="replace it")
+    result = frames(photos, tmp_path / "data")  # one readable photo left: too few to go on
+    assert_clean_error(result, f"b{suffix}", hint="only 1 of the 2 photos")
     assert_no_result(tmp_path / "data", "frames.json", "images")
+
+
+def test_a_corrupt_photo_among_eight_is_skipped_with_a_warning(tmp_path):
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(8):
+        write_image(photos / f"p{k}.png", np.repeat(rng.uniform(size=(24, 32, 1)), 3, axis=2).astype(np.float32))
+    (photos / "p3.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\x00garbage" * 10)
+    result = frames(photos, tmp_path / "data", "--keep-blurry", "--num-frames", "0")
+    assert result.code == 0, result.stderr
+    assert "skipped 1 unreadable photo: p3.png" in " ".join((result.stdout + result.stderr).split())
+    doc = json.loads((tmp_path / "data" / "frames.json").read_text())
+    assert sum(r["kept"] for r in doc["frames"]) == 7 and len(list((tmp_path / "data" / "images").iterdir())) == 7
+    assert [r["source"] for r in doc["frames"] if r["reason"] == "unreadable"] == ["p3.png"]
 
 
 def test_folder_without_photos(tmp_path):

@@ -34,6 +34,10 @@ FRAME_PATTERN = "frame_{:05d}.png"
 WORKERS = 2
 """Threads that measure and write candidates while the video decodes."""
 REASONS = ("overexposed", "underexposed", "blurry", "misaligned")
+UNREADABLE = "unreadable"
+"""``reason`` of a photo that could not be read (skipped, listed in frames.json)."""
+MIN_READABLE_PHOTOS = 3
+"""A photo folder with fewer readable photos than this is an error."""
 """Reasons this stage gives, in the order they are checked (the first that applies is reported):
 clipping is unambiguous; a blurred frame has too little edge structure for its misalignment to be
 measured reliably, so blur is reported before misalignment."""
@@ -271,10 +275,11 @@ def extract_frames(
         if on_progress is not None:
             on_progress(done, total)
 
+    unreadable: list[Path] = []
     if is_folder:
         photos = list_photos(source)
         n_available = len(photos)
-        candidates = select_sharpest_photos(photos, config.num_frames, progress)
+        candidates = select_sharpest_photos(photos, config.num_frames, progress, unreadable)
     else:
         check_video_file(source)
         info = probe_video(source)
@@ -329,6 +334,12 @@ def extract_frames(
             )
         under = np.array([v["under"] for v in measured])
         over = np.array([v["over"] for v in measured])
+        if is_folder and n_available - len(unreadable) < MIN_READABLE_PHOTOS:
+            names = ", ".join(p.name for p in unreadable[:10]) + (" …" if len(unreadable) > 10 else "")
+            raise DatasetError(
+                f"only {n_available - len(unreadable)} of the {n_available} photos in {source} can be read "
+                f"(unreadable: {names}); a reconstruction needs at least {MIN_READABLE_PHOTOS}"
+            )
         if not records:
             raise DatasetError(f"{source} gave no frames; is the video empty?")
         if not is_folder and n_read[0] < 2:
@@ -339,6 +350,9 @@ def extract_frames(
         reference = decide(records, under, over, config)
 
         warnings: list[str] = []
+        if unreadable:
+            names = ", ".join(p.name for p in unreadable[:10]) + (" …" if len(unreadable) > 10 else "")
+            warnings.append(f"skipped {len(unreadable)} unreadable photo{'s' if len(unreadable) > 1 else ''}: {names}")
         if config.num_frames and len(records) < config.num_frames:
             what = f"{n_available} photos" if is_folder else f"{len(records)} candidate frames"
             warnings.append(f"{source.name} gave only {what}, fewer than --num-frames {config.num_frames}")
@@ -365,10 +379,25 @@ def extract_frames(
             else:
                 path.unlink()
         _swap_images(out, new_images, staging)
+        skipped = [
+            {
+                "file": None,
+                "source": p.name,
+                "video_frame": None,
+                "time_s": None,
+                "sharpness": None,
+                "misalignment": None,
+                "exposure": None,
+                "kept": False,
+                "reason": UNREADABLE,
+            }
+            for p in unreadable
+        ]
         document = {
             "source": str(source.resolve()),
-            "frames": records,
+            "frames": records + skipped,
             "n_candidates": len(records),
+            "n_unreadable": len(skipped),
             "n_kept": n_kept,
             "kind": "photos" if is_folder else "video",
             "video": video_info if video_info is None else {**video_info, "n_frames_decoded": n_read[0]},
@@ -392,7 +421,7 @@ def extract_frames(
     return FramesResult(
         root=out,
         frames_json=frames_json,
-        frames=records,
+        frames=records + skipped,
         n_candidates=len(records),
         n_kept=n_kept,
         warnings=warnings,

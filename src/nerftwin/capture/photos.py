@@ -120,11 +120,19 @@ def select_sharpest_photos(
     paths: list[Path],
     num_frames: int,
     on_progress: Callable[[int, int | None], None] | None = None,
+    unreadable: list[Path] | None = None,
 ) -> Iterator[PhotoCandidate]:
     """Yield, per run of consecutive photos, the sharpest one (variance of the Laplacian).
 
+    Args:
+        paths: the photos, in order.
+        num_frames: runs to split them into (0: every photo its own).
+        on_progress: called with (photos read, total).
+        unreadable: where given, photos that cannot be read are appended to it and skipped, as COLMAP
+            and nerfstudio do; None raises on the first.
+
     Raises:
-        FormatError: a photo cannot be read (named in the message).
+        FormatError: a photo cannot be read and ``unreadable`` is None (named in the message).
     """
     from nerftwin.capture.quality import sharpness
 
@@ -136,7 +144,12 @@ def select_sharpest_photos(
         try:
             image = read_photo(path)
         except FormatError as exc:
-            raise FormatError(f"{exc}; remove it from the folder or replace it") from exc
+            if unreadable is None:
+                raise FormatError(f"{exc}; remove it from the folder or replace it") from exc
+            unreadable.append(path)
+            if on_progress is not None:
+                on_progress(i + 1, len(paths))
+            continue
         if first is None:
             first = (path, image.shape[:2])
         elif image.shape[:2] != first[1]:  # one shared camera: structure from motion and training need one size
