@@ -21,8 +21,8 @@ from nerftwin import __version__
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 from nerftwin.pipeline.stages import STAGES
 
-BOUNDS_MESSAGES = ("finding the scene", "scene")
-"""Trainer status lines shown without --verbose: where the grid goes, and why."""
+BOUNDS_MESSAGES = ("finding the scene", "scene", "resumed from")
+"""Trainer status lines shown without --verbose: where the grid goes, and why; where a resumed run picks up."""
 
 app = typer.Typer(
     name="nerftwin",
@@ -692,6 +692,9 @@ def train(
         1000.0, help="Farthest sample distance for unbounded (contracted) scenes, normalised frame."
     ),
     checkpoint_every: int = typer.Option(1000, help="Write a checkpoint every N steps."),
+    checkpoint_minutes: float = typer.Option(
+        2.0, help="Also write one after this many minutes of training since the last (0: by steps only)."
+    ),
     log_every: int = typer.Option(10, help="Log a line to train_log.jsonl every N steps."),
     model_option: list[str] = typer.Option(
         [], "--model-option", help="Model setting KEY=VALUE (repeatable), e.g. n_layers=4, width=128, n_coarse=32."
@@ -780,6 +783,7 @@ def train(
         contraction=contraction,
         downscale=downscale,
         checkpoint_every=checkpoint_every,
+        checkpoint_minutes=checkpoint_minutes,
         log_every=log_every,
         precrop_fraction=precrop_fraction,
         near_plane=near_plane,

@@ -55,7 +55,7 @@ def reference(data, tmp_path_factory):
     return load_checkpoint(run).model.state_dict()
 
 
-def start_training(data, run, max_steps, every):
+def start_training(data, run, max_steps, every, *extra):
     cmd = [
         sys.executable,
         "-m",
@@ -69,6 +69,7 @@ def start_training(data, run, max_steps, every):
         "--checkpoint-every",
         str(every),
         *ARGS,
+        *extra,
     ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
 
@@ -122,6 +123,7 @@ def check_resumed(data, run, start, reference):
     final = load_checkpoint(run)
     assert final.step == TARGET
     assert all(torch.equal(final.model.state_dict()[k], v) for k, v in reference.items())  # = the uninterrupted run
+    return done
 
 
 @pytest.mark.slow  # three child processes each (torch import, training, resume)
@@ -153,6 +155,23 @@ def test_sigkill_leaves_a_whole_checkpoint_and_resume_continues(data, reference,
     assert ckpt.step >= 15 and ckpt.step % 5 == 0
     assert load_checkpoint(run / "checkpoint.prev.pt").step == ckpt.step - 5
     check_resumed(data, run, ckpt.step, reference)
+
+
+@pytest.mark.slow  # three child processes each (torch import, training, resume)
+def test_checkpoints_by_time_bound_what_a_kill_loses_and_resume_says_from_where(data, reference, tmp_path):
+    run = tmp_path / "run"
+    # steps alone would never checkpoint before TARGET; time does, every 0.3 s of training
+    proc = start_training(data, run, TARGET, 10**6, "--checkpoint-minutes", "0.005")
+    wait_for_checkpoint(proc, run, 15)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    ckpt = load_checkpoint(run)
+    last_logged = json.loads(log_lines(run)[-1])["step"]
+    assert 15 <= ckpt.step <= last_logged
+    lost = json.loads(log_lines(run)[last_logged - 1])["time"] - json.loads(log_lines(run)[ckpt.step - 1])["time"]
+    assert lost < 0.3 + 1.0  # at most one interval of training (plus the steps of the last write) lost
+    done = check_resumed(data, run, ckpt.step, reference)
+    assert f"resumed from checkpoint.pt at step {ckpt.step}" in " ".join((done.stdout + done.stderr).split())
 
 
 @pytest.mark.slow  # three child processes each (torch import, training, resume)

@@ -80,6 +80,9 @@ class TrainConfig:
     """Side of that central crop as a fraction of the image side."""
     checkpoint_every: int = 1000
     """Write ``checkpoint.pt`` every this many steps (and at the end)."""
+    checkpoint_minutes: float = 2.0
+    """Also write it when this many minutes of training have passed since the last one (0: by steps
+    only): a killed run loses at most that much."""
     log_every: int = 10
     """Append a line to ``train_log.jsonl`` every this many steps."""
     chunk: int = 8192
@@ -97,10 +100,13 @@ class TrainConfig:
             self.max_steps < 0
             or self.batch_size < 1
             or self.checkpoint_every < 1
+            or not self.checkpoint_minutes >= 0
             or self.log_every < 1
             or self.chunk < 1
         ):
-            raise InputError("max_steps must be ≥ 0 and batch_size, checkpoint_every, log_every, chunk ≥ 1")
+            raise InputError(
+                "max_steps and checkpoint_minutes must be ≥ 0 and batch_size, checkpoint_every, log_every, chunk ≥ 1"
+            )
         if self.max_seconds < 0:
             raise InputError(f"max_seconds must be ≥ 0, got {self.max_seconds}")
         if self.lr <= 0 or self.lr_decay_steps < 1 or not 0 < self.lr_decay_factor <= 1:
@@ -126,7 +132,15 @@ class TrainConfig:
             raise InputError(f"max_memory must be ≥ 0 GB, got {self.max_memory}")
 
 
-RESUME_OVERRIDES = ("max_steps", "max_seconds", "device", "checkpoint_every", "log_every", "chunk")
+RESUME_OVERRIDES = (
+    "max_steps",
+    "max_seconds",
+    "device",
+    "checkpoint_every",
+    "checkpoint_minutes",
+    "log_every",
+    "chunk",
+)
 """Settings a resumed run takes from the new call; everything else comes from the checkpoint."""
 
 
@@ -270,6 +284,7 @@ def train(
         ctx.restore_rng(batch_gen, previous.rng_state, "batch", config.seed, previous.step)
         ctx.restore_rng(sample_gen, previous.rng_state, f"sample_{device.type}", config.seed, previous.step)
         start_step, elapsed0 = previous.step, previous.elapsed_s
+        status(f"resumed from {ckpt_file.name} at step {previous.step:,} ({previous.elapsed_s:.0f} s of training)")
     model.train()
     ctx.broadcast_model(model)
 
@@ -296,7 +311,10 @@ def train(
         "dataset_background": dataset.background,
     }
 
+    saved_at = [elapsed0]  # training time of the last checkpoint written
+
     def checkpoint(step: int, elapsed: float, collective: bool = True) -> None:
+        saved_at[0] = elapsed
         rng = {"batch": batch_gen.get_state(), f"sample_{device.type}": sample_gen.get_state()}
         if collective:  # every rank's generators; rank 0's weights (re-broadcast if the ranks drifted)
             rng = ctx.gather_rng(rng)
@@ -367,7 +385,8 @@ def train(
                 on_step(step, config.max_steps, metrics)
             if on_state is not None:
                 on_state(step, metrics, live_state(step, elapsed))
-            if step % config.checkpoint_every == 0 and step < config.max_steps:
+            due = config.checkpoint_minutes > 0 and elapsed - saved_at[0] >= 60.0 * config.checkpoint_minutes
+            if (step % config.checkpoint_every == 0 or ctx.agree(due)) and step < config.max_steps:
                 checkpoint(step, elapsed)
     except KeyboardInterrupt:
         stopped = "interrupted"
