@@ -21,6 +21,8 @@ from nerftwin import __version__
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 from nerftwin.pipeline.stages import STAGES
 
+DROP_MISSING_HELP = "Leave out frames whose image file is missing (listed) instead of failing."
+
 BOUNDS_MESSAGES = ("finding the scene", "scene", "resumed from")
 """Trainer status lines shown without --verbose: where the grid goes, and why; where a resumed run picks up."""
 
@@ -173,23 +175,27 @@ def synth(
 
 
 # ---------------------------------------------------------------------------------------- info
+def _load_data(data: Path, drop_missing: bool):  # noqa: ANN202 - a Dataset
+    """Load a posed data set; with ``drop_missing`` leave out (and list) frames whose image is missing."""
+    from nerftwin.scene.dataset import dropped_missing_message, load_dataset
+
+    dataset = load_dataset(data, missing_images="drop" if drop_missing else "error")
+    message = dropped_missing_message(dataset)
+    if message:
+        console.print(f"[yellow]warning:[/yellow] {_escape(message)}", highlight=False)
+    return dataset
+
+
 @app.command()
 def info(
     data: Path = typer.Argument(..., help="A data folder or transforms file (nerfstudio, instant-ngp, Blender, LLFF)."),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
-    drop_missing: bool = typer.Option(
-        False, "--drop-missing", help="Leave out frames whose image file is missing instead of failing."
-    ),
+    drop_missing: bool = typer.Option(False, "--drop-missing", help=DROP_MISSING_HELP),
 ) -> None:
     """Describe a posed data set: format, images, resolution, splits, scene box."""
-    from nerftwin.scene.dataset import load_dataset
-
-    dataset = load_dataset(data, missing_images="drop" if drop_missing else "error")
+    dataset = _load_data(data, drop_missing)
     summary = dataset.summary()
-    dropped = dataset.metadata.get("dropped_missing", [])
-    if dropped:
-        console.print(f"[yellow]warning:[/yellow] left out {len(dropped)} frames whose image is missing")
-    summary["n_dropped_missing"] = len(dropped)
+    summary["n_dropped_missing"] = len(dataset.metadata.get("dropped_missing", []))
     if as_json:
         out.print_json(json.dumps(summary))
         return
@@ -650,6 +656,7 @@ def train(
     output: Path = typer.Option(
         ..., "--output", "-o", help="Run folder: checkpoint.pt, config.json, train_log.jsonl, curves.png."
     ),
+    drop_missing: bool = typer.Option(False, "--drop-missing", help=DROP_MISSING_HELP),
     model: str = typer.Option(
         "fast", help="Model kind: fast (voxel grids, minutes on a CPU) or vanilla (reference NeRF)."
     ),
@@ -799,7 +806,17 @@ def train(
 
         live = LiveViewConfig(host=view_host, port=view_port, every=view_every, max_side=view_side)
         import_viser()
-    args = (data, output, config, _model_options(model_option), resume, overwrite, _state["verbose"], live)
+    args = (
+        data,
+        output,
+        config,
+        _model_options(model_option),
+        resume,
+        overwrite,
+        _state["verbose"],
+        live,
+        drop_missing,
+    )
     language_encoder = (
         _language_encoder(encoder, encoder_weights, encoder_arch, device) if language else None
     )  # issue 9: fail before training
@@ -812,12 +829,20 @@ def train(
     else:
         _train_process(*args)
     if language_encoder is not None:
-        _train_language(data, output, language_encoder, encoder, language_steps, device)
+        _train_language(data, output, language_encoder, encoder, language_steps, device, drop_missing)
 
 
 def _train_process(
-    data: Path, output: Path, config, overrides: dict, resume: bool, overwrite: bool, verbose: bool, live=None
-) -> None:  # noqa: ANN001
+    data: Path,
+    output: Path,
+    config,  # noqa: ANN001
+    overrides: dict,
+    resume: bool,
+    overwrite: bool,
+    verbose: bool,
+    live=None,  # noqa: ANN001
+    drop_missing: bool = False,
+) -> None:
     """Train in this process: alone, or as one rank of a torchrun / --ddp launch (rank 0 reports and
     serves the live view ``live``, a ``LiveViewConfig``, when given)."""
     from rich.progress import TextColumn as _Text
@@ -830,7 +855,11 @@ def _train_process(
     ctx = distributed.context_from_env(config.device)
     viewer = None
     try:
-        dataset = load_dataset(data)
+        dataset = (
+            _load_data(data, drop_missing)
+            if ctx.is_main
+            else load_dataset(data, missing_images="drop" if drop_missing else "error")
+        )
         if live is not None and ctx.is_main:
             from nerftwin.viewer.live import start_live_view
 
@@ -890,6 +919,7 @@ def eval_command(
         None, help="Data set with the images (default: the one the run was trained on)."
     ),
     split: str = typer.Option("test", help="test, val or train."),
+    drop_missing: bool = typer.Option(False, "--drop-missing", help=DROP_MISSING_HELP),
     lpips_weights: Optional[Path] = typer.Option(
         None, help="LPIPS weights .pt (python -m nerftwin.evaluate.lpips_weights); default $NERFTWIN_LPIPS_WEIGHTS."
     ),
@@ -899,11 +929,10 @@ def eval_command(
     """PSNR, SSIM and LPIPS (mean ± std) of held-out views; writes RUN/eval.json and RUN/eval/*.png."""
     from nerftwin.device import torch_device
     from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
-    from nerftwin.scene.dataset import load_dataset
     from nerftwin.train.checkpoint import load_checkpoint
 
     checkpoint = load_checkpoint(run, torch_device(device))
-    dataset = load_dataset(data if data is not None else checkpoint.data_root)
+    dataset = _load_data(data if data is not None else Path(checkpoint.data_root), drop_missing)
     config = EvalConfig(split=split, lpips_weights=str(lpips_weights) if lpips_weights else None, write_images=images)
     with _progress() as progress:
         task = progress.add_task(f"evaluating {split}", total=len(dataset.split(split)))
@@ -1683,6 +1712,11 @@ def run_command(
     checkpoint_every: int = typer.Option(
         500, help="train: checkpoint every N steps (a killed run resumes from the last)."
     ),
+    drop_missing: bool = typer.Option(
+        True,
+        "--drop-missing/--no-drop-missing",
+        help="Leave out frames whose image file is missing (listed), or stop with an error.",
+    ),
     seed: int = typer.Option(0, help="Seed of training, RANSAC and sampling."),
     lpips_weights: Optional[Path] = typer.Option(
         None, help="eval: LPIPS weights .pt (default $NERFTWIN_LPIPS_WEIGHTS)."
@@ -1752,6 +1786,7 @@ def run_command(
         downscale=downscale,
         device=device,
         checkpoint_every=checkpoint_every,
+        drop_missing=drop_missing,
         seed=seed,
         lpips_weights=str(lpips_weights) if lpips_weights else None,
         num_points=num_points,
@@ -1846,7 +1881,9 @@ def _language_encoder(kind: str, weights: Optional[Path], arch: str, device: str
     return build_encoder(kind, weights, arch, str(torch_device(device)))
 
 
-def _train_language(data: Path, run: Path, encoder, kind: str, steps: int, device: str) -> None:  # noqa: ANN001
+def _train_language(  # noqa: ANN001
+    data: Path, run: Path, encoder, kind: str, steps: int, device: str, drop_missing: bool = False
+) -> None:
     """`train --language`: the crop pyramid (cached with the data set), then the language head → RUN/language.pt."""
     from nerftwin.device import torch_device
     from nerftwin.scene.dataset import load_dataset
@@ -1856,7 +1893,7 @@ def _train_language(data: Path, run: Path, encoder, kind: str, steps: int, devic
         update = _stage_updater(progress)
         head = train_language(
             run,
-            load_dataset(data),
+            load_dataset(data, missing_images="drop" if drop_missing else "error"),
             encoder,
             kind,
             LanguageTrainConfig(steps=steps),

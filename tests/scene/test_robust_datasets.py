@@ -150,3 +150,23 @@ def test_frames_json_points_outside_the_data_folder(tmp_path):
     result = run_cli("poses", data)
     assert_clean_error(result, "../stolen.png", "frames.json", hint="escapes the data folder")
     assert_no_result(data, "transforms.json", "sparse")
+
+
+def test_train_and_eval_leave_out_missing_images_with_drop_missing_and_list_them(tmp_path):
+    data = posed_folder(tmp_path / "data", n=5, size=(16, 12))
+    for k in (1, 3):
+        (data / "images" / f"frame_{k:05d}.png").unlink()
+    refused = train(data, tmp_path / "refused")
+    assert_clean_error(refused, data / "images" / "frame_00001.png", hint="--drop-missing")
+    done = train(data, tmp_path / "run", "--drop-missing")
+    assert done.code == 0, done.stderr
+    said = " ".join((done.stdout + done.stderr).split())
+    assert "left out 2 frames whose image is missing: frame_00001.png, frame_00003.png" in said
+    from nerftwin.train.checkpoint import load_checkpoint
+
+    assert len(load_checkpoint(tmp_path / "run").cameras) == 3
+    evaluated = run_cli(
+        "eval", tmp_path / "run", "--split", "train", "--drop-missing", "--no-images", "--device", "cpu"
+    )
+    assert evaluated.code == 0, evaluated.stderr
+    assert "left out 2 frames" in " ".join((evaluated.stdout + evaluated.stderr).split())

@@ -60,6 +60,8 @@ class RunConfig:
     """auto, cpu or cuda."""
     checkpoint_every: int = 500
     """Write the training checkpoint every N steps (an interrupted run resumes from the last one)."""
+    drop_missing: bool = True
+    """Leave out frames whose image file is missing (each listed in a warning); False: stop with an error."""
     seed: int = 0
     """Seed of training, RANSAC and sampling."""
     lpips_weights: str | None = None

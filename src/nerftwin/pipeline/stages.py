@@ -239,13 +239,16 @@ def _train_config(ctx: RunContext):  # noqa: ANN202
 
 
 def _train(ctx: RunContext) -> StageResult:
-    from nerftwin.scene.dataset import load_dataset
+    from nerftwin.scene.dataset import dropped_missing_message, load_dataset
     from nerftwin.train.checkpoint import CHECKPOINT_NAME
     from nerftwin.train.trainer import train
 
     run = ctx.out / RUN_FOLDER
     resume = "train" in ctx.resume and (run / CHECKPOINT_NAME).is_file()
-    dataset = load_dataset(ctx.transforms, missing_images="drop")
+    dataset = load_dataset(ctx.transforms, missing_images="drop" if ctx.config.drop_missing else "error")
+    message = dropped_missing_message(dataset)
+    if message:
+        ctx.warn(message)
     result = train(
         dataset,
         run,
@@ -310,7 +313,7 @@ def _eval(ctx: RunContext) -> StageResult:
     from nerftwin.scene.dataset import load_dataset
 
     ckpt = _checkpoint(ctx)
-    dataset = load_dataset(ctx.transforms, missing_images="drop")
+    dataset = load_dataset(ctx.transforms, missing_images="drop" if ctx.config.drop_missing else "error")
     split = "test" if len(dataset.split("test")) else "train"
     result = evaluate_run(
         ckpt,

@@ -154,7 +154,7 @@ class Dataset:
         if missing:
             raise DatasetError(
                 f"{len(missing)} of {len(self)} images are missing, first {self.image_paths[missing[0]]}; "
-                "restore them, or leave those frames out (nerftwin info --drop-missing; missing_images='drop')"
+                "restore them, or leave those frames out (--drop-missing; missing_images='drop')"
             )
 
     def subset(self, keep: np.ndarray) -> "Dataset":
@@ -236,7 +236,18 @@ def load_dataset(
         raise DatasetError(f"none of the {len(dataset)} images listed in {dataset.root} exist")
     kept = dataset.subset(np.setdiff1d(np.arange(len(dataset)), missing))
     kept.metadata["dropped_missing"] = missing
+    kept.metadata["dropped_missing_files"] = [str(dataset.image_paths[i]) for i in missing]
     return kept
+
+
+def dropped_missing_message(dataset: Dataset, limit: int = 8) -> str | None:
+    """ "left out N frames whose image is missing: a.png, b.png, …" for a data set loaded with
+    ``missing_images="drop"``; None when none was left out."""
+    files = dataset.metadata.get("dropped_missing_files") or []
+    if not files:
+        return None
+    names = ", ".join(Path(f).name for f in files[:limit]) + (", …" if len(files) > limit else "")
+    return f"left out {len(files)} frame{'s' if len(files) > 1 else ''} whose image is missing: {names}"
 
 
 def _load(path: Path, bg: np.ndarray) -> Dataset:
