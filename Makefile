@@ -23,6 +23,7 @@ $(VENV)/.installed: pyproject.toml
 		$(PIP) install --quiet "$(TORCH_SPEC)"; \
 	fi
 	$(PIP) install --quiet -e ".[dev]"
+	@$(VENV)/bin/nerftwin setup-weights || echo "LPIPS weights not set up (offline?): eval reports LPIPS as null until 'nerftwin setup-weights' runs"
 	@touch $@
 
 setup: $(VENV)/.installed

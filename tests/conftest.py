@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
+
+# Hermetic: what `nerftwin setup-weights` put in the user's cache (the LPIPS weights) is not used by
+# the tests, and child processes inherit this. A test that wants weights writes its own.
+os.environ["NERFTWIN_CACHE"] = tempfile.mkdtemp(prefix="nerftwin-test-cache-")
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("NERFTWIN_SHARED_DATA", REPO.parent / "shared" / "data"))

@@ -2,8 +2,10 @@
 
 The backbone (AlexNet or VGG-16 feature layers) and the linear heads are defined here; the
 weights are a tensors-only file written by ``python -m nerftwin.evaluate.lpips_weights`` and are
-loaded with ``torch.load(weights_only=True)``. Nothing is ever downloaded: without a weights file
-(``--lpips-weights PATH`` or ``NERFTWIN_LPIPS_WEIGHTS``) LPIPS is reported as null with the reason.
+loaded with ``torch.load(weights_only=True)``. Nothing is downloaded at run time: the weights are
+``--lpips-weights PATH``, else ``$NERFTWIN_LPIPS_WEIGHTS``, else the file ``nerftwin setup-weights``
+(run by ``make setup``) wrote (``evaluate.lpips_setup.default_weights_path``); without any, LPIPS is
+reported as null with the reason.
 """
 
 from __future__ import annotations
@@ -162,7 +164,8 @@ def load_lpips(path: str | os.PathLike[str], device: torch.device | str = "cpu")
 
 
 def lpips_weights_path(explicit: str | os.PathLike[str] | None = None) -> tuple[Path | None, str]:
-    """The LPIPS weights file to use and why: ``explicit``, else ``$NERFTWIN_LPIPS_WEIGHTS``.
+    """The LPIPS weights file to use and why: ``explicit``, else ``$NERFTWIN_LPIPS_WEIGHTS``, else the
+    one ``nerftwin setup-weights`` wrote.
 
     Returns:
         (path or None, a reason when None).
@@ -172,8 +175,12 @@ def lpips_weights_path(explicit: str | os.PathLike[str] | None = None) -> tuple[
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env), ""
+    from nerftwin.evaluate.lpips_setup import default_weights_path
+
+    default = default_weights_path()
+    if default.is_file():
+        return default, ""
     return (
         None,
-        f"no LPIPS weights: pass --lpips-weights PATH or set {ENV_VAR} "
-        "(convert them with python -m nerftwin.evaluate.lpips_weights)",
+        f"no LPIPS weights: run nerftwin setup-weights (make setup does), pass --lpips-weights PATH or set {ENV_VAR}",
     )
