@@ -4,7 +4,7 @@ The backbone (AlexNet or VGG-16 feature layers) and the linear heads are defined
 weights are a tensors-only file written by ``python -m nerftwin.evaluate.lpips_weights`` and are
 loaded with ``torch.load(weights_only=True)``. Nothing is downloaded at run time: the weights are
 ``--lpips-weights PATH``, else ``$NERFTWIN_LPIPS_WEIGHTS``, else the file ``nerftwin setup-weights``
-(run by ``make setup``) wrote (``evaluate.lpips_setup.default_weights_path``); without any, LPIPS is
+(run by ``make setup``) wrote (``default_weights_path``); without any, LPIPS is
 reported as null with the reason.
 """
 
@@ -21,6 +21,24 @@ from nerftwin.errors import CheckpointError, InputError
 LPIPS_FORMAT = "nerftwin-lpips"
 LPIPS_VERSION = 1
 ENV_VAR = "NERFTWIN_LPIPS_WEIGHTS"
+CACHE_ENV = "NERFTWIN_CACHE"
+WEIGHTS_NAME = "lpips_alex.pt"
+
+
+def cache_dir() -> Path:
+    """Where nerftwin keeps what setup fetched: ``$NERFTWIN_CACHE``, else ``$XDG_CACHE_HOME/nerftwin``,
+    else ``~/.cache/nerftwin``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "nerftwin"
+
+
+def default_weights_path() -> Path:
+    """The LPIPS (AlexNet) weights file ``eval`` uses when none is named."""
+    return cache_dir() / WEIGHTS_NAME
+
+
 NETS = {
     # (out channels, kernel, stride, padding, max-pool before this conv), taps after each listed ReLU
     "alex": {
@@ -175,8 +193,6 @@ def lpips_weights_path(explicit: str | os.PathLike[str] | None = None) -> tuple[
     env = os.environ.get(ENV_VAR)
     if env:
         return Path(env), ""
-    from nerftwin.evaluate.lpips_setup import default_weights_path
-
     default = default_weights_path()
     if default.is_file():
         return default, ""
