@@ -213,12 +213,12 @@ def demo(
     ),
     size: int = typer.Option(160, help="Width and height of the synthetic video's frames."),
     views: int = typer.Option(100, help="Frames of the synthetic video."),
-    train_seconds: float = typer.Option(
-        300.0,
-        help="Longest training in seconds (a slow machine ends within 10 minutes, with fewer steps; 0 = no limit).",
+    quality: str = typer.Option("standard", help="Budget: draft, standard (1300 steps, ≤ 300 s) or best."),
+    train_seconds: Optional[float] = typer.Option(
+        None, help="Longest training in seconds (default: the quality's; 0 = no limit)."
     ),
-    train_steps: int = typer.Option(
-        1300, help="Training steps (about 150 s on a quiet 2-core machine); 0 = the model's default."
+    train_steps: Optional[int] = typer.Option(
+        None, help="Training steps (default: the quality's; 0 = the model's default)."
     ),
     tau: float = typer.Option(0.005, help="F-score threshold in metres."),
     backdrop: str = typer.Option(
@@ -230,7 +230,13 @@ def demo(
     from nerftwin.pipeline.demo import DemoConfig, capture_complete, render_capture, run_demo
 
     config = DemoConfig(
-        size=size, views=views, train_seconds=train_seconds, train_steps=train_steps or None, tau=tau, backdrop=backdrop
+        size=size,
+        views=views,
+        quality=quality,
+        train_seconds=train_seconds,
+        train_steps=train_steps,
+        tau=tau,
+        backdrop=backdrop,
     )
     start = time.perf_counter()
     if not capture_complete(output / "capture"):
@@ -1695,7 +1701,9 @@ def run_command(
         None, "--from", help=f"Rerun from this stage on, even where complete ({', '.join(STAGES)})."
     ),
     num_frames: int = typer.Option(120, help="frames: candidate frames spread over a video."),
-    max_size: int = typer.Option(1600, help="frames: longest side of the extracted frames (pixels)."),
+    max_size: Optional[int] = typer.Option(
+        None, help="frames: longest side of the extracted frames in pixels (default: the quality's, 800 or 1600)."
+    ),
     drop_misaligned: bool = typer.Option(
         True, "--drop-misaligned/--keep-misaligned", help="frames: drop frames with displaced colour channels."
     ),
@@ -1711,8 +1719,17 @@ def run_command(
     ),
     masks: bool = typer.Option(False, "--masks/--no-masks", help="masks: HSV masks of the backdrop, trained on (003)."),
     model: str = typer.Option("fast", help="train: model kind, fast or vanilla."),
-    train_steps: Optional[int] = typer.Option(None, help="train: steps (default: the model's)."),
-    train_seconds: float = typer.Option(0.0, help="train: also stop after this many seconds (0: no limit)."),
+    quality: str = typer.Option(
+        "standard",
+        help="Budget: draft (500 steps ≤ 150 s, 800 px frames, 300 k points), standard (1300 steps ≤ 300 s) or best "
+        "(the model's full schedule, no time limit); explicit options below win.",
+    ),
+    train_steps: Optional[int] = typer.Option(
+        None, help="train: steps (default: the quality's; 0: the model's default)."
+    ),
+    train_seconds: Optional[float] = typer.Option(
+        None, help="train: also stop after this many seconds (default: the quality's; 0: no limit)."
+    ),
     background: str = typer.Option(
         "auto",
         help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, "
@@ -1738,7 +1755,9 @@ def run_command(
     lpips_weights: Optional[Path] = typer.Option(
         None, help="eval: LPIPS weights .pt (default $NERFTWIN_LPIPS_WEIGHTS)."
     ),
-    num_points: int = typer.Option(1_000_000, help="cloud: most points of the whole-scene cloud."),
+    num_points: Optional[int] = typer.Option(
+        None, help="cloud: most points of the whole-scene cloud (default: the quality's)."
+    ),
     min_accumulation: float = typer.Option(0.5, help="cloud: rendered opacity a pixel needs to become a point."),
     objects_step: Optional[str] = typer.Option(
         None, "--objects-step", help="isolate, remove or none (default: the preset's)."
@@ -1767,7 +1786,9 @@ def run_command(
     encoder_weights: Optional[Path] = typer.Option(
         None, help="remove: local OpenCLIP weights (default $NERFTWIN_CLIP_WEIGHTS)."
     ),
-    mesh_resolution: int = typer.Option(192, help="meshes: grid samples along each object box's longest side."),
+    mesh_resolution: Optional[int] = typer.Option(
+        None, help="meshes: grid samples along each object box's longest side (default: the quality's)."
+    ),
     mesh_format: str = typer.Option("glb", help="meshes: glb, obj, ply or stl."),
     texture: Optional[bool] = typer.Option(
         None, "--texture/--no-texture", help="meshes: bake a texture (default: the preset's)."
@@ -1785,6 +1806,7 @@ def run_command(
 
     config = RunConfig(
         preset=preset,
+        quality=quality,
         num_frames=num_frames,
         max_size=max_size,
         drop_misaligned=drop_misaligned,
@@ -1867,7 +1889,7 @@ def _run_with_progress(
 
 
 def _print_run(result) -> None:  # noqa: ANN001
-    table = Table(title=f"nerftwin run → {result.out}")
+    table = Table(title=f"nerftwin run → {result.out} ({result.quality} quality)")
     for column in ("stage", "status", "seconds", "result"):
         table.add_column(column)
     for stage in result.stages:

@@ -10,6 +10,27 @@ from nerftwin.errors import InputError
 
 OBJECT_STEPS = ("isolate", "remove", "none")
 
+QUALITIES: dict[str, dict[str, Any]] = {
+    "draft": {
+        "max_size": 800,
+        "train_steps": 500,
+        "train_seconds": 150.0,
+        "num_points": 300_000,
+        "mesh_resolution": 128,
+    },
+    "standard": {
+        "max_size": 1600,
+        "train_steps": 1300,
+        "train_seconds": 300.0,
+        "num_points": 1_000_000,
+        "mesh_resolution": 192,
+    },
+    "best": {"max_size": 1600, "train_steps": 0, "train_seconds": 0.0, "num_points": 1_000_000, "mesh_resolution": 256},
+}
+"""Budgets by quality for the options left at ``None``: ``draft`` a quick look (a 100-frame video in
+minutes on 2 cores), ``standard`` the demo's budget, ``best`` the model's full schedule
+(``train_steps`` 0) with no time limit. Training stops at the steps or the seconds, whichever first."""
+
 
 @dataclass
 class RunConfig:
@@ -17,11 +38,13 @@ class RunConfig:
 
     preset: str = "tabletop"
     """object (one product), tabletop (green-screen parts), room (furniture removed), endoscope."""
+    quality: str = "standard"
+    """draft, standard or best: the budgets (``QUALITIES``) of the options left at None."""
     # frames
     num_frames: int = 120
     """Candidate frames spread over a video (the papers use ~120)."""
-    max_size: int = 1600
-    """Longest side of the extracted frames in pixels."""
+    max_size: int | None = None
+    """Longest side of the extracted frames in pixels (None: the quality's, 800 or 1600)."""
     drop_misaligned: bool = True
     """Drop frames whose colour channels are displaced (004)."""
     # poses
@@ -44,9 +67,9 @@ class RunConfig:
     model: str = "fast"
     """Radiance model kind (fast, vanilla)."""
     train_steps: int | None = None
-    """Training steps (None: the model's default)."""
-    train_seconds: float = 0.0
-    """Also stop training after this many seconds (0: no limit)."""
+    """Training steps (None: the quality's; 0: the model's default)."""
+    train_seconds: float | None = None
+    """Also stop training after this many seconds (None: the quality's; 0: no limit)."""
     background: str = "auto"
     """Training background: auto (learned for opaque images of an unbounded scene, else white), white, black, random
     or learned."""
@@ -67,8 +90,8 @@ class RunConfig:
     lpips_weights: str | None = None
     """LPIPS weights file for eval (default $NERFTWIN_LPIPS_WEIGHTS; null LPIPS without)."""
     # export cloud
-    num_points: int = 1_000_000
-    """Points of the exported whole-scene cloud at most."""
+    num_points: int | None = None
+    """Points of the exported whole-scene cloud at most (None: the quality's)."""
     min_accumulation: float = 0.5
     """Rendered opacity a pixel needs to become a point."""
     # objects
@@ -93,8 +116,8 @@ class RunConfig:
     encoder_weights: str | None = None
     """remove: local OpenCLIP weights file."""
     # meshes
-    mesh_resolution: int = 192
-    """Grid samples along the longest side of each object's box for marching cubes."""
+    mesh_resolution: int | None = None
+    """Grid samples along the longest side of each object's box for marching cubes (None: the quality's)."""
     mesh_format: str = "glb"
     """glb, obj, ply or stl."""
     texture: bool | None = None
@@ -108,23 +131,25 @@ class RunConfig:
         """Raise InputError on values no stage could use."""
         if self.preset not in PRESETS:
             raise InputError(f"unknown preset {self.preset!r}; choose one of {', '.join(PRESETS)}")
+        if self.quality not in QUALITIES:
+            raise InputError(f"unknown quality {self.quality!r}; choose one of {', '.join(QUALITIES)}")
         if self.objects_step is not None and self.objects_step not in OBJECT_STEPS:
             raise InputError(f"objects step must be one of {', '.join(OBJECT_STEPS)}, got {self.objects_step!r}")
-        if self.num_frames < 0 or self.max_size < 0:
+        if self.num_frames < 0 or (self.max_size is not None and self.max_size < 0):
             raise InputError("--num-frames and --max-size must be ≥ 0")
         if self.marker_size is not None and self.marker_size <= 0:
             raise InputError(f"--marker-size must be positive (metres), got {self.marker_size}")
-        if self.train_steps is not None and self.train_steps < 1:
-            raise InputError(f"--train-steps must be at least 1, got {self.train_steps}")
+        if self.train_steps is not None and self.train_steps < 0:
+            raise InputError(f"--train-steps must be ≥ 0 (0: the model's default), got {self.train_steps}")
         if self.checkpoint_every < 1:
             raise InputError(f"--checkpoint-every must be at least 1, got {self.checkpoint_every}")
-        if self.train_seconds < 0:
+        if self.train_seconds is not None and self.train_seconds < 0:
             raise InputError(f"--train-seconds must be ≥ 0, got {self.train_seconds}")
         if self.eps_density is not None and self.eps_density < 0:
             raise InputError(f"--eps-density must be ≥ 0, got {self.eps_density}")
         if self.eps is not None and self.eps <= 0:
             raise InputError(f"--eps must be positive, got {self.eps}")
-        if self.mesh_resolution < 8:
+        if self.mesh_resolution is not None and self.mesh_resolution < 8:
             raise InputError(f"--mesh-resolution must be at least 8, got {self.mesh_resolution}")
         if self.mesh_format not in ("glb", "obj", "ply", "stl"):
             raise InputError(f"--mesh-format must be glb, obj, ply or stl, got {self.mesh_format!r}")
@@ -170,9 +195,9 @@ with misaligned frames dropped (004)."""
 
 
 def resolve(config: RunConfig) -> RunConfig:
-    """A copy of ``config`` with every ``None`` option the preset sets filled in, validated."""
+    """A copy of ``config`` with every ``None`` option the preset and the quality set filled in, validated."""
     config.validate()
-    preset = PRESETS[config.preset]
+    preset = {**PRESETS[config.preset], **QUALITIES[config.quality]}
     values = dataclasses.asdict(config)
     for key, value in preset.items():
         if values.get(key) is None:

@@ -29,8 +29,9 @@ DEMO_TAU = 0.005
 """F-score threshold in metres (5 mm)."""
 
 
-DEMO_TRAIN_STEPS = 1300
-"""The demo's training steps (measured: 2000 steps gave no better objects, see benchmarks/README.md)."""
+DEMO_QUALITY = "standard"
+"""The demo's budget (``pipeline.config.QUALITIES``): 1300 training steps, at most 300 s (measured:
+2000 steps gave no better objects, see docs/benchmarks-history.md)."""
 
 
 @dataclass
@@ -41,12 +42,14 @@ class DemoConfig:
     """Width and height of the filmed frames in pixels."""
     views: int = 100
     """Frames of the synthetic video."""
-    train_seconds: float = 300.0
-    """Longest training in seconds: a slow or loaded machine still ends the demo within 10 minutes
-    (with fewer steps; 0 = no limit)."""
-    train_steps: int | None = DEMO_TRAIN_STEPS
-    """Training steps (None: the model's default, cut by ``train_seconds``). A step budget makes the
-    result the same on every machine; 1300 steps take about 150 s on a quiet 2-core machine."""
+    quality: str = DEMO_QUALITY
+    """``run``'s budget by quality (draft, standard, best) for what is left at None below."""
+    train_seconds: float | None = None
+    """Longest training in seconds (None: the quality's, 300 s at standard: a slow or loaded machine
+    still ends the demo within 10 minutes, with fewer steps; 0 = no limit)."""
+    train_steps: int | None = None
+    """Training steps (None: the quality's, 1300 at standard; 0: the model's default). A step budget
+    makes the result the same on every machine; 1300 steps take about 150 s on a quiet 2-core machine."""
     tau: float = DEMO_TAU
     """F-score threshold (metres)."""
     seed: int = 0
@@ -212,6 +215,7 @@ def run_demo(
         num_frames=config.views,
         max_size=config.size,
         marker_size=DEMO_MARKER,
+        quality=config.quality,
         train_seconds=config.train_seconds,
         train_steps=config.train_steps,
         seed=config.seed,

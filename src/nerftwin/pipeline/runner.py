@@ -37,6 +37,8 @@ class RunReport:
     out: Path
     kind: str
     stages: list[StageReport]
+    quality: str = "standard"
+    """The budget that ran (``pipeline.config.QUALITIES``)."""
 
     def summary(self, name: str) -> dict[str, Any]:
         """The summary of stage ``name`` (empty when it did not run)."""
@@ -167,4 +169,4 @@ def run_pipeline(
             on_done(report)
         if stage.name == until:
             break
-    return RunReport(out=out, kind=kind, stages=reports)
+    return RunReport(out=out, kind=kind, stages=reports, quality=config.quality)

@@ -223,7 +223,7 @@ def _train_config(ctx: RunContext):  # noqa: ANN202
 
     c = ctx.config
     defaults = train_defaults(c.model)
-    if c.train_steps is not None:
+    if c.train_steps:  # 0: the model's default
         defaults["max_steps"] = c.train_steps
     return TrainConfig(
         model=c.model,
