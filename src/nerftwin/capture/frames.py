@@ -335,7 +335,7 @@ def extract_frames(
         under = np.array([v["under"] for v in measured])
         over = np.array([v["over"] for v in measured])
         if is_folder and n_available - len(unreadable) < MIN_READABLE_PHOTOS:
-            names = ", ".join(p.name for p in unreadable[:10]) + (" …" if len(unreadable) > 10 else "")
+            names = _file_names(unreadable)
             raise DatasetError(
                 f"only {n_available - len(unreadable)} of the {n_available} photos in {source} can be read "
                 f"(unreadable: {names}); a reconstruction needs at least {MIN_READABLE_PHOTOS}"
@@ -351,7 +351,7 @@ def extract_frames(
 
         warnings: list[str] = []
         if unreadable:
-            names = ", ".join(p.name for p in unreadable[:10]) + (" …" if len(unreadable) > 10 else "")
+            names = _file_names(unreadable)
             warnings.append(f"skipped {len(unreadable)} unreadable photo{'s' if len(unreadable) > 1 else ''}: {names}")
         if config.num_frames and len(records) < config.num_frames:
             what = f"{n_available} photos" if is_folder else f"{len(records)} candidate frames"
@@ -428,6 +428,11 @@ def extract_frames(
         reference=reference,
         plot=plot,
     )
+
+
+def _file_names(paths: list[Path], limit: int = 10) -> str:
+    """The first ``limit`` file names, comma-separated, with "…" when there are more."""
+    return ", ".join(p.name for p in paths[:limit]) + (" …" if len(paths) > limit else "")
 
 
 def _swap_images(out: Path, new_images: Path, staging: Path) -> None:
