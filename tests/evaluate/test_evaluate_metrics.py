@@ -157,7 +157,7 @@ def test_lpips_file_errors_and_path(random_lpips, tmp_path, monkeypatch):
 
 
 def test_the_weights_setup_wrote_are_found_without_an_option(random_lpips, tmp_path, monkeypatch):
-    from nerftwin.evaluate.lpips_setup import CACHE_ENV, default_weights_path
+    from nerftwin.evaluate.lpips import CACHE_ENV, default_weights_path
 
     monkeypatch.delenv(ENV_VAR, raising=False)
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))

@@ -209,7 +209,7 @@ def _two_dense_balls_with_a_skin(seed: int = 0) -> tuple[np.ndarray, np.ndarray,
 
 
 def test_eps_from_density_splits_what_the_papers_eps_merges():
-    from nerftwin.isolate.pipeline import neighbour_distance
+    from nerftwin.isolate.cluster import neighbour_distance
 
     xyz, rgb, ball = _two_dense_balls_with_a_skin()
     base = dict(hsv_lower=(60, 200, 200), hsv_upper=(61, 201, 201), recover="none", outlier_factor=0.0)

@@ -259,3 +259,16 @@ def _object_count(objects: str | int) -> int | None:
     if int(objects) < 1:
         raise InputError(f"objects must be 'all', 'largest' or a positive number, got {objects!r}")
     return int(objects)
+
+
+def neighbour_distance(xyz: np.ndarray, k: int, max_samples: int = 20_000, seed: int = 0) -> float:
+    """Median radius within which a point of ``xyz`` (N, 3) has ``k`` points, itself included (as
+    DBSCAN's MinPts counts it), over a random sample of at most ``max_samples`` points."""
+    from scipy.spatial import cKDTree
+
+    xyz = np.asarray(xyz, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    sample = xyz if len(xyz) <= max_samples else xyz[rng.choice(len(xyz), size=max_samples, replace=False)]
+    k = int(min(max(k, 2), len(xyz)))
+    distances, _ = cKDTree(xyz).query(sample, k=k, workers=-1)
+    return float(np.median(distances[:, k - 1]))

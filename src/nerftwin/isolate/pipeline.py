@@ -13,7 +13,15 @@ from typing import Callable
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.isolate.cluster import NOISE, dbscan, local_outliers, object_threshold, select_objects, smooth_positions
+from nerftwin.isolate.cluster import (
+    NOISE,
+    dbscan,
+    local_outliers,
+    neighbour_distance,
+    object_threshold,
+    select_objects,
+    smooth_positions,
+)
 from nerftwin.isolate.colour import (
     HSVRange,
     auto_hsv_range,
@@ -189,19 +197,6 @@ class IsolateResult:
             "on_plane": int((out & flat).sum()),
             "noise": int((out & ~self.background & ~flat).sum()),
         }
-
-
-def neighbour_distance(xyz: np.ndarray, k: int, max_samples: int = 20_000, seed: int = 0) -> float:
-    """Median radius within which a point of ``xyz`` (N, 3) has ``k`` points, itself included (as
-    DBSCAN's MinPts counts it), over a random sample of at most ``max_samples`` points."""
-    from scipy.spatial import cKDTree
-
-    xyz = np.asarray(xyz, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    sample = xyz if len(xyz) <= max_samples else xyz[rng.choice(len(xyz), size=max_samples, replace=False)]
-    k = int(min(max(k, 2), len(xyz)))
-    distances, _ = cKDTree(xyz).query(sample, k=k, workers=-1)
-    return float(np.median(distances[:, k - 1]))
 
 
 def behind_plane(xyz: np.ndarray, plane: Plane, candidates: np.ndarray) -> np.ndarray:

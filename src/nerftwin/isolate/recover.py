@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.isolate.cluster import NOISE
+from nerftwin.isolate.cluster import NOISE, neighbour_distance
 
 
 @dataclass(frozen=True)
@@ -403,8 +403,7 @@ def recover_feet(
     owned = out != NOISE
     if owned.sum() < 2 or not free.any():
         return out
-    parts = xyz[owned]
-    spacing = float(np.median(cKDTree(parts).query(parts[:: max(1, len(parts) // 20_000)], k=2)[0][:, 1]))
+    spacing = neighbour_distance(xyz[owned], 2)  # median distance to the nearest other part point
     for plane in planes:
         normal = np.asarray(plane.normal, dtype=np.float64)
         height = xyz @ normal + plane.offset

@@ -8,7 +8,6 @@ deterministic calibration encoder of ``synthetic.encoder`` (synthetic scenes onl
 
 from __future__ import annotations
 
-import hashlib
 import os
 from pathlib import Path
 from typing import Protocol, Sequence, runtime_checkable
@@ -16,6 +15,7 @@ from typing import Protocol, Sequence, runtime_checkable
 import numpy as np
 
 from nerftwin.errors import InputError, NotAvailableError
+from nerftwin.io.digest import file_sha256
 
 WEIGHTS_ENV = "NERFTWIN_CLIP_WEIGHTS"
 """Environment variable naming the local OpenCLIP weights file."""
@@ -53,15 +53,6 @@ def unit_rows(x: np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=np.float32)
     norm = np.linalg.norm(x, axis=-1, keepdims=True)
     return np.where(norm > 0, x / np.maximum(norm, 1e-12), 0.0).astype(np.float32)
-
-
-def file_sha256(path: str | os.PathLike[str], block: int = 1 << 20) -> str:
-    """Hex SHA-256 of a file's bytes (streamed)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        while chunk := handle.read(block):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def weights_path(explicit: str | os.PathLike[str] | None = None) -> Path:

@@ -228,7 +228,7 @@ def build_pyramid(
 
 def cache_key(encoder: ImageTextEncoder, config: PyramidConfig, image_files: Sequence[str | os.PathLike[str]]) -> str:
     """SHA-256 of the encoder identity, the settings and the bytes of the images, in order."""
-    from nerftwin.semantic.encoders import file_sha256
+    from nerftwin.io.digest import file_sha256
 
     digest = hashlib.sha256()
     digest.update(
