@@ -4,6 +4,7 @@ string from a file escaped, only data-URI images and in-page links, atomic outpu
 from __future__ import annotations
 
 import json
+import re
 from html.parser import HTMLParser
 
 import numpy as np
@@ -17,6 +18,7 @@ from nerftwin.errors import InputError
 from nerftwin.io.ply import read_ply
 from nerftwin.report.page import build_page, write_report
 from nerftwin.report.previews import frustum_corners
+from nerftwin.report.scene3d import three_script, view_script
 from nerftwin.report.tables import figures_of_merit
 
 HOSTILE = '<script>alert("x")</script><img src=x onerror=alert(1)>&'
@@ -51,6 +53,7 @@ ALLOWED_TAGS = {
     "footer",
     "ul",
     "li",
+    "script",
 }
 
 
@@ -79,7 +82,7 @@ def test_sections_follow_the_folder(tmp_path):
     out = composed_run(tmp_path)
     page = build_page(out)
     present = _sections(page)
-    assert {k for k, v in present.items() if v} == {"cameras", "exports", "isolation", "objects", "merit"}
+    assert {k for k, v in present.items() if v} == {"scene3d", "cameras", "exports", "isolation", "objects", "merit"}
     assert {k for k, v in present.items() if not v} == {"frames", "training", "views", "metrics", "removal", "demo"}
     html = page.render()
     n_objects = len(set(read_ply(out / "gt" / "points.ply").extra["label"].tolist()) - {0})
@@ -142,7 +145,13 @@ def test_hostile_strings_are_escaped(tmp_path):
     )
     (out / "removal.json").write_text("{not json")
     html = write_report(out).read_text(encoding="utf-8")
-    assert "<script" not in html and "onerror=alert" not in html.replace("onerror=alert(1)&gt;", "")
+    # The only scripts are the 3D view's (three.js and its own, allowed by hash) and its JSON data block.
+    scripts = re.findall(r"<script([^>]*)>(.*?)</script>", html, re.S)
+    assert [attrs for attrs, _ in scripts] == [' type="application/json" id="scene3d-data"', "", ""]
+    assert [text for _, text in scripts[1:]] == [three_script(), view_script()]
+    assert "<" not in scripts[0][1] and json.loads(scripts[0][1])["layers"]
+    html = html.replace(scripts[0][1], "").replace(three_script(), "").replace(view_script(), "")
+    assert "<script>alert" not in html and "onerror=alert" not in html.replace("onerror=alert(1)&gt;", "")
     assert html.count("&lt;script&gt;") >= 5  # frames table, summary, demo keys, values and records
     tags = _tags(html)
     assert {t for t, _ in tags} <= ALLOWED_TAGS

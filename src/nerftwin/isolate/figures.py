@@ -55,6 +55,14 @@ def plot_hsv_histograms(hsv: np.ndarray, thresholds: HSVRange, path: str | os.Pa
     return _save(fig, path)
 
 
+def object_colours(n_objects: int) -> np.ndarray:
+    """(n_objects, 3) float RGB in [0, 1]: object k's colour in the clusters picture (tab10; tab20 past ten)."""
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10" if n_objects <= 10 else "tab20"]
+    return np.array([cmap(k % cmap.N)[:3] for k in range(n_objects)], dtype=np.float64).reshape(-1, 3)
+
+
 def plot_clusters(
     xyz: np.ndarray, objects: np.ndarray, background: np.ndarray, path: str | os.PathLike[str], seed: int = 0
 ) -> Path:
@@ -67,7 +75,6 @@ def plot_clusters(
         path: PNG to write.
         seed: subsampling seed (at most 60 000 points are drawn).
     """
-    from matplotlib import colormaps
     from matplotlib.figure import Figure
 
     rng = np.random.default_rng(seed)
@@ -81,7 +88,7 @@ def plot_clusters(
     pick = np.union1d(pick[~in_object[pick]], np.flatnonzero(in_object)[:_MAX_PLOTTED])
     p, o, b = xyz[pick], objects[pick], background[pick]
     n_objects = int(objects.max(initial=-1)) + 1
-    cmap = colormaps["tab10" if n_objects <= 10 else "tab20"]
+    colours = object_colours(n_objects)
     fig = Figure(figsize=(15, 5.0), dpi=110)
     axes = fig.subplots(1, 3)
     if n_objects:
@@ -107,7 +114,7 @@ def plot_clusters(
                 p[sel, i],
                 p[sel, j],
                 s=1.5,
-                color=cmap(k % cmap.N),
+                color=colours[k],
                 label=f"object_{k:03d} ({int((objects == k).sum()):,})",
                 rasterized=True,
             )

@@ -161,28 +161,46 @@ def _where(record: dict) -> str:
     return Path(str(record.get("source") or record.get("file") or "?")).name
 
 
-def cameras_section(run: RunFolder) -> Section:
-    """Camera frustums and the sparse points as a 3D plot and a top view, with the intrinsics."""
-    from nerftwin.io.ply import read_ply
-    from nerftwin.io.transforms import read_transforms
+def _pose_checks(poses: Any) -> list[dict]:
+    """The pose verification's checks in transforms.json's ``nerftwin_poses`` (none when it is absent)."""
+    return [c for c in poses.get("checks", []) if isinstance(c, dict)] if isinstance(poses, dict) else []
+
+
+def camera_roles(data: Any) -> tuple[np.ndarray | None, np.ndarray, list[str]]:
+    """Which cameras of a read transforms.json are held out and which the pose verification flagged.
+
+    Returns:
+        (T,) indices of the held-out cameras (None without a split), (K,) indices of the flagged cameras, and the
+        flagged image names as the checks list them.
+    """
     from nerftwin.scene.dataset import holdout_splits
 
-    if not run.exists("transforms.json"):
-        return Section("cameras", "Camera poses", note("no transforms.json: the poses stage did not run"), False)
-    data = read_transforms(run.path("transforms.json"))
-    cameras = data.cameras
-    test = (data.splits or holdout_splits(len(cameras))).get("test")
-    points = colours = None
-    if run.exists("sparse_pc.ply"):
-        sparse = read_ply(run.path("sparse_pc.ply"))
-        points, colours = sparse.xyz.astype(np.float64), sparse.rgb
-    poses = data.metadata.get("nerftwin_poses")
-    checks = [c for c in poses.get("checks", []) if isinstance(c, dict)] if isinstance(poses, dict) else []
+    test = (data.splits or holdout_splits(len(data.cameras))).get("test")
+    checks = _pose_checks(data.metadata.get("nerftwin_poses"))
     flagged_names = list(dict.fromkeys(str(name) for c in checks for name in c.get("flagged", []) or []))
     by_name = {Path(p).name: k for k, p in enumerate(data.image_paths)}
     flagged = np.array(
         sorted({by_name[Path(n).name] for n in flagged_names if Path(n).name in by_name}), dtype=np.int64
     )
+    return (None if test is None else np.asarray(test, dtype=np.int64)), flagged, flagged_names
+
+
+def cameras_section(run: RunFolder) -> Section:
+    """Camera frustums and the sparse points as a 3D plot and a top view, with the intrinsics."""
+    from nerftwin.io.ply import read_ply
+    from nerftwin.io.transforms import read_transforms
+
+    if not run.exists("transforms.json"):
+        return Section("cameras", "Camera poses", note("no transforms.json: the poses stage did not run"), False)
+    data = read_transforms(run.path("transforms.json"))
+    cameras = data.cameras
+    test, flagged, flagged_names = camera_roles(data)
+    points = colours = None
+    if run.exists("sparse_pc.ply"):
+        sparse = read_ply(run.path("sparse_pc.ply"))
+        points, colours = sparse.xyz.astype(np.float64), sparse.rgb
+    poses = data.metadata.get("nerftwin_poses")
+    checks = _pose_checks(poses)
     text = f"{len(cameras)} cameras" + (
         f" and {len(points):,} sparse points (sparse_pc.ply)" if points is not None else " (no sparse_pc.ply)"
     )

@@ -6,13 +6,29 @@ text and return markup, so a caller never concatenates unescaped file content in
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import html
 import math
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Sequence
 
 CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
-"""Content-Security-Policy of the page: nothing is fetched, nothing runs; only inline styles and data-URI images."""
+"""Content-Security-Policy of a page without scripts: nothing is fetched, nothing runs; only inline styles and data-URI
+images. A page with scripts (the 3D view) adds ``script-src`` with the sha256 of each: exactly those run."""
+
+
+def script_hash(source: str) -> str:
+    """The CSP source expression that lets exactly the inline script ``source`` run: ``'sha256-<base64>'``."""
+    digest = hashlib.sha256(source.encode("utf-8")).digest()
+    return f"'sha256-{base64.b64encode(digest).decode('ascii')}'"
+
+
+def page_csp(scripts: Sequence[str]) -> str:
+    """The page's Content-Security-Policy: :data:`CSP`, plus ``script-src`` allowing exactly ``scripts``."""
+    if not scripts:
+        return CSP
+    return f"{CSP}; script-src {' '.join(dict.fromkeys(script_hash(s) for s in scripts))}"
 
 CSS = """
 :root { --ink: #1d2330; --muted: #5f6b7a; --line: #dde2ea; --panel: #f6f8fb; --accent: #2f6fdf; \
@@ -23,7 +39,8 @@ color: var(--ink); background: #fff; }
 header { padding: 20px 32px 14px; border-bottom: 1px solid var(--line); background: var(--panel); }
 header h1 { margin: 0 0 4px; font-size: 22px; }
 header .sub { color: var(--muted); font-size: 13px; word-break: break-all; }
-nav { padding: 8px 32px; border-bottom: 1px solid var(--line); font-size: 13px; }
+nav { padding: 8px 32px; border-bottom: 1px solid var(--line); font-size: 13px; display: flex; flex-wrap: wrap; \
+row-gap: 4px; }
 nav a { color: var(--accent); text-decoration: none; margin-right: 14px; white-space: nowrap; }
 main { padding: 4px 32px 40px; max-width: 1280px; }
 section { margin: 22px 0 8px; }
@@ -58,6 +75,15 @@ figure.pixel img { image-rendering: pixelated; }
 .object h3 { margin-top: 4px; }
 code { background: var(--panel); padding: 0 3px; border-radius: 3px; }
 footer { color: var(--muted); font-size: 12px; padding: 12px 32px; border-top: 1px solid var(--line); }
+.scene3d { display: flex; gap: 12px; align-items: flex-start; }
+.scene3d-canvas { flex: 1 1 0; min-width: 0; border: 1px solid var(--line); border-radius: 6px; overflow: hidden; }
+.scene3d-canvas canvas { display: block; }
+.scene3d-layers { flex: 0 0 230px; font-size: 12px; max-height: 560px; overflow-y: auto; }
+.scene3d-layers label { display: block; margin: 3px 0; }
+.scene3d-layers label small { display: block; color: var(--muted); margin-left: 22px; }
+.scene3d-layers button { margin-top: 8px; }
+.swatch { display: inline-block; width: 10px; height: 10px; border-radius: 2px; margin: 0 3px 0 2px; \
+vertical-align: -1px; }
 """
 
 
@@ -146,12 +172,15 @@ class Section:
         title: heading text.
         body: markup (built with these helpers).
         present: False when the inputs were missing; ``body`` then holds the note saying so.
+        scripts: inline scripts the section needs, run in order at the end of the page (the page's policy lets
+            exactly these run); scripts that several sections share run once.
     """
 
     key: str
     title: str
     body: str
     present: bool = True
+    scripts: tuple[str, ...] = ()
 
 
 @dataclass
@@ -165,8 +194,11 @@ class Page:
     footer: str = ""
 
     def render(self) -> str:
-        """The complete, self-contained HTML document (no script, no external resource)."""
+        """The complete, self-contained HTML document (no external resource; only the sections' own scripts)."""
         links = "".join(f'<a href="#{esc(s.key)}">{esc(s.title)}</a>' for s in self.sections)
+        scripts = list(dict.fromkeys(script for s in self.sections for script in s.scripts))
+        if any("</script" in script.lower() for script in scripts):
+            raise ValueError("an inline script may not contain '</script'")
         body = "".join(
             f'<section id="{esc(s.key)}" data-present="{str(s.present).lower()}">'
             f"<h2>{esc(s.title)}</h2>{s.body}</section>"
@@ -174,10 +206,12 @@ class Page:
         )
         return (
             '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-            f'<meta http-equiv="Content-Security-Policy" content="{CSP}">'
+            f'<meta http-equiv="Content-Security-Policy" content="{page_csp(scripts)}">'
             '<meta name="viewport" content="width=device-width, initial-scale=1">'
             f"<title>{esc(self.title)}</title><style>{CSS}</style></head><body>"
             f'<header><h1>{esc(self.title)}</h1><div class="sub">{esc(self.subtitle)}</div>'
             f"{cards(self.headline) if self.headline else ''}</header>"
-            f"<nav>{links}</nav><main>{body}</main><footer>{esc(self.footer)}</footer></body></html>\n"
+            f"<nav>{links}</nav><main>{body}</main><footer>{esc(self.footer)}</footer>"
+            + "".join(f"<script>{script}</script>" for script in scripts)
+            + "</body></html>\n"
         )

@@ -1,5 +1,6 @@
-"""``OUT/report.html``: one self-contained page (inline CSS, data-URI images, no script, nothing fetched)
-about a run folder, with a section per stage; a section whose inputs are missing says so in one line."""
+"""``OUT/report.html``: one self-contained page (inline CSS, data-URI images, nothing fetched) about a run folder,
+with an interactive 3D view (three.js inlined) and a section per stage; a section whose inputs are missing says so in
+one line."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from nerftwin.report.field_sections import metrics_section, training_section, vi
 from nerftwin.report.geometry_sections import exports_section, isolation_section, objects_section, removal_section
 from nerftwin.report.html import Page, Section, is_number, note
 from nerftwin.report.run_folder import JSON_FILES, RunFolder
+from nerftwin.report.scene3d import scene3d_section
 from nerftwin.report.tables import json_tables, merit_table
 
 _SECTION_ERRORS = (NerftwinError, KeyError, TypeError, ValueError, IndexError, OSError)
@@ -63,6 +65,7 @@ def merit_section(run: RunFolder) -> Section:
 
 
 SECTIONS: tuple[tuple[str, str, Callable[..., Section]], ...] = (
+    ("scene3d", "3D view", scene3d_section),
     ("frames", "Frames", frames_section),
     ("cameras", "Camera poses", cameras_section),
     ("training", "Training", training_section),

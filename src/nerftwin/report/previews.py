@@ -32,6 +32,27 @@ def frustum_corners(cameras: Cameras, depth: float) -> np.ndarray:
     return np.einsum("nij,nkj->nki", cameras.c2w[:, :3, :3], local) + cameras.c2w[:, None, :3, 3]
 
 
+def frustum_segments(cameras: Cameras, depth: float) -> np.ndarray:
+    """Line segments that draw every camera's frustum: centre to each image corner, then the image rectangle.
+
+    Returns:
+        (N, 8, 2, 3) segment end points, world frame.
+    """
+    corners = frustum_corners(cameras, depth)
+    centres = np.broadcast_to(cameras.c2w[:, None, :3, 3], corners.shape)
+    rays = np.stack([centres, corners], axis=2)
+    edges = np.stack([corners, np.roll(corners, -1, axis=1)], axis=2)
+    return np.concatenate([rays, edges], axis=1)
+
+
+def frustum_depth(cameras: Cameras, points: np.ndarray | None = None) -> float:
+    """How deep to draw the frustums: 6 % of the extent of the camera centres and ``points`` (M, 3)."""
+    centres = cameras.c2w[:, :3, 3]
+    extent = centres if points is None or len(points) == 0 else np.concatenate([centres, points])
+    spread = float(np.ptp(extent, axis=0).max()) if len(extent) > 1 else 1.0
+    return 0.06 * max(spread, 1e-6)
+
+
 def _equal_axes(ax: Any, points: np.ndarray) -> None:
     lo, hi = points.min(axis=0), points.max(axis=0)
     mid, half = (lo + hi) / 2, float((hi - lo).max()) / 2 * 1.05 + 1e-9
@@ -69,8 +90,7 @@ def plot_cameras(
 
     centres = cameras.c2w[:, :3, 3]
     extent_pts = centres if points is None or len(points) == 0 else np.concatenate([centres, points])
-    spread = float(np.ptp(extent_pts, axis=0).max()) if len(extent_pts) > 1 else 1.0
-    corners = frustum_corners(cameras, 0.06 * max(spread, 1e-6))
+    corners = frustum_corners(cameras, frustum_depth(cameras, points))
     held = np.zeros(len(cameras), dtype=bool)
     if test is not None and len(test):
         held[np.asarray(test, dtype=np.int64)] = True
@@ -185,6 +205,31 @@ def mesh_face_colours(mesh: Any) -> np.ndarray:
     return np.full((len(mesh.faces), 3), 0.72)
 
 
+def decimated_mesh(
+    vertices: np.ndarray, faces: np.ndarray, face_colours: np.ndarray, max_faces: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mesh decimated to about ``max_faces`` faces (unchanged when it has no more), its faces' colours carried over.
+
+    Args:
+        vertices: (V, 3) positions; faces: (F, 3) vertex indices; face_colours: (F, 3) colours.
+
+    Returns:
+        (V', 3) float64 vertices, (F', 3) int64 faces, (F', 3) colours: each kept face takes the colour of the
+        nearest original face (by centroid).
+    """
+    from scipy.spatial import cKDTree
+
+    from nerftwin.export.mesh import decimate
+
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(faces) <= max_faces:
+        return vertices, faces, face_colours
+    v, f = decimate(vertices, faces, max_faces)
+    _, nearest = cKDTree(vertices[faces].mean(axis=1)).query(v[f].mean(axis=1))
+    return v, f, face_colours[nearest]
+
+
 def plot_mesh(vertices: np.ndarray, faces: np.ndarray, face_colours: np.ndarray, title: str, size: float = 3.2) -> Any:
     """A Lambert-shaded preview of a triangle mesh, decimated to about ``MAX_MESH_FACES`` faces.
 
@@ -195,20 +240,8 @@ def plot_mesh(vertices: np.ndarray, faces: np.ndarray, face_colours: np.ndarray,
     """
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-    from scipy.spatial import cKDTree
 
-    from nerftwin.export.mesh import decimate
-
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
-    v, f = vertices, faces
-    if len(faces) > MAX_MESH_FACES:
-        v, f = decimate(vertices, faces, MAX_MESH_FACES)
-        # Each kept face takes the colour of the nearest original face.
-        _, nearest = cKDTree(vertices[faces].mean(axis=1)).query(v[f].mean(axis=1))
-        colours = face_colours[nearest]
-    else:
-        colours = face_colours
+    v, f, colours = decimated_mesh(vertices, faces, face_colours, MAX_MESH_FACES)
     tri = v[f]
     normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12
