@@ -67,3 +67,20 @@ def test_synth_then_info(tmp_path):
     bad = nerftwin("synth", "castle", "-o", str(tmp_path / "c"))
     assert bad.returncode == 1 and "unknown synthetic scene" in bad.stderr
     assert not (tmp_path / "c" / "transforms.json").exists()
+
+
+def test_run_shows_the_running_stage_time_left_not_the_stage_count():
+    from rich.progress import Progress, ProgressSample
+
+    from nerftwin.cli import _StageTimeLeft
+
+    column = _StageTimeLeft()
+    with Progress(column, disable=True) as progress:
+        overall = progress.add_task("stages", total=8, completed=2, time_left=False)
+        current = progress.add_task("training", total=100, completed=10)
+        tasks = {t.id: t for t in progress.tasks}
+        # Progress samples (time, steps done since the last one): 10 steps in 10 s, 90 to go → 1:30 left.
+        tasks[current]._progress.extend([ProgressSample(0.0, 0), ProgressSample(10.0, 10)])
+        tasks[overall]._progress.extend([ProgressSample(0.0, 0), ProgressSample(10.0, 2)])
+        assert str(column.render(tasks[current])) == "0:01:30"
+        assert str(column.render(tasks[overall])) == ""

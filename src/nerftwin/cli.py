@@ -536,7 +536,7 @@ def poses(
             mapper=mapper,
         )
         check_config(config)
-        list_frames(data)  # fail on a bad folder before the progress display starts
+        n_images = len(list_frames(data)[0])  # fails on a bad folder before the progress display starts
         with _progress() as progress:
             steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "mapping"}
             task = progress.add_task("structure from motion", total=None)
@@ -545,7 +545,12 @@ def poses(
                 progress.update(task, description=steps.get(step, step), completed=0, total=None)
 
             def on_registered(n: int) -> None:
-                progress.update(task, description=f"incremental mapping ({n} images registered)")
+                progress.update(
+                    task,
+                    description=f"incremental mapping ({n} images registered)",
+                    completed=min(n, n_images),
+                    total=n_images,
+                )
 
             report = pose_with_sfm(
                 data, config, on_step=on_step, on_registered=on_registered, verify=verify, accept_suspect=accept_suspect
@@ -1850,6 +1855,13 @@ def run_command(
     _print_run(result)
 
 
+class _StageTimeLeft(TimeRemainingColumn):
+    """Time left of the running stage (from its own progress); blank for the stage count, whose stages differ."""
+
+    def render(self, task):  # noqa: ANN001, ANN201
+        return "" if task.fields.get("time_left") is False else super().render(task)
+
+
 def _run_with_progress(
     source: Path, output: Path, config, until: Optional[str] = None, from_stage: Optional[str] = None
 ):  # noqa: ANN001, ANN202
@@ -1857,10 +1869,15 @@ def _run_with_progress(
     from nerftwin.pipeline.runner import run_pipeline
 
     progress = Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        _StageTimeLeft(),
+        console=console,
     )
     with progress:
-        overall = progress.add_task("stages", total=None)
+        overall = progress.add_task("stages", total=None, time_left=False)
         current = progress.add_task("", total=None)
 
         def on_stage(name: str, index: int, total: int) -> None:

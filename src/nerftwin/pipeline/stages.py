@@ -106,7 +106,7 @@ def _frames(ctx: RunContext) -> StageResult:
 
 # ------------------------------------------------------------------------------------------- poses
 def _poses(ctx: RunContext) -> StageResult:
-    from nerftwin.capture.pose_folder import pose_with_sfm
+    from nerftwin.capture.pose_folder import list_frames, pose_with_sfm
     from nerftwin.capture.sfm import SfmConfig, check_config, resolve_mapper
     from nerftwin.capture.verify import BOUNDED_PRESETS as VERIFY_BOUNDED
     from nerftwin.capture.verify import VerifyConfig
@@ -127,11 +127,14 @@ def _poses(ctx: RunContext) -> StageResult:
         "map": f"{resolve_mapper(c.mapper)} mapping",
     }
     verify = VerifyConfig(bounded=c.preset in VERIFY_BOUNDED, seed=c.seed)
+    n_images = len(list_frames(ctx.out)[0])
     report = pose_with_sfm(
         ctx.out,
         config,
         on_step=lambda step: ctx.progress(None, None, steps.get(step, step)),
-        on_registered=lambda n: ctx.progress(None, None, f"incremental mapping ({n} images registered)"),
+        on_registered=lambda n: ctx.progress(
+            min(n, n_images), n_images, f"incremental mapping ({n} of {n_images} images registered)"
+        ),
         verify=verify,
         accept_suspect=c.accept_suspect,
     )
@@ -480,7 +483,9 @@ def _meshes(ctx: RunContext) -> StageResult:
     scene_config = dataclasses.replace(
         config, resolution=max(config.resolution, 256), texture=False, largest_component=False
     )
-    mesh, level = export_mesh(ckpt, scene_config)
+    mesh, level = export_mesh(
+        ckpt, scene_config, on_chunk=lambda done, total: ctx.progress(done, total, "meshing the whole scene")
+    )
     write_mesh(ctx.out / f"mesh.{suffix}", mesh)
     outputs = [f"mesh.{suffix}"]
     meshes = [{"file": f"mesh.{suffix}", "n_faces": int(len(mesh.faces)), "threshold": float(level)}]
