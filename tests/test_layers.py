@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 SRC = Path(__file__).resolve().parents[1] / "src" / "nerftwin"
 
 LAYERS = [
-    ["cli", "__main__"],  # argument parsing, human output, exit codes
+    ["cli", "cli_options", "__main__"],  # argument parsing, human output, exit codes
     ["pipeline", "report", "viewer", "batch"],  # chains of stages, presentation, scale-out
     ["isolate", "semantic", "plan", "synthetic"],  # scene understanding on clouds and fields; test scenes
     ["evaluate", "export"],  # read a trained field or its outputs

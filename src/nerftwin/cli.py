@@ -18,7 +18,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from nerftwin import __version__
+from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
+from nerftwin.pipeline.config import RunConfig
 from nerftwin.pipeline.stages import STAGES
 
 DROP_MISSING_HELP = "Leave out frames whose image file is missing (listed) instead of failing."
@@ -1684,7 +1686,18 @@ def plan_capture_command(
 
 
 # ------------------------------------------------------------------ run: video → twin (issue 12)
+RUN_FLAGS = {
+    "drop_misaligned": Flag(("--drop-misaligned/--keep-misaligned",)),
+    "view_dependent": Flag(("--view-dependent/--view-independent",)),
+    "drop_on_planes": Flag(("--drop-on-planes/--keep-on-planes",)),
+    "lpips_weights": Flag(path=True),
+    "encoder_weights": Flag(path=True),
+}
+"""Where `run`'s options differ from the plain ``--field-name`` of RunConfig."""
+
+
 @app.command("run")
+@with_config(RunConfig, flags=RUN_FLAGS)
 def run_command(
     source: Path = typer.Argument(
         ..., help="A video, a folder of photos, or a posed data set (folder with transforms.json, or the file)."
@@ -1692,114 +1705,11 @@ def run_command(
     output: Path = typer.Option(
         ..., "--output", "-o", help="Run folder (layout in DESIGN.md); rerunning continues it."
     ),
-    preset: str = typer.Option(
-        "tabletop",
-        help="object (one product, textured mesh), tabletop (green-screen parts), room (furniture removed by words), "
-        "endoscope.",
-    ),
-    until: Optional[str] = typer.Option(
-        None,
-        "--until",
-        help=f"Stop after this stage: {', '.join(STAGES)}.",
-    ),
+    until: Optional[str] = typer.Option(None, "--until", help=f"Stop after this stage: {', '.join(STAGES)}."),
     from_stage: Optional[str] = typer.Option(
         None, "--from", help=f"Rerun from this stage on, even where complete ({', '.join(STAGES)})."
     ),
-    num_frames: int = typer.Option(120, help="frames: candidate frames spread over a video."),
-    max_size: Optional[int] = typer.Option(
-        None, help="frames: longest side of the extracted frames in pixels (default: the quality's, 800 or 1600)."
-    ),
-    drop_misaligned: bool = typer.Option(
-        True, "--drop-misaligned/--keep-misaligned", help="frames: drop frames with displaced colour channels."
-    ),
-    matcher: str = typer.Option("auto", help="poses: COLMAP matcher sequential, exhaustive or auto."),
-    mapper: str = typer.Option("auto", help="poses: mapper incremental, global (GLOMAP) or auto (incremental)."),
-    camera_model: str = typer.Option("OPENCV", "--camera-model", help="poses: COLMAP camera model."),
-    max_features: int = typer.Option(8192, "--max-features", help="poses: most SIFT features per image."),
-    accept_suspect: bool = typer.Option(
-        False, "--accept-suspect", help="poses: keep a reconstruction that does not verify (verdict suspect)."
-    ),
-    marker_size: Optional[float] = typer.Option(
-        None, "--marker-size", help="scale: edge in metres of an ArUco marker (DICT_4X4_50) in view → metric poses."
-    ),
-    masks: bool = typer.Option(False, "--masks/--no-masks", help="masks: HSV masks of the backdrop, trained on (003)."),
-    model: str = typer.Option("fast", help="train: model kind, fast or vanilla."),
-    quality: str = typer.Option(
-        "standard",
-        help="Budget: draft (500 steps ≤ 150 s, 800 px frames, 300 k points), standard (1300 steps ≤ 300 s) or best "
-        "(the model's full schedule, no time limit); explicit options below win.",
-    ),
-    train_steps: Optional[int] = typer.Option(
-        None, help="train: steps (default: the quality's; 0: the model's default)."
-    ),
-    train_seconds: Optional[float] = typer.Option(
-        None, help="train: also stop after this many seconds (default: the quality's; 0: no limit)."
-    ),
-    background: str = typer.Option(
-        "auto",
-        help="train: background auto (learned for opaque images of an unbounded scene, else white), white, black, "
-        "random or learned.",
-    ),
-    downscale: int = typer.Option(1, help="train: shrink images by this whole factor."),
-    view_dependent: Optional[bool] = typer.Option(
-        None,
-        "--view-dependent/--view-independent",
-        help="train: view-dependent colour (default: the preset's; off for tabletop, where a matte floor would "
-        "otherwise become a slab).",
-    ),
-    device: str = typer.Option("auto", help="auto, cpu or cuda."),
-    checkpoint_every: int = typer.Option(
-        500, help="train: checkpoint every N steps (a killed run resumes from the last)."
-    ),
-    drop_missing: bool = typer.Option(
-        True,
-        "--drop-missing/--no-drop-missing",
-        help="Leave out frames whose image file is missing (listed), or stop with an error.",
-    ),
-    seed: int = typer.Option(0, help="Seed of training, RANSAC and sampling."),
-    lpips_weights: Optional[Path] = typer.Option(
-        None, help="eval: LPIPS weights .pt (default $NERFTWIN_LPIPS_WEIGHTS)."
-    ),
-    num_points: Optional[int] = typer.Option(
-        None, help="cloud: most points of the whole-scene cloud (default: the quality's)."
-    ),
-    min_accumulation: float = typer.Option(0.5, help="cloud: rendered opacity a pixel needs to become a point."),
-    objects_step: Optional[str] = typer.Option(
-        None, "--objects-step", help="isolate, remove or none (default: the preset's)."
-    ),
-    eps: Optional[float] = typer.Option(
-        None, help="isolate: DBSCAN radius (default 0.02 m when metric, else 1.2 % of the scene diagonal)."
-    ),
-    min_points: int = typer.Option(10, help="isolate: DBSCAN MinPts."),
-    eps_density: Optional[float] = typer.Option(
-        None,
-        "--eps-density",
-        help="isolate: DBSCAN ε from the cloud's density, × the MinPts-th neighbour distance, at most --eps "
-        "(default: the preset's; 2.5 for tabletop, 0 = off).",
-    ),
-    objects: Optional[str] = typer.Option(None, help="isolate: all, largest or N (default: the preset's)."),
-    drop_on_planes: Optional[bool] = typer.Option(
-        None,
-        "--drop-on-planes/--keep-on-planes",
-        help="isolate: keep points on the backdrop's planes out of DBSCAN (default: the preset's; on for tabletop).",
-    ),
-    keep: Optional[str] = typer.Option(None, help="remove: phrases to keep, ';'-separated."),
-    remove: Optional[str] = typer.Option(None, help="remove: phrases to remove, ';'-separated."),
-    encoder: str = typer.Option(
-        "openclip", help="remove: image-text encoder, openclip or test (the synthetic scenes' calibration encoder)."
-    ),
-    encoder_weights: Optional[Path] = typer.Option(
-        None, help="remove: local OpenCLIP weights (default $NERFTWIN_CLIP_WEIGHTS)."
-    ),
-    mesh_resolution: Optional[int] = typer.Option(
-        None, help="meshes: grid samples along each object box's longest side (default: the quality's)."
-    ),
-    mesh_format: str = typer.Option("glb", help="meshes: glb, obj, ply or stl."),
-    texture: Optional[bool] = typer.Option(
-        None, "--texture/--no-texture", help="meshes: bake a texture (default: the preset's)."
-    ),
-    target_faces: Optional[int] = typer.Option(None, help="meshes: decimate to about this many faces."),
-    report: bool = typer.Option(True, "--report/--no-report", help="Write OUT/report.html."),
+    config: RunConfig = RunConfig(),
 ) -> None:
     """Video (or photos, or a posed data set) → frames → poses → field → clouds → objects → meshes → report, in one
     run folder.
@@ -1807,50 +1717,6 @@ def run_command(
     Stages whose inputs and options did not change are skipped (OUT/manifest.json); an interrupted
     run continues where it stopped (training from its last checkpoint).
     """
-    from nerftwin.pipeline.config import RunConfig
-
-    config = RunConfig(
-        preset=preset,
-        quality=quality,
-        num_frames=num_frames,
-        max_size=max_size,
-        drop_misaligned=drop_misaligned,
-        matcher=matcher,
-        mapper=mapper,
-        camera_model=camera_model,
-        max_features=max_features,
-        accept_suspect=accept_suspect,
-        marker_size=marker_size,
-        masks=masks,
-        model=model,
-        train_steps=train_steps,
-        train_seconds=train_seconds,
-        background=background,
-        view_dependent=view_dependent,
-        downscale=downscale,
-        device=device,
-        checkpoint_every=checkpoint_every,
-        drop_missing=drop_missing,
-        seed=seed,
-        lpips_weights=str(lpips_weights) if lpips_weights else None,
-        num_points=num_points,
-        min_accumulation=min_accumulation,
-        objects_step=objects_step,
-        eps=eps,
-        eps_density=eps_density,
-        min_points=min_points,
-        objects=objects,
-        drop_on_planes=drop_on_planes,
-        keep=keep,
-        remove=remove,
-        encoder=encoder,
-        encoder_weights=str(encoder_weights) if encoder_weights else None,
-        mesh_resolution=mesh_resolution,
-        mesh_format=mesh_format,
-        texture=texture,
-        target_faces=target_faces,
-        report=report,
-    )
     result = _run_with_progress(source, output, config, until, from_stage)
     _print_run(result)
 

@@ -37,9 +37,11 @@ class RunConfig:
     """Options of ``nerftwin run``; ``None`` means "the preset's value" (see ``PRESETS``)."""
 
     preset: str = "tabletop"
-    """object (one product), tabletop (green-screen parts), room (furniture removed), endoscope."""
+    """object (one product, textured mesh), tabletop (green-screen parts), room (furniture removed by words),
+    endoscope."""
     quality: str = "standard"
-    """draft, standard or best: the budgets (``QUALITIES``) of the options left at None."""
+    """Budget: draft (500 steps ≤ 150 s, 800 px frames, 300 k points), standard (1300 steps ≤ 300 s) or best (the
+    model's full schedule, no time limit); options given explicitly win."""
     # frames
     num_frames: int = 120
     """Candidate frames spread over a video (the papers use ~120)."""
@@ -74,7 +76,7 @@ class RunConfig:
     """Training background: auto (learned for opaque images of an unbounded scene, else white), white, black, random
     or learned."""
     view_dependent: bool | None = None
-    """train: view-dependent colour (the fast model's spherical harmonics of degree 1). Off for matte
+    """View-dependent colour (the fast model's spherical harmonics of degree 1; None: the preset's). Off for matte
     scenes (the tabletop preset): a view-independent colour cannot fake a surface with a
     semi-transparent slab, which is what a green floor seen from a ring of cameras becomes."""
     downscale: int = 1
@@ -96,34 +98,40 @@ class RunConfig:
     """Rendered opacity a pixel needs to become a point."""
     # objects
     objects_step: str | None = None
-    """isolate (HSV → DBSCAN → recovery), remove (language query) or none."""
+    """isolate (HSV → DBSCAN → recovery), remove (language query) or none (None: the preset's)."""
+    # isolate
     eps: float | None = None
     """DBSCAN radius in world units (None: 0.02 m when metric, else 1.2 % of the scene box diagonal)."""
     min_points: int = 10
     """DBSCAN MinPts."""
     eps_density: float | None = None
-    """isolate: DBSCAN ε from the cloud's density (× the MinPts-th neighbour distance, at most eps); 0 = off."""
+    """DBSCAN ε from the cloud's density (× the MinPts-th neighbour distance, at most eps); 0 = off (None: the
+    preset's, 2.5 for tabletop)."""
     objects: str | None = None
-    """Which clusters are objects: all, largest or N."""
+    """Which clusters are objects: all, largest or N (None: the preset's)."""
     drop_on_planes: bool | None = None
-    """isolate: keep points on the backdrop's planes out of DBSCAN whatever their colour (shadows, the marker)."""
+    """Keep points on the backdrop's planes out of DBSCAN whatever their colour (shadows, the marker) (None: the
+    preset's; on for tabletop)."""
+    # remove
     keep: str | None = None
-    """remove: phrases to keep, separated by ';' (None: the heritage preset)."""
+    """Phrases to keep, separated by ';' (None: the heritage preset)."""
     remove: str | None = None
-    """remove: phrases to remove, separated by ';' (None: the heritage preset)."""
+    """Phrases to remove, separated by ';' (None: the heritage preset)."""
     encoder: str = "openclip"
-    """remove: image-text encoder, openclip (weights from --encoder-weights / $NERFTWIN_CLIP_WEIGHTS) or test."""
+    """Image-text encoder: openclip (weights from --encoder-weights / $NERFTWIN_CLIP_WEIGHTS) or test (the synthetic
+    scenes' calibration encoder)."""
     encoder_weights: str | None = None
-    """remove: local OpenCLIP weights file."""
+    """Local OpenCLIP weights file (default $NERFTWIN_CLIP_WEIGHTS)."""
     # meshes
     mesh_resolution: int | None = None
     """Grid samples along the longest side of each object's box for marching cubes (None: the quality's)."""
     mesh_format: str = "glb"
     """glb, obj, ply or stl."""
     texture: bool | None = None
-    """UV-unwrap and bake a texture (002) instead of vertex colours."""
+    """UV-unwrap and bake a texture (002) instead of vertex colours (None: the preset's)."""
     target_faces: int | None = None
     """Decimate each mesh to about this many faces."""
+    # report
     report: bool = True
     """Write OUT/report.html."""
 

@@ -1,0 +1,81 @@
+"""`nerftwin train` with its defaults, killed with SIGKILL after a few minutes, then `--resume`: how old the checkpoint
+left behind was at the kill, how many steps were lost, and whether the resumed run says from which step; prints JSON.
+
+Goal (issue 28): killed after 3 minutes, the run resumes from a checkpoint at most 2 minutes old
+(``--checkpoint-minutes`` defaults to 2) and says so ("resumed from checkpoint.pt at step N").
+
+Usage: python benchmarks/kill_resume.py [--kill-after 180] [--size 100] [--views 48] [--scene tabletop]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from nerftwin.synthetic import write_synthetic
+from nerftwin.train.checkpoint import load_checkpoint
+
+
+def nerftwin(*args: str) -> list[str]:
+    return [sys.executable, "-m", "nerftwin", *args]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--kill-after", type=float, default=180.0, help="seconds after the start")
+    parser.add_argument("--size", type=int, default=100)
+    parser.add_argument("--views", type=int, default=48)
+    parser.add_argument("--scene", default="tabletop")
+    parser.add_argument("--extra-steps", type=int, default=20, help="steps the resumed run trains")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="nerftwin-kill-") as tmp:
+        data, run = Path(tmp) / "data", Path(tmp) / "run"
+        write_synthetic(args.scene, data, size=args.size, views=args.views)
+        start = time.time()
+        proc = subprocess.Popen(
+            nerftwin("train", str(data), "-o", str(run)),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=os.environ | {"COLUMNS": "120"},
+        )
+        time.sleep(args.kill_after)
+        killed_at = time.time()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        log = [json.loads(line) for line in (run / "train_log.jsonl").read_text().splitlines() if line.strip()]
+        ckpt = load_checkpoint(run)
+        written = (run / "checkpoint.pt").stat().st_mtime
+        last = log[-1]
+        resumed = subprocess.run(
+            nerftwin("train", str(data), "-o", str(run), "--resume", "--max-steps", str(ckpt.step + args.extra_steps)),
+            capture_output=True,
+            text=True,
+            env=os.environ | {"COLUMNS": "200"},
+        )
+        said = " ".join((resumed.stdout + resumed.stderr).split())
+        age = killed_at - written
+        report = {
+            "script": "kill_resume.py",
+            "scene": f"{args.scene} {args.size}² × {args.views} views",
+            "killed_after_s": round(killed_at - start, 1),
+            "checkpoint_step": ckpt.step,
+            "last_logged_step": last["step"],
+            "steps_lost": last["step"] - ckpt.step,
+            "checkpoint_age_at_kill_s": round(age, 1),
+            "resume_exit_code": resumed.returncode,
+            "resume_says_step": f"resumed from checkpoint.pt at step {ckpt.step}" in said,
+            "goal": "checkpoint_age_at_kill_s <= 120 and the resumed run names the step",
+        }
+        report["passed"] = bool(age <= 120 and report["resume_says_step"] and resumed.returncode == 0)
+    print(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
