@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from nerftwin.synthetic import write_synthetic
 from nerftwin.train.checkpoint import load_checkpoint
 
@@ -45,7 +47,15 @@ def main() -> None:
             stderr=subprocess.DEVNULL,
             env=os.environ | {"COLUMNS": "120"},
         )
-        time.sleep(args.kill_after)
+        writes: list[float] = []  # when checkpoint.pt changed, polled every 0.2 s
+        while time.time() - start < args.kill_after:
+            time.sleep(0.2)
+            try:
+                mtime = (run / "checkpoint.pt").stat().st_mtime
+            except OSError:
+                continue
+            if not writes or mtime != writes[-1]:
+                writes.append(mtime)
         killed_at = time.time()
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -70,8 +80,12 @@ def main() -> None:
             "steps_lost": last["step"] - ckpt.step,
             "checkpoint_age_at_kill_s": round(age, 1),
             "resume_exit_code": resumed.returncode,
-            "resume_says_step": f"resumed from checkpoint.pt at step {ckpt.step}" in said,
+            "checkpoint_writes_s": [round(w - start, 1) for w in writes],
+            "longest_gap_between_checkpoints_s": round(max(np.diff([start, *writes, killed_at])), 1),
+            "resume_says_step": f"resumed from checkpoint.pt at step {ckpt.step:,}" in said,
+            "resume_said": [line for line in said.split("  ") if "resumed" in line][:1] or said[-300:],
             "goal": "checkpoint_age_at_kill_s <= 120 and the resumed run names the step",
+            "note": "the first gap runs from the start of the command (imports, data loading) to the first write",
         }
         report["passed"] = bool(age <= 120 and report["resume_says_step"] and resumed.returncode == 0)
     print(json.dumps(report, indent=1))

@@ -29,7 +29,7 @@ class _Settings(_Base):
     """What it is."""
     # optimisation
     rate: float | None = None
-    """Step size (None: automatic)."""
+    """Step size (None: automatic, from ``size``; see ``notes``)."""
     fast: bool = False
     weights: str | None = None
     """A file."""
@@ -54,7 +54,7 @@ def test_docstrings_and_sections_are_read_from_the_source():
     assert field_docs(_Settings) == {
         "size": "Edge in pixels, on two lines.",
         "name": "What it is.",
-        "rate": "Step size (None: automatic).",
+        "rate": "Step size (None: automatic, from ``size``; see ``notes``).",
         "weights": "A file.",
         "keep": "Keep or drop (None: decide).",
     }
@@ -99,7 +99,7 @@ def test_the_command_gets_the_config_of_its_options(tmp_path):
 def test_help_shows_the_docstrings_in_their_sections():
     app, _ = _app()
     text = CliRunner().invoke(app, ["--help"], env={"COLUMNS": "200"}).output
-    assert "Edge in pixels, on two lines." in text and "Step size (None: automatic)." in text
+    assert "Edge in pixels, on two lines." in text and "Step size (None: automatic, from --size; see notes)." in text
     assert text.index("optimisation") < text.index("--rate") < text.index("output") < text.index("--keep")
 
 

@@ -20,6 +20,8 @@ from rich.table import Table
 from nerftwin import __version__
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
+from nerftwin.io.images import parse_hsv
+from nerftwin.isolate.pipeline import IsolateConfig
 from nerftwin.pipeline.config import RunConfig
 from nerftwin.pipeline.stages import STAGES
 
@@ -385,7 +387,7 @@ def masks(
     ),
 ) -> None:
     """HSV image masks: threshold the backdrop colour, invert, dilate; write masks/ and mask_path (003 §3.2.2)."""
-    from nerftwin.capture.hsv_masks import MasksConfig, parse_hsv
+    from nerftwin.capture.hsv_masks import MasksConfig
     from nerftwin.capture.mask_folder import write_masks
 
     lower, upper = parse_hsv(hsv_lower, "--hsv-lower"), parse_hsv(hsv_upper, "--hsv-upper")
@@ -1034,7 +1036,17 @@ def render(
 
 
 # ------------------------------------------------------------------------- isolate (issue 8)
+ISOLATE_FLAGS = {
+    "hsv_lower": Flag(parse=lambda text: parse_hsv(text, "--hsv-lower")),
+    "hsv_upper": Flag(parse=lambda text: parse_hsv(text, "--hsv-upper")),
+    "drop_on_planes": Flag(("--drop-on-planes/--keep-on-planes",)),
+    "drop_shading": Flag(("--drop-shading/--keep-shading",)),
+}
+"""Where `isolate`'s options differ from the plain ``--field-name`` of IsolateConfig."""
+
+
 @app.command()
+@with_config(IsolateConfig, flags=ISOLATE_FLAGS)
 def isolate(
     cloud: Path = typer.Argument(
         ..., help="Coloured point cloud (PLY: nerftwin's export, or any NeRF / photogrammetry export)."
@@ -1048,132 +1060,29 @@ def isolate(
         help="'auto': find the backdrop colour from the H, S, V histograms. Ignored when --hsv-lower/--hsv-upper are "
         "given.",
     ),
-    hsv_lower: Optional[str] = typer.Option(
-        None,
-        "--hsv-lower",
-        help="Lower backdrop bound H,S,V in OpenCV's 8-bit scale (H 0–179, S and V 0–255), e.g. 66,24,141.",
-    ),
-    hsv_upper: Optional[str] = typer.Option(
-        None,
-        "--hsv-upper",
-        help="Upper backdrop bound H,S,V in OpenCV's 8-bit scale, e.g. 101,67,206. H lower > upper wraps (red).",
-    ),
-    eps: float = typer.Option(0.02, "--eps", help="DBSCAN radius ε in the cloud's units (paper: 0.02 m)."),
-    min_points: int = typer.Option(10, "--min-points", help="DBSCAN MinPts, the point itself included (paper: 10)."),
-    eps_density: float = typer.Option(
-        0.0,
-        "--eps-density",
-        help="DBSCAN ε = this × the median distance to the MinPts-th neighbour, at most --eps "
-        "(dense NeRF clouds; e.g. 2.5); 0 = --eps as given.",
-    ),
-    recover: str = typer.Option(
-        "plane",
-        "--recover",
-        help="Recovery: 'plane' (τ rule, never on the backdrop's RANSAC planes), 'radius' (the paper's τ rule), "
-        "'none'.",
-    ),
-    recover_radius: float = typer.Option(
-        0.02, "--recover-radius", help="Recovery radius τ in the cloud's units (paper: 0.02 m)."
-    ),
-    recover_steps: int = typer.Option(
-        1,
-        "--recover-steps",
-        help="Recovery rounds, each growing from the last (1 = the paper; 0 = until nothing is added).",
-    ),
-    objects: str = typer.Option(
-        "all",
-        "--objects",
-        help="'all' clusters above --min-object-points, 'largest' (the paper), or N (the N largest).",
-    ),
-    min_object_points: int = typer.Option(
-        0, "--min-object-points", help="Smallest cluster that is an object; 0 = 5 % of the largest cluster."
-    ),
-    outlier_factor: float = typer.Option(
-        2.0,
-        "--outlier-factor",
-        help="Keep points whose Local Outlier Factor exceeds this out of DBSCAN (lone floaters that would bridge two "
-        "objects); 0 = off.",
-    ),
-    outlier_neighbours: int = typer.Option(10, "--outlier-neighbours", help="k of the Local Outlier Factor."),
-    smooth_neighbours: int = typer.Option(
-        16,
-        "--smooth-neighbours",
-        help="Cluster each point at the mean of its k nearest points off the backdrop planes (noise does not close "
-        "real gaps); 0 = off.",
-    ),
-    voxel: float = typer.Option(
-        0.0,
-        "--voxel",
-        help="Voxel edge for fast, memory-safe DBSCAN; 0 = exact on sparse clouds that fit in memory, else ε/4.",
-    ),
-    plane_threshold: float = typer.Option(
-        0.0, "--plane-threshold", help="RANSAC inlier distance of the backdrop planes; 0 = ε/2."
-    ),
-    max_planes: int = typer.Option(4, "--max-planes", help="Most backdrop planes to fit for --recover plane."),
-    drop_on_planes: bool = typer.Option(
-        False,
-        "--drop-on-planes/--keep-on-planes",
-        help="Keep every point on a backdrop plane out of DBSCAN, whatever its colour (shadows, markers, off-colour "
-        "floor).",
-    ),
-    rejoin: bool = typer.Option(
-        True,
-        "--rejoin/--no-rejoin",
-        help="With --recover plane: recover across backdrop-coloured stripes of any width and join the clusters they "
-        "connect.",
-    ),
-    drop_shading: bool = typer.Option(
-        True,
-        "--drop-shading/--keep-shading",
-        help="Points on a backdrop plane with the backdrop's hue and saturation but another value (shadows, a lit "
-        "corner) are backdrop.",
-    ),
-    seed: int = typer.Option(0, "--seed", help="Random seed (RANSAC)."),
     max_memory: float = typer.Option(
         0.0,
         "--max-memory",
         help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the "
         "available memory).",
     ),
+    config: IsolateConfig = IsolateConfig(),
 ) -> None:
     """Isolate every object of a coloured cloud: HSV backdrop removal → DBSCAN → recovery."""
     from nerftwin.errors import InputError
     from nerftwin.io.ply import read_ply
-    from nerftwin.isolate.colour import parse_hsv_triplet
     from nerftwin.isolate.outputs import write_isolation
-    from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
+    from nerftwin.isolate.pipeline import isolate_objects
 
-    if hsv.strip().lower() != "auto" and (hsv_lower is None or hsv_upper is None):
+    if hsv.strip().lower() != "auto" and (config.hsv_lower is None or config.hsv_upper is None):
         raise InputError(f"--hsv must be 'auto' (or give --hsv-lower and --hsv-upper), got {hsv!r}")
-    config = IsolateConfig(
-        hsv_lower=None if hsv_lower is None else parse_hsv_triplet(hsv_lower),
-        hsv_upper=None if hsv_upper is None else parse_hsv_triplet(hsv_upper),
-        eps=eps,
-        eps_density=eps_density,
-        min_points=min_points,
-        outlier_factor=outlier_factor,
-        outlier_neighbours=outlier_neighbours,
-        smooth_neighbours=smooth_neighbours,
-        voxel=voxel,
-        objects=objects,
-        min_object_points=min_object_points,
-        recover=recover,
-        recover_radius=recover_radius,
-        recover_steps=recover_steps,
-        plane_threshold=plane_threshold,
-        max_planes=max_planes,
-        drop_on_planes=drop_on_planes,
-        rejoin=rejoin,
-        drop_shading=drop_shading,
-        seed=seed,
-    )
     config.validate()
     start = time.perf_counter()
     with _progress() as progress:
         task = progress.add_task("reading the cloud", total=5)
         from nerftwin.resources import ISOLATE_BYTES_PER_POINT, max_points
 
-        points = read_ply(cloud, max_points=max_points(max_memory, ISOLATE_BYTES_PER_POINT), seed=seed)
+        points = read_ply(cloud, max_points=max_points(max_memory, ISOLATE_BYTES_PER_POINT), seed=config.seed)
 
         def on_step(name: str) -> None:
             progress.update(task, advance=1, description=name)

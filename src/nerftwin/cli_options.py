@@ -11,12 +11,13 @@ import ast
 import dataclasses
 import functools
 import inspect
+import re
 import textwrap
 import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Iterable, Optional
 
 import typer
 
@@ -29,11 +30,14 @@ class Flag:
         names: the option's declarations, e.g. ``("--output", "-o")`` or ``("--drop-on-planes/--keep-on-planes",)``.
         help: replaces the docstring.
         path: the field holds a path as a string: the option takes a ``Path`` and passes ``str(path)``.
+        parse: the option takes text and passes ``parse(text)`` (e.g. ``"66,24,141"`` → ``(66, 24, 141)``); it
+            raises ``NerftwinError`` on text it cannot read.
     """
 
     names: tuple[str, ...] = ()
     help: str | None = None
     path: bool = False
+    parse: Callable[[str], Any] | None = None
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -95,6 +99,16 @@ def _option_type(annotation: Any) -> tuple[Any, bool]:
     return annotation, False
 
 
+def _as_help(doc: str, fields: Iterable[str]) -> str:
+    """A field docstring as option help: ````name```` of a field becomes ``--name``, other ````code```` plain."""
+
+    def option(match: re.Match[str]) -> str:
+        word = match.group(1)
+        return f"--{word.replace('_', '-')}" if word in fields else word
+
+    return re.sub(r"``([^`]+)``", option, doc)
+
+
 def config_parameters(
     cls: type, flags: dict[str, Flag] | None = None, exclude: tuple[str, ...] = ()
 ) -> list[inspect.Parameter]:
@@ -120,10 +134,11 @@ def config_parameters(
         kind, optional = _option_type(hints[name])
         if flag.path:
             kind = Path
+        elif flag.parse is not None:
+            kind = str
         annotation = Optional[kind] if optional else kind
-        option = typer.Option(
-            field.default, *flag.names, help=flag.help or docs.get(name, ""), rich_help_panel=sections.get(name)
-        )
+        text = flag.help or _as_help(docs.get(name, ""), fields)
+        option = typer.Option(field.default, *flag.names, help=text, rich_help_panel=sections.get(name))
         parameters.append(
             inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
         )
@@ -136,7 +151,11 @@ def with_config(
     """Decorate a typer command whose parameter ``parameter`` is a ``cls``: the command line gets an option per field
     (after the command's own options; ``exclude`` leaves fields at their defaults), and the command is called with
     ``parameter=cls(**those options)``."""
-    paths = {name for name, flag in (flags or {}).items() if flag.path}
+    converters: dict[str, Callable[[Any], Any]] = {
+        name: str if flag.path else flag.parse  # type: ignore[misc]
+        for name, flag in (flags or {}).items()
+        if flag.path or flag.parse is not None
+    }
 
     def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
         signature = inspect.signature(command)
@@ -152,9 +171,9 @@ def with_config(
         @functools.wraps(command)
         def wrapper(**kwargs: Any) -> Any:
             values = {name: kwargs.pop(name) for name in names}
-            for name in paths:
+            for name, convert in converters.items():
                 if values[name] is not None:
-                    values[name] = str(values[name])
+                    values[name] = convert(values[name])
             return command(**kwargs, **{parameter: cls(**values)})
 
         hints = typing.get_type_hints(command)

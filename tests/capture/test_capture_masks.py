@@ -16,13 +16,12 @@ from nerftwin.capture.hsv_masks import (
     fill_background,
     hsv_in_range,
     image_mask,
-    parse_hsv,
     rgb_to_hsv,
     sample_pixels,
 )
 from nerftwin.capture.mask_folder import write_masks
 from nerftwin.errors import InputError
-from nerftwin.io.images import read_image, read_mask, write_image
+from nerftwin.io.images import parse_hsv, read_image, read_mask, write_image
 from nerftwin.synthetic.scenes import BACKDROP_GREEN
 
 

@@ -99,7 +99,7 @@ def test_isolate_takes_the_papers_thresholds_and_options(cloud_file, tmp_path):
 @pytest.mark.parametrize(
     "extra, message",
     [
-        (["--hsv-lower", "180,24,141", "--hsv-upper", "101,67,206"], "out of range"),
+        (["--hsv-lower", "180,24,141", "--hsv-upper", "101,67,206"], "--hsv-lower: H = 180 is outside 0–179"),
         (["--hsv-lower", "66,24,141"], "both"),
         (["--hsv", "green"], "--hsv must be 'auto'"),
         (["--eps", "0"], "--eps must be positive"),

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from nerftwin.errors import InputError
+from nerftwin.io.images import parse_hsv
 from nerftwin.isolate.colour import (
     HSVRange,
     auto_hsv_range,
@@ -13,7 +14,6 @@ from nerftwin.isolate.colour import (
     hsv_histograms,
     hsv_mask,
     hue_is_concentrated,
-    parse_hsv_triplet,
     peak_extent,
     rgb_to_hsv,
 )
@@ -46,7 +46,7 @@ def test_rgb_to_hsv_takes_float_colours_and_empty():
 
 
 def test_paper_thresholds_are_accepted_exactly_as_written():
-    lower, upper = parse_hsv_triplet("66,24,141"), parse_hsv_triplet(" 101, 67, 206 ")
+    lower, upper = parse_hsv("66,24,141"), parse_hsv(" 101, 67, 206 ")
     assert HSVRange.from_bounds(lower, upper) == PAPER
     assert PAPER.to_json() == {"h": [66, 101], "s": [24, 67], "v": [141, 206], "auto": False}
 
@@ -87,8 +87,8 @@ def test_hue_range_wraps_around():
 
 @pytest.mark.parametrize("text", ["180,0,0", "0,256,0", "0,0,300", "-1,0,0", "1,2", "1,2,3,4", "a,b,c", ""])
 def test_bad_triplets_are_clear_errors(text):
-    with pytest.raises(InputError, match="H,S,V|out of range"):
-        parse_hsv_triplet(text)
+    with pytest.raises(InputError, match="H,S,V|outside"):
+        parse_hsv(text)
 
 
 def test_bad_ranges_are_clear_errors():

@@ -17,10 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.io.images import rgb_to_hsv
+from nerftwin.io.images import check_hsv, rgb_to_hsv
 
 BACKGROUNDS = ("black", "white", "keep")
-HSV_MAX = (179, 255, 255)
 
 
 @dataclass
@@ -71,29 +70,6 @@ class MasksConfig:
             raise InputError(f"auto_fraction must be in (0, 1), got {self.auto_fraction}")
         if not 0 <= self.auto_percentile < 50:
             raise InputError(f"auto_percentile must be in [0, 50), got {self.auto_percentile}")
-
-
-def check_hsv(value: tuple[int, int, int], name: str = "HSV") -> tuple[int, int, int]:
-    """Validate an H,S,V triple on OpenCV's scale and return it as ints."""
-    if len(value) != 3:
-        raise InputError(f"{name} needs three numbers H,S,V, got {value}")
-    triple = tuple(int(v) for v in value)
-    for axis, v, top in zip("HSV", triple, HSV_MAX):
-        if not 0 <= v <= top:
-            raise InputError(f"{name}: {axis} = {v} is outside 0–{top} (OpenCV HSV scale: H 0–179, S and V 0–255)")
-    return triple  # type: ignore[return-value]
-
-
-def parse_hsv(text: str, name: str = "HSV") -> tuple[int, int, int] | None:
-    """Parse ``"H,S,V"`` (OpenCV scale) or ``"auto"`` (returns None)."""
-    if text.strip().lower() == "auto":
-        return None
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    try:
-        values = tuple(int(round(float(p))) for p in parts)
-    except ValueError as exc:
-        raise InputError(f"{name} must be H,S,V numbers (e.g. 66,24,141) or auto, got {text!r}") from exc
-    return check_hsv(values, name)
 
 
 def hsv_in_range(hsv: np.ndarray, lower: tuple[int, int, int], upper: tuple[int, int, int]) -> np.ndarray:

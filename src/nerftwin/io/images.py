@@ -120,6 +120,37 @@ def resize_image(image: np.ndarray, downscale: int) -> np.ndarray:
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
+HSV_MAX = (179, 255, 255)
+"""Largest H, S and V on OpenCV's 8-bit HSV scale (H is degrees / 2)."""
+
+
+def check_hsv(value: tuple[int, int, int], name: str = "HSV") -> tuple[int, int, int]:
+    """Validate an H,S,V triple on OpenCV's scale and return it as ints."""
+    if len(value) != 3:
+        raise InputError(f"{name} needs three numbers H,S,V, got {value}")
+    triple = tuple(int(v) for v in value)
+    for axis, v, top in zip("HSV", triple, HSV_MAX):
+        if not 0 <= v <= top:
+            raise InputError(f"{name}: {axis} = {v} is outside 0–{top} (OpenCV HSV scale: H 0–179, S and V 0–255)")
+    return triple  # type: ignore[return-value]
+
+
+def parse_hsv(text: str, name: str = "HSV") -> tuple[int, int, int] | None:
+    """Parse ``"H,S,V"`` (OpenCV's 8-bit scale, e.g. ``"66,24,141"``; numbers are rounded) or ``"auto"`` (None).
+
+    Raises:
+        InputError: not three numbers, or one out of range (``name`` says which option).
+    """
+    if text.strip().lower() == "auto":
+        return None
+    parts = [p for p in text.replace(" ", "").split(",") if p]
+    try:
+        values = tuple(int(round(float(p))) for p in parts)
+    except ValueError as exc:
+        raise InputError(f"{name} must be H,S,V numbers (e.g. 66,24,141) or auto, got {text!r}") from exc
+    return check_hsv(values, name)
+
+
 def rgb_to_hsv(rgb: np.ndarray) -> np.ndarray:
     """RGB to HSV on OpenCV's 8-bit scale (``cv2.cvtColor``).
 

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from nerftwin.errors import InputError
-from nerftwin.io.images import rgb_to_hsv
+from nerftwin.io.images import HSV_MAX, rgb_to_hsv
 
-H_MAX, SV_MAX = 179, 255
+H_MAX, SV_MAX = HSV_MAX[0], HSV_MAX[1]
 """Largest hue and saturation/value in OpenCV's 8-bit HSV scale."""
 
 
@@ -52,25 +52,6 @@ class HSVRange:
     def to_json(self) -> dict:
         """``{"h": [lo, hi], "s": [lo, hi], "v": [lo, hi], "auto": bool}`` (summary.json's ``hsv``)."""
         return {"h": list(self.h), "s": list(self.s), "v": list(self.v), "auto": self.auto}
-
-
-def parse_hsv_triplet(text: str) -> tuple[int, int, int]:
-    """Parse ``"H,S,V"`` (e.g. ``"66,24,141"``) into three integers, range-checked.
-
-    Raises:
-        InputError: not three comma-separated integers, or one is out of range.
-    """
-    parts = [p.strip() for p in str(text).split(",")]
-    try:
-        values = tuple(int(p) for p in parts)
-    except ValueError:
-        values = ()
-    if len(values) != 3:
-        raise InputError(f"HSV bound {text!r} must be three comma-separated integers H,S,V, e.g. 66,24,141")
-    h, s, v = values
-    if not (0 <= h <= H_MAX and 0 <= s <= SV_MAX and 0 <= v <= SV_MAX):
-        raise InputError(f"HSV bound {text!r} is out of range: H must be 0–179, S and V 0–255 (OpenCV 8-bit scale)")
-    return h, s, v
 
 
 def _as_uint8(rgb: np.ndarray) -> np.ndarray:

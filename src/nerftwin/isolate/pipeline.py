@@ -51,9 +51,10 @@ class IsolateConfig:
     """Settings of ``nerftwin isolate`` (same names as its options and summary.json)."""
 
     hsv_lower: tuple[int, int, int] | None = None
-    """Lower (H, S, V) bound of the backdrop colour in OpenCV's 8-bit scale; None (with hsv_upper None) = auto."""
+    """Lower H,S,V bound of the backdrop colour in OpenCV's 8-bit scale (H 0–179, S and V 0–255), e.g. 66,24,141;
+    None (with hsv_upper None) = found from the histograms."""
     hsv_upper: tuple[int, int, int] | None = None
-    """Upper (H, S, V) bound of the backdrop colour (OpenCV 8-bit scale: H 0–179, S and V 0–255)."""
+    """Upper H,S,V bound of the backdrop colour, e.g. 101,67,206; an H lower than hsv_lower's wraps (red)."""
     eps: float = 0.02
     """DBSCAN neighbourhood radius ε in the cloud's units (the paper: 0.02 m)."""
     min_points: int = 10
