@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -83,7 +84,7 @@ def main() -> None:
             "checkpoint_writes_s": [round(w - start, 1) for w in writes],
             "longest_gap_between_checkpoints_s": round(max(np.diff([start, *writes, killed_at])), 1),
             "resume_says_step": f"resumed from checkpoint.pt at step {ckpt.step:,}" in said,
-            "resume_said": [line for line in said.split("  ") if "resumed" in line][:1] or said[-300:],
+            "resume_said": (re.findall(r"resumed from \S+ at step [\d,]+ \([^)]*\)", said) or [said[-300:]])[0],
             "goal": "checkpoint_age_at_kill_s <= 120 and the resumed run names the step",
             "note": "the first gap runs from the start of the command (imports, data loading) to the first write",
         }

@@ -18,6 +18,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from nerftwin import __version__
+from nerftwin.capture.hsv_masks import MasksConfig
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 from nerftwin.io.images import parse_hsv
@@ -364,38 +365,25 @@ def frames(
     )
 
 
+HSV_FLAGS = {
+    "hsv_lower": Flag(parse=lambda text: parse_hsv(text, "--hsv-lower")),
+    "hsv_upper": Flag(parse=lambda text: parse_hsv(text, "--hsv-upper")),
+}
+"""The backdrop colour's bounds: H,S,V text (or auto) on the command line, a triple or None in the configs."""
+
+
 @app.command()
+@with_config(MasksConfig, flags=HSV_FLAGS)
 def masks(
     data: Path = typer.Argument(..., help="Data folder with transforms.json or images/."),
-    hsv_lower: str = typer.Option(
-        "auto", help="Lower H,S,V of the colour range, OpenCV scale (H 0–179, S and V 0–255), e.g. 66,24,141; or auto."
-    ),
-    hsv_upper: str = typer.Option(
-        "auto", help="Upper H,S,V (inclusive), e.g. 101,67,206; or auto (the dominant hue peak of the images)."
-    ),
-    invert: bool = typer.Option(
-        True,
-        "--invert/--no-invert",
-        help="The range is the backdrop: keep what is outside it (default); --no-invert: the range is the target.",
-    ),
-    dilate: int = typer.Option(2, help="Grow the kept region by PX pixels (square kernel); 0 = off."),
-    background: str = typer.Option(
-        "black", help="Background-filled copies in masked/: black (trains better, 003), white, or keep (none)."
-    ),
-    plot: bool = typer.Option(
-        True, "--plot/--no-plot", help="Draw masks_hsv.png (hue histogram, range, one masked image)."
-    ),
+    config: MasksConfig = MasksConfig(),
 ) -> None:
     """HSV image masks: threshold the backdrop colour, invert, dilate; write masks/ and mask_path (003 §3.2.2)."""
-    from nerftwin.capture.hsv_masks import MasksConfig
     from nerftwin.capture.mask_folder import write_masks
 
-    lower, upper = parse_hsv(hsv_lower, "--hsv-lower"), parse_hsv(hsv_upper, "--hsv-upper")
-    if (lower is None) != (upper is None):
+    if (config.hsv_lower is None) != (config.hsv_upper is None):
         raise typer.BadParameter("give both --hsv-lower and --hsv-upper as H,S,V, or both as auto")
-    config = MasksConfig(
-        hsv_lower=lower, hsv_upper=upper, invert=invert, dilate=dilate, background=background, plot=plot
-    )
+    config.validate()
     with _progress() as progress:
         task = progress.add_task("masking", total=None)
         result = write_masks(
@@ -1037,8 +1025,7 @@ def render(
 
 # ------------------------------------------------------------------------- isolate (issue 8)
 ISOLATE_FLAGS = {
-    "hsv_lower": Flag(parse=lambda text: parse_hsv(text, "--hsv-lower")),
-    "hsv_upper": Flag(parse=lambda text: parse_hsv(text, "--hsv-upper")),
+    **HSV_FLAGS,
     "drop_on_planes": Flag(("--drop-on-planes/--keep-on-planes",)),
     "drop_shading": Flag(("--drop-shading/--keep-shading",)),
 }

@@ -27,27 +27,29 @@ class MasksConfig:
     """Options of ``nerftwin masks``."""
 
     hsv_lower: tuple[int, int, int] | None = None
-    """Lower H,S,V bound of the thresholded colour (OpenCV scale: H 0–179, S/V 0–255); None = auto."""
+    """Lower H,S,V bound of the thresholded colour (OpenCV scale: H 0–179, S/V 0–255), e.g. 66,24,141; None or auto:
+    found from the images (the dominant hue peak)."""
     hsv_upper: tuple[int, int, int] | None = None
-    """Upper H,S,V bound (inclusive); None = auto. Lower H > upper H wraps around red."""
+    """Upper H,S,V bound (inclusive), e.g. 101,67,206; None or auto: found. Lower H > upper H wraps around red."""
     invert: bool = True
     """The range is the backdrop and the mask keeps what is outside it (003); False: the range is the target."""
     dilate: int = 2
     """Grow the kept region by this many pixels (square (2·dilate+1)² max filter, 003's dilation); 0 = off."""
     background: str = "black"
     """Write background-filled copies to DATA/masked/: black (003 trains better on black), white, or keep (none)."""
-    auto_min_saturation: int = 20
-    """auto: pixels with less saturation (0–255) have no reliable hue and are left out of the hue histogram."""
-    auto_fraction: float = 0.05
-    """auto: the hue range extends from the peak until the (smoothed) histogram falls below this fraction of it."""
-    auto_percentile: float = 0.5
-    """auto: S and V bounds are the this-th and (100 − this)-th percentiles of the backdrop-hue pixels."""
-    auto_margin: int = 5
-    """auto: extra units added on each side of the S and V bounds (and of the hue range)."""
-    auto_max_pixels: int = 2_000_000
-    """auto: at most this many pixels (sampled evenly from every image) feed the histogram."""
     plot: bool = True
     """Also draw DATA/masks_hsv.png (hue histogram with the range, and the first image masked)."""
+    # auto
+    auto_min_saturation: int = 20
+    """Pixels with less saturation (0–255) have no reliable hue and are left out of the hue histogram."""
+    auto_fraction: float = 0.05
+    """The hue range extends from the peak until the (smoothed) histogram falls below this fraction of it."""
+    auto_percentile: float = 0.5
+    """S and V bounds are the this-th and (100 − this)-th percentiles of the backdrop-hue pixels."""
+    auto_margin: int = 5
+    """Extra units added on each side of the S and V bounds (and of the hue range)."""
+    auto_max_pixels: int = 2_000_000
+    """At most this many pixels (sampled evenly from every image) feed the histogram."""
 
     def validate(self) -> None:
         """Raise InputError on out-of-range options."""
