@@ -21,6 +21,8 @@ from nerftwin import __version__
 from nerftwin.capture.hsv_masks import MasksConfig
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
+from nerftwin.export.mesh import MeshConfig
+from nerftwin.export.pointcloud import CloudConfig
 from nerftwin.io.images import parse_hsv
 from nerftwin.isolate.pipeline import IsolateConfig
 from nerftwin.pipeline.config import RunConfig
@@ -1269,34 +1271,17 @@ def _field_grid(run: Path, bbox: Optional[str], resolution: int, with_rgb: bool 
 
 
 @export_app.command("cloud")
+@with_config(
+    CloudConfig,
+    flags={"std_per_footprint": Flag(("--std-per-footprint/--std-in-metres",))},
+    exclude=("max_candidates",),
+)
 def export_cloud_command(
     run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
     output: Path = typer.Option(Path("cloud.ply"), "--output", "-o", help="PLY to write."),
-    num_points: int = typer.Option(1_000_000, help="At most this many points."),
-    min_accumulation: float = typer.Option(
-        0.5,
-        help="Keep pixels whose rendered opacity is at least this (0.98 drops painted haze from a well-trained field).",
-    ),
     bbox: Optional[str] = typer.Option(None, help="Crop box xmin,ymin,zmin,xmax,ymax,zmax (world units)."),
     obb: Optional[str] = typer.Option(
         None, help="Oriented crop box cx,cy,cz,roll,pitch,yaw,sx,sy,sz (degrees, full sizes)."
-    ),
-    outliers: str = typer.Option(
-        "std", help="Outlier removal: std (mean + 2 std of neighbour distance), radius or none."
-    ),
-    std_ratio: float = typer.Option(
-        2.0, help="std filter: ratio (nerfstudio's default of 10 keeps nearly everything)."
-    ),
-    std_per_footprint: bool = typer.Option(
-        True,
-        "--std-per-footprint/--std-in-metres",
-        help="std filter: measure neighbour distances in each point's pixel footprint (keeps far, sparsely sampled "
-        "surfaces), or in world units.",
-    ),
-    spread_ratio: float = typer.Option(
-        6.0,
-        help="Drop points whose ray ends over a depth spread (interquartile range, in pixel footprints) above this "
-        "many times the cloud's median: painted haze (0 = keep all).",
     ),
     normals: bool = typer.Option(
         False,
@@ -1316,25 +1301,18 @@ def export_cloud_command(
         help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a "
         "warning (0 = half the available memory).",
     ),
+    config: CloudConfig = CloudConfig(),
 ) -> None:
     """A dense coloured point cloud from rendered median depth, in the world frame of transforms.json."""
+    import dataclasses
+
     from nerftwin.export.fromrun import export_cloud
-    from nerftwin.export.pointcloud import CloudConfig
     from nerftwin.io.ply import write_ply
     from nerftwin.resources import CLOUD_BYTES_PER_CANDIDATE, max_points
     from nerftwin.train.checkpoint import load_checkpoint
 
-    candidates = max_points(max_memory, CLOUD_BYTES_PER_CANDIDATE)
+    config = dataclasses.replace(config, max_candidates=max_points(max_memory, CLOUD_BYTES_PER_CANDIDATE))
     ckpt = load_checkpoint(run)
-    config = CloudConfig(
-        num_points=num_points,
-        min_accumulation=min_accumulation,
-        outliers=outliers,
-        std_ratio=std_ratio,
-        std_per_footprint=std_per_footprint,
-        spread_ratio=spread_ratio,
-        max_candidates=candidates,
-    )
     box = None if bbox is None else _box_option(bbox, ckpt.frame.scene_box_world)
     oriented = None if obb is None else parse_floats(obb, 9, "--obb")
     with _progress() as progress:
@@ -1379,62 +1357,37 @@ def export_grid_command(
     )
 
 
+def _threshold(text: str) -> float | None:
+    """``--threshold``: a density, or auto (None)."""
+    from nerftwin.errors import InputError
+
+    try:
+        return None if text.strip().lower() == "auto" else float(text)
+    except ValueError:
+        raise InputError(f"--threshold must be auto or a number, got {text!r}") from None
+
+
 @export_app.command("mesh")
+@with_config(MeshConfig, flags={"threshold": Flag(parse=_threshold)})
 def export_mesh_command(
     run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
     output: Path = typer.Option(Path("mesh.glb"), "--output", "-o", help="Mesh to write: .glb, .obj, .ply or .stl."),
-    resolution: int = typer.Option(256, help="Grid samples along the longest box side."),
-    threshold: str = typer.Option(
-        "auto", help="Iso-level of the density (world units), or auto (Otsu on log density)."
-    ),
     bbox: Optional[str] = typer.Option(
         None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."
     ),
-    texture: bool = typer.Option(
-        False, "--texture/--no-texture", help="UV-unwrap (xatlas) and bake a texture from the field."
-    ),
-    texture_size: int = typer.Option(1024, help="Texture width and height in pixels."),
-    target_faces: Optional[int] = typer.Option(None, help="Decimate to about this many faces (quadric error)."),
-    largest_component: bool = typer.Option(False, "--largest-component", help="Keep only the largest connected piece."),
-    seen_only: bool = typer.Option(
-        False,
-        "--seen-only",
-        help="Keep only faces the training cameras see (drops surfaces hidden inside and behind objects; the mesh is "
-        "open there).",
-    ),
-    method: str = typer.Option(
-        "marching-cubes", help="marching-cubes (on the density) or poisson (on the exported cloud; needs Open3D)."
-    ),
-    poisson_depth: int = typer.Option(9, help="Poisson: octree depth."),
-    poisson_trim: float = typer.Option(0.05, help="Poisson: drop vertices in this lowest quantile of sample density."),
+    config: MeshConfig = MeshConfig(),
 ) -> None:
     """Marching cubes on the field's density (or Poisson on its cloud), coloured or textured by the field: a
     CAD-ready mesh."""
     from nerftwin.errors import InputError
     from nerftwin.export.fromrun import export_mesh, field_colour, mesh_face_filter
-    from nerftwin.export.mesh import MESH_SUFFIXES, MeshConfig, mesh_from_grid, write_mesh
+    from nerftwin.export.mesh import MESH_SUFFIXES, mesh_from_grid, write_mesh
 
     if output.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(
             f"mesh format {output.suffix or '(none)'} is not supported; use one of {', '.join(MESH_SUFFIXES)}"
         )
-    try:
-        level = None if threshold == "auto" else float(threshold)
-    except ValueError:
-        raise InputError(f"--threshold must be auto or a number, got {threshold!r}") from None
-    config = MeshConfig(
-        resolution=resolution,
-        threshold=level,
-        largest_component=largest_component,
-        seen_only=seen_only,
-        target_faces=target_faces,
-        texture=texture,
-        texture_size=texture_size,
-        method=method,
-        poisson_depth=poisson_depth,
-        poisson_trim=poisson_trim,
-    )
-    if method == "poisson":
+    if config.method == "poisson":
         from nerftwin.train.checkpoint import load_checkpoint
 
         ckpt = load_checkpoint(run)
@@ -1442,12 +1395,12 @@ def export_mesh_command(
             mesh, _ = export_mesh(ckpt, config, _box_option(bbox, ckpt.frame.scene_box_world))
         at = "Poisson"
     else:
-        ckpt, grid = _field_grid(run, bbox, resolution)
-        with out.status("meshing" + (" and finding the faces the cameras see" if seen_only else "")):
+        ckpt, grid = _field_grid(run, bbox, config.resolution)
+        with out.status("meshing" + (" and finding the faces the cameras see" if config.seen_only else "")):
             mesh, used = mesh_from_grid(
                 grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config)
             )
-        at = f"density {used:.4g}{' (auto)' if level is None else ''}"
+        at = f"density {used:.4g}{' (auto)' if config.threshold is None else ''}"
     write_mesh(output, mesh)
     import trimesh
 

@@ -31,7 +31,7 @@ class MeshConfig:
     resolution: int = 256
     """Grid samples along the longest side of the box."""
     threshold: float | None = None
-    """Iso-level of the density; None = automatic (``auto_threshold``: Otsu on log(1 + density))."""
+    """Iso-level of the density (world units); None or auto: Otsu on log(1 + density) (``auto_threshold``)."""
     largest_component: bool = False
     """Keep only the largest connected piece (drops islands and floaters)."""
     seen_only: bool = False
