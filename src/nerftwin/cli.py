@@ -27,6 +27,7 @@ from nerftwin.io.images import parse_hsv
 from nerftwin.isolate.pipeline import IsolateConfig
 from nerftwin.pipeline.config import RunConfig
 from nerftwin.pipeline.stages import STAGES
+from nerftwin.train.config import TrainConfig
 
 DROP_MISSING_HELP = "Leave out frames whose image file is missing (listed) instead of failing."
 
@@ -378,7 +379,7 @@ HSV_FLAGS = {
 @with_config(MasksConfig, flags=HSV_FLAGS)
 def masks(
     data: Path = typer.Argument(..., help="Data folder with transforms.json or images/."),
-    config: MasksConfig = MasksConfig(),
+    config: MasksConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """HSV image masks: threshold the backdrop colour, invert, dilate; write masks/ and mask_path (003 §3.2.2)."""
     from nerftwin.capture.mask_folder import write_masks
@@ -655,59 +656,24 @@ def _model_options(options: list[str]) -> dict[str, str]:
     return parsed
 
 
+TRAIN_FLAGS = {
+    "model": Flag(default="fast"),
+    "background": Flag(default="auto"),
+    "scene_box": Flag(("--scene-box",), parse=lambda text: tuple(parse_floats(text, 6, "--scene-box"))),
+}
+"""Where `train`'s options differ from TrainConfig: the fast model and the automatic background by default."""
+
+
 @app.command()
+@with_config(TrainConfig, flags=TRAIN_FLAGS)
 def train(
     data: Path = typer.Argument(..., help="Data folder or transforms file (nerfstudio, Blender, LLFF)."),
     output: Path = typer.Option(
         ..., "--output", "-o", help="Run folder: checkpoint.pt, config.json, train_log.jsonl, curves.png."
     ),
     drop_missing: bool = typer.Option(False, "--drop-missing", help=DROP_MISSING_HELP),
-    model: str = typer.Option(
-        "fast", help="Model kind: fast (voxel grids, minutes on a CPU) or vanilla (reference NeRF)."
-    ),
-    max_steps: Optional[int] = typer.Option(
-        None, help="Stop after this many steps (default: fast 5000, vanilla 50000)."
-    ),
-    max_seconds: float = typer.Option(0.0, help="Also stop after this many seconds of training (0: no limit)."),
-    device: str = typer.Option("auto", help="auto, cpu or cuda."),
-    seed: int = typer.Option(0, help="Seed of weights, ray batches and sample jitter."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in OUTPUT from its last checkpoint."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Start again even if OUTPUT holds a checkpoint."),
-    batch_size: Optional[int] = typer.Option(
-        None, help="Rays per step, drawn across all training images (default: fast 4096, vanilla 1024)."
-    ),
-    lr: float = typer.Option(5e-4, help="Initial Adam learning rate (decays ×0.1 over --lr-decay-steps)."),
-    lr_decay_steps: Optional[int] = typer.Option(
-        None, help="Steps over which the learning rate falls by 10× (default: fast 10000, vanilla 250000)."
-    ),
-    background: str = typer.Option(
-        "auto",
-        help="white, black, random (needs alpha or masks), learned, or auto: learned for opaque images of an unbounded "
-        "(contracted) scene, white otherwise (a learned colour in a box takes the floor colour of a green screen and "
-        "leaves the floor transparent).",
-    ),
-    mask_mode: str = typer.Option(
-        "loss", help="Masks: loss (train on mask pixels only), alpha (mask as alpha), ignore."
-    ),
-    contraction: str = typer.Option("auto", help="Scene contraction: auto, none, l2 or linf."),
-    downscale: int = typer.Option(1, help="Shrink training images by this whole factor."),
-    precrop_steps: Optional[int] = typer.Option(
-        None,
-        help="Draw rays from the images' central crop for the first N steps "
-        "(NeRF's warm-up; default: fast 0, vanilla 500).",
-    ),
-    precrop_fraction: float = typer.Option(0.5, help="Side of that central crop as a fraction of the image."),
-    near_plane: float = typer.Option(
-        0.05, help="Closest sample distance in the normalised frame (scene box half-size = 1)."
-    ),
-    far_plane: float = typer.Option(
-        1000.0, help="Farthest sample distance for unbounded (contracted) scenes, normalised frame."
-    ),
-    checkpoint_every: int = typer.Option(1000, help="Write a checkpoint every N steps."),
-    checkpoint_minutes: float = typer.Option(
-        2.0, help="Also write one after this many minutes of training since the last (0: by steps only)."
-    ),
-    log_every: int = typer.Option(10, help="Log a line to train_log.jsonl every N steps."),
     model_option: list[str] = typer.Option(
         [], "--model-option", help="Model setting KEY=VALUE (repeatable), e.g. n_layers=4, width=128, n_coarse=32."
     ),
@@ -758,52 +724,10 @@ def train(
     view_side: int = typer.Option(
         128, "--view-side", help="--view: longest side of the live render in pixels (small keeps training fast)."
     ),
-    scene_box: Optional[str] = typer.Option(
-        None,
-        "--scene-box",
-        help="World box min_x,min_y,min_z,max_x,max_y,max_z the grid covers; default: found from "
-        "the data (its scene_box, sparse points, a visual hull and a short coarse pass; NDC for forward-facing LLFF "
-        "captures), printed and kept in config.json.",
-    ),
-    max_memory: float = typer.Option(
-        0.0,
-        "--max-memory",
-        help="Memory limit in GB: the grid takes at most a quarter of it (0: a 1 GB grid). "
-        "The grid's resolution otherwise follows the pixel footprint.",
-    ),
+    config: TrainConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several
     GPUs; --view to watch it live)."""
-    from nerftwin.field.registry import train_defaults
-    from nerftwin.train.trainer import TrainConfig
-
-    chosen = {
-        "max_steps": max_steps,
-        "batch_size": batch_size,
-        "lr_decay_steps": lr_decay_steps,
-        "precrop_steps": precrop_steps,
-    }
-    defaults = {**train_defaults(model), **{k: v for k, v in chosen.items() if v is not None}}
-    config = TrainConfig(
-        model=model,
-        max_seconds=max_seconds,
-        lr=lr,
-        seed=seed,
-        device=device,
-        background=background,
-        mask_mode=mask_mode,
-        contraction=contraction,
-        downscale=downscale,
-        checkpoint_every=checkpoint_every,
-        checkpoint_minutes=checkpoint_minutes,
-        log_every=log_every,
-        precrop_fraction=precrop_fraction,
-        near_plane=near_plane,
-        far_plane=far_plane,
-        scene_box=tuple(parse_floats(scene_box, 6, "--scene-box")) if scene_box else None,
-        max_memory=max_memory,
-        **defaults,
-    )
     live = None
     if view:  # issue 12: fail before training when viser is missing or the settings are wrong
         from nerftwin.viewer.live import LiveViewConfig
@@ -823,18 +747,18 @@ def train(
         drop_missing,
     )
     language_encoder = (
-        _language_encoder(encoder, encoder_weights, encoder_arch, device) if language else None
+        _language_encoder(encoder, encoder_weights, encoder_arch, config.device) if language else None
     )  # issue 9: fail before training
     from nerftwin.train import distributed
 
     if ddp and not distributed.launched_by_torchrun():  # scale out (issue 14): start the ranks here
-        nproc = nproc_per_node or distributed.default_nproc(device)
-        distributed.spawn(nproc, _train_process, args, device=device)
+        nproc = nproc_per_node or distributed.default_nproc(config.device)
+        distributed.spawn(nproc, _train_process, args, device=config.device)
         out.print(f"trained with {nproc} processes; run in {output}")
     else:
         _train_process(*args)
     if language_encoder is not None:
-        _train_language(data, output, language_encoder, encoder, language_steps, device, drop_missing)
+        _train_language(data, output, language_encoder, encoder, language_steps, config.device, drop_missing)
 
 
 def _train_process(
@@ -1055,7 +979,7 @@ def isolate(
         help="Memory limit in GB; a larger cloud is randomly downsampled to fit, with a warning (0 = half the "
         "available memory).",
     ),
-    config: IsolateConfig = IsolateConfig(),
+    config: IsolateConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Isolate every object of a coloured cloud: HSV backdrop removal → DBSCAN → recovery."""
     from nerftwin.errors import InputError
@@ -1301,7 +1225,7 @@ def export_cloud_command(
         help="Memory limit in GB for the back-projected points; beyond it each view is thinned at random, with a "
         "warning (0 = half the available memory).",
     ),
-    config: CloudConfig = CloudConfig(),
+    config: CloudConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """A dense coloured point cloud from rendered median depth, in the world frame of transforms.json."""
     import dataclasses
@@ -1375,7 +1299,7 @@ def export_mesh_command(
     bbox: Optional[str] = typer.Option(
         None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."
     ),
-    config: MeshConfig = MeshConfig(),
+    config: MeshConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Marching cubes on the field's density (or Poisson on its cloud), coloured or textured by the field: a
     CAD-ready mesh."""
@@ -1558,7 +1482,7 @@ def run_command(
     from_stage: Optional[str] = typer.Option(
         None, "--from", help=f"Rerun from this stage on, even where complete ({', '.join(STAGES)})."
     ),
-    config: RunConfig = RunConfig(),
+    config: RunConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Video (or photos, or a posed data set) → frames → poses → field → clouds → objects → meshes → report, in one
     run folder.

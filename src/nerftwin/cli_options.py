@@ -21,6 +21,8 @@ from typing import Any, Callable, Iterable, Optional
 
 import typer
 
+_UNSET = object()
+
 
 @dataclass(frozen=True)
 class Flag:
@@ -32,12 +34,14 @@ class Flag:
         path: the field holds a path as a string: the option takes a ``Path`` and passes ``str(path)``.
         parse: the option takes text and passes ``parse(text)`` (e.g. ``"66,24,141"`` → ``(66, 24, 141)``); it
             raises ``NerftwinError`` on text it cannot read.
+        default: the command line's default where it is not the dataclass's (the Python API keeps its own).
     """
 
     names: tuple[str, ...] = ()
     help: str | None = None
     path: bool = False
     parse: Callable[[str], Any] | None = None
+    default: Any = _UNSET
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -138,7 +142,8 @@ def config_parameters(
             kind = str
         annotation = Optional[kind] if optional else kind
         text = flag.help or _as_help(docs.get(name, ""), fields)
-        option = typer.Option(field.default, *flag.names, help=text, rich_help_panel=sections.get(name))
+        default = field.default if flag.default is _UNSET else flag.default
+        option = typer.Option(default, *flag.names, help=text, rich_help_panel=sections.get(name))
         parameters.append(
             inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
         )

@@ -221,15 +221,12 @@ def _masks(ctx: RunContext) -> StageResult:
 
 # ------------------------------------------------------------------------------------------- train
 def _train_config(ctx: RunContext):  # noqa: ANN202
-    from nerftwin.field.registry import train_defaults
-    from nerftwin.train.trainer import TrainConfig
+    from nerftwin.train.config import TrainConfig
 
     c = ctx.config
-    defaults = train_defaults(c.model)
-    if c.train_steps:  # 0: the model's default
-        defaults["max_steps"] = c.train_steps
     return TrainConfig(
         model=c.model,
+        max_steps=c.train_steps or None,  # 0: the model's default
         max_seconds=c.train_seconds,
         seed=c.seed,
         device=c.device,
@@ -237,7 +234,6 @@ def _train_config(ctx: RunContext):  # noqa: ANN202
         mask_mode="loss" if c.masks else "ignore",
         downscale=c.downscale,
         checkpoint_every=c.checkpoint_every,
-        **defaults,
     )
 
 

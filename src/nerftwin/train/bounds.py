@@ -274,8 +274,9 @@ def coarse_pass_box(
     the evidence: fog the images never see through (behind a floor, outside every view) stays out.
     """
     from nerftwin.field.fast import FastConfig, FastModel
+    from nerftwin.train.config import DEFAULT_LR
     from nerftwin.train.rays import build_ray_pool
-    from nerftwin.train.step import DEFAULT_LR, border_colour, train_step
+    from nerftwin.train.step import border_colour, train_step
 
     region = np.asarray(region, dtype=np.float64)
     frame = make_frame(dataset.cameras.c2w, region, None, "none")

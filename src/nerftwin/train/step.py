@@ -6,12 +6,12 @@ import torch
 
 from nerftwin.render.frame import SceneFrame
 from nerftwin.render.volume import background_colours
+from nerftwin.train.config import DEFAULT_LR
 from nerftwin.train.distributed import SINGLE, DistContext
 from nerftwin.train.losses import radiance_loss
 from nerftwin.train.rays import RayPool
 
-DEFAULT_LR = 5e-4
-"""The optimiser's base learning rate (``TrainConfig.lr``)."""
+__all__ = ["DEFAULT_LR", "border_colour", "train_step"]
 
 
 def border_colour(pool: RayPool) -> torch.Tensor:
