@@ -537,7 +537,7 @@ def poses(
             task = progress.add_task("structure from motion", total=None)
 
             def on_step(step: str) -> None:
-                progress.update(task, description=steps.get(step, step), completed=0, total=None)
+                progress.reset(task, description=steps.get(step, step), total=None)  # the next step's own pace
 
             def on_registered(n: int) -> None:
                 progress.update(
@@ -548,7 +548,13 @@ def poses(
                 )
 
             report = pose_with_sfm(
-                data, config, on_step=on_step, on_registered=on_registered, verify=verify, accept_suspect=accept_suspect
+                data,
+                config,
+                on_step=on_step,
+                on_registered=on_registered,
+                verify=verify,
+                accept_suspect=accept_suspect,
+                on_progress=lambda done, total: progress.update(task, completed=done, total=total),
             )
             progress.update(task, description="structure from motion done", total=1, completed=1)
     for warning in report.warnings:
@@ -1518,12 +1524,17 @@ def _run_with_progress(
     with progress:
         overall = progress.add_task("stages", total=None, time_left=False)
         current = progress.add_task("", total=None)
+        shown = {"done": 0, "total": None}  # the running stage's last progress, to tell a new phase
 
         def on_stage(name: str, index: int, total: int) -> None:
             progress.update(overall, completed=index, total=total, description=f"stage {index + 1}/{total}: {name}")
             progress.reset(current, total=None, description=name)
+            shown.update(done=0, total=None)
 
         def on_progress(done, total, text: str) -> None:  # noqa: ANN001
+            if (done or 0) < shown["done"] or total != shown["total"]:  # a new phase: time left from its own pace
+                progress.reset(current, total=total)
+            shown.update(done=done or 0, total=total)
             progress.update(current, completed=done or 0, total=total, description=_escape(text))
 
         def on_done(report) -> None:  # noqa: ANN001

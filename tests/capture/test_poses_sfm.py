@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 from nerftwin.capture.pose_folder import NOT_REGISTERED, pose_from_model, pose_with_sfm
 from nerftwin.capture.pose_math import pose_errors, transform_points
 from nerftwin.capture.sfm import SfmConfig
+from nerftwin.capture.sfm_progress import sequential_pair_count
 from nerftwin.io.colmap import read_colmap_model
 from nerftwin.io.images import write_image
 from nerftwin.io.ply import read_ply
@@ -22,6 +23,8 @@ from nerftwin.synthetic import write_synthetic
 
 pytestmark = pytest.mark.slow
 VIEWS, SIZE, MARKER = 32, 160, 0.08
+PROGRESS: list[tuple[int, int]] = []
+"""(done, total) of the capture fixture's extraction and matching, as pose_with_sfm reported them."""
 
 
 def cli(*args):
@@ -65,8 +68,18 @@ def capture(tmp_path_factory):
         },
     )
     (data / "frames.json").write_text(json.dumps({"source": "video.mp4", "frames": frames}))
-    report = pose_with_sfm(data, SfmConfig(max_features=2048))
+    report = pose_with_sfm(data, SfmConfig(max_features=2048), on_progress=lambda *event: PROGRESS.append(event))
     return truth, data, report
+
+
+def test_extraction_and_matching_report_their_progress(capture):
+    n = VIEWS + 1  # the dropped frame is not posed; the noise frame is
+    pairs = sequential_pair_count(n, SfmConfig().overlap)
+    extraction = [done for done, total in PROGRESS if total == n]
+    matching = [done for done, total in PROGRESS if total == pairs]
+    assert extraction and extraction == sorted(extraction) and extraction[-1] == n
+    assert matching and matching == sorted(matching) and matching[-1] >= 0.5 * pairs
+    assert len(extraction) + len(matching) == len(PROGRESS)
 
 
 def errors_against_truth(truth, data):

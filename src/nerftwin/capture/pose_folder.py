@@ -359,6 +359,7 @@ def pose_with_sfm(
     on_registered: Callable[[int], None] | None = None,
     verify: VerifyConfig | None = None,
     accept_suspect: bool = False,
+    on_progress: Callable[[int, int], None] | None = None,
 ) -> PoseReport:
     """Run COLMAP on ``DATA/images``, verify the model and write the posed data set (see the module docstring).
 
@@ -370,6 +371,7 @@ def pose_with_sfm(
     Args:
         verify: the verification's thresholds (default ``VerifyConfig()``).
         accept_suspect: write a model that does not verify, with verdict ``suspect``.
+        on_progress: (done, total) of the running extraction or matching (``run_sfm``).
 
     Raises:
         PoseVerificationError: no attempt's model verified and ``accept_suspect`` is off; the message
@@ -390,7 +392,14 @@ def pose_with_sfm(
     try:
         names = [Path(f).name for f in files]
         result = run_sfm(
-            data / "images", names, work, config, is_video=is_video, on_step=on_step, on_registered=on_registered
+            data / "images",
+            names,
+            work,
+            config,
+            is_video=is_video,
+            on_step=on_step,
+            on_registered=on_registered,
+            on_progress=on_progress,
         )
         model = read_colmap_model(result.model_path)
         verification = verify_model(data, model, files, is_video, verify, database=result.database_path)

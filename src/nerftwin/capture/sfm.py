@@ -19,6 +19,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from nerftwin.capture.sfm_progress import counting_rows, sequential_pair_count
 from nerftwin.capture.verify import TwoViewPairs
 from nerftwin.device import colmap_device
 from nerftwin.errors import InputError, PoseError
@@ -209,6 +210,7 @@ def run_sfm(
     is_video: bool = False,
     on_step: Callable[[str], None] | None = None,
     on_registered: Callable[[int], None] | None = None,
+    on_progress: Callable[[int, int], None] | None = None,
 ) -> SfmResult:
     """Run feature extraction, matching and mapping (``config.mapper``); return the largest model.
 
@@ -219,6 +221,8 @@ def run_sfm(
         is_video: the images are a video's frames (``matcher="auto"`` then matches sequentially).
         on_step: called with "extract", "match", "map" as each step starts.
         on_registered: called with the number of images registered so far while mapping.
+        on_progress: called about twice a second with (done, total) of the running extraction (images) or
+            matching (image pairs; a sequential matcher's total leaves out loop-detection pairs).
 
     Raises:
         PoseError: the images are (nearly) textureless, nothing could be reconstructed, or fewer
@@ -249,15 +253,16 @@ def run_sfm(
         extraction.max_image_size = config.max_image_size
         extraction.num_threads = config.num_threads
         extraction.use_gpu = device_name == "cuda"
-        pycolmap.extract_features(
-            str(database),
-            str(image_dir),
-            image_names=list(image_names),
-            camera_mode=pycolmap.CameraMode.SINGLE,
-            reader_options=reader,
-            extraction_options=extraction,
-            device=device,
-        )
+        with counting_rows(database, "keypoints", len(image_names), on_progress):
+            pycolmap.extract_features(
+                str(database),
+                str(image_dir),
+                image_names=list(image_names),
+                camera_mode=pycolmap.CameraMode.SINGLE,
+                reader_options=reader,
+                extraction_options=extraction,
+                device=device,
+            )
         with pycolmap.Database.open(str(database)) as db:
             counts = {im.name: db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()}
         skipped = [n for n in image_names if n not in counts]
@@ -290,17 +295,21 @@ def run_sfm(
                 pairing.loop_detection_period = config.loop_detection_period
                 pairing.loop_detection_num_images = config.loop_detection_num_images
                 pairing.loop_detection_num_checks = min(64, config.vocab_words)
-            pycolmap.match_sequential(
-                str(database),
-                matching_options=matching,
-                pairing_options=pairing,
-                verification_options=verification,
-                device=device,
-            )
+            pairs = sequential_pair_count(len(image_names), config.overlap)
+            with counting_rows(database, "two_view_geometries", pairs, on_progress):
+                pycolmap.match_sequential(
+                    str(database),
+                    matching_options=matching,
+                    pairing_options=pairing,
+                    verification_options=verification,
+                    device=device,
+                )
         else:
-            pycolmap.match_exhaustive(
-                str(database), matching_options=matching, verification_options=verification, device=device
-            )
+            pairs = len(image_names) * (len(image_names) - 1) // 2
+            with counting_rows(database, "two_view_geometries", pairs, on_progress):
+                pycolmap.match_exhaustive(
+                    str(database), matching_options=matching, verification_options=verification, device=device
+                )
         timings["match"] = time.perf_counter() - start
 
     if on_step:

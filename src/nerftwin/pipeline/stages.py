@@ -128,15 +128,22 @@ def _poses(ctx: RunContext) -> StageResult:
     }
     verify = VerifyConfig(bounded=c.preset in VERIFY_BOUNDED, seed=c.seed)
     n_images = len(list_frames(ctx.out)[0])
+    running = {"step": ""}
+
+    def on_step(step: str) -> None:
+        running["step"] = steps.get(step, step)
+        ctx.progress(None, None, running["step"])
+
     report = pose_with_sfm(
         ctx.out,
         config,
-        on_step=lambda step: ctx.progress(None, None, steps.get(step, step)),
+        on_step=on_step,
         on_registered=lambda n: ctx.progress(
             min(n, n_images), n_images, f"incremental mapping ({n} of {n_images} images registered)"
         ),
         verify=verify,
         accept_suspect=c.accept_suspect,
+        on_progress=lambda done, total: ctx.progress(done, total, running["step"]),
     )
     for warning in report.warnings:
         ctx.warn(warning)
