@@ -34,6 +34,7 @@ from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear, grid_shape, t
 from nerftwin.render import packed
 from nerftwin.render.contraction import contract
 from nerftwin.render.model import RadianceModel
+from nerftwin.render.samplers import ray_aabb
 
 SEGMENT = 4
 """Samples per segment of the two-level march (a segment is skipped when its neighbourhood is empty)."""
@@ -437,11 +438,9 @@ class FastModel(RadianceModel):
         device = origins.device
         if grid.contraction == "none":
             box = grid.occupied_box
-            inv = 1.0 / torch.where(directions.abs() < 1e-12, torch.full_like(directions, 1e-12), directions)
-            t0 = (box[0] - origins) * inv
-            t1 = (box[1] - origins) * inv
-            lo = torch.maximum(near, torch.minimum(t0, t1).amax(dim=1))
-            hi = torch.minimum(far, torch.maximum(t0, t1).amin(dim=1))
+            t_enter, t_exit = ray_aabb(origins, directions, box[0], box[1])  # t_enter ≥ 0; near is too
+            lo = torch.maximum(near, t_enter)
+            hi = torch.minimum(far, t_exit)
             if perturb:
                 jitter = torch.rand(len(origins), generator=generator, device=device)
             else:
