@@ -45,3 +45,38 @@ def test_rows_are_counted_while_they_are_written(tmp_path):
     with counting_rows(database, "keypoints", 10, None):
         calls.append("ran")
     assert calls == ["ran"]
+
+
+STRESS = """
+import sys
+from pathlib import Path
+import pycolmap
+from nerftwin.capture.sfm_progress import count_rows, counting_rows
+images, db = Path(sys.argv[1]), Path(sys.argv[2])
+names = sorted(p.name for p in images.iterdir())
+with counting_rows(db, "keypoints", len(names), lambda done, total: None, every=0.002):
+    pycolmap.extract_features(str(db), str(images), image_names=names, camera_mode=pycolmap.CameraMode.SINGLE)
+with counting_rows(db, "two_view_geometries", 1, lambda done, total: None, every=0.002):
+    pycolmap.match_exhaustive(str(db))
+print(count_rows(db, "keypoints"), len(names))
+"""
+
+
+def test_counting_never_makes_colmap_fail_a_write(tmp_path):
+    """Counted every 2 ms, COLMAP still writes every image: a reader that took SQLite's shared lock made its
+    commits fail (a missing image, or COLMAP aborting with the database busy)."""
+    import subprocess
+    import sys
+
+    from nerftwin.synthetic import write_synthetic
+
+    write_synthetic("tabletop", tmp_path / "data", size=64, views=60, texture=True, supersample=1)
+    done = subprocess.run(
+        [sys.executable, "-c", STRESS, str(tmp_path / "data" / "images"), str(tmp_path / "database.db")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows, images = map(int, done.stdout.split())
+    assert rows == images == 60

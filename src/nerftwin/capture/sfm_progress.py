@@ -14,9 +14,14 @@ from typing import Callable, Iterator
 
 
 def count_rows(database: Path, table: str) -> int | None:
-    """Rows of ``table`` in the SQLite file ``database`` (read-only), or None while it cannot be read."""
+    """Rows of ``table`` in the SQLite file ``database``, or None while it cannot be read.
+
+    The file is opened immutable: no lock is taken, so COLMAP writing it is never kept waiting (a shared lock held
+    while it commits makes its write fail); a count read mid-write may be off, or fail (None).
+    """
     try:
-        with contextlib.closing(sqlite3.connect(f"file:{database}?mode=ro", uri=True, timeout=0.2)) as con:
+        uri = f"file:{database}?mode=ro&immutable=1"
+        with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=0)) as con:
             return int(con.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0])
     except sqlite3.Error:
         return None
@@ -43,17 +48,24 @@ def counting_rows(
     every: float = 0.5,
 ) -> Iterator[None]:
     """While the block runs, call ``on_progress(done, total)`` every ``every`` seconds with the rows of ``table``
-    so far (at most ``total``); nothing when ``on_progress`` is None."""
+    so far (at most ``total``, never fewer than shown before), and once after it; nothing when ``on_progress`` is
+    None."""
     if on_progress is None:
         yield
         return
     stop = threading.Event()
 
+    shown = [0]
+
+    def report() -> None:
+        done = count_rows(database, table)
+        if done is not None and done >= shown[0]:  # a count read mid-write can fall back: never show that
+            shown[0] = min(done, total)
+            on_progress(shown[0], total)
+
     def poll() -> None:
         while not stop.wait(every):
-            done = count_rows(database, table)
-            if done is not None:
-                on_progress(min(done, total), total)
+            report()
 
     thread = threading.Thread(target=poll, name=f"colmap-{table}-progress", daemon=True)
     thread.start()
@@ -62,6 +74,4 @@ def counting_rows(
     finally:
         stop.set()
         thread.join()
-    done = count_rows(database, table)
-    if done is not None:
-        on_progress(min(done, total), total)
+    report()
