@@ -1,7 +1,8 @@
 """``nerftwin run``: chain the stages in one run folder, skipping those already complete.
 
-A stage's key hashes its options, the keys of the stages it depends on and the content of any
-outside file it reads (the user's input); ``manifest.json`` records each stage's key when it starts
+A stage's key hashes the settings it builds (``Stage.settings``: the configs its function works from), the keys
+of the stages it depends on and the content of any outside file it reads (the user's input); ``manifest.json``
+records each stage's key when it starts
 and when it finishes. A rerun skips stages finished under the same key whose outputs are present,
 continues an interrupted training from its checkpoint, and reruns the rest.
 """
@@ -17,7 +18,7 @@ from typing import Any, Callable
 from nerftwin.errors import InputError, NerftwinError
 from nerftwin.pipeline.config import RunConfig, resolve
 from nerftwin.pipeline.manifest import Manifest, inputs_digest, stage_key
-from nerftwin.pipeline.stages import STAGE_LIST, STAGES, Progress, RunContext, Stage
+from nerftwin.pipeline.stages import STAGE_LIST, STAGES, Progress, RunContext, Stage, plain_settings
 
 
 @dataclass
@@ -139,7 +140,7 @@ def run_pipeline(
         external = inputs_digest(stage.external(ctx), out)
         identity = {
             "stage": stage.name,
-            "options": stage.options(ctx),
+            "settings": plain_settings(stage.settings(ctx)),
             "depends": [keys[d] for d in stage.depends if d in keys],
         }
         resume_key = stage_key(external, identity)

@@ -1,8 +1,9 @@
 """The stages of ``nerftwin run``: each calls the library function of its own command.
 
 Every stage is a ``Stage``: its name, the stages it depends on (their keys enter its own key), the
-options that enter its key, the outputs it leaves (relative to the run folder) and the function that
-does the work. The runner (``pipeline.runner``) decides what to run; the stages only do their job.
+settings it builds (the configs of the library functions it calls: their hash enters its key, and its
+function works from the same ones), the outputs it leaves (relative to the run folder) and the function
+that does the work. The runner (``pipeline.runner``) decides what to run; the stages only do their job.
 """
 
 from __future__ import annotations
@@ -67,8 +68,9 @@ class Stage:
     """Stage name (one of ``STAGES``), as in ``--from`` / ``--until`` and manifest.json."""
     depends: tuple[str, ...]
     """Stages whose keys enter this stage's key (those that ran in this run)."""
-    options: Callable[[RunContext], dict[str, Any]]
-    """The options that change this stage's outputs."""
+    settings: Callable[[RunContext], Any]
+    """The configs this stage builds from the run's options (a dataclass, or a dict of them and plain values): the
+    stage's function works from exactly these, and their hash (``plain_settings``) enters its key."""
     enabled: Callable[[RunContext], bool]
     run: Callable[[RunContext], StageResult]
     external: Callable[[RunContext], list[Path]] = lambda ctx: []  # noqa: E731
@@ -79,18 +81,36 @@ class Stage:
 
 
 # ------------------------------------------------------------------------------------------ frames
-def _frames(ctx: RunContext) -> StageResult:
-    from nerftwin.capture.frames import FramesConfig, extract_frames
+def plain_settings(value: Any) -> Any:
+    """Settings as plain JSON values: dataclasses as dicts of their fields, tuples as lists, paths as strings."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: plain_settings(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(k): plain_settings(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_settings(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def _frames_config(ctx: RunContext):  # noqa: ANN202 - a FramesConfig
+    from nerftwin.capture.frames import FramesConfig
 
     c = ctx.config
+    return FramesConfig(num_frames=c.num_frames, max_size=c.max_size, drop_misaligned=c.drop_misaligned)
+
+
+def _frames(ctx: RunContext) -> StageResult:
+    from nerftwin.capture.frames import extract_frames
+
     images = ctx.out / "images"
     if images.is_dir():
         shutil.rmtree(images)  # a rerun with other options must not leave stale frames behind
-    config = FramesConfig(num_frames=c.num_frames, max_size=c.max_size, drop_misaligned=c.drop_misaligned)
     result = extract_frames(
         ctx.input,
         ctx.out,
-        config,
+        _frames_config(ctx),
         on_progress=lambda done, total: ctx.progress(done, total, f"reading {ctx.input.name}"),
     )
     for warning in result.warnings:
@@ -105,14 +125,15 @@ def _frames(ctx: RunContext) -> StageResult:
 
 
 # ------------------------------------------------------------------------------------------- poses
-def _poses(ctx: RunContext) -> StageResult:
-    from nerftwin.capture.pose_folder import list_frames, pose_with_sfm
-    from nerftwin.capture.sfm import SfmConfig, check_config, resolve_mapper
+def _poses_settings(ctx: RunContext) -> dict[str, Any]:
+    """SfM's and the verification's configs, whether a suspect model is kept, and whether the sparse points bound
+    the scene (``BOUNDED_PRESETS``)."""
+    from nerftwin.capture.sfm import SfmConfig
     from nerftwin.capture.verify import BOUNDED_PRESETS as VERIFY_BOUNDED
     from nerftwin.capture.verify import VerifyConfig
 
     c = ctx.config
-    config = SfmConfig(
+    sfm = SfmConfig(
         matcher=c.matcher,
         camera_model=c.camera_model,
         max_features=c.max_features,
@@ -120,13 +141,27 @@ def _poses(ctx: RunContext) -> StageResult:
         seed=c.seed,
         mapper=c.mapper,
     )
+    return {
+        "sfm": sfm,
+        "verify": VerifyConfig(bounded=c.preset in VERIFY_BOUNDED, seed=c.seed),
+        "accept_suspect": c.accept_suspect,
+        "sparse_scene_box": c.preset in BOUNDED_PRESETS,
+    }
+
+
+def _poses(ctx: RunContext) -> StageResult:
+    from nerftwin.capture.pose_folder import list_frames, pose_with_sfm
+    from nerftwin.capture.sfm import check_config, resolve_mapper
+
+    settings = _poses_settings(ctx)
+    config = settings["sfm"]
     check_config(config)
     steps = {
         "extract": "extracting SIFT features",
         "match": "matching image pairs",
-        "map": f"{resolve_mapper(c.mapper)} mapping",
+        "map": f"{resolve_mapper(config.mapper)} mapping",
     }
-    verify = VerifyConfig(bounded=c.preset in VERIFY_BOUNDED, seed=c.seed)
+    verify = settings["verify"]
     n_images = len(list_frames(ctx.out)[0])
     running = {"step": ""}
 
@@ -142,7 +177,7 @@ def _poses(ctx: RunContext) -> StageResult:
             min(n, n_images), n_images, f"incremental mapping ({n} of {n_images} images registered)"
         ),
         verify=verify,
-        accept_suspect=c.accept_suspect,
+        accept_suspect=settings["accept_suspect"],
         on_progress=lambda done, total: ctx.progress(done, total, running["step"]),
     )
     for warning in report.warnings:
@@ -159,7 +194,7 @@ def _poses(ctx: RunContext) -> StageResult:
     }
     if report.repair is not None and report.repair.repaired:
         summary["repaired_by"] = report.repair.kept.name
-    if c.preset in BOUNDED_PRESETS and (ctx.out / "sparse_pc.ply").is_file():
+    if settings["sparse_scene_box"] and (ctx.out / "sparse_pc.ply").is_file():
         summary["scene_box"] = write_sparse_scene_box(ctx.transforms, ctx.out / "sparse_pc.ply").tolist()
     return StageResult(outputs, summary)
 
@@ -208,12 +243,17 @@ def _scale(ctx: RunContext) -> StageResult:
     return StageResult(["transforms.json"], {"factor": factor, **info})
 
 
-def _masks(ctx: RunContext) -> StageResult:
+def _masks_config(ctx: RunContext):  # noqa: ANN202 - a MasksConfig
     from nerftwin.capture.hsv_masks import MasksConfig
+
+    return MasksConfig()
+
+
+def _masks(ctx: RunContext) -> StageResult:
     from nerftwin.capture.mask_folder import write_masks
 
     result = write_masks(
-        ctx.data, MasksConfig(), on_progress=lambda done, total: ctx.progress(done, total, "masking the backdrop")
+        ctx.data, _masks_config(ctx), on_progress=lambda done, total: ctx.progress(done, total, "masking the backdrop")
     )
     return StageResult(
         ["masks"],
@@ -291,7 +331,8 @@ def _model_overrides(ctx: RunContext) -> dict[str, Any]:
     return {}
 
 
-def _train_options(ctx: RunContext) -> dict[str, Any]:
+def _train_settings(ctx: RunContext) -> dict[str, Any]:
+    """The training config less what a resumed training takes from the new call, and the model's settings."""
     from nerftwin.train.trainer import RESUME_OVERRIDES
 
     options = asdict(_train_config(ctx))
@@ -314,18 +355,25 @@ def _checkpoint(ctx: RunContext):  # noqa: ANN202
     return load_checkpoint(ctx.out / RUN_FOLDER, torch_device(ctx.config.device))
 
 
+def _eval_config(ctx: RunContext):  # noqa: ANN202 - an EvalConfig (split test; train when the data has no test views)
+    from nerftwin.evaluate.heldout import EvalConfig
+
+    return EvalConfig(split="test", lpips_weights=ctx.config.lpips_weights)
+
+
 def _eval(ctx: RunContext) -> StageResult:
-    from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
+    from nerftwin.evaluate.heldout import evaluate_run
     from nerftwin.scene.dataset import load_dataset
 
     ckpt = _checkpoint(ctx)
     dataset = load_dataset(ctx.transforms, missing_images="drop" if ctx.config.drop_missing else "error")
-    split = "test" if len(dataset.split("test")) else "train"
+    config = _eval_config(ctx)
+    split = config.split if len(dataset.split(config.split)) else "train"
     result = evaluate_run(
         ckpt,
         dataset,
         ctx.out / RUN_FOLDER,
-        EvalConfig(split=split, lpips_weights=ctx.config.lpips_weights),
+        dataclasses.replace(config, split=split),
         on_image=lambda done, total: ctx.progress(done, total, f"evaluating {split} views"),
     )
     lpips = result["lpips"]["mean"] if result["lpips"] else None
@@ -342,18 +390,15 @@ def _eval(ctx: RunContext) -> StageResult:
 
 
 # ------------------------------------------------------------------------------------------- cloud
-def _cloud(ctx: RunContext) -> StageResult:
-    from nerftwin.export.fromrun import export_cloud
+def _cloud_config(ctx: RunContext):  # noqa: ANN202 - a CloudConfig
     from nerftwin.export.pointcloud import CloudConfig
-    from nerftwin.io.ply import write_ply
 
-    ckpt = _checkpoint(ctx)
     inset = CloudConfig.face_inset
     if ctx.results.get("poses", {}).get("scene_box") is not None:  # the box is the sparse points' widened by a margin:
         inset = SPARSE_BOX_MARGIN / 2.0 / (1.0 + 2.0 * SPARSE_BOX_MARGIN)  # leave out the outer half of that margin
     # the world-unit std filter and no spread filter: isolation's defaults were measured without them
     # (CloudConfig.std_per_footprint, .spread_ratio: the demo's box F 0.811 → 0.802 with spread_ratio 6)
-    config = CloudConfig(
+    return CloudConfig(
         num_points=ctx.config.num_points,
         min_accumulation=ctx.config.min_accumulation,
         seed=ctx.config.seed,
@@ -361,8 +406,16 @@ def _cloud(ctx: RunContext) -> StageResult:
         std_per_footprint=False,
         spread_ratio=0.0,
     )
+
+
+def _cloud(ctx: RunContext) -> StageResult:
+    from nerftwin.export.fromrun import export_cloud
+    from nerftwin.io.ply import write_ply
+
     cloud, counts = export_cloud(
-        ckpt, config, on_view=lambda done, total: ctx.progress(done, total, "back-projecting views")
+        _checkpoint(ctx),
+        _cloud_config(ctx),
+        on_view=lambda done, total: ctx.progress(done, total, "back-projecting views"),
     )
     if len(cloud) == 0:
         raise InputError("no point survived the export filters; train longer or lower --min-accumulation")
@@ -384,13 +437,12 @@ def scene_eps(ctx: RunContext, ckpt=None) -> float:  # noqa: ANN001
     return RELATIVE_EPS * diagonal
 
 
-def _isolate(ctx: RunContext) -> StageResult:
-    from nerftwin.io.ply import read_ply
-    from nerftwin.isolate.outputs import write_isolation
-    from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
+def _isolate_config(ctx: RunContext):  # noqa: ANN202 - an IsolateConfig
+    """The isolation settings; ε from ``scene_eps`` (the trained field's box when neither given nor metric)."""
+    from nerftwin.isolate.pipeline import IsolateConfig
 
     eps = scene_eps(ctx)
-    config = IsolateConfig(
+    return IsolateConfig(
         eps=eps,
         recover_radius=eps,
         min_points=ctx.config.min_points,
@@ -399,6 +451,14 @@ def _isolate(ctx: RunContext) -> StageResult:
         drop_on_planes=bool(ctx.config.drop_on_planes),
         eps_density=float(ctx.config.eps_density or 0.0),
     )
+
+
+def _isolate(ctx: RunContext) -> StageResult:
+    from nerftwin.io.ply import read_ply
+    from nerftwin.isolate.outputs import write_isolation
+    from nerftwin.isolate.pipeline import isolate_objects
+
+    config = _isolate_config(ctx)
     config.validate()
     folder = ctx.out / OBJECTS_FOLDER
     if folder.is_dir():
@@ -408,8 +468,22 @@ def _isolate(ctx: RunContext) -> StageResult:
     summary = write_isolation(folder, points, result, config, source="cloud.ply")
     return StageResult(
         [f"{OBJECTS_FOLDER}/summary.json"],
-        {"eps": eps, "n_objects": len(summary["objects"]), "objects": [o["file"] for o in summary["objects"]]},
+        {"eps": config.eps, "n_objects": len(summary["objects"]), "objects": [o["file"] for o in summary["objects"]]},
     )
+
+
+def _remove_settings(ctx: RunContext) -> dict[str, Any]:
+    """The words (the heritage dictionaries, or the run's phrases), the removal config and the encoder."""
+    from nerftwin.semantic.relevancy import dictionaries
+    from nerftwin.semantic.removal import RemovalConfig
+
+    c = ctx.config
+    return {
+        "words": dictionaries("heritage", keep=c.keep, remove=c.remove),
+        "removal": RemovalConfig(mode="project"),
+        "encoder": c.encoder,
+        "encoder_weights": c.encoder_weights,
+    }
 
 
 def _remove(ctx: RunContext) -> StageResult:
@@ -417,19 +491,17 @@ def _remove(ctx: RunContext) -> StageResult:
     from nerftwin.device import torch_device
     from nerftwin.io.ply import read_ply
     from nerftwin.semantic.pipeline import remove_from_run, write_removal
-    from nerftwin.semantic.relevancy import dictionaries
-    from nerftwin.semantic.removal import RemovalConfig
 
     c = ctx.config
-    words = dictionaries("heritage", keep=c.keep, remove=c.remove)
+    settings = _remove_settings(ctx)
     cloud = read_ply(ctx.out / "cloud.ply")
     result = remove_from_run(
         ctx.out / RUN_FOLDER,
         cloud,
-        words,
-        RemovalConfig(mode="project"),
-        encoder_kind=c.encoder,
-        encoder_weights=c.encoder_weights,
+        settings["words"],
+        settings["removal"],
+        encoder_kind=settings["encoder"],
+        encoder_weights=settings["encoder_weights"],
         data=ctx.data,
         device=torch_device(c.device).type,
         on_progress=lambda stage, done, total: ctx.progress(done, total, stage),
@@ -448,6 +520,11 @@ def _mesh_config(ctx: RunContext):  # noqa: ANN202
     return MeshConfig(
         resolution=c.mesh_resolution, texture=bool(c.texture), target_faces=c.target_faces, largest_component=True
     )
+
+
+def _meshes_settings(ctx: RunContext) -> dict[str, Any]:
+    """The objects' mesh config (the scene's is derived from it), the file format, and which objects step ran."""
+    return {"mesh": _mesh_config(ctx), "format": ctx.config.mesh_format, "objects_step": ctx.config.objects_step}
 
 
 def object_density(ckpt, xyz: np.ndarray, margin: float, radius: float):  # noqa: ANN001, ANN201
@@ -480,8 +557,8 @@ def _meshes(ctx: RunContext) -> StageResult:
     from nerftwin.io.ply import read_ply
 
     ckpt = _checkpoint(ctx)
-    config = _mesh_config(ctx)
-    suffix = ctx.config.mesh_format
+    settings = _meshes_settings(ctx)
+    config, suffix = settings["mesh"], settings["format"]
     ctx.progress(None, None, "meshing the whole scene")
     scene_config = dataclasses.replace(
         config, resolution=max(config.resolution, 256), texture=False, largest_component=False
@@ -493,7 +570,7 @@ def _meshes(ctx: RunContext) -> StageResult:
     outputs = [f"mesh.{suffix}"]
     meshes = [{"file": f"mesh.{suffix}", "n_faces": int(len(mesh.faces)), "threshold": float(level)}]
     summary_path = ctx.out / OBJECTS_FOLDER / "summary.json"
-    if ctx.config.objects_step == "isolate" and summary_path.is_file():
+    if settings["objects_step"] == "isolate" and summary_path.is_file():
         objects = json.loads(summary_path.read_text())["objects"]
         eps = scene_eps(ctx, ckpt)
         object_config = dataclasses.replace(config, threshold=level)  # the scene's iso-level: one surface for all
@@ -521,11 +598,17 @@ def _meshes(ctx: RunContext) -> StageResult:
 
 
 # ------------------------------------------------------------------------------------------- report
+def _report_config(ctx: RunContext):  # noqa: ANN202 - a ReportConfig
+    from nerftwin.report.page import ReportConfig
+
+    return ReportConfig()
+
+
 def _report(ctx: RunContext) -> StageResult:
     from nerftwin.report.page import write_report
 
     ctx.progress(None, None, "writing report.html")
-    path = write_report(ctx.out)
+    path = write_report(ctx.out, config=_report_config(ctx))
     return StageResult([str(Path(path).relative_to(ctx.out))], {"report": str(path)})
 
 
@@ -533,16 +616,8 @@ def _has_images_to_pose(ctx: RunContext) -> bool:
     return ctx.kind in ("video", "photos")
 
 
-def _config_subset(*names: str) -> Callable[[RunContext], dict[str, Any]]:
-    return lambda ctx: {name: getattr(ctx.config, name) for name in names}
-
-
-def _poses_options(ctx: RunContext) -> dict[str, Any]:
-    """The poses stage's options; ``mapper`` only when not "auto", so run folders from before it keep their key."""
-    options = _config_subset("matcher", "camera_model", "max_features", "seed", "preset", "accept_suspect")(ctx)
-    if ctx.config.mapper != "auto":
-        options["mapper"] = ctx.config.mapper
-    return options
+def _scale_settings(ctx: RunContext) -> dict[str, Any]:
+    return {"marker_size": ctx.config.marker_size}
 
 
 def _posed_input(ctx: RunContext) -> list[Path]:
@@ -552,60 +627,35 @@ def _posed_input(ctx: RunContext) -> list[Path]:
 
 
 STAGE_LIST: tuple[Stage, ...] = (
-    Stage(
-        "frames",
-        (),
-        _config_subset("num_frames", "max_size", "drop_misaligned"),
-        _has_images_to_pose,
-        _frames,
-        external=lambda ctx: [ctx.input],
-    ),
-    Stage("poses", ("frames",), _poses_options, _has_images_to_pose, _poses),
+    Stage("frames", (), _frames_config, _has_images_to_pose, _frames, external=lambda ctx: [ctx.input]),
+    Stage("poses", ("frames",), _poses_settings, _has_images_to_pose, _poses),
     Stage(
         "scale",
         ("poses",),
-        _config_subset("marker_size"),
+        _scale_settings,
         lambda ctx: ctx.config.marker_size is not None,
         _scale,
         external=lambda ctx: [ctx.transforms] if ctx.kind == "posed" else [],
     ),
-    Stage("masks", ("poses", "scale"), _config_subset("masks"), lambda ctx: ctx.config.masks, _masks),
+    Stage("masks", ("poses", "scale"), _masks_config, lambda ctx: ctx.config.masks, _masks),
     Stage(
         "train",
         ("poses", "scale", "masks"),
-        _train_options,
+        _train_settings,
         lambda ctx: True,
         _train,
         external=_posed_input,
         budget=_train_budget,
     ),
-    Stage("eval", ("train",), _config_subset("lpips_weights"), lambda ctx: True, _eval),
-    Stage("cloud", ("train",), _config_subset("num_points", "min_accumulation", "seed"), lambda ctx: True, _cloud),
-    Stage(
-        "isolate",
-        ("cloud",),
-        _config_subset("eps", "eps_density", "min_points", "objects", "drop_on_planes", "seed"),
-        lambda ctx: ctx.config.objects_step == "isolate",
-        _isolate,
-    ),
-    Stage(
-        "remove",
-        ("cloud",),
-        _config_subset("keep", "remove", "encoder", "encoder_weights"),
-        lambda ctx: ctx.config.objects_step == "remove",
-        _remove,
-    ),
-    Stage(
-        "meshes",
-        ("train", "isolate"),
-        _config_subset("mesh_resolution", "mesh_format", "texture", "target_faces", "objects_step"),
-        lambda ctx: True,
-        _meshes,
-    ),
+    Stage("eval", ("train",), _eval_config, lambda ctx: True, _eval),
+    Stage("cloud", ("train",), _cloud_config, lambda ctx: True, _cloud),
+    Stage("isolate", ("cloud",), _isolate_config, lambda ctx: ctx.config.objects_step == "isolate", _isolate),
+    Stage("remove", ("cloud",), _remove_settings, lambda ctx: ctx.config.objects_step == "remove", _remove),
+    Stage("meshes", ("train", "isolate"), _meshes_settings, lambda ctx: True, _meshes),
     Stage(
         "report",
         ("frames", "poses", "train", "eval", "cloud", "isolate", "remove", "meshes"),
-        lambda ctx: {},
+        _report_config,
         lambda ctx: ctx.config.report,
         _report,
     ),
