@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from nerftwin.errors import InputError
-from nerftwin.pipeline.manifest import MANIFEST_NAME, Manifest, file_digest, inputs_digest, stage_key
+from nerftwin.io.digest import file_sha256
+from nerftwin.pipeline.manifest import MANIFEST_NAME, Manifest, inputs_digest, stage_key
 
 
 def test_file_digest_is_sha256_of_content(tmp_path: Path) -> None:
@@ -17,7 +18,7 @@ def test_file_digest_is_sha256_of_content(tmp_path: Path) -> None:
 
     path = tmp_path / "a.bin"
     path.write_bytes(b"nerftwin" * 1000)
-    assert file_digest(path) == hashlib.sha256(b"nerftwin" * 1000).hexdigest()
+    assert file_sha256(path) == hashlib.sha256(b"nerftwin" * 1000).hexdigest()
 
 
 def test_inputs_digest_follows_content_not_time(tmp_path: Path) -> None:

@@ -17,20 +17,11 @@ from typing import Any, Iterable
 
 from nerftwin.errors import InputError
 from nerftwin.io.atomic import write_json_atomic
+from nerftwin.io.digest import file_sha256
 
 MANIFEST_NAME = "manifest.json"
 MANIFEST_FORMAT = "nerftwin-manifest"
 MANIFEST_VERSION = 1
-_BLOCK = 1 << 20
-
-
-def file_digest(path: Path) -> str:
-    """sha256 of a file's content (hex)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        while block := handle.read(_BLOCK):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _walk(path: Path) -> Iterable[Path]:
@@ -56,7 +47,7 @@ def inputs_digest(paths: Iterable[Path], root: Path) -> str:
             digest.update(b"<missing>")
             continue
         for file in _walk(path):
-            digest.update(f"{os.path.relpath(file, path)}:{file_digest(file)};".encode())
+            digest.update(f"{os.path.relpath(file, path)}:{file_sha256(file)};".encode())
     return digest.hexdigest()
 
 
