@@ -21,6 +21,7 @@ from nerftwin import __version__
 from nerftwin.capture.hsv_masks import MasksConfig
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
+from nerftwin.evaluate.compare import CompareConfig
 from nerftwin.export.mesh import MeshConfig
 from nerftwin.export.pointcloud import CloudConfig
 from nerftwin.io.images import parse_hsv
@@ -1056,92 +1057,23 @@ def isolate(
 
 # ------------------------------------------------------------------------- compare (issue 10)
 @app.command()
+@with_config(CompareConfig, flags={"trim_to_equal": Flag(("--trim-to-equal/--no-trim-to-equal",))})
 def compare(
     a: Path = typer.Argument(..., help="Cloud or mesh under test (.ply cloud or mesh, .glb, .gltf, .obj, .stl, .off)."),
     b: Path = typer.Argument(..., help="Reference cloud or mesh (ground truth, emptied room, CAD model)."),
-    normalize: str = typer.Option(
-        "none",
-        "--normalize",
-        help="Per-cloud normalisation: none, center (subtract the centroid) or unit (centre, farthest point at 1; "
-        "001).",
-    ),
-    trim_to_equal: bool = typer.Option(
-        False,
-        "--trim-to-equal/--no-trim-to-equal",
-        help="Drop the larger cloud's points farthest from the origin until both are the same size (001).",
-    ),
-    samples: int = typer.Option(100_000, "--samples", help="Points sampled uniformly by area on a mesh input."),
-    emd: str = typer.Option(
-        "auto",
-        "--emd",
-        help="EMD method: auto (exact up to --emd-exact-max-points, else grid), exact, grid, sinkhorn, sliced, none.",
-    ),
-    emd_exact_max_points: int = typer.Option(
-        3000, "--emd-exact-max-points", help="Largest cloud --emd auto solves exactly."
-    ),
-    emd_cells: int = typer.Option(
-        4096, "--emd-cells", help="Most occupied grid cells per cloud for --emd grid (more: closer, slower)."
-    ),
-    sinkhorn_cells: int = typer.Option(
-        2048, "--sinkhorn-cells", help="Most occupied grid cells per cloud for --emd sinkhorn."
-    ),
-    sinkhorn_reg: float = typer.Option(
-        0.01, "--sinkhorn-reg", help="Sinkhorn regularisation, as a fraction of the mean centroid distance."
-    ),
-    sliced_projections: int = typer.Option(200, "--sliced-projections", help="Random directions of --emd sliced."),
-    fscore_tau: float = typer.Option(
-        0.01, "--fscore-tau", help="F-score threshold τ in the clouds' units (after normalisation)."
-    ),
-    align: str = typer.Option(
-        "none", "--align", help="Align A onto B first: none, icp (rigid) or sim3 (rigid + uniform scale)."
-    ),
-    align_init: str = typer.Option(
-        "auto", "--align-init", help="ICP start: identity, pca (principal axes, frames differ) or auto (best of both)."
-    ),
-    icp_max_iterations: int = typer.Option(60, "--icp-max-iterations", help="ICP iterations at most."),
-    icp_max_points: int = typer.Option(20_000, "--icp-max-points", help="Points of A used to estimate the alignment."),
-    icp_trim: float = typer.Option(
-        0.0, "--icp-trim", help="Fraction of the worst ICP pairs ignored each iteration (partial overlap)."
-    ),
     heatmap: Optional[Path] = typer.Option(
         None,
         "--heatmap",
         help="Write A coloured by its distance to B (.ply, property 'deviation') and <stem>_histogram.png beside it.",
     ),
-    heatmap_max: Optional[float] = typer.Option(
-        None, "--heatmap-max", help="Deviation shown as the top heatmap colour (default: 99th percentile)."
-    ),
-    drop_nonfinite: bool = typer.Option(
-        False, "--drop-nonfinite", help="Drop points with NaN or infinite coordinates instead of failing."
-    ),
-    seed: int = typer.Option(0, "--seed", help="Seed of mesh sampling and subsampling."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Also write the JSON to this file."),
+    config: CompareConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Compare two clouds or meshes: Chamfer (001), EMD, F-score; optional ICP alignment and deviation heatmap.
     Prints JSON."""
-    from nerftwin.evaluate.compare import CompareConfig, compare_files
+    from nerftwin.evaluate.compare import compare_files
     from nerftwin.io.atomic import _json_default, write_json_atomic
 
-    config = CompareConfig(
-        normalize=normalize,
-        trim_to_equal=trim_to_equal,
-        samples=samples,
-        seed=seed,
-        emd=emd,
-        emd_exact_max_points=emd_exact_max_points,
-        emd_cells=emd_cells,
-        sinkhorn_cells=sinkhorn_cells,
-        sinkhorn_reg=sinkhorn_reg,
-        sliced_projections=sliced_projections,
-        fscore_tau=fscore_tau,
-        align=align,
-        align_init=align_init,
-        icp_max_iterations=icp_max_iterations,
-        icp_max_points=icp_max_points,
-        icp_trim=icp_trim,
-        heatmap_max=heatmap_max,
-        drop_nonfinite=drop_nonfinite,
-    )
     config.validate()
     start = time.perf_counter()
     with console.status("comparing") as status:
