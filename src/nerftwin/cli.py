@@ -18,6 +18,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from nerftwin import __version__
+from nerftwin.capture.frames import FramesConfig
 from nerftwin.capture.hsv_masks import MasksConfig
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
@@ -286,67 +287,28 @@ def demo(
 
 
 # ------------------------------------------------------------ capture: frames, masks (issue 3)
+FRAMES_FLAGS = {
+    "drop_blurry": Flag(("--drop-blurry/--keep-blurry",)),
+    "drop_misaligned": Flag(("--drop-misaligned/--keep-misaligned",)),
+    "drop_exposure": Flag(("--drop-exposure/--keep-exposure",)),
+}
+"""Where `frames`' options differ from the plain ``--field-name`` of FramesConfig."""
+
+
 @app.command()
+@with_config(FramesConfig, flags=FRAMES_FLAGS)
 def frames(
     source: Path = typer.Argument(..., help="A video (any container / codec FFmpeg reads) or a folder of photos."),
     output: Path = typer.Option(
         ..., "--output", "-o", help="Data folder: receives images/frame_NNNNN.png, frames.json, frames.png."
     ),
-    num_frames: int = typer.Option(
-        120, help="Windows spread over the video, one candidate (its sharpest frame) each; 0 = every frame."
-    ),
-    max_size: int = typer.Option(
-        1600, help="Longest side of the written frames in pixels (area downscaling; 0 = keep)."
-    ),
-    drop_blurry: bool = typer.Option(
-        True, "--drop-blurry/--keep-blurry", help="Drop candidates far less sharp than their neighbours' median."
-    ),
-    drop_misaligned: bool = typer.Option(
-        True,
-        "--drop-misaligned/--keep-misaligned",
-        help="Drop candidates whose colour channels are displaced against each other.",
-    ),
-    drop_exposure: bool = typer.Option(
-        True,
-        "--drop-exposure/--keep-exposure",
-        help="Drop candidates whose subject has too many clipped (black or white) "
-        "pixels (a flat black or white backdrop does not count).",
-    ),
-    sharpness_window: Optional[int] = typer.Option(
-        None, help="Compare only the N frames nearest each window's centre (default: the whole window)."
-    ),
-    blur_ratio: float = typer.Option(
-        0.4, help="Blurry: sharpness (variance of the Laplacian) below this × the running median."
-    ),
-    blur_context: int = typer.Option(15, help="Candidates in that running median (0 = all candidates)."),
-    max_misalignment: float = typer.Option(
-        1.5, help="Largest colour-channel displacement kept, in pixels of the source frame."
-    ),
-    max_clipped: float = typer.Option(
-        0.5,
-        help="Largest fraction of the subject's pixels clipped that is kept "
-        "(a backdrop clipped to black or white, connected to the frame's "
-        "border, is left out).",
-    ),
-    plot: bool = typer.Option(True, "--plot/--no-plot", help="Draw frames.png (sharpness and misalignment over time)."),
+    config: FramesConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Video (or photos) → the frames worth reconstructing from: sharpest per window, blurry / misaligned / badly
     exposed ones dropped."""
-    from nerftwin.capture.frames import REASONS, UNREADABLE, FramesConfig, extract_frames
+    from nerftwin.capture.frames import REASONS, UNREADABLE, extract_frames
 
-    config = FramesConfig(
-        num_frames=num_frames,
-        max_size=max_size,
-        drop_blurry=drop_blurry,
-        drop_misaligned=drop_misaligned,
-        drop_exposure=drop_exposure,
-        sharpness_window=sharpness_window,
-        blur_ratio=blur_ratio,
-        blur_context=blur_context,
-        max_misalignment=max_misalignment,
-        max_clipped=max_clipped,
-        plot=plot,
-    )
+    config.validate()
     start = time.perf_counter()
     with _progress() as progress:
         task = progress.add_task(f"reading {source.name}", total=None)
