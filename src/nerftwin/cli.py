@@ -20,6 +20,7 @@ from rich.table import Table
 from nerftwin import __version__
 from nerftwin.capture.frames import FramesConfig
 from nerftwin.capture.hsv_masks import MasksConfig
+from nerftwin.capture.sfm import SfmConfig
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 from nerftwin.evaluate.compare import CompareConfig
@@ -370,27 +371,9 @@ def masks(
 
 # ------------------------------------------------------------------ poses: poses, scale (issue 4)
 @app.command()
+@with_config(SfmConfig)
 def poses(
     data: Path = typer.Argument(..., help="Data folder with images/ (and frames.json for a video's frames)."),
-    matcher: str = typer.Option(
-        "auto",
-        help="sequential (video order, loop detection), exhaustive (photo sets) or auto (sequential when frames.json "
-        "comes from a video).",
-    ),
-    camera_model: str = typer.Option(
-        "OPENCV", "--camera-model", help="COLMAP camera model shared by all frames: OPENCV, PINHOLE or SIMPLE_RADIAL."
-    ),
-    max_features: int = typer.Option(8192, "--max-features", help="Most SIFT features per image."),
-    max_image_size: int = typer.Option(
-        3200, "--max-image-size", help="Longest image side for feature extraction (larger images are downscaled)."
-    ),
-    device: str = typer.Option("auto", help="auto, cpu or cuda (GPU SIFT needs a CUDA build of pycolmap)."),
-    seed: int = typer.Option(0, help="Random seed of COLMAP's RANSAC and mapper."),
-    mapper: str = typer.Option(
-        "auto",
-        help="incremental (COLMAP's), global (pycolmap's GLOMAP) or auto (incremental); a model that does "
-        "not verify is retried with the other steps of the repair either way.",
-    ),
     skip_sfm: bool = typer.Option(False, "--skip-sfm", help="Reuse an existing COLMAP model (give --colmap-model)."),
     colmap_model: Optional[Path] = typer.Option(
         None,
@@ -433,6 +416,7 @@ def poses(
         help="Write a reconstruction that does not verify (a fold, cameras behind their points), marked verdict "
         "suspect, instead of exiting 1.",
     ),
+    config: SfmConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV
     or a Middlebury camera file. Every reconstruction is verified (path jumps, cheirality, plane side, loop pairs)
@@ -444,7 +428,7 @@ def poses(
         pose_from_model,
         pose_with_sfm,
     )
-    from nerftwin.capture.sfm import SfmConfig, check_config
+    from nerftwin.capture.sfm import check_config
     from nerftwin.capture.verify import BOUNDED_PRESETS, VerifyConfig
     from nerftwin.errors import InputError
     from nerftwin.pipeline.config import PRESETS
@@ -452,7 +436,7 @@ def poses(
     start = time.perf_counter()
     if preset not in PRESETS:
         raise InputError(f"--preset must be one of {', '.join(PRESETS)}, got {preset!r}")
-    verify = VerifyConfig(bounded=preset in BOUNDED_PRESETS, seed=seed)
+    verify = VerifyConfig(bounded=preset in BOUNDED_PRESETS, seed=config.seed)
     if from_middlebury is not None:
         if from_csv is not None or target_csv is not None or skip_sfm or colmap_model is not None:
             raise InputError(
@@ -484,15 +468,6 @@ def poses(
             raise InputError("--skip-sfm needs --colmap-model PATH (a COLMAP model folder or a sparse/ folder)")
         report = pose_from_model(data, colmap_model, verify=verify, accept_suspect=accept_suspect)
     else:
-        config = SfmConfig(
-            matcher=matcher,
-            camera_model=camera_model,
-            max_features=max_features,
-            max_image_size=max_image_size,
-            device=device,
-            seed=seed,
-            mapper=mapper,
-        )
         check_config(config)
         n_images = len(list_frames(data)[0])  # fails on a bad folder before the progress display starts
         with _progress() as progress:
