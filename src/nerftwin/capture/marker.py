@@ -14,7 +14,7 @@ import numpy as np
 
 from nerftwin.cameras import OPENCV_TO_OPENGL, Cameras
 from nerftwin.errors import InputError, PoseError
-from nerftwin.scene.rays import project_points, undistort
+from nerftwin.scene.rays import image_plane_coordinates, project_points
 
 DEFAULT_DICTIONARY = "DICT_4X4_50"
 MIN_VIEWS = 2
@@ -76,15 +76,7 @@ def _cam_from_world(cameras: Cameras, index: int) -> np.ndarray:
 
 def bearing_vectors(cameras: Cameras, index: int, pixels: np.ndarray) -> np.ndarray:
     """(M, 3) unit viewing directions in OpenCV camera axes of pixels (M, 2), lens distortion removed."""
-    pixels = np.asarray(pixels, dtype=np.float64)
-    xy = np.stack(
-        [
-            (pixels[:, 0] - cameras.cx[index]) / cameras.fx[index],
-            (pixels[:, 1] - cameras.cy[index]) / cameras.fy[index],
-        ],
-        axis=1,
-    )
-    xy = undistort(xy, cameras.distortion[index], cameras.camera_model)
+    xy = image_plane_coordinates(cameras, index, pixels)
     rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
     return rays / np.linalg.norm(rays, axis=1, keepdims=True)
 

@@ -86,6 +86,20 @@ def undistort(xy_distorted: np.ndarray, params: np.ndarray, camera_model: str, i
     return xy
 
 
+def image_plane_coordinates(cameras: Cameras, index: int, pixels: np.ndarray) -> np.ndarray:
+    """(M, 2) undistorted coordinates on camera ``index``'s image plane at depth 1 (OpenCV axes: x right, y down)
+    of pixels (M, 2) (u, v)."""
+    pixels = np.asarray(pixels, dtype=np.float64)
+    xy = np.stack(
+        [
+            (pixels[:, 0] - cameras.cx[index]) / cameras.fx[index],
+            (pixels[:, 1] - cameras.cy[index]) / cameras.fy[index],
+        ],
+        axis=1,
+    )
+    return undistort(xy, cameras.distortion[index], cameras.camera_model)
+
+
 def camera_rays(
     cameras: Cameras, index: int, pixels: np.ndarray | None = None, normalize: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -103,15 +117,7 @@ def camera_rays(
         raise InputError(f"camera index {index} out of range for {len(cameras)} cameras")
     if pixels is None:
         pixels = pixel_grid(int(cameras.width[index]), int(cameras.height[index]))
-    pixels = np.asarray(pixels, dtype=np.float64)
-    xy = np.stack(
-        [
-            (pixels[:, 0] - cameras.cx[index]) / cameras.fx[index],
-            (pixels[:, 1] - cameras.cy[index]) / cameras.fy[index],
-        ],
-        axis=1,
-    )
-    xy = undistort(xy, cameras.distortion[index], cameras.camera_model)
+    xy = image_plane_coordinates(cameras, index, pixels)
     dirs_cam = np.stack([xy[:, 0], -xy[:, 1], -np.ones(len(xy))], axis=1)
     rotation = cameras.c2w[index, :3, :3]
     directions = dirs_cam @ rotation.T
