@@ -30,6 +30,7 @@ from nerftwin.io.images import parse_hsv
 from nerftwin.isolate.pipeline import IsolateConfig
 from nerftwin.pipeline.config import RunConfig
 from nerftwin.pipeline.stages import STAGES
+from nerftwin.report.page import ReportConfig
 from nerftwin.train.config import TrainConfig
 
 DROP_MISSING_HELP = "Leave out frames whose image file is missing (listed) instead of failing."
@@ -1578,22 +1579,19 @@ def remove(
 
 # ------------------------------------------------------------------ report and viewer (issue 12)
 @app.command()
+@with_config(ReportConfig)
 def report(
     out_dir: Path = typer.Argument(
         ..., help="Run folder (the -o folder of `nerftwin run`, or one holding the stages' outputs)."
     ),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="HTML file to write (default OUT/report.html)."),
-    video_thumbnails: bool = typer.Option(
-        True,
-        "--video-thumbnails/--no-video-thumbnails",
-        help="Decode dropped frames from the source video to show them.",
-    ),
+    config: ReportConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
-    """A self-contained HTML page about a run: frames, poses, training, test views, metrics, objects, figures of
-    merit."""
-    from nerftwin.report.page import ReportConfig, write_report
+    """A self-contained HTML page about a run: a 3D view, frames, poses, training, test views, metrics, objects,
+    figures of merit."""
+    from nerftwin.report.page import write_report
 
-    path = write_report(out_dir, output, ReportConfig(video_thumbnails=video_thumbnails))
+    path = write_report(out_dir, output, config)
     out.print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 
