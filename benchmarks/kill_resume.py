@@ -24,6 +24,7 @@ import numpy as np
 
 from nerftwin.synthetic import write_synthetic
 from nerftwin.train.checkpoint import load_checkpoint
+from table import recorded
 
 
 def nerftwin(*args: str) -> list[str]:
@@ -37,6 +38,7 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=48)
     parser.add_argument("--scene", default="tabletop")
     parser.add_argument("--extra-steps", type=int, default=20, help="steps the resumed run trains")
+    parser.add_argument("--record", action="store_true", help="replace this script's row of the table")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="nerftwin-kill-") as tmp:
         data, run = Path(tmp) / "data", Path(tmp) / "run"
@@ -90,6 +92,14 @@ def main() -> None:
         }
         report["passed"] = bool(age <= 120 and report["resume_says_step"] and resumed.returncode == 0)
     print(json.dumps(report, indent=1))
+    figure = (
+        f"{report['scene']}: checkpoints written at {', '.join(f'{t:.0f}' for t in report['checkpoint_writes_s'])} s "
+        f"(step {report['checkpoint_step']} the last), killed at {report['killed_after_s']:.0f} s: checkpoint "
+        f"**{report['checkpoint_age_at_kill_s']:.0f} s old**, {report['steps_lost']} steps lost; `--resume` printed "
+        f'"{report["resume_said"]}"' + (" ✓" if report["passed"] else " ✗")
+    )
+    goal = "`train` (defaults) killed by SIGKILL after 3 min resumes from a checkpoint ≤ 2 min old, naming its step"
+    recorded(args, "kill_resume", "`kill_resume.py`", goal, figure)
 
 
 if __name__ == "__main__":

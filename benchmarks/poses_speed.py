@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from table import recorded
+
 
 def _cameras(views: int, width: int, height: int):
     from nerftwin.cameras import Cameras
@@ -87,6 +89,7 @@ def main() -> None:
         default=None,
         help="Edge in metres of an ArUco marker on the floor (measures the metric scale).",
     )
+    parser.add_argument("--record", action="store_true", help="replace this configuration's row of the table")
     args = parser.parse_args()
 
     from nerftwin.capture.pose_folder import pose_with_sfm
@@ -134,30 +137,39 @@ def main() -> None:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     assert report.sfm is not None
-    print(
-        json.dumps(
-            {
-                "benchmark": "poses_speed",
-                "views": args.views,
-                "size": [args.width, args.height],
-                "matcher": report.sfm.matcher,
-                "max_features": args.max_features,
-                "median_features": report.sfm.median_features,
-                "render_s": render_s,
-                "pose_s": round(elapsed, 2),
-                "steps_s": {k: round(v, 2) for k, v in report.sfm.timings.items()},
-                "registered": report.n_registered,
-                "registered_fraction": report.registered_fraction,
-                "model_sizes": report.sfm.model_sizes,
-                "goal_s": 300,
-                "passed": bool(elapsed < 300 and report.registered_fraction >= 0.95),
-                **{k: round(v, 5) for k, v in errors.summary().items()},
-                "focal_error_rel": float(np.median(est.cameras.fx) / gt.cameras.fx[0] - 1.0),
-                "marker": marker,
-            },
-            indent=2,
-        )
+    goal_s = 60 if args.width * args.height <= 320 * 240 else 300  # issue 24: 320×240 in a minute
+    result = {
+        "benchmark": "poses_speed",
+        "views": args.views,
+        "size": [args.width, args.height],
+        "matcher": report.sfm.matcher,
+        "max_features": args.max_features,
+        "median_features": report.sfm.median_features,
+        "render_s": render_s,
+        "pose_s": round(elapsed, 2),
+        "steps_s": {k: round(v, 2) for k, v in report.sfm.timings.items()},
+        "registered": report.n_registered,
+        "registered_fraction": report.registered_fraction,
+        "model_sizes": report.sfm.model_sizes,
+        "goal_s": goal_s,
+        "passed": bool(elapsed < goal_s and report.registered_fraction >= 0.95),
+        **{k: round(v, 5) for k, v in errors.summary().items()},
+        "focal_error_rel": float(np.median(est.cameras.fx) / gt.cameras.fx[0] - 1.0),
+        "marker": marker,
+    }
+    print(json.dumps(result, indent=2))
+    steps = ", ".join(f"{k} {v:.1f}" for k, v in result["steps_s"].items())
+    figure = (
+        f"**{result['pose_s']:.1f} s** ({steps} s); {result['registered']}/{args.views} registered; median rotation "
+        f"{result['median_rotation_deg']:.2f}° (max {result['max_rotation_deg']:.2f}°), centre "
+        f"{100 * result['median_centre_error_rel']:.2f} % of radius"
+        + (f"; marker scale {100 * marker['metric_error_rel']:+.2f} % ({marker['views']} views)" if marker else "")
+        + (" ✓" if result["passed"] else " ✗")
     )
+    row = "poses_speed-marker" if args.marker else f"poses_speed-{args.width}x{args.height}"
+    goal = f"SfM of {args.views} frames {args.width}×{args.height} (synthetic tabletop), verification included"
+    goal += f", < {goal_s} s"
+    recorded(args, row, "`poses_speed.py`", goal, figure)
 
 
 if __name__ == "__main__":

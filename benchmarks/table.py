@@ -1,0 +1,176 @@
+"""The benchmark table: ``benchmarks/results.json`` holds the current figure of each script and configuration (one
+row each, no history), and the table in ``benchmarks/README.md`` is written from it, never by hand.
+
+A script run with ``--record`` replaces its own row (by ``id``) with the figure it measured, the commit checked out
+and the machine it ran on, then rewrites the table (``record``). For a figure measured another way:
+
+    python benchmarks/table.py record ID --script S --goal G --figure F --command C [--machine M]
+    python benchmarks/table.py            # rewrite README's table from results.json
+    python benchmarks/table.py --check    # exit 1 when README's table is not the one results.json gives
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results.json"
+README = HERE / "README.md"
+COLUMNS = ("script", "goal", "figure", "commit", "machine", "command")
+"""The table's columns, each a key of every row (besides ``id``)."""
+START = "<!-- benchmark table: written by benchmarks/table.py from benchmarks/results.json; do not edit by hand -->"
+END = "<!-- end of benchmark table -->"
+
+
+def load_rows(path: Path = RESULTS) -> list[dict[str, str]]:
+    """The rows of ``results.json``, in table order.
+
+    Raises:
+        ValueError: a row lacks a column or an ``id``, or two rows share an ``id``.
+    """
+    rows = json.loads(path.read_text(encoding="utf-8"))
+    seen = set()
+    for row in rows:
+        missing = [key for key in ("id", *COLUMNS) if not isinstance(row.get(key), str) or not row[key].strip()]
+        if missing:
+            raise ValueError(f"{path}: row {row.get('id', '?')!r} has no {', '.join(missing)}")
+        if row["id"] in seen:
+            raise ValueError(f"{path}: two rows have the id {row['id']!r}")
+        seen.add(row["id"])
+    return rows
+
+
+def _cell(text: str) -> str:
+    """Table-safe cell text (a ``|`` would split the cell; newlines would end the row)."""
+    return " ".join(text.replace("|", "/").split())
+
+
+def render_table(rows: list[dict[str, str]]) -> str:
+    """The Markdown table of ``rows`` between its markers."""
+    lines = [START, "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(_cell(row[key]) for key in COLUMNS) + " |" for row in rows]
+    return "\n".join([*lines, END])
+
+
+def write_readme(rows: list[dict[str, str]], readme: Path = README) -> bool:
+    """Put the table of ``rows`` in ``readme`` between the markers; returns whether the file changed.
+
+    Raises:
+        ValueError: the README has no markers.
+    """
+    text = readme.read_text(encoding="utf-8")
+    if START not in text or END not in text:
+        raise ValueError(f"{readme} has no benchmark-table markers")
+    head, rest = text.split(START, 1)
+    tail = rest.split(END, 1)[1]
+    new = head + render_table(rows) + tail
+    if new == text:
+        return False
+    tmp = readme.with_suffix(".md.tmp")
+    tmp.write_text(new, encoding="utf-8")
+    os.replace(tmp, readme)
+    return True
+
+
+def current_commit() -> str:
+    """The short hash of the commit checked out here, with ``+`` when the tree has uncommitted changes."""
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=HERE, capture_output=True, text=True, check=True).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "--short", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", "src")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return commit + ("+" if dirty else "")
+
+
+def machine_name() -> str:
+    """``N-core CPU``, and the CUDA GPU's name when torch sees one."""
+    name = f"{os.cpu_count()}-core CPU"
+    try:
+        import torch
+
+        if torch.cuda.is_available():
+            name += f", {torch.cuda.get_device_name(0)}"
+    except ImportError:
+        pass
+    return name
+
+
+def record(
+    row_id: str,
+    script: str,
+    goal: str,
+    figure: str,
+    command: str,
+    machine: str | None = None,
+    commit: str | None = None,
+    results: Path = RESULTS,
+    readme: Path = README,
+) -> dict[str, str]:
+    """Replace the row ``row_id`` of ``results`` (or add it at the end), then rewrite ``readme``'s table."""
+    row = {
+        "id": row_id,
+        "script": script,
+        "goal": goal,
+        "figure": figure,
+        "commit": commit or current_commit(),
+        "machine": machine or machine_name(),
+        "command": command,
+    }
+    rows = load_rows(results)
+    at = next((k for k, old in enumerate(rows) if old["id"] == row_id), None)
+    if at is None:
+        rows.append(row)
+    else:
+        rows[at] = row
+    tmp = results.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(rows, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+    os.replace(tmp, results)
+    write_readme(rows, readme)
+    return row
+
+
+def recorded(args: Any, row_id: str, script: str, goal: str, figure: str) -> None:
+    """What a script does with ``--record``: record its row with the command line it was run with."""
+    if getattr(args, "record", False):
+        command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]).replace(" --record", "")
+        row = record(row_id, script, goal, figure, f"`{command}`")
+        print(f"recorded {row['id']} in {RESULTS.name} and {README.name}", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true", help="only check that README's table is up to date")
+    sub = parser.add_subparsers(dest="action")
+    rec = sub.add_parser("record", help="replace (or add) one row")
+    rec.add_argument("id")
+    for key in ("script", "goal", "figure", "command"):
+        rec.add_argument(f"--{key}", required=True)
+    rec.add_argument("--machine", default=None)
+    rec.add_argument("--commit", default=None)
+    args = parser.parse_args(argv)
+    if args.action == "record":
+        record(args.id, args.script, args.goal, args.figure, args.command, args.machine, args.commit)
+        return 0
+    rows = load_rows()
+    if args.check:
+        text = README.read_text(encoding="utf-8")
+        if render_table(rows) not in text:
+            print(f"{README} is not the table of {RESULTS}: run python benchmarks/table.py", file=sys.stderr)
+            return 1
+        return 0
+    print("rewrote" if write_readme(rows) else "unchanged", README)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

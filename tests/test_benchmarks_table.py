@@ -1,0 +1,73 @@
+"""benchmarks/README.md's table is written from benchmarks/results.json: it is current, a recorded row replaces its
+own id (commit and machine filled in) or is added, and malformed results are refused."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _table():
+    spec = importlib.util.spec_from_file_location("benchmark_table", BENCHMARKS / "table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_readme_table_is_the_one_results_json_gives():
+    table = _table()
+    rows = table.load_rows()
+    text = (BENCHMARKS / "README.md").read_text(encoding="utf-8")
+    assert text.count(table.START) == 1 and table.render_table(rows) in text
+    lines = table.render_table(rows).splitlines()
+    assert len(lines) == len(rows) + 4  # markers, header, rule
+    assert all(line.count(" | ") == len(table.COLUMNS) - 1 for line in lines[1:-1] if not line.startswith("|---"))
+
+
+def test_a_recorded_row_replaces_its_own_id(tmp_path):
+    table = _table()
+    results, readme = tmp_path / "results.json", tmp_path / "README.md"
+    shutil.copy(BENCHMARKS / "results.json", results)
+    shutil.copy(BENCHMARKS / "README.md", readme)
+    before = table.load_rows(results)
+    row = table.record(
+        "kill_resume", "`kill_resume.py`", "goal", "12 s | fine", "`kill_resume.py`", results=results, readme=readme
+    )
+    assert row["commit"] != "unknown" and "-core CPU" in row["machine"]
+    after = table.load_rows(results)
+    assert [r["id"] for r in after] == [r["id"] for r in before]
+    assert next(r for r in after if r["id"] == "kill_resume")["figure"] == "12 s | fine"
+    text = readme.read_text(encoding="utf-8")
+    assert "| 12 s / fine |" in text and table.render_table(after) in text  # a | inside a cell cannot split it
+    table.record(
+        "new_bench", "`new.py`", "g", "f", "`new.py`", machine="m", commit="abc1234", results=results, readme=readme
+    )
+    rows = table.load_rows(results)
+    assert rows[-1] == {
+        "id": "new_bench",
+        "script": "`new.py`",
+        "goal": "g",
+        "figure": "f",
+        "commit": "abc1234",
+        "machine": "m",
+        "command": "`new.py`",
+    }
+    assert len(rows) == len(before) + 1
+
+
+def test_malformed_results_are_refused(tmp_path):
+    table = _table()
+    row = {"id": "a", "script": "s", "goal": "g", "figure": "f", "commit": "c", "machine": "m", "command": "x"}
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps([row, row]))
+    with pytest.raises(ValueError, match="two rows"):
+        table.load_rows(path)
+    path.write_text(json.dumps([{**row, "figure": " "}]))
+    with pytest.raises(ValueError, match="has no figure"):
+        table.load_rows(path)
