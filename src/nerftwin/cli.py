@@ -24,6 +24,7 @@ from nerftwin.capture.sfm import SfmConfig
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 from nerftwin.evaluate.compare import CompareConfig
+from nerftwin.evaluate.config import EvalConfig
 from nerftwin.export.mesh import MeshConfig
 from nerftwin.export.pointcloud import CloudConfig
 from nerftwin.io.images import parse_hsv
@@ -804,27 +805,24 @@ def setup_weights(
 
 
 @app.command("eval")
+@with_config(EvalConfig, flags={"lpips_weights": Flag(path=True), "write_images": Flag(("--images/--no-images",))})
 def eval_command(
     run: Path = typer.Argument(..., help="Run folder (with checkpoint.pt)."),
     data: Optional[Path] = typer.Option(
         None, help="Data set with the images (default: the one the run was trained on)."
     ),
-    split: str = typer.Option("test", help="test, val or train."),
     drop_missing: bool = typer.Option(False, "--drop-missing", help=DROP_MISSING_HELP),
-    lpips_weights: Optional[Path] = typer.Option(
-        None, help="LPIPS weights .pt (python -m nerftwin.evaluate.lpips_weights); default $NERFTWIN_LPIPS_WEIGHTS."
-    ),
     device: str = typer.Option("auto", help="auto, cpu or cuda."),
-    images: bool = typer.Option(True, "--images/--no-images", help="Write truth | render | error PNGs into RUN/eval/."),
+    config: EvalConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """PSNR, SSIM and LPIPS (mean ± std) of held-out views; writes RUN/eval.json and RUN/eval/*.png."""
     from nerftwin.device import torch_device
-    from nerftwin.evaluate.heldout import EvalConfig, evaluate_run
+    from nerftwin.evaluate.heldout import evaluate_run
     from nerftwin.train.checkpoint import load_checkpoint
 
     checkpoint = load_checkpoint(run, torch_device(device))
     dataset = _load_data(data if data is not None else Path(checkpoint.data_root), drop_missing)
-    config = EvalConfig(split=split, lpips_weights=str(lpips_weights) if lpips_weights else None, write_images=images)
+    split = config.split
     with _progress() as progress:
         task = progress.add_task(f"evaluating {split}", total=len(dataset.split(split)))
         result = evaluate_run(

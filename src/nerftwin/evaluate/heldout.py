@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from nerftwin.errors import DatasetError
+from nerftwin.evaluate.config import EvalConfig
 from nerftwin.evaluate.images import psnr, ssim
 from nerftwin.evaluate.lpips import LPIPS, load_lpips, lpips_weights_path
 from nerftwin.io.atomic import write_json_atomic
@@ -25,20 +25,6 @@ from nerftwin.train.rays import load_frame, training_cameras
 
 ERROR_SCALE = 0.25
 """Absolute errors of this size or more show at the top of the error colour map."""
-
-
-@dataclass
-class EvalConfig:
-    """Held-out evaluation settings."""
-
-    split: str = "test"
-    """Which split to evaluate: test, val or train."""
-    lpips_weights: str | None = None
-    """LPIPS weights file (tensors-only .pt); None: ``$NERFTWIN_LPIPS_WEIGHTS`` or no LPIPS."""
-    write_images: bool = True
-    """Write truth | render | error PNGs into ``RUN/eval/``."""
-    chunk: int = 8192
-    """Rays per forward pass (memory only)."""
 
 
 def _stats(values: list[float]) -> dict[str, float]:

@@ -356,7 +356,7 @@ def _checkpoint(ctx: RunContext):  # noqa: ANN202
 
 
 def _eval_config(ctx: RunContext):  # noqa: ANN202 - an EvalConfig (split test; train when the data has no test views)
-    from nerftwin.evaluate.heldout import EvalConfig
+    from nerftwin.evaluate.config import EvalConfig
 
     return EvalConfig(split="test", lpips_weights=ctx.config.lpips_weights)
 
