@@ -44,6 +44,16 @@ class Flag:
     default: Any = _UNSET
 
 
+@functools.lru_cache(maxsize=None)
+def _class_body(cls: type) -> tuple[list[str], list[ast.stmt]]:
+    """The source lines of a class (dedented) and the statements of its body; nothing when the source is not at hand."""
+    try:
+        lines = textwrap.dedent(inspect.getsource(cls)).splitlines()
+    except (OSError, TypeError):
+        return [], []
+    return lines, ast.parse("\n".join(lines)).body[0].body  # type: ignore[attr-defined]
+
+
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring of every field of a dataclass (the string literal right after it), by name; bases' first.
 
@@ -54,11 +64,7 @@ def field_docs(cls: type) -> dict[str, str]:
     for klass in reversed(cls.__mro__):
         if not dataclasses.is_dataclass(klass) or klass is object:
             continue
-        try:
-            source = textwrap.dedent(inspect.getsource(klass))
-        except (OSError, TypeError):
-            continue
-        body = ast.parse(source).body[0].body  # type: ignore[attr-defined]
+        _, body = _class_body(klass)
         for node, following in zip(body, body[1:]):
             if (
                 isinstance(node, ast.AnnAssign)
@@ -74,11 +80,7 @@ def field_docs(cls: type) -> dict[str, str]:
 def field_sections(cls: type) -> dict[str, str]:
     """The section of every field of a dataclass: the text of the last ``# comment`` line above it in the class body
     (``# frames``, ``# poses``, ...), by name; fields before any such line are absent."""
-    try:
-        lines = textwrap.dedent(inspect.getsource(cls)).splitlines()
-    except (OSError, TypeError):
-        return {}
-    body = ast.parse("\n".join(lines)).body[0].body  # type: ignore[attr-defined]
+    lines, body = _class_body(cls)
     indent = next((len(lines[n.lineno - 1]) - len(lines[n.lineno - 1].lstrip()) for n in body), 4)
     sections: dict[str, str] = {}
     for node in body:
