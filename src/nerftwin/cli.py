@@ -1227,7 +1227,7 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
 
     npz = source if source.suffix == ".npz" else source / "density.npz"
     if not npz.is_file():
-        from nerftwin.train.checkpoint import checkpoint_path
+        from nerftwin.io.runfile import checkpoint_path
 
         if checkpoint_path(source).is_file():
             return _field_grid(source, bbox, resolution)[1]

@@ -9,15 +9,10 @@ import torch
 from robust_helpers import TINY_MODEL, assert_clean_error, assert_no_result, flip_tensor_byte, run_cli
 
 from nerftwin.errors import CheckpointError
+from nerftwin.io.runfile import CHECKSUM_KEY, PREVIOUS_NAME, payload_digest
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
-from nerftwin.train.checkpoint import (
-    CHECKSUM_KEY,
-    PREVIOUS_NAME,
-    CheckpointFallbackWarning,
-    load_checkpoint,
-    payload_digest,
-)
+from nerftwin.train.checkpoint import CheckpointFallbackWarning, load_checkpoint
 from nerftwin.train.trainer import TrainConfig, train
 
 
@@ -107,7 +102,7 @@ def test_absurd_export_cloud_memory_limit(run, tmp_path):
 
 
 def test_disk_full_while_saving_a_checkpoint_keeps_the_last_one(run, monkeypatch):
-    import nerftwin.train.checkpoint as checkpoint
+    import nerftwin.io.runfile as runfile
 
     before = (run / "checkpoint.pt").read_bytes()
     real_save = torch.save
@@ -118,7 +113,7 @@ def test_disk_full_while_saving_a_checkpoint_keeps_the_last_one(run, monkeypatch
             handle.truncate(1000)
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(checkpoint.torch, "save", full_disk)
+    monkeypatch.setattr(runfile.torch, "save", full_disk)
     tiny = [f"--model-option={k}={v}" for k, v in TINY_MODEL.items()]
     ckpt = load_checkpoint(run)
     result = run_cli("train", ckpt.data_root, "-o", run, "--resume", "--max-steps", "6", "--device", "cpu", *tiny)

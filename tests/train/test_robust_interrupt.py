@@ -13,9 +13,10 @@ import pytest
 import torch
 from robust_helpers import TINY_MODEL, flip_tensor_byte
 
+from nerftwin.io.runfile import CHECKSUM_KEY, payload_digest
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
-from nerftwin.train.checkpoint import CHECKSUM_KEY, load_checkpoint, payload_digest
+from nerftwin.train.checkpoint import load_checkpoint
 from nerftwin.train.trainer import TrainConfig, train
 
 ARGS = [

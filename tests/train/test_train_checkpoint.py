@@ -6,9 +6,10 @@ import torch
 from engine_fixtures import TINY_MODEL, one_thread, tiny_object  # noqa: F401 (autouse fixture)
 
 from nerftwin.errors import CheckpointError
+from nerftwin.io.runfile import CHECKPOINT_VERSION
 from nerftwin.render.renderer import render_camera
 from nerftwin.scene.dataset import load_dataset
-from nerftwin.train.checkpoint import CHECKPOINT_VERSION, load_checkpoint
+from nerftwin.train.checkpoint import load_checkpoint
 from nerftwin.train.trainer import TrainConfig, train
 
 

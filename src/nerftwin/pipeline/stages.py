@@ -285,8 +285,8 @@ def _train_config(ctx: RunContext):  # noqa: ANN202
 
 
 def _train(ctx: RunContext) -> StageResult:
+    from nerftwin.io.runfile import CHECKPOINT_NAME
     from nerftwin.scene.dataset import dropped_missing_message, load_dataset
-    from nerftwin.train.checkpoint import CHECKPOINT_NAME
     from nerftwin.train.trainer import train
 
     run = ctx.out / RUN_FOLDER

@@ -21,6 +21,7 @@ import numpy as np
 
 from nerftwin.errors import InputError
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
+from nerftwin.io.runfile import checkpoint_path
 from nerftwin.semantic.encoders import DEFAULT_ARCH, ImageTextEncoder, build_encoder
 from nerftwin.semantic.relevancy import Dictionaries
 from nerftwin.semantic.removal import (
@@ -33,7 +34,7 @@ from nerftwin.semantic.removal import (
     remove_by_words,
     sightings,
 )
-from nerftwin.train.checkpoint import Checkpoint, checkpoint_path, load_checkpoint
+from nerftwin.train.checkpoint import Checkpoint, load_checkpoint
 
 Stage = Callable[[str, int, int], None]
 """(stage name, done, total) progress."""

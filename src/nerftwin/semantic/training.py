@@ -28,9 +28,10 @@ from nerftwin.field.fast import MultiOptimizer
 from nerftwin.field.language import LanguageConfig, LanguageField
 from nerftwin.field.sparse_grid import LazyAdam
 from nerftwin.io.atomic import atomic_path, write_json_atomic
+from nerftwin.io.runfile import checkpoint_path
 from nerftwin.semantic.encoders import ImageTextEncoder
 from nerftwin.semantic.pyramid import CropPyramid, PyramidConfig, dataset_pyramid
-from nerftwin.train.checkpoint import Checkpoint, checkpoint_path, load_checkpoint
+from nerftwin.train.checkpoint import Checkpoint, load_checkpoint
 
 LANGUAGE_NAME = "language.pt"
 LANGUAGE_FORMAT = "nerftwin-language"

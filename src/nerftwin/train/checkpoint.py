@@ -1,4 +1,5 @@
-"""The self-contained run checkpoint: ``run/checkpoint.pt`` plus a readable ``run/config.json``.
+"""The self-contained run checkpoint: ``run/checkpoint.pt`` plus a readable ``run/config.json`` (the file itself —
+payload, checksum, previous copy, checks — is ``io.runfile``; here it becomes a model).
 
 The checkpoint holds the model weights and config, the training config, the cameras (world frame),
 the image names and splits, the scene frame (similarity world → model, scene box, ray bounds), the
@@ -14,9 +15,7 @@ run folder falls back to the previous one with a ``CheckpointFallbackWarning``.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
-import pickle
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,70 +28,25 @@ from nerftwin import __version__
 from nerftwin.cameras import Cameras
 from nerftwin.errors import CheckpointError, NerftwinError, NerftwinWarning
 from nerftwin.field.registry import build_model, model_config
-from nerftwin.io.atomic import atomic_path, write_json_atomic
+from nerftwin.io.atomic import write_json_atomic
+from nerftwin.io.runfile import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_NAME,
+    CHECKPOINT_VERSION,
+    CONFIG_NAME,
+    PREVIOUS_NAME,
+    cameras_from_dict,
+    cameras_to_dict,
+    checkpoint_path,
+    read_run_file,
+    write_run_file,
+)
 from nerftwin.render.frame import SceneFrame
 from nerftwin.render.model import RadianceModel
-
-CHECKPOINT_FORMAT = "nerftwin-checkpoint"
-CHECKPOINT_VERSION = 1
-"""Bumped whenever the stored layout changes; other versions are refused with a clear error."""
-CHECKPOINT_NAME = "checkpoint.pt"
-PREVIOUS_NAME = "checkpoint.prev.pt"
-"""The checkpoint a save replaced: the fallback when ``checkpoint.pt`` is corrupt."""
-CONFIG_NAME = "config.json"
-CHECKSUM_KEY = "payload_sha256"
 
 
 class CheckpointFallbackWarning(NerftwinWarning):
     """``checkpoint.pt`` was unusable and the previous checkpoint was loaded instead."""
-
-
-def payload_digest(payload: Any) -> str:
-    """SHA-256 (hex) of a checkpoint payload's contents: keys, plain values and tensor bytes, in a
-    fixed order (the ``payload_sha256`` entry itself left out)."""
-    digest = hashlib.sha256()
-    _feed(digest, {k: v for k, v in payload.items() if k != CHECKSUM_KEY} if isinstance(payload, dict) else payload)
-    return digest.hexdigest()
-
-
-def _feed(digest: Any, value: Any) -> None:
-    """Add ``value`` to ``digest`` with a type tag, recursing into containers."""
-    if isinstance(value, torch.Tensor):
-        t = value.detach().cpu().contiguous()
-        digest.update(f"T{t.dtype}{tuple(t.shape)}".encode())
-        digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
-    elif isinstance(value, dict):
-        digest.update(f"D{len(value)}".encode())
-        for key in sorted(value, key=repr):
-            _feed(digest, key)
-            _feed(digest, value[key])
-    elif isinstance(value, (list, tuple)):
-        digest.update(f"L{len(value)}".encode())
-        for item in value:
-            _feed(digest, item)
-    else:
-        digest.update(f"V{type(value).__name__}:{value!r};".encode())
-
-
-def cameras_to_dict(cameras: Cameras) -> dict[str, Any]:
-    """Cameras as tensors (float64) and the model name."""
-    return {
-        "c2w": torch.from_numpy(cameras.c2w.copy()),
-        "fx": torch.from_numpy(cameras.fx.copy()),
-        "fy": torch.from_numpy(cameras.fy.copy()),
-        "cx": torch.from_numpy(cameras.cx.copy()),
-        "cy": torch.from_numpy(cameras.cy.copy()),
-        "width": torch.from_numpy(cameras.width.copy()),
-        "height": torch.from_numpy(cameras.height.copy()),
-        "distortion": torch.from_numpy(cameras.distortion.copy()),
-        "camera_model": cameras.camera_model,
-    }
-
-
-def cameras_from_dict(data: dict[str, Any]) -> Cameras:
-    """Inverse of ``cameras_to_dict``."""
-    arrays = {k: data[k].numpy() for k in ("c2w", "fx", "fy", "cx", "cy", "width", "height", "distortion")}
-    return Cameras(**arrays, camera_model=data["camera_model"])
 
 
 @dataclass
@@ -204,10 +158,7 @@ def save_checkpoint(
         "optimizer_state": optimizer_state,
         "rng_state": {k: v.cpu() for k, v in (rng_state or {}).items()},
     }
-    payload[CHECKSUM_KEY] = payload_digest(payload)
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
-        _keep_previous(path)
+    write_run_file(path, payload)
     write_json_atomic(
         path.parent / CONFIG_NAME,
         {
@@ -228,29 +179,6 @@ def save_checkpoint(
         },
     )
     return path
-
-
-def _keep_previous(path: Path) -> None:
-    """Keep the checkpoint about to be replaced as ``checkpoint.prev.pt`` (hard link; copy where links fail)."""
-    if not path.is_file():
-        return
-    previous = path.with_name(PREVIOUS_NAME)
-    staged = path.with_name(f".{PREVIOUS_NAME}.tmp")
-    if staged.exists():
-        staged.unlink()
-    try:
-        os.link(path, staged)
-    except OSError:
-        import shutil
-
-        shutil.copyfile(path, staged)
-    os.replace(staged, previous)
-
-
-def checkpoint_path(run: str | os.PathLike[str]) -> Path:
-    """The checkpoint file of a run folder (or the file itself when given one)."""
-    run = Path(run)
-    return run if run.suffix == ".pt" else run / CHECKPOINT_NAME
 
 
 def load_checkpoint(run: str | os.PathLike[str], device: torch.device | str = "cpu") -> Checkpoint:
@@ -292,37 +220,8 @@ def _fallback(previous: Path, device: torch.device | str, why: str) -> Checkpoin
 
 
 def _load_file(path: Path, device: torch.device | str) -> Checkpoint:
-    """Load and check one checkpoint file (no fallback)."""
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        if "unsupported global" not in str(exc).lower():  # a refused class, not a damaged byte stream
-            raise CheckpointError(
-                f"{path} is corrupt, truncated or not a PyTorch file (UnpicklingError); retrain or restore it"
-            ) from exc
-        raise CheckpointError(
-            f"{path} was refused: it holds Python objects other than tensors and plain values, which could run code; "
-            "nerftwin never unpickles those, so use a checkpoint written by nerftwin train"
-        ) from exc
-    except Exception as exc:  # torch raises RuntimeError, EOFError, ... on bad files
-        raise CheckpointError(
-            f"{path} is corrupt, truncated or not a PyTorch file ({type(exc).__name__}); retrain or restore it"
-        ) from exc
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not a nerftwin checkpoint")
-    version = payload.get("version")
-    if version != CHECKPOINT_VERSION:
-        raise CheckpointError(
-            f"{path} is checkpoint version {version} (nerftwin {payload.get('nerftwin_version', '?')}); this nerftwin "
-            f"({__version__}) reads version {CHECKPOINT_VERSION}: retrain, or use the nerftwin that wrote it"
-        )
-    stored = payload.get(CHECKSUM_KEY)  # absent only in checkpoints written before checksums were added
-    if stored is not None and stored != payload_digest(payload):
-        raise CheckpointError(
-            f"{path} is corrupt or incomplete: its contents do not match the SHA-256 stored with them; "
-            f"restore it, or resume from {PREVIOUS_NAME} / retrain"
-        )
-    _check_schema(payload, path)
+    """Load and check one checkpoint file (no fallback) and rebuild its model."""
+    payload = read_run_file(path)
     try:
         name = payload["model_name"]
         config = model_config(name, payload["model_config"])
@@ -355,39 +254,3 @@ def _load_file(path: Path, device: torch.device | str) -> Checkpoint:
             f"{path} is incomplete or does not match its model ({type(exc).__name__}: {exc}); retrain"
         ) from exc
     return checkpoint
-
-
-_SCHEMA: dict[str, type | tuple[type, ...]] = {
-    "model_name": str,
-    "model_config": dict,
-    "train_config": dict,
-    "model_state": dict,
-    "frame": dict,
-    "cameras": dict,
-    "image_names": list,
-    "splits": dict,
-    "data_root": str,
-    "step": int,
-    "elapsed_s": (int, float),
-    "dataset_background": list,
-}
-"""Required top-level entries of a checkpoint payload and their types."""
-
-
-def _check_schema(payload: dict[str, Any], path: Path) -> None:
-    """Refuse payloads whose entries are missing or of the wrong kind (before anything is built from them)."""
-    for key, kind in _SCHEMA.items():
-        if key not in payload:
-            raise CheckpointError(f"{path} is incomplete: it has no {key!r}; retrain")
-        if not isinstance(payload[key], kind) or isinstance(payload[key], bool):
-            raise CheckpointError(
-                f"{path} is incomplete or malformed: {key!r} is a {type(payload[key]).__name__}; retrain"
-            )
-    if not all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in payload["model_state"].items()):
-        raise CheckpointError(f"{path} is malformed: model_state must map names to tensors; retrain")
-    if not all(isinstance(v, torch.Tensor) for v in payload["splits"].values()) or not all(
-        isinstance(n, str) for n in payload["image_names"]
-    ):
-        raise CheckpointError(f"{path} is malformed: splits must be tensors and image_names strings; retrain")
-    if payload["step"] < 0:
-        raise CheckpointError(f"{path} is malformed: step {payload['step']} is negative; retrain")

@@ -24,9 +24,10 @@ from nerftwin.device import torch_device
 from nerftwin.errors import CheckpointError, InputError
 from nerftwin.field.registry import build_model, model_config
 from nerftwin.io.atomic import write_text_atomic
+from nerftwin.io.runfile import CHECKPOINT_NAME
 from nerftwin.render.frame import SceneFrame, make_frame
 from nerftwin.scene.dataset import Dataset
-from nerftwin.train.checkpoint import CHECKPOINT_NAME, Checkpoint, load_checkpoint, save_checkpoint
+from nerftwin.train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from nerftwin.train.config import TrainConfig
 from nerftwin.train.distributed import SINGLE, DistContext
 from nerftwin.train.interrupt import DeferredInterrupt
