@@ -426,14 +426,20 @@ def _cloud(ctx: RunContext) -> StageResult:
 # ------------------------------------------------------------------------------------------ isolate
 def scene_eps(ctx: RunContext, ckpt=None) -> float:  # noqa: ANN001
     """DBSCAN / recovery radius: the option, else 0.02 m when metric, else a fraction of the scene
-    diagonal (from ``ckpt``, loaded when not given)."""
+    diagonal (the box of ``ckpt``, or the one ``run/config.json`` records beside the checkpoint: the isolate stage's
+    key and its work both need it, and neither should load the whole field for six numbers)."""
+    from nerftwin.io.runfile import CONFIG_NAME
+
     if ctx.config.eps is not None:
         return float(ctx.config.eps)
     meta = json.loads(ctx.transforms.read_text()) if ctx.transforms.suffix == ".json" else {}
     if meta.get("metric"):
         return METRIC_EPS
-    ckpt = ckpt or _checkpoint(ctx)
-    diagonal = float(np.linalg.norm(np.diff(ckpt.frame.scene_box_world, axis=0)))
+    if ckpt is not None:
+        box = ckpt.frame.scene_box_world
+    else:
+        box = np.asarray(json.loads((ctx.out / RUN_FOLDER / CONFIG_NAME).read_text())["scene_box"], dtype=np.float64)
+    diagonal = float(np.linalg.norm(np.diff(box, axis=0)))
     return RELATIVE_EPS * diagonal
 
 
