@@ -103,6 +103,35 @@ def test_help_shows_the_docstrings_in_their_sections():
     assert text.index("optimisation") < text.index("--rate") < text.index("output") < text.index("--keep")
 
 
+@dataclass
+class _Live:
+    port: int = 80
+    """Port (see ``side``)."""
+    side: int = 5
+    """Longest side."""
+
+
+def test_stacked_configs_with_a_prefix_each_get_their_own_options():
+    app = typer.Typer()
+    seen: list = []
+
+    @app.command()
+    @with_config(_Live, parameter="live", prefix="view_", flags={"side": Flag(("--view-px",))}, panel="live view")
+    @with_config(_Settings)
+    def go(target: str = typer.Argument(...), config: _Settings = None, live: _Live = None) -> None:
+        seen.append((target, config, live))
+
+    result = CliRunner().invoke(app, ["t", "--size", "4", "--view-port", "81", "--view-px", "9"])
+    assert result.exit_code == 0, result.output
+    assert seen[-1] == ("t", _Settings(size=4), _Live(port=81, side=9))
+    assert CliRunner().invoke(app, ["t", "--port", "81"]).exit_code == 2  # only the prefixed name exists
+    text = CliRunner().invoke(app, ["--help"], env={"COLUMNS": "200"}).output
+    assert "Port (see --view-px)." in text  # a field named in a docstring is shown as its option, renamed or not
+    assert text.index("live view") < text.index("--view-port") and text.index("--size") < text.index("live view")
+    with pytest.raises(TypeError, match="also fields"):
+        with_config(_Live, parameter="live")(with_config(_Settings)(lambda config=None, live=None, port=1: None))
+
+
 def test_mistakes_in_the_declaration_fail_at_once():
     with pytest.raises(TypeError, match="no field colour"):
         _app(flags={"colour": Flag(("--colour",))})

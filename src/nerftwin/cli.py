@@ -25,14 +25,21 @@ from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 from nerftwin.evaluate.compare import CompareConfig
 from nerftwin.evaluate.config import EvalConfig
+from nerftwin.export.grid import GridConfig
 from nerftwin.export.mesh import MeshConfig
 from nerftwin.export.pointcloud import CloudConfig
 from nerftwin.io.images import parse_hsv
 from nerftwin.isolate.pipeline import IsolateConfig
 from nerftwin.pipeline.config import RunConfig
+from nerftwin.pipeline.demo import DemoConfig
 from nerftwin.pipeline.stages import STAGES
+from nerftwin.plan.capture import CaptureConfig
+from nerftwin.plan.trajectory import ContactConfig
 from nerftwin.report.page import ReportConfig
+from nerftwin.semantic.config import LanguageTrainConfig
+from nerftwin.semantic.removal import RemovalConfig, parse_scale
 from nerftwin.train.config import TrainConfig
+from nerftwin.viewer.config import DEFAULT_HOST, LiveViewConfig, ViewerConfig
 
 DROP_MISSING_HELP = "Leave out frames whose image file is missing (listed) instead of failing."
 
@@ -220,41 +227,21 @@ def info(
 
 # ---------------------------------------------------------------------------------------- demo
 @app.command()
+@with_config(DemoConfig)
 def demo(
     output: Path = typer.Option(
         Path("demo_out"), "--output", "-o", help="Folder for the demo's outputs (the capture goes to OUTPUT/capture)."
     ),
-    size: int = typer.Option(160, help="Width and height of the synthetic video's frames."),
-    views: int = typer.Option(100, help="Frames of the synthetic video."),
-    quality: str = typer.Option("standard", help="Budget: draft, standard (1300 steps, ≤ 300 s) or best."),
-    train_seconds: Optional[float] = typer.Option(
-        None, help="Longest training in seconds (default: the quality's; 0 = no limit)."
-    ),
-    train_steps: Optional[int] = typer.Option(
-        None, help="Training steps (default: the quality's; 0 = the model's default)."
-    ),
-    tau: float = typer.Option(0.005, help="F-score threshold in metres."),
-    backdrop: str = typer.Option(
-        "green", help="Backdrop colour of the filmed tabletop: green (the paper's screen), white, grey or black."
-    ),
+    config: DemoConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Film a synthetic green-screen tabletop, run `nerftwin run` on the video, and score every object against the
     truth."""
-    from nerftwin.pipeline.demo import DemoConfig, capture_complete, render_capture, run_demo
+    from nerftwin.pipeline.demo import capture_complete, render_capture, run_demo
 
-    config = DemoConfig(
-        size=size,
-        views=views,
-        quality=quality,
-        train_seconds=train_seconds,
-        train_steps=train_steps,
-        tau=tau,
-        backdrop=backdrop,
-    )
     start = time.perf_counter()
     if not capture_complete(output / "capture"):
         with _progress() as progress:
-            task = progress.add_task("filming the synthetic tabletop", total=views)
+            task = progress.add_task("filming the synthetic tabletop", total=config.views)
             render_capture(
                 output / "capture",
                 config,
@@ -267,7 +254,8 @@ def demo(
         if result.psnr is not None
         else "nerftwin demo"
     )
-    for column in ("object", "matches", "points", f"F-score@{tau * 1000:g} mm", "precision", "recall", "Chamfer (mm)"):
+    fscore = f"F-score@{config.tau * 1000:g} mm"
+    for column in ("object", "matches", "points", fscore, "precision", "recall", "Chamfer (mm)"):
         table.add_column(column)
     for item in result.objects:
         table.add_row(
@@ -611,6 +599,16 @@ TRAIN_FLAGS = {
 
 
 @app.command()
+@with_config(
+    LiveViewConfig, parameter="live", prefix="view_", flags={"max_side": Flag(("--view-side",))}, panel="live view"
+)
+@with_config(
+    LanguageTrainConfig,
+    parameter="language_config",
+    prefix="language_",
+    exclude=("pyramid", "head"),
+    panel="language head",
+)
 @with_config(TrainConfig, flags=TRAIN_FLAGS)
 def train(
     data: Path = typer.Argument(..., help="Data folder or transforms file (nerfstudio, Blender, LLFF)."),
@@ -646,41 +644,24 @@ def train(
     encoder_arch: str = typer.Option(
         "ViT-B-16", "--encoder-arch", help="--language: OpenCLIP architecture of the weights."
     ),
-    language_steps: int = typer.Option(
-        2000, "--language-steps", help="--language: optimisation steps of the language head."
-    ),
     view: bool = typer.Option(
         False,
         "--view",
         help="Serve a live view (viser) while training: the training cameras and the current render from a chosen one, "
-        "with step, loss and PSNR. With --ddp, rank 0 serves it.",
+        "with step, loss and PSNR (the --view-… options). With --ddp, rank 0 serves it.",
     ),
-    view_port: int = typer.Option(
-        8080, "--view-port", help="--view: port (the next free one if it is taken; 0 = any free port)."
-    ),
-    view_host: str = typer.Option(
-        "127.0.0.1",
-        "--view-host",
-        help="--view: address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who "
-        "can reach it sees the renders.",
-    ),
-    view_every: int = typer.Option(
-        100, "--view-every", help="--view: render the chosen camera every N steps (and when another one is chosen)."
-    ),
-    view_side: int = typer.Option(
-        128, "--view-side", help="--view: longest side of the live render in pixels (small keeps training fast)."
-    ),
+    language_config: LanguageTrainConfig = None,  # type: ignore[assignment] - built by with_config
+    live: LiveViewConfig = None,  # type: ignore[assignment] - built by with_config
     config: TrainConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Train a radiance field on a posed data set (progress, checkpoints, --resume; --ddp or torchrun for several
     GPUs; --view to watch it live)."""
-    live = None
-    if view:  # issue 12: fail before training when viser is missing or the settings are wrong
-        from nerftwin.viewer.live import LiveViewConfig
+    if view:  # issue 12: fail before training when viser is missing
         from nerftwin.viewer.server import import_viser
 
-        live = LiveViewConfig(host=view_host, port=view_port, every=view_every, max_side=view_side)
         import_viser()
+    else:
+        live = None
     args = (
         data,
         output,
@@ -704,7 +685,7 @@ def train(
     else:
         _train_process(*args)
     if language_encoder is not None:
-        _train_language(data, output, language_encoder, encoder, language_steps, config.device, drop_missing)
+        _train_language(data, output, language_encoder, encoder, language_config, config.device, drop_missing)
 
 
 def _train_process(
@@ -1049,7 +1030,7 @@ def _box_option(bbox: Optional[str], default: np.ndarray) -> tuple[np.ndarray, n
     return lo, hi
 
 
-def _field_grid(run: Path, bbox: Optional[str], resolution: int, with_rgb: bool = False):  # noqa: ANN202
+def _field_grid(run: Path, bbox: Optional[str], grid: GridConfig, with_rgb: bool = False):  # noqa: ANN202
     """Load a run and sample its field on a grid over --bbox (default: the scene box), with a progress bar."""
     from nerftwin.export.fromrun import field_grid
     from nerftwin.train.checkpoint import load_checkpoint
@@ -1058,14 +1039,14 @@ def _field_grid(run: Path, bbox: Optional[str], resolution: int, with_rgb: bool 
     box = _box_option(bbox, ckpt.frame.scene_box_world)
     with _progress() as progress:
         task = progress.add_task("sampling the field", total=1)
-        grid = field_grid(
+        sampled = field_grid(
             ckpt,
             box,
-            resolution,
+            grid,
             with_rgb,
             on_chunk=lambda done, total: progress.update(task, completed=done, total=total),
         )
-    return ckpt, grid
+    return ckpt, sampled
 
 
 @export_app.command("cloud")
@@ -1134,19 +1115,20 @@ def export_cloud_command(
 
 
 @export_app.command("grid")
+@with_config(GridConfig)
 def export_grid_command(
     run: Path = typer.Argument(..., help="Run folder (or checkpoint.pt) from `nerftwin train`."),
     output: Path = typer.Option(Path("density.npz"), "--output", "-o", help="density.npz to write."),
-    resolution: int = typer.Option(256, help="Grid samples along the longest box side (003: 256 over a 2.4 m cube)."),
     bbox: Optional[str] = typer.Option(
         None, help="Box xmin,ymin,zmin,xmax,ymax,zmax (world units; default the scene box)."
     ),
     rgb: bool = typer.Option(False, "--rgb/--no-rgb", help="Also store the colour seen from above at each grid point."),
+    config: GridConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """The density (world units) sampled on a regular grid over a world box: density.npz (DESIGN.md)."""
     from nerftwin.io.grid import write_density_grid
 
-    grid = _field_grid(run, bbox, resolution, with_rgb=rgb)[1]
+    grid = _field_grid(run, bbox, config, with_rgb=rgb)[1]
     write_density_grid(output, grid)
     out.print(
         f"grid {list(grid.density.shape)} over "
@@ -1193,7 +1175,7 @@ def export_mesh_command(
             mesh, _ = export_mesh(ckpt, config, _box_option(bbox, ckpt.frame.scene_box_world))
         at = "Poisson"
     else:
-        ckpt, grid = _field_grid(run, bbox, config.resolution)
+        ckpt, grid = _field_grid(run, bbox, GridConfig(resolution=config.resolution))
         with out.status("meshing" + (" and finding the faces the cameras see" if config.seen_only else "")):
             mesh, used = mesh_from_grid(
                 grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config)
@@ -1220,7 +1202,7 @@ def parse_floats(text: str, count: int, what: str) -> list[float]:
     return values
 
 
-def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # noqa: ANN202
+def _load_density_grid(source: Path, bbox: Optional[str], sampling: GridConfig):  # noqa: ANN202
     """A density grid from a density.npz (cropped to --bbox) or from a run folder's field."""
     from nerftwin.errors import InputError
     from nerftwin.io.grid import DensityGrid, read_density_grid
@@ -1230,7 +1212,7 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
         from nerftwin.io.runfile import checkpoint_path
 
         if checkpoint_path(source).is_file():
-            return _field_grid(source, bbox, resolution)[1]
+            return _field_grid(source, bbox, sampling)[1]
         raise InputError(
             f"{source} is neither a density grid (.npz), a folder holding density.npz, nor a run folder with a "
             "checkpoint"
@@ -1259,6 +1241,12 @@ def _load_density_grid(source: Path, bbox: Optional[str], resolution: int):  # n
 
 
 @plan_app.command("contact")
+@with_config(
+    GridConfig,
+    parameter="sampling",
+    flags={"resolution": Flag(help="Grid samples along the longest box side when sampling a field (a run folder).")},
+)
+@with_config(ContactConfig)
 def plan_contact_command(
     source: Path = typer.Argument(
         ..., help="A density grid (density.npz from `nerftwin export grid`) or a folder holding one."
@@ -1266,27 +1254,20 @@ def plan_contact_command(
     output: Path = typer.Option(
         Path("waypoints.json"), "--output", "-o", help="waypoints.json to write (a PNG figure is written beside it)."
     ),
-    resolution: int = typer.Option(256, help="Grid samples along the longest box side when sampling a field."),
     bbox: Optional[str] = typer.Option(None, help="Crop box xmin,ymin,zmin,xmax,ymax,zmax in world units."),
-    threshold: float = typer.Option(10.0, help="Density above which a grid point is occupied (003: 10)."),
-    step: float = typer.Option(0.5, help="Distance from the centroid to each waypoint along the axis (world units)."),
-    principal_axis: int = typer.Option(0, help="0 = line of best fit; 1, 2 = the minor axes."),
-    max_variance: Optional[float] = typer.Option(
-        None,
-        help="Largest acceptable variance of the occupied points (world units²); default 0.25 × that of a uniform box.",
-    ),
     force: bool = typer.Option(False, "--force", help="Write the plan even when the variance check fails."),
+    config: ContactConfig = None,  # type: ignore[assignment] - built by with_config from the options above
+    sampling: GridConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Contact waypoints from density: threshold → variance check → PCA line → two waypoints (003 §3.4)."""
     from nerftwin.io.atomic import write_json_atomic
-    from nerftwin.plan.trajectory import ContactConfig, occupied_points, plan_contact
+    from nerftwin.plan.trajectory import occupied_points, plan_contact
     from nerftwin.report.plots import plot_contact_plan
 
-    grid = _load_density_grid(source, bbox, resolution)
-    config = ContactConfig(threshold=threshold, step=step, principal_axis=principal_axis, max_variance=max_variance)
+    grid = _load_density_grid(source, bbox, sampling)
     plan = plan_contact(grid, config, force=force)
     write_json_atomic(output, plan)
-    figure = plot_contact_plan(occupied_points(grid, threshold), plan, output.with_suffix(".png"))
+    figure = plot_contact_plan(occupied_points(grid, config.threshold), plan, output.with_suffix(".png"))
     clearance = plan["clearance"]["max_density_before_target"]
     out.print(
         f"{plan['n_points']} occupied points, variance {plan['variance']:.4g}, direction "
@@ -1296,31 +1277,30 @@ def plan_contact_command(
     out.print(f"wrote {output} and {figure}")
 
 
+def _lat_range(text: str) -> tuple[float, float]:
+    """``--lat-range``: "lowest,highest" elevation in degrees."""
+    low, high = parse_floats(text, 2, "--lat-range")
+    return low, high
+
+
 @plan_app.command("capture")
+@with_config(
+    CaptureConfig,
+    flags={"lat_range": Flag(parse=_lat_range, default="-80,80"), "fov_deg": Flag(("--fov",))},
+)
 def plan_capture_command(
     bbox: str = typer.Option(..., help="Object box xmin,ymin,zmin,xmax,ymax,zmax in world units."),
     output: Path = typer.Option(Path("poses.json"), "--output", "-o", help="poses.json to write."),
-    longitudes: int = typer.Option(12, help="Positions around the vertical axis (002: 12 × 30°)."),
-    latitudes: int = typer.Option(9, help="Elevation rings (002: 9 × 20°)."),
-    lat_range: str = typer.Option("-80,80", help="Lowest,highest elevation in degrees."),
-    radius: Optional[float] = typer.Option(
-        None, help="Camera distance from the box centre (default: from --fov and --fill)."
-    ),
-    fov: float = typer.Option(60.0, help="Camera field of view in degrees, to choose the radius."),
-    fill: float = typer.Option(0.8, help="Fraction of the view the box's bounding sphere should fill."),
     csv: Optional[Path] = typer.Option(
         None, help="Also write the poses as a CSV that `nerftwin poses --from-csv` reads."
     ),
+    config: CaptureConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """A structured capture plan: camera poses on longitude × latitude rings looking at the box (002 §3)."""
     from nerftwin.io.atomic import write_json_atomic
-    from nerftwin.plan.capture import CaptureConfig, plan_capture, write_capture_csv
+    from nerftwin.plan.capture import plan_capture, write_capture_csv
 
     values = parse_floats(bbox, 6, "--bbox")
-    lat = parse_floats(lat_range, 2, "--lat-range")
-    config = CaptureConfig(
-        longitudes=longitudes, latitudes=latitudes, lat_range=(lat[0], lat[1]), radius=radius, fov_deg=fov, fill=fill
-    )
     plan = plan_capture(np.array(values[:3]), np.array(values[3:]), config)
     write_json_atomic(output, plan)
     out.print(
@@ -1456,12 +1436,12 @@ def _language_encoder(kind: str, weights: Optional[Path], arch: str, device: str
 
 
 def _train_language(  # noqa: ANN001
-    data: Path, run: Path, encoder, kind: str, steps: int, device: str, drop_missing: bool = False
+    data: Path, run: Path, encoder, kind: str, config: LanguageTrainConfig, device: str, drop_missing: bool = False
 ) -> None:
     """`train --language`: the crop pyramid (cached with the data set), then the language head → RUN/language.pt."""
     from nerftwin.device import torch_device
     from nerftwin.scene.dataset import load_dataset
-    from nerftwin.semantic.training import LanguageTrainConfig, train_language
+    from nerftwin.semantic.training import train_language
 
     with _progress() as progress:
         update = _stage_updater(progress)
@@ -1470,16 +1450,28 @@ def _train_language(  # noqa: ANN001
             load_dataset(data, missing_images="drop" if drop_missing else "error"),
             encoder,
             kind,
-            LanguageTrainConfig(steps=steps),
+            config,
             str(torch_device(device)),
             on_step=lambda step, total, loss: update("language head", step, total),
             on_progress=update,
             on_status=lambda message: progress.console.log(message) if _state["verbose"] else None,
         )
-    out.print(f"language head: {steps} steps, final loss {head.info['loss']:.4f} (1 − cosine) → {run / 'language.pt'}")
+    out.print(
+        f"language head: {config.steps} steps, final loss {head.info['loss']:.4f} (1 − cosine) → {run / 'language.pt'}"
+    )
 
 
 @app.command()
+@with_config(
+    RemovalConfig,
+    flags={
+        "scale": Flag(
+            parse=parse_scale,
+            default="auto",
+            help="Crop scale in world units, or auto (each point and phrase at its best of --auto-scales scales).",
+        ),
+    },
+)
 def remove(
     run: Path = typer.Argument(
         ..., help="Run folder (or checkpoint.pt) from `nerftwin train` (with --language for --mode field)."
@@ -1502,20 +1494,6 @@ def remove(
     preset: str = typer.Option(
         "heritage", "--preset", help="Dictionaries: heritage (001 Table 1) or none (then give --keep and --remove)."
     ),
-    scale: str = typer.Option(
-        "auto", "--scale", help="Crop scale in world units, or auto (each point and phrase at its best of 8 scales)."
-    ),
-    mode: str = typer.Option(
-        "field",
-        "--mode",
-        help="field (the run's language head) or project (vote with training-image crops; no language training).",
-    ),
-    margin: float = typer.Option(
-        0.0,
-        "--margin",
-        help="Remove only when the best remove relevancy beats the best keep relevancy by more than this "
-        "(below 0: near-ties are removed too).",
-    ),
     save_removed: bool = typer.Option(
         False, "--save-removed", help="Also write the removed points (<stem>_removed.ply); off by default for privacy."
     ),
@@ -1534,18 +1512,17 @@ def remove(
         None, "--data", help="--mode project: the data set (default: the folder the run was trained on)."
     ),
     device: str = typer.Option("cpu", help="cpu or cuda."),
+    config: RemovalConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Remove furniture and clutter from a room's cloud by words (LERF relevancy, 001's keep/remove dictionaries)."""
     from nerftwin.semantic.pipeline import input_cloud, output_paths, remove_from_run, write_removal
     from nerftwin.semantic.relevancy import dictionaries
-    from nerftwin.semantic.removal import RemovalConfig, parse_scale
     from nerftwin.train.checkpoint import load_checkpoint
 
     words = dictionaries(preset, keep, remove_words)
-    config = RemovalConfig(mode=mode, scale=parse_scale(scale), margin=margin)
     output_paths(output)
     ckpt = load_checkpoint(run, device=device)
-    if mode == "field":
+    if config.mode == "field":
         from nerftwin.semantic.training import load_language
 
         load_language(run)  # fail before any work on a run trained without --language
@@ -1594,29 +1571,24 @@ def report(
 
 
 @app.command()
+@with_config(ViewerConfig, flags={"thumbnail_side": Flag(("--thumbnails",))})
 def view(
     out_dir: Path = typer.Argument(
         ..., help="Run folder: cameras (transforms.json), sparse_pc.ply, cloud.ply, objects/, meshes."
     ),
     port: int = typer.Option(8080, help="Port to serve on (the next free one if it is taken; 0 = any free port)."),
     host: str = typer.Option(
-        "127.0.0.1",
+        DEFAULT_HOST,
         help="Address to bind; the default serves this machine only. 0.0.0.0 serves the network: anyone who can reach "
         "it sees the scene.",
     ),
-    max_points: int = typer.Option(500_000, help="Most points sent per cloud (a random subset of bigger clouds)."),
-    thumbnails: int = typer.Option(
-        96, help="Longest side of the image shown in each camera frustum, in pixels; 0 = none."
-    ),
+    config: ViewerConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """A browser viewer (viser) of a run: camera frustums, point clouds, one toggle per object, meshes. Ctrl-C stops
     it."""
-    from nerftwin.viewer.scene import ViewerConfig
     from nerftwin.viewer.server import start_viewer
 
-    viewer = start_viewer(
-        out_dir, host=host, port=port, config=ViewerConfig(max_points=max_points, thumbnail_side=thumbnails)
-    )
+    viewer = start_viewer(out_dir, host=host, port=port, config=config)
     counts = ", ".join(f"{len(names)} {layer}" for layer, names in viewer.layers.layers.items())
     out.print(f"viewing {out_dir} ({counts}) at {viewer.url}  (Ctrl-C to stop)")
     try:

@@ -17,7 +17,7 @@ import types
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Optional
+from typing import Any, Callable, Optional
 
 import typer
 
@@ -105,20 +105,27 @@ def _option_type(annotation: Any) -> tuple[Any, bool]:
     return annotation, False
 
 
-def _as_help(doc: str, fields: Iterable[str]) -> str:
-    """A field docstring as option help: ````name```` of a field becomes ``--name``, other ````code```` plain."""
+def _as_help(doc: str, options: dict[str, str]) -> str:
+    """A field docstring as option help: ````name```` of a field becomes its option (``options[name]``), other
+    ````code```` plain."""
 
     def option(match: re.Match[str]) -> str:
         word = match.group(1)
-        return f"--{word.replace('_', '-')}" if word in fields else word
+        return options.get(word, word)
 
     return re.sub(r"``([^`]+)``", option, doc)
 
 
 def config_parameters(
-    cls: type, flags: dict[str, Flag] | None = None, exclude: tuple[str, ...] = ()
+    cls: type,
+    flags: dict[str, Flag] | None = None,
+    exclude: tuple[str, ...] = (),
+    prefix: str = "",
+    panel: str | None = None,
 ) -> list[inspect.Parameter]:
-    """Keyword-only parameters, each with a ``typer.Option`` default, for the fields of dataclass ``cls``.
+    """Keyword-only parameters, each with a ``typer.Option`` default, for the fields of dataclass ``cls``; each is
+    named ``prefix + field`` (``prefix="view_"``: field ``port`` is ``--view-port``) and shown in the help under its
+    section's heading, else under ``panel``.
 
     Raises:
         TypeError: a field has no default, or ``flags`` / ``exclude`` name a field ``cls`` does not have.
@@ -130,6 +137,11 @@ def config_parameters(
         raise TypeError(f"{cls.__name__} has no field {', '.join(sorted(unknown))}")
     hints = typing.get_type_hints(cls)
     docs, sections = field_docs(cls), field_sections(cls)
+    declared = {name: flags[name].names for name in flags if flags[name].names}
+    options = {
+        name: declared[name][0].split("/")[0] if name in declared else f"--{(prefix + name).replace('_', '-')}"
+        for name in fields
+    }
     parameters = []
     for name, field in fields.items():
         if name in exclude:
@@ -143,21 +155,29 @@ def config_parameters(
         elif flag.parse is not None:
             kind = str
         annotation = Optional[kind] if optional else kind
-        text = flag.help or _as_help(docs.get(name, ""), fields)
+        text = flag.help or _as_help(docs.get(name, ""), options)
         default = field.default if flag.default is _UNSET else flag.default
-        option = typer.Option(default, *flag.names, help=text, rich_help_panel=sections.get(name))
+        names = flag.names or ((options[name],) if prefix else ())
+        option = typer.Option(default, *names, help=text, rich_help_panel=sections.get(name, panel))
         parameters.append(
-            inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
+            inspect.Parameter(prefix + name, inspect.Parameter.KEYWORD_ONLY, default=option, annotation=annotation)
         )
     return parameters
 
 
 def with_config(
-    cls: type, parameter: str = "config", flags: dict[str, Flag] | None = None, exclude: tuple[str, ...] = ()
+    cls: type,
+    parameter: str = "config",
+    flags: dict[str, Flag] | None = None,
+    exclude: tuple[str, ...] = (),
+    prefix: str = "",
+    panel: str | None = None,
 ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Decorate a typer command whose parameter ``parameter`` is a ``cls``: the command line gets an option per field
-    (after the command's own options; ``exclude`` leaves fields at their defaults), and the command is called with
-    ``parameter=cls(**those options)``."""
+    (after the command's own options; ``exclude`` leaves fields at their defaults; ``prefix`` starts each option's
+    name, for a second config beside the first; ``panel`` heads the help of fields outside any section), and the
+    command is called with ``parameter=cls(**those options)``.
+    Decorators stack: the inner one's options stay."""
     converters: dict[str, Callable[[Any], Any]] = {
         name: str if flag.path else flag.parse  # type: ignore[misc]
         for name, flag in (flags or {}).items()
@@ -169,21 +189,21 @@ def with_config(
         if parameter not in signature.parameters:
             raise TypeError(f"{command.__name__} has no parameter {parameter!r}")
         own = [p for p in signature.parameters.values() if p.name != parameter]
-        added = config_parameters(cls, flags, exclude)
+        added = config_parameters(cls, flags, exclude, prefix, panel)
         clash = {p.name for p in own} & {p.name for p in added}
         if clash:
             raise TypeError(f"{command.__name__}'s own parameters {', '.join(sorted(clash))} are also fields of {cls}")
-        names = {p.name for p in added}
+        names = {p.name[len(prefix) :] for p in added}
 
         @functools.wraps(command)
         def wrapper(**kwargs: Any) -> Any:
-            values = {name: kwargs.pop(name) for name in names}
+            values = {name: kwargs.pop(prefix + name) for name in names}
             for name, convert in converters.items():
                 if values[name] is not None:
                     values[name] = convert(values[name])
             return command(**kwargs, **{parameter: cls(**values)})
 
-        hints = typing.get_type_hints(command)
+        hints = typing.get_type_hints(command) if not hasattr(command, "__signature__") else {}
         wrapper.__signature__ = signature.replace(  # type: ignore[attr-defined]
             parameters=[p.replace(annotation=hints.get(p.name, p.annotation)) for p in own] + added
         )

@@ -63,7 +63,7 @@ def field_colour(ckpt: Checkpoint) -> Callable[[np.ndarray, np.ndarray], np.ndar
 def field_grid(
     ckpt: Checkpoint,
     box: tuple[np.ndarray, np.ndarray] | None,
-    resolution: int,
+    config: GridConfig = GridConfig(),
     with_rgb: bool = False,
     on_chunk: Progress | None = None,
 ) -> DensityGrid:
@@ -73,7 +73,7 @@ def field_grid(
     if with_rgb:
         colour = field_colour(ckpt)
         rgb_fn = lambda p: colour(p, np.tile([0.0, 0.0, 1.0], (len(p), 1)))  # noqa: E731
-    return sample_grid(ckpt.density_world, lo, hi, GridConfig(resolution=resolution), rgb_fn=rgb_fn, on_chunk=on_chunk)
+    return sample_grid(ckpt.density_world, lo, hi, config, rgb_fn=rgb_fn, on_chunk=on_chunk)
 
 
 def split_indices(ckpt: Checkpoint, split: str) -> np.ndarray:
@@ -224,7 +224,7 @@ def export_mesh(
             (lo, hi),
         )
         return finish_mesh(vertices, faces, config, field_colour(ckpt), mesh_face_filter(ckpt, config)), float("nan")
-    grid = field_grid(ckpt, box, config.resolution, on_chunk=on_chunk)
+    grid = field_grid(ckpt, box, GridConfig(resolution=config.resolution), on_chunk=on_chunk)
     return mesh_from_grid(grid, config, colour_fn=field_colour(ckpt), face_filter=mesh_face_filter(ckpt, config))
 
 

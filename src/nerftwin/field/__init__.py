@@ -6,7 +6,23 @@ turns rays into colours with ``render_rays``. Both interfaces live in ``render.m
 renderer that calls them; samplers, renderer, exporters and planners depend on them only.
 """
 
-from nerftwin.field.registry import MODELS, build_model, model_config
-from nerftwin.render.model import Field, RadianceModel
+from __future__ import annotations
 
-__all__ = ["Field", "RadianceModel", "MODELS", "build_model", "model_config"]
+from importlib import import_module
+from typing import Any
+
+_EXPORTS = {
+    "Field": "nerftwin.render.model",
+    "RadianceModel": "nerftwin.render.model",
+    "MODELS": "nerftwin.field.registry",
+    "build_model": "nerftwin.field.registry",
+    "model_config": "nerftwin.field.registry",
+}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    """The package's names, imported on first use: its plain config modules load without torch."""
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(_EXPORTS[name]), name)

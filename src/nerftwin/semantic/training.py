@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -25,10 +25,12 @@ import torch
 
 from nerftwin.errors import CheckpointError, InputError
 from nerftwin.field.fast import MultiOptimizer
-from nerftwin.field.language import LanguageConfig, LanguageField
+from nerftwin.field.language import LanguageField
+from nerftwin.field.language_config import LanguageConfig
 from nerftwin.field.sparse_grid import LazyAdam
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.runfile import checkpoint_path
+from nerftwin.semantic.config import LanguageTrainConfig
 from nerftwin.semantic.encoders import ImageTextEncoder
 from nerftwin.semantic.pyramid import CropPyramid, PyramidConfig, dataset_pyramid
 from nerftwin.train.checkpoint import Checkpoint, load_checkpoint
@@ -37,34 +39,6 @@ LANGUAGE_NAME = "language.pt"
 LANGUAGE_FORMAT = "nerftwin-language"
 LANGUAGE_VERSION = 1
 Progress = Callable[[int, int], None]
-
-
-@dataclass
-class LanguageTrainConfig:
-    """Settings of the language head's training."""
-
-    steps: int = 2000
-    """Optimisation steps."""
-    batch_size: int = 4096
-    """Pixels per step, drawn across all training images."""
-    grid_lr: float = 0.02
-    """Learning rate of the feature grids (LazyAdam)."""
-    mlp_lr: float = 2e-3
-    """Learning rate of the MLP (Adam)."""
-    min_accumulation: float = 0.5
-    """Pixels the field renders less opaque than this have no surface and are not used."""
-    seed: int = 0
-    """Seed of the initial weights and the batches."""
-    pyramid: PyramidConfig = field(default_factory=PyramidConfig)
-    """Crop pyramid settings (``downscale`` is taken from the run)."""
-    head: LanguageConfig = field(default_factory=LanguageConfig)
-    """Language head sizes."""
-
-    def __post_init__(self) -> None:
-        if self.steps < 1 or self.batch_size < 1:
-            raise InputError("language steps and batch size must be ≥ 1")
-        if not 0 <= self.min_accumulation <= 1:
-            raise InputError(f"min_accumulation must be in [0, 1], got {self.min_accumulation}")
 
 
 @dataclass

@@ -9,7 +9,6 @@ optimisation step runs.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -21,39 +20,13 @@ from nerftwin.io.images import to_uint8
 from nerftwin.render.renderer import render_camera
 from nerftwin.scene.dataset import Dataset
 from nerftwin.train.checkpoint import Checkpoint
+from nerftwin.viewer.config import LiveViewConfig
 from nerftwin.viewer.scene import FRUSTUM_COLOUR, SceneLayers, add_camera_frustums
-from nerftwin.viewer.server import DEFAULT_HOST, Viewer, import_viser
+from nerftwin.viewer.server import Viewer, import_viser
 
 CHOSEN_COLOUR = (230, 120, 20)
 TEXT_INTERVAL_S = 0.5
 """Between renders, the step / loss / PSNR text is refreshed at most this often."""
-
-
-@dataclass
-class LiveViewConfig:
-    """Settings of the live training view."""
-
-    host: str = DEFAULT_HOST
-    """Address to bind; the default serves this machine only."""
-    port: int = 8080
-    """Port to serve on (the next free one if it is taken; 0 = any free port)."""
-    every: int = 100
-    """Render the chosen camera every this many steps (and at the first step, the last step and
-    the step after another camera is chosen)."""
-    max_side: int = 128
-    """Longest side in pixels of the live render (the camera is scaled down to it, never up)."""
-    camera: int = 0
-    """Initially chosen camera: its position in the train split."""
-    chunk: int = 8192
-    """Rays per forward pass of the live render (memory, not results)."""
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.port <= 65535:
-            raise InputError(f"view port must be in 0..65535, got {self.port}")
-        if self.every < 1 or self.max_side < 1 or self.chunk < 1:
-            raise InputError("view every, max side and chunk must be ≥ 1")
-        if self.camera < 0:
-            raise InputError(f"view camera must be ≥ 0, got {self.camera}")
 
 
 def preview_camera(cameras: Cameras, index: int, max_side: int) -> Cameras:

@@ -13,6 +13,7 @@ from nerftwin.cameras import Cameras
 from nerftwin.errors import NerftwinError
 from nerftwin.report.previews import subsample_indices
 from nerftwin.report.run_folder import RunFolder
+from nerftwin.viewer.config import ViewerConfig
 
 OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 """viser draws frustums looking down +z with y down (OpenCV); our cameras look down −z with y up."""
@@ -32,18 +33,6 @@ OBJECT_COLOURS = np.array(
     dtype=np.uint8,
 )
 """One colour per object (matplotlib's tab10), cycled."""
-
-
-@dataclass
-class ViewerConfig:
-    """Settings of the viewer."""
-
-    max_points: int = 500_000
-    """Most points sent per cloud (a random subset of bigger clouds)."""
-    thumbnail_side: int = 96
-    """Longest side in pixels of the image shown in each camera frustum; 0 = no images."""
-    max_thumbnails: int = 400
-    """Frustums beyond this many are drawn without their image."""
 
 
 @dataclass

@@ -8,9 +8,8 @@ from typing import Any
 
 from nerftwin.errors import InputError, NotAvailableError
 from nerftwin.report.run_folder import RunFolder
-from nerftwin.viewer.scene import SceneLayers, ViewerConfig, add_layer_controls, populate_scene
-
-DEFAULT_HOST = "127.0.0.1"
+from nerftwin.viewer.config import DEFAULT_HOST, ViewerConfig
+from nerftwin.viewer.scene import SceneLayers, add_layer_controls, populate_scene
 
 
 def import_viser() -> Any:
