@@ -17,6 +17,8 @@ Usage:
     python benchmarks/bounds_quality.py --real --seconds 300
     python benchmarks/bounds_quality.py --temple
     python benchmarks/bounds_quality.py --scenes 0 --tabletop 200 --seconds 300
+
+With ``--record`` each part run (synthetic, real, tabletop, temple) replaces the table's row of its configuration.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from table import add_record_option, gigabytes, recorded, row_id, seeds_text, signed, tick
 
 
 def _shared_data() -> Path:
@@ -50,6 +54,19 @@ SHARED = _shared_data()
 FORMATS = ("blender", "llff", "instant_ngp", "nerfstudio")
 TEMPLE_TIGHT_BOX = np.array([[-0.073568, 0.021728, -0.012445], [0.028855, 0.181892, 0.062736]])
 """The published tight box of templeSparseRing (its README.txt)."""
+GAP_BAR_DB = 0.5
+"""Synthetic: the found box's test PSNR at most this far below the true box's."""
+REAL_BARS = {"fern": 24.0, "lego_100": 32.0}
+"""Real captures: the test PSNR (dB) each must reach."""
+TABLETOP_BARS = {"within_2cm": 0.99, "f_5mm": 0.85, "sphere_chamfer_mm": 3.0}
+TEMPLE_RATIO_BAR = 1.5
+ROWS = {
+    "bounds_quality-1": {"part": "synthetic", "seconds": 60.0},
+    "bounds_quality-2": {"part": "real", "seconds": 300.0, "captures": ("fern", "lego_100")},
+    "bounds_quality-3": {"part": "tabletop", "seconds": 300.0, "tabletop": 200},
+    "bounds_quality-4": {"part": "temple"},
+}
+"""Row id → the configuration of the part it measured (the seeds and number of synthetic scenes are its figure's)."""
 
 
 def train_and_eval(data: Path, run: Path, seconds: float, scene_box: np.ndarray | None = None) -> dict:
@@ -241,9 +258,81 @@ def temple(base: Path) -> dict:
     }
     if choice.box is not None:
         row.update(box_against(choice.box.tolist(), TEMPLE_TIGHT_BOX))
-        row["bar"] = bool(row["holds_extent"] and max(row["size_ratio"]) <= 1.5)
+        row["bar"] = bool(row["holds_extent"] and max(row["size_ratio"]) <= TEMPLE_RATIO_BAR)
     print(json.dumps(row), flush=True)
     return row
+
+
+def synthetic_figure(rows: list[dict]) -> str:
+    """The synthetic part's figure: each seed's PSNR gap (true box − found), how many within the bar and held."""
+    gaps = [r["psnr_gap"] for r in rows]
+    within = sum(g <= GAP_BAR_DB for g in gaps)
+    holds = sum(r["found"]["against_extent"]["holds_extent"] for r in rows)
+    return (
+        f"{seeds_text([r['seed'] for r in rows])}: {', '.join(signed(g, 2) for g in gaps)} dB "
+        f"({within}/{len(rows)} within); "
+        f"the found box held the true extent in {holds}/{len(rows)}{tick(within == len(rows))}"
+    )
+
+
+def real_figure(rows: list[dict], asked: list[str], peak_mb: float) -> str:
+    """The real part's figure: each capture's test PSNR against its bar, the peak memory."""
+    found = {r["capture"]: r for r in rows}
+    parts = []
+    for name in asked:
+        if name not in found:
+            parts.append(f"{name} not found")
+            continue
+        row = found[name]
+        bar = REAL_BARS.get(name)
+        parts.append(
+            f"{name}{' (NDC)' if row['ndc'] else ''} **{row['psnr']:.2f} dB**"
+            + ("" if bar is None else tick(row["psnr"] >= bar))
+        )
+    return f"{', '.join(parts)}; peak {gigabytes(peak_mb)}"
+
+
+def tabletop_figure(row: dict) -> str:
+    """The tabletop part's figure: test PSNR, the cloud's accuracy and F-score, the sphere mesh's Chamfer."""
+    cloud, bars = row["cloud"], TABLETOP_BARS
+    if not cloud.get("points"):
+        return f"{row['psnr']:.2f} dB; the cloud has no points{tick(False)}"
+    passed = (
+        cloud["within_2cm"] >= bars["within_2cm"]
+        and cloud["f_5mm"] >= bars["f_5mm"]
+        and row["sphere_chamfer_mm"] < bars["sphere_chamfer_mm"]
+    )
+    return (
+        f"{row['psnr']:.2f} dB; cloud {100 * cloud['within_2cm']:.1f} % within 2 cm "
+        f"(bar {100 * bars['within_2cm']:g} %), F@5 mm {cloud['f_5mm']:.3f} (bar {bars['f_5mm']:g}); "
+        f"sphere mesh {row['sphere_chamfer_mm']:.2f} mm (bar {bars['sphere_chamfer_mm']:g}){tick(passed)}"
+    )
+
+
+def temple_figure(row: dict) -> str:
+    """The temple part's figure: does the box found hold the tight box, and how much larger it is."""
+    if row["box"] is None:
+        return f"no box found ({row['method']}){tick(False)}"
+    ratio = " × ".join(f"{v:.1f}" for v in row["size_ratio"])
+    return f"{'holds' if row['holds_extent'] else 'does not hold'} it; {ratio} its size{tick(row['bar'])}"
+
+
+def part_row(args: argparse.Namespace, part: str) -> str:
+    """The row id of ``part`` (synthetic, real, tabletop or temple) as ``args`` ran it."""
+    captures = tuple(sorted(c.strip() for c in args.captures.split(",")))
+    config = {
+        "synthetic": {"part": "synthetic", "seconds": args.seconds},
+        "real": {"part": "real", "seconds": args.seconds, "captures": captures},
+        "tabletop": {"part": "tabletop", "seconds": args.seconds, "tabletop": args.tabletop},
+        "temple": {"part": "temple"},
+    }[part]
+    return row_id(f"bounds_quality-{part}", config, {rid: c for rid, c in ROWS.items() if c["part"] == part})
+
+
+def record_parts(args: argparse.Namespace, parts: dict[str, tuple[str, str]]) -> None:
+    """With ``--record``: each part run (name → goal, figure) replaces the row of its configuration."""
+    for part, (goal, figure) in parts.items():
+        recorded(args, part_row(args, part), "`bounds_quality.py`", goal, figure)
 
 
 def main() -> None:
@@ -260,6 +349,7 @@ def main() -> None:
     parser.add_argument("--no-cloud", action="store_true", help="skip the cloud export and its scores")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--keep", help="keep data and runs in this folder")
+    add_record_option(parser)
     args = parser.parse_args()
     import torch
 
@@ -296,6 +386,21 @@ def main() -> None:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     summary.update({"load_avg": round(os.getloadavg()[0], 1), "peak_rss_mb": round(peak, 1)})
     print(json.dumps(summary))
+    parts = {}
+    if rows:
+        goal = f"box found vs true box, random family, {args.seconds:g} s each: within {GAP_BAR_DB:g} dB"
+        parts["synthetic"] = (goal, synthetic_figure(rows))
+    if args.real:
+        asked = [c.strip() for c in args.captures.split(",")]
+        bars = ", ".join(f"{c} ≥ {REAL_BARS[c]:g} dB" if c in REAL_BARS else c for c in asked)
+        parts["real"] = (f"real captures, {args.seconds:g} s: {bars}", real_figure(real_rows, asked, peak))
+    if tabletop_row is not None:
+        goal = f"tabletop {args.tabletop}² in Blender format, box found, {args.seconds:g} s"
+        parts["tabletop"] = (goal, tabletop_figure(tabletop_row))
+    if temple_row is not None:
+        goal = f"temple's box: holds the tight box, ≤ {TEMPLE_RATIO_BAR:g}× its size"
+        parts["temple"] = (goal, temple_figure(temple_row))
+    record_parts(args, parts)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ Prints JSON: wall-clock and CPU seconds (all threads; the honest figure on a sha
 part (Chamfer + F-score, both directions) and for each EMD approximation, with the values. Goals (issue 10, 2 cores):
 Chamfer < 20 s, EMD approximation < 60 s.
 
-Usage: python benchmarks/compare_speed.py [--points 1000000] [--methods grid,sliced] [--repeats 1]
+Usage: python benchmarks/compare_speed.py [--points 1000000] [--methods grid,sliced] [--repeats 1] [--record]
 """
 
 from __future__ import annotations
@@ -26,6 +26,24 @@ from nerftwin.evaluate.clouds import (
 )
 from nerftwin.evaluate.emd import earth_movers_distance
 from nerftwin.synthetic import build_scene
+from table import add_record_option, gigabytes, recorded, row_id, tick
+
+ROWS = {"compare_speed": {"points": 1_000_000}}
+"""Row id → the configuration it measured (the EMD methods timed are part of its figure)."""
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: the nearest-neighbour part's time, each EMD method's, peak memory; the bars met?"""
+    emd = result["emd"]
+    times = [
+        f"EMD {e['method']} **{e['seconds']:.1f} s**" if k == 0 else f"{e['method']} {e['seconds']:.1f} s"
+        for k, e in enumerate(emd)
+    ]
+    passed = result["chamfer_fscore_s"] < result["chamfer_goal_s"] and any(e["seconds"] < e["goal_s"] for e in emd)
+    return (
+        f"Chamfer + F **{result['chamfer_fscore_s']:.2f} s**, {', '.join(times)}, "
+        f"{gigabytes(result['peak_rss_mb'], 2)}{tick(passed)}"
+    )
 
 
 def room_cloud(name: str, n: int, seed: int) -> np.ndarray:
@@ -43,6 +61,7 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=1_000_000)
     parser.add_argument("--methods", default="grid,sliced", help="EMD methods to time (grid, sinkhorn, sliced)")
     parser.add_argument("--repeats", type=int, default=1)
+    add_record_option(parser)
     args = parser.parse_args()
 
     a = room_cloud("room", args.points, 0)
@@ -90,6 +109,9 @@ def main() -> None:
         )
     out["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     print(json.dumps(out, indent=2))
+    millions = f"{len(a) / 1e6:g} M"
+    goal = f"{millions} vs {millions} points: Chamfer + F-score < {out['chamfer_goal_s']} s, EMD < 60 s"
+    recorded(args, row_id("compare_speed", {"points": args.points}, ROWS), "`compare_speed.py`", goal, figure_text(out))
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ Two kinds of ground truth:
   translation t has EMD |t| exactly (Jensen: no plan moves the mean for less), and a dilation by s
   about the centroid c has EMD |s − 1| · mean|x − c| (the Kantorovich potential |x − c| attains it).
 
-Usage: python benchmarks/emd_accuracy.py [--points 10000] [--big 1000000] [--methods grid,sinkhorn,sliced]
+Usage: python benchmarks/emd_accuracy.py [--points 10000] [--big 1000000] [--methods grid,sinkhorn,sliced] [--record]
 """
 
 from __future__ import annotations
@@ -23,6 +23,39 @@ import numpy as np
 from nerftwin.evaluate.clouds import normalization
 from nerftwin.evaluate.emd import EmdResult, earth_movers_distance, emd_exact
 from nerftwin.synthetic import build_scene
+from table import add_record_option, recorded, row_id, signed, span
+
+ROWS = {"emd_accuracy": {"points": 10_000, "big": 1_000_000, "cases": ()}}
+"""Row id → the configuration it measured (``cases``: the subset of the small cases; () all; the methods are part of
+its figure)."""
+
+
+def _percent(value: float) -> str:
+    """A relative error in per cent, signed: ``+3.7``, ``−47``."""
+    return signed(100 * value, 1 if abs(value) < 0.1 else 0)
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: each method's relative error over the small cases (range) and on each big transform, then
+    the exact EMD's time."""
+    methods = [a["method"] for a in (result["small"] or result["big"] or [{"approx": []}])[0]["approx"]]
+    parts = []
+    for method in methods:
+        small = [a["rel_error"] for e in result["small"] for a in e["approx"] if a["method"] == method]
+        texts = [f"{span(small, _percent)} % ({result['small'][0]['n'] / 1000:g} k)"] if small else []
+        big = [
+            f"{_percent(a['rel_error'])} % {e['case'].split('_')[2]}"
+            for e in result["big"]
+            for a in e["approx"]
+            if a["method"] == method
+        ]
+        if big:
+            texts.append(f"{' / '.join(big)} ({result['big'][0]['n'] / 1e6:g} M)")
+        parts.append(f"{method} {', '.join(texts)}")
+    if result["small"]:
+        seconds = [e["exact_seconds"] for e in result["small"]]
+        parts.append(f"exact {result['small'][0]['n'] / 1000:g} k: {span(seconds, '{:.0f}'.format, '–')} s")
+    return "; ".join(parts)
 
 
 def surface(name: str, n: int, rng: np.random.Generator, objects: list[int] | None = None) -> np.ndarray:
@@ -82,6 +115,7 @@ def main() -> None:
     parser.add_argument("--big", type=int, default=1_000_000)
     parser.add_argument("--methods", default="grid,sinkhorn,sliced")
     parser.add_argument("--cases", default="", help="comma-separated subset of the small cases")
+    add_record_option(parser)
     args = parser.parse_args()
     methods = args.methods.split(",")
     rng = np.random.default_rng(0)
@@ -120,6 +154,11 @@ def main() -> None:
             out["big"].append(entry)
             print(json.dumps(entry), flush=True)
     print(json.dumps(out, indent=2))
+    cases = tuple(sorted(c for c in args.cases.split(",") if c))
+    rid = row_id("emd_accuracy", {"points": args.points, "big": args.big, "cases": cases}, ROWS)
+    goal = f"EMD approximations vs exact ({args.points / 1000:g} k pairs)"
+    goal += f" and closed forms ({args.big / 1e6:g} M-point rooms)" if args.big else ""
+    recorded(args, rid, "`emd_accuracy.py`", goal, figure_text(out))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ Layouts (``--layouts``, comma-separated):
 - ``inward_centre``: cameras as ``inward``, the table and three chairs in the middle of the room.
 
 Usage: python benchmarks/emd_oracle.py [--size 64] [--views 48] [--layouts shipped,occupied,inward,inward_centre]
+       [--record]
 """
 
 from __future__ import annotations
@@ -35,8 +36,32 @@ from nerftwin.semantic.scoring import distance_scores
 from nerftwin.synthetic import scenes
 from nerftwin.synthetic.primitives import Box
 from nerftwin.synthetic.scene import Scene, SceneObject
+from table import add_record_option, recorded, row_id, signed, span
 
 LAYOUTS = ("shipped", "occupied", "inward", "inward_centre")
+ROWS = {"emd_oracle": {"size": 64, "views": 48, "layouts": tuple(sorted(LAYOUTS))}}
+"""Row id → the configuration it measured."""
+NUMBERS = ("no", "one", "two", "three", "four")
+
+
+def goal_text(layouts: list[str]) -> str:
+    """The table's goal: how many room layouts."""
+    count = NUMBERS[len(layouts)] if len(layouts) < len(NUMBERS) else str(len(layouts))
+    return f"how far 001's EMD can drop at best (true depth, {count} room layout{'s' if len(layouts) != 1 else ''})"
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: the EMD's change over the layouts (range, per cent), against each empty room."""
+
+    def change(reference: str, drop: str) -> str:
+        values = [-entry[reference][drop] for entry in result["layouts"].values()]
+        return span(values, lambda v: signed(100 * v, 0)) + " %"
+
+    return (
+        f"exact surfaces: exact removal {change('surfaces', 'drop_oracle')}, + perfect filling "
+        f"{change('surfaces', 'drop_inpainted')}; emptied room from the same cameras: exact removal "
+        f"{change('empty_render', 'drop_oracle')}"
+    )
 
 
 def chair(name: str, x: float, y: float, back: tuple[float, float]) -> SceneObject:
@@ -129,6 +154,7 @@ def main() -> None:
     parser.add_argument("--size", type=int, default=64)
     parser.add_argument("--views", type=int, default=48)
     parser.add_argument("--layouts", default=",".join(LAYOUTS))
+    add_record_option(parser)
     args = parser.parse_args()
     config = CompareConfig(normalize="unit", trim_to_equal=True, fscore_tau=0.01)
     results = {}
@@ -158,7 +184,11 @@ def main() -> None:
                 )
         results[layout] = entry
         print(json.dumps({layout: entry}), flush=True)
-    print(json.dumps({"benchmark": "emd_oracle", "size": args.size, "views": args.views, "layouts": results}))
+    report = {"benchmark": "emd_oracle", "size": args.size, "views": args.views, "layouts": results}
+    print(json.dumps(report))
+    layouts = args.layouts.split(",")
+    row = row_id("emd_oracle", {"size": args.size, "views": args.views, "layouts": tuple(sorted(layouts))}, ROWS)
+    recorded(args, row, "`emd_oracle.py`", goal_text(layouts), figure_text(report))
 
 
 if __name__ == "__main__":

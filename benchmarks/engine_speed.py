@@ -4,7 +4,7 @@
   (8×256, 64 + 128 samples) and CI-sized (4×64, 24 + 24);
 * SSIM of a 400×400 RGB image: ``ssim_torch`` vs scikit-image (what ``ssim`` uses).
 
-Usage: python benchmarks/engine_speed.py [--repeats 3] [--threads 0] [--device auto]
+Usage: python benchmarks/engine_speed.py [--repeats 3] [--threads 0] [--device auto] [--record]
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import torch
 
 from nerftwin.evaluate.images import ssim_torch
 from nerftwin.field.registry import build_model, model_config
+from table import add_record_option, recorded, row_id
 
 SIZES = {
     "full": {},
@@ -33,6 +34,25 @@ SIZES = {
         "dir_freqs": 2,
     },
 }
+
+ROWS = {"engine_speed": {"device": "cpu"}}
+"""Row id → the configuration it measured."""
+GOAL = "train step and render speed; SSIM torch vs scikit-image"
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: each size's step time and render speed, SSIM's two timings."""
+    parts = []
+    for name in SIZES:
+        r = result[name]
+        step = f"{r['train_step_s']:.{3 if r['train_step_s'] >= 1 else 2}g}"  # 12.4, 0.049
+        parts.append(f"{name}: {step} s per {r['batch_rays']}-ray step, {r['render_rays_per_s']:,} rays/s rendered")
+    ssim = result["ssim_400x400"]
+    parts.append(
+        f"SSIM 400×400: torch {ssim['ssim_torch_s']:.2g} s, skimage {ssim['skimage_s']:.2g} s "
+        f"(difference {ssim['abs_difference']:.0e})"
+    )
+    return "; ".join(parts)
 
 
 def _time(fn, repeats: int) -> float:
@@ -50,6 +70,7 @@ def _time(fn, repeats: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=3)
+    add_record_option(parser)
     parser.add_argument("--threads", type=int, default=0)
     parser.add_argument("--device", default="auto")
     args = parser.parse_args()
@@ -112,6 +133,8 @@ def main() -> None:
         ),
     }
     print(json.dumps(results, indent=2))
+    row = row_id("engine_speed", {"device": device.type}, ROWS)
+    recorded(args, row, "`engine_speed.py`", GOAL, figure_text(results))
 
 
 if __name__ == "__main__":

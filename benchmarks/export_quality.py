@@ -19,6 +19,9 @@ Usage:
     python benchmarks/export_quality.py --steps 1500            # a step budget (contention-proof)
     python benchmarks/export_quality.py --seconds 120           # a wall-clock budget
     python benchmarks/export_quality.py --keep DIR --reuse      # score the run an earlier call left in DIR
+
+With ``--record`` the table's row of the configuration scored (the field's size, views, step and time budget and
+model options, as its checkpoint has them; the export and scoring options) is replaced.
 """
 
 from __future__ import annotations
@@ -33,6 +36,43 @@ from pathlib import Path
 
 import numpy as np
 
+from table import add_record_option, gigabytes, recorded, row_id, tick
+
+BARS = {"f": 0.85, "within": 0.99, "mesh_mm": 3.0}
+"""Issue 7's bars: the cloud's F-score at τ against the surfaces seen, its share within the floater distance, and
+each object's mesh Chamfer distance."""
+EXPORT_DEFAULTS = {
+    "std_ratio": 2.0,
+    "std_in_metres": False,
+    "spread_ratio": None,
+    "min_accumulation": None,
+    "supersample": 1,
+    "num_points": None,
+    "resolution": 256,
+    "pad": 0.01,
+    "lift": 0.01,
+}
+"""The export and cropping options at their defaults (what "default export" means in a goal)."""
+_SCORED = {**EXPORT_DEFAULTS, "seen_only": True, "largest_component": True, "tau": 0.005, "floater_distance": 0.02}
+_TRAINED = {"views": 69, "max_steps": 5000, "max_seconds": 0.0, "background": "auto", "box_margin": 0.0}
+_SH0 = {"sh_degree": "0"}
+ROWS = {
+    "export_quality-1": {"size": 200, **_TRAINED, "model_options": _SH0, **_SCORED},
+    "export_quality-2": {"size": 200, **_TRAINED, "model_options": {**_SH0, "resolution": "256"}, **_SCORED},
+    "export_quality-3": {"size": 128, **_TRAINED, "model_options": _SH0, **_SCORED},
+    "export_quality-4": {
+        "size": 128,
+        **_TRAINED,
+        "model_options": _SH0,
+        **_SCORED,
+        "supersample": 2,
+        "num_points": 4_000_000,
+        "spread_ratio": 4.0,
+    },
+    "export_quality-5": {"size": 100, **_TRAINED, "model_options": _SH0, **_SCORED},
+}
+"""Row id → the configuration it scored."""
+
 
 def mesh_samples(mesh: object, lo: np.ndarray, hi: np.ndarray, count: int) -> np.ndarray:
     """(count, 3) area-uniform samples of the faces lying inside [lo, hi] (drops the crop's caps)."""
@@ -46,6 +86,81 @@ def mesh_samples(mesh: object, lo: np.ndarray, hi: np.ndarray, count: int) -> np
         return np.zeros((0, 3))
     points, _ = trimesh.sample.sample_surface(trimesh.Trimesh(vertices, faces, process=False), count, seed=0)
     return np.asarray(points)
+
+
+def trained_options(ckpt: object) -> dict[str, str]:
+    """The fast model's options the checkpoint's field was trained with that are not the model's defaults (its grid
+    resolution only when the user set it: training otherwise picks one from the pixel footprint)."""
+    import dataclasses
+
+    from nerftwin.field.registry import model_config
+
+    config, default = ckpt.model_config, model_config("fast")  # type: ignore[attr-defined]
+    automatic = ckpt.frame.choice.get("resolution_reason") != "set by the user"  # type: ignore[attr-defined]
+    return {
+        f.name: str(getattr(config, f.name))
+        for f in dataclasses.fields(config)
+        if getattr(config, f.name) != getattr(default, f.name)
+        and not (automatic and f.name in ("resolution", "resolution_start"))
+    }
+
+
+def config_of(args: argparse.Namespace, report: dict) -> dict:
+    """The configuration scored: the field as its checkpoint has it, the export and scoring options."""
+    export = {key: getattr(args, key) for key in EXPORT_DEFAULTS}
+    return {
+        "size": report["size"],
+        "views": report["views"],
+        "max_steps": report["max_steps"],
+        "max_seconds": report["max_seconds"],
+        "background": args.background,
+        "box_margin": args.box_margin,
+        "model_options": report["model_options"],
+        **export,
+        "seen_only": args.seen_only,
+        "largest_component": args.largest_component,
+        "tau": args.tau,
+        "floater_distance": args.floater_distance,
+    }
+
+
+def goal_text(args: argparse.Namespace, report: dict) -> str:
+    """The table's goal: the capture, the training, the export options that are not the defaults, issue 7's bars."""
+    budget = f"{report['max_steps']} steps" + (f" or {report['max_seconds']:g} s" if report["max_seconds"] else "")
+    options = ", ".join(f"{k}={v}" for k, v in report["model_options"].items())
+    changed = [f"{k}={getattr(args, k)}" for k, v in EXPORT_DEFAULTS.items() if getattr(args, k) != v]
+    return (
+        f"tabletop {report['size']}² × {report['train_views']} views, GT poses, {budget}"
+        + (f", field {options}" if options else "")
+        + (f", export {', '.join(changed)}" if changed else ", default export")
+        + f": F@{1000 * args.tau:g} mm ≥ {BARS['f']:g}, ≥ {100 * BARS['within']:g} % within "
+        f"{100 * args.floater_distance:g} cm, mesh < {BARS['mesh_mm']:g} mm"
+    )
+
+
+def figure_text(report: dict) -> str:
+    """The table's figure: the cloud's size, F-score and share within the floater distance (bold when the bar is
+    met), each object's mesh Chamfer distance, training and export time, peak memory."""
+    cloud = report["cloud"]
+    score = cloud["fscore_seen"]
+    f_ok, within_ok = score["f"] >= BARS["f"], cloud["within_2cm"] >= BARS["within"]
+    f_text, within_text = f"F {score['f']:.3f}", f"{100 * cloud['within_2cm']:.2f} %"
+    meshes, failed = [], []
+    for name, entry in report["meshes"].items():
+        short = name.split("_")[-1]
+        if "chamfer_mm" not in entry:
+            failed.append(short)
+            continue
+        text = f"{short} {entry['chamfer_mm']:.2f}"
+        meshes.append(f"**{text}**" if entry["chamfer_mm"] < BARS["mesh_mm"] else text)
+    missing = f" ({', '.join(failed)}: no mesh)" if failed else ""
+    return (
+        f"{cloud['points']:,} points, {f'**{f_text}**' if f_ok else f_text} (P {score['precision']:.3f}, "
+        f"R {score['recall']:.3f}), {f'**{within_text}**' if within_ok else within_text}{tick(f_ok and within_ok)}; "
+        f"meshes {', '.join(meshes)} mm{missing}; "
+        f"{report['train_s']:.0f} s train, export {cloud['export_s']:.0f} s, "
+        f"{gigabytes(report['peak_rss_mb'], 2)}"
+    )
 
 
 def main() -> None:
@@ -126,6 +241,7 @@ def main() -> None:
             "(made by this script; an interrupted training counts at its checkpoint)"
         ),
     )
+    add_record_option(parser)
     args = parser.parse_args()
     import torch
 
@@ -239,12 +355,15 @@ def main() -> None:
             "scene": "tabletop",
             "size": int(dataset.cameras.width[0]),
             "views": len(dataset),
+            "train_views": len(train_views),
             "train_steps": steps,
+            "max_steps": ckpt.train_config.get("max_steps"),
+            "max_seconds": ckpt.train_config.get("max_seconds") or 0.0,
             "train_s": round(train_s, 1),
             "reused": args.reuse,
             "background": ckpt.train_config.get("background"),
             "box_margin": args.box_margin,
-            "model_options": overrides,
+            "model_options": trained_options(ckpt),
             "threads": args.threads,
             "cloud": {
                 "std_ratio": args.std_ratio,
@@ -269,6 +388,8 @@ def main() -> None:
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         }
         print(json.dumps(report))
+    row = row_id("export_quality", config_of(args, report), ROWS)
+    recorded(args, row, "`export_quality.py`", goal_text(args, report), figure_text(report))
 
 
 if __name__ == "__main__":

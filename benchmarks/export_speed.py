@@ -8,7 +8,7 @@ runs in a fresh process, timed from the outside (wall and CPU, peak RSS of that 
     {"points", "export_wall_s", "export_cpu_s", "peak_rss_mb", "threads", "load_avg"}
 
 Usage:
-    python benchmarks/export_speed.py --steps 600 --repeats 2
+    python benchmarks/export_speed.py --steps 600 --repeats 2 [--record]
 """
 
 from __future__ import annotations
@@ -24,6 +24,23 @@ import tempfile
 import time
 from pathlib import Path
 
+from table import add_record_option, gigabytes, recorded, row_id, tick
+
+GOAL_S = 60.0
+ROWS = {"export_speed": {"size": 200, "views": 69, "steps": 300, "train_downscale": 2, "num_points": 1_000_000}}
+"""Row id → the configuration it measured."""
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: points written, median wall time (each repeat's), CPU time, peak memory."""
+    walls = result["export_wall_all_s"]
+    each = f" median ({' / '.join(f'{w:.1f}' for w in walls)} s)" if len(walls) > 1 else ""
+    wall = result["export_wall_s"]
+    return (
+        f"{result['points']:,} points; **{wall:.1f} s**{each}{tick(wall < GOAL_S)}, "
+        f"{result['export_cpu_s']:.0f} s CPU, {gigabytes(result['peak_rss_mb'], 2)}"
+    )
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -36,6 +53,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2, help="torch threads of the export process (OMP_NUM_THREADS)")
     parser.add_argument("--train-threads", type=int, default=1, help="torch threads of the (untimed) training")
     parser.add_argument("--keep", help="keep data and run in this folder")
+    add_record_option(parser)
     args = parser.parse_args()
     import torch
 
@@ -75,22 +93,22 @@ def main() -> None:
             cpus.append((after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime))
             peaks.append(after.ru_maxrss / 1024)  # the largest child so far
             points = len(read_ply(out).xyz)
-        print(
-            json.dumps(
-                {
-                    "points": points,
-                    "num_points": args.num_points,
-                    "size": args.size,
-                    "train_steps": args.steps,
-                    "export_wall_s": round(statistics.median(walls), 1),
-                    "export_wall_all_s": [round(w, 1) for w in walls],
-                    "export_cpu_s": round(statistics.median(cpus), 1),
-                    "peak_rss_mb": round(max(peaks), 1),
-                    "threads": args.threads,
-                    "load_avg": round(os.getloadavg()[0], 1),
-                }
-            )
-        )
+        result = {
+            "points": points,
+            "num_points": args.num_points,
+            "size": args.size,
+            "train_steps": args.steps,
+            "export_wall_s": round(statistics.median(walls), 1),
+            "export_wall_all_s": [round(w, 1) for w in walls],
+            "export_cpu_s": round(statistics.median(cpus), 1),
+            "peak_rss_mb": round(max(peaks), 1),
+            "threads": args.threads,
+            "load_avg": round(os.getloadavg()[0], 1),
+        }
+        print(json.dumps(result))
+    config = {key: getattr(args, key) for key in ROWS["export_speed"]}
+    goal = f"{args.num_points / 1e6:g} M-point `export cloud` in < {GOAL_S:g} s"
+    recorded(args, row_id("export_speed", config, ROWS), "`export_speed.py`", goal, figure_text(result))
 
 
 if __name__ == "__main__":

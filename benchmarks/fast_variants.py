@@ -13,6 +13,8 @@ alone is the default configuration.
 Usage:
     python benchmarks/fast_variants.py --scene tabletop --steps 100,300,600 \
         --variant 'default:' --variant 'white:background=white'
+
+With ``--record`` the table's row of the configuration run (data, step counts, variants, background) is replaced.
 """
 
 from __future__ import annotations
@@ -26,6 +28,40 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from table import add_record_option, recorded, row_id, source_options
+
+ROWS = {
+    "fast_variants": {
+        "data": None,
+        "scene": "tabletop",
+        "size": 100,
+        "views": 69,
+        "steps": (60, 150, 300),
+        "variants": ("a:", "b:occupancy_alpha=0.001"),
+        "background": "auto",
+    }
+}
+"""Row id → the configuration it measured (``data``: the data set's folder name; None: the synthetic ``scene``)."""
+GOAL = "fast-model variants interleaved in one process at equal steps"
+
+
+def figure_text(records: list[dict]) -> str:
+    """The table's figure from the JSON lines printed: each variant's PSNR at each step count, then its speed."""
+    if not records:
+        return "no evaluation"
+    steps = sorted({r["step"] for r in records})
+    parts = [
+        f"step {step}: " + ", ".join(f"{r['variant']} {r['test_psnr']:.2f} dB" for r in records if r["step"] == step)
+        for step in steps
+    ]
+    last = [r for r in records if r["step"] == steps[-1]]
+    speed = ", ".join(
+        f"{r['variant']} {r['steps_per_s']:.2f}"
+        + ("" if r["samples_per_ray"] is None else f" ({r['samples_per_ray']:g} samples/ray)")
+        for r in last
+    )
+    return f"{records[0]['scene']}: " + "; ".join(parts) + f"; steps/s {speed}"
 
 
 def parse_variant(text: str) -> tuple[str, dict[str, str], dict[str, str]]:
@@ -163,6 +199,7 @@ def main() -> None:
         help="training background of every variant unless it sets its own (default: auto, as `nerftwin train`)",
     )
     parser.add_argument("--threads", type=int, default=2)
+    add_record_option(parser)
     args = parser.parse_args()
     import torch
 
@@ -185,6 +222,7 @@ def main() -> None:
             name, train_over, model_over = parse_variant(text)
             variants.append(Variant(name, dataset, train_over, model_over, default_background))
         load_start = os.getloadavg()[0]
+        records = []
         for target in checkpoints:
             while variants[0].step < target:
                 for v in variants:
@@ -192,24 +230,29 @@ def main() -> None:
             for v in variants:
                 figures = v.evaluate(dataset, Path(tmp) / f"eval_{v.name}")
                 recent = [s for s in v.samples[-20:] if s == s]
-                print(
-                    json.dumps(
-                        {
-                            "scene": scene,
-                            "variant": v.name,
-                            "step": v.step,
-                            "train_s": round(v.seconds, 1),
-                            "steps_per_s": round(v.step / v.seconds, 3),
-                            "background": v.config.background,
-                            "samples_per_ray": round(sum(recent) / len(recent), 1) if recent else None,
-                            "occupied": round(float(v.model.grid.occupancy.float().mean()), 4),
-                            **figures,
-                            "load_avg": [round(load_start, 1), round(os.getloadavg()[0], 1)],
-                            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-                        }
-                    ),
-                    flush=True,
+                records.append(
+                    {
+                        "scene": scene,
+                        "variant": v.name,
+                        "step": v.step,
+                        "train_s": round(v.seconds, 1),
+                        "steps_per_s": round(v.step / v.seconds, 3),
+                        "background": v.config.background,
+                        "samples_per_ray": round(sum(recent) / len(recent), 1) if recent else None,
+                        "occupied": round(float(v.model.grid.occupancy.float().mean()), 4),
+                        **figures,
+                        "load_avg": [round(load_start, 1), round(os.getloadavg()[0], 1)],
+                        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                    }
                 )
+                print(json.dumps(records[-1]), flush=True)
+    config = {
+        **source_options(args, "data", ("scene", "size", "views")),
+        "steps": tuple(checkpoints),
+        "variants": tuple(args.variant or ["default:"]),
+        "background": args.background,
+    }
+    recorded(args, row_id("fast_variants", config, ROWS), "`fast_variants.py`", GOAL, figure_text(records))
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ Generates the video once into /tmp (a panned noise texture at 30 fps, H.264; eve
 blurred so the window selection has something to reject), then times ``extract_frames`` with the
 defaults. Prints one JSON object.
 
-    python benchmarks/frames_speed.py [--video PATH] [--seconds 60] [--fps 30] [--num-frames 120]
+    python benchmarks/frames_speed.py [--video PATH] [--seconds 60] [--fps 30] [--num-frames 120] [--record]
 """
 
 from __future__ import annotations
@@ -18,6 +18,29 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from table import add_record_option, recorded, row_id, source_options, tick
+
+ROWS = {"frames_speed": {"video": None, "seconds": 60.0, "fps": 30.0, "num_frames": 120}}
+"""Row id → the configuration it measured (``video``: the name of a given video; None: the generated one)."""
+
+
+def goal_text(result: dict) -> str:
+    """The table's goal: the frames asked for, the video, the bar."""
+    height = result["size"][1]
+    kind = "H.264 video" if result["generated"] else f"video (`{Path(result['video']).name}`)"
+    return (
+        f"{result['num_frames']} frames from a {round(result['duration_s'] or 0, 1):g} s {height}p "
+        f"{round(result['fps'], 2):g} fps {kind} in < {result['goal_seconds']:g} s"
+    )
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: wall and CPU seconds, against the bar."""
+    return (
+        f"{result['seconds']:.1f} s wall, {result['cpu_seconds']:.1f} s CPU"
+        f"{tick(result['seconds'] < result['goal_seconds'])}"
+    )
 
 
 def make_video(path: Path, seconds: float, fps: float, width: int = 1920, height: int = 1080) -> None:
@@ -50,6 +73,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--num-frames", type=int, default=120)
+    add_record_option(parser)
     args = parser.parse_args()
 
     from nerftwin.capture.frames import FramesConfig, extract_frames
@@ -67,42 +91,39 @@ def main() -> None:
     out = Path(tempfile.mkdtemp(prefix="nerftwin_bench_frames_"))
     try:
         start, cpu_start = time.perf_counter(), time.process_time()
-        result = extract_frames(video, out, FramesConfig(num_frames=args.num_frames))
+        extracted = extract_frames(video, out, FramesConfig(num_frames=args.num_frames))
         elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu_start
         reasons: dict[str, int] = {}
-        for record in result.frames:
+        for record in extracted.frames:
             if record["reason"]:
                 reasons[record["reason"]] = reasons.get(record["reason"], 0) + 1
-        picked_blurred = sum(1 for r in result.frames if r["video_frame"] % 7 == 3)
+        picked_blurred = sum(1 for r in extracted.frames if r["video_frame"] % 7 == 3)
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    print(
-        json.dumps(
-            {
-                "benchmark": "frames_speed",
-                "video": str(video),
-                "size": [info.width, info.height],
-                "duration_s": info.duration_s,
-                "fps": info.fps,
-                "video_mb": round(os.path.getsize(video) / 1e6, 1),
-                "video_mbit_s": round(os.path.getsize(video) * 8 / 1e6 / info.duration_s, 1)
-                if info.duration_s
-                else None,
-                "num_frames": args.num_frames,
-                "n_candidates": result.n_candidates,
-                "n_kept": result.n_kept,
-                "dropped": reasons,
-                "candidates_that_are_blurred_frames": picked_blurred,
-                "seconds": round(elapsed, 2),
-                "cpu_seconds": round(cpu, 2),
-                "load_average_1min": round(os.getloadavg()[0], 2),
-                "goal_seconds": 60.0,
-                "cpu_count": os.cpu_count(),
-                "generate_video_s": None if generate_s is None else round(generate_s, 1),
-            },
-            indent=2,
-        )
-    )
+    result = {
+        "benchmark": "frames_speed",
+        "video": str(video),
+        "size": [info.width, info.height],
+        "duration_s": info.duration_s,
+        "fps": info.fps,
+        "video_mb": round(os.path.getsize(video) / 1e6, 1),
+        "video_mbit_s": round(os.path.getsize(video) * 8 / 1e6 / info.duration_s, 1) if info.duration_s else None,
+        "num_frames": args.num_frames,
+        "n_candidates": extracted.n_candidates,
+        "n_kept": extracted.n_kept,
+        "dropped": reasons,
+        "candidates_that_are_blurred_frames": picked_blurred,
+        "seconds": round(elapsed, 2),
+        "cpu_seconds": round(cpu, 2),
+        "load_average_1min": round(os.getloadavg()[0], 2),
+        "goal_seconds": 60.0,
+        "cpu_count": os.cpu_count(),
+        "generate_video_s": None if generate_s is None else round(generate_s, 1),
+        "generated": args.video is None,
+    }
+    print(json.dumps(result, indent=2))
+    config = {**source_options(args, "video", ("seconds", "fps")), "num_frames": args.num_frames}
+    recorded(args, row_id("frames_speed", config, ROWS), "`frames_speed.py`", goal_text(result), figure_text(result))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ can place: the points of a part's backdrop-coloured surface that lie (as the clo
 included) within 2 σ of the floor (σ = the cloud's noise, at least 1 mm), among the floor's own.
 
 Usage: python benchmarks/isolate_quality.py [--layouts 30] [--backdrops green,white,grey,black] [--first-seed 0]
+       [--all-surfaces] [--record]
 """
 
 from __future__ import annotations
@@ -23,7 +24,28 @@ import time
 
 import numpy as np
 
+from table import add_record_option, recorded, row_id, seeds_text
+
 BAR = 0.98
+ROWS = {"isolate_quality": {"backdrops": ("black", "green", "grey", "white"), "all_surfaces": False}}
+"""Row id → the configuration it measured (the seeds and the number of layouts are part of its figure)."""
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: layouts with the right count, passing, passing without the ambiguous points; the worst
+    precision and recall and where."""
+    rows = result["layouts"]
+    seeds = [r["seed"] for r in rows]
+    n = len(rows)
+    worst_p = min(rows, key=lambda r: r["worst_precision"])
+    worst_r = min(rows, key=lambda r: r["worst_recall"])
+    return (
+        f"{seeds_text(seeds)}: right count **{sum(r['count_ok'] for r in rows)}/{n}**; every P, R ≥ "
+        f"{result['bar']:g} in **{sum(r['passed'] for r in rows)}/{n}**; "
+        f"**{sum(r['passed_unambiguous'] for r in rows)}/{n}** without the points no rule can place; "
+        f"worst P {worst_p['worst_precision']:.3f} ({worst_p['backdrop']} {worst_p['seed']}), "
+        f"worst R {worst_r['worst_recall']:.3f} ({worst_r['backdrop']} {worst_r['seed']})"
+    )
 
 
 def _ambiguous(layout) -> np.ndarray:
@@ -52,6 +74,7 @@ def main() -> None:
         action="store_true",
         help="keep surface points no camera of the orbit sees (the floor under a sphere, undersides)",
     )
+    add_record_option(parser)
     args = parser.parse_args()
 
     from nerftwin.isolate.pipeline import IsolateConfig, isolate_objects
@@ -125,7 +148,14 @@ def main() -> None:
                 )
             },
         }
-    print(json.dumps({"benchmark": "isolate_quality", "bar": BAR, "summary": summary, "layouts": rows}, indent=1))
+    result = {"benchmark": "isolate_quality", "bar": BAR, "summary": summary, "layouts": rows}
+    print(json.dumps(result, indent=1))
+    backdrops = args.backdrops.split(",")
+    config = {"backdrops": tuple(sorted(backdrops)), "all_surfaces": args.all_surfaces}
+    plural = "s" if len(backdrops) > 1 else ""
+    goal = f"random layouts, {len(backdrops)} backdrop{plural} ({args.layouts} each): right count, every P, R ≥ {BAR:g}"
+    goal += ", every surface point" if args.all_surfaces else ""
+    recorded(args, row_id("isolate_quality", config, ROWS), "`isolate_quality.py`", goal, figure_text(result))
 
 
 if __name__ == "__main__":

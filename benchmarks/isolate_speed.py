@@ -10,6 +10,7 @@ with ``nerftwin.isolate.cluster.dbscan`` at 1 M points and with plain scikit-lea
 reference, whose neighbourhoods grow as N × k) at ``--reference-points``, each in a fresh process.
 
 Usage: python benchmarks/isolate_speed.py [--points 1000000] [--repeats 3] [--recover plane] [--reference-points 200000]
+       [--record]
 """
 
 from __future__ import annotations
@@ -26,6 +27,28 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from table import add_record_option, recorded, row_id, tick
+
+ROWS = {"isolate_speed": {"points": 1_000_000, "recover": "plane"}}
+"""Row id → the configuration it measured (the seed and the DBSCAN part's size are not part of it)."""
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: median wall time (each repeat's), CPU time, peak memory, objects found and their worst
+    precision and recall; the bars met?"""
+    walls, goal = result["wall_s_all"], result["goal"]
+    each = f" median ({' / '.join(f'{w:.2f}' for w in walls)} s)" if len(walls) > 1 else ""
+    precision = int(1000 * min((o["precision"] for o in result["objects"]), default=0.0)) / 1000  # floored: "≥"
+    recall = int(1000 * min((o["recall"] for o in result["objects"]), default=0.0)) / 1000
+    found = len({o["truth"] for o in result["objects"]})
+    passed = result["wall_s_median"] < goal["wall_s"] and result["peak_rss_mb"] < goal["peak_rss_mb"]
+    return (
+        f"**{result['wall_s_median']:.2f} s**{each}, {result['cpu_s_median']:.1f} s CPU, "
+        f"**{result['peak_rss_mb']:.0f} MB**; {found}/{result['n_parts']} objects, "
+        f"P ≥ {precision:.3f}, R {'= 1.0' if recall == 1.0 else f'≥ {recall:.3f}'}"
+        f"{tick(passed and found == result['n_parts'] == result['n_objects'])}"
+    )
 
 
 def _peak_rss_mb() -> float:
@@ -87,6 +110,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--recover", default="plane")
     parser.add_argument("--seed", type=int, default=0)
+    add_record_option(parser)
     args = parser.parse_args()
     if args.child:
         _dbscan_child(args.child, args.cloud)
@@ -138,27 +162,27 @@ def main() -> None:
                     "recall": round(tp / int((truth == major).sum()), 4),
                 }
             )
-    print(
-        json.dumps(
-            {
-                "benchmark": "isolate_speed",
-                "n_points": len(synthetic.cloud),
-                "recover": args.recover,
-                "cores": os.cpu_count(),
-                "wall_s_median": round(statistics.median(times), 2),
-                "wall_s_all": [round(t, 2) for t in times],
-                "cpu_s_median": round(statistics.median(cpu), 2),
-                "load_average_1min": round(os.getloadavg()[0], 1),
-                "peak_rss_mb": round(max(rss), 1),
-                "n_objects": len(summary["objects"]),
-                "hsv": {k: summary["hsv"][k] for k in ("h", "s", "v", "auto")},
-                "objects": quality,
-                "raw_dbscan": raw,
-                "goal": {"wall_s": 15, "peak_rss_mb": 2048},
-            },
-            indent=2,
-        )
-    )
+    result = {
+        "benchmark": "isolate_speed",
+        "n_points": len(synthetic.cloud),
+        "recover": args.recover,
+        "cores": os.cpu_count(),
+        "wall_s_median": round(statistics.median(times), 2),
+        "wall_s_all": [round(t, 2) for t in times],
+        "cpu_s_median": round(statistics.median(cpu), 2),
+        "load_average_1min": round(os.getloadavg()[0], 1),
+        "peak_rss_mb": round(max(rss), 1),
+        "n_objects": len(summary["objects"]),
+        "n_parts": len(synthetic.object_labels),
+        "hsv": {k: summary["hsv"][k] for k in ("h", "s", "v", "auto")},
+        "objects": quality,
+        "raw_dbscan": raw,
+        "goal": {"wall_s": 15, "peak_rss_mb": 2048},
+    }
+    print(json.dumps(result, indent=2))
+    row = row_id("isolate_speed", {"points": args.points, "recover": args.recover}, ROWS)
+    goal = f"`nerftwin isolate` on {args.points / 1e6:g} M points (synthetic tabletop): < 15 s, < 2 GB"
+    recorded(args, row, "`isolate_speed.py`", goal, figure_text(result))
 
 
 if __name__ == "__main__":

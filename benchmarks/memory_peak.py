@@ -5,6 +5,7 @@ Each command runs in a fresh child process through the real CLI entry point (the
 ``isolate_speed.py`` reports the child's peak resident memory on exit).
 
     python benchmarks/memory_peak.py [--points 1000000] [--seconds 20] [--fps 30] [--num-frames 120] [--video PATH]
+        [--record]
 """
 
 from __future__ import annotations
@@ -22,6 +23,22 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 from isolate_speed import _CLI_WRAPPER  # noqa: E402  (the child reports its peak RSS)
+from table import add_record_option, recorded, row_id, source_options, tick  # noqa: E402
+
+ROWS = {"memory_peak": {"points": 1_000_000, "video": None, "seconds": 20.0, "fps": 30.0, "num_frames": 120}}
+"""Row id → the configuration it measured (``video``: the name of a given video; None: the generated one)."""
+GOAL = "peak RSS of the CLI process < 2 GB"
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: each command's peak memory (and what it did); both under the bar?"""
+    isolate, frames = result["isolate"], result["frames"]
+    passed = max(isolate["peak_rss_mb"], frames["peak_rss_mb"]) < result["goal_peak_rss_mb"]
+    return (
+        f"`isolate` {isolate['n_points'] / 1e6:g} M points **{isolate['peak_rss_mb']:.0f} MB**; `frames` "
+        f"{frames['num_frames']} of {frames['n_candidates']} frames of a {round(frames['duration_s'] or 0, 1):g} s "
+        f"{frames['size'][1]}p video **{frames['peak_rss_mb']:.0f} MB**{tick(passed)}"
+    )
 
 
 def run_measured(args: list[str]) -> dict:
@@ -44,6 +61,7 @@ def main() -> None:
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--num-frames", type=int, default=120)
     parser.add_argument("--video", type=Path, default=None, help="Use this video instead of generating one.")
+    add_record_option(parser)
     args = parser.parse_args()
 
     from frames_speed import make_video
@@ -67,25 +85,27 @@ def main() -> None:
             ["frames", str(video), "-o", str(tmp / "data"), "--num-frames", str(args.num_frames), "--no-plot"]
         )
         n_candidates = json.loads((tmp / "data" / "frames.json").read_text())["n_candidates"]
-    print(
-        json.dumps(
-            {
-                "benchmark": "memory_peak",
-                "isolate": {"n_points": args.points, "n_objects": n_objects, **isolate},
-                "frames": {
-                    "video": str(video),
-                    "size": [info.width, info.height],
-                    "duration_s": info.duration_s,
-                    "num_frames": args.num_frames,
-                    "n_candidates": n_candidates,
-                    **frames,
-                },
-                "goal_peak_rss_mb": 2048,
-                "load_average_1min": round(os.getloadavg()[0], 1),
-            },
-            indent=2,
-        )
-    )
+    result = {
+        "benchmark": "memory_peak",
+        "isolate": {"n_points": args.points, "n_objects": n_objects, **isolate},
+        "frames": {
+            "video": str(video),
+            "size": [info.width, info.height],
+            "duration_s": info.duration_s,
+            "num_frames": args.num_frames,
+            "n_candidates": n_candidates,
+            **frames,
+        },
+        "goal_peak_rss_mb": 2048,
+        "load_average_1min": round(os.getloadavg()[0], 1),
+    }
+    print(json.dumps(result, indent=2))
+    config = {
+        "points": args.points,
+        **source_options(args, "video", ("seconds", "fps")),
+        "num_frames": args.num_frames,
+    }
+    recorded(args, row_id("memory_peak", config, ROWS), "`memory_peak.py`", GOAL, figure_text(result))
 
 
 if __name__ == "__main__":

@@ -21,7 +21,11 @@ rotation < 0.5°, centre < 1 % of the radius); a last line summarises (issue 24'
 silent fold, ≥ 95 % of the synthetic captures ``ok`` or ``repaired`` within the bar).
 
 Usage: python benchmarks/poses_quality.py [--synthetic 24] [--first-seed 0] [--real fern,fox,sceaux,temple|none]
-       [--size PX] [--views N] [--mapper auto] [--max-features 4096] [--output FILE.json]
+       [--size PX] [--views N] [--mapper auto] [--max-features 4096] [--output FILE.json] [--record]
+
+With ``--record`` the table's row of the configuration run is replaced: real captures only (``--synthetic 0``),
+synthetic captures of drawn sizes (``--real none``), or of one ``--size`` and ``--views``; which and how many
+captures are part of the figure, not of the configuration.
 """
 
 from __future__ import annotations
@@ -37,10 +41,21 @@ from typing import Any
 
 import numpy as np
 
+from table import add_record_option, recorded, row_id, span, tick
+
 ROTATION_BAR_DEG = 0.5
 CENTRE_BAR = 0.01
+REAL_BAR_DEG = 1.0
+"""The real captures' bar: median rotation error against the cameras they ship."""
 REAL = ("fern", "fox", "sceaux", "temple")
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+_SFM = {"mapper": "auto", "max_features": 4096}
+ROWS = {
+    "poses_quality-1": {"captures": "real", "size": None, "views": None, **_SFM},
+    "poses_quality-2": {"captures": "synthetic", "size": None, "views": None, **_SFM},
+    "poses_quality-3": {"captures": "synthetic", "size": 128, "views": 32, **_SFM},
+}
+"""Row id → the configuration it measured (``captures``: real, synthetic or synthetic+real)."""
 
 
 @dataclass
@@ -276,6 +291,62 @@ def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def _real_text(record: dict[str, Any]) -> str:
+    """``fern 20/20, 0.38° (max 0.54°), ok, 16 s``: one real capture's registration, errors, verdict, time."""
+    if record["verdict"] == "error":
+        return f"{record['capture']} SfM error, {record['seconds']:.0f} s"
+    text = f"{record['capture']} {round(record['registered_fraction'] * record['n_images'])}/{record['n_images']}"
+    if "median_rotation_deg" in record:
+        text += f", {record['median_rotation_deg']:.2f}° (max {record['max_rotation_deg']:.2f}°)"
+    text += f", {record['verdict']}"
+    if record["verdict"] == "repaired" and record.get("repair_attempt"):
+        text += f" by `{record['repair_attempt']}`"
+    return text + f", {record['seconds']:.0f} s" + ("" if "median_rotation_deg" in record else " (no reference)")
+
+
+def figure_text(result: dict[str, Any]) -> str:
+    """The table's figure from ``{"captures": records, "summary": summary}`` (what ``--output`` writes)."""
+    records, summary_ = result["captures"], result["summary"]
+    synthetic = [r for r in records if r["capture"].startswith("synthetic_")]
+    real = [r for r in records if not r["capture"].startswith("synthetic_")]
+    parts = []
+    if synthetic:
+        verdicts: dict[str, int] = {}
+        for r in synthetic:
+            verdicts[r["verdict"]] = verdicts.get(r["verdict"], 0) + 1
+        counts = ", ".join(f"{n} {('SfM error' + 's' * (n > 1)) if v == 'error' else v}" for v, n in verdicts.items())
+        within = sum(bool(r.get("within_bar")) for r in synthetic)
+        folds = [r["median_rotation_deg"] for r in synthetic if r.get("silent_fold")]
+        fold_text = f"{len(folds)} silent folds (ok or repaired at {span(folds)}°)" if folds else "no silent fold"
+        parts.append(f"{counts}; {within}/{len(synthetic)} within the bar; {fold_text}{tick(summary_['passed'])}")
+    if real:
+        measured = [r for r in real if r["verdict"] == "error" or "median_rotation_deg" in r]
+        passed = all(r.get("median_rotation_deg", np.inf) < REAL_BAR_DEG for r in measured)
+        parts.append("; ".join(_real_text(r) for r in real) + tick(passed))
+    return "; ".join(parts) or "no capture posed"
+
+
+def configuration(args: argparse.Namespace, real: list[str]) -> dict[str, Any]:
+    """The configuration run (``real``: the real captures posed), as ``ROWS`` has them."""
+    kinds = [kind for kind, n in (("synthetic", args.synthetic), ("real", len(real))) if n]
+    sizes = {"size": args.size, "views": args.views} if args.synthetic else {"size": None, "views": None}
+    return {"captures": "+".join(kinds), **sizes, "mapper": args.mapper, "max_features": args.max_features}
+
+
+def goal_text(args: argparse.Namespace, real: list[str]) -> str:
+    """The table's goal: the captures posed and their bars."""
+    parts = []
+    if args.synthetic:
+        fixed = f" at {args.size or 'drawn'} px × {args.views or 'drawn'} views" if args.size or args.views else ""
+        parts.append(
+            f"{args.synthetic} random synthetic captures{fixed}: no silent fold; median rotation "
+            f"< {ROTATION_BAR_DEG:g}° and centre < {100 * CENTRE_BAR:g} %, or a verdict other than ok"
+        )
+    if real:
+        parts.append(f"real captures against their cameras: < {REAL_BAR_DEG:g}°")
+    return "; ".join(parts)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -291,6 +362,7 @@ def main() -> None:
     parser.add_argument("--mapper", default="auto")
     parser.add_argument("--max-features", type=int, default=4096)
     parser.add_argument("--output", type=Path, default=None, help="Also write every record (and the summary) here.")
+    add_record_option(parser)
     args = parser.parse_args()
 
     from nerftwin.io.atomic import write_json_atomic
@@ -325,6 +397,14 @@ def main() -> None:
     print(json.dumps(result), flush=True)
     if args.output is not None:
         write_json_atomic(args.output, {"captures": records, "summary": result})
+    figure = figure_text({"captures": records, "summary": result})
+    recorded(
+        args,
+        row_id("poses_quality", configuration(args, real), ROWS),
+        "`poses_quality.py`",
+        goal_text(args, real),
+        figure,
+    )
 
 
 if __name__ == "__main__":

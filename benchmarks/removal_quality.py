@@ -10,7 +10,7 @@ the LERF model of the physically emptied room), a reconstruction of the emptied 
 room_empty`` (the same cameras) → ``train`` with the same settings → ``export cloud``.
 
 Usage: python benchmarks/removal_quality.py [--size 64] [--views 48] [--steps 500] [--language-steps 800]
-       [--work DIR [--reuse]] [--references surfaces,reconstruction] [--margins 0,-0.005,-0.01]
+       [--work DIR [--reuse]] [--references surfaces,reconstruction] [--margins 0,-0.005,-0.01] [--record]
 """
 
 from __future__ import annotations
@@ -25,6 +25,64 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from table import add_record_option, recorded, row_id, span, tick
+
+_SETTINGS = {"views": 48, "batch_size": 2048, "language_steps": 800, "modes": ("field", "project"), "model_options": ()}
+_MARGINS = (-0.02, -0.01, -0.005, 0.0)
+_BOTH = ("reconstruction", "surfaces")
+ROWS = {
+    "removal_quality-1": {"size": 64, "steps": 500, **_SETTINGS, "margins": _MARGINS, "references": _BOTH},
+    "removal_quality-2": {"size": 128, "steps": 500, **_SETTINGS, "margins": _MARGINS, "references": _BOTH},
+    "removal_quality-3": {"size": 192, "steps": 500, **_SETTINGS, "margins": (0.0,), "references": ("surfaces",)},
+    "removal_quality-4": {"size": 64, "steps": 5000, **_SETTINGS, "margins": (0.0,), "references": ("surfaces",)},
+}
+"""Row id → the configuration it measured (modes, margins, references and model options sorted)."""
+BARS = "P ≥ 0.95, R ≥ 0.90, kept ≥ 0.97, EMD −30 %"
+"""The bars each mode's ``bar`` entry checks, as the goal names them."""
+
+
+def _margin(value: float) -> str:
+    return f"{value:g}".replace("-", "−")
+
+
+def _emd_text(scores: list[dict]) -> str:
+    """``0.257 → 0.281…0.285 (oracle 0.284)``: the filled cloud's EMD, the cleaned ones', the oracle's."""
+    cleaned = [s["emd_cleaned"] for s in scores]
+    return f"{scores[0]['emd_filled']:.3f} → {span(cleaned, '{:.3f}'.format)} (oracle {scores[0]['emd_oracle']:.3f})"
+
+
+def configuration(args: argparse.Namespace) -> dict:
+    """The configuration run, as ``ROWS`` has them."""
+    return {
+        "size": args.size,
+        "steps": args.steps,
+        **{key: getattr(args, key) for key in ("views", "batch_size", "language_steps")},
+        "modes": tuple(sorted(args.modes.split(","))),
+        "model_options": tuple(sorted(args.model_option)),
+        "margins": tuple(sorted(float(m) for m in args.margins.split(",") if m.strip())),
+        "references": tuple(sorted(r.strip() for r in args.references.split(",") if r.strip())),
+    }
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: precision and recall of each mode at each margin (bold where both bars are met), the
+    architecture kept, the EMD against each empty room; any mode and margin meeting every bar?"""
+    modes = result["modes"]
+    groups: dict[float, list[str]] = {}
+    for key, scores in modes.items():
+        text = f"P {scores['precision']:.3f}, R {scores['recall']:.3f}"
+        if scores["precision"] >= 0.95 and scores["recall"] >= 0.90:
+            text = f"**{text}**"
+        groups.setdefault(scores["margin"], []).append(f"{key.split('@')[0]} {text}")
+    parts = [f"margin {_margin(margin)}: {'; '.join(texts)}" for margin, texts in groups.items()]
+    kept = int(1000 * min(s["architecture_kept"] for s in modes.values())) / 1000
+    parts.append(f"kept ≥ {kept:.3f}")
+    if all("emd_cleaned" in s for s in modes.values()):
+        parts.append(f"EMD {_emd_text(list(modes.values()))}")
+    if all("reconstruction" in s for s in modes.values()):
+        parts.append(f"against the reconstruction {_emd_text([s['reconstruction'] for s in modes.values()])}")
+    return "; ".join(parts) + tick(any(all(s["bar"].values()) for s in modes.values()))
 
 
 def cli(*args: object) -> float:
@@ -90,6 +148,7 @@ def main() -> None:
             "reconstruction (the emptied room captured and trained alike)"
         ),
     )
+    add_record_option(parser)
     args = parser.parse_args()
 
     from nerftwin.io.ply import read_ply
@@ -147,25 +206,24 @@ def main() -> None:
         results[key] = scores
     language = json.loads((run / "language.json").read_text())
     train = json.loads((run / "config.json").read_text())
-    print(
-        json.dumps(
-            {
-                "benchmark": "removal_quality",
-                "size": args.size,
-                "views": args.views,
-                "steps": args.steps,
-                "language_steps": args.language_steps,
-                "n_points": len(cloud),
-                "seconds": times,
-                "language_loss": language["info"]["loss"],
-                "trained_steps": train["step"],
-                "threads": os.environ.get("OMP_NUM_THREADS"),
-                "modes": results,
-                "work": str(work),
-            },
-            indent=2,
-        )
-    )
+    report = {
+        "benchmark": "removal_quality",
+        "size": args.size,
+        "views": args.views,
+        "steps": args.steps,
+        "language_steps": args.language_steps,
+        "n_points": len(cloud),
+        "seconds": times,
+        "language_loss": language["info"]["loss"],
+        "trained_steps": train["step"],
+        "threads": os.environ.get("OMP_NUM_THREADS"),
+        "modes": results,
+        "work": str(work),
+    }
+    print(json.dumps(report, indent=2))
+    goal = f"synthetic room {args.size} px × {args.views} views, test encoder, {args.steps} steps: {BARS}"
+    row = row_id("removal_quality", configuration(args), ROWS)
+    recorded(args, row, "`removal_quality.py`", goal, figure_text(report))
 
 
 if __name__ == "__main__":

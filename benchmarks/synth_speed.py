@@ -1,6 +1,6 @@
 """Time `nerftwin synth` (render + video + ground truth) for each scene; prints JSON.
 
-Usage: python benchmarks/synth_speed.py [--size 96] [--views 40] [--repeats 3]
+Usage: python benchmarks/synth_speed.py [--size 96] [--views 40] [--repeats 3] [--scenes tabletop,room] [--record]
 """
 
 from __future__ import annotations
@@ -14,6 +14,15 @@ import time
 
 from nerftwin.io.video import count_video_frames
 from nerftwin.synthetic import SCENES, write_synthetic
+from table import add_record_option, recorded, row_id
+
+ROWS = {"synth_speed": {"size": 96, "views": 40, "scenes": tuple(sorted(SCENES))}}
+"""Row id → the configuration it measured."""
+
+
+def figure_text(result: dict) -> str:
+    """The table's figure: each scene's median seconds."""
+    return ", ".join(f"{r['scene']} {r['median_s']:.1f} s" for r in result["results"])
 
 
 def main() -> None:
@@ -22,6 +31,7 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=40)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scenes", default=",".join(SCENES))
+    add_record_option(parser)
     args = parser.parse_args()
     results = []
     for scene in args.scenes.split(","):
@@ -43,7 +53,12 @@ def main() -> None:
             }
         )
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"benchmark": "synth_speed", "results": results, "peak_rss_mb": round(peak_mb, 1)}, indent=2))
+    result = {"benchmark": "synth_speed", "results": results, "peak_rss_mb": round(peak_mb, 1)}
+    print(json.dumps(result, indent=2))
+    scenes = tuple(sorted(args.scenes.split(",")))
+    row = row_id("synth_speed", {"size": args.size, "views": args.views, "scenes": scenes}, ROWS)
+    goal = f"render + video + ground truth, {args.size} px × {args.views} views"
+    recorded(args, row, "`synth_speed.py`", goal, figure_text(result))
 
 
 if __name__ == "__main__":

@@ -2,7 +2,8 @@
 row each, no history), and the table in ``benchmarks/README.md`` is written from it, never by hand.
 
 A script run with ``--record`` replaces its own row (by ``id``) with the figure it measured, the commit checked out
-and the machine it ran on, then rewrites the table (``record``). For a figure measured another way:
+and the machine it ran on, then rewrites the table (``record``); a script that measures several configurations picks
+the row of the one it ran (``row_id``). For a figure measured another way:
 
     python benchmarks/table.py record ID --script S --goal G --figure F --command C [--machine M]
     python benchmarks/table.py            # rewrite README's table from results.json
@@ -145,6 +146,104 @@ def recorded(args: Any, row_id: str, script: str, goal: str, figure: str) -> Non
         command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]).replace(" --record", "")
         row = record(row_id, script, goal, figure, f"`{command}`")
         print(f"recorded {row['id']} in {RESULTS.name} and {README.name}", file=sys.stderr)
+
+
+def add_record_option(parser: argparse.ArgumentParser) -> None:
+    """A benchmark script's ``--record`` flag (what ``recorded`` looks for)."""
+    parser.add_argument(
+        "--record", action="store_true", help="replace this configuration's row of benchmarks/results.json and README"
+    )
+
+
+def _canonical(value: Any) -> Any:
+    """``value`` comparable across JSON and argparse: lists as tuples, dicts as sorted item tuples, 300 == 300.0."""
+    if isinstance(value, dict):
+        return tuple(sorted((str(k), _canonical(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return tuple(_canonical(v) for v in value)
+    return value
+
+
+def _option_text(value: Any) -> str:
+    """An option's value in a row id: ``300``, ``0.005``, ``a,b``, ``k:v``, ``none``."""
+    if value is None:
+        return "none"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, tuple):
+        return ",".join(":".join(map(_option_text, v)) if isinstance(v, tuple) else _option_text(v) for v in value)
+    return str(value)
+
+
+def row_id(prefix: str, config: dict[str, Any], known: dict[str, dict[str, Any]]) -> str:
+    """The id of the row that measures ``config`` (the options that make a configuration, by name).
+
+    Args:
+        prefix: the start of a new row's id, e.g. the script's name.
+        config: option → value of this run (lists, tuples and dicts compare by content).
+        known: row id → the configuration its command measured (the same keys), the script's main row first.
+
+    Returns:
+        The id in ``known`` whose configuration ``config`` is; else ``PREFIX-K=V;K=V`` with the options in which it
+        differs from the first configuration of ``known``: a new row, never another configuration's.
+    """
+    mine = {key: _canonical(value) for key, value in config.items()}
+    for rid, options in known.items():
+        if {key: _canonical(value) for key, value in options.items()} == mine:
+            return rid
+    base = {key: _canonical(value) for key, value in next(iter(known.values()), {}).items()}
+    changed = [f"{key}={_option_text(value)}" for key, value in mine.items() if key not in base or base[key] != value]
+    return f"{prefix}-{';'.join(changed) or 'defaults'}"
+
+
+def source_options(args: Any, source: str, made_with: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A configuration's input, for ``row_id``: the option ``source`` (a data set, video or run given by path) as its
+    file or folder name, else None and the options ``made_with`` that make one here (None when one is given)."""
+    given = getattr(args, source)
+    made = {key: None if given else getattr(args, key) for key in made_with}
+    return {source: Path(given).name if given else None, **made}
+
+
+def resolved_device(requested: str) -> str:
+    """``cuda`` or ``cpu``: where a ``--device auto|cpu|cuda[:N]`` run computes (auto: CUDA when torch sees it)."""
+    if requested.startswith("cuda"):
+        return "cuda"
+    if requested == "auto":
+        try:
+            import torch
+
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        except ImportError:
+            return "cpu"
+    return requested
+
+
+def tick(passed: bool | None) -> str:
+    """A figure's closing mark: `` ✓`` when the goal is met, `` ✗`` when not, nothing when it has no bar."""
+    return "" if passed is None else (" ✓" if passed else " ✗")
+
+
+def signed(value: float, decimals: int = 1) -> str:
+    """``+1.2`` / ``−3.4`` (a true minus sign, as the table writes them)."""
+    return f"{value:+.{decimals}f}".replace("-", "−")
+
+
+def span(values: list[float], fmt: Any = "{:.2f}".format, sep: str = "…") -> str:
+    """``low…high`` of ``values`` as ``fmt`` writes them (one value when both read the same; ``–`` if none)."""
+    if not values:
+        return "–"
+    low, high = fmt(min(values)), fmt(max(values))
+    return low if low == high else f"{low}{sep}{high}"
+
+
+def seeds_text(seeds: list[int]) -> str:
+    """``seeds 500–503`` (first to last), or ``seed 500``."""
+    return f"seeds {min(seeds)}–{max(seeds)}" if len(set(seeds)) > 1 else f"seed {seeds[0]}"
+
+
+def gigabytes(megabytes: float, decimals: int = 1) -> str:
+    """``1.9 GB`` from MiB (``ru_maxrss`` / 1024, as the scripts report peaks)."""
+    return f"{megabytes / 1024:.{decimals}f} GB"
 
 
 def main(argv: list[str] | None = None) -> int:

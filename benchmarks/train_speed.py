@@ -9,7 +9,8 @@ Usage:
     python benchmarks/train_speed.py --data ../shared/data/lego_200 --budgets 120 --device cuda  # GPU: adds peak_gpu_mb
     python benchmarks/train_speed.py ... --peer-venv /tmp/peer      # also nerfstudio's nerfacto (separate venv)
 
-``--views 69`` gives 60 training views (every 8th view is held out for test).
+``--views 69`` gives 60 training views (every 8th view is held out for test). With ``--record`` the table's row of
+the configuration run (data, model, budgets, background, device) is replaced.
 """
 
 from __future__ import annotations
@@ -23,6 +24,25 @@ import sys
 import tempfile
 from pathlib import Path
 
+from table import add_record_option, gigabytes, recorded, resolved_device, row_id, source_options, tick
+
+_SYNTHETIC = {"data": None, "views": 69, "model": "fast", "background": "auto", "device": "cpu"}
+_REAL = {**_SYNTHETIC, "views": None, "scene": None, "size": None, "budgets": (300.0,)}
+ROWS = {
+    "train_speed-1": {**_SYNTHETIC, "scene": "object", "size": 100, "budgets": (120.0, 300.0)},
+    "train_speed-2": {**_SYNTHETIC, "scene": "object", "size": 200, "budgets": (300.0,)},
+    "train_speed-3": {**_SYNTHETIC, "scene": "tabletop", "size": 100, "budgets": (120.0, 300.0)},
+    "train_speed-4": {**_REAL, "data": "lego_100"},
+    "train_speed-5": {**_REAL, "data": "lego_200"},
+}
+"""Row id → the configuration it measured (``data``: the data set's folder name; None: the synthetic ``scene``)."""
+BARS = {
+    ("object", 100, 69): {120.0: 30.0, 300.0: 32.0},
+    ("tabletop", 100, 69): {120.0: 30.0, 300.0: 32.0},
+    ("lego_100", None, None): {300.0: 28.0},
+}
+"""(scene or data set, size, views) → budget (s) → the test PSNR (dB) it must reach."""
+
 
 def child(args: argparse.Namespace) -> None:
     import torch
@@ -35,6 +55,7 @@ def child(args: argparse.Namespace) -> None:
     from nerftwin.train.trainer import TrainConfig, train
 
     dataset = load_dataset(args.data_path)
+    views = {"train_views": len(dataset.split("train")), "test_views": len(dataset.split("test"))}
     run = Path(args.run)
     config = TrainConfig(
         model=args.model,
@@ -56,6 +77,7 @@ def child(args: argparse.Namespace) -> None:
         json.dumps(
             {
                 **gpu,
+                **views,
                 "steps": result.step,
                 "train_s": round(result.elapsed_s, 1),
                 "test_psnr": round(metrics["psnr"]["mean"], 2),
@@ -64,6 +86,71 @@ def child(args: argparse.Namespace) -> None:
             }
         )
     )
+
+
+def configuration(args: argparse.Namespace, device: str) -> dict:
+    """The configuration run (``device``: cpu or cuda, where it trained), as ``ROWS`` has them."""
+    return {
+        **source_options(args, "data", ("scene", "size", "views")),
+        "model": args.model,
+        "budgets": tuple(float(b) for b in args.budgets.split(",")),
+        "background": args.background,
+        "device": device,
+    }
+
+
+def bars(args: argparse.Namespace) -> dict[float, float]:
+    """Budget → the PSNR bar of this data (none for most)."""
+    key = (Path(args.data).name, None, None) if args.data else (args.scene, args.size, args.views)
+    return BARS.get(key, {}) if args.model == "fast" else {}
+
+
+def goal_text(args: argparse.Namespace, records: list[dict]) -> str:
+    """The table's goal: model, data, and the bars of the budgets run (or the budgets)."""
+    first = next((r for r in records if "train_views" in r), {})
+    if args.data:
+        goal = f"`{Path(args.data).name}`"
+        if first:
+            goal += f" ({first['train_views']} train, {first['test_views']} test views)"
+    else:
+        train_views = first.get("train_views", args.views - len(range(0, args.views, 8)))
+        goal = f"synthetic `{args.scene}` {args.size}² × {train_views} views"
+    if args.model != "fast":
+        goal = f"{args.model} model, {goal}"
+    budgets = [float(b) for b in args.budgets.split(",")]
+    met = [f"≥ {bars(args)[b]:g} dB at {b:g} s" for b in budgets if b in bars(args)]
+    return f"{goal}: {', '.join(met)}" if met else f"{goal}, {', '.join(f'{b:g}' for b in budgets)} s"
+
+
+def _is_peer(record: dict) -> bool:
+    return str(record.get("model", "")).startswith("nerfacto")
+
+
+def _budget_text(record: dict) -> str:
+    """``1098 steps, **37.90 dB**, SSIM 0.996, 1.9 GB``: one budget's figures."""
+    if "error" in record:
+        return f"error: {' '.join(record['error'])}"
+    if _is_peer(record):
+        evals = record.get("evals") or {}
+        if not evals:
+            return "no evaluation"
+        step = max(evals, key=int)
+        return f"{step} steps, {evals[step]['psnr']:.2f} dB, SSIM {evals[step]['ssim']:.3f}"
+    text = f"{record['steps']} steps, **{record['test_psnr']:.2f} dB**, SSIM {record['test_ssim']:.3f}, "
+    text += gigabytes(record["peak_rss_mb"])
+    return text + (f", GPU {gigabytes(record['peak_gpu_mb'])}" if "peak_gpu_mb" in record else "")
+
+
+def figure_text(records: list[dict], bar: dict[float, float] | None = None) -> str:
+    """The table's figure from the JSON lines printed (``bar``: budget → PSNR bar), one part per budget."""
+    ours = [r for r in records if not _is_peer(r)]
+    parts = []
+    for record in records:
+        label = f"{'nerfacto ' if _is_peer(record) else ''}{record['budget_s']:g} s: "
+        parts.append(("" if len(ours) == 1 and not _is_peer(record) else label) + _budget_text(record))
+    checked = [r for r in ours if r["budget_s"] in (bar or {})]
+    passed = all("error" not in r and r["test_psnr"] >= bar[r["budget_s"]] for r in checked) if checked else None
+    return "; ".join(parts) + tick(passed)
 
 
 def main() -> None:
@@ -82,6 +169,7 @@ def main() -> None:
     parser.add_argument(
         "--peer-venv", help="nerfstudio venv prefix (see ../shared/peers/nerfstudio); runs nerfacto on the same data"
     )
+    add_record_option(parser)
     parser.add_argument("--_child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--data-path", help=argparse.SUPPRESS)
     parser.add_argument("--run", help=argparse.SUPPRESS)
@@ -91,6 +179,7 @@ def main() -> None:
         child(args)
         return
     background = args.background
+    records: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
         if args.data:
             data, scene = args.data, Path(args.data).name
@@ -121,23 +210,22 @@ def main() -> None:
             ]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
-                print(json.dumps({"scene": scene, "budget_s": budget, "error": proc.stderr.strip().splitlines()[-1:]}))
+                records.append({"scene": scene, "budget_s": budget, "error": proc.stderr.strip().splitlines()[-1:]})
+                print(json.dumps(records[-1]))
                 continue
             figures = json.loads(proc.stdout.strip().splitlines()[-1])
-            print(
-                json.dumps(
-                    {
-                        "scene": scene,
-                        "size": None if args.data else args.size,
-                        "views": None if args.data else args.views,
-                        "model": args.model,
-                        "budget_s": budget,
-                        "threads": args.threads,
-                        **figures,
-                    }
-                ),
-                flush=True,
+            records.append(
+                {
+                    "scene": scene,
+                    "size": None if args.data else args.size,
+                    "views": None if args.data else args.views,
+                    "model": args.model,
+                    "budget_s": budget,
+                    "threads": args.threads,
+                    **figures,
+                }
             )
+            print(json.dumps(records[-1]), flush=True)
             if args.peer_venv:
                 script = (
                     Path(__file__).resolve().parents[1].parent / "shared" / "peers" / "nerfstudio" / "run_nerfacto.sh"
@@ -153,12 +241,14 @@ def main() -> None:
                     if summary.is_file()
                     else {"error": peer.stderr.strip().splitlines()[-1:]}
                 )
-                print(
-                    json.dumps(
-                        {"scene": scene, "model": "nerfacto (nerfstudio 1.1.5, CPU)", "budget_s": budget, **record}
-                    ),
-                    flush=True,
+                records.append(
+                    {"scene": scene, "model": "nerfacto (nerfstudio 1.1.5, CPU)", "budget_s": budget, **record}
                 )
+                print(json.dumps(records[-1]), flush=True)
+    device = "cuda" if any("gpu" in r for r in records) else resolved_device(args.device)
+    figure = figure_text(records, bars(args))
+    row = row_id("train_speed", configuration(args, device), ROWS)
+    recorded(args, row, "`train_speed.py`", goal_text(args, records), figure)
 
 
 if __name__ == "__main__":

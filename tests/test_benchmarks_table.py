@@ -1,8 +1,10 @@
 """benchmarks/README.md's table is written from benchmarks/results.json: it is current, a recorded row replaces its
-own id (commit and machine filled in) or is added, and malformed results are refused."""
+own id (commit and machine filled in) or is added, and malformed results are refused; every benchmark script can
+record its row, and a configuration no row has gets a new id."""
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 import json
 import shutil
@@ -71,3 +73,42 @@ def test_malformed_results_are_refused(tmp_path):
     path.write_text(json.dumps([{**row, "figure": " "}]))
     with pytest.raises(ValueError, match="has no figure"):
         table.load_rows(path)
+
+
+def _calls(tree: ast.AST, name: str) -> list[ast.Call]:
+    """The calls of ``name`` (a function or a method) in ``tree``."""
+    return [
+        node
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Call)
+        and (getattr(node.func, "id", None) == name or getattr(node.func, "attr", None) == name)
+    ]
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in BENCHMARKS.glob("*.py") if p.name != "table.py"))
+def test_every_benchmark_script_can_record_its_row(script):
+    tree = ast.parse((BENCHMARKS / script).read_text(encoding="utf-8"))
+    flag = _calls(tree, "add_record_option") or [
+        call
+        for call in _calls(tree, "add_argument")
+        if call.args and isinstance(call.args[0], ast.Constant) and call.args[0].value == "--record"
+    ]
+    assert flag, f"{script} has no --record option"
+    recorded = _calls(tree, "recorded")
+    assert recorded, f"{script} never calls table.recorded"
+    assert all(isinstance(call.args[2], ast.Constant) and call.args[2].value == f"`{script}`" for call in recorded), (
+        f"{script} records its rows under another script's name"
+    )
+
+
+def test_a_configuration_no_row_has_gets_a_new_id():
+    table = _table()
+    known = {
+        "s-1": {"size": 100, "budgets": (120.0, 300.0), "data": None},
+        "s-2": {"size": 200, "budgets": (300,), "data": None},
+    }
+    assert table.row_id("s", {"size": 100, "budgets": [120, 300], "data": None}, known) == "s-1"
+    assert table.row_id("s", {"size": 200.0, "budgets": [300.0], "data": None}, known) == "s-2"
+    new = table.row_id("s", {"size": 200, "budgets": (120.0,), "data": "lego"}, known)
+    assert new == "s-size=200;budgets=120;data=lego" and new not in known
+    assert table.row_id("s", {"size": 100, "budgets": (120.0,), "data": None}, known) != new
