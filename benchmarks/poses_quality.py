@@ -174,14 +174,7 @@ def real_capture(name: str, shared: Path) -> Capture | None:
         )
     if name == "sceaux":
         images = sorted(folder.glob("*.JPG"))
-        return Capture(
-            name,
-            images,
-            None,
-            False,
-            "room",
-            {"max_image_size": 800, "max_features": 4096, "camera_model": "SIMPLE_RADIAL"},
-        )
+        return Capture(name, images, None, False, "room", {"max_image_size": 800, "max_features": 4096})
     raise ValueError(f"unknown real capture {name!r}; choose from {', '.join(REAL)}")
 
 

@@ -44,8 +44,12 @@ class SfmConfig:
     matcher: str = "auto"
     """Image pairs to match: "sequential" (video order, with loop detection), "exhaustive" (all
     pairs, photo sets) or "auto" (sequential when frames.json says the frames come from a video)."""
-    camera_model: str = "OPENCV"
-    """COLMAP camera model shared by all images: OPENCV (k1, k2, p1, p2), PINHOLE or SIMPLE_RADIAL."""
+    camera_model: str = "SIMPLE_RADIAL"
+    """COLMAP camera model shared by all images: SIMPLE_RADIAL (one focal length, k1; COLMAP's default), OPENCV
+    (fx, fy, k1, k2, p1, p2), PINHOLE, SIMPLE_PINHOLE or RADIAL. OPENCV's free aspect ratio and tangential terms are
+    poorly held by small or narrow-angle sets: on temple (16 photos, 24° view) it registered 4 and drifted to
+    fx 853 / fy 1461 px, SIMPLE_RADIAL 13 at 0.85° with f 1525 px (true 1520); transforms.json stores either as
+    OPENCV."""
     max_features: int = 8192
     """Most SIFT features kept per image."""
     max_image_size: int = 3200

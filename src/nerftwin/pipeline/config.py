@@ -54,8 +54,8 @@ class RunConfig:
     """COLMAP matcher: sequential, exhaustive or auto."""
     mapper: str = "auto"
     """Mapper: incremental (COLMAP's), global (pycolmap's GLOMAP) or auto (incremental)."""
-    camera_model: str = "OPENCV"
-    """COLMAP camera model shared by all frames."""
+    camera_model: str = "SIMPLE_RADIAL"
+    """COLMAP camera model shared by all frames (``SfmConfig.camera_model``)."""
     max_features: int = 8192
     """Most SIFT features per image."""
     accept_suspect: bool = False
