@@ -406,6 +406,12 @@ def poses(
         help="Write a reconstruction that does not verify (a fold, cameras behind their points), marked verdict "
         "suspect, instead of exiting 1.",
     ),
+    triangulate: bool = typer.Option(
+        True,
+        "--triangulate/--no-triangulate",
+        help="Known poses (--from-csv, --from-middlebury): also triangulate sparse points with the poses held fixed "
+        "(COLMAP's point triangulator) into sparse_pc.ply; `train` bounds the scene by them.",
+    ),
     config: SfmConfig = None,  # type: ignore[assignment] - built by with_config from the options above
 ) -> None:
     """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV
@@ -438,7 +444,9 @@ def poses(
                 "a Middlebury camera file gives its own intrinsics and OpenCV axes; "
                 "drop --focal-px / --fov-deg / --convention"
             )
-        report = pose_from_middlebury(data, from_middlebury, accept_suspect=accept_suspect)
+        report = pose_from_middlebury(
+            data, from_middlebury, accept_suspect=accept_suspect, triangulate=triangulate, sfm=config
+        )
     elif from_csv is not None:
         if skip_sfm or colmap_model is not None:
             raise InputError("--from-csv and --skip-sfm / --colmap-model are alternatives; give one")
@@ -450,6 +458,8 @@ def poses(
             focal_px=focal_px,
             fov_deg=fov_deg,
             accept_suspect=accept_suspect,
+            triangulate=triangulate,
+            sfm=config,
         )
     elif target_csv is not None:
         raise InputError("--target-csv needs --from-csv (the cameras' own poses)")
@@ -508,6 +518,10 @@ def poses(
         if report.details.get(key) is not None:
             value = report.details[key]
             table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
+    sparse = report.details.get("sparse_points")
+    if sparse is not None:
+        made = f"{sparse['n_points']} triangulated with the poses fixed ({sparse.get('seconds', 0):.1f} s)"
+        table.add_row("sparse points", made if sparse["n_points"] else f"none: {sparse['reason']}")
     table.add_row("metric", "yes" if report.method in ("csv", "middlebury") else "no (run `nerftwin scale` for metres)")
     verification = report.verification
     if verification is not None:

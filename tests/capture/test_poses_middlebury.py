@@ -16,7 +16,9 @@ from nerftwin.capture.pose_folder import pose_from_middlebury
 from nerftwin.capture.pose_math import read_middlebury_par
 from nerftwin.errors import FormatError, InputError, UnsafePathError
 from nerftwin.io.images import write_image
+from nerftwin.io.ply import read_ply
 from nerftwin.io.transforms import read_transforms
+from nerftwin.scene.bounds import sparse_points_box
 
 W, H = 32, 24
 
@@ -210,3 +212,8 @@ def test_temple_cameras_import(tmp_path):
         assert 0 < u < 640 and 0 < v < 480
     radius = np.linalg.norm(cameras.centers - centre, axis=1)
     assert radius.std() < 0.05 * radius.mean()  # a ring of views around the temple
+    # the points triangulated with those cameras bound the temple: its published tight box, at most 1.5× it
+    tight = np.array([[-0.073568, 0.021728, -0.012445], [0.028855, 0.181892, 0.062736]])
+    box = sparse_points_box(read_ply(tmp_path / "sparse_pc.ply").xyz)
+    assert (box[0] <= tight[0]).all() and (box[1] >= tight[1]).all()
+    assert ((box[1] - box[0]) <= 1.5 * (tight[1] - tight[0])).all()

@@ -46,7 +46,7 @@ from nerftwin.capture.sfm import (
     temporary_work_dir,
 )
 from nerftwin.capture.verify import Verification, VerifyConfig, verify_reconstruction
-from nerftwin.errors import DatasetError, FormatError, InputError, NerftwinError
+from nerftwin.errors import DatasetError, FormatError, InputError, NerftwinError, PoseError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.colmap import ColmapModel, copy_model, read_colmap_model
 from nerftwin.io.images import IMAGE_SUFFIXES, read_image_size
@@ -336,20 +336,24 @@ def verify_model(
     return verification
 
 
+def _video_positions(data: Path, rel_paths: list[str]) -> np.ndarray | None:
+    """(N,) places of known-pose images in their video when frames.json says they are a video's frames; else None."""
+    if not (data / "frames.json").is_file():
+        return None
+    try:
+        files, is_video = list_frames(data)
+    except NerftwinError:
+        return None
+    where = {f: k for k, f in enumerate(files)}
+    if is_video and all(r in where for r in rel_paths):
+        return np.array([where[r] for r in rel_paths])
+    return None
+
+
 def _known_pose_verification(data: Path, c2w: np.ndarray, rel_paths: list[str], config: VerifyConfig) -> Verification:
     """The checks that apply to known poses: the path checks when frames.json says the frames are a video's."""
-    positions, is_video = None, False
-    if (data / "frames.json").is_file():
-        try:
-            files, is_video = list_frames(data)
-        except NerftwinError:
-            files = []
-        where = {f: k for k, f in enumerate(files)}
-        if is_video and all(r in where for r in rel_paths):
-            positions = np.array([where[r] for r in rel_paths])
-        else:
-            is_video = False
-    return verify_reconstruction(c2w, rel_paths, config, is_video=is_video, positions=positions)
+    positions = _video_positions(data, rel_paths)
+    return verify_reconstruction(c2w, rel_paths, config, is_video=positions is not None, positions=positions)
 
 
 def pose_with_sfm(
@@ -568,6 +572,8 @@ def pose_from_csv(
     focal_px: float | None = None,
     fov_deg: float | None = None,
     accept_suspect: bool = False,
+    triangulate: bool = True,
+    sfm: SfmConfig | None = None,
 ) -> PoseReport:
     """Write transforms.json from known camera poses (robot arm, phone tracking, motion capture).
 
@@ -583,6 +589,8 @@ def pose_from_csv(
             relative to the target, M_c→t = M_t→w⁻¹ · M_c→w.
         focal_px: focal length in pixels when the CSV has no intrinsics columns.
         fov_deg: horizontal field of view in degrees, instead of ``focal_px``.
+        triangulate: also triangulate sparse points with the poses held fixed (DATA/sparse_pc.ply; features
+            and matches as ``sfm`` says), the evidence the trainer bounds the scene by.
     """
     data = Path(data)
     csv_path = Path(csv_path)
@@ -625,17 +633,21 @@ def pose_from_csv(
         c2w = relative_poses(c2w, target_c2w)
         details["relative_to"] = target_csv.name
     cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
-    return _write_known_poses(data, cameras, rel_paths, details, accept_suspect)
+    return _write_known_poses(data, cameras, rel_paths, details, accept_suspect, triangulate, sfm)
 
 
 def pose_from_middlebury(
-    data: str | os.PathLike[str], par_path: str | os.PathLike[str], accept_suspect: bool = False
+    data: str | os.PathLike[str],
+    par_path: str | os.PathLike[str],
+    accept_suspect: bool = False,
+    triangulate: bool = True,
+    sfm: SfmConfig | None = None,
 ) -> PoseReport:
     """Write transforms.json from calibrated cameras in a Middlebury multi-view-stereo file (``*_par.txt``).
 
     The cameras are written as the file gives them (its world frame and units, ``metric: true``),
     camera-to-world in OpenGL axes; intrinsics go per frame when they differ between images.
-    Verified as known poses are (:func:`pose_from_csv`).
+    Verified, and triangulated (``triangulate``, ``sfm``), as known poses are (:func:`pose_from_csv`).
 
     Args:
         par_path: lines ``name k11 … k33 r11 … r33 t1 t2 t3``
@@ -664,7 +676,7 @@ def pose_from_middlebury(
     c2w = convert_convention(table.c2w, "opencv", "opengl")
     cameras = Cameras(c2w, fx, fy, cx, cy, size[:, 0].astype(np.int64), size[:, 1].astype(np.int64))
     details: dict[str, Any] = {"method": "middlebury", "source": par_path.name, "convention": "opencv"}
-    return _write_known_poses(data, cameras, rel_paths, details, accept_suspect)
+    return _write_known_poses(data, cameras, rel_paths, details, accept_suspect, triangulate, sfm)
 
 
 def _known_images(
@@ -690,12 +702,21 @@ def _known_images(
 
 
 def _write_known_poses(
-    data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any], accept_suspect: bool = False
+    data: Path,
+    cameras: Cameras,
+    rel_paths: list[str],
+    details: dict[str, Any],
+    accept_suspect: bool = False,
+    triangulate: bool = True,
+    sfm: SfmConfig | None = None,
 ) -> PoseReport:
-    """Verify known poses (the checks that apply), write transforms.json (as given, ``metric: true``) and report it."""
+    """Verify known poses (the checks that apply), triangulate their sparse points (``triangulate``), write
+    transforms.json (as given, ``metric: true``; ``ply_file_path`` when points were made) and report it."""
     verification = _known_pose_verification(data, cameras.c2w, rel_paths, VerifyConfig()).require(accept_suspect)
     details.update({"n_images": len(rel_paths), "n_registered": len(rel_paths), **verification.to_json()})
     extra = {"metric": True, "applied_transform": np.eye(4)[:3].tolist(), "nerftwin_poses": details}
+    if triangulate:
+        extra.update(_known_sparse_points(data, cameras, rel_paths, details, sfm))
     masks = [_mask_path(data, r) for r in rel_paths]
     path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra)
     report = PoseReport(
@@ -703,6 +724,32 @@ def _write_known_poses(
     )
     _warn_verification(report)
     return report
+
+
+def _known_sparse_points(
+    data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any], sfm: SfmConfig | None
+) -> dict[str, Any]:
+    """Triangulate sparse points for known cameras into DATA/sparse_pc.ply (``capture.triangulation``), noting the
+    outcome in ``details["sparse_points"]``; returns the transforms.json keys that point to them (none if none)."""
+    from nerftwin.capture.triangulation import triangulate_known_cameras
+
+    try:
+        video = _video_positions(data, rel_paths) is not None
+        points = triangulate_known_cameras(data, cameras, rel_paths, sfm, is_video=video)
+    except (PoseError, ValueError) as exc:  # textureless images, or a lens COLMAP cannot hold: poses stand alone
+        details["sparse_points"] = {"n_points": 0, "reason": str(exc)}
+        return {}
+    if points is None:
+        details["sparse_points"] = {"n_points": 0, "reason": "too few points triangulated (matches did not hold)"}
+        return {}
+    extra = {"error": points.error.astype(np.float32), "track_length": points.track_length.astype(np.int32)}
+    write_ply(data / "sparse_pc.ply", PointCloud(points.xyz.astype(np.float32), points.rgb, extra=extra))
+    details["sparse_points"] = {
+        "n_points": len(points.xyz),
+        "seconds": round(points.seconds, 2),
+        "median_reprojection_error_px": round(float(np.median(points.error)), 4),
+    }
+    return {"ply_file_path": "sparse_pc.ply"}
 
 
 def _resolve_image(data: Path, name: str, what: str = "CSV file name") -> str | None:

@@ -238,7 +238,6 @@ def run_sfm(
     if len(image_names) < MIN_REGISTERED:
         raise InputError(f"structure from motion needs at least {MIN_REGISTERED} images, got {len(image_names)}")
     device_name = colmap_device(config.device)
-    device = pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu
     matcher = resolve_matcher(config.matcher, is_video)
     work = Path(work_dir)
     work.mkdir(parents=True, exist_ok=True)
@@ -250,70 +249,12 @@ def run_sfm(
         start = time.perf_counter()
         if on_step:
             on_step("extract")
-        reader = pycolmap.ImageReaderOptions()
-        reader.camera_model = config.camera_model.upper()
-        extraction = pycolmap.FeatureExtractionOptions()
-        extraction.sift.max_num_features = config.max_features
-        extraction.max_image_size = config.max_image_size
-        extraction.num_threads = config.num_threads
-        extraction.use_gpu = device_name == "cuda"
-        with counting_rows(database, "keypoints", len(image_names), on_progress):
-            pycolmap.extract_features(
-                str(database),
-                str(image_dir),
-                image_names=list(image_names),
-                camera_mode=pycolmap.CameraMode.SINGLE,
-                reader_options=reader,
-                extraction_options=extraction,
-                device=device,
-            )
-        with pycolmap.Database.open(str(database)) as db:
-            counts = {im.name: db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()}
-        skipped = [n for n in image_names if n not in counts]
-        if skipped:
-            raise PoseError(
-                f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; "
-                "check or remove them"
-            )
-        median_features = float(np.median(list(counts.values())))
-        if median_features < MIN_FEATURES_PER_IMAGE:
-            raise PoseError(
-                f"the images have only {median_features:.0f} SIFT features each (median); "
-                "they look textureless or blurred. "
-                "Film a textured scene (or add texture), use sharper or larger frames, "
-                "or give known poses with --from-csv"
-            )
+        median_features = extract_features(image_dir, image_names, database, config, on_progress=on_progress)
         timings["extract"] = time.perf_counter() - start
-
         start = time.perf_counter()
         if on_step:
             on_step("match")
-        matching, verification = matching_options(config, device_name)
-        loop_detection = False
-        if matcher == "sequential":
-            pairing = sequential_pairing(config)
-            if config.loop_detection and len(image_names) > config.overlap + 1:
-                loop_detection = True
-                pairing.loop_detection = True
-                pairing.vocab_tree_path = str(build_vocabulary(database, work / "vocabulary.bin", config))
-                pairing.loop_detection_period = config.loop_detection_period
-                pairing.loop_detection_num_images = config.loop_detection_num_images
-                pairing.loop_detection_num_checks = min(64, config.vocab_words)
-            pairs = sequential_pair_count(len(image_names), config.overlap)
-            with counting_rows(database, "two_view_geometries", pairs, on_progress):
-                pycolmap.match_sequential(
-                    str(database),
-                    matching_options=matching,
-                    pairing_options=pairing,
-                    verification_options=verification,
-                    device=device,
-                )
-        else:
-            pairs = len(image_names) * (len(image_names) - 1) // 2
-            with counting_rows(database, "two_view_geometries", pairs, on_progress):
-                pycolmap.match_exhaustive(
-                    str(database), matching_options=matching, verification_options=verification, device=device
-                )
+        loop_detection = match_features(database, len(image_names), work, config, matcher, on_progress)
         timings["match"] = time.perf_counter() - start
 
     if on_step:
@@ -333,6 +274,98 @@ def run_sfm(
         mapper=mapper,
         loop_detection=loop_detection,
     )
+
+
+def extract_features(
+    image_dir: str | os.PathLike[str],
+    image_names: list[str],
+    database: Path,
+    config: SfmConfig,
+    per_image_camera: bool = False,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> float:
+    """SIFT features of ``image_names`` into ``database`` (one shared camera of ``config.camera_model``, or one
+    camera per image with ``per_image_camera``); returns the median features per image.
+
+    Raises:
+        PoseError: an image could not be read, or the images are (nearly) textureless.
+    """
+    import pycolmap
+
+    device_name = colmap_device(config.device)
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = config.camera_model.upper()
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.sift.max_num_features = config.max_features
+    extraction.max_image_size = config.max_image_size
+    extraction.num_threads = config.num_threads
+    extraction.use_gpu = device_name == "cuda"
+    with counting_rows(database, "keypoints", len(image_names), on_progress):
+        pycolmap.extract_features(
+            str(database),
+            str(image_dir),
+            image_names=list(image_names),
+            camera_mode=pycolmap.CameraMode.PER_IMAGE if per_image_camera else pycolmap.CameraMode.SINGLE,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu,
+        )
+    with pycolmap.Database.open(str(database)) as db:
+        counts = {im.name: db.num_keypoints_for_image(im.image_id) for im in db.read_all_images()}
+    skipped = [n for n in image_names if n not in counts]
+    if skipped:
+        raise PoseError(
+            f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; check or remove them"
+        )
+    median_features = float(np.median(list(counts.values())))
+    if median_features < MIN_FEATURES_PER_IMAGE:
+        raise PoseError(
+            f"the images have only {median_features:.0f} SIFT features each (median); "
+            "they look textureless or blurred. "
+            "Film a textured scene (or add texture), use sharper or larger frames, "
+            "or give known poses with --from-csv"
+        )
+    return median_features
+
+
+def match_features(
+    database: Path,
+    n_images: int,
+    work: Path,
+    config: SfmConfig,
+    matcher: str,
+    on_progress: Callable[[int, int], None] | None = None,
+) -> bool:
+    """Match and verify the features in ``database``: ``matcher`` "sequential" (with loop detection, its
+    vocabulary built in ``work``) or "exhaustive"; returns whether loop detection ran."""
+    import pycolmap
+
+    device_name = colmap_device(config.device)
+    device = pycolmap.Device.cuda if device_name == "cuda" else pycolmap.Device.cpu
+    matching, verification = matching_options(config, device_name)
+    if matcher != "sequential":
+        with counting_rows(database, "two_view_geometries", n_images * (n_images - 1) // 2, on_progress):
+            pycolmap.match_exhaustive(
+                str(database), matching_options=matching, verification_options=verification, device=device
+            )
+        return False
+    pairing = sequential_pairing(config)
+    loop_detection = config.loop_detection and n_images > config.overlap + 1
+    if loop_detection:
+        pairing.loop_detection = True
+        pairing.vocab_tree_path = str(build_vocabulary(database, work / "vocabulary.bin", config))
+        pairing.loop_detection_period = config.loop_detection_period
+        pairing.loop_detection_num_images = config.loop_detection_num_images
+        pairing.loop_detection_num_checks = min(64, config.vocab_words)
+    with counting_rows(database, "two_view_geometries", sequential_pair_count(n_images, config.overlap), on_progress):
+        pycolmap.match_sequential(
+            str(database),
+            matching_options=matching,
+            pairing_options=pairing,
+            verification_options=verification,
+            device=device,
+        )
+    return loop_detection
 
 
 def matching_options(config: SfmConfig, device_name: str) -> tuple[Any, Any]:
