@@ -87,7 +87,7 @@ def current_commit() -> str:
 
     try:
         commit = git("rev-parse", "--short", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no", "--", "src")
+        dirty = git("status", "--porcelain", "--untracked-files=no", "--", ":/src")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return commit + ("+" if dirty else "")
