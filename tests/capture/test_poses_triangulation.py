@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from nerftwin.cameras import Cameras
 from nerftwin.capture.pose_folder import pose_from_csv
-from nerftwin.capture.triangulation import colmap_model, colmap_parameters, triangulate_known_cameras, world_to_camera
+from nerftwin.capture.pose_math import opengl_c2w_to_opencv_w2c
+from nerftwin.capture.triangulation import colmap_model, colmap_parameters, triangulate_known_cameras
 from nerftwin.io.images import write_image
 from nerftwin.io.paths import relative_to_root
 from nerftwin.io.ply import read_ply
@@ -114,6 +115,6 @@ def test_colmap_cameras_by_hand():
     with pytest.raises(ValueError, match="k3"):
         colmap_model(Cameras(c2w[None], 50.0, 50.0, 16.0, 12.0, 32, 24, np.array([0, 0, 0.1, 0, 0, 0]), "OPENCV"))
     # an OpenGL camera at (1, 2, 3) looking down −z: COLMAP's world-to-camera flips y and z, and maps the centre to 0
-    w2c = world_to_camera(c2w)
+    w2c = opengl_c2w_to_opencv_w2c(c2w)[0]
     np.testing.assert_allclose(w2c[:3, :3], np.diag([1.0, -1.0, -1.0]))
     np.testing.assert_allclose(w2c[:3, :3] @ [1.0, 2.0, 3.0] + w2c[:3, 3], 0.0, atol=1e-12)

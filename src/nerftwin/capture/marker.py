@@ -12,7 +12,8 @@ from typing import Iterable
 
 import numpy as np
 
-from nerftwin.cameras import OPENCV_TO_OPENGL, Cameras
+from nerftwin.cameras import Cameras
+from nerftwin.capture.pose_math import opengl_c2w_to_opencv_w2c
 from nerftwin.errors import InputError, PoseError
 from nerftwin.scene.rays import image_plane_coordinates, project_points
 
@@ -69,9 +70,7 @@ def detect_markers(image: np.ndarray, dictionary: str = DEFAULT_DICTIONARY) -> d
 
 def _cam_from_world(cameras: Cameras, index: int) -> np.ndarray:
     """(3, 4) OpenCV world-to-camera of camera ``index``."""
-    c2w_cv = cameras.c2w[index] @ OPENCV_TO_OPENGL
-    rot = c2w_cv[:3, :3].T
-    return np.concatenate([rot, (-rot @ c2w_cv[:3, 3])[:, None]], axis=1)
+    return opengl_c2w_to_opencv_w2c(cameras.c2w[index])[0, :3]
 
 
 def bearing_vectors(cameras: Cameras, index: int, pixels: np.ndarray) -> np.ndarray:

@@ -84,6 +84,18 @@ def opencv_w2c_to_opengl_c2w(w2c: np.ndarray) -> np.ndarray:
     return convert_convention(invert_rigid(_as_poses(w2c, "w2c")), "opencv", "opengl")
 
 
+def opengl_c2w_to_opencv_w2c(c2w: np.ndarray) -> np.ndarray:
+    """OpenGL camera-to-world poses → COLMAP / OpenCV world-to-camera poses (the inverse of the function above).
+
+    Args:
+        c2w: (N, 4, 4) or (4, 4) camera-to-world, OpenGL camera axes.
+
+    Returns:
+        (N, 4, 4) world-to-camera, OpenCV camera axes.
+    """
+    return invert_rigid(convert_convention(c2w, "opengl", "opencv"))
+
+
 def convert_convention(c2w: np.ndarray, source: str, target: str = "opengl") -> np.ndarray:
     """Change the camera-axis convention of camera-to-world poses (positions are unchanged).
 

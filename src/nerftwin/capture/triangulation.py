@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from nerftwin.cameras import OPENCV_TO_OPENGL, Cameras
+from nerftwin.cameras import Cameras
+from nerftwin.capture.pose_math import opengl_c2w_to_opencv_w2c
 from nerftwin.capture.sfm import (
     SfmConfig,
     check_config,
@@ -72,11 +73,6 @@ def colmap_parameters(cameras: Cameras, index: int, model: str) -> list[float]:
     return [*intrinsics, k1, k2, p1, p2]
 
 
-def world_to_camera(c2w: np.ndarray) -> np.ndarray:
-    """(4, 4) COLMAP world-to-camera (OpenCV axes) of an OpenGL camera-to-world (4, 4)."""
-    return np.linalg.inv(np.asarray(c2w, dtype=np.float64) @ OPENCV_TO_OPENGL)
-
-
 def _write_known_model(folder: Path, cameras: Cameras, rel_paths: list[str], database: Path, model: str) -> None:
     """A COLMAP text model of the given cameras, with the database's image and camera ids, and no points."""
     import pycolmap
@@ -85,13 +81,14 @@ def _write_known_model(folder: Path, cameras: Cameras, rel_paths: list[str], dat
     with pycolmap.Database.open(str(database)) as db:
         ids = {im.name: (im.image_id, im.camera_id) for im in db.read_all_images()}
     folder.mkdir(parents=True)
+    world_to_camera = opengl_c2w_to_opencv_w2c(cameras.c2w)
     camera_lines, image_lines = [], []
     for k, name in enumerate(rel_paths):
         image_id, camera_id = ids[name]
         params = colmap_parameters(cameras, k, model)
         size = f"{int(cameras.width[k])} {int(cameras.height[k])}"
         camera_lines.append(f"{camera_id} {model} {size} {' '.join(f'{v:.17g}' for v in params)}")
-        w2c = world_to_camera(cameras.c2w[k])
+        w2c = world_to_camera[k]
         qx, qy, qz, qw = Rotation.from_matrix(w2c[:3, :3]).as_quat()
         pose = " ".join(f"{v:.17g}" for v in (qw, qx, qy, qz, *w2c[:3, 3]))
         image_lines += [f"{image_id} {pose} {camera_id} {name}", ""]
