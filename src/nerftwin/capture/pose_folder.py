@@ -350,12 +350,6 @@ def _video_positions(data: Path, rel_paths: list[str]) -> np.ndarray | None:
     return None
 
 
-def _known_pose_verification(data: Path, c2w: np.ndarray, rel_paths: list[str], config: VerifyConfig) -> Verification:
-    """The checks that apply to known poses: the path checks when frames.json says the frames are a video's."""
-    positions = _video_positions(data, rel_paths)
-    return verify_reconstruction(c2w, rel_paths, config, is_video=positions is not None, positions=positions)
-
-
 def pose_with_sfm(
     data: str | os.PathLike[str],
     config: SfmConfig,
@@ -712,11 +706,15 @@ def _write_known_poses(
 ) -> PoseReport:
     """Verify known poses (the checks that apply), triangulate their sparse points (``triangulate``), write
     transforms.json (as given, ``metric: true``; ``ply_file_path`` when points were made) and report it."""
-    verification = _known_pose_verification(data, cameras.c2w, rel_paths, VerifyConfig()).require(accept_suspect)
+    positions = _video_positions(data, rel_paths)  # only a video's frames have a path to check, and match in order
+    is_video = positions is not None
+    verification = verify_reconstruction(
+        cameras.c2w, rel_paths, VerifyConfig(), is_video=is_video, positions=positions
+    ).require(accept_suspect)
     details.update({"n_images": len(rel_paths), "n_registered": len(rel_paths), **verification.to_json()})
     extra = {"metric": True, "applied_transform": np.eye(4)[:3].tolist(), "nerftwin_poses": details}
     if triangulate:
-        extra.update(_known_sparse_points(data, cameras, rel_paths, details, sfm))
+        extra.update(_known_sparse_points(data, cameras, rel_paths, details, sfm, is_video))
     masks = [_mask_path(data, r) for r in rel_paths]
     path = write_transforms(data / "transforms.json", cameras, rel_paths, mask_paths=masks, extra=extra)
     report = PoseReport(
@@ -727,15 +725,14 @@ def _write_known_poses(
 
 
 def _known_sparse_points(
-    data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any], sfm: SfmConfig | None
+    data: Path, cameras: Cameras, rel_paths: list[str], details: dict[str, Any], sfm: SfmConfig | None, is_video: bool
 ) -> dict[str, Any]:
     """Triangulate sparse points for known cameras into DATA/sparse_pc.ply (``capture.triangulation``), noting the
     outcome in ``details["sparse_points"]``; returns the transforms.json keys that point to them (none if none)."""
     from nerftwin.capture.triangulation import triangulate_known_cameras
 
     try:
-        video = _video_positions(data, rel_paths) is not None
-        points = triangulate_known_cameras(data, cameras, rel_paths, sfm, is_video=video)
+        points = triangulate_known_cameras(data, cameras, rel_paths, sfm, is_video=is_video)
     except (PoseError, ValueError) as exc:  # textureless images, or a lens COLMAP cannot hold: poses stand alone
         details["sparse_points"] = {"n_points": 0, "reason": str(exc)}
         return {}
