@@ -204,20 +204,6 @@ def source_options(args: Any, source: str, made_with: tuple[str, ...] = ()) -> d
     return {source: Path(given).name if given else None, **made}
 
 
-def resolved_device(requested: str) -> str:
-    """``cuda`` or ``cpu``: where a ``--device auto|cpu|cuda[:N]`` run computes (auto: CUDA when torch sees it)."""
-    if requested.startswith("cuda"):
-        return "cuda"
-    if requested == "auto":
-        try:
-            import torch
-
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        except ImportError:
-            return "cpu"
-    return requested
-
-
 def tick(passed: bool | None) -> str:
     """A figure's closing mark: `` ✓`` when the goal is met, `` ✗`` when not, nothing when it has no bar."""
     return "" if passed is None else (" ✓" if passed else " ✗")

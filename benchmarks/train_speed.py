@@ -24,7 +24,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from table import add_record_option, gigabytes, recorded, resolved_device, row_id, source_options, tick
+from table import add_record_option, gigabytes, recorded, row_id, source_options, tick
 
 _SYNTHETIC = {"data": None, "views": 69, "model": "fast", "background": "auto", "device": "cpu"}
 _REAL = {**_SYNTHETIC, "views": None, "scene": None, "size": None, "budgets": (300.0,)}
@@ -245,7 +245,9 @@ def main() -> None:
                     {"scene": scene, "model": "nerfacto (nerfstudio 1.1.5, CPU)", "budget_s": budget, **record}
                 )
                 print(json.dumps(records[-1]), flush=True)
-    device = "cuda" if any("gpu" in r for r in records) else resolved_device(args.device)
+    from nerftwin.device import torch_device
+
+    device = "cuda" if any("gpu" in r for r in records) else torch_device(args.device).type
     figure = figure_text(records, bars(args))
     row = row_id("train_speed", configuration(args, device), ROWS)
     recorded(args, row, "`train_speed.py`", goal_text(args, records), figure)
