@@ -7,6 +7,8 @@ PIP := $(PY) -m pip
 # For a CUDA build: `make setup TORCH_SPEC="torch"` (or install torch yourself first).
 TORCH_SPEC ?= torch==2.13.0
 DEMO_OUT ?= demo_out
+# Test files run in this many processes (pytest-xdist; one file stays in one process).
+TEST_WORKERS ?= 2
 
 .PHONY: setup demo test clean
 
@@ -33,7 +35,7 @@ demo: setup
 
 test: setup
 	$(PY) -m ruff check src tests benchmarks
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build src/*.egg-info

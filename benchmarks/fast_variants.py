@@ -153,7 +153,7 @@ class Variant:
             self.frame,
             self.batch_gen,
             self.sample_gen,
-            self.pool.origins.device,
+            self.pool.device,
         )
         self.step += 1
         self.seconds += time.perf_counter() - start

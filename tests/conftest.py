@@ -16,6 +16,17 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("NERFTWIN_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Files with a ``slow`` test run first, the longest (``slow(seconds)``) first, the rest in their order: with
+    pytest-xdist's ``--dist loadfile`` (``make test``) they start beside the quick files, not alone at the end."""
+    cost: dict[Path, float] = {}
+    for item in items:
+        mark = item.get_closest_marker("slow")
+        if mark is not None:
+            cost[item.path] = max(cost.get(item.path, 0.0), float(mark.args[0]) if mark.args else 1.0)
+    items.sort(key=lambda item: -cost.get(item.path, 0.0))
+
+
 @pytest.fixture
 def shared_data() -> Path:
     """The folder of real captures; skips the test when it is not there."""

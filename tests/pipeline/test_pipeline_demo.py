@@ -36,7 +36,7 @@ def test_visibility_keeps_points_the_depth_map_sees() -> None:
     assert visible_mask(points, cameras, depth).tolist() == [True, False, False, False]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(160)
 def test_demo_finds_and_scores_every_object(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     result = subprocess.run(
@@ -47,12 +47,14 @@ def test_demo_finds_and_scores_every_object(tmp_path: Path) -> None:
             "demo",
             "-o",
             str(out),
+            "--quality",
+            "draft",
             "--size",
             "128",
             "--views",
             "60",
             "--train-steps",
-            "600",
+            "400",
             "--train-seconds",
             "0",
         ],

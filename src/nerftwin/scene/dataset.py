@@ -7,8 +7,8 @@
 from __future__ import annotations
 
 import os
+from collections import OrderedDict
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -21,6 +21,8 @@ from nerftwin.io.llff import read_llff
 from nerftwin.io.transforms import SPLITS, TransformsData, read_blender, read_transforms
 
 BACKGROUNDS = {"white": (1.0, 1.0, 1.0), "black": (0.0, 0.0, 0.0)}
+IMAGE_CACHE_BYTES = 512 * 2**20
+"""Decoded images a data set keeps (least recently used first out): 20 full-HD frames, all of a small capture."""
 HOLDOUT_EVERY = 8
 """Without a split in the file, every 8th image (0, 8, 16, ...) is held out for test and val."""
 
@@ -86,7 +88,7 @@ class Dataset:
         for name, index in self.splits.items():
             if len(index) and (index.min() < 0 or index.max() >= n):
                 raise DatasetError(f"split {name!r} refers to frames outside 0..{n - 1}")
-        self._image_cache = lru_cache(maxsize=64)(self._load_image)
+        self._image_cache: OrderedDict[int, np.ndarray] = OrderedDict()
 
     def __len__(self) -> int:
         return len(self.cameras)
@@ -122,7 +124,15 @@ class Dataset:
 
     def image(self, index: int) -> np.ndarray:
         """(H, W, 3) float32 RGB of frame ``index`` (RGBA composited on ``background``), cached."""
-        return self._image_cache(int(index))
+        index = int(index)
+        if index in self._image_cache:
+            self._image_cache.move_to_end(index)
+            return self._image_cache[index]
+        image = self._load_image(index)
+        self._image_cache[index] = image
+        while sum(a.nbytes for a in self._image_cache.values()) > IMAGE_CACHE_BYTES and len(self._image_cache) > 1:
+            self._image_cache.popitem(last=False)
+        return image
 
     def alpha(self, index: int) -> np.ndarray | None:
         """(H, W) float32 alpha of frame ``index`` when the file has one, else None."""

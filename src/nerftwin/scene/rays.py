@@ -30,7 +30,7 @@ def distort(xy: np.ndarray, params: np.ndarray, camera_model: str) -> np.ndarray
 
     Args:
         xy: (M, 2) undistorted normalised coordinates (x right, y down).
-        params: (6,) (k1, k2, k3, k4, p1, p2).
+        params: (6,) (k1, k2, k3, k4, p1, p2), or (M, 6), one row per point.
         camera_model: "PINHOLE", "OPENCV" or "OPENCV_FISHEYE".
 
     Returns:
@@ -38,7 +38,7 @@ def distort(xy: np.ndarray, params: np.ndarray, camera_model: str) -> np.ndarray
     """
     if camera_model == "PINHOLE":
         return xy.copy()
-    k1, k2, k3, k4, p1, p2 = params
+    k1, k2, k3, k4, p1, p2 = np.asarray(params).T
     x, y = xy[:, 0], xy[:, 1]
     r2 = x * x + y * y
     if camera_model == "OPENCV":
@@ -86,9 +86,9 @@ def undistort(xy_distorted: np.ndarray, params: np.ndarray, camera_model: str, i
     return xy
 
 
-def image_plane_coordinates(cameras: Cameras, index: int, pixels: np.ndarray) -> np.ndarray:
+def image_plane_coordinates(cameras: Cameras, index: int | np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """(M, 2) undistorted coordinates on camera ``index``'s image plane at depth 1 (OpenCV axes: x right, y down)
-    of pixels (M, 2) (u, v)."""
+    of pixels (M, 2) (u, v); ``index`` is one camera or (M,), the camera of each pixel."""
     pixels = np.asarray(pixels, dtype=np.float64)
     xy = np.stack(
         [
@@ -101,26 +101,32 @@ def image_plane_coordinates(cameras: Cameras, index: int, pixels: np.ndarray) ->
 
 
 def camera_rays(
-    cameras: Cameras, index: int, pixels: np.ndarray | None = None, normalize: bool = True
+    cameras: Cameras, index: int | np.ndarray, pixels: np.ndarray | None = None, normalize: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """World-space rays through pixels of camera ``index``.
 
     Args:
-        pixels: (M, 2) pixel coordinates (u, v); default every pixel centre, row-major.
+        index: one camera, or (M,) the camera of each pixel (``pixels`` then required).
+        pixels: (M, 2) pixel coordinates (u, v); default every pixel centre of one camera, row-major.
         normalize: return unit directions; otherwise directions have camera-space z = −1, so the
             ray parameter equals depth along the optical axis.
 
     Returns:
         origins (M, 3) and directions (M, 3), float64, in world coordinates.
     """
-    if not 0 <= index < len(cameras):
-        raise InputError(f"camera index {index} out of range for {len(cameras)} cameras")
+    many = np.ndim(index) > 0
+    numbers = np.asarray(index)
+    if numbers.size and (numbers.min() < 0 or numbers.max() >= len(cameras)):
+        shown = int(numbers.min()) if numbers.min() < 0 else int(numbers.max())
+        raise InputError(f"camera index {shown} out of range for {len(cameras)} cameras")
     if pixels is None:
+        if many:
+            raise InputError("rays of many cameras need their pixels")
         pixels = pixel_grid(int(cameras.width[index]), int(cameras.height[index]))
     xy = image_plane_coordinates(cameras, index, pixels)
     dirs_cam = np.stack([xy[:, 0], -xy[:, 1], -np.ones(len(xy))], axis=1)
-    rotation = cameras.c2w[index, :3, :3]
-    directions = dirs_cam @ rotation.T
+    rotation = cameras.c2w[index, :3, :3]  # (3, 3) or (M, 3, 3)
+    directions = np.matmul(rotation, dirs_cam[:, :, None])[:, :, 0] if many else dirs_cam @ rotation.T
     if normalize:
         directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     origins = np.broadcast_to(cameras.c2w[index, :3, 3], directions.shape).copy()

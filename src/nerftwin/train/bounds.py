@@ -308,11 +308,12 @@ def coarse_pass_box(
     index = torch.randperm(len(pool), generator=batch_gen)[:COARSE_RAYS].to(device)
     with torch.no_grad():
         white = torch.ones(len(index), 3, device=device)
+        origins, directions, near, far = pool.rays(index)
         out = model.render_rays(
-            pool.origins[index],
-            pool.directions[index],
-            pool.near[index],
-            pool.far[index],
+            origins,
+            directions,
+            near,
+            far,
             white,
             spacing=frame.spacing,
             perturb=False,
@@ -324,7 +325,7 @@ def coarse_pass_box(
     ends = (out["accumulation"] >= 0.5) & unlike
     if int(ends.sum()) < 4:
         return None
-    points = pool.origins[index][ends] + pool.directions[index][ends] * out["depth_median"][ends][:, None]
+    points = origins[ends] + directions[ends] * out["depth_median"][ends][:, None]
     world = frame.points_to_world(points.cpu().numpy().astype(np.float64))
     lo, hi = np.percentile(world, COARSE_PERCENTILE, axis=0), np.percentile(world, 100.0 - COARSE_PERCENTILE, axis=0)
     spacing = float((region[1] - region[0]).max()) / (COARSE_RESOLUTION - 1)

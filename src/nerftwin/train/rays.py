@@ -1,4 +1,4 @@
-"""Every training pixel as a ray in the normalised frame, with its target colour and alpha."""
+"""Every training pixel: its target colour and alpha, and its ray in the normalised frame when a batch asks."""
 
 from __future__ import annotations
 
@@ -13,44 +13,86 @@ from nerftwin.errors import DatasetError, InputError
 from nerftwin.io.images import resize_image
 from nerftwin.render.frame import SceneFrame
 from nerftwin.scene.dataset import Dataset
-from nerftwin.scene.rays import camera_rays, pixel_grid
+from nerftwin.scene.rays import camera_rays
 
 MASK_MODES = ("loss", "alpha", "ignore")
 """How masks are used: train only on mask pixels; use the mask as alpha over the background; ignore."""
 
 
+POOL_CHUNK = 1 << 22
+"""Rays per chunk when a whole-pool quantity (the centrality) is computed."""
+
+
 @dataclass
 class RayPool:
-    """P training rays (all tensors on one device).
+    """P training pixels (tensors on one device) and how to turn any of them into model-frame rays.
+
+    The pool keeps what a pixel cannot be recomputed from: its colour, its alpha and where it is, 16 bytes
+    a pixel (a 1080×1920 image: 33 MB). Rays are made for each batch (``rays``) from the cameras.
 
     Attributes:
-        origins, directions: (P, 3) model-frame rays (unit directions).
-        near, far: (P,) ray bounds.
-        premultiplied: (P, 3) colour × alpha of the foreground.
-        alpha: (P,) coverage; the target over background b is premultiplied + (1 − alpha)·b.
-        image_index: (P,) frame index each ray comes from.
+        premultiplied: (P, 3) float16 colour × alpha of the foreground.
+        alpha: (P,) float16 coverage; the target over background b is premultiplied + (1 − alpha)·b.
+        image_index: (P,) int32 frame index each pixel comes from.
+        pixel: (P,) int32 row-major pixel number in its frame at training resolution.
         dataset_background: (3,) colour the images were composited on (the target with a
             learned background).
-        centrality: (P,) max(|u − cx| / (W/2), |v − cy| / (H/2)) of each pixel: 0 at the
-            principal point, 1 at the image border (for NeRF's centre-crop warm-up).
+        cameras: every frame's camera at training resolution.
+        frame: the normalised frame the rays are given in.
     """
 
-    origins: torch.Tensor
-    directions: torch.Tensor
-    near: torch.Tensor
-    far: torch.Tensor
     premultiplied: torch.Tensor
     alpha: torch.Tensor
     image_index: torch.Tensor
+    pixel: torch.Tensor
     dataset_background: torch.Tensor
-    centrality: torch.Tensor
+    cameras: Cameras
+    frame: SceneFrame
 
     def __len__(self) -> int:
-        return len(self.origins)
+        return len(self.pixel)
+
+    @property
+    def device(self) -> torch.device:
+        return self.pixel.device
 
     def target(self, index: torch.Tensor, background: torch.Tensor) -> torch.Tensor:
-        """(B, 3) target colours of rays ``index`` over per-ray ``background`` (B, 3)."""
-        return self.premultiplied[index] + (1.0 - self.alpha[index])[:, None] * background
+        """(B, 3) float32 target colours of pixels ``index`` (B,) over per-ray ``background`` (B, 3)."""
+        alpha = self.alpha[index].float()
+        return self.premultiplied[index].float() + (1.0 - alpha)[:, None] * background
+
+    def rays(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Model-frame rays through pixels ``index`` (B,): origins, unit directions (B, 3) and near, far (B,),
+        float32 on the pool's device."""
+        images = self.image_index[index].cpu().numpy()
+        numbers = self.pixel[index].cpu().numpy().astype(np.int64)
+        width = self.cameras.width[images].astype(np.int64)
+        uv = np.stack([numbers % width + 0.5, numbers // width + 0.5], axis=1).astype(np.float64)
+        origins, directions = self.frame.rays_to_model(*camera_rays(self.cameras, images, uv))
+        origins = torch.as_tensor(origins, dtype=torch.float32, device=self.device)
+        directions = torch.as_tensor(directions, dtype=torch.float32, device=self.device)
+        near, far = self.frame.near_far(origins, directions)
+        return origins, directions, near, far
+
+    def centrality(self, index: torch.Tensor) -> torch.Tensor:
+        """(B,) max(|u − cx| / (W/2), |v − cy| / (H/2)) of pixels ``index`` (B,): 0 at the principal point, 1 at
+        the image border (for NeRF's centre-crop warm-up and the border colour)."""
+        images = self.image_index[index].long()
+        numbers = self.pixel[index].long()
+        per_frame = np.stack([self.cameras.width, self.cameras.height, self.cameras.cx, self.cameras.cy], axis=1)
+        width, height, cx, cy = torch.as_tensor(per_frame, dtype=torch.float64, device=self.device)[images].T
+        u = torch.remainder(numbers, width.long()).double() + 0.5
+        v = torch.div(numbers, width.long(), rounding_mode="floor").double() + 0.5
+        return torch.maximum((u - cx).abs() / (0.5 * width), (v - cy).abs() / (0.5 * height)).float()
+
+    def where_centrality(self, low: float, high: float) -> torch.Tensor:
+        """(K,) int64 indices of the pixels with ``low`` ≤ centrality ≤ ``high``, in pool order."""
+        found = []
+        for start in range(0, len(self), POOL_CHUNK):
+            index = torch.arange(start, min(start + POOL_CHUNK, len(self)), device=self.device)
+            c = self.centrality(index)
+            found.append(index[(c >= low) & (c <= high)])
+        return torch.cat(found) if found else torch.zeros(0, dtype=torch.int64, device=self.device)
 
 
 def load_frame(
@@ -89,53 +131,43 @@ def build_ray_pool(
     device: torch.device | str = "cpu",
     on_image: Callable[[int, int], None] | None = None,
 ) -> RayPool:
-    """Rays, targets and bounds of every usable pixel of frames ``indices``.
+    """Colour, alpha and position of every usable pixel of frames ``indices``.
 
     With ``mask_mode="loss"`` only the mask pixels of frames that have a mask are kept (the loss
-    sees nothing else). Raises ``DatasetError`` for an empty selection or no usable pixel.
+    sees nothing else). The pool is filled in place, frame by frame, so building it takes no more
+    memory than it keeps. Raises ``DatasetError`` for an empty selection or no usable pixel.
     """
     if len(indices) == 0:
         raise DatasetError("no training images: the train split is empty")
     cameras = training_cameras(dataset.cameras, downscale)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("o", "d", "rgb", "a", "i", "c")}
+    sizes = [int(cameras.height[i]) * int(cameras.width[i]) for i in indices]
+    total = sum(sizes)
+    premultiplied = torch.empty((total, 3), dtype=torch.float16)
+    alpha = torch.empty(total, dtype=torch.float16)
+    image_index = torch.empty(total, dtype=torch.int32)
+    pixel = torch.empty(total, dtype=torch.int32)
+    filled = 0
     for done, i in enumerate(indices):
-        premultiplied, alpha, mask = load_frame(dataset, int(i), downscale, mask_mode)
-        if premultiplied.shape[:2] != (int(cameras.height[i]), int(cameras.width[i])):
-            raise DatasetError(
-                f"frame {i} resized to {premultiplied.shape[1]}×{premultiplied.shape[0]} does not match its camera"
-            )
-        origins, directions = camera_rays(cameras, int(i))
-        origins, directions = frame.rays_to_model(origins, directions)
-        keep = np.ones(len(origins), dtype=bool) if mask is None else mask.reshape(-1)
-        parts["o"].append(origins[keep])
-        parts["d"].append(directions[keep])
-        parts["rgb"].append(premultiplied.reshape(-1, 3)[keep])
-        parts["a"].append(alpha.reshape(-1)[keep])
-        parts["i"].append(np.full(int(keep.sum()), int(i), dtype=np.int64))
-        uv = pixel_grid(int(cameras.width[i]), int(cameras.height[i]))
-        centrality = np.maximum(
-            np.abs(uv[:, 0] - cameras.cx[i]) / (0.5 * cameras.width[i]),
-            np.abs(uv[:, 1] - cameras.cy[i]) / (0.5 * cameras.height[i]),
-        )
-        parts["c"].append(centrality[keep])
+        colour, coverage, mask = load_frame(dataset, int(i), downscale, mask_mode)
+        if colour.shape[:2] != (int(cameras.height[i]), int(cameras.width[i])):
+            raise DatasetError(f"frame {i} resized to {colour.shape[1]}×{colour.shape[0]} does not match its camera")
+        numbers = np.arange(sizes[done]) if mask is None else np.flatnonzero(mask.reshape(-1))
+        part = slice(filled, filled + len(numbers))
+        premultiplied[part] = torch.from_numpy(colour.reshape(-1, 3)[numbers])
+        alpha[part] = torch.from_numpy(coverage.reshape(-1)[numbers])
+        image_index[part] = int(i)
+        pixel[part] = torch.from_numpy(numbers.astype(np.int32))
+        filled += len(numbers)
         if on_image is not None:
             on_image(done + 1, len(indices))
-    if sum(len(p) for p in parts["o"]) == 0:
+    if filled == 0:
         raise DatasetError("no usable training pixels (every mask is empty?)")
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
-    to = lambda a, dtype=torch.float32: torch.as_tensor(a, dtype=dtype, device=device)  # noqa: E731
-    origins, directions = to(cat["o"]), to(cat["d"])
-    near, far = frame.near_far(origins, directions)
+    kept = [t[:filled].clone() if filled < total else t for t in (premultiplied, alpha, image_index, pixel)]
     return RayPool(
-        origins,
-        directions,
-        near,
-        far,
-        to(cat["rgb"]),
-        to(cat["a"]),
-        to(cat["i"], torch.int64),
-        to(dataset.background),
-        to(cat["c"]),
+        *(t.to(device) for t in kept),
+        torch.as_tensor(dataset.background, dtype=torch.float32, device=device),
+        cameras,
+        frame,
     )
 
 

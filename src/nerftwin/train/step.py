@@ -14,14 +14,18 @@ from nerftwin.train.rays import RayPool
 __all__ = ["DEFAULT_LR", "border_colour", "train_step"]
 
 
+BORDER_SAMPLES = 1 << 20
+"""At most this many border pixels (evenly spread through the pool) give the border colour's median."""
+
+
 def border_colour(pool: RayPool) -> torch.Tensor:
     """(3,) per-channel median colour of the pixels near the images' border (``centrality`` ≥ 0.9):
     the first guess of a learned background (white for an object on a white backdrop)."""
-    ring = pool.centrality >= 0.9
-    if not bool(ring.any()):
-        ring = torch.ones_like(ring)
-    colours = pool.premultiplied[ring] + (1.0 - pool.alpha[ring])[:, None] * pool.dataset_background
-    return colours.median(dim=0).values
+    ring = pool.where_centrality(0.9, float("inf"))
+    if len(ring) == 0:
+        ring = torch.arange(len(pool), device=pool.device)
+    ring = ring[:: max(1, len(ring) // BORDER_SAMPLES)]
+    return pool.target(ring, pool.dataset_background.expand(len(ring), 3)).median(dim=0).values
 
 
 def train_step(
@@ -53,10 +57,7 @@ def train_step(
     behind = pool.dataset_background.expand(n, 3) if background_kind == "learned" else background
     target = pool.target(index, behind)
     outputs = model.render_rays(
-        pool.origins[index],
-        pool.directions[index],
-        pool.near[index],
-        pool.far[index],
+        *pool.rays(index),
         background,
         spacing=frame.spacing,
         perturb=True,

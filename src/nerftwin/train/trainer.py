@@ -243,8 +243,8 @@ def train(
     def live_state(step: int, elapsed: float) -> Checkpoint:
         return Checkpoint(**run_state, model_config=mconfig, step=step, elapsed_s=elapsed)
 
-    central = torch.nonzero(pool.centrality <= config.precrop_fraction)[:, 0]
-    if len(central) == 0:
+    central = pool.where_centrality(0.0, config.precrop_fraction) if start_step < config.precrop_steps else None
+    if central is not None and len(central) == 0:
         central = None
     step, loss_value, psnr_value, stopped = start_step, float("nan"), float("nan"), "max_steps"
     clock = time.perf_counter()
@@ -264,7 +264,9 @@ def train(
             lr = learning_rate(config, step)
             for group in optimizer.param_groups:
                 group["lr"] = group.get("base_lr", config.lr) * lr / config.lr
-            candidates = central if step < config.precrop_steps else None
+            if step >= config.precrop_steps:
+                central = None  # the warm-up is over: its index list is let go
+            candidates = central
             loss, terms = train_step(
                 model,
                 optimizer,
