@@ -8,7 +8,13 @@ import torch
 
 from nerftwin.errors import InputError
 from nerftwin.field.fast import FastConfig, FastModel, sh_basis
-from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear, gather_trilinear_reference
+from nerftwin.field.sparse_grid import (
+    LazyAdam,
+    gather_trilinear,
+    gather_trilinear_reference,
+    trilinear_lookup,
+    trilinear_lookup_reference,
+)
 from nerftwin.render.volume import volume_render
 
 
@@ -25,6 +31,20 @@ def test_gather_matches_the_dense_reference():
     (ref * upstream).sum().backward()
     assert table.grad.is_sparse
     torch.testing.assert_close(table.grad.to_dense(), ref_table.grad)
+
+
+def test_trilinear_lookup_equals_the_per_corner_reference():
+    shape = (5, 7, 3)
+    generator = torch.Generator().manual_seed(1)
+    inside = torch.rand(1000, 3, generator=generator) * (torch.tensor(shape) - 1)
+    edges = torch.tensor([[0.0, 0.0, 0.0], [4.0, 6.0, 2.0], [-1.0, 3.5, 9.0], [4.0, 0.5, 2.0]])  # corners, outside
+    u = torch.cat([inside, edges])
+    index, weights = trilinear_lookup(u, shape)
+    want_index, want_weights = trilinear_lookup_reference(u, shape)
+    assert torch.equal(index, want_index) and torch.equal(weights, want_weights)
+    assert index.min() >= 0 and index.max() < 5 * 7 * 3 and torch.allclose(weights.sum(dim=1), torch.ones(len(u)))
+    # the grid point (4, 6, 2) is the last flat index and takes all the weight
+    assert int(index[1000][weights[1000].argmax()]) == 0 and int(index[1001][weights[1001].argmax()]) == 5 * 7 * 3 - 1
 
 
 def test_lazy_adam_equals_adam_on_touched_rows_and_leaves_the_rest():

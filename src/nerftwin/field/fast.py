@@ -581,9 +581,11 @@ class FastModel(RadianceModel):
                 trans = packed.transmittance(optical, ray, n_rays)
                 alive = ((trans > self.config.termination) & (optical > 1e-7)).nonzero().squeeze(1)
             ray, t, delta, index, weights = ray[alive], t[alive], delta[alive], index[alive], weights[alive]
+            first_sigma = sigma[alive]
         else:
             index = torch.zeros(0, 8, dtype=torch.long, device=origins.device)
             weights = torch.zeros(0, 8, device=origins.device)
+            first_sigma = torch.zeros(0, device=origins.device)
         # pass 2 (with gradient) on the surviving samples; the total variation's grid pairs are looked
         # up in the same call, so the density grid gets one sparse gradient (adding two costs a sort)
         tv = self.training and self.config.tv_density > 0
@@ -598,9 +600,11 @@ class FastModel(RadianceModel):
                 torch.cat([weights, torch.cat([signs, signs.new_zeros(len(pairs), pad)], dim=1)]),
             )[:, 0]
             raw, differences = lookup[: len(index)], lookup[len(index) :]
-        else:
-            raw = grid._interp(grid.density_grid, index, weights)[:, 0]
-        sigma = grid.sigma(raw)
+            sigma = grid.sigma(raw)
+        elif torch.is_grad_enabled():
+            sigma = grid.sigma(grid._interp(grid.density_grid, index, weights)[:, 0])
+        else:  # rendering only: pass 1's densities are these (same grid, same corners)
+            sigma = first_sigma
         w, trans, optical = packed.compositing_weights(sigma, delta, ray, n_rays)
         acc = packed.sum_per_ray(w, ray, n_rays)
         if torch.is_grad_enabled():

@@ -120,6 +120,7 @@ class LazyAdam(torch.optim.Optimizer):
 
 
 _CORNERS = torch.tensor([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])
+"""(8, 3) the cell corners' offsets, x slowest: the order of ``trilinear_lookup``'s columns."""
 
 
 def grid_shape(size: torch.Tensor, resolution: int, minimum: int = 2) -> tuple[int, int, int]:
@@ -130,7 +131,25 @@ def grid_shape(size: torch.Tensor, resolution: int, minimum: int = 2) -> tuple[i
 
 
 def trilinear_lookup(u: torch.Tensor, shape: tuple[int, int, int]) -> tuple[torch.Tensor, torch.Tensor]:
-    """Flat corner indices (N, 8) and weights (N, 8) of continuous grid coordinates u (N, 3) ∈ [0, shape − 1]."""
+    """Flat corner indices (N, 8) and weights (N, 8) of continuous grid coordinates u (N, 3) ∈ [0, shape − 1].
+
+    The cell's first corner plus each corner's flat offset, and the weights as the outer product of the three
+    axes' (1 − f, f): no (N, 8, 3) array (``trilinear_lookup_reference`` builds one; the results are equal).
+    """
+    dims = torch.tensor(shape, device=u.device)
+    u = torch.minimum(u.clamp_min(0.0), (dims - 1).to(u.dtype))
+    base = torch.minimum(u.floor().long(), dims - 2)
+    frac = u - base
+    first = (base[:, 0] * shape[1] + base[:, 1]) * shape[2] + base[:, 2]
+    offsets = (_CORNERS[:, 0] * shape[1] + _CORNERS[:, 1]) * shape[2] + _CORNERS[:, 2]
+    index = first[:, None] + offsets.to(u.device)
+    axis = torch.stack([1.0 - frac, frac], dim=2)  # (N, 3, 2): each axis's weight of its low and high corner
+    weights = axis[:, 0, :, None, None] * axis[:, 1, None, :, None] * axis[:, 2, None, None, :]
+    return index, weights.reshape(-1, 8)
+
+
+def trilinear_lookup_reference(u: torch.Tensor, shape: tuple[int, int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``trilinear_lookup`` the obvious way: every corner's (x, y, z) cell, the weights as a product over axes."""
     dims = torch.tensor(shape, device=u.device)
     u = torch.minimum(u.clamp_min(0.0), (dims - 1).to(u.dtype))
     base = torch.minimum(u.floor().long(), dims - 2)
