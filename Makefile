@@ -7,7 +7,7 @@ PIP := $(PY) -m pip
 # For a CUDA build: `make setup TORCH_SPEC="torch"` (or install torch yourself first).
 TORCH_SPEC ?= torch==2.13.0
 DEMO_OUT ?= demo_out
-# Test files run in this many processes (pytest-xdist; one file stays in one process).
+# Test files run in this many processes (pytest-xdist; one file stays in one process); `serial` ones alone after.
 TEST_WORKERS ?= 2
 
 .PHONY: setup demo test clean
@@ -35,7 +35,8 @@ demo: setup
 
 test: setup
 	$(PY) -m ruff check src tests benchmarks
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not serial"
+	$(PY) -m pytest -q -m serial
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build src/*.egg-info

@@ -8,6 +8,8 @@ from nerftwin.capture.pose_folder import pose_with_sfm
 from nerftwin.capture.sfm import SfmConfig
 from nerftwin.io.transforms import read_transforms
 
+pytestmark = pytest.mark.serial  # COLMAP's threads: run alone (see pyproject's markers)
+
 
 @pytest.mark.slow
 def test_sceaux_photos_all_register(tmp_path):

@@ -13,7 +13,7 @@ from nerftwin.io.transforms import read_transforms
 from nerftwin.report.page import build_page
 from nerftwin.synthetic import write_synthetic
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.serial]
 VIEWS, SIZE = 40, 128
 
 

@@ -14,6 +14,8 @@ from nerftwin.cameras import Cameras
 from nerftwin.evaluate.visibility import visible_mask
 from nerftwin.scene.rays import project_points
 
+pytestmark = pytest.mark.serial  # COLMAP's threads: run alone (see pyproject's markers)
+
 
 def test_projection_matches_a_hand_computed_pixel() -> None:
     # camera at z = 2 looking down -z (OpenGL), f = 100, principal point (50, 40)
