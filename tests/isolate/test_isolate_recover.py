@@ -163,3 +163,65 @@ def test_feet_stand_raised_under_the_part_by_hand():
     candidates = np.r_[np.zeros(len(wall), bool), np.ones(len(probes), bool)]
     out = recover_feet(xyz, objects, [floor], candidates, tau=0.02)
     assert out[len(wall) :].tolist() == [0, 0, NOISE, NOISE, NOISE]
+
+
+def test_a_raised_floor_point_is_a_foot_only_under_a_painted_surface():
+    from nerftwin.isolate.recover import recover_feet
+
+    floor = Plane(normal=(0.0, 0.0, 1.0), offset=0.0, band=0.008, n_inliers=1000, sigma=0.002)
+    # The wall of the test above, and a floor around the probe: a 2 mm grid at z = 0, 2–12 mm out from the wall.
+    y, z = np.meshgrid(np.arange(0.0, 0.04, 0.002), np.arange(0.009, 0.03, 0.002))
+    wall = np.c_[np.zeros(y.size), y.ravel(), z.ravel()]
+    fx, fy = np.meshgrid(np.arange(0.002, 0.013, 0.002), np.arange(0.0, 0.04, 0.002))
+    ground = np.c_[fx.ravel(), fy.ravel(), np.zeros(fx.size)]
+    probe = np.array([[0.0005, 0.02, 0.005]])  # 2.5 σ up under the wall
+    xyz = np.concatenate([wall, ground, probe])
+    objects = np.r_[np.zeros(len(wall)), np.full(len(ground) + 1, NOISE)].astype(np.int64)
+    band_points = np.r_[np.zeros(len(wall), bool), np.ones(len(ground) + 1, bool)]
+    own_colour = np.r_[np.zeros(len(wall), bool), np.ones(len(ground) + 1, bool)]  # only the floor is backdrop
+    painted_wall = np.ones(len(xyz), bool)  # the wall above is backdrop-coloured too: a stripe
+    assert recover_feet(xyz, objects, [floor], band_points, 0.02)[-1] == 0  # no paint test: taken
+    assert recover_feet(xyz, objects, [floor], band_points, 0.02, painted=own_colour)[-1] == NOISE  # floor noise
+    assert recover_feet(xyz, objects, [floor], band_points, 0.02, painted=painted_wall)[-1] == 0  # the stripe's foot
+    # A stripe wholly inside the band: no painted point above it, but its points stand high around the probe.
+    high = np.c_[np.full(20, 0.0008), np.linspace(0.01, 0.03, 20), np.full(20, 0.006)]
+    xyz2 = np.concatenate([wall, ground, high, probe])
+    objects2 = np.r_[np.zeros(len(wall)), np.full(len(ground) + 21, NOISE)].astype(np.int64)
+    band2 = np.r_[np.zeros(len(wall), bool), np.ones(len(ground) + 21, bool)]
+    out = recover_feet(xyz2, objects2, [floor], band2, 0.02, painted=band2)
+    assert out[-1] == 0 and (out[len(wall) + len(ground) : -1] == 0).all()
+    assert (out[len(wall) : len(wall) + len(ground)] == NOISE).all()  # the floor itself stays floor
+
+
+def test_painted_anchors_by_hand():
+    from nerftwin.isolate.recover import painted_anchors
+
+    # Cluster 0: a 20 × 20 patch (400 points, 5 mm grid) far away; clusters 1 and 2: 3 × 4 fragments either side of
+    # a painted 10 × 4 sheet S (40 points) that touches them; threshold 60 (S and the fragments: 64).
+    def sheet(x0, nx, ny=4, z=0.0):
+        xy = np.stack(np.meshgrid(np.arange(nx), np.arange(ny)), -1).reshape(-1, 2) * 0.005 + [x0, 0.0]
+        return np.c_[xy, np.full(nx * ny, z)]
+
+    big = sheet(1.0, 20, 20)
+    left, surface, right = sheet(0.0, 3), sheet(0.015, 10), sheet(0.065, 3)
+    xyz = np.concatenate([big, left, right, surface])
+    labels = np.r_[np.zeros(400), np.ones(12), np.full(12, 2), np.full(40, NOISE)].astype(np.int64)
+    painted = np.r_[np.zeros(424, bool), np.ones(40, bool)]
+    anchors = np.array([True, False, False])
+    out = painted_anchors(xyz, labels, anchors, painted, eps=0.008, min_points=4, tau=0.02, threshold=60)
+    assert out.tolist() == [True, True, True]
+    assert painted_anchors(xyz, labels, anchors, painted, 0.008, 4, 0.02, threshold=70).tolist() == [
+        True,
+        False,
+        False,
+    ]  # 64 points are too few
+    # The same sheet touching the big cluster: that object's, not a new one.
+    near_big = np.concatenate([big + [-0.99, 0.03, 0.0], left, right, surface])  # 1.5 cm beyond the sheet, in y
+    out = painted_anchors(near_big, labels, anchors, painted, 0.008, 4, 0.02, threshold=60)
+    assert out.tolist() == [True, False, False]
+    # A sheet with more points than the largest cluster (an unfitted wall) makes no object.
+    wall = sheet(0.015, 10, 45)  # 450 points
+    xyz3 = np.concatenate([big, left, right, wall])
+    labels3 = np.r_[labels[:424], np.full(450, NOISE)]
+    painted3 = np.r_[np.zeros(424, bool), np.ones(450, bool)]
+    assert painted_anchors(xyz3, labels3, anchors, painted3, 0.008, 4, 0.02, 60).tolist() == [True, False, False]

@@ -220,6 +220,23 @@ def test_rejoin_by_hand_links_only_through_dense_linking_points():
     out, joins = rejoin_objects(lone, objects, np.arange(243) == 242, np.arange(243) < 242, 0.02, 10)
     assert joins == [] and (out[:242] == objects[:242]).all()
     assert NOISE not in out[:242]
+    # Patch b's stripe (its near 2 cm, linking points) 2.6 cm from patch a, and one floater that the first
+    # DBSCAN gave a, 1.6 cm out from it and 1 cm from the stripe: one point touches the stripe, not MinPts.
+    stripe = flat(0.046)[grid[:, 0] <= 0.0041]  # x 4.6–5.0 cm: 33 points
+    floater = [[0.036, 0.01, 0.0]]
+    xyz = np.concatenate([a, b, stripe, floater])
+    objects = np.concatenate([np.zeros(121), np.ones(121 + len(stripe)), [0]]).astype(np.int64)
+    linking = np.r_[np.zeros(242, bool), np.ones(len(stripe), bool), False]
+    clustered = ~linking
+    out, joins = rejoin_objects(xyz, objects, linking, clustered, 0.02, 10, outlier_factor=0.0)
+    assert joins == [] and (out == objects).all()
+    # The same with ten floaters touching the stripe: a dense edge, joined.
+    many = np.column_stack([np.full(10, 0.036), np.linspace(0.0, 0.02, 10), np.zeros(10)])
+    xyz = np.concatenate([a, many, b, stripe])
+    objects = np.concatenate([np.zeros(131), np.ones(121 + len(stripe))]).astype(np.int64)
+    linking = np.r_[np.zeros(252, bool), np.ones(len(stripe), bool)]
+    out, joins = rejoin_objects(xyz, objects, linking, ~linking, 0.02, 10, outlier_factor=0.0)
+    assert len(joins) == 1 and (out == 0).all()
 
 
 def test_the_object_preset_isolates_a_product_from_a_white_turntable_and_its_shadow():
@@ -249,3 +266,32 @@ def test_the_object_preset_isolates_a_product_from_a_white_turntable_and_its_sha
     assert score["precision"] >= 0.98 and score["recall"] >= 0.98, score
     on_turntable = (truth.label == 3) & (truth.cloud.xyz[:, 2] > 0.015)  # its top, where the shadow falls
     assert (result.objects[on_turntable] == NOISE).mean() > 0.99
+
+
+def test_a_part_painted_mostly_in_the_backdrops_colour_comes_back_whole(monkeypatch):
+    # A box nine tenths green: its own colour is left in two 5 mm strips 1.5 cm apart, together under 5 % of the
+    # largest part (a cylinder of its own colour all over), so they are no object on their own.
+    bands = [
+        ColourBand(axis=0, lo=-0.08 + lo, hi=-0.08 + hi, colour=GREEN)  # x across the box, centred at x = -8 cm
+        for lo, hi in [(-0.031, -0.0125), (-0.0075, 0.0075), (0.0125, 0.031)]
+    ]
+    painted_box = SceneObject(
+        "painted", "object", (0.8, 0.2, 0.1), [Box((-0.08, 0.0, 0.03), (0.03, 0.03, 0.03))], bands
+    )
+    plain = SceneObject("plain", "object", (0.15, 0.25, 0.8), [Cylinder((0.09, 0.0, 0.06), 0.05, 0.06)])
+    truth = _cloud(_scene([painted_box, plain]), seed=5)
+    on_box = truth.label == 3
+    painted = np.all(np.isclose(truth.scene.objects[2].albedo(truth.surface[on_box]), GREEN), axis=1)
+    assert painted.mean() > 0.85
+    assert (~painted).sum() < 0.05 * (truth.label == 4).sum()
+    clear = truth.cloud.xyz[:, 2] > 0.002  # scored above 2 σ of the floor's noise (see the feet rule)
+    import nerftwin.isolate.pipeline as pipeline
+
+    for config in (IsolateConfig(**WHOLE_GREEN), IsolateConfig()):  # every shade of the green as backdrop; auto HSV
+        result = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, config)
+        score = score_isolation(result.objects, truth, keep=clear)
+        assert score["count_ok"] and score["worst_precision"] >= 0.98 and score["worst_recall"] >= 0.98, score
+    with monkeypatch.context() as patch:
+        patch.setattr(pipeline, "painted_anchors", lambda xyz, labels, anchors, *args: anchors)
+        result = isolate_objects(truth.cloud.xyz, truth.cloud.rgb, IsolateConfig(**WHOLE_GREEN))
+    assert score_isolation(result.objects, truth)["objects"]["painted"]["n_objects"] == 0  # lost without it

@@ -38,6 +38,7 @@ from nerftwin.isolate.recover import (
     chain_recover,
     fit_backdrop_planes,
     on_planes,
+    painted_anchors,
     recover_feet,
     recover_radius,
     rejoin_objects,
@@ -313,6 +314,17 @@ def isolate_objects(
     labels = select_objects(clusters, min_object_points=1)  # every cluster, largest first
     sizes = np.bincount(labels[labels != NOISE])
     anchors = sizes >= object_threshold(sizes, config.min_object_points)
+    if config.recover == "plane" and config.rejoin and planes:
+        anchors = painted_anchors(
+            xyz,
+            labels,
+            anchors,
+            background & ~in_band & ~behind,
+            eps,
+            config.min_points,
+            config.recover_radius,
+            object_threshold(sizes, config.min_object_points),
+        )
     if not anchors.any():
         raise InputError(
             f"DBSCAN (eps {eps:.4g}, min points {config.min_points}) found no cluster among the {len(clustered)} "
@@ -352,7 +364,7 @@ def isolate_objects(
                 place=place,
                 anchors=anchors,
             )
-            objects = recover_feet(xyz, objects, planes, in_band & background, config.recover_radius)
+            objects = recover_feet(xyz, objects, planes, in_band & background, config.recover_radius, background)
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object
     rejoins = [replace(join, object=_final_index(objects, joined == join.clusters[0])) for join in rejoins]

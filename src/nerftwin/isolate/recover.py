@@ -326,6 +326,68 @@ def chain_recover(
     return recover_radius(xyz, objects, tau, candidates=candidates, steps=CHAIN_STEPS, frontier=start, spreads=chain)
 
 
+def painted_anchors(
+    xyz: np.ndarray,
+    labels: np.ndarray,
+    anchors: np.ndarray,
+    painted: np.ndarray,
+    eps: float,
+    min_points: int,
+    tau: float,
+    threshold: int,
+) -> np.ndarray:
+    """Make objects of the fragments of a part painted mostly in the backdrop's colour.
+
+    Stripes over most of a part leave only fragments of its own colour, each smaller than the
+    object threshold (5 % of the largest cluster), which then never grow by recovery. DBSCAN (ε,
+    MinPts) over the backdrop-coloured points off the planes (``painted``) finds the part's painted
+    surface whole. Fragments within τ of one such surface that no object touches are anchors when
+    the surface and they hold at least ``threshold`` points together and the surface holds no more
+    points than the largest cluster (an unfitted wall or a thick floor's upper layer outweighs any
+    part).
+
+    Args:
+        xyz: (N, 3) positions.
+        labels: (N,) cluster per point, ``NOISE`` for none.
+        anchors: (K,) bool per cluster, the clusters that are objects already.
+        painted: (N,) bool, backdrop-coloured points off the planes.
+        eps: DBSCAN ε as used.
+        min_points: DBSCAN MinPts.
+        tau: recovery radius τ.
+        threshold: smallest object.
+
+    Returns:
+        (K,) bool, the anchors with the promoted fragments added.
+    """
+    from scipy.spatial import cKDTree
+
+    from nerftwin.isolate.cluster import dbscan
+
+    anchors = np.asarray(anchors, dtype=bool).copy()
+    labels = np.asarray(labels)
+    idx = np.flatnonzero(np.asarray(painted, dtype=bool) & (labels == NOISE))
+    clustered = np.flatnonzero(labels != NOISE)
+    if len(idx) < min_points or anchors.all() or len(clustered) == 0:
+        return anchors
+    xyz = np.asarray(xyz, dtype=np.float64)
+    surfaces = dbscan(xyz[idx], eps, min_points)
+    sizes = np.bincount(labels[clustered], minlength=len(anchors))
+    # every (surface, cluster) pair within τ of each other
+    near = cKDTree(xyz[clustered]).query_ball_point(xyz[idx[surfaces != NOISE]], r=tau)
+    touching: dict[int, set[int]] = {}
+    for surface, hits in zip(surfaces[surfaces != NOISE], near):
+        if hits:
+            touching.setdefault(int(surface), set()).update(int(c) for c in np.unique(labels[clustered[hits]]))
+    surface_sizes = np.bincount(surfaces[surfaces != NOISE])
+    for surface, clusters in touching.items():
+        members = np.array(sorted(clusters))
+        if anchors[members].any() or surface_sizes[surface] > sizes.max():
+            continue
+        if surface_sizes[surface] + sizes[members].sum() >= threshold:
+            anchors[members] = True
+    return anchors
+
+
 def absorb_painted(
     xyz: np.ndarray, objects: np.ndarray, painted: np.ndarray, eps: float, min_points: int
 ) -> np.ndarray:
@@ -371,9 +433,20 @@ FOOT_REACH_SIGMAS = 3.0
 """How far (in σ, or two point spacings where the cloud is sparser) a foot lies from the part above it, along the
 plane."""
 
+FOOT_NEIGHBOURS = 8
+"""Band points around a foot whose mean height says whether a backdrop-coloured surface stands there."""
+
+FOOT_RAISED_SIGMAS = 1.0
+"""Mean height (in σ) of a foot's ``FOOT_NEIGHBOURS`` over which they are a surface rising from the floor."""
+
 
 def recover_feet(
-    xyz: np.ndarray, objects: np.ndarray, planes: list[Plane], candidates: np.ndarray, tau: float
+    xyz: np.ndarray,
+    objects: np.ndarray,
+    planes: list[Plane],
+    candidates: np.ndarray,
+    tau: float,
+    painted: np.ndarray | None = None,
 ) -> np.ndarray:
     """Bring back the foot of a part, inside a backdrop plane's band.
 
@@ -383,7 +456,11 @@ def recover_feet(
     along the plane, within ``FOOT_REACH_SIGMAS`` σ (at least two point spacings) of one of the
     part's points just above the band (within τ of it): a wall's foot stands under the wall. The
     floor's own points rarely stand that high (2.3 % of them), and only those right beside a part
-    are reached. What stays ambiguous is the part's backdrop-coloured surface within 2 σ of the floor.
+    are reached. With ``painted`` given, a foot also needs a painted surface there: a recovered
+    backdrop-coloured point of the same part within τ, or band neighbours (``FOOT_NEIGHBOURS``)
+    standing on average more than ``FOOT_RAISED_SIGMAS`` σ high (a stripe that lies wholly in the
+    band); beside a part of its own colour all over, a raised floor point is noise. What stays
+    ambiguous is the part's backdrop-coloured surface within 2 σ of the floor.
 
     Args:
         xyz: (N, 3) positions.
@@ -391,6 +468,7 @@ def recover_feet(
         planes: the backdrop's planes.
         candidates: (N,) bool, points in a band that may be re-added (backdrop-coloured, in no object).
         tau: recovery radius τ.
+        painted: (N,) bool, backdrop-coloured points (None: no painted-surface test).
 
     Returns:
         (N,) int64 object index per point.
@@ -399,11 +477,13 @@ def recover_feet(
 
     xyz = np.asarray(xyz, dtype=np.float64)
     out = np.asarray(objects, dtype=np.int64).copy()
-    free = np.asarray(candidates, dtype=bool) & (out == NOISE)
+    candidates = np.asarray(candidates, dtype=bool)
+    free = candidates & (out == NOISE)
     owned = out != NOISE
     if owned.sum() < 2 or not free.any():
         return out
     spacing = neighbour_distance(xyz[owned], 2)  # median distance to the nearest other part point
+    mine = np.flatnonzero(owned & painted) if painted is not None else np.zeros(0, dtype=np.int64)
     for plane in planes:
         normal = np.asarray(plane.normal, dtype=np.float64)
         height = xyz @ normal + plane.offset
@@ -416,10 +496,41 @@ def recover_feet(
         dist, nearest = cKDTree(along[above]).query(along[feet], k=1, distance_upper_bound=reach)
         near = np.isfinite(dist)
         feet, nearest = feet[near], above[nearest[near]]
-        same_side = np.sign(height[feet]) == np.sign(height[nearest])
-        out[feet[same_side]] = out[nearest[same_side]]
-        free[feet[same_side]] = False
+        side = np.sign(height[nearest])
+        take = np.sign(height[feet]) == side
+        if painted is not None and len(feet):
+            take &= _painted_there(xyz, height, feet, out[nearest], side, candidates, mine, out, plane, tau)
+        out[feet[take]] = out[nearest[take]]
+        free[feet[take]] = False
     return out
+
+
+def _painted_there(
+    xyz: np.ndarray,
+    height: np.ndarray,
+    feet: np.ndarray,
+    owner: np.ndarray,
+    side: np.ndarray,
+    candidates: np.ndarray,
+    mine: np.ndarray,
+    objects: np.ndarray,
+    plane: Plane,
+    tau: float,
+) -> np.ndarray:
+    """(F,) bool: a painted surface stands at each foot ``feet`` (F,) of part ``owner`` (F,) (see
+    ``recover_feet``); ``side`` (F,) is the part's side of the plane, ``mine`` the recovered painted points."""
+    from scipy.spatial import cKDTree
+
+    there = np.zeros(len(feet), dtype=bool)
+    if len(mine):
+        dist, index = cKDTree(xyz[mine]).query(xyz[feet], k=1, distance_upper_bound=tau)
+        hit = np.isfinite(dist)
+        there[hit] = objects[mine[index[hit]]] == owner[hit]
+    pool = np.flatnonzero(candidates & (np.abs(height) <= plane.band))  # the band's backdrop-coloured points
+    k = min(FOOT_NEIGHBOURS, len(pool))
+    _, index = cKDTree(xyz[pool]).query(xyz[feet], k=k)
+    local = (height[pool][index.reshape(len(feet), k)] * side[:, None]).mean(axis=1)
+    return there | (local > FOOT_RAISED_SIGMAS * plane.sigma)
 
 
 def rejoin_objects(
@@ -444,7 +555,9 @@ def rejoin_objects(
     of one is then exact). Parts with a real gap wider than ε stay apart, since no dense chain of
     points crosses it; a lone floater in the gap, which DBSCAN would make a core point from the
     surfaces on both sides, is kept out of the chain by the Local Outlier Factor test that kept
-    it out of the first DBSCAN.
+    it out of the first DBSCAN. A cluster takes part in a connection only where at least MinPts of
+    its points lie within ε of a linking point: a floater the first DBSCAN gave one part, within ε
+    of another part's stripe, is no edge of a cut.
 
     Args:
         xyz: (N, 3) positions.
@@ -493,7 +606,15 @@ def rejoin_objects(
     linked[labels[is_chain & (labels != NOISE)]] = True
     members = ~is_chain & (labels != NOISE)
     members[members] = linked[labels[members]]
-    rows, cols = objects[zone[members]], n_objects + labels[members]
+    # An object takes part in a component only where at least MinPts of its points touch the stripe (within ε
+    # of a linking point): a cut stripe meets the part's own colour along a whole edge, one floater that
+    # DBSCAN gave a part does not make an edge.
+    touching = np.isfinite(cKDTree(place[chain]).query(place[zone[members]], k=1, distance_upper_bound=eps)[0])
+    pairs, counts = np.unique(
+        np.c_[objects[zone[members]][touching], labels[members][touching]], axis=0, return_counts=True
+    )
+    pairs = pairs[counts >= min_points]
+    rows, cols = pairs[:, 0], n_objects + pairs[:, 1]
     n_nodes = n_objects + len(linked)
     graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_nodes, n_nodes))
     _, group = connected_components(graph, directed=False)
