@@ -221,7 +221,7 @@ def test_rejoin_by_hand_links_only_through_dense_linking_points():
     assert joins == [] and (out[:242] == objects[:242]).all()
     assert NOISE not in out[:242]
     # Patch b's stripe (its near 2 cm, linking points) 2.6 cm from patch a, and one floater that the first
-    # DBSCAN gave a, 1.6 cm out from it and 1 cm from the stripe: one point touches the stripe, not MinPts.
+    # DBSCAN gave a, 1.6 cm out from it and 1 cm from the stripe: one point touches the stripe, not an edge.
     stripe = flat(0.046)[grid[:, 0] <= 0.0041]  # x 4.6–5.0 cm: 33 points
     floater = [[0.036, 0.01, 0.0]]
     xyz = np.concatenate([a, b, stripe, floater])
@@ -230,7 +230,7 @@ def test_rejoin_by_hand_links_only_through_dense_linking_points():
     clustered = ~linking
     out, joins = rejoin_objects(xyz, objects, linking, clustered, 0.02, 10, outlier_factor=0.0)
     assert joins == [] and (out == objects).all()
-    # The same with ten floaters touching the stripe: a dense edge, joined.
+    # The same with ten points of a touching the stripe: an edge, joined.
     many = np.column_stack([np.full(10, 0.036), np.linspace(0.0, 0.02, 10), np.zeros(10)])
     xyz = np.concatenate([a, many, b, stripe])
     objects = np.concatenate([np.zeros(131), np.ones(121 + len(stripe))]).astype(np.int64)

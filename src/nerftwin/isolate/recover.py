@@ -533,6 +533,10 @@ def _painted_there(
     return there | (local > FOOT_RAISED_SIGMAS * plane.sigma)
 
 
+REJOIN_EDGE_POINTS = 3
+"""Points of a cluster within ε of a stripe that make it an edge of the cut: one or two floaters are none."""
+
+
 def rejoin_objects(
     xyz: np.ndarray,
     objects: np.ndarray,
@@ -555,9 +559,9 @@ def rejoin_objects(
     of one is then exact). Parts with a real gap wider than ε stay apart, since no dense chain of
     points crosses it; a lone floater in the gap, which DBSCAN would make a core point from the
     surfaces on both sides, is kept out of the chain by the Local Outlier Factor test that kept
-    it out of the first DBSCAN. A cluster takes part in a connection only where at least MinPts of
-    its points lie within ε of a linking point: a floater the first DBSCAN gave one part, within ε
-    of another part's stripe, is no edge of a cut.
+    it out of the first DBSCAN. A cluster takes part in a connection only where at least
+    ``REJOIN_EDGE_POINTS`` of its points lie within ε of a linking point: a floater the first DBSCAN
+    gave one part, within ε of another part's stripe, is no edge of a cut.
 
     Args:
         xyz: (N, 3) positions.
@@ -606,14 +610,14 @@ def rejoin_objects(
     linked[labels[is_chain & (labels != NOISE)]] = True
     members = ~is_chain & (labels != NOISE)
     members[members] = linked[labels[members]]
-    # An object takes part in a component only where at least MinPts of its points touch the stripe (within ε
-    # of a linking point): a cut stripe meets the part's own colour along a whole edge, one floater that
+    # An object takes part in a component only where at least REJOIN_EDGE_POINTS of its points touch the stripe
+    # (within ε of a linking point): a cut stripe meets the part's own colour along a whole edge, a floater that
     # DBSCAN gave a part does not make an edge.
     touching = np.isfinite(cKDTree(place[chain]).query(place[zone[members]], k=1, distance_upper_bound=eps)[0])
     pairs, counts = np.unique(
         np.c_[objects[zone[members]][touching], labels[members][touching]], axis=0, return_counts=True
     )
-    pairs = pairs[counts >= min_points]
+    pairs = pairs[counts >= REJOIN_EDGE_POINTS]
     rows, cols = pairs[:, 0], n_objects + pairs[:, 1]
     n_nodes = n_objects + len(linked)
     graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_nodes, n_nodes))
