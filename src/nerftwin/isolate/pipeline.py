@@ -313,7 +313,8 @@ def isolate_objects(
     # them to an object through a stripe, never into an object of their own.
     labels = select_objects(clusters, min_object_points=1)  # every cluster, largest first
     sizes = np.bincount(labels[labels != NOISE])
-    anchors = sizes >= object_threshold(sizes, config.min_object_points)
+    smallest_object = object_threshold(sizes, config.min_object_points)
+    anchors = sizes >= smallest_object
     if config.recover == "plane" and config.rejoin and planes:
         anchors = painted_anchors(
             xyz,
@@ -323,7 +324,7 @@ def isolate_objects(
             eps,
             config.min_points,
             config.recover_radius,
-            object_threshold(sizes, config.min_object_points),
+            smallest_object,
         )
     if not anchors.any():
         raise InputError(
