@@ -7,7 +7,9 @@ PIP := $(PY) -m pip
 # For a CUDA build: `make setup TORCH_SPEC="torch"` (or install torch yourself first).
 TORCH_SPEC ?= torch==2.13.0
 DEMO_OUT ?= demo_out
-# Test files run in this many processes (pytest-xdist; one file stays in one process); `serial` ones alone after.
+# Test files run in this many processes (pytest-xdist; one file stays in one process), in the order the tests'
+# conftest gives (the longest first; xdist would otherwise start the files with the most tests first); the
+# `serial` ones after, alone, with both cores.
 TEST_WORKERS ?= 2
 
 .PHONY: setup demo test clean
@@ -35,7 +37,7 @@ demo: setup
 
 test: setup
 	$(PY) -m ruff check src tests benchmarks
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not serial"
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder -m "not serial"
 	$(PY) -m pytest -q -m serial
 
 clean:

@@ -11,6 +11,9 @@ import pytest
 # Hermetic: what `nerftwin setup-weights` put in the user's cache (the LPIPS weights) is not used by
 # the tests, and child processes inherit this. A test that wants weights writes its own.
 os.environ["NERFTWIN_CACHE"] = tempfile.mkdtemp(prefix="nerftwin-test-cache-")
+# COLMAP on one thread (subprocesses inherit it): its models are then the same whatever else the machine runs,
+# so the tests that assert what it registers can run beside the others.
+os.environ["NERFTWIN_COLMAP_THREADS"] = "1"
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("NERFTWIN_SHARED_DATA", REPO.parent / "shared" / "data"))

@@ -19,7 +19,7 @@ from nerftwin.cli import app, split_batch_args
 from nerftwin.errors import InputError
 from nerftwin.synthetic import write_synthetic
 
-pytestmark = pytest.mark.serial  # COLMAP's threads: run alone (see pyproject's markers)
+pytestmark = pytest.mark.serial  # Ray's two workers; run alone (see pyproject's markers)
 
 # tiny runs: 12 training steps of the fast model (1-2 s a step on a busy 2-core machine), no meshes; a
 # wide DBSCAN radius so the barely trained part still makes one object

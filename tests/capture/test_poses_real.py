@@ -8,7 +8,7 @@ from nerftwin.capture.pose_folder import pose_with_sfm
 from nerftwin.capture.sfm import SfmConfig
 from nerftwin.io.transforms import read_transforms
 
-pytestmark = pytest.mark.serial  # COLMAP's threads: run alone (see pyproject's markers)
+pytestmark = pytest.mark.slow(25)
 
 
 @pytest.mark.slow

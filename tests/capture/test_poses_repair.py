@@ -29,7 +29,7 @@ from nerftwin.errors import PoseVerificationError
 from nerftwin.io.transforms import read_transforms
 from nerftwin.synthetic import write_synthetic
 
-pytestmark = [pytest.mark.slow, pytest.mark.serial]
+pytestmark = pytest.mark.slow(150)
 VIEWS, SIZE = 40, 128
 BLOCK = range(12, 20)
 """Frames folded on purpose."""

@@ -21,7 +21,7 @@ from nerftwin.io.transforms import read_transforms
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
 
-pytestmark = [pytest.mark.slow, pytest.mark.serial]
+pytestmark = pytest.mark.slow(25)
 VIEWS, SIZE, MARKER = 32, 160, 0.08
 PROGRESS: list[tuple[int, int]] = []
 """(done, total) of the capture fixture's extraction and matching, as pose_with_sfm reported them."""

@@ -119,3 +119,21 @@ def test_frames_json_chooses_the_frames_and_the_matcher(tmp_path):
     (data / "frames.json").write_text(json.dumps({"source": "v.mp4", "frames": frames}))
     with pytest.raises(DatasetError, match="gone.png, which does not exist"):
         list_frames(data)
+
+
+def test_colmap_threads_come_from_the_option_then_the_environment(monkeypatch):
+    from nerftwin.capture.sfm import THREADS_VARIABLE, check_config, colmap_threads
+
+    monkeypatch.delenv(THREADS_VARIABLE, raising=False)
+    assert colmap_threads(-1) == -1  # all cores
+    assert colmap_threads(3) == 3
+    monkeypatch.setenv(THREADS_VARIABLE, "2")
+    assert colmap_threads(-1) == 2  # the variable fills in the default only
+    assert colmap_threads(5) == 5
+    for bad in ("0", "two", "-3"):
+        monkeypatch.setenv(THREADS_VARIABLE, bad)
+        with pytest.raises(InputError, match=THREADS_VARIABLE):
+            check_config(SfmConfig())
+    monkeypatch.delenv(THREADS_VARIABLE)
+    with pytest.raises(InputError, match="--num-threads"):
+        check_config(SfmConfig(num_threads=0))

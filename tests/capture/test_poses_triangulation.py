@@ -23,7 +23,7 @@ from nerftwin.scene.dataset import load_dataset
 from nerftwin.synthetic import write_synthetic
 from nerftwin.train.bounds import find_bounds
 
-pytestmark = [pytest.mark.slow, pytest.mark.serial]
+pytestmark = pytest.mark.slow(10)
 
 
 @pytest.fixture(scope="module")

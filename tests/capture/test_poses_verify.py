@@ -39,6 +39,7 @@ from nerftwin.capture.verify import (
     path_position_check,
     path_rotation_check,
     plane_side_check,
+    registration_check,
     verdict_of,
     verify_reconstruction,
 )
@@ -148,6 +149,7 @@ def test_the_correct_orbit_passes_every_check(orbit):
         points=orbit.points,
         observations=orbit.observations,
         pairs=orbit.pairs,
+        n_images=N,
     )
     assert result.verdict == "ok" and result.reasons == [] and result.flagged == []
     assert [c.name for c in result.checks] == [
@@ -155,6 +157,7 @@ def test_the_correct_orbit_passes_every_check(orbit):
         "path_position",
         "cheirality",
         "plane_side",
+        "registration",
         "loop_closure",
     ]
     assert all(c.passed and not c.skipped for c in result.checks), [c.line() for c in result.checks]
@@ -164,9 +167,10 @@ def test_the_correct_orbit_passes_every_check(orbit):
     # ~9° a step: the 30° ceiling caps 4 × the median
     assert checks["path_rotation"].limit == pytest.approx(min(4.0 * np.median(steps), 30.0), rel=0.05)
     assert checks["cheirality"].value == 1.0 and checks["plane_side"].value == 0.0
+    assert checks["registration"].value == 1.0
     assert checks["loop_closure"].details["n_pairs"] == sum(j - i > WINDOW for i in range(N) for j in range(i + 1, N))
     record = json.loads(json.dumps(result.to_json()))
-    assert record["verdict"] == "ok" and len(record["checks"]) == 5
+    assert record["verdict"] == "ok" and len(record["checks"]) == 6
     assert set(record["checks"][0]) >= {"name", "passed", "skipped", "value", "limit", "flagged", "message"}
 
 
@@ -255,6 +259,37 @@ def test_verdicts(orbit):
     assert folded.require(accept_suspect=True).verdict == "suspect" and folded.accepted
     assert folded.to_json()["accepted"] is True
     assert verdict_of([]) == ("ok", [])
+
+
+def test_a_fragment_of_the_capture_is_suspect(orbit):
+    # the true orbit, consistent in every other way, as the model of 3.5 times as many frames (2 / 7 < 0.4)
+    fragment = verify_reconstruction(
+        orbit.c2w,
+        orbit.names,
+        VerifyConfig(window=WINDOW),
+        is_video=True,
+        points=orbit.points,
+        observations=orbit.observations,
+        pairs=orbit.pairs,
+        n_images=int(3.5 * N),
+    )
+    assert fragment.verdict == "suspect" and [c.name for c in fragment.failed_checks] == ["registration"]
+    check = fragment.failed_checks[0]
+    assert check.value == pytest.approx(N / (3.5 * N)) and check.limit == 0.4
+    assert f"{N} of {int(3.5 * N)} frames registered (29 %, under 40 %)" in check.message
+
+
+def test_registration_by_hand():
+    assert registration_check(4, 10).passed and registration_check(4, 10).value == 0.4  # the bound itself passes
+    assert not registration_check(3, 10).passed
+    assert registration_check(3, 10, VerifyConfig(min_registered_share=0.3)).passed
+    skipped = registration_check(5, None)
+    assert skipped.skipped and skipped.passed and "known poses" in skipped.message
+    for bad in ((11, 10), (-1, 10), (0, 0)):
+        with pytest.raises(InputError, match="not a count"):
+            registration_check(*bad)
+    with pytest.raises(InputError, match="min_registered_share"):
+        VerifyConfig(min_registered_share=1.5).validate()
 
 
 # ----------------------------------------------------------------------------- values by hand
@@ -359,6 +394,7 @@ def test_checks_without_data_are_skipped_and_say_why(orbit):
         "path_position": "skipped: not a video: no filming order",
         "cheirality": "skipped: no sparse points",
         "plane_side": "skipped: not a bounded scene (preset room or endoscope)",
+        "registration": "skipped: known poses: every frame has one",
         "loop_closure": "skipped: no two-view geometries (no COLMAP database)",
     }
     empty = TwoViewPairs(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3, 3)), [], np.zeros(0))
@@ -476,10 +512,10 @@ def test_poses_accepts_the_correct_model(orbit, tmp_path):
     model = _write_colmap_text_model(tmp_path / "truth", orbit, orbit.c2w)
     run = cli("poses", data, "--skip-sfm", "--colmap-model", model)
     assert run.returncode == 0, run.stderr
-    assert "verdict" in run.stdout and "ok (4 of 4 checks passed, 1 without data)" in run.stdout
+    assert "verdict" in run.stdout and "ok (5 of 5 checks passed, 1 without data)" in run.stdout
     poses = json.loads((data / "transforms.json").read_text())["nerftwin_poses"]
     assert poses["verdict"] == "ok" and poses["reasons"] == [] and poses["accepted"] is False
-    assert [c["passed"] for c in poses["checks"]] == [True] * 5 and "verify" in poses["timings_s"]
+    assert [c["passed"] for c in poses["checks"]] == [True] * 6 and "verify" in poses["timings_s"]
     # the room preset leaves the plane out
     room = cli("poses", data, "--skip-sfm", "--colmap-model", model, "--preset", "room")
     assert room.returncode == 0, room.stderr

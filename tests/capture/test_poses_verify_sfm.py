@@ -9,11 +9,12 @@ import sys
 import pytest
 
 from nerftwin.capture.pose_math import pose_errors
+from nerftwin.capture.verify import CHECK_NAMES
 from nerftwin.io.transforms import read_transforms
 from nerftwin.report.page import build_page
 from nerftwin.synthetic import write_synthetic
 
-pytestmark = [pytest.mark.slow, pytest.mark.serial]
+pytestmark = pytest.mark.slow(25)
 VIEWS, SIZE = 40, 128
 
 
@@ -50,9 +51,10 @@ def test_the_pipeline_writes_verdict_ok_and_the_checks(posed):
     poses = json.loads((out / "transforms.json").read_text())["nerftwin_poses"]
     assert poses["verdict"] == "ok" and poses["reasons"] == [] and poses["accepted"] is False, poses["reasons"]
     checks = {c["name"]: c for c in poses["checks"]}
-    assert list(checks) == ["path_rotation", "path_position", "cheirality", "plane_side", "loop_closure"]
+    assert list(checks) == list(CHECK_NAMES)
     assert all(c["passed"] for c in checks.values())
-    assert not any(checks[name]["skipped"] for name in ("path_rotation", "path_position", "cheirality", "plane_side"))
+    assert not any(c["skipped"] for c in checks.values())
+    assert checks["registration"]["value"] >= 0.9
     assert checks["cheirality"]["value"] > 0.99 and checks["plane_side"]["details"]["plane_share"] > 0.4
     # the first and last frames are neighbours on the orbit, 39 apart in time: only loop detection pairs them
     # (test_poses_sfm), so the database gives the loop check pairs, and the correct model agrees with them

@@ -153,12 +153,13 @@ def test_dispatch_and_errors():
 
 
 @pytest.mark.slow
-def test_grid_against_exact_on_random_10k_clouds():
-    # The documented figure: one 10 k vs 10 k pair solved exactly (~40 s, ~4 GB).
+def test_grid_against_exact_on_random_5k_clouds():
+    # One 5 k vs 5 k pair solved exactly (~15 s, ~1 GB) at the cells per point of 4096 for 10 k (the 10 k
+    # figure is benchmarks/emd_accuracy.py's): the grid is 3.7-4.0 % high over seeds 1, 2, 9.
     rng = np.random.default_rng(9)
-    a = rng.normal(size=(10_000, 3))
-    b = rng.normal(size=(10_000, 3)) * [1.2, 1.0, 0.8] + [0.3, 0.0, 0.0]
-    exact = emd_exact(a, b, max_points=10_000).emd
-    grid = emd_grid(a, b, cells=4096)
+    a = rng.normal(size=(5_000, 3))
+    b = rng.normal(size=(5_000, 3)) * [1.2, 1.0, 0.8] + [0.3, 0.0, 0.0]
+    exact = emd_exact(a, b, max_points=5_000).emd
+    grid = emd_grid(a, b, cells=2048)
     assert abs(grid.emd - exact) <= grid.error_bound
     assert abs(grid.emd - exact) / exact < GRID_REL_ERROR

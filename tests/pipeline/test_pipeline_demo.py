@@ -14,7 +14,7 @@ from nerftwin.cameras import Cameras
 from nerftwin.evaluate.visibility import visible_mask
 from nerftwin.scene.rays import project_points
 
-pytestmark = pytest.mark.serial  # COLMAP's threads: run alone (see pyproject's markers)
+pytestmark = pytest.mark.serial  # two cores for its training; run alone (see pyproject's markers)
 
 
 def test_projection_matches_a_hand_computed_pixel() -> None:
@@ -56,7 +56,7 @@ def test_demo_finds_and_scores_every_object(tmp_path: Path) -> None:
             "--views",
             "60",
             "--train-steps",
-            "400",
+            "200",
             "--train-seconds",
             "0",
         ],

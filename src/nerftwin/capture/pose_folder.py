@@ -36,7 +36,6 @@ from nerftwin.capture.pose_math import (
 )
 from nerftwin.capture.repair import RepairResult, repair_reconstruction
 from nerftwin.capture.sfm import (
-    WARN_REGISTERED_FRACTION,
     SfmConfig,
     SfmResult,
     check_config,
@@ -331,6 +330,7 @@ def verify_model(
         points=model.points_xyz,
         observations=observations,
         pairs=pairs,
+        n_images=len(files) if files is not None else None,
     )
     verification.seconds = time.perf_counter() - start
     return verification
@@ -536,7 +536,9 @@ def _warn_verification(report: PoseReport) -> None:
 
 
 def _warn_registration(report: PoseReport) -> None:
-    if report.registered_fraction < WARN_REGISTERED_FRACTION:
+    """Advice when the ``registration`` check failed (the model was kept with ``--accept-suspect``)."""
+    failed = [c.name for c in report.verification.failed_checks] if report.verification else []
+    if "registration" in failed:
         report.warnings.append(
             f"only {report.n_registered} of {report.n_images} frames "
             f"({100 * report.registered_fraction:.0f} %) registered; "

@@ -31,10 +31,30 @@ SFM_CAMERA_MODELS = ("OPENCV", "PINHOLE", "SIMPLE_RADIAL", "SIMPLE_PINHOLE", "RA
 DEVICES = ("auto", "cpu", "cuda")
 MIN_REGISTERED = 3
 """Fewer registered images than this is a failure."""
-WARN_REGISTERED_FRACTION = 0.4
-"""Below this fraction of registered images, a warning is given."""
 MIN_FEATURES_PER_IMAGE = 30
 """A median below this many SIFT features per image means the images are (nearly) textureless."""
+THREADS_VARIABLE = "NERFTWIN_COLMAP_THREADS"
+"""Environment variable with COLMAP's default CPU threads (unset: all cores). One thread makes a run repeatable
+whatever else the machine does: with several, bundle adjustment sums in an order that depends on timing."""
+
+
+def colmap_threads(num_threads: int) -> int:
+    """COLMAP's CPU threads for the option ``num_threads``: itself unless -1, then ``$NERFTWIN_COLMAP_THREADS``
+    when set, else -1 (all cores).
+
+    Raises:
+        InputError: the variable is set to something other than a positive whole number or -1.
+    """
+    value = os.environ.get(THREADS_VARIABLE, "").strip()
+    if num_threads != -1 or not value:
+        return num_threads
+    try:
+        threads = int(value)
+    except ValueError:
+        threads = 0
+    if threads < 1 and threads != -1:
+        raise InputError(f"{THREADS_VARIABLE} must be a positive whole number (or -1: all cores), got {value!r}")
+    return threads
 
 
 @dataclass
@@ -71,7 +91,7 @@ class SfmConfig:
     vocab_train_descriptors: int = 100_000
     """Most descriptors the vocabulary is trained on (a random subset)."""
     num_threads: int = -1
-    """CPU threads for COLMAP (-1: all)."""
+    """CPU threads for COLMAP (-1: ``$NERFTWIN_COLMAP_THREADS`` when set, else all cores)."""
     seed: int = 0
     """Random seed of COLMAP's RANSAC and mapper, for repeatable runs."""
     mapper: str = "auto"
@@ -121,6 +141,9 @@ def check_config(config: SfmConfig) -> None:
         raise InputError(f"--device must be one of {', '.join(DEVICES)}, got {config.device!r}")
     if config.max_features < 64:
         raise InputError(f"--max-features must be at least 64, got {config.max_features}")
+    if config.num_threads < 1 and config.num_threads != -1:
+        raise InputError(f"--num-threads must be a positive whole number or -1 (all cores), got {config.num_threads}")
+    colmap_threads(config.num_threads)  # a bad $NERFTWIN_COLMAP_THREADS fails here, before any work
     if config.overlap < 1 or config.loop_detection_period < 1 or config.loop_detection_num_images < 1:
         raise InputError("overlap, loop_detection_period and loop_detection_num_images must be at least 1")
 
@@ -196,7 +219,7 @@ def build_vocabulary(database_path: Path, out_path: Path, config: SfmConfig) -> 
     options.num_iterations = 20
     options.num_rounds = 1
     options.num_checks = min(256, words)
-    options.num_threads = config.num_threads
+    options.num_threads = colmap_threads(config.num_threads)
     pycolmap.set_random_seed(config.seed)
     with _stderr_to_devnull():
         index.build(
@@ -298,7 +321,7 @@ def extract_features(
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.sift.max_num_features = config.max_features
     extraction.max_image_size = config.max_image_size
-    extraction.num_threads = config.num_threads
+    extraction.num_threads = colmap_threads(config.num_threads)
     extraction.use_gpu = device_name == "cuda"
     with counting_rows(database, "keypoints", len(image_names), on_progress):
         pycolmap.extract_features(
@@ -373,7 +396,7 @@ def matching_options(config: SfmConfig, device_name: str) -> tuple[Any, Any]:
     import pycolmap
 
     matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = config.num_threads
+    matching.num_threads = colmap_threads(config.num_threads)
     matching.use_gpu = device_name == "cuda"
     verification = pycolmap.TwoViewGeometryOptions()
     verification.ransac.random_seed = config.seed
@@ -388,7 +411,7 @@ def sequential_pairing(config: SfmConfig) -> "pycolmap.SequentialPairingOptions"
     pairing.overlap = config.overlap
     pairing.quadratic_overlap = True
     pairing.loop_detection = False
-    pairing.num_threads = config.num_threads
+    pairing.num_threads = colmap_threads(config.num_threads)
     return pairing
 
 
@@ -440,7 +463,7 @@ def map_images(
     with quiet_colmap():
         if mapper == "global":
             global_options = pycolmap.GlobalPipelineOptions()
-            global_options.num_threads = config.num_threads
+            global_options.num_threads = colmap_threads(config.num_threads)
             global_options.random_seed = config.seed
             global_options.min_model_size = MIN_REGISTERED
             global_options.multiple_models = True
@@ -448,7 +471,7 @@ def map_images(
             models = pycolmap.global_mapping(str(database_path), str(image_dir), str(out), global_options)
         elif mapper == "incremental":
             options = pycolmap.IncrementalPipelineOptions()
-            options.num_threads = config.num_threads
+            options.num_threads = colmap_threads(config.num_threads)
             options.random_seed = config.seed
             options.min_model_size = MIN_REGISTERED
             options.multiple_models = True

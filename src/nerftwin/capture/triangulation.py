@@ -22,6 +22,7 @@ from nerftwin.capture.pose_math import opengl_c2w_to_opencv_w2c
 from nerftwin.capture.sfm import (
     SfmConfig,
     check_config,
+    colmap_threads,
     extract_features,
     match_features,
     quiet_colmap,
@@ -134,7 +135,11 @@ def triangulate_known_cameras(
             _write_known_model(work / "known", cameras, rel_paths, database, model_name)
             model = pycolmap.Reconstruction(str(work / "known"))
             (work / "triangulated").mkdir()
-            model = pycolmap.triangulate_points(model, str(database), str(data), str(work / "triangulated"))
+            options = pycolmap.IncrementalPipelineOptions()
+            options.num_threads = colmap_threads(config.num_threads)
+            model = pycolmap.triangulate_points(
+                model, str(database), str(data), str(work / "triangulated"), options=options
+            )
         points = list(model.points3D.values())
         if len(points) < MIN_TRIANGULATED:
             return None

@@ -12,6 +12,9 @@ error) and shows here instead:
   observes in front of it.
 - ``plane_side`` (bounded scenes: tabletop, object): the cameras that see the dominant plane of
   the sparse points (the floor, the table) all lie on one side of it.
+- ``registration`` (SfM): the model holds at least ``min_registered_share`` of the frames given; a
+  smaller one is not the capture's model (a few look-alike views, or a fragment), whatever its
+  own consistency: seen on small, barely textured captures, 13 of 69 frames registered 13° off.
 - ``loop_closure`` (SfM with its database): image pairs matched beyond the sequence window
   (loop detection, exhaustive matching) have a two-view relative rotation that agrees with the
   reconstructed cameras', or inlier matches the model's relative pose explains (a rotation
@@ -21,7 +24,7 @@ A mirror fold turns cameras about the scene, so they still face it: cheirality c
 (it catches cameras turned away from their points); the path and plane checks do.
 
 The verdict is ``ok`` (every check passed or had no data), ``failed`` (a geometric check failed),
-``suspect`` (only ``loop_closure`` failed, or a failed model accepted with ``--accept-suspect``)
+``suspect`` (only ``registration`` or ``loop_closure`` failed, or a failed model accepted with ``--accept-suspect``)
 or ``repaired`` (the first model did not verify, a repair attempt's did: :mod:`nerftwin.capture.repair`).
 """
 
@@ -37,7 +40,7 @@ from nerftwin.capture.pose_math import _as_poses, rotation_angle_deg
 from nerftwin.errors import InputError, PoseVerificationError
 
 VERDICTS = ("ok", "repaired", "suspect", "failed")
-CHECK_NAMES = ("path_rotation", "path_position", "cheirality", "plane_side", "loop_closure")
+CHECK_NAMES = ("path_rotation", "path_position", "cheirality", "plane_side", "registration", "loop_closure")
 GEOMETRIC_CHECKS = ("path_rotation", "path_position", "cheirality", "plane_side")
 """Checks whose failure means the model contradicts itself (verdict ``failed``); the others make it ``suspect``."""
 BOUNDED_PRESETS = ("tabletop", "object")
@@ -71,6 +74,8 @@ class VerifyConfig:
     """The plane is dominant when it holds at least this share of the sparse points ..."""
     plane_min_span: float = 0.5
     """... and spans at least this share of the points' extent along both of its axes (not one face of one part)."""
+    min_registered_share: float = 0.4
+    """A model registering a smaller share of the frames given is ``suspect`` (check ``registration``)."""
     window: int = 10
     """Sequence window: pairs of frames further apart than this in filming order are non-sequential."""
     loop_max_deg: float = 10.0
@@ -97,7 +102,8 @@ class VerifyConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InputError(f"verification threshold {name} must be positive, got {getattr(self, name)}")
-        for name in ("min_front_share", "plane_min_share", "plane_min_span", "loop_max_share"):
+        names = ("min_front_share", "plane_min_share", "plane_min_span", "loop_max_share", "min_registered_share")
+        for name in names:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError(f"verification threshold {name} must be between 0 and 1, got {getattr(self, name)}")
         if self.window < 1:
@@ -581,6 +587,26 @@ def epipolar_errors(rotation: np.ndarray, translation: np.ndarray, matches: np.n
     return np.abs(residual) / np.sqrt(ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2 + 1e-300)
 
 
+def registration_check(n_registered: int, n_images: int | None, config: VerifyConfig | None = None) -> Check:
+    """The model holds at least ``min_registered_share`` of the ``n_images`` frames given to SfM.
+
+    Returns:
+        ``registration``: value the registered share, limit ``min_registered_share``; skipped when
+        ``n_images`` is None (known poses: every frame has one).
+    """
+    config = config or VerifyConfig()
+    if n_images is None:
+        return _skip("registration", "known poses: every frame has one")
+    if n_images < 1 or not 0 <= n_registered <= n_images:
+        raise InputError(f"{n_registered} of {n_images} frames registered: not a count of frames")
+    share = n_registered / n_images
+    text = f"{n_registered} of {n_images} frames registered ({100 * share:.0f} %"
+    passed = share >= config.min_registered_share
+    text += ")" if passed else f", under {100 * config.min_registered_share:.0f} %): a fragment of the capture"
+    details = {"n_registered": int(n_registered), "n_images": int(n_images)}
+    return Check("registration", passed, share, config.min_registered_share, [], text, details=details)
+
+
 def loop_closure_check(
     c2w: np.ndarray, names: list[str], pairs: TwoViewPairs | None, config: VerifyConfig | None = None
 ) -> Check:
@@ -749,6 +775,7 @@ def verify_reconstruction(
     points: np.ndarray | None = None,
     observations: np.ndarray | None = None,
     pairs: TwoViewPairs | None = None,
+    n_images: int | None = None,
 ) -> Verification:
     """Run every check that applies and give the verdict.
 
@@ -760,6 +787,7 @@ def verify_reconstruction(
         points: (P, 3) sparse points in the frame of ``c2w``, or None.
         observations: (K, 2) rows (camera index, point index), or None.
         pairs: non-sequential pairs' two-view rotations, or None.
+        n_images: frames given to SfM (the ``registration`` check), or None (known poses).
     """
     import time
 
@@ -778,6 +806,7 @@ def verify_reconstruction(
     checks += [
         cheirality_check(c2w, names, points, observations, config),
         plane_side_check(c2w, names, points, observations, config),
+        registration_check(len(c2w), n_images, config),
         loop_closure_check(c2w, names, pairs, config),
     ]
     verdict, reasons = verdict_of(checks)
