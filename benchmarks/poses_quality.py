@@ -179,6 +179,19 @@ def real_capture(name: str, shared: Path) -> Capture | None:
 
 
 # ------------------------------------------------------------------------------------------ posing
+def orientation_aligned_errors(estimated_c2w: np.ndarray, reference_c2w: np.ndarray) -> np.ndarray:
+    """(N,) rotation errors in degrees after the rotation that best takes the estimated orientations onto the
+    reference ones (the chordal mean of R_ref · R_estᵀ), not the centres' similarity: a diagnostic only (the bar
+    uses ``pose_errors``). Centres on a flat ring fix the similarity's tilt poorly and its error shows as the same
+    rotation error in every camera; this figure is then small, while a wrong or folded model keeps its errors."""
+    from nerftwin.capture.pose_math import rotation_angle_deg
+
+    est, ref = np.asarray(estimated_c2w)[:, :3, :3], np.asarray(reference_c2w)[:, :3, :3]
+    u, _, vt = np.linalg.svd((ref @ np.transpose(est, (0, 2, 1))).sum(axis=0))
+    turn = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    return rotation_angle_deg(turn @ est, ref)
+
+
 def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str, Any]:
     """Pose one capture in ``work`` and measure it against its true cameras."""
     from nerftwin.capture.pose_folder import pose_with_sfm
@@ -246,12 +259,14 @@ def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str,
         index = {p.name: k for k, p in enumerate(capture.images)}
         reference = capture.c2w[[index[p.name] for p in estimated.image_paths]]
         errors = pose_errors(estimated.cameras.c2w, reference).summary()
+        turned = orientation_aligned_errors(estimated.cameras.c2w, reference)
         within = errors["median_rotation_deg"] < ROTATION_BAR_DEG and errors["median_centre_error_rel"] < CENTRE_BAR
         record.update(
             {
                 "median_rotation_deg": round(errors["median_rotation_deg"], 4),
                 "max_rotation_deg": round(errors["max_rotation_deg"], 4),
                 "median_centre_error_rel": round(errors["median_centre_error_rel"], 5),
+                "median_rotation_deg_orientations_aligned": round(float(np.median(turned)), 4),
                 "within_bar": bool(within),
                 "silent_fold": bool(poses["verdict"] in ("ok", "repaired") and not within),
             }

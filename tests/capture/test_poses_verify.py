@@ -263,18 +263,10 @@ def test_verdicts(orbit):
 
 def test_a_fragment_of_the_capture_is_suspect(orbit):
     # the true orbit, consistent in every other way, as the model of 3.5 times as many frames (2 / 7 < 0.4)
-    fragment = verify_reconstruction(
-        orbit.c2w,
-        orbit.names,
-        VerifyConfig(window=WINDOW),
-        is_video=True,
-        points=orbit.points,
-        observations=orbit.observations,
-        pairs=orbit.pairs,
-        n_images=int(3.5 * N),
-    )
-    assert fragment.verdict == "suspect" and [c.name for c in fragment.failed_checks] == ["registration"]
-    check = fragment.failed_checks[0]
+    checks = verify(orbit, orbit.c2w, n_images=int(3.5 * N))
+    verdict, reasons = verdict_of(list(checks.values()))
+    assert verdict == "suspect" and [r.split(":")[0] for r in reasons] == ["registration"]
+    check = checks["registration"]
     assert check.value == pytest.approx(N / (3.5 * N)) and check.limit == 0.4
     assert f"{N} of {int(3.5 * N)} frames registered (29 %, under 40 %)" in check.message
 
