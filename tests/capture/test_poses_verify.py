@@ -276,7 +276,7 @@ def test_registration_by_hand():
     assert not registration_check(3, 10).passed
     assert registration_check(3, 10, VerifyConfig(min_registered_share=0.3)).passed
     skipped = registration_check(5, None)
-    assert skipped.skipped and skipped.passed and "known poses" in skipped.message
+    assert skipped.skipped and skipped.passed and "no count of the frames" in skipped.message
     for bad in ((11, 10), (-1, 10), (0, 0)):
         with pytest.raises(InputError, match="not a count"):
             registration_check(*bad)
@@ -386,7 +386,7 @@ def test_checks_without_data_are_skipped_and_say_why(orbit):
         "path_position": "skipped: not a video: no filming order",
         "cheirality": "skipped: no sparse points",
         "plane_side": "skipped: not a bounded scene (preset room or endoscope)",
-        "registration": "skipped: known poses: every frame has one",
+        "registration": "skipped: no count of the frames given (known poses, or a model without its frame list)",
         "loop_closure": "skipped: no two-view geometries (no COLMAP database)",
     }
     empty = TwoViewPairs(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3, 3)), [], np.zeros(0))

@@ -592,11 +592,11 @@ def registration_check(n_registered: int, n_images: int | None, config: VerifyCo
 
     Returns:
         ``registration``: value the registered share, limit ``min_registered_share``; skipped when
-        ``n_images`` is None (known poses: every frame has one).
+        ``n_images`` is None (known poses, or a model read without the frame list it was made from).
     """
     config = config or VerifyConfig()
     if n_images is None:
-        return _skip("registration", "known poses: every frame has one")
+        return _skip("registration", "no count of the frames given (known poses, or a model without its frame list)")
     if n_images < 1 or not 0 <= n_registered <= n_images:
         raise InputError(f"{n_registered} of {n_images} frames registered: not a count of frames")
     share = n_registered / n_images
