@@ -9,7 +9,6 @@ import sys
 import pytest
 
 from nerftwin.capture.pose_math import pose_errors
-from nerftwin.capture.verify import CHECK_NAMES
 from nerftwin.io.transforms import read_transforms
 from nerftwin.report.page import build_page
 from nerftwin.synthetic import write_synthetic
@@ -51,7 +50,14 @@ def test_the_pipeline_writes_verdict_ok_and_the_checks(posed):
     poses = json.loads((out / "transforms.json").read_text())["nerftwin_poses"]
     assert poses["verdict"] == "ok" and poses["reasons"] == [] and poses["accepted"] is False, poses["reasons"]
     checks = {c["name"]: c for c in poses["checks"]}
-    assert list(checks) == list(CHECK_NAMES)
+    assert list(checks) == [
+        "path_rotation",
+        "path_position",
+        "cheirality",
+        "plane_side",
+        "registration",
+        "loop_closure",
+    ]
     assert all(c["passed"] for c in checks.values())
     assert not any(c["skipped"] for c in checks.values())
     assert checks["registration"]["value"] >= 0.9
