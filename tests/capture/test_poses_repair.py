@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from test_poses_verify import _half_turn
 
-from nerftwin.capture import sfm
+from nerftwin.capture import pose_folder, sfm
 from nerftwin.capture.pose_folder import pose_with_sfm
 from nerftwin.capture.pose_math import pose_errors
 from nerftwin.capture.repair import REPAIR_ORDER
@@ -198,16 +198,20 @@ def test_when_no_attempt_verifies_poses_refuses_naming_every_attempt(data, foldi
     assert f"after {len(made)} attempt(s)" in message
     for name in made:
         assert f"{name}: failed" in message
-    # `nerftwin poses` (in this process, so the mapping stays folded) exits 1 with the same message
-    folding["made"].clear()
+    assert not any((data / name).exists() for name in ("transforms.json", "sparse", "sparse_pc.ply"))
+    assert not list(data.glob(".nerftwin_sfm_*"))  # the work folder is gone
+
+    # `nerftwin poses` exits 1 with that message (the same error, raised without a third full repair)
+    def refuse(*args, **kwargs):
+        raise caught.value
+
+    monkeypatch.setattr(pose_folder, "pose_with_sfm", refuse)
     monkeypatch.setattr(sys, "argv", ["nerftwin", "poses", str(data), "--max-features", "2048"])
     with pytest.raises(SystemExit) as exited:
         cli.main()
     err = " ".join(capsys.readouterr().err.split())
     assert exited.value.code == 1 and "check failed: path_rotation" in err
     assert f"error: the reconstruction did not verify after {len(made)} attempt(s) (first: failed (" in err
-    assert not any((data / name).exists() for name in ("transforms.json", "sparse", "sparse_pc.ply"))
-    assert not list(data.glob(".nerftwin_sfm_*"))  # the work folder is gone
 
     folding["made"].clear()
     report = pose_with_sfm(data, SfmConfig(max_features=2048), accept_suspect=True)

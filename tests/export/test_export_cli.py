@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from robust_helpers import assert_clean_error, run_cli
 
 from nerftwin.io.grid import read_density_grid
 from nerftwin.io.ply import read_ply
@@ -62,14 +63,15 @@ def test_grid_mesh_cloud_and_plan(run, tmp_path):
 
 
 def test_export_errors(run, tmp_path):
-    missing = nerftwin("export", "grid", tmp_path, "-o", tmp_path / "d.npz")
-    assert missing.returncode == 1 and "no checkpoint" in missing.stderr
-    outside = nerftwin("export", "mesh", run, "-o", tmp_path / "m.glb", "--bbox", "5,5,5,6,6,6")
-    assert outside.returncode == 1 and "outside the scene box" in outside.stderr
-    inverted = nerftwin("export", "cloud", run, "-o", tmp_path / "c.ply", "--bbox", "1,1,1,0,0,0")
-    assert inverted.returncode == 1 and "below max" in inverted.stderr
-    nothing = nerftwin("export", "cloud", run, "-o", tmp_path / "c.ply", "--bbox", "0.29,0.29,0.29,0.3,0.3,0.3")
-    assert nothing.returncode == 1 and "no point survived" in nothing.stderr
+    """In-process (the console entry point, as `nerftwin` runs it): one error line, exit 1, nothing written."""
+    missing = run_cli("export", "grid", tmp_path, "-o", tmp_path / "d.npz")
+    assert_clean_error(missing, "no checkpoint")
+    outside = run_cli("export", "mesh", run, "-o", tmp_path / "m.glb", "--bbox", "5,5,5,6,6,6")
+    assert_clean_error(outside, "outside the scene box")
+    inverted = run_cli("export", "cloud", run, "-o", tmp_path / "c.ply", "--bbox", "1,1,1,0,0,0")
+    assert_clean_error(inverted, "below max")
+    nothing = run_cli("export", "cloud", run, "-o", tmp_path / "c.ply", "--bbox", "0.29,0.29,0.29,0.3,0.3,0.3")
+    assert_clean_error(nothing, "no point survived")
     assert not list(tmp_path.iterdir())
 
 

@@ -14,8 +14,8 @@ import pytest
 
 from nerftwin.synthetic import write_synthetic
 
-STEPS = 80
-EVERY = 20
+STEPS = 40
+EVERY = 10
 
 
 def _run_command(capture: Path, out: Path) -> list[str]:

@@ -12,6 +12,7 @@ import sys
 
 import numpy as np
 import pytest
+from robust_helpers import assert_clean_error, run_cli
 
 from nerftwin.io.ply import read_ply
 from nerftwin.semantic.scoring import removal_scores
@@ -151,29 +152,27 @@ def test_a_run_without_a_cloud_beside_it_is_exported(room, tmp_path):
     assert summary["input"].startswith("exported from") and summary["n_points"] == len(read_ply(room / "cloud.ply"))
 
 
-def test_remove_errors_say_what_to_do(room, tmp_path):
+def test_remove_errors_say_what_to_do(room, tmp_path, monkeypatch):
+    """In-process (the console entry point, as `nerftwin` runs it): each is one error line and exit 1."""
     out = tmp_path / "c.ply"
-    no_head = nerftwin("remove", room / "plain", "-o", out, "--cloud", room / "cloud.ply", "--encoder", "test")
-    assert (
-        no_head.returncode == 1
-        and "trained without --language" in no_head.stderr
-        and "--mode project" in no_head.stderr
-    )
-    preset = nerftwin("remove", room / "run", "-o", out, "--preset", "museum")
-    assert preset.returncode == 1 and "unknown phrase preset 'museum'" in preset.stderr
-    empty = nerftwin("remove", room / "run", "-o", out, "--keep", " ; ")
-    assert empty.returncode == 1 and "holds no phrase" in empty.stderr
-    weights = nerftwin("remove", room / "run", "-o", out, "--mode", "project", env={"NERFTWIN_CLIP_WEIGHTS": ""})
-    assert weights.returncode == 1 and "--encoder-weights" in weights.stderr and "huggingface" in weights.stderr
-    other = nerftwin(
+    no_head = run_cli("remove", room / "plain", "-o", out, "--cloud", room / "cloud.ply", "--encoder", "test")
+    assert_clean_error(no_head, "trained without --language", "--mode project")
+    preset = run_cli("remove", room / "run", "-o", out, "--preset", "museum")
+    assert_clean_error(preset, "unknown phrase preset 'museum'")
+    empty = run_cli("remove", room / "run", "-o", out, "--keep", " ; ")
+    assert_clean_error(empty, "holds no phrase")
+    monkeypatch.setenv("NERFTWIN_CLIP_WEIGHTS", "")
+    weights = run_cli("remove", room / "run", "-o", out, "--mode", "project")
+    assert_clean_error(weights, "--encoder-weights", "huggingface")
+    other = run_cli(
         "remove", room / "run", "-o", out, "--encoder", "openclip", "--encoder-weights", tmp_path / "none.bin"
     )
-    assert other.returncode == 1 and "does not exist" in other.stderr
-    train = nerftwin(
+    assert_clean_error(other, "does not exist")
+    train = run_cli(
         "train", room / "data", "-o", tmp_path / "r", "--language", "--encoder-weights", tmp_path / "none.bin"
     )
-    assert train.returncode == 1 and "does not exist" in train.stderr and not (tmp_path / "r").exists()
-    assert not out.exists()
+    assert_clean_error(train, "does not exist")
+    assert not (tmp_path / "r").exists() and not out.exists()
 
 
 def test_emd_scores_have_the_oracle_ceiling(room):
@@ -184,6 +183,7 @@ def test_emd_scores_have_the_oracle_ceiling(room):
     _, furniture = truth_labels(cloud.xyz, room / "data")
     exact = removal_scores(cloud.xyz, furniture, room / "data")
     assert exact["precision"] == 1.0 and exact["recall"] == 1.0
+    assert exact["emd_reference"] == "exact surfaces" and exact["emd_oracle"] > 0.0
     assert exact["emd_cleaned"] == pytest.approx(exact["emd_oracle"]) and exact["emd_drop"] == pytest.approx(
         exact["emd_drop_oracle"]
     )
@@ -204,7 +204,6 @@ def test_emd_scores_against_a_given_empty_room(room):
     assert scores["emd_reference"] == "given cloud"
     assert scores["emd_oracle"] == pytest.approx(0.0, abs=1e-9) and scores["emd_drop_oracle"] == pytest.approx(1.0)
     assert scores["emd_filled"] > 0.0 and scores["chamfer_cleaned"] == pytest.approx(0.0, abs=1e-9)
-    surfaces = removal_scores(cloud.xyz, furniture, room / "data")
-    assert surfaces["emd_reference"] == "exact surfaces" and surfaces["emd_oracle"] > 0.0
-    labelled = removal_scores(cloud.xyz, furniture, room / "data", labels=truth_labels(cloud.xyz, room / "data"))
-    assert labelled == surfaces  # labels computed once and passed in give the same scores
+    labels = truth_labels(cloud.xyz, room / "data")
+    labelled = removal_scores(cloud.xyz, furniture, room / "data", labels=labels, emd=False)
+    assert labelled == removal_scores(cloud.xyz, furniture, room / "data", emd=False)  # labels passed in: the same

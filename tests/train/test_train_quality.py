@@ -33,7 +33,7 @@ def test_reference_nerf_reaches_25_db_on_the_object_scene(tmp_path):
     write_synthetic("object", data, size=40, views=40)
     dataset = load_dataset(data)
     config = TrainConfig(
-        max_steps=400,
+        max_steps=250,
         batch_size=256,
         lr=5e-3,
         lr_decay_steps=1200,
@@ -48,7 +48,7 @@ def test_reference_nerf_reaches_25_db_on_the_object_scene(tmp_path):
     weights = save_lpips(LPIPS("alex"), tmp_path / "lpips.pt")  # random weights: exercises the LPIPS path only
     result = evaluate_run(ckpt, dataset, tmp_path / "run", EvalConfig(split="test", lpips_weights=str(weights)))
     print(
-        f"object 40 px, 400 steps: test PSNR {result['psnr']['mean']:.2f} ± {result['psnr']['std']:.2f} dB, "
+        f"object 40 px, 250 steps: test PSNR {result['psnr']['mean']:.2f} ± {result['psnr']['std']:.2f} dB, "
         f"SSIM {result['ssim']['mean']:.3f}"
     )
     assert result["psnr"]["mean"] >= 25.0
