@@ -5,7 +5,8 @@ Synthetic captures (``--synthetic N``, seeds ``--first-seed`` …): each seed dr
 room), a video (an orbit or walk-through in filming order, with ``frames.json``) or a photo set
 (views at random places on the same path's range, shuffled names, no filming order), an image
 size, a number of views, a camera distance and an elevation (pitch) range, low elevations and
-flat backdrops included: the layouts that invite folds. The views are rendered (textured, no
+flat backdrops included: the layouts that invite folds, and a horizontal field of view (40–90°;
+``--path-fov``: the scene path's own, as rows 2 and 3 were measured). The views are rendered (textured, no
 supersampling) with their exact cameras. Real captures (``--real``, from ``--shared-data``) are
 posed from their images and compared with the cameras they ship: fern (LLFF
 ``poses_bounds.npy``), fox (instant-ngp ``transforms.json``), temple (``templeSR_par.txt``, read
@@ -45,6 +46,8 @@ from table import add_record_option, recorded, row_id, span, tick
 
 ROTATION_BAR_DEG = 0.5
 CENTRE_BAR = 0.01
+FOV_RANGE_DEG = (40.0, 90.0)
+"""Horizontal fields of view drawn for the synthetic captures: a short telephoto to a wide phone lens."""
 REAL_BAR_DEG = 1.0
 """The real captures' bar: median rotation error against the cameras they ship."""
 REAL = ("fern", "fox", "sceaux", "temple")
@@ -54,6 +57,7 @@ ROWS = {
     "poses_quality-1": {"captures": "real", "size": None, "views": None, **_SFM},
     "poses_quality-2": {"captures": "synthetic", "size": None, "views": None, **_SFM},
     "poses_quality-3": {"captures": "synthetic", "size": 128, "views": 32, **_SFM},
+    "poses_quality-4": {"captures": "synthetic", "size": None, "views": None, "fov": "drawn", **_SFM},
 }
 """Row id → the configuration it measured (``captures``: real, synthetic or synthetic+real)."""
 
@@ -92,8 +96,11 @@ def _path_poses(
     return np.stack(poses)
 
 
-def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int | None = None) -> Capture:
-    """Draw and render one synthetic capture into ``root`` (see the module docstring)."""
+def synthetic_capture(
+    seed: int, root: Path, size: int | None = None, views: int | None = None, path_fov: bool = False
+) -> Capture:
+    """Draw and render one synthetic capture into ``root`` (see the module docstring); ``path_fov``: the scene
+    path's own field of view instead of one drawn from ``FOV_RANGE_DEG`` (drawn last: the rest is the same)."""
     from nerftwin.cameras import Cameras, focal_from_fov
     from nerftwin.io.images import write_image
     from nerftwin.synthetic import build_scene
@@ -126,10 +133,11 @@ def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int
         azimuth = rng.uniform(0.0, 2.0 * np.pi, n)
         wobble = rng.uniform(-0.35, 0.35, n)
     c2w = _path_poses(path.kind, np.asarray(path.center), radius, elevation, azimuth, wobble)
-    focal = focal_from_fov(np.deg2rad(path.fov_deg), size)
+    order = np.arange(n) if video else rng.permutation(n)  # a photo set's names say nothing of where it was taken
+    fov_deg = path.fov_deg if path_fov else float(rng.uniform(*FOV_RANGE_DEG))
+    focal = focal_from_fov(np.deg2rad(fov_deg), size)
     cameras = Cameras(c2w, focal, focal, size / 2.0, size / 2.0, size, size)
     scene = build_scene(name, texture=True, backdrop=backdrop)
-    order = np.arange(n) if video else rng.permutation(n)  # a photo set's names say nothing of where it was taken
     images = []
     for k in range(n):
         image = root / "images" / f"{'frame' if video else 'photo'}_{order[k]:05d}.png"
@@ -147,6 +155,8 @@ def synthetic_capture(seed: int, root: Path, size: int | None = None, views: int
         "views": n,
         "elevation_deg": [round(v, 1) for v in elevation_deg],
         "radius": round(radius, 3),
+        "fov_deg": round(fov_deg, 1),
+        "focal_px": round(float(focal), 2),
     }
     preset = "room" if name.startswith("room") else ("object" if name == "object" else "tabletop")
     return Capture(f"synthetic_{seed:03d}", images, c2w, video, preset, info=info)
@@ -338,7 +348,8 @@ def configuration(args: argparse.Namespace, real: list[str]) -> dict[str, Any]:
     """The configuration run (``real``: the real captures posed), as ``ROWS`` has them."""
     kinds = [kind for kind, n in (("synthetic", args.synthetic), ("real", len(real))) if n]
     sizes = {"size": args.size, "views": args.views} if args.synthetic else {"size": None, "views": None}
-    return {"captures": "+".join(kinds), **sizes, "mapper": args.mapper, "max_features": args.max_features}
+    fov = {} if not args.synthetic or args.path_fov else {"fov": "drawn"}
+    return {"captures": "+".join(kinds), **sizes, **fov, "mapper": args.mapper, "max_features": args.max_features}
 
 
 def goal_text(args: argparse.Namespace, real: list[str]) -> str:
@@ -367,6 +378,12 @@ def main() -> None:
         "--size", type=int, default=None, help="Image size of every synthetic capture (default: drawn)."
     )
     parser.add_argument("--views", type=int, default=None, help="Views of every synthetic capture (default: drawn).")
+    parser.add_argument(
+        "--path-fov",
+        action="store_true",
+        help="Each scene path's own field of view (tabletop 50°, object 40°, room 75°; the captures of rows 2 and 3) "
+        f"instead of one drawn from {FOV_RANGE_DEG[0]:g}–{FOV_RANGE_DEG[1]:g}°.",
+    )
     parser.add_argument("--mapper", default="auto")
     parser.add_argument("--max-features", type=int, default=4096)
     parser.add_argument("--output", type=Path, default=None, help="Also write every record (and the summary) here.")
@@ -388,7 +405,7 @@ def main() -> None:
             folder = root / f"{kind}_{key}"
             start = time.perf_counter()
             if kind == "synthetic":
-                capture = synthetic_capture(int(key), folder / "capture", args.size, args.views)
+                capture = synthetic_capture(int(key), folder / "capture", args.size, args.views, args.path_fov)
             else:
                 capture = real_capture(str(key), args.shared_data)
                 if capture is None:

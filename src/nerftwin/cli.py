@@ -531,6 +531,8 @@ def poses(
             f"{verification.verdict} ({sum(c.passed for c in ran)} of {len(ran)} checks passed, "
             f"{len(verification.checks) - len(ran)} without data)",
         )
+    if report.sfm is not None and report.sfm.focal_start is not None:
+        table.add_row("focal start", report.sfm.focal_start.phrase())
     if report.repair is not None and len(report.repair.attempts) > 1:
         table.add_row("attempts", "; ".join(a.phrase() for a in report.repair.attempts))
     out.print(table)

@@ -19,6 +19,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from nerftwin.capture.focal import FocalStart, apply_focal_start, estimate_focal_start
 from nerftwin.capture.sfm_progress import counting_rows, sequential_pair_count
 from nerftwin.capture.verify import TwoViewPairs
 from nerftwin.device import colmap_device
@@ -115,6 +116,7 @@ class SfmResult:
         timings: seconds per step ("extract", "match", "map").
         mapper: the mapper used ("incremental" or "global").
         loop_detection: sequential matching also matched frames that look alike.
+        focal_start: the focal length mapping started from, and how it was found (:mod:`nerftwin.capture.focal`).
     """
 
     model_path: Path
@@ -127,6 +129,7 @@ class SfmResult:
     timings: dict[str, float] = field(default_factory=dict)
     mapper: str = "incremental"
     loop_detection: bool = False
+    focal_start: FocalStart | None = None
 
 
 def check_config(config: SfmConfig) -> None:
@@ -278,6 +281,8 @@ def run_sfm(
         if on_step:
             on_step("match")
         loop_detection = match_features(database, len(image_names), work, config, matcher, on_progress)
+        focal_start = estimate_focal_start(database)
+        apply_focal_start(database, focal_start)
         timings["match"] = time.perf_counter() - start
 
     if on_step:
@@ -296,6 +301,7 @@ def run_sfm(
         timings=timings,
         mapper=mapper,
         loop_detection=loop_detection,
+        focal_start=focal_start,
     )
 
 

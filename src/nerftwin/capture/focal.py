@@ -1,0 +1,198 @@
+"""The focal length to start structure from motion with, from the matched image pairs themselves.
+
+Without a focal length in the images' EXIF (a video's frames never carry one), COLMAP starts from 1.2 × the
+longest image side, a 45° field of view. A wide lens is far from that: a 75° view of a room walked through
+(small steps, walls metres away) then settles in a consistent wrong model (the focal length and k1 trade against
+the structure; 16 of 43 frames left out, rotations 20° off) that fits the matches worse than the truth.
+
+The fundamental matrices COLMAP verified fix the focal length where the views allow it (Mendonça and Cipolla:
+``E = Kᵀ F K`` is an essential matrix, two equal singular values, only at the right ``K``). Each pair gives
+the focal length that makes its ``E`` most essential; their agreement is the test. Where the optical axes meet
+(an orbit around an object, a tabletop) or the scene is nearly planar, the problem is degenerate and the pairs
+scatter over the whole range: then COLMAP's own start is kept. Only the start changes: bundle adjustment still
+refines the focal length.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+FOCAL_RANGE = (0.25, 4.0)
+"""The focal lengths searched, as multiples of the image's longest side (a 127° to a 14° field of view)."""
+GRID_SIZE = 400
+"""Focal lengths tried, log-spaced over ``FOCAL_RANGE`` (0.7 % apart)."""
+MIN_PAIRS = 5
+"""Fewer fundamental matrices than this say nothing."""
+MIN_INLIERS = 15
+"""A pair's fundamental matrix counts with at least this many inlier matches."""
+MAX_SPREAD = 0.5
+"""The pairs agree when the interquartile range of their focal lengths is at most this share of the median. Measured:
+0.01–0.27 where the pairs fix it (room walk-throughs and photo rings, fern), 0.9–5.9 where they cannot (orbits
+around a tabletop or an object, temple's ring)."""
+MAX_DISAGREEMENT = 0.1
+"""... and the focal length of the lowest median cost lies within this share of the pairs' median."""
+MIN_SHARPNESS = 3.0
+"""... and the median cost 25 % either side of the best focal length is at least this many times the lowest. Measured:
+6–60 for room walk-throughs and photo rings, 1.2–1.8 for fern, tabletop and object orbits and temple (a shallow
+minimum: noise, not the lens)."""
+FUNDAMENTAL_CONFIGS = ("UNCALIBRATED", "CALIBRATED")
+"""COLMAP's two-view configurations whose stored fundamental matrix is a general (non-planar) one."""
+
+
+@dataclass
+class FocalStart:
+    """The focal length structure from motion starts from, and how it was found.
+
+    Attributes:
+        focal_px: the focal length in pixels of the cameras of ``size`` (None: COLMAP's own start kept).
+        source: "two-view geometry" (found here), "exif" (the images' own), or "colmap default".
+        n_pairs: fundamental matrices used.
+        spread: interquartile range of the pairs' focal lengths over their median (None: too few pairs).
+        size: (width, height) of the cameras it applies to.
+        reason: why COLMAP's start was kept (None when replaced or from EXIF).
+        sharpness: how many times the median cost rises 25 % either side of its minimum (None: too few pairs).
+    """
+
+    focal_px: float | None
+    source: str
+    n_pairs: int
+    spread: float | None
+    size: tuple[int, int] | None = None
+    reason: str | None = None
+    sharpness: float | None = None
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "focal_px": None if self.focal_px is None else round(self.focal_px, 2),
+            "source": self.source,
+            "n_pairs": self.n_pairs,
+            "spread": None if self.spread is None else round(self.spread, 4),
+            "sharpness": None if self.sharpness is None else round(self.sharpness, 2),
+            "reason": self.reason,
+        }
+
+    def phrase(self) -> str:
+        if self.source == "two-view geometry":
+            return f"{self.focal_px:.1f} px, from {self.n_pairs} image pairs (spread {100 * self.spread:.0f} %)"
+        if self.source == "exif":
+            return "the images' EXIF"
+        return f"COLMAP's default (1.2 × the longest side): {self.reason}"
+
+
+def essential_costs(fundamentals: np.ndarray, focal_px: np.ndarray, principal: tuple[float, float]) -> np.ndarray:
+    """How far ``Kᵀ F K`` is from an essential matrix, for each focal length and pair.
+
+    Args:
+        fundamentals: (P, 3, 3) fundamental matrices between pixel coordinates of two views of one camera.
+        focal_px: (G,) focal lengths to try.
+        principal: (cx, cy) principal point in pixels.
+
+    Returns:
+        (G, P) costs ``(σ₁ − σ₂) / (σ₁ + σ₂)`` of the two largest singular values: 0 for an essential matrix.
+    """
+    fundamentals = np.asarray(fundamentals, dtype=np.float64).reshape(-1, 3, 3)
+    focal_px = np.asarray(focal_px, dtype=np.float64).reshape(-1)
+    k = np.zeros((len(focal_px), 3, 3))
+    k[:, 0, 0] = k[:, 1, 1] = focal_px
+    k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = principal[0], principal[1], 1.0
+    essential = np.einsum("gji,pjk,gkl->gpil", k, fundamentals, k)
+    sigma = np.linalg.svd(essential, compute_uv=False)  # (G, P, 3), descending
+    return (sigma[..., 0] - sigma[..., 1]) / np.maximum(sigma[..., 0] + sigma[..., 1], 1e-300)
+
+
+def focal_from_fundamentals(
+    fundamentals: np.ndarray, width: int, height: int, principal: tuple[float, float] | None = None
+) -> FocalStart:
+    """The focal length the pairs agree on, or a ``FocalStart`` without one saying why not.
+
+    Args:
+        fundamentals: (P, 3, 3) fundamental matrices of image pairs of one camera (pixels).
+        width, height: the images' size.
+        principal: principal point (default: the image centre).
+    """
+    n = len(fundamentals)
+    size = (int(width), int(height))
+    if n < MIN_PAIRS:
+        return FocalStart(None, "colmap default", n, None, size, f"{n} general image pair(s), {MIN_PAIRS} needed")
+    longest = float(max(width, height))
+    grid = longest * np.exp(np.linspace(np.log(FOCAL_RANGE[0]), np.log(FOCAL_RANGE[1]), GRID_SIZE))
+    principal = principal or (width / 2.0, height / 2.0)
+    costs = essential_costs(fundamentals, grid, principal)
+    per_pair = grid[np.argmin(costs, axis=0)]
+    q25, median, q75 = np.percentile(per_pair, [25, 50, 75])
+    spread = float((q75 - q25) / median)
+    median_cost = np.median(costs, axis=1)
+    best = float(grid[np.argmin(median_cost)])
+    beside = np.median(essential_costs(fundamentals, np.array([best / 1.25, best * 1.25]), principal), axis=1)
+    sharpness = float(beside.min() / max(float(median_cost.min()), 1e-12))
+    if spread > MAX_SPREAD:
+        reason = f"the image pairs disagree (spread {100 * spread:.0f} % of the median focal length)"
+    elif abs(best - median) > MAX_DISAGREEMENT * median:
+        reason = f"the pairs' median {median:.0f} px and the lowest cost's {best:.0f} px disagree"
+    elif sharpness < MIN_SHARPNESS:
+        reason = f"the pairs' cost is nearly flat about {best:.0f} px (it rises {sharpness:.1f}× 25 % away)"
+    elif not grid[1] < best < grid[-2]:
+        reason = f"the best focal length {best:.0f} px lies at the end of the range searched"
+    else:
+        return FocalStart(best, "two-view geometry", n, spread, size, sharpness=sharpness)
+    return FocalStart(None, "colmap default", n, spread, size, reason, sharpness)
+
+
+def estimate_focal_start(database_path: str | os.PathLike[str]) -> FocalStart:
+    """The focal length to start mapping from, for the database's cameras without a prior focal length.
+
+    Uses the verified pairs between images of cameras of one size (the largest such group) with a general
+    fundamental matrix of at least ``MIN_INLIERS`` inliers.
+    """
+    import pycolmap
+
+    general = {int(getattr(pycolmap.TwoViewGeometryConfiguration, c)) for c in FUNDAMENTAL_CONFIGS}
+    with pycolmap.Database.open(str(database_path)) as db:
+        cameras = {camera.camera_id: camera for camera in db.read_all_cameras()}
+        camera_of = {image.image_id: image.camera_id for image in db.read_all_images()}
+        pair_ids, geometries = db.read_two_view_geometries()
+    if cameras and all(c.has_prior_focal_length for c in cameras.values()):
+        return FocalStart(None, "exif", 0, None)
+    groups: dict[tuple[int, int], list[np.ndarray]] = {}
+    for pair_id, geometry in zip(pair_ids, geometries):
+        if int(geometry.config) not in general or geometry.F is None or len(geometry.inlier_matches) < MIN_INLIERS:
+            continue
+        id1, id2 = pycolmap.pair_id_to_image_pair(pair_id)
+        first, second = cameras[camera_of[id1]], cameras[camera_of[id2]]
+        if first.has_prior_focal_length or second.has_prior_focal_length:
+            continue
+        if (first.width, first.height) != (second.width, second.height):
+            continue
+        groups.setdefault((first.width, first.height), []).append(np.asarray(geometry.F, dtype=np.float64))
+    if not groups:
+        size = next(((c.width, c.height) for c in cameras.values() if not c.has_prior_focal_length), None)
+        return FocalStart(None, "colmap default", 0, None, size, "no general image pair")
+    size, fundamentals = max(groups.items(), key=lambda item: len(item[1]))
+    return focal_from_fundamentals(np.stack(fundamentals), *size)
+
+
+def apply_focal_start(database_path: str | os.PathLike[str], start: FocalStart) -> int:
+    """Write ``start``'s focal length into the database's cameras of its size without a prior focal length.
+
+    Returns the number of cameras changed (0 when ``start`` has no focal length). The cameras keep
+    ``has_prior_focal_length`` off: the mapper still refines it.
+    """
+    import pycolmap
+
+    if start.focal_px is None or start.size is None:
+        return 0
+    changed = 0
+    with pycolmap.Database.open(str(database_path)) as db:
+        for camera in db.read_all_cameras():
+            if camera.has_prior_focal_length or (camera.width, camera.height) != start.size:
+                continue
+            params = np.array(camera.params, dtype=np.float64)
+            for index in camera.focal_length_idxs():
+                params[index] = start.focal_px
+            camera.params = params
+            db.update_camera(camera)
+            changed += 1
+    return changed

@@ -1,0 +1,186 @@
+"""The focal length SfM starts from (``capture.focal``): found from fundamental matrices built by hand from known
+cameras where the views fix it, refused where they cannot (axes meeting in one point), written into a database."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nerftwin.capture.focal import (
+    MIN_PAIRS,
+    apply_focal_start,
+    essential_costs,
+    estimate_focal_start,
+    focal_from_fundamentals,
+)
+
+WIDTH, HEIGHT = 320, 240
+
+
+def intrinsics(focal: float) -> np.ndarray:
+    return np.array([[focal, 0.0, WIDTH / 2.0], [0.0, focal, HEIGHT / 2.0], [0.0, 0.0, 1.0]])
+
+
+def look_at(centre: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """World-to-camera rotation of a camera at ``centre`` looking at ``target`` (OpenCV axes, z up in the world)."""
+    forward = (target - centre) / np.linalg.norm(target - centre)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    return np.stack([right, np.cross(forward, right), forward])
+
+
+def fundamental(k: np.ndarray, first: tuple, second: tuple) -> np.ndarray:
+    """F with x₂ᵀ F x₁ = 0 for pixels of one camera ``k`` at (rotation, centre) ``first`` and ``second``."""
+    (r1, c1), (r2, c2) = first, second
+    rotation, t = r2 @ r1.T, r2 @ (c1 - c2)
+    cross = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    inverse = np.linalg.inv(k)
+    return inverse.T @ cross @ rotation @ inverse
+
+
+def estimated_fundamental(k: np.ndarray, first: tuple, second: tuple, rng, noise_px: float = 0.5) -> np.ndarray | None:
+    """F as a matcher finds it: OpenCV's 8-point fit to ≤ 300 points both views see, with ``noise_px`` pixel noise
+    (None when they share fewer than 50: a pair no matcher would verify)."""
+    import cv2
+
+    r1, c1 = first
+    rays = np.linalg.inv(k) @ np.stack([rng.uniform(0, WIDTH, 20000), rng.uniform(0, HEIGHT, 20000), np.ones(20000)])
+    points = c1 + (rays * rng.uniform(1.2, 2.8, 20000)).T @ r1  # in the first view's frustum, 1.2–2.8 m deep
+    pixels = []
+    for rotation, centre in (first, second):
+        camera = (points - centre) @ rotation.T
+        projected = camera @ k.T
+        pixels.append(projected[:, :2] / projected[:, 2:])
+        in_front = camera[:, 2] > 0.1
+        pixels[-1][~in_front] = np.nan
+    seen = np.all(np.isfinite(pixels[0]) & np.isfinite(pixels[1]), axis=1)
+    seen &= np.all((pixels[0] >= 0) & (pixels[0] < [WIDTH, HEIGHT]) & (pixels[1] >= 0) & (pixels[1] < [WIDTH, HEIGHT]), 1)
+    one, two = (p[seen][:300] + rng.normal(0.0, noise_px, p[seen][:300].shape) for p in pixels)
+    if len(one) < 50:
+        return None
+    f, _ = cv2.findFundamentalMat(one, two, cv2.FM_8POINT)
+    return f
+
+
+def neighbour_pairs(views: list[tuple], k: np.ndarray, reach: int, rng) -> np.ndarray:
+    """(P, 3, 3) fundamental matrices of each view with its next ``reach`` views (those that share points)."""
+    found = (
+        estimated_fundamental(k, views[i], views[j], rng)
+        for i in range(len(views))
+        for j in range(i + 1, min(i + 1 + reach, len(views)))
+    )
+    return np.array([f for f in found if f is not None])
+
+
+def test_an_essential_matrix_costs_nothing_at_the_true_focal_length_only():
+    k = intrinsics(250.0)
+    first = (np.eye(3), np.zeros(3))
+    second = (look_at(np.array([0.3, 0.1, 0.05]), np.array([0.0, 0.0, 3.0]) + [0.1, 0, 0]), np.array([0.3, 0.1, 0.05]))
+    f = fundamental(k, first, second)
+    costs = essential_costs(f[None], np.array([150.0, 250.0, 400.0]), (WIDTH / 2.0, HEIGHT / 2.0))[:, 0]
+    assert costs[1] < 1e-9 and costs[0] > 1e-3 and costs[2] > 1e-3
+
+
+@pytest.mark.parametrize("focal", [0.4 * WIDTH, 0.8 * WIDTH, 1.4 * WIDTH])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_views_at_general_places_give_the_focal_length(focal, seed):
+    rng = np.random.default_rng(seed)
+    views = []
+    for a in np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False):
+        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), rng.uniform(0.0, 1.5)])
+        views.append((look_at(centre, rng.normal(0.0, 0.5, 3)), centre))  # the axes miss each other
+    start = focal_from_fundamentals(neighbour_pairs(views, intrinsics(focal), 2, rng), WIDTH, HEIGHT)
+    assert start.source == "two-view geometry" and start.reason is None
+    assert start.focal_px == pytest.approx(focal, rel=0.01) and start.size == (WIDTH, HEIGHT)
+
+
+def test_a_walk_through_looking_out_with_changing_pitch_gives_the_focal_length():
+    """The room walk-through of the pose benchmark: a 0.5 m circle, looking out, the pitch going up and down."""
+    rng = np.random.default_rng(5)
+    views = []
+    for k, a in enumerate(np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)):
+        centre = np.array([0.5 * np.cos(a), 0.5 * np.sin(a), 1.45])
+        pitch = np.deg2rad(-18.0 + 10.0 * np.cos(4.0 * np.pi * k / 40))
+        ahead = centre + np.array([np.cos(a) * np.cos(pitch), np.sin(a) * np.cos(pitch), np.sin(pitch)])
+        views.append((look_at(centre, ahead), centre))
+    start = focal_from_fundamentals(neighbour_pairs(views, intrinsics(208.5), 2, rng), WIDTH, HEIGHT)
+    assert start.focal_px == pytest.approx(208.5, rel=0.01)
+
+
+def test_an_orbit_whose_axes_meet_keeps_colmaps_start():
+    """Every camera looks at one point: the focal length is not fixed by F (Bougnoux's degeneracy)."""
+    rng = np.random.default_rng(3)
+    views = []
+    for a in np.linspace(0.0, 2.0 * np.pi, 12, endpoint=False):
+        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), 0.8])
+        views.append((look_at(centre, np.zeros(3)), centre))
+    start = focal_from_fundamentals(neighbour_pairs(views, intrinsics(250.0), 3, rng), WIDTH, HEIGHT)
+    assert start.focal_px is None and start.source == "colmap default" and start.reason
+
+
+def test_a_flat_ring_looking_out_keeps_colmaps_start():
+    """Axes in one plane through one point (a level ring looking out): degenerate too, however well the pairs agree."""
+    rng = np.random.default_rng(4)
+    views = []
+    for a in np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False):
+        centre = np.array([0.5 * np.cos(a), 0.5 * np.sin(a), 0.0])
+        views.append((look_at(centre, 10.0 * centre), centre))
+    start = focal_from_fundamentals(neighbour_pairs(views, intrinsics(250.0), 2, rng), WIDTH, HEIGHT)
+    assert start.focal_px is None and "flat" in start.reason
+
+
+def test_too_few_pairs_say_so():
+    start = focal_from_fundamentals(np.tile(np.eye(3), (MIN_PAIRS - 1, 1, 1)), WIDTH, HEIGHT)
+    assert start.focal_px is None and start.n_pairs == MIN_PAIRS - 1 and f"{MIN_PAIRS} needed" in start.reason
+
+
+def _database(path, fundamentals: np.ndarray, prior: bool = False):
+    import pycolmap
+
+    with pycolmap.Database.open(str(path)) as db:
+        camera = pycolmap.Camera.create_from_model_id(0, pycolmap.CameraModelId.SIMPLE_RADIAL, 384.0, WIDTH, HEIGHT)
+        camera.has_prior_focal_length = prior
+        camera_id = db.write_camera(camera)
+        ids = [db.write_image(pycolmap.Image(name=f"{k:03d}.png", camera_id=camera_id)) for k in range(40)]
+        for k, f in enumerate(fundamentals):
+            geometry = pycolmap.TwoViewGeometry()
+            geometry.config = pycolmap.TwoViewGeometryConfiguration.UNCALIBRATED
+            geometry.F = f
+            geometry.inlier_matches = np.zeros((20, 2), dtype=np.uint32)
+            db.write_two_view_geometry(ids[k], ids[k + 1], geometry)
+        planar = pycolmap.TwoViewGeometry()  # a planar pair carries no general F: left out
+        planar.config = pycolmap.TwoViewGeometryConfiguration.PLANAR_OR_PANORAMIC
+        planar.H = np.eye(3)
+        planar.inlier_matches = np.zeros((50, 2), dtype=np.uint32)
+        db.write_two_view_geometry(ids[0], ids[30], planar)
+
+
+def test_the_database_camera_starts_from_the_focal_length_found(tmp_path):
+    import pycolmap
+
+    rng = np.random.default_rng(7)
+    views = []
+    for a in np.linspace(0.0, 2.0 * np.pi, 13, endpoint=False):
+        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), rng.uniform(0.0, 1.5)])
+        views.append((look_at(centre, rng.normal(0.0, 0.7, 3)), centre))
+    fundamentals = np.array([fundamental(intrinsics(200.0), views[k], views[k + 1]) for k in range(12)])
+    _database(tmp_path / "db.db", fundamentals)
+    start = estimate_focal_start(tmp_path / "db.db")
+    assert start.n_pairs == 12 and start.focal_px == pytest.approx(200.0, rel=0.01)
+    assert apply_focal_start(tmp_path / "db.db", start) == 1
+    with pycolmap.Database.open(str(tmp_path / "db.db")) as db:
+        (camera,) = db.read_all_cameras()
+    assert camera.params[0] == pytest.approx(start.focal_px) and list(camera.params[1:]) == [WIDTH / 2, HEIGHT / 2, 0]
+    assert not camera.has_prior_focal_length  # still refined by the mapper
+    assert start.to_json()["source"] == "two-view geometry" and "from 12 image pairs" in start.phrase()
+
+
+def test_a_camera_with_a_focal_length_of_its_own_is_left_alone(tmp_path):
+    import pycolmap
+
+    _database(tmp_path / "db.db", np.tile(np.eye(3), (12, 1, 1)), prior=True)
+    start = estimate_focal_start(tmp_path / "db.db")
+    assert start.source == "exif" and start.focal_px is None
+    assert apply_focal_start(tmp_path / "db.db", start) == 0
+    with pycolmap.Database.open(str(tmp_path / "db.db")) as db:
+        assert db.read_all_cameras()[0].params[0] == 384.0
