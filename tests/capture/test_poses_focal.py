@@ -54,7 +54,8 @@ def estimated_fundamental(k: np.ndarray, first: tuple, second: tuple, rng, noise
         in_front = camera[:, 2] > 0.1
         pixels[-1][~in_front] = np.nan
     seen = np.all(np.isfinite(pixels[0]) & np.isfinite(pixels[1]), axis=1)
-    seen &= np.all((pixels[0] >= 0) & (pixels[0] < [WIDTH, HEIGHT]) & (pixels[1] >= 0) & (pixels[1] < [WIDTH, HEIGHT]), 1)
+    for view in pixels:
+        seen &= np.all((view >= 0) & (view < [WIDTH, HEIGHT]), axis=1)
     one, two = (p[seen][:300] + rng.normal(0.0, noise_px, p[seen][:300].shape) for p in pixels)
     if len(one) < 50:
         return None

@@ -30,6 +30,7 @@ def page_csp(scripts: Sequence[str]) -> str:
         return CSP
     return f"{CSP}; script-src {' '.join(dict.fromkeys(script_hash(s) for s in scripts))}"
 
+
 CSS = """
 :root { --ink: #1d2330; --muted: #5f6b7a; --line: #dde2ea; --panel: #f6f8fb; --accent: #2f6fdf; \
 --bad: #b23b3b; --good: #2d7d46; }

@@ -284,4 +284,3 @@ def scene3d_section(run: RunFolder) -> Section:
         "</script>"
     )
     return Section("scene3d", "3D view", body, scripts=(three_script(), view_script()))
-
