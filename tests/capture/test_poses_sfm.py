@@ -118,6 +118,8 @@ def test_dataset_layout_and_sparse_points_on_the_surfaces(capture):
     meta = json.loads((data / "transforms.json").read_text())
     assert meta["metric"] is False and meta["ply_file_path"] == "sparse_pc.ply" and len(meta["applied_transform"]) == 3
     assert meta["camera_model"] == "OPENCV" and meta["nerftwin_poses"]["matcher"] == "sequential"
+    focal = meta["nerftwin_poses"]["focal_start"]  # an orbit's optical axes meet: F cannot fix the focal length
+    assert focal["source"] == "colmap default" and focal["focal_px"] is None and focal["reason"]
     dataset = load_dataset(data)
     assert len(dataset) == report.n_registered and dataset.metric is False
     assert len(read_colmap_model(data / "sparse" / "0")) == report.n_registered

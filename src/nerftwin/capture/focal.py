@@ -40,6 +40,10 @@ MIN_SHARPNESS = 3.0
 minimum: noise, not the lens)."""
 FUNDAMENTAL_CONFIGS = ("UNCALIBRATED", "CALIBRATED")
 """COLMAP's two-view configurations whose stored fundamental matrix is a general (non-planar) one."""
+HOMOGRAPHY_CONFIGS = ("PLANAR_OR_PANORAMIC", "PANORAMIC", "PLANAR")
+"""COLMAP's two-view configurations of pairs a homography explains (a plane, or a camera turning in place)."""
+COLMAP_FOCAL_RATIO = 1.2
+"""COLMAP's start without EXIF: this many times the longest image side."""
 
 
 @dataclass
@@ -48,7 +52,8 @@ class FocalStart:
 
     Attributes:
         focal_px: the focal length in pixels of the cameras of ``size`` (None: COLMAP's own start kept).
-        source: "two-view geometry" (found here), "exif" (the images' own), or "colmap default".
+        source: "two-view geometry" (the fundamental matrices), "homographies" (a repair's start only), "exif"
+            (the images' own), or "colmap default".
         n_pairs: fundamental matrices used.
         spread: interquartile range of the pairs' focal lengths over their median (None: too few pairs).
         size: (width, height) of the cameras it applies to.
@@ -77,9 +82,16 @@ class FocalStart:
     def phrase(self) -> str:
         if self.source == "two-view geometry":
             return f"{self.focal_px:.1f} px, from {self.n_pairs} image pairs (spread {100 * self.spread:.0f} %)"
+        if self.source == "homographies":
+            return f"{self.focal_px:.1f} px, from {self.n_pairs} homographies"
         if self.source == "exif":
             return "the images' EXIF"
         return f"COLMAP's default (1.2 × the longest side): {self.reason}"
+
+
+def focal_grid(width: int, height: int) -> np.ndarray:
+    """(GRID_SIZE,) focal lengths in pixels, log-spaced over ``FOCAL_RANGE`` times the longest side."""
+    return float(max(width, height)) * np.exp(np.linspace(np.log(FOCAL_RANGE[0]), np.log(FOCAL_RANGE[1]), GRID_SIZE))
 
 
 def essential_costs(fundamentals: np.ndarray, focal_px: np.ndarray, principal: tuple[float, float]) -> np.ndarray:
@@ -117,8 +129,7 @@ def focal_from_fundamentals(
     size = (int(width), int(height))
     if n < MIN_PAIRS:
         return FocalStart(None, "colmap default", n, None, size, f"{n} general image pair(s), {MIN_PAIRS} needed")
-    longest = float(max(width, height))
-    grid = longest * np.exp(np.linspace(np.log(FOCAL_RANGE[0]), np.log(FOCAL_RANGE[1]), GRID_SIZE))
+    grid = focal_grid(width, height)
     principal = principal or (width / 2.0, height / 2.0)
     costs = essential_costs(fundamentals, grid, principal)
     per_pair = grid[np.argmin(costs, axis=0)]
@@ -141,37 +152,126 @@ def focal_from_fundamentals(
     return FocalStart(None, "colmap default", n, spread, size, reason, sharpness)
 
 
-def estimate_focal_start(database_path: str | os.PathLike[str]) -> FocalStart:
-    """The focal length to start mapping from, for the database's cameras without a prior focal length.
+@dataclass
+class PairMatrices:
+    """The verified pairs' matrices between images of cameras of one size without a prior focal length.
 
-    Uses the verified pairs between images of cameras of one size (the largest such group) with a general
-    fundamental matrix of at least ``MIN_INLIERS`` inliers.
+    Attributes:
+        size: (width, height) of those cameras.
+        fundamentals: (P, 3, 3) general fundamental matrices (pixels).
+        homographies: (Q, 3, 3) homographies of the pairs COLMAP found planar or panoramic (pixels).
     """
+
+    size: tuple[int, int]
+    fundamentals: np.ndarray
+    homographies: np.ndarray
+
+
+def read_pair_matrices(database_path: str | os.PathLike[str]) -> PairMatrices | None:
+    """The pairs of the largest group of cameras of one size without a prior focal length (None: every camera has
+    one); pairs with fewer than ``MIN_INLIERS`` inlier matches are left out."""
     import pycolmap
 
     general = {int(getattr(pycolmap.TwoViewGeometryConfiguration, c)) for c in FUNDAMENTAL_CONFIGS}
+    planar = {int(getattr(pycolmap.TwoViewGeometryConfiguration, c)) for c in HOMOGRAPHY_CONFIGS}
     with pycolmap.Database.open(str(database_path)) as db:
         cameras = {camera.camera_id: camera for camera in db.read_all_cameras()}
         camera_of = {image.image_id: image.camera_id for image in db.read_all_images()}
         pair_ids, geometries = db.read_two_view_geometries()
-    if cameras and all(c.has_prior_focal_length for c in cameras.values()):
-        return FocalStart(None, "exif", 0, None)
-    groups: dict[tuple[int, int], list[np.ndarray]] = {}
+    free = [c for c in cameras.values() if not c.has_prior_focal_length]
+    if not free:
+        return None
+    groups: dict[tuple[int, int], tuple[list[np.ndarray], list[np.ndarray]]] = {
+        (c.width, c.height): ([], []) for c in free
+    }
     for pair_id, geometry in zip(pair_ids, geometries):
-        if int(geometry.config) not in general or geometry.F is None or len(geometry.inlier_matches) < MIN_INLIERS:
+        if len(geometry.inlier_matches) < MIN_INLIERS:
             continue
         id1, id2 = pycolmap.pair_id_to_image_pair(pair_id)
         first, second = cameras[camera_of[id1]], cameras[camera_of[id2]]
-        if first.has_prior_focal_length or second.has_prior_focal_length:
+        size = (first.width, first.height)
+        if first.has_prior_focal_length or second.has_prior_focal_length or size != (second.width, second.height):
             continue
-        if (first.width, first.height) != (second.width, second.height):
-            continue
-        groups.setdefault((first.width, first.height), []).append(np.asarray(geometry.F, dtype=np.float64))
-    if not groups:
-        size = next(((c.width, c.height) for c in cameras.values() if not c.has_prior_focal_length), None)
-        return FocalStart(None, "colmap default", 0, None, size, "no general image pair")
-    size, fundamentals = max(groups.items(), key=lambda item: len(item[1]))
-    return focal_from_fundamentals(np.stack(fundamentals), *size)
+        if int(geometry.config) in general and geometry.F is not None:
+            groups[size][0].append(np.asarray(geometry.F, dtype=np.float64))
+        elif int(geometry.config) in planar and geometry.H is not None:
+            groups[size][1].append(np.asarray(geometry.H, dtype=np.float64))
+    size, (fundamentals, homographies) = max(groups.items(), key=lambda item: sum(map(len, item[1])))
+    return PairMatrices(size, np.array(fundamentals).reshape(-1, 3, 3), np.array(homographies).reshape(-1, 3, 3))
+
+
+def estimate_focal_start(database_path: str | os.PathLike[str]) -> FocalStart:
+    """The focal length to start mapping from, for the database's cameras without a prior focal length: the one
+    the general pairs' fundamental matrices agree on (``focal_from_fundamentals``), else COLMAP's."""
+    pairs = read_pair_matrices(database_path)
+    if pairs is None:
+        return FocalStart(None, "exif", 0, None)
+    if not len(pairs.fundamentals):
+        return FocalStart(None, "colmap default", 0, None, pairs.size, "no general image pair")
+    return focal_from_fundamentals(pairs.fundamentals, *pairs.size)
+
+
+def rotation_costs(homographies: np.ndarray, focal_px: np.ndarray, principal: tuple[float, float]) -> np.ndarray:
+    """How far ``K⁻¹ H K`` is from a rotation (up to scale), for each focal length and pair.
+
+    Args:
+        homographies: (Q, 3, 3) homographies between pixel coordinates of two views of one camera.
+        focal_px: (G,) focal lengths to try.
+        principal: (cx, cy) principal point in pixels.
+
+    Returns:
+        (G, Q) costs ``(σ₁ − σ₃) / (σ₁ + σ₃)`` of the extreme singular values: 0 for a camera turning in place.
+    """
+    homographies = np.asarray(homographies, dtype=np.float64).reshape(-1, 3, 3)
+    focal_px = np.asarray(focal_px, dtype=np.float64).reshape(-1)
+    k = np.zeros((len(focal_px), 3, 3))
+    k[:, 0, 0] = k[:, 1, 1] = focal_px
+    k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = principal[0], principal[1], 1.0
+    rotations = np.einsum("gij,qjk,gkl->gqil", np.linalg.inv(k), homographies, k)
+    sigma = np.linalg.svd(rotations, compute_uv=False)
+    return (sigma[..., 0] - sigma[..., 2]) / np.maximum(sigma[..., 0] + sigma[..., 2], 1e-300)
+
+
+def focal_from_homographies(homographies: np.ndarray, width: int, height: int) -> float | None:
+    """The focal length that makes the pairs' homographies most nearly rotations (their median cost), or None with
+    fewer than ``MIN_PAIRS`` of them or a minimum at the end of the range.
+
+    Exact for a camera turning in place; a camera that also moves (a walk-through) biases it, by about 10–20 %
+    on the pose benchmark's rooms. Not a start of its own: the ``focal`` repair attempt tries it, and its model
+    must verify."""
+    if len(homographies) < MIN_PAIRS:
+        return None
+    grid = focal_grid(width, height)
+    cost = np.median(rotation_costs(homographies, grid, (width / 2.0, height / 2.0)), axis=1)
+    best = int(np.argmin(cost))
+    return float(grid[best]) if 0 < best < len(grid) - 1 else None
+
+
+def alternative_focal_start(database_path: str | os.PathLike[str], used: FocalStart | None) -> FocalStart | None:
+    """Another focal length to map from when the model from ``used`` did not verify, or None.
+
+    After a start from the pairs (``two-view geometry``): COLMAP's own (1.2 × the longest side). After COLMAP's:
+    the homographies' (``focal_from_homographies``), else the fundamental matrices' lowest median cost even
+    though the pairs did not agree; either only when it lies more than 15 % from COLMAP's start.
+    """
+    pairs = read_pair_matrices(database_path)
+    if pairs is None:
+        return None
+    width, height = pairs.size
+    colmap = COLMAP_FOCAL_RATIO * max(width, height)
+    if used is not None and used.source == "two-view geometry":
+        return FocalStart(colmap, "colmap default", 0, None, pairs.size)
+    candidates = [("homographies", len(pairs.homographies), focal_from_homographies(pairs.homographies, width, height))]
+    if len(pairs.fundamentals) >= MIN_PAIRS:
+        grid = focal_grid(width, height)
+        cost = np.median(essential_costs(pairs.fundamentals, grid, (width / 2.0, height / 2.0)), axis=1)
+        best = int(np.argmin(cost))
+        found = float(grid[best]) if 0 < best < len(grid) - 1 else None
+        candidates.append(("two-view geometry", len(pairs.fundamentals), found))
+    for source, n, found in candidates:
+        if found is not None and abs(found - colmap) > 0.15 * colmap:
+            return FocalStart(found, source, n, None, pairs.size)
+    return None
 
 
 def apply_focal_start(database_path: str | os.PathLike[str], start: FocalStart) -> int:

@@ -11,10 +11,13 @@ mapping is retried, in ``REPAIR_ORDER``:
    2^k frames apart, loop detection adds near ones) and those beyond it whose two-view geometry
    agrees with the ``sequential`` model (the ``loop_closure`` check against it); the others, and
    those it cannot check, are left out;
-3. ``initial_pair``: the incremental mapper from another initial pair (the sequential pair with the
+3. ``focal``: the cleanest matches so far, mapped from another focal length
+   (:func:`nerftwin.capture.focal.alternative_focal_start`: COLMAP's own start after one the image pairs
+   gave, else the one the pairs' homographies or fundamental matrices point to, when it is 15 % away);
+4. ``initial_pair``: the incremental mapper from another initial pair (the sequential pair with the
    most inlier matches, neither frame flagged by an earlier attempt) on the cleanest matches so far;
-4. ``global``: pycolmap's global mapper (GLOMAP) on the same matches;
-5. ``exhaustive``: every image pair matched (the pairs not matched yet), then mapped again.
+5. ``global``: pycolmap's global mapper (GLOMAP) on the same matches;
+6. ``exhaustive``: every image pair matched (the pairs not matched yet), then mapped again.
 
 An attempt that would repeat an earlier one (no non-sequential pair to leave out, the mapper or
 the matcher already the one it tries) is skipped and the reason recorded. The first attempt
@@ -31,11 +34,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 from nerftwin.capture import sfm
+from nerftwin.capture.focal import alternative_focal_start, apply_focal_start
 from nerftwin.capture.sfm import SfmConfig, SfmResult
 from nerftwin.capture.verify import Verification
 from nerftwin.errors import PoseError
 
-REPAIR_ORDER = ("sequential", "verified_loops", "initial_pair", "global", "exhaustive")
+REPAIR_ORDER = ("sequential", "verified_loops", "focal", "initial_pair", "global", "exhaustive")
 """The repair attempts, in the order they are tried (after the first, ``first``)."""
 _RANK = {"ok": 0, "repaired": 0, "suspect": 1, "failed": 2}
 
@@ -347,6 +351,15 @@ def repair_reconstruction(
             }
             attempt(name, "sequential+verified loops", database, mapper, details=details)
             base = database
+        elif name == "focal":
+            other = alternative_focal_start(base, result.focal_start)
+            if other is None or other.focal_px is None:
+                skip(name, "no other focal length to start from (none the image pairs give lies 15 % away)")
+                continue
+            database = sfm.copy_without_pairs(base, work / name / "database.db", set())
+            apply_focal_start(database, other)
+            matcher = next(a.matcher for a in reversed(attempts) if a.database_path == base)
+            attempt(name, matcher, database, mapper, details={"focal_start": other.to_json()})
         elif name == "initial_pair":
             flagged = {Path(f).name for a in attempts if a.verification is not None for f in a.verification.flagged}
             chosen = choose_initial_pair(base, flagged, window)
