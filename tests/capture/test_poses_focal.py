@@ -8,10 +8,13 @@ import pytest
 
 from nerftwin.capture.focal import (
     MIN_PAIRS,
+    alternative_focal_start,
     apply_focal_start,
     essential_costs,
     estimate_focal_start,
     focal_from_fundamentals,
+    focal_from_homographies,
+    rotation_costs,
 )
 
 WIDTH, HEIGHT = 320, 240
@@ -135,7 +138,9 @@ def test_too_few_pairs_say_so():
     assert start.focal_px is None and start.n_pairs == MIN_PAIRS - 1 and f"{MIN_PAIRS} needed" in start.reason
 
 
-def _database(path, fundamentals: np.ndarray, prior: bool = False):
+def _database(path, fundamentals, prior: bool = False, homographies=()):
+    """A COLMAP database of one 320×240 camera (focal 384 px), 40 images, a general pair (k, k + 1) per F, a
+    planar-or-panoramic pair (k, k + 20) per homography and one more planar pair of the identity."""
     import pycolmap
 
     with pycolmap.Database.open(str(path)) as db:
@@ -149,6 +154,12 @@ def _database(path, fundamentals: np.ndarray, prior: bool = False):
             geometry.F = f
             geometry.inlier_matches = np.zeros((20, 2), dtype=np.uint32)
             db.write_two_view_geometry(ids[k], ids[k + 1], geometry)
+        for k, h in enumerate(homographies):
+            geometry = pycolmap.TwoViewGeometry()
+            geometry.config = pycolmap.TwoViewGeometryConfiguration.PLANAR_OR_PANORAMIC
+            geometry.H = h
+            geometry.inlier_matches = np.zeros((20, 2), dtype=np.uint32)
+            db.write_two_view_geometry(ids[k], ids[k + 20], geometry)
         planar = pycolmap.TwoViewGeometry()  # a planar pair carries no general F: left out
         planar.config = pycolmap.TwoViewGeometryConfiguration.PLANAR_OR_PANORAMIC
         planar.H = np.eye(3)
@@ -185,3 +196,46 @@ def test_a_camera_with_a_focal_length_of_its_own_is_left_alone(tmp_path):
     assert apply_focal_start(tmp_path / "db.db", start) == 0
     with pycolmap.Database.open(str(tmp_path / "db.db")) as db:
         assert db.read_all_cameras()[0].params[0] == 384.0
+
+
+def rotation_homography(k: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """H = K R K⁻¹: the pixel map between two views of a camera turning in place."""
+    return k @ rotation @ np.linalg.inv(k)
+
+
+def test_homographies_of_a_camera_turning_in_place_give_its_focal_length():
+    from scipy.spatial.transform import Rotation
+
+    k = intrinsics(150.0)
+    turns = Rotation.from_rotvec(np.random.default_rng(2).normal(0.0, 0.15, (12, 3))).as_matrix()
+    homographies = np.array([rotation_homography(k, r) for r in turns])
+    costs = rotation_costs(homographies, np.array([100.0, 150.0, 220.0]), (WIDTH / 2.0, HEIGHT / 2.0))
+    assert np.all(costs[1] < 1e-9) and np.all(costs[[0, 2]] > 1e-4)
+    assert focal_from_homographies(homographies, WIDTH, HEIGHT) == pytest.approx(150.0, rel=0.01)
+    assert focal_from_homographies(homographies[: MIN_PAIRS - 1], WIDTH, HEIGHT) is None
+
+
+def test_the_focal_attempt_starts_from_the_other_source(tmp_path):
+    """After a start from the pairs: COLMAP's 1.2 × the longest side; after COLMAP's: the homographies' focal length."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    views = []
+    for a in np.linspace(0.0, 2.0 * np.pi, 13, endpoint=False):
+        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), rng.uniform(0.0, 1.5)])
+        views.append((look_at(centre, rng.normal(0.0, 0.7, 3)), centre))
+    fundamentals = np.array([fundamental(intrinsics(200.0), views[k], views[k + 1]) for k in range(12)])
+    _database(tmp_path / "general.db", fundamentals)
+    used = estimate_focal_start(tmp_path / "general.db")
+    other = alternative_focal_start(tmp_path / "general.db", used)
+    assert used.source == "two-view geometry" and other.source == "colmap default"
+    assert other.focal_px == pytest.approx(1.2 * WIDTH)
+
+    turns = Rotation.from_rotvec(rng.normal(0.0, 0.15, (12, 3))).as_matrix()
+    _database(tmp_path / "turning.db", [], homographies=[rotation_homography(intrinsics(150.0), r) for r in turns])
+    used = estimate_focal_start(tmp_path / "turning.db")
+    assert used.focal_px is None and used.reason == "no general image pair"
+    other = alternative_focal_start(tmp_path / "turning.db", used)  # 12 turns and the identity pair
+    assert other.source == "homographies" and other.n_pairs == 13 and other.focal_px == pytest.approx(150.0, rel=0.01)
+    _database(tmp_path / "near.db", [], homographies=[rotation_homography(intrinsics(1.25 * WIDTH), r) for r in turns])
+    assert alternative_focal_start(tmp_path / "near.db", estimate_focal_start(tmp_path / "near.db")) is None  # < 15 %
