@@ -192,6 +192,9 @@ def _poses(ctx: RunContext) -> StageResult:
         "failed_checks": [check.name for check in verification.failed_checks] if verification else [],
         "flagged": verification.flagged if verification else [],
     }
+    start = report.sfm.focal_start if report.sfm is not None else None
+    if start is not None:
+        summary["focal_start"] = f"{start.focal_px:.1f} px ({start.source})" if start.focal_px else start.source
     if report.repair is not None and report.repair.repaired:
         summary["repaired_by"] = report.repair.kept.name
     if settings["sparse_scene_box"] and (ctx.out / "sparse_pc.ply").is_file():
