@@ -384,10 +384,14 @@ def poses(
         "(x forward, y left, z up).",
     ),
     focal_px: Optional[float] = typer.Option(
-        None, "--focal-px", help="Known poses: focal length in pixels (when the CSV has no fl_x, fl_y, cx, cy columns)."
+        None,
+        "--focal-px",
+        help="The camera's focal length in pixels of the images as given: known poses from a CSV without fl_x, fl_y, "
+        "cx, cy columns; or where SfM's mapping starts (default: the focal length the image pairs agree on, else "
+        "COLMAP's 1.2 × the longest side; still refined).",
     ),
     fov_deg: Optional[float] = typer.Option(
-        None, "--fov-deg", help="Known poses: horizontal field of view in degrees, instead of --focal-px."
+        None, "--fov-deg", help="The camera's horizontal field of view in degrees, instead of --focal-px."
     ),
     from_middlebury: Optional[Path] = typer.Option(
         None,
@@ -417,6 +421,7 @@ def poses(
     """Camera poses → transforms.json: COLMAP structure from motion, an existing COLMAP model, or known poses from a CSV
     or a Middlebury camera file. Every reconstruction is verified (path jumps, cheirality, plane side, loop pairs)
     before it is written; one that does not verify exits 1 naming the failed checks, unless --accept-suspect."""
+    from nerftwin.capture.focal import check_given_focal
     from nerftwin.capture.pose_folder import (
         list_frames,
         pose_from_csv,
@@ -466,9 +471,12 @@ def poses(
     elif skip_sfm or colmap_model is not None:
         if colmap_model is None:
             raise InputError("--skip-sfm needs --colmap-model PATH (a COLMAP model folder or a sparse/ folder)")
+        if focal_px is not None or fov_deg is not None:
+            raise InputError("a COLMAP model has its own cameras; drop --focal-px / --fov-deg")
         report = pose_from_model(data, colmap_model, verify=verify, accept_suspect=accept_suspect)
     else:
         check_config(config)
+        check_given_focal(focal_px, fov_deg)
         n_images = len(list_frames(data)[0])  # fails on a bad folder before the progress display starts
         with _progress() as progress:
             steps = {"extract": "extracting SIFT features", "match": "matching image pairs", "map": "mapping"}
@@ -493,6 +501,8 @@ def poses(
                 verify=verify,
                 accept_suspect=accept_suspect,
                 on_progress=lambda done, total: progress.update(task, completed=done, total=total),
+                focal_px=focal_px,
+                fov_deg=fov_deg,
             )
             progress.update(task, description="structure from motion done", total=1, completed=1)
     for warning in report.warnings:

@@ -3,6 +3,9 @@ cameras where the views fix it, refused where they cannot (axes meeting in one p
 
 from __future__ import annotations
 
+import json
+import shutil
+
 import numpy as np
 import pytest
 
@@ -10,13 +13,17 @@ from nerftwin.capture.focal import (
     MIN_PAIRS,
     alternative_focal_start,
     apply_focal_start,
+    check_given_focal,
     essential_costs,
     estimate_focal_start,
     focal_from_fundamentals,
     focal_from_homographies,
+    given_focal_start,
     rotation_costs,
 )
+from nerftwin.errors import InputError
 
+pytestmark = pytest.mark.slow(20)
 WIDTH, HEIGHT = 320, 240
 
 
@@ -239,3 +246,44 @@ def test_the_focal_attempt_starts_from_the_other_source(tmp_path):
     assert other.source == "homographies" and other.n_pairs == 13 and other.focal_px == pytest.approx(150.0, rel=0.01)
     _database(tmp_path / "near.db", [], homographies=[rotation_homography(intrinsics(1.25 * WIDTH), r) for r in turns])
     assert alternative_focal_start(tmp_path / "near.db", estimate_focal_start(tmp_path / "near.db")) is None  # < 15 %
+
+
+def test_a_given_focal_length_is_written_as_a_prior(tmp_path):
+    import pycolmap
+
+    _database(tmp_path / "db.db", np.tile(np.eye(3), (12, 1, 1)))
+    start = given_focal_start(tmp_path / "db.db", fov_deg=90.0)
+    assert start.source == "given" and start.focal_px == pytest.approx(WIDTH / 2.0)  # 90°: half the width
+    with pycolmap.Database.open(str(tmp_path / "db.db")) as db:
+        (camera,) = db.read_all_cameras()
+    assert camera.params[0] == pytest.approx(WIDTH / 2.0) and camera.has_prior_focal_length
+    assert alternative_focal_start(tmp_path / "db.db", start) is None  # the user's value is not second-guessed
+    assert given_focal_start(tmp_path / "db.db", focal_px=250.0).focal_px == 250.0
+    for focal_px, fov_deg, words in ((None, None, "one of them"), (200.0, 60.0, "not both"), (-1.0, None, "positive")):
+        with pytest.raises(InputError, match=words):
+            given_focal_start(tmp_path / "db.db", focal_px, fov_deg)
+    with pytest.raises(InputError, match="between 0 and 180"):
+        check_given_focal(None, 180.0)
+
+
+def test_poses_takes_the_field_of_view_for_sfm(tmp_path):
+    """`nerftwin poses DATA --fov-deg` starts SfM from it (recorded as given); an existing model refuses it."""
+    from robust_helpers import assert_clean_error, run_cli
+
+    from nerftwin.synthetic import write_synthetic
+
+    write_synthetic("tabletop", tmp_path / "truth", size=128, views=24, texture=True, supersample=1)
+    shutil.copytree(tmp_path / "truth" / "images", tmp_path / "data" / "images")
+    done = run_cli("poses", tmp_path / "data", "--fov-deg", "50", "--max-features", "2048")
+    assert done.code == 0, done.stderr
+    meta = json.loads((tmp_path / "data" / "transforms.json").read_text())
+    start = meta["nerftwin_poses"]["focal_start"]
+    assert start["source"] == "given" and start["focal_px"] == pytest.approx(64.0 / np.tan(np.deg2rad(25.0)), 1e-3)
+    assert meta["fl_x"] == pytest.approx(start["focal_px"], rel=0.03)  # refined, close to the true 50° lens
+    assert "as given" in " ".join(done.stdout.split())
+    refused = run_cli(
+        "poses", tmp_path / "data", "--skip-sfm", "--colmap-model", tmp_path / "data" / "sparse", "--focal-px", "100"
+    )
+    assert_clean_error(refused, "--focal-px")
+    both = run_cli("poses", tmp_path / "data", "--focal-px", "100", "--fov-deg", "50")
+    assert_clean_error(both, "not both")

@@ -20,6 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nerftwin.cameras import focal_from_fov
+from nerftwin.errors import InputError
+
 FOCAL_RANGE = (0.25, 4.0)
 """The focal lengths searched, as multiples of the image's longest side (a 127° to a 14° field of view)."""
 GRID_SIZE = 400
@@ -52,8 +55,8 @@ class FocalStart:
 
     Attributes:
         focal_px: the focal length in pixels of the cameras of ``size`` (None: COLMAP's own start kept).
-        source: "two-view geometry" (the fundamental matrices), "homographies" (a repair's start only), "exif"
-            (the images' own), or "colmap default".
+        source: "two-view geometry" (the fundamental matrices), "homographies" (a repair's start only), "given"
+            (``--focal-px`` / ``--fov-deg``), "exif" (the images' own), or "colmap default".
         n_pairs: fundamental matrices used.
         spread: interquartile range of the pairs' focal lengths over their median (None: too few pairs).
         size: (width, height) of the cameras it applies to.
@@ -84,6 +87,8 @@ class FocalStart:
             return f"{self.focal_px:.1f} px, from {self.n_pairs} image pairs (spread {100 * self.spread:.0f} %)"
         if self.source == "homographies":
             return f"{self.focal_px:.1f} px, from {self.n_pairs} homographies"
+        if self.source == "given":
+            return f"{self.focal_px:.1f} px, as given"
         if self.source == "exif":
             return "the images' EXIF"
         return f"COLMAP's default (1.2 × the longest side): {self.reason}"
@@ -254,6 +259,8 @@ def alternative_focal_start(database_path: str | os.PathLike[str], used: FocalSt
     the homographies' (``focal_from_homographies``), else the fundamental matrices' lowest median cost even
     though the pairs did not agree; either only when it lies more than 15 % from COLMAP's start.
     """
+    if used is not None and used.source == "given":
+        return None
     pairs = read_pair_matrices(database_path)
     if pairs is None:
         return None
@@ -272,6 +279,51 @@ def alternative_focal_start(database_path: str | os.PathLike[str], used: FocalSt
         if found is not None and abs(found - colmap) > 0.15 * colmap:
             return FocalStart(found, source, n, None, pairs.size)
     return None
+
+
+def check_given_focal(focal_px: float | None, fov_deg: float | None) -> None:
+    """Raise ``InputError`` unless at most one of them is given, in range (before any work starts)."""
+    if focal_px is not None and fov_deg is not None:
+        raise InputError("give the focal length with --focal-px or --fov-deg, not both")
+    if focal_px is not None and not focal_px > 0:
+        raise InputError(f"--focal-px must be positive, got {focal_px}")
+    if fov_deg is not None and not 0.0 < fov_deg < 180.0:
+        raise InputError(f"--fov-deg must lie between 0 and 180 degrees, got {fov_deg}")
+
+
+def given_focal_start(
+    database_path: str | os.PathLike[str], focal_px: float | None = None, fov_deg: float | None = None
+) -> FocalStart:
+    """Write a focal length the user knows into every camera of the database, as a prior (the mapper starts from
+    it and still refines it): ``focal_px`` in pixels of the images as given, or ``fov_deg``, the horizontal field of
+    view (each camera's focal length from its width). Returns the start, its focal length that of the camera with
+    the most images.
+
+    Raises:
+        InputError: neither or both given, or a value out of range.
+    """
+    import pycolmap
+
+    if focal_px is None and fov_deg is None:
+        raise InputError("give the focal length with --focal-px or --fov-deg (one of them)")
+    check_given_focal(focal_px, fov_deg)
+    with pycolmap.Database.open(str(database_path)) as db:
+        counts: dict[int, int] = {}
+        for image in db.read_all_images():
+            counts[image.camera_id] = counts.get(image.camera_id, 0) + 1
+        written: dict[int, tuple[float, tuple[int, int]]] = {}
+        for camera in db.read_all_cameras():
+            focal = float(focal_px) if focal_px is not None else focal_from_fov(np.deg2rad(fov_deg), camera.width)
+            params = np.array(camera.params, dtype=np.float64)
+            params[list(camera.focal_length_idxs())] = focal
+            camera.params = params
+            camera.has_prior_focal_length = True
+            db.update_camera(camera)
+            written[camera.camera_id] = (focal, (camera.width, camera.height))
+    if not written:
+        raise InputError(f"the database {database_path} holds no camera")
+    focal, size = written[max(written, key=lambda c: counts.get(c, 0))]
+    return FocalStart(focal, "given", 0, None, size)
 
 
 def apply_focal_start(database_path: str | os.PathLike[str], start: FocalStart) -> int:

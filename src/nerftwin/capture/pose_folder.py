@@ -22,6 +22,7 @@ from typing import Any, Callable
 import numpy as np
 
 from nerftwin.cameras import Cameras, focal_from_fov
+from nerftwin.capture.focal import check_given_focal
 from nerftwin.capture.pose_math import (
     PoseTable,
     apply_transform,
@@ -358,6 +359,8 @@ def pose_with_sfm(
     verify: VerifyConfig | None = None,
     accept_suspect: bool = False,
     on_progress: Callable[[int, int], None] | None = None,
+    focal_px: float | None = None,
+    fov_deg: float | None = None,
 ) -> PoseReport:
     """Run COLMAP on ``DATA/images``, verify the model and write the posed data set (see the module docstring).
 
@@ -370,6 +373,7 @@ def pose_with_sfm(
         verify: the verification's thresholds (default ``VerifyConfig()``).
         accept_suspect: write a model that does not verify, with verdict ``suspect``.
         on_progress: (done, total) of the running extraction or matching (``run_sfm``).
+        focal_px, fov_deg: the camera's known focal length (pixels) or horizontal field of view (``run_sfm``).
 
     Raises:
         PoseVerificationError: no attempt's model verified and ``accept_suspect`` is off; the message
@@ -377,6 +381,7 @@ def pose_with_sfm(
     """
     data = Path(data)
     check_config(config)
+    check_given_focal(focal_px, fov_deg)
     verify = dataclasses.replace(verify or VerifyConfig(), window=config.overlap)
     verify.validate()
     files, is_video = list_frames(data)
@@ -398,6 +403,8 @@ def pose_with_sfm(
             on_step=on_step,
             on_registered=on_registered,
             on_progress=on_progress,
+            focal_px=focal_px,
+            fov_deg=fov_deg,
         )
         model = read_colmap_model(result.model_path)
         verification = verify_model(data, model, files, is_video, verify, database=result.database_path)

@@ -19,7 +19,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from nerftwin.capture.focal import FocalStart, apply_focal_start, estimate_focal_start
+from nerftwin.capture.focal import FocalStart, apply_focal_start, estimate_focal_start, given_focal_start
 from nerftwin.capture.sfm_progress import counting_rows, sequential_pair_count
 from nerftwin.capture.verify import TwoViewPairs
 from nerftwin.device import colmap_device
@@ -241,6 +241,8 @@ def run_sfm(
     on_step: Callable[[str], None] | None = None,
     on_registered: Callable[[int], None] | None = None,
     on_progress: Callable[[int, int], None] | None = None,
+    focal_px: float | None = None,
+    fov_deg: float | None = None,
 ) -> SfmResult:
     """Run feature extraction, matching and mapping (``config.mapper``); return the largest model.
 
@@ -253,6 +255,9 @@ def run_sfm(
         on_registered: called with the number of images registered so far while mapping.
         on_progress: called about twice a second with (done, total) of the running extraction (images) or
             matching (image pairs; a sequential matcher's total leaves out loop-detection pairs).
+        focal_px, fov_deg: the camera's focal length in pixels, or its horizontal field of view, when known: the
+            mapping starts from it (:func:`nerftwin.capture.focal.given_focal_start`); else from the one the
+            image pairs agree on, or COLMAP's (:func:`nerftwin.capture.focal.estimate_focal_start`).
 
     Raises:
         PoseError: the images are (nearly) textureless, nothing could be reconstructed, or fewer
@@ -281,8 +286,11 @@ def run_sfm(
         if on_step:
             on_step("match")
         loop_detection = match_features(database, len(image_names), work, config, matcher, on_progress)
-        focal_start = estimate_focal_start(database)
-        apply_focal_start(database, focal_start)
+        if focal_px is not None or fov_deg is not None:
+            focal_start = given_focal_start(database, focal_px, fov_deg)
+        else:
+            focal_start = estimate_focal_start(database)
+            apply_focal_start(database, focal_start)
         timings["match"] = time.perf_counter() - start
 
     if on_step:
