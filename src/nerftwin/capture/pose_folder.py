@@ -321,7 +321,8 @@ def verify_model(
     observations = np.stack([remap[observations[:, 0]], observations[:, 1]], axis=1)
     pairs = None
     if database is not None and Path(database).is_file():
-        pairs = read_two_view_pairs(database, model.path, [model.names[i] for i in order], positions, config.window)
+        window = config.window if is_video else 0  # photos have no sequence: every matched pair is checked
+        pairs = read_two_view_pairs(database, model.path, [model.names[i] for i in order], positions, window)
     verification = verify_reconstruction(
         c2w,
         rel_paths,
