@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -266,6 +267,22 @@ def test_a_given_focal_length_is_written_as_a_prior(tmp_path):
         check_given_focal(None, 180.0)
 
 
+def _matched_pair_gaps(database, names: list[str]) -> list[int]:
+    """How far apart in ``names`` (name order) the two images of each verified pair between them are."""
+    import pycolmap
+
+    with pycolmap.Database.open(str(database)) as db:
+        name_of = {image.image_id: image.name for image in db.read_all_images()}
+        pair_ids, geometries = db.read_two_view_geometries()
+    where = {name: k for k, name in enumerate(names)}
+    gaps = []
+    for pair_id, geometry in zip(pair_ids, geometries):
+        a, b = (name_of[int(i)] for i in pycolmap.pair_id_to_image_pair(pair_id))
+        if a in where and b in where and len(geometry.inlier_matches):
+            gaps.append(abs(where[a] - where[b]))
+    return gaps
+
+
 def test_poses_takes_the_field_of_view_for_sfm(tmp_path):
     """`nerftwin poses DATA --fov-deg` starts SfM from it (recorded as given); an existing model refuses it."""
     from robust_helpers import assert_clean_error, run_cli
@@ -281,6 +298,12 @@ def test_poses_takes_the_field_of_view_for_sfm(tmp_path):
     assert start["source"] == "given" and start["focal_px"] == pytest.approx(64.0 / np.tan(np.deg2rad(25.0)), 1e-3)
     assert meta["fl_x"] == pytest.approx(start["focal_px"], rel=0.03)  # refined, close to the true 50° lens
     assert "as given" in " ".join(done.stdout.split())
+    # a photo set has no filming order: its loop check takes every matched pair, the name neighbours too
+    loop = next(c for c in meta["nerftwin_poses"]["checks"] if c["name"] == "loop_closure")
+    registered = sorted(Path(f["file_path"]).name for f in meta["frames"])
+    gaps = _matched_pair_gaps(tmp_path / "data" / "sparse" / "database.db", registered)
+    far = sum(gap > 10 for gap in gaps)  # what a sequence window of 10 would leave
+    assert loop["passed"] and loop["details"]["n_pairs"] > far and min(gaps) <= 10
     refused = run_cli(
         "poses", tmp_path / "data", "--skip-sfm", "--colmap-model", tmp_path / "data" / "sparse", "--focal-px", "100"
     )
