@@ -84,6 +84,16 @@ def neighbour_pairs(views: list[tuple], k: np.ndarray, reach: int, rng) -> np.nd
     return np.array([f for f in found if f is not None])
 
 
+def general_views(rng, n: int, jitter: float) -> list[tuple]:
+    """``n`` cameras around a 2 m circle at random heights, each looking at its own point near the centre (spread
+    ``jitter`` m): their optical axes miss each other, so F fixes the focal length."""
+    views = []
+    for a in np.linspace(0.0, 2.0 * np.pi, n, endpoint=False):
+        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), rng.uniform(0.0, 1.5)])
+        views.append((look_at(centre, rng.normal(0.0, jitter, 3)), centre))
+    return views
+
+
 def test_an_essential_matrix_costs_nothing_at_the_true_focal_length_only():
     k = intrinsics(250.0)
     first = (np.eye(3), np.zeros(3))
@@ -97,10 +107,7 @@ def test_an_essential_matrix_costs_nothing_at_the_true_focal_length_only():
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_views_at_general_places_give_the_focal_length(focal, seed):
     rng = np.random.default_rng(seed)
-    views = []
-    for a in np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False):
-        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), rng.uniform(0.0, 1.5)])
-        views.append((look_at(centre, rng.normal(0.0, 0.5, 3)), centre))  # the axes miss each other
+    views = general_views(rng, 24, 0.5)
     start = focal_from_fundamentals(neighbour_pairs(views, intrinsics(focal), 2, rng), WIDTH, HEIGHT)
     assert start.source == "two-view geometry" and start.reason is None
     assert start.focal_px == pytest.approx(focal, rel=0.01) and start.size == (WIDTH, HEIGHT)
@@ -151,38 +158,27 @@ def _database(path, fundamentals, prior: bool = False, homographies=()):
     planar-or-panoramic pair (k, k + 20) per homography and one more planar pair of the identity."""
     import pycolmap
 
+    configs = pycolmap.TwoViewGeometryConfiguration
     with pycolmap.Database.open(str(path)) as db:
         camera = pycolmap.Camera.create_from_model_id(0, pycolmap.CameraModelId.SIMPLE_RADIAL, 384.0, WIDTH, HEIGHT)
         camera.has_prior_focal_length = prior
         camera_id = db.write_camera(camera)
         ids = [db.write_image(pycolmap.Image(name=f"{k:03d}.png", camera_id=camera_id)) for k in range(40)]
-        for k, f in enumerate(fundamentals):
+        pairs = [(k, k + 1, configs.UNCALIBRATED, "F", f) for k, f in enumerate(fundamentals)]
+        pairs += [(k, k + 20, configs.PLANAR_OR_PANORAMIC, "H", h) for k, h in enumerate(homographies)]
+        pairs.append((0, 30, configs.PLANAR_OR_PANORAMIC, "H", np.eye(3)))  # no general F: left out of the F's
+        for first, second, config, name, matrix in pairs:
             geometry = pycolmap.TwoViewGeometry()
-            geometry.config = pycolmap.TwoViewGeometryConfiguration.UNCALIBRATED
-            geometry.F = f
+            geometry.config = config
+            setattr(geometry, name, matrix)
             geometry.inlier_matches = np.zeros((20, 2), dtype=np.uint32)
-            db.write_two_view_geometry(ids[k], ids[k + 1], geometry)
-        for k, h in enumerate(homographies):
-            geometry = pycolmap.TwoViewGeometry()
-            geometry.config = pycolmap.TwoViewGeometryConfiguration.PLANAR_OR_PANORAMIC
-            geometry.H = h
-            geometry.inlier_matches = np.zeros((20, 2), dtype=np.uint32)
-            db.write_two_view_geometry(ids[k], ids[k + 20], geometry)
-        planar = pycolmap.TwoViewGeometry()  # a planar pair carries no general F: left out
-        planar.config = pycolmap.TwoViewGeometryConfiguration.PLANAR_OR_PANORAMIC
-        planar.H = np.eye(3)
-        planar.inlier_matches = np.zeros((50, 2), dtype=np.uint32)
-        db.write_two_view_geometry(ids[0], ids[30], planar)
+            db.write_two_view_geometry(ids[first], ids[second], geometry)
 
 
 def test_the_database_camera_starts_from_the_focal_length_found(tmp_path):
     import pycolmap
 
-    rng = np.random.default_rng(7)
-    views = []
-    for a in np.linspace(0.0, 2.0 * np.pi, 13, endpoint=False):
-        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), rng.uniform(0.0, 1.5)])
-        views.append((look_at(centre, rng.normal(0.0, 0.7, 3)), centre))
+    views = general_views(np.random.default_rng(7), 13, 0.7)
     fundamentals = np.array([fundamental(intrinsics(200.0), views[k], views[k + 1]) for k in range(12)])
     _database(tmp_path / "db.db", fundamentals)
     start = estimate_focal_start(tmp_path / "db.db")
@@ -227,11 +223,7 @@ def test_the_focal_attempt_starts_from_the_other_source(tmp_path):
     """After a start from the pairs: COLMAP's 1.2 × the longest side; after COLMAP's: the homographies' focal length."""
     from scipy.spatial.transform import Rotation
 
-    rng = np.random.default_rng(7)
-    views = []
-    for a in np.linspace(0.0, 2.0 * np.pi, 13, endpoint=False):
-        centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), rng.uniform(0.0, 1.5)])
-        views.append((look_at(centre, rng.normal(0.0, 0.7, 3)), centre))
+    views = general_views(np.random.default_rng(7), 13, 0.7)
     fundamentals = np.array([fundamental(intrinsics(200.0), views[k], views[k + 1]) for k in range(12)])
     _database(tmp_path / "general.db", fundamentals)
     used = estimate_focal_start(tmp_path / "general.db")
@@ -239,7 +231,7 @@ def test_the_focal_attempt_starts_from_the_other_source(tmp_path):
     assert used.source == "two-view geometry" and other.source == "colmap default"
     assert other.focal_px == pytest.approx(1.2 * WIDTH)
 
-    turns = Rotation.from_rotvec(rng.normal(0.0, 0.15, (12, 3))).as_matrix()
+    turns = Rotation.from_rotvec(np.random.default_rng(8).normal(0.0, 0.15, (12, 3))).as_matrix()
     _database(tmp_path / "turning.db", [], homographies=[rotation_homography(intrinsics(150.0), r) for r in turns])
     used = estimate_focal_start(tmp_path / "turning.db")
     assert used.focal_px is None and used.reason == "no general image pair"
