@@ -354,7 +354,12 @@ def repair_reconstruction(
         elif name == "focal":
             other = alternative_focal_start(base, result.focal_start)
             if other is None or other.focal_px is None:
-                skip(name, "no other focal length to start from (none the image pairs give lies 15 % away)")
+                used = result.focal_start.source if result.focal_start is not None else ""
+                known = {
+                    "given": "the focal length was given (--focal-px / --fov-deg)",
+                    "exif": "the images' EXIF gives it",
+                }
+                skip(name, known.get(used, "no other focal length to start from (none the pairs give lies 15 % away)"))
                 continue
             database = sfm.copy_without_pairs(base, work / name / "database.db", set())
             apply_focal_start(database, other)
