@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -99,6 +100,22 @@ def focal_grid(width: int, height: int) -> np.ndarray:
     return float(max(width, height)) * np.exp(np.linspace(np.log(FOCAL_RANGE[0]), np.log(FOCAL_RANGE[1]), GRID_SIZE))
 
 
+def _intrinsics(focal_px: np.ndarray, principal: tuple[float, float]) -> np.ndarray:
+    """(G, 3, 3) pinhole matrices K of focal lengths ``focal_px`` (G,) and one principal point (pixels)."""
+    focal_px = np.asarray(focal_px, dtype=np.float64).reshape(-1)
+    k = np.zeros((len(focal_px), 3, 3))
+    k[:, 0, 0] = k[:, 1, 1] = focal_px
+    k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = principal[0], principal[1], 1.0
+    return k
+
+
+def lowest_cost_focal(costs: np.ndarray, grid: np.ndarray) -> float | None:
+    """The focal length of ``grid`` (G,) with the lowest median of ``costs`` (G, P) over the pairs, or None when it
+    is the first or last of the range (a minimum the range does not hold)."""
+    best = int(np.argmin(np.median(costs, axis=1)))
+    return float(grid[best]) if 0 < best < len(grid) - 1 else None
+
+
 def essential_costs(fundamentals: np.ndarray, focal_px: np.ndarray, principal: tuple[float, float]) -> np.ndarray:
     """How far ``Kᵀ F K`` is from an essential matrix, for each focal length and pair.
 
@@ -111,10 +128,7 @@ def essential_costs(fundamentals: np.ndarray, focal_px: np.ndarray, principal: t
         (G, P) costs ``(σ₁ − σ₂) / (σ₁ + σ₂)`` of the two largest singular values: 0 for an essential matrix.
     """
     fundamentals = np.asarray(fundamentals, dtype=np.float64).reshape(-1, 3, 3)
-    focal_px = np.asarray(focal_px, dtype=np.float64).reshape(-1)
-    k = np.zeros((len(focal_px), 3, 3))
-    k[:, 0, 0] = k[:, 1, 1] = focal_px
-    k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = principal[0], principal[1], 1.0
+    k = _intrinsics(focal_px, principal)
     essential = np.einsum("gji,pjk,gkl->gpil", k, fundamentals, k)
     sigma = np.linalg.svd(essential, compute_uv=False)  # (G, P, 3), descending
     return (sigma[..., 0] - sigma[..., 1]) / np.maximum(sigma[..., 0] + sigma[..., 1], 1e-300)
@@ -228,10 +242,7 @@ def rotation_costs(homographies: np.ndarray, focal_px: np.ndarray, principal: tu
         (G, Q) costs ``(σ₁ − σ₃) / (σ₁ + σ₃)`` of the extreme singular values: 0 for a camera turning in place.
     """
     homographies = np.asarray(homographies, dtype=np.float64).reshape(-1, 3, 3)
-    focal_px = np.asarray(focal_px, dtype=np.float64).reshape(-1)
-    k = np.zeros((len(focal_px), 3, 3))
-    k[:, 0, 0] = k[:, 1, 1] = focal_px
-    k[:, 0, 2], k[:, 1, 2], k[:, 2, 2] = principal[0], principal[1], 1.0
+    k = _intrinsics(focal_px, principal)
     rotations = np.einsum("gij,qjk,gkl->gqil", np.linalg.inv(k), homographies, k)
     sigma = np.linalg.svd(rotations, compute_uv=False)
     return (sigma[..., 0] - sigma[..., 2]) / np.maximum(sigma[..., 0] + sigma[..., 2], 1e-300)
@@ -247,9 +258,7 @@ def focal_from_homographies(homographies: np.ndarray, width: int, height: int) -
     if len(homographies) < MIN_PAIRS:
         return None
     grid = focal_grid(width, height)
-    cost = np.median(rotation_costs(homographies, grid, (width / 2.0, height / 2.0)), axis=1)
-    best = int(np.argmin(cost))
-    return float(grid[best]) if 0 < best < len(grid) - 1 else None
+    return lowest_cost_focal(rotation_costs(homographies, grid, (width / 2.0, height / 2.0)), grid)
 
 
 def alternative_focal_start(database_path: str | os.PathLike[str], used: FocalStart | None) -> FocalStart | None:
@@ -271,14 +280,19 @@ def alternative_focal_start(database_path: str | os.PathLike[str], used: FocalSt
     candidates = [("homographies", len(pairs.homographies), focal_from_homographies(pairs.homographies, width, height))]
     if len(pairs.fundamentals) >= MIN_PAIRS:
         grid = focal_grid(width, height)
-        cost = np.median(essential_costs(pairs.fundamentals, grid, (width / 2.0, height / 2.0)), axis=1)
-        best = int(np.argmin(cost))
-        found = float(grid[best]) if 0 < best < len(grid) - 1 else None
+        found = lowest_cost_focal(essential_costs(pairs.fundamentals, grid, (width / 2.0, height / 2.0)), grid)
         candidates.append(("two-view geometry", len(pairs.fundamentals), found))
     for source, n, found in candidates:
         if found is not None and abs(found - colmap) > 0.15 * colmap:
             return FocalStart(found, source, n, None, pairs.size)
     return None
+
+
+def _set_focal(camera: Any, focal_px: float) -> None:
+    """Set a pycolmap camera's focal length parameter(s) (one, or fx and fy) to ``focal_px``."""
+    params = np.array(camera.params, dtype=np.float64)
+    params[list(camera.focal_length_idxs())] = focal_px
+    camera.params = params
 
 
 def check_given_focal(focal_px: float | None, fov_deg: float | None) -> None:
@@ -314,9 +328,7 @@ def given_focal_start(
         written: dict[int, tuple[float, tuple[int, int]]] = {}
         for camera in db.read_all_cameras():
             focal = float(focal_px) if focal_px is not None else focal_from_fov(np.deg2rad(fov_deg), camera.width)
-            params = np.array(camera.params, dtype=np.float64)
-            params[list(camera.focal_length_idxs())] = focal
-            camera.params = params
+            _set_focal(camera, focal)
             camera.has_prior_focal_length = True
             db.update_camera(camera)
             written[camera.camera_id] = (focal, (camera.width, camera.height))
@@ -341,10 +353,7 @@ def apply_focal_start(database_path: str | os.PathLike[str], start: FocalStart) 
         for camera in db.read_all_cameras():
             if camera.has_prior_focal_length or (camera.width, camera.height) != start.size:
                 continue
-            params = np.array(camera.params, dtype=np.float64)
-            for index in camera.focal_length_idxs():
-                params[index] = start.focal_px
-            camera.params = params
+            _set_focal(camera, start.focal_px)
             db.update_camera(camera)
             changed += 1
     return changed

@@ -353,7 +353,7 @@ def repair_reconstruction(
             base = database
         elif name == "focal":
             other = alternative_focal_start(base, result.focal_start)
-            if other is None or other.focal_px is None:
+            if other is None:
                 used = result.focal_start.source if result.focal_start is not None else ""
                 known = {
                     "given": "the focal length was given (--focal-px / --fov-deg)",
