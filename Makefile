@@ -8,8 +8,7 @@ PIP := $(PY) -m pip
 TORCH_SPEC ?= torch==2.13.0
 DEMO_OUT ?= demo_out
 # Test files run in this many processes (pytest-xdist; one file stays in one process), in the order the tests'
-# conftest gives (the longest first; xdist would otherwise start the files with the most tests first); the
-# `serial` ones after, alone, with both cores.
+# conftest gives (the longest first; xdist would otherwise start the files with the most tests first).
 TEST_WORKERS ?= 2
 
 .PHONY: setup demo test clean
@@ -37,8 +36,7 @@ demo: setup
 
 test: setup
 	$(PY) -m ruff check src tests benchmarks
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder -m "not serial"
-	$(PY) -m pytest -q -m serial
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) build src/*.egg-info

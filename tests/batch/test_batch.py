@@ -19,8 +19,6 @@ from nerftwin.cli import app, split_batch_args
 from nerftwin.errors import InputError
 from nerftwin.synthetic import write_synthetic
 
-pytestmark = pytest.mark.serial  # Ray's two workers; run alone (see pyproject's markers)
-
 # tiny runs: 12 training steps of the fast model (1-2 s a step on a busy 2-core machine), no meshes; a
 # wide DBSCAN radius so the barely trained part still makes one object
 RUN_ARGS = [
@@ -127,7 +125,7 @@ def _kill_after_training(run_dir: Path, record: dict) -> None:
         time.sleep(0.05)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(60)
 def test_batch_finishes_good_captures_reports_the_bad_one_and_resumes_a_killed_job(ray_session, captures, tmp_path):
     out = tmp_path / "batch"
     killed: dict = {}

@@ -3,25 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from capture_testdata import render_tabletop
+from robust_helpers import CliResult, run_cli
 
 from nerftwin.io.video import write_video
 
 
-def _nerftwin(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "COLUMNS": "200"},
-    )
+def _nerftwin(*args: str) -> CliResult:
+    return run_cli(*args, columns=200)
 
 
 @pytest.fixture(scope="module")

@@ -4,10 +4,9 @@ photos of an object on a black backdrop (../shared/data/temple) must not read as
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
+from robust_helpers import run_cli
 
 from conftest import shared_capture
 from nerftwin.capture.frames import FramesConfig, extract_frames
@@ -29,11 +28,7 @@ def test_real_phone_frames_are_kept(tmp_path):
 
 def test_object_on_a_black_backdrop_keeps_every_photo(tmp_path):
     temple = shared_capture("temple")  # 16 photos of a plaster temple on black, 45–70 % of each frame clipped
-    run = subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", "frames", str(temple), "-o", str(tmp_path / "x")],
-        capture_output=True,
-        text=True,
-    )
+    run = run_cli("frames", temple, "-o", tmp_path / "x")
     assert run.returncode == 0, run.stderr
     document = json.loads((tmp_path / "x" / "frames.json").read_text())
     assert document["n_candidates"] == 16

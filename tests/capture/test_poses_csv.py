@@ -1,11 +1,10 @@
 """Known poses from CSV files: reading, errors with file and line, conventions, relative poses."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from robust_helpers import run_cli
 from scipy.spatial.transform import Rotation
 
 from nerftwin.capture.pose_folder import pose_from_csv
@@ -128,30 +127,10 @@ def test_csv_intrinsics_columns_and_errors(frames):
 def test_cli_known_poses(frames):
     data, names, gt = frames
     write_pose_csv(data / "poses.csv", names, convert_convention(gt, "opengl", "ros"))
-    run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nerftwin.cli",
-            "poses",
-            str(data),
-            "--from-csv",
-            str(data / "poses.csv"),
-            "--convention",
-            "ros",
-            "--fov-deg",
-            "40",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    run = run_cli("poses", data, "--from-csv", data / "poses.csv", "--convention", "ros", "--fov-deg", "40")
     assert run.returncode == 0, run.stderr
     meta = json.loads((data / "transforms.json").read_text())
     assert meta["metric"] is True and len(meta["frames"]) == 6
     np.testing.assert_allclose(np.array([f["transform_matrix"] for f in meta["frames"]]), gt, atol=1e-9)
-    bad = subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", "poses", str(data), "--target-csv", str(data / "poses.csv")],
-        capture_output=True,
-        text=True,
-    )
+    bad = run_cli("poses", data, "--target-csv", data / "poses.csv")
     assert bad.returncode == 1 and "needs --from-csv" in bad.stderr

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from robust_helpers import run_cli
 from scipy.spatial.transform import Rotation
 
 from conftest import shared_capture
@@ -175,19 +174,16 @@ def test_missing_file(tmp_path):
 
 def test_cli_from_middlebury(posed):
     data, _, _, rot, t = posed
-    cli = [sys.executable, "-m", "nerftwin.cli"]
     par = str(data / "cams_par.txt")
-    run = subprocess.run([*cli, "poses", str(data), "--from-middlebury", par], capture_output=True, text=True)
+    run = run_cli("poses", data, "--from-middlebury", par)
     assert run.returncode == 0, run.stderr
     assert "middlebury" in run.stdout
     # the per-frame intrinsics load back
-    info = subprocess.run([*cli, "info", str(data), "--json"], capture_output=True, text=True)
+    info = run_cli("info", data, "--json", columns=200)
     assert info.returncode == 0, info.stderr
     summary = json.loads(info.stdout)
     assert summary["n_images"] == 5 and summary["metric"] is True and summary["resolution"] == [[W, H]]
-    bad = subprocess.run(
-        [*cli, "poses", str(data), "--from-middlebury", par, "--focal-px", "30"], capture_output=True, text=True
-    )
+    bad = run_cli("poses", data, "--from-middlebury", par, "--focal-px", "30", columns=200)
     assert bad.returncode == 1 and "own intrinsics" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
 
 

@@ -10,14 +10,13 @@ when every attempt is folded, ``poses`` refuses, naming them all, unless ``accep
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from robust_helpers import CliResult, run_cli
 from test_poses_verify import _half_turn
 
 from nerftwin.capture import pose_folder, sfm
@@ -230,13 +229,8 @@ def test_the_global_mapper_is_recorded(data):
     assert poses["timings_s"]["repair"] == 0
 
 
-def _cli(*args: object) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "COLUMNS": "200"},
-    )
+def _cli(*args: object) -> CliResult:
+    return run_cli(*args, columns=200)
 
 
 def test_run_takes_the_mapper_and_refuses_an_unknown_one(capture, tmp_path):

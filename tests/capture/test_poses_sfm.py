@@ -3,11 +3,10 @@ metric scale from the ArUco marker on its floor and from a known camera distance
 
 import json
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from robust_helpers import run_cli
 from scipy.spatial import cKDTree
 
 from nerftwin.capture.pose_folder import NOT_REGISTERED, pose_from_model, pose_with_sfm
@@ -28,7 +27,7 @@ PROGRESS: list[tuple[int, int]] = []
 
 
 def cli(*args):
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True)
+    return run_cli(*args)
 
 
 @pytest.fixture(scope="module")

@@ -17,14 +17,12 @@ and writes nothing, unless --accept-suspect (verdict suspect); the report draws 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
+from robust_helpers import CliResult, run_cli
 from scipy.spatial.transform import Rotation
 
 from nerftwin.capture.verify import (
@@ -460,13 +458,8 @@ def _video_data(root: Path) -> Path:
     return data
 
 
-def cli(*args: object) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "COLUMNS": "200"},
-    )
+def cli(*args: object) -> CliResult:
+    return run_cli(*args, columns=200)
 
 
 def test_poses_refuses_a_folded_model_unless_accepted(orbit, tmp_path):

@@ -1,12 +1,11 @@
 """The compare stage end to end: library pipeline, heatmap outputs, and `nerftwin compare`."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import trimesh
+from robust_helpers import CliResult, run_cli
 
 from nerftwin.errors import InputError
 from nerftwin.evaluate.clouds import nearest_distances_brute, normalization, trim_to_equal
@@ -16,13 +15,8 @@ from nerftwin.io.ply import PointCloud, read_ply, write_ply
 from nerftwin.synthetic import build_scene
 
 
-def nerftwin(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", *args],
-        capture_output=True,
-        text=True,
-        env={"COLUMNS": "200", "PATH": ""},
-    )
+def nerftwin(*args: str) -> CliResult:
+    return run_cli(*args, columns=200)
 
 
 def test_pipeline_follows_001_normalise_then_trim():

@@ -1,8 +1,6 @@
 """`nerftwin export cloud|grid|mesh` and `plan contact` on a real (briefly trained) run folder."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -36,9 +34,10 @@ def run(tmp_path_factory):
 
 
 def nerftwin(*args):
-    return subprocess.run([sys.executable, "-m", "nerftwin.cli", *map(str, args)], capture_output=True, text=True)
+    return run_cli(*args)
 
 
+@pytest.mark.slow(55)
 def test_grid_mesh_cloud_and_plan(run, tmp_path):
     grid = nerftwin("export", "grid", run, "-o", tmp_path / "density.npz", "--resolution", "40")
     assert grid.returncode == 0, grid.stderr

@@ -39,7 +39,7 @@ def _config(**kw) -> TrainConfig:
     return TrainConfig(**base)
 
 
-@pytest.mark.slow
+@pytest.mark.slow(45)
 def test_fast_model_learns_the_object(data, tmp_path):
     dataset = load_dataset(data)
     result = train(dataset, tmp_path / "run", _config(), SMALL)

@@ -32,16 +32,28 @@ class CliResult:
     stdout: str
     stderr: str
 
+    @property
+    def returncode(self) -> int:
+        """The exit code under subprocess's name: a test reads a result the same whichever way the CLI ran."""
+        return self.code
 
-def run_cli(*args: object) -> CliResult:
+
+def run_cli(*args: object, columns: int = 80) -> CliResult:
     """Run ``nerftwin ARGS`` through ``nerftwin.cli.main`` (the console entry point that turns
-    errors into one line and an exit code), with typer's CliRunner capturing the streams."""
+    errors into one line and an exit code), with typer's CliRunner capturing the streams.
+
+    In-process, so without a child's ~3-5 s of imports; torch on one thread meanwhile, as a child with
+    ``OMP_NUM_THREADS=1`` would be (two test files share the machine's two cores)."""
+    import torch
+
     import nerftwin.cli as cli
 
     runner = CliRunner()
     argv = sys.argv
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     code = 0
-    with runner.isolation(env={"COLUMNS": "80"}) as (stdout, stderr, _):
+    with runner.isolation(env={"COLUMNS": str(columns)}) as (stdout, stderr, _):
         sys.argv = ["nerftwin", *map(str, args)]
         try:
             cli.main()
@@ -49,6 +61,7 @@ def run_cli(*args: object) -> CliResult:
             code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
         finally:
             sys.argv = argv
+            torch.set_num_threads(threads)
         out, err = stdout.getvalue().decode(), stderr.getvalue().decode()
     return CliResult(code, out, err)
 

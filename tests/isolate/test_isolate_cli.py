@@ -2,23 +2,17 @@
 nothing behind that looks like a result."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from robust_helpers import CliResult, run_cli
 
 from nerftwin.io.ply import PointCloud, read_ply, write_ply
 from nerftwin.synthetic.clouds import tabletop_cloud
 
 
-def nerftwin(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", *args],
-        capture_output=True,
-        text=True,
-        env={"COLUMNS": "200", "PATH": ""},
-    )
+def nerftwin(*args: str) -> CliResult:
+    return run_cli(*args, columns=200)
 
 
 @pytest.fixture(scope="module")

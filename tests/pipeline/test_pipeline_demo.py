@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,8 +14,6 @@ import pytest
 from nerftwin.cameras import Cameras
 from nerftwin.evaluate.visibility import visible_mask
 from nerftwin.scene.rays import project_points
-
-pytestmark = pytest.mark.serial  # two cores for its training; run alone (see pyproject's markers)
 
 
 def test_projection_matches_a_hand_computed_pixel() -> None:
@@ -63,6 +62,7 @@ def test_demo_finds_and_scores_every_object(tmp_path: Path) -> None:
         capture_output=True,
         text=True,
         timeout=1200,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},  # beside another test file: one core each
     )
     assert result.returncode == 0, result.stderr[-3000:]
     demo = json.loads((out / "demo.json").read_text())

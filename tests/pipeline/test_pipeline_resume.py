@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from robust_helpers import run_cli
 
 from nerftwin.synthetic import write_synthetic
 
@@ -45,8 +46,9 @@ def _logged_steps(out: Path) -> list[int]:
     ]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
-def test_killed_run_resumes_training(tmp_path: Path, sig: signal.Signals) -> None:
+@pytest.mark.slow(20)
+def test_killed_run_resumes_training(tmp_path: Path) -> None:
+    """SIGKILL: nothing of the run's own runs after it (SIGINT's checkpoint and exit 130: test_robust_interrupt)."""
     capture = tmp_path / "capture"
     write_synthetic("tabletop", capture, size=32, views=12, texture=True)
     out = tmp_path / "out"
@@ -61,17 +63,15 @@ def test_killed_run_resumes_training(tmp_path: Path, sig: signal.Signals) -> Non
     assert process.poll() is None, (
         f"the run ended before its first checkpoint: {process.stderr.read() if process.stderr else ''}"
     )
-    process.send_signal(sig)
-    _, stderr = process.communicate(timeout=300)
-    assert process.returncode != 0
-    if sig == signal.SIGINT:
-        assert process.returncode == 130, stderr
+    process.send_signal(signal.SIGKILL)
+    process.communicate(timeout=300)
+    assert process.returncode == -signal.SIGKILL
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["stages"]["train"]["status"] == "running"  # not marked done
     steps_before = max(_logged_steps(out))
     assert 0 < steps_before < STEPS
 
-    again = subprocess.run(_run_command(capture, out), env=env, capture_output=True, text=True, timeout=900)
+    again = run_cli(*_run_command(capture, out)[3:])  # in-process: the same entry point, without a child's imports
     assert again.returncode == 0, again.stderr
     manifest = json.loads((out / "manifest.json").read_text())
     train = manifest["stages"]["train"]

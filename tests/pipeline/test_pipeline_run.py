@@ -37,6 +37,7 @@ def first_run(capture: Path, tmp_path_factory: pytest.TempPathFactory):  # noqa:
     return out, run_pipeline(capture, out, _config())
 
 
+@pytest.mark.slow(45)
 def test_posed_input_runs_every_stage_after_poses(first_run) -> None:  # noqa: ANN001
     out, report = first_run
     assert _statuses(report) == {name: "ran" for name in ("train", "eval", "cloud", "isolate", "meshes")}

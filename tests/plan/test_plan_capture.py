@@ -1,9 +1,8 @@
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from robust_helpers import run_cli
 from scipy.spatial.transform import Rotation
 
 from nerftwin.errors import InputError
@@ -66,27 +65,11 @@ def test_errors():
 
 
 def test_cli_capture(tmp_path):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "nerftwin.cli",
-            "plan",
-            "capture",
-            "--bbox",
-            "0,0,0,0.2,0.2,0.2",
-            "-o",
-            str(tmp_path / "poses.json"),
-            "--csv",
-            str(tmp_path / "poses.csv"),
-        ],
-        capture_output=True,
-        text=True,
+    result = run_cli(
+        "plan", "capture", "--bbox", "0,0,0,0.2,0.2,0.2", "-o", tmp_path / "poses.json", "--csv", tmp_path / "poses.csv"
     )
     assert result.returncode == 0, result.stderr
     assert len(json.loads((tmp_path / "poses.json").read_text())["poses"]) == 108
     assert len((tmp_path / "poses.csv").read_text().splitlines()) == 109
-    bad = subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", "plan", "capture", "--bbox", "0,0,0,1,1"], capture_output=True, text=True
-    )
+    bad = run_cli("plan", "capture", "--bbox", "0,0,0,1,1")
     assert bad.returncode == 1 and "--bbox must be 6" in bad.stderr

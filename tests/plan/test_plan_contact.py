@@ -1,9 +1,8 @@
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from robust_helpers import run_cli
 
 from nerftwin.errors import InputError
 from nerftwin.export.grid import GridConfig, grid_shape, sample_grid
@@ -97,9 +96,7 @@ def test_cli_contact(tmp_path, object_grid):
     write_density_grid(tmp_path / "density.npz", object_grid)
 
     def run(*a):
-        return subprocess.run(
-            [sys.executable, "-m", "nerftwin.cli", "plan", "contact", *a], capture_output=True, text=True
-        )
+        return run_cli("plan", "contact", *a)
 
     result = run(str(tmp_path / "density.npz"), "-o", str(tmp_path / "waypoints.json"), "--step", "0.4")
     assert result.returncode == 0, result.stderr

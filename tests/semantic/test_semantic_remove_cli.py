@@ -5,10 +5,7 @@ furniture is scored against the scene's exact ground truth, with lower bars than
 """
 
 import json
-import os
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -28,13 +25,8 @@ GRID = [
 ]
 
 
-def nerftwin(*args, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", "nerftwin.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env={**os.environ, "OMP_NUM_THREADS": "1", **(env or {})},
-    )
+def nerftwin(*args):
+    return run_cli(*args)
 
 
 @pytest.fixture(scope="module")
@@ -70,6 +62,7 @@ def room(tmp_path_factory):
 
 
 @pytest.mark.parametrize("mode", ["field", "project"])
+@pytest.mark.slow(70)
 def test_remove_furniture_from_the_room(room, tmp_path, mode):
     out = tmp_path / "cleaned.ply"
     done = nerftwin("remove", room / "run", "-o", out, "--mode", mode, "--encoder", "test")

@@ -11,7 +11,7 @@ import time
 
 import pytest
 import torch
-from robust_helpers import TINY_MODEL, flip_tensor_byte
+from robust_helpers import TINY_MODEL, CliResult, flip_tensor_byte, run_cli
 
 from nerftwin.io.runfile import CHECKSUM_KEY, payload_digest
 from nerftwin.scene.dataset import load_dataset
@@ -94,21 +94,9 @@ def log_lines(run):
     return (run / "train_log.jsonl").read_text().splitlines()
 
 
-def resume(data, run, max_steps):
-    cmd = [
-        sys.executable,
-        "-m",
-        "nerftwin.cli",
-        "train",
-        str(data),
-        "-o",
-        str(run),
-        "--resume",
-        "--max-steps",
-        str(max_steps),
-        *ARGS,
-    ]
-    return subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=300)
+def resume(data, run, max_steps) -> CliResult:
+    """``nerftwin train --resume`` in-process (the same entry point, on one thread, without a child's imports)."""
+    return run_cli("train", data, "-o", run, "--resume", "--max-steps", max_steps, *ARGS, columns=100)
 
 
 def check_resumed(data, run, start, reference):
@@ -127,7 +115,7 @@ def check_resumed(data, run, start, reference):
     return done
 
 
-@pytest.mark.slow  # three child processes each (torch import, training, resume)
+@pytest.mark.slow(45)  # a child process (torch import, training), then the resume
 def test_sigint_checkpoints_the_step_reached_and_resume_continues(data, reference, tmp_path):
     run = tmp_path / "run"
     proc = start_training(data, run, TARGET, every=5)
@@ -144,7 +132,7 @@ def test_sigint_checkpoints_the_step_reached_and_resume_continues(data, referenc
     check_resumed(data, run, ckpt.step, reference)
 
 
-@pytest.mark.slow  # three child processes each (torch import, training, resume)
+@pytest.mark.slow  # a child process (torch import, training), then the resume
 def test_sigkill_leaves_a_whole_checkpoint_and_resume_continues(data, reference, tmp_path):
     run = tmp_path / "run"
     proc = start_training(data, run, TARGET, every=5)
@@ -158,7 +146,7 @@ def test_sigkill_leaves_a_whole_checkpoint_and_resume_continues(data, reference,
     check_resumed(data, run, ckpt.step, reference)
 
 
-@pytest.mark.slow  # three child processes each (torch import, training, resume)
+@pytest.mark.slow  # a child process (torch import, training), then the resume
 def test_checkpoints_by_time_bound_what_a_kill_loses_and_resume_says_from_where(data, reference, tmp_path):
     run = tmp_path / "run"
     # steps alone would never checkpoint before TARGET; time does, every 0.3 s of training
@@ -175,7 +163,7 @@ def test_checkpoints_by_time_bound_what_a_kill_loses_and_resume_says_from_where(
     assert f"resumed from checkpoint.pt at step {ckpt.step}" in " ".join((done.stdout + done.stderr).split())
 
 
-@pytest.mark.slow  # three child processes each (torch import, training, resume)
+@pytest.mark.slow
 def test_resume_from_a_corrupt_checkpoint_uses_the_previous_one(data, reference, tmp_path):
     run = tmp_path / "run"
     torch.set_num_threads(1)

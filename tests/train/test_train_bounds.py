@@ -84,6 +84,7 @@ def test_forward_llff_of_an_object_on_a_backdrop_is_searched_like_one(tmp_path) 
     assert _holds(choice.box, capture.extent, 0.05 * size.max())
 
 
+@pytest.mark.slow(20)
 def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
     """Opaque images on a uniform white backdrop (nerfstudio format, no box): the coarse pass alone."""
     capture = write_capture("object", tmp_path / "opaque", fmt="nerfstudio", size=40, views=24, supersample=1)

@@ -1,11 +1,10 @@
 """`nerftwin train / eval / render` end to end on a tiny capture, and their one-line errors."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 from engine_fixtures import TINY_MODEL, one_thread, tiny_object  # noqa: F401 (autouse fixture)
+from robust_helpers import run_cli
 from typer.testing import CliRunner
 
 from nerftwin.cli import app
@@ -61,7 +60,7 @@ def test_errors_are_one_line_and_exit_1(tmp_path, args, message):
         json.dumps({"fl_x": 10, "fl_y": 10, "cx": 4, "cy": 4, "w": 8, "h": 8, "frames": []})
     )
     argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
-    proc = subprocess.run([sys.executable, "-m", "nerftwin.cli", *argv], capture_output=True, text=True)
+    proc = run_cli(*argv)
     assert proc.returncode == 1, proc.stderr
     text = proc.stderr.replace("\n", "")  # rich wraps the one message at the terminal width
     assert proc.stderr.startswith("error:") and message in text and "Traceback" not in proc.stderr

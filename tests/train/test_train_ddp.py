@@ -170,6 +170,7 @@ def _losses(run) -> list[float]:
     return [json.loads(line)["loss"] for line in (run / "train_log.jsonl").read_text().splitlines()]
 
 
+@pytest.mark.slow(40)
 def test_two_rank_run_matches_one_process_and_resumes(data, tmp_path):
     """A 2-process gloo run with the same total batch and seed learns like one process.
 

@@ -27,7 +27,7 @@ REDUCED = {
 """4×64 instead of 8×256, 24 + 24 samples instead of 64 + 128, L = 6 / 2: the same code, CPU-sized."""
 
 
-@pytest.mark.slow
+@pytest.mark.slow(25)
 def test_reference_nerf_reaches_25_db_on_the_object_scene(tmp_path):
     data = tmp_path / "object"
     write_synthetic("object", data, size=40, views=40)
