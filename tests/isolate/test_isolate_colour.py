@@ -10,6 +10,7 @@ from nerftwin.io.images import parse_hsv
 from nerftwin.isolate.colour import (
     HSVRange,
     auto_hsv_range,
+    closer_to_backdrop,
     hsv_background_mask,
     hsv_histograms,
     hsv_mask,
@@ -179,3 +180,38 @@ def test_auto_works_on_other_screens(colour, check):
 def test_auto_rejects_an_empty_cloud():
     with pytest.raises(InputError, match="empty"):
         auto_hsv_range(np.zeros((0, 3), dtype=np.uint8))
+
+
+def test_closer_to_backdrop_by_hand():
+    """A floor point beside a part is backdrop when its colour is nearer the backdrop's than the part's there,
+    and only then: beside a part painted in the backdrop's colour, a point of the part's own colour is not."""
+    rng = np.random.default_rng(0)
+    # 200 white backdrop points with colour noise (chromaticity spread: 0.024 at the 99th percentile), far away
+    backdrop_rgb = np.clip(rng.normal(235, 6, size=(200, 3)), 0, 255)
+    backdrop_xyz = np.c_[1.0 + rng.uniform(0, 0.5, 200), rng.uniform(0, 0.5, 200), np.zeros(200)]
+    # two parts of 8 points each: red at x = 0, and a white stripe (the backdrop's colour) at x = 0.3
+    red_xyz = np.c_[np.zeros(8), np.linspace(0, 0.01, 8), np.full(8, 0.02)]
+    stripe_xyz = red_xyz + [0.3, 0.0, 0.0]
+    red_rgb, stripe_rgb = np.tile([200, 30, 30], (8, 1)), np.tile([230, 236, 232], (8, 1))  # stripe: 0.006 off white
+    probes_xyz = np.array(
+        [
+            [0.0, 0.005, 0.0],  # a grey shadow beside the red part: the backdrop's colour darker
+            [0.0, 0.006, 0.0],  # a pink floor point beside the red part: nearer red than white
+            [0.3, 0.005, 0.0],  # magenta beside the stripe: 0.240 from white, 0.246 from the stripe; neither's
+            [0.3, 0.006, 0.0],  # a shadow beside the stripe, 0.012 from white (within its spread), 0.018 from it
+            [0.6, 0.005, 0.0],  # a shadow with no part within the radius: left alone
+        ]
+    )
+    probes_rgb = np.array([[120, 120, 121], [210, 50, 50], [110, 30, 100], [122, 116, 118], [100, 100, 100]])
+    xyz = np.concatenate([backdrop_xyz, red_xyz, stripe_xyz, probes_xyz])
+    rgb = np.concatenate([backdrop_rgb, red_rgb, stripe_rgb, probes_rgb]).astype(np.uint8)
+    n = len(xyz)
+    backdrop = np.zeros(n, bool)
+    backdrop[:200] = True
+    parts = np.zeros(n, bool)
+    parts[200:216] = True  # the stripe's points stand for its part too: the colour ranges missed them
+    candidates = np.zeros(n, bool)
+    candidates[216:] = True
+    out = closer_to_backdrop(xyz, rgb, candidates, backdrop, parts, radius=0.05)
+    assert out[216:].tolist() == [True, False, False, True, False]
+    assert not out[:216].any()  # only candidates are judged

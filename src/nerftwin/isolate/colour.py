@@ -140,6 +140,10 @@ def chromaticity(rgb: np.ndarray) -> np.ndarray:
     return rgb[:, :2] / rgb.sum(axis=1, keepdims=True)
 
 
+BACKDROP_SPREAD_PERCENTILE = 99.0
+"""The backdrop's own spread of chromaticity: this percentile of its points' distances to its median."""
+
+
 def closer_to_backdrop(
     xyz: np.ndarray,
     rgb: np.ndarray,
@@ -187,7 +191,13 @@ def closer_to_backdrop(
     own = chroma[todo]
     to_backdrop = np.linalg.norm(own - reference, axis=1)
     to_local = np.linalg.norm(own - local, axis=1)
-    out[todo[has & (to_backdrop < to_local)]] = True
+    # Nearer the backdrop says something only where the point lies within the backdrop's own spread of
+    # colour or the surface beside differs from the backdrop by more than the point does: beside a part
+    # of the backdrop's colour there (a stripe), a point of the part's own colour is nearer neither.
+    spread = np.percentile(np.linalg.norm(chroma[backdrop] - reference, axis=1), BACKDROP_SPREAD_PERCENTILE)
+    apart = np.linalg.norm(local - reference, axis=1)
+    like = (to_backdrop <= spread) | (to_backdrop < apart)
+    out[todo[has & (to_backdrop < to_local) & like]] = True
     return out
 
 
