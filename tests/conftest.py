@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -10,7 +12,9 @@ import pytest
 
 # Hermetic: what `nerftwin setup-weights` put in the user's cache (the LPIPS weights) is not used by
 # the tests, and child processes inherit this. A test that wants weights writes its own.
+# One folder per pytest process (each xdist worker too), removed when it ends.
 os.environ["NERFTWIN_CACHE"] = tempfile.mkdtemp(prefix="nerftwin-test-cache-")
+atexit.register(shutil.rmtree, os.environ["NERFTWIN_CACHE"], ignore_errors=True)
 # COLMAP on one thread (subprocesses inherit it): its models are then the same whatever else the machine runs,
 # so the tests that assert what it registers can run beside the others.
 os.environ["NERFTWIN_COLMAP_THREADS"] = "1"
