@@ -24,7 +24,7 @@ from nerftwin.capture.pose_folder import pose_with_sfm
 from nerftwin.capture.pose_math import pose_errors
 from nerftwin.capture.repair import REPAIR_ORDER
 from nerftwin.capture.sfm import SfmConfig
-from nerftwin.errors import PoseVerificationError
+from nerftwin.errors import PoseError, PoseVerificationError
 from nerftwin.io.transforms import read_transforms
 from nerftwin.synthetic import write_synthetic
 
@@ -143,6 +143,31 @@ def test_a_folded_model_is_repaired_by_sequential_matches(data, folding, capture
 
     cameras = next(s for s in build_page(data).sections if s.key == "cameras")
     assert "Pose verdict: <b>repaired</b>" in cameras.body and "repair attempt <b>sequential</b>" in cameras.body
+
+
+def test_a_first_mapping_that_makes_no_model_is_repaired(data, capture, monkeypatch):
+    """COLMAP's first mapping registers too few images (patched: it raises as map_images does then); the
+    repair still runs on the features and matches, and its first attempt (sequential) makes the model."""
+    real, calls = sfm.map_images, []
+
+    def mapping(database_path, image_dir, output_dir, config, mapper="incremental", **kwargs):  # noqa: ANN001, ANN202
+        calls.append(Path(output_dir).parent.name)
+        if len(calls) == 1:
+            raise PoseError(f"registered only 2 of {VIEWS} images")
+        return real(database_path, image_dir, output_dir, config, mapper, **kwargs)
+
+    monkeypatch.setattr(sfm, "map_images", mapping)
+    report = pose_with_sfm(data, SfmConfig(max_features=2048))
+    poses = _poses(data)
+    assert report.verification.verdict == "repaired" and poses["repair"]["attempt"] == "sequential"
+    first = poses["repair"]["attempts"][0]
+    assert first["verdict"] == "failed" and first["message"] == f"registered only 2 of {VIEWS} images"
+    assert first["model_sizes"] == [] and calls[1:] == ["sequential"]
+    gt = read_transforms(capture / "truth" / "transforms.json")
+    est = read_transforms(data / "transforms.json")
+    index = {p.name: i for i, p in enumerate(gt.image_paths)}
+    errors = pose_errors(est.cameras.c2w, gt.cameras.c2w[[index[p.name] for p in est.image_paths]])
+    assert len(est.cameras) >= 0.9 * VIEWS and errors.rotation_deg.max() < 5.0
 
 
 def test_the_repair_follows_the_stated_order(data, folding):

@@ -1,6 +1,7 @@
 """Structure from motion on bad input: clear errors naming the file, and nothing half-written."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -70,8 +71,15 @@ def blobs(seed, size=128):
 
 def test_unrelated_images_do_not_register(tmp_path):
     data = folder(tmp_path, {f"{i}.png": blobs(i) for i in range(4)})
-    with pytest.raises(PoseError, match=r"registered only \d of 4 images; try --matcher exhaustive"):
+    with pytest.raises(PoseError) as caught:
         pose_with_sfm(data, SfmConfig(max_features=512))
+    message = str(caught.value)
+    # a photo set is matched exhaustively: the repair maps those matches again with the global mapper, and the
+    # advice leaves out what was tried
+    assert re.search(
+        r"after 2 attempt\(s\) \(first: failed \(registered only \d of 4 images\); global: failed", message
+    )
+    assert "--matcher exhaustive" not in message and "more --max-features" in message
     untouched(data)
 
 

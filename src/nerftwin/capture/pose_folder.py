@@ -407,8 +407,10 @@ def pose_with_sfm(
             focal_px=focal_px,
             fov_deg=fov_deg,
         )
-        model = read_colmap_model(result.model_path)
-        verification = verify_model(data, model, files, is_video, verify, database=result.database_path)
+        verification: Verification | None = None
+        if result.model_path is not None:  # else the first mapping made no model: the repair maps again
+            model = read_colmap_model(result.model_path)
+            verification = verify_model(data, model, files, is_video, verify, database=result.database_path)
 
         def check(model_path: Path, database_path: Path) -> Verification:
             return verify_model(data, read_colmap_model(model_path), files, is_video, verify, database=database_path)

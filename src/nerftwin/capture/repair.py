@@ -170,17 +170,29 @@ def _verified_attempt(
     )
 
 
-def first_attempt(result: SfmResult, verification: Verification) -> Attempt:
-    """The record of the SfM as configured."""
+def first_attempt(result: SfmResult, verification: Verification | None) -> Attempt:
+    """The record of the SfM as configured (``verification`` None: its mapping made no model)."""
     matcher = "sequential+loops" if result.loop_detection else result.matcher
-    seconds = sum(result.timings.get(k, 0.0) for k in ("extract", "match", "map")) + verification.seconds
+    seconds = sum(result.timings.get(k, 0.0) for k in ("extract", "match", "map"))
+    if verification is None:
+        return Attempt(
+            "first",
+            matcher,
+            result.mapper,
+            "failed",
+            [],
+            seconds,
+            result.timings.get("map", 0.0),
+            message=result.map_error or "the mapping made no model",
+            database_path=result.database_path,
+        )
     return Attempt(
         "first",
         matcher,
         result.mapper,
         verification.verdict,
         [c.name for c in verification.failed_checks],
-        seconds,
+        seconds + verification.seconds,
         result.timings.get("map", 0.0),
         list(result.model_sizes),
         "; ".join(verification.reasons),
@@ -230,11 +242,12 @@ def repair_reconstruction(
     work: str | Path,
     config: SfmConfig,
     result: SfmResult,
-    verification: Verification,
+    verification: Verification | None,
     verify: Verifier,
     on_attempt: Callable[[str], None] | None = None,
 ) -> RepairResult:
-    """Retry the mapping in ``REPAIR_ORDER`` until a model verifies (see the module docstring).
+    """Retry the mapping in ``REPAIR_ORDER`` until a model verifies (see the module docstring); also when the
+    first mapping made no model (``result.map_error``).
 
     Args:
         image_dir: the images' folder.
@@ -242,12 +255,15 @@ def repair_reconstruction(
         config: the SfM options of the first attempt (its mapper is the one the attempts use unless
             they name theirs).
         result: the first attempt's SfM result (its database is reused).
-        verification: the first attempt's verification.
+        verification: the first attempt's verification (None: its mapping made no model).
         verify: verifies a model against a database's matches.
         on_attempt: called with each attempt's name as it starts.
 
     Returns:
         The attempts; ``kept`` is the first attempt when it verified (nothing else runs).
+
+    Raises:
+        PoseError: no attempt made a model of ``sfm.MIN_REGISTERED`` images; the message names each attempt.
     """
     import pycolmap
 
@@ -403,5 +419,13 @@ def repair_reconstruction(
             kept.verification.verdict = "repaired"
             return RepairResult(kept, attempts, skipped)
     made = [a for a in attempts if a.verification is not None]
+    if not made:
+        tried = "; ".join(a.phrase() for a in attempts)
+        untried = [] if any(a.matcher == "exhaustive" for a in attempts) else ["--matcher exhaustive"]
+        advice = ", ".join(untried + ["more --max-features", "more overlap between frames", "a textured scene"])
+        raise PoseError(
+            f"structure from motion made no model of {sfm.MIN_REGISTERED} images or more after {len(attempts)} "
+            f"attempt(s) ({tried}); try {advice}, or known poses (--from-csv)"
+        )
     best = min(made, key=lambda a: (_RANK.get(a.verdict, 3), len(a.failed_checks), attempts.index(a)))
     return RepairResult(best, attempts, skipped)

@@ -106,7 +106,7 @@ class SfmResult:
     """What a structure-from-motion run produced.
 
     Attributes:
-        model_path: folder of the chosen (largest) model.
+        model_path: folder of the chosen (largest) model; None when the mapping made none (``map_error``).
         database_path: the COLMAP database.
         model_sizes: registered images per model, in COLMAP's order.
         n_images: images given to COLMAP.
@@ -117,9 +117,11 @@ class SfmResult:
         mapper: the mapper used ("incremental" or "global").
         loop_detection: sequential matching also matched frames that look alike.
         focal_start: the focal length mapping started from, and how it was found (:mod:`nerftwin.capture.focal`).
+        map_error: why the mapping made no model of ``MIN_REGISTERED`` images (None when it did): the
+            features and matches are there for the repair (:mod:`nerftwin.capture.repair`) to map again.
     """
 
-    model_path: Path
+    model_path: Path | None
     database_path: Path
     model_sizes: list[int]
     n_images: int
@@ -130,6 +132,7 @@ class SfmResult:
     mapper: str = "incremental"
     loop_detection: bool = False
     focal_start: FocalStart | None = None
+    map_error: str | None = None
 
 
 def check_config(config: SfmConfig) -> None:
@@ -244,7 +247,8 @@ def run_sfm(
     focal_px: float | None = None,
     fov_deg: float | None = None,
 ) -> SfmResult:
-    """Run feature extraction, matching and mapping (``config.mapper``); return the largest model.
+    """Run feature extraction, matching and mapping (``config.mapper``); return the largest model (or, when the
+    mapping made none, the features and matches with ``map_error`` saying why).
 
     Args:
         image_dir: folder the image names are relative to.
@@ -260,8 +264,7 @@ def run_sfm(
             image pairs agree on, or COLMAP's (:func:`nerftwin.capture.focal.estimate_focal_start`).
 
     Raises:
-        PoseError: the images are (nearly) textureless, nothing could be reconstructed, or fewer
-            than ``MIN_REGISTERED`` images registered; the message says what to try.
+        PoseError: the images are (nearly) textureless or no features matched; the message says what to try.
     """
     import pycolmap
 
@@ -296,12 +299,20 @@ def run_sfm(
     if on_step:
         on_step("map")
     mapper = resolve_mapper(config.mapper)
-    mapped = map_images(database, image_dir, work / "sparse", config, mapper, on_registered=on_registered)
-    timings["map"] = mapped.seconds
+    start = time.perf_counter()
+    try:
+        mapped: MapResult | None = map_images(
+            database, image_dir, work / "sparse", config, mapper, on_registered=on_registered
+        )
+    except (PoseError, RuntimeError) as error:  # too few registered, or COLMAP gave up: the repair maps again
+        mapped, map_error = None, str(error)
+    else:
+        map_error = None
+    timings["map"] = time.perf_counter() - start
     return SfmResult(
-        model_path=mapped.model_path,
+        model_path=None if mapped is None else mapped.model_path,
         database_path=database,
-        model_sizes=mapped.model_sizes,
+        model_sizes=[] if mapped is None else mapped.model_sizes,
         n_images=len(image_names),
         matcher=matcher,
         device=device_name,
@@ -310,6 +321,7 @@ def run_sfm(
         mapper=mapper,
         loop_detection=loop_detection,
         focal_start=focal_start,
+        map_error=map_error,
     )
 
 
@@ -464,7 +476,8 @@ def map_images(
         on_registered: called with the number of images registered so far (incremental mapper).
 
     Raises:
-        PoseError: fewer than ``MIN_REGISTERED`` images registered in the largest model.
+        PoseError: fewer than ``MIN_REGISTERED`` images registered in the largest model (the message says how
+            many: the repair names it beside its other attempts).
     """
     import pycolmap
 
@@ -507,11 +520,7 @@ def map_images(
     sizes = [models[k].num_reg_images() for k in sorted(models)]
     if not sizes or max(sizes) < MIN_REGISTERED:
         best = max(sizes) if sizes else 0
-        raise PoseError(
-            f"structure from motion registered only {best} of {n_images} images; "
-            "try --matcher exhaustive, more --max-features, more overlap between frames, a textured "
-            "scene, or known poses (--from-csv)"
-        )
+        raise PoseError(f"registered only {best} of {n_images} images")
     best_key = sorted(models)[int(np.argmax(sizes))]
     return MapResult(out / str(best_key), sizes, seconds)
 
