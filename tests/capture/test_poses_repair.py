@@ -244,6 +244,30 @@ def test_when_no_attempt_verifies_poses_refuses_naming_every_attempt(data, foldi
     assert poses["repair"]["attempt"] is None and [a["name"] for a in poses["repair"]["attempts"]] == made
 
 
+def test_a_global_repair_that_passes_every_check_stays_suspect(data, monkeypatch):
+    """Every incremental attempt folded, the global mapper's model not: it passes the checks but is not taken as a
+    repair (`global_fallback`); the repair goes on to `exhaustive`, and the global model is the best kept."""
+    real = sfm.map_images
+
+    def fold_but_global(database_path, image_dir, output_dir, config, mapper="incremental", **kwargs):  # noqa: ANN001, ANN202
+        mapped = real(database_path, image_dir, output_dir, config, mapper, **kwargs)
+        if mapper != "global":
+            fold_model(mapped.model_path, BLOCK)
+        return mapped
+
+    monkeypatch.setattr(sfm, "map_images", fold_but_global)
+    report = pose_with_sfm(data, SfmConfig(max_features=2048), accept_suspect=True)
+    poses = _poses(data)
+    attempts = {a["name"]: a for a in poses["repair"]["attempts"]}
+    assert list(attempts)[-2:] == ["global", "exhaustive"]  # it went on after the global model
+    assert attempts["global"]["verdict"] == "suspect" and attempts["global"]["failed_checks"] == ["global_fallback"]
+    assert attempts["exhaustive"]["verdict"] == "failed" and poses["repair"]["attempt"] is None
+    assert report.verification.verdict == "suspect" and poses["verdict"] == "suspect" and poses["accepted"]
+    assert poses["mapper"] == "global"  # the best of them: suspect before failed
+    fallback = next(c for c in poses["checks"] if c["name"] == "global_fallback")
+    assert not fallback["passed"] and "--mapper global" in fallback["message"]
+
+
 # ------------------------------------------------------------------------------------- --mapper
 def test_the_global_mapper_is_recorded(data):
     report = pose_with_sfm(data, SfmConfig(max_features=2048, mapper="global"))

@@ -16,7 +16,11 @@ mapping is retried, in ``REPAIR_ORDER``:
    gave, else the one the pairs' homographies or fundamental matrices point to, when it is 15 % away);
 4. ``initial_pair``: the incremental mapper from another initial pair (the sequential pair with the
    most inlier matches, neither frame flagged by an earlier attempt) on the cleanest matches so far;
-5. ``global``: pycolmap's global mapper (GLOMAP) on the same matches;
+5. ``global``: pycolmap's global mapper (GLOMAP) on the same matches. Its model is not taken as a
+   repair even when every check passes: it only stands for matches the incremental mapper could not
+   map, and on those it was wrong in every benchmark capture where it was the repair (1.6–163° off,
+   all checks passing). It gets the ``global_fallback`` check, failed (verdict ``suspect``), and the
+   repair goes on; kept only as the best of the attempts, for ``--accept-suspect``;
 6. ``exhaustive``: every image pair matched (the pairs not matched yet), then mapped again.
 
 An attempt that would repeat an earlier one (no non-sequential pair to leave out, the mapper or
@@ -36,7 +40,7 @@ from typing import Any, Callable
 from nerftwin.capture import sfm
 from nerftwin.capture.focal import alternative_focal_start, apply_focal_start
 from nerftwin.capture.sfm import SfmConfig, SfmResult
-from nerftwin.capture.verify import Verification
+from nerftwin.capture.verify import Check, Verification
 from nerftwin.errors import PoseError
 
 REPAIR_ORDER = ("sequential", "verified_loops", "focal", "initial_pair", "global", "exhaustive")
@@ -201,6 +205,26 @@ def first_attempt(result: SfmResult, verification: Verification | None) -> Attem
         result.database_path,
         verification,
     )
+
+
+def _unconfirmed(made: Attempt) -> None:
+    """Mark a ``global`` repair's model that passed every check ``suspect`` (see the module docstring), in place."""
+    if not made.verified or made.verification is None:
+        return
+    check = Check(
+        "global_fallback",
+        False,
+        None,
+        None,
+        [],
+        "the global mapper's model of matches the incremental mapper could not map passed every check, but such "
+        "models were wrong in every benchmark capture where one was the repair; rerun with --mapper global to "
+        "trust it, or --accept-suspect to write it marked suspect",
+    )
+    made.verification.checks.append(check)
+    made.verification.verdict = "suspect"
+    made.verification.reasons.append(check.line())
+    made.verdict, made.failed_checks, made.message = "suspect", [check.name], check.line()
 
 
 def _positions(ids: dict[str, int]) -> dict[int, int]:
@@ -395,7 +419,7 @@ def repair_reconstruction(
                 skip(name, "the mapper was global already")
                 continue
             matcher = next(a.matcher for a in reversed(attempts) if a.database_path == base)
-            attempt(name, matcher, base, "global")
+            _unconfirmed(attempt(name, matcher, base, "global"))
         elif name == "exhaustive":
             if result.matcher == "exhaustive":
                 skip(name, "the first attempt matched every pair already")

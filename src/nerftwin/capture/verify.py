@@ -40,7 +40,16 @@ from nerftwin.capture.pose_math import _as_poses, rotation_angle_deg
 from nerftwin.errors import InputError, PoseVerificationError
 
 VERDICTS = ("ok", "repaired", "suspect", "failed")
-CHECK_NAMES = ("path_rotation", "path_position", "cheirality", "plane_side", "registration", "loop_closure")
+CHECK_NAMES = (
+    "path_rotation",
+    "path_position",
+    "cheirality",
+    "plane_side",
+    "registration",
+    "loop_closure",
+    "global_fallback",
+)
+"""Every check a verification may hold; ``global_fallback`` is the repair's (:mod:`nerftwin.capture.repair`)."""
 GEOMETRIC_CHECKS = ("path_rotation", "path_position", "cheirality", "plane_side")
 """Checks whose failure means the model contradicts itself (verdict ``failed``); the others make it ``suspect``."""
 BOUNDED_PRESETS = ("tabletop", "object")
