@@ -5,13 +5,12 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
+from robust_helpers import run_cli
 from typer.testing import CliRunner
 
 from nerftwin.batch.jobs import JOB_FILE, SUMMARY_FILE, capture_name, error_text, job_names, read_figures
@@ -91,18 +90,10 @@ def captures(tmp_path_factory):
 
 
 def _run_alone(captures: list[Path], outs: list[Path]) -> list[dict]:
-    """`nerftwin run` on each capture without Ray (two at a time: the machine has two cores)."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}  # as a Ray task with one CPU runs it
-    processes = [
-        subprocess.Popen(
-            [sys.executable, "-m", "nerftwin", "run", str(c), "-o", str(o), *RUN_ARGS],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        for c, o in zip(captures, outs)
-    ]
-    assert [p.wait(timeout=300) for p in processes] == [0] * len(processes)
+    """`nerftwin run` on each capture without Ray: in-process, on one thread, as a Ray task with one CPU runs it."""
+    for capture, out in zip(captures, outs):
+        done = run_cli("run", capture, "-o", out, *RUN_ARGS)
+        assert done.returncode == 0, done.stderr[-2000:]
     return [read_figures(o) for o in outs]
 
 
