@@ -50,6 +50,8 @@ FOV_RANGE_DEG = (40.0, 90.0)
 """Horizontal fields of view drawn for the synthetic captures: a short telephoto to a wide phone lens."""
 REAL_BAR_DEG = 1.0
 """The real captures' bar: median rotation error against the cameras they ship."""
+SHARE_BAR = 0.95
+"""Share of the synthetic captures that must be ok or repaired within the bars (issue 24)."""
 REAL = ("fern", "fox", "sceaux", "temple")
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 _SFM = {"mapper": "auto", "max_features": 4096}
@@ -303,9 +305,9 @@ def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
         "bar": {
             "median_rotation_deg": ROTATION_BAR_DEG,
             "median_centre_error_rel": CENTRE_BAR,
-            "synthetic_share": 0.95,
+            "synthetic_share": SHARE_BAR,
         },
-        "passed": bool(not silent and share is not None and share >= 0.95),
+        "passed": bool(not silent and share is not None and share >= SHARE_BAR),
     }
 
 
@@ -359,7 +361,8 @@ def goal_text(args: argparse.Namespace, real: list[str]) -> str:
         fixed = f" at {args.size or 'drawn'} px × {args.views or 'drawn'} views" if args.size or args.views else ""
         parts.append(
             f"{args.synthetic} random synthetic captures{fixed}: no silent fold; median rotation "
-            f"< {ROTATION_BAR_DEG:g}° and centre < {100 * CENTRE_BAR:g} %, or a verdict other than ok"
+            f"< {ROTATION_BAR_DEG:g}° and centre < {100 * CENTRE_BAR:g} %, or a verdict other than ok; "
+            f"≥ {100 * SHARE_BAR:g} % ok or repaired within it"
         )
     if real:
         parts.append(f"real captures against their cameras: < {REAL_BAR_DEG:g}°")

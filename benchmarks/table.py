@@ -140,11 +140,28 @@ def record(
     return row
 
 
+UNRECORDED_OPTIONS = ("--record", "--output")
+"""Options left out of a row's command: they say where this run's results went, not what was measured."""
+
+
+def command_text(argv: list[str]) -> str:
+    """The command line ``argv`` (the script's path first) as a row records it: the script's name and the options
+    that make the measurement (``UNRECORDED_OPTIONS`` left out, with the value ``--output`` takes)."""
+    words, rest = [Path(argv[0]).name], iter(argv[1:])
+    for word in rest:
+        name = word.split("=", 1)[0]
+        if name in UNRECORDED_OPTIONS:
+            if name != "--record" and "=" not in word:
+                next(rest, None)
+            continue
+        words.append(word)
+    return " ".join(words)
+
+
 def recorded(args: Any, row_id: str, script: str, goal: str, figure: str) -> None:
     """What a script does with ``--record``: record its row with the command line it was run with."""
     if getattr(args, "record", False):
-        command = " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]).replace(" --record", "")
-        row = record(row_id, script, goal, figure, f"`{command}`")
+        row = record(row_id, script, goal, figure, f"`{command_text(sys.argv)}`")
         print(f"recorded {row['id']} in {RESULTS.name} and {README.name}", file=sys.stderr)
 
 

@@ -112,3 +112,10 @@ def test_a_configuration_no_row_has_gets_a_new_id():
     new = table.row_id("s", {"size": 200, "budgets": (120.0,), "data": "lego"}, known)
     assert new == "s-size=200;budgets=120;data=lego" and new not in known
     assert table.row_id("s", {"size": 100, "budgets": (120.0,), "data": None}, known) != new
+
+
+def test_a_recorded_command_leaves_out_where_the_results_went():
+    table = _table()
+    argv = ["/w/benchmarks/poses_quality.py", "--synthetic", "20", "--output", "/tmp/r.json", "--record", "--path-fov"]
+    assert table.command_text(argv) == "poses_quality.py --synthetic 20 --path-fov"
+    assert table.command_text(["b.py", "--output=/tmp/r.json", "--real", "none"]) == "b.py --real none"
