@@ -159,8 +159,9 @@ def closer_to_backdrop(
     whose noise pushed its saturation out of range, the floor's colour bleeding) is compared, in
     chromaticity (colour without brightness, which shading leaves alone), with the backdrop's
     median colour and with the median colour of its ``k`` nearest ``neighbours`` points (the part
-    above it) within ``radius``; it is backdrop when it is the nearer of the two. A candidate with
-    no such neighbour is left alone.
+    above it) within ``radius``; it is backdrop when it is the nearer of the two, and either within the
+    backdrop's own spread of chromaticity (``BACKDROP_SPREAD_PERCENTILE``) or nearer the backdrop than
+    those neighbours are. A candidate with no such neighbour is left alone.
 
     Args:
         xyz: (N, 3) positions.
