@@ -54,19 +54,21 @@ def test_fast_model_learns_the_object(data, tmp_path):
 
 
 def test_fast_resume_equals_uninterrupted(data, tmp_path):
-    cfg = _config(max_steps=70, checkpoint_every=1000, log_every=10)
-    train(load_dataset(data), tmp_path / "full", cfg, SMALL)
+    # the occupancy is refreshed at steps 16 and 32 and the grid grows at 20 (pruned by it): cut at 25, between
+    options = {**SMALL, "upsample_steps": "20", "occupancy_start": 12}
+    cfg = _config(max_steps=35, checkpoint_every=1000, log_every=5)
+    train(load_dataset(data), tmp_path / "full", cfg, options)
 
     def interrupt(step, total, metrics):
-        if step == 65:  # after the first upsampling at step 60
+        if step == 25:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        train(load_dataset(data), tmp_path / "cut", cfg, SMALL, on_step=interrupt)
+        train(load_dataset(data), tmp_path / "cut", cfg, options, on_step=interrupt)
     train(load_dataset(data), tmp_path / "cut", cfg, resume=True)
     full = load_checkpoint(tmp_path / "full").model.state_dict()
     cut = load_checkpoint(tmp_path / "cut").model.state_dict()
     assert full.keys() == cut.keys()
     assert all(torch.equal(full[k], cut[k]) for k in full)
     steps = [json.loads(line)["step"] for line in (tmp_path / "cut" / "train_log.jsonl").read_text().splitlines()]
-    assert steps == [10, 20, 30, 40, 50, 60, 70]
+    assert steps == [5, 10, 15, 20, 25, 30, 35]
