@@ -26,10 +26,6 @@ PROGRESS: list[tuple[int, int]] = []
 """(done, total) of the capture fixture's extraction and matching, as pose_with_sfm reported them."""
 
 
-def cli(*args):
-    return run_cli(*args)
-
-
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory):
     """A video-like capture: 32 orbit frames, one frame of noise that cannot register, one dropped frame."""
@@ -139,7 +135,7 @@ def test_marker_scale_recovers_metres(capture, tmp_path):
     shutil.copytree(data, copy)
     before = errors_against_truth(truth, copy)
     ply_before = read_ply(copy / "sparse_pc.ply").xyz
-    run = cli("scale", copy, "--marker-size", MARKER)
+    run = run_cli("scale", copy, "--marker-size", MARKER)
     assert run.returncode == 0, run.stderr
     meta = json.loads((copy / "transforms.json").read_text())
     assert (
@@ -168,12 +164,12 @@ def test_distance_scale(capture, tmp_path):
             - gt.cameras.centers[gt_index[posed.image_paths[j].name]]
         )
     )
-    run = cli("scale", copy, "--distance", i, posed.image_paths[j].name, metres)
+    run = run_cli("scale", copy, "--distance", i, posed.image_paths[j].name, metres)
     assert run.returncode == 0, run.stderr
     scaled = read_transforms(copy / "transforms.json")
     assert np.linalg.norm(scaled.cameras.centers[i] - scaled.cameras.centers[j]) == pytest.approx(metres, rel=1e-9)
     assert scaled.metric is True and errors_against_truth(truth, copy).scale == pytest.approx(1.0, rel=0.02)
-    assert cli("scale", copy).returncode == 1
+    assert run_cli("scale", copy).returncode == 1
 
 
 def test_skip_sfm_reuses_the_model(capture, tmp_path):

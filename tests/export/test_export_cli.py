@@ -33,29 +33,25 @@ def run(tmp_path_factory):
     return root / "run"
 
 
-def nerftwin(*args):
-    return run_cli(*args)
-
-
 @pytest.mark.slow(55)
 def test_grid_mesh_cloud_and_plan(run, tmp_path):
-    grid = nerftwin("export", "grid", run, "-o", tmp_path / "density.npz", "--resolution", "40")
+    grid = run_cli("export", "grid", run, "-o", tmp_path / "density.npz", "--resolution", "40")
     assert grid.returncode == 0, grid.stderr
     g = read_density_grid(tmp_path / "density.npz")
     np.testing.assert_allclose(g.bbox_min, [-0.3, -0.3, -0.3])  # the scene box, world units
     np.testing.assert_allclose(g.bbox_max, [0.3, 0.3, 0.3])
-    mesh = nerftwin("export", "mesh", run, "-o", tmp_path / "part.glb", "--resolution", "40", "--largest-component")
+    mesh = run_cli("export", "mesh", run, "-o", tmp_path / "part.glb", "--resolution", "40", "--largest-component")
     assert mesh.returncode == 0, mesh.stderr
     part = trimesh.load(tmp_path / "part.glb", force="mesh")
     extent = part.bounds[1] - part.bounds[0]
     assert 0.3 < extent.max() < 0.6  # the bar with its ball ends is 0.49 m long
-    cloud = nerftwin(
+    cloud = run_cli(
         "export", "cloud", run, "-o", tmp_path / "cloud.ply", "--normals", "--bbox", "-0.3,-0.3,-0.3,0.3,0.3,0.3"
     )
     assert cloud.returncode == 0, cloud.stderr
     points = read_ply(tmp_path / "cloud.ply")
     assert len(points) > 100 and points.normals is not None and (np.abs(points.xyz) <= 0.3 + 1e-6).all()
-    plan = nerftwin("plan", "contact", run, "-o", tmp_path / "waypoints.json", "--resolution", "40", "--step", "0.3")
+    plan = run_cli("plan", "contact", run, "-o", tmp_path / "waypoints.json", "--resolution", "40", "--step", "0.3")
     assert plan.returncode == 0, plan.stderr
     direction = np.array(json.loads((tmp_path / "waypoints.json").read_text())["direction"])
     assert abs(direction @ np.array([np.cos(np.pi / 6), np.sin(np.pi / 6), 0.0])) > np.cos(np.deg2rad(5))
@@ -78,7 +74,7 @@ def test_poisson_mesh_from_the_cli(run, tmp_path):
     pytest.importorskip(
         "open3d", exc_type=ImportError
     )  # also a broken install (a missing system library such as libusb)
-    made = nerftwin(
+    made = run_cli(
         "export",
         "mesh",
         run,
@@ -100,11 +96,11 @@ def test_poisson_mesh_from_the_cli(run, tmp_path):
 def test_cloud_leaves_out_the_box_faces(run, tmp_path):
     """A bounded scene's faces carry the painted world beyond the box: the default cloud stays 1 % of
     the box's longest side (0.6 m → 6 mm) inside them, and --bbox cannot bring them back."""
-    made = nerftwin("export", "cloud", run, "-o", tmp_path / "cloud.ply", "--outliers", "none")
+    made = run_cli("export", "cloud", run, "-o", tmp_path / "cloud.ply", "--outliers", "none")
     assert made.returncode == 0, made.stderr
     xyz = read_ply(tmp_path / "cloud.ply").xyz
     assert len(xyz) > 100 and (np.abs(xyz) <= 0.3 - 0.006 + 1e-6).all()
-    thin = nerftwin("export", "cloud", run, "-o", tmp_path / "thin.ply", "--bbox", "0.296,-0.3,-0.3,0.3,0.3,0.3")
+    thin = run_cli("export", "cloud", run, "-o", tmp_path / "thin.ply", "--bbox", "0.296,-0.3,-0.3,0.3,0.3,0.3")
     assert thin.returncode == 1 and "faces" in thin.stderr and not (tmp_path / "thin.ply").exists()
 
 
@@ -125,7 +121,7 @@ def test_seen_only_drops_hidden_and_empty_space_faces(run, tmp_path):
     assert not seen_faces(ckpt, floating, inner.faces).any()
     culled, _ = export_mesh(ckpt, MeshConfig(resolution=40, seen_only=True, largest_component=True))
     assert 0.5 * len(part.faces) < len(culled.faces) < len(part.faces)
-    done = nerftwin(
+    done = run_cli(
         "export", "mesh", run, "-o", tmp_path / "seen.ply", "--resolution", "40", "--seen-only", "--largest-component"
     )
     assert done.returncode == 0, done.stderr
@@ -138,8 +134,8 @@ def test_supersampled_cloud_is_denser_on_the_same_surface(run, tmp_path):
     from scipy.spatial import cKDTree
 
     flags = ("--outliers", "none", "--spread-ratio", "0", "--num-points", "10000000")
-    plain = nerftwin("export", "cloud", run, "-o", tmp_path / "plain.ply", *flags)
-    dense = nerftwin("export", "cloud", run, "-o", tmp_path / "dense.ply", "--supersample", "2", *flags)
+    plain = run_cli("export", "cloud", run, "-o", tmp_path / "plain.ply", *flags)
+    dense = run_cli("export", "cloud", run, "-o", tmp_path / "dense.ply", "--supersample", "2", *flags)
     assert plain.returncode == 0 and dense.returncode == 0, plain.stderr + dense.stderr
     a, b = read_ply(tmp_path / "plain.ply").xyz.astype(float), read_ply(tmp_path / "dense.ply").xyz.astype(float)
     assert 3.5 < len(b) / len(a) < 4.5
@@ -147,7 +143,7 @@ def test_supersampled_cloud_is_denser_on_the_same_surface(run, tmp_path):
     to_truth = [np.median(cKDTree(truth).query(x)[0]) for x in (a, b)]
     coverage = [np.median(cKDTree(x).query(truth)[0]) for x in (a, b)]
     assert to_truth[1] < 1.2 * to_truth[0] and coverage[1] < 0.8 * coverage[0]
-    bad = nerftwin("export", "cloud", run, "-o", tmp_path / "bad.ply", "--supersample", "0")
+    bad = run_cli("export", "cloud", run, "-o", tmp_path / "bad.ply", "--supersample", "0")
     assert (
         bad.returncode == 1 and "--supersample must be at least 1" in bad.stderr and not (tmp_path / "bad.ply").exists()
     )

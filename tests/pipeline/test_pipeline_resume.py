@@ -19,11 +19,9 @@ STEPS = 40
 EVERY = 10
 
 
-def _run_command(capture: Path, out: Path) -> list[str]:
+def _run_args(capture: Path, out: Path) -> list[str]:
+    """``nerftwin run``'s arguments, training only."""
     return [
-        sys.executable,
-        "-m",
-        "nerftwin.cli",
         "run",
         str(capture),
         "-o",
@@ -54,7 +52,11 @@ def test_killed_run_resumes_training(tmp_path: Path) -> None:
     out = tmp_path / "out"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     process = subprocess.Popen(
-        _run_command(capture, out), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+        [sys.executable, "-m", "nerftwin.cli", *_run_args(capture, out)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     checkpoint = out / "run" / "checkpoint.pt"
     deadline = time.monotonic() + 600
@@ -71,7 +73,7 @@ def test_killed_run_resumes_training(tmp_path: Path) -> None:
     steps_before = max(_logged_steps(out))
     assert 0 < steps_before < STEPS
 
-    again = run_cli(*_run_command(capture, out)[3:])  # in-process: the same entry point, without a child's imports
+    again = run_cli(*_run_args(capture, out))  # in-process: the same entry point, without a child's imports
     assert again.returncode == 0, again.stderr
     manifest = json.loads((out / "manifest.json").read_text())
     train = manifest["stages"]["train"]

@@ -25,15 +25,11 @@ GRID = [
 ]
 
 
-def nerftwin(*args):
-    return run_cli(*args)
-
-
 @pytest.fixture(scope="module")
 def room(tmp_path_factory):
     root = tmp_path_factory.mktemp("remove")
     write_synthetic("room", root / "data", size=32, views=16, texture=True, supersample=1)
-    done = nerftwin(
+    done = run_cli(
         "train",
         root / "data",
         "-o",
@@ -56,7 +52,7 @@ def room(tmp_path_factory):
     assert done.returncode == 0, done.stderr
     shutil.copytree(root / "run", root / "plain")  # the same run without its language head
     (root / "plain" / "language.pt").unlink()
-    cloud = nerftwin("export", "cloud", root / "run", "-o", root / "cloud.ply")
+    cloud = run_cli("export", "cloud", root / "run", "-o", root / "cloud.ply")
     assert cloud.returncode == 0, cloud.stderr
     return root
 
@@ -65,7 +61,7 @@ def room(tmp_path_factory):
 @pytest.mark.slow(70)
 def test_remove_furniture_from_the_room(room, tmp_path, mode):
     out = tmp_path / "cleaned.ply"
-    done = nerftwin("remove", room / "run", "-o", out, "--mode", mode, "--encoder", "test")
+    done = run_cli("remove", room / "run", "-o", out, "--mode", mode, "--encoder", "test")
     assert done.returncode == 0, done.stderr
     cloud = read_ply(room / "cloud.ply")  # RUN/../cloud.ply is the default input
     summary = json.loads((tmp_path / "removal.json").read_text())
@@ -98,7 +94,7 @@ def test_remove_furniture_from_the_room(room, tmp_path, mode):
 
 def test_save_removed_and_phrase_lists(room, tmp_path):
     out = tmp_path / "c.ply"
-    done = nerftwin(
+    done = run_cli(
         "remove",
         room / "run",
         "-o",
@@ -129,7 +125,7 @@ def test_save_removed_and_phrase_lists(room, tmp_path):
 def test_a_negative_margin_removes_more(room, tmp_path):
     removed = {}
     for margin in ("0", "-0.05"):
-        done = nerftwin("remove", room / "run", "-o", tmp_path / margin / "c.ply", "--margin", margin, "--save-removed")
+        done = run_cli("remove", room / "run", "-o", tmp_path / margin / "c.ply", "--margin", margin, "--save-removed")
         assert done.returncode == 0, done.stderr
         summary = json.loads((tmp_path / margin / "removal.json").read_text())
         assert summary["thresholds"]["margin"] == float(margin)
@@ -139,7 +135,7 @@ def test_a_negative_margin_removes_more(room, tmp_path):
 
 def test_a_run_without_a_cloud_beside_it_is_exported(room, tmp_path):
     shutil.copytree(room / "run", tmp_path / "solo" / "run")
-    done = nerftwin("remove", tmp_path / "solo" / "run", "-o", tmp_path / "c.ply", "--scale", "0.2")
+    done = run_cli("remove", tmp_path / "solo" / "run", "-o", tmp_path / "c.ply", "--scale", "0.2")
     assert done.returncode == 0, done.stderr
     summary = json.loads((tmp_path / "removal.json").read_text())
     assert summary["input"].startswith("exported from") and summary["n_points"] == len(read_ply(room / "cloud.ply"))
