@@ -98,6 +98,27 @@ def test_interpolation_is_exact_on_a_linear_grid():
     assert frame_units._unit() == 1.0
 
 
+def test_sampled_density_equals_the_corner_gather():
+    # the no-gradient look-up (one grid_sample) against the per-corner reference, on an uneven box and grid,
+    # inside the box and beyond every face (clamped to the border alike), and with contraction
+    torch.manual_seed(3)
+    for contraction in ("none", "linf"):
+        model = FastModel(FastConfig(resolution_start=9, resolution=9, upsample_steps=()), contraction)
+        grid = model.grid
+        if contraction == "none":
+            grid.set_box(torch.tensor([-0.5, -1.0, -0.25]), torch.tensor([0.5, 1.0, 0.25]))
+        with torch.no_grad():
+            grid.density_grid.normal_(0, 3)
+        points = torch.cat([torch.rand(500, 3) * 2 - 1, torch.randn(100, 3) * 4])
+        g = grid.to_grid(points)
+        u = (g - grid.box_min) / (grid.box_max - grid.box_min) * (grid.shape - 1)
+        index, weights = trilinear_lookup_reference(u, tuple(int(n) for n in grid.shape))
+        want = gather_trilinear_reference(grid.density_grid.detach(), index, weights)[:, 0]
+        torch.testing.assert_close(grid.raw_density_sampled(g), want, rtol=1e-5, atol=1e-5)
+        with torch.no_grad():
+            torch.testing.assert_close(grid.density(points), grid.sigma(want), rtol=1e-5, atol=1e-4)
+
+
 def test_packed_rendering_equals_dense_compositing():
     # every output, on the gradient path (training) and the no-gradient one (export, evaluation)
     torch.manual_seed(0)

@@ -261,10 +261,25 @@ class FastField(nn.Module):
     def _interp(self, table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
         return gather_trilinear(table, index, weights)
 
+    @torch.no_grad()
+    def raw_density_sampled(self, g: torch.Tensor) -> torch.Tensor:
+        """(N,) interpolated raw density at grid-frame points g (N, 3), without gradient.
+
+        One fused ``grid_sample`` over the density grid seen as a (1, 1, X, Y, Z) volume: the same trilinear
+        interpolation as the corner gather (coordinates clamped to the box alike), about 4× faster on a CPU.
+        """
+        volume = self.density_grid.detach().view(1, 1, *(int(n) for n in self.shape))
+        unit = (g - self.box_min) / (self.box_max - self.box_min) * 2.0 - 1.0
+        coords = unit.flip(-1).reshape(1, 1, 1, -1, 3)  # grid_sample wants (z, y, x) for a (X, Y, Z) volume
+        return F.grid_sample(volume, coords, mode="bilinear", padding_mode="border", align_corners=True).view(-1)
+
     # ------------------------------------------------------------------------- the field
     def density(self, x: torch.Tensor) -> torch.Tensor:
         """(N, 3) normalised-frame points → (N,) density (per unit of the grid frame)."""
-        index, weights = self._corners(self.to_grid(x))
+        g = self.to_grid(x)
+        if not (torch.is_grad_enabled() and self.density_grid.requires_grad):
+            return self.sigma(self.raw_density_sampled(g))
+        index, weights = self._corners(g)
         return self.sigma(self._interp(self.density_grid, index, weights)[:, 0])
 
     def forward(self, x: torch.Tensor, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -572,23 +587,26 @@ class FastModel(RadianceModel):
         n_rays = len(origins)
         grid = self.grid
         ray, t, delta, points = self._march(origins, directions, near, far, perturb, generator)
-        # pass 1 (no gradient, density only): transmittance, to drop samples behind opaque surfaces
+        # pass 1 (no gradient, density only, one fused look-up): transmittance, to drop samples behind opaque
+        # surfaces; the corners of pass 2 are only found for the samples that survive it
         if len(ray):
             with torch.no_grad():
-                index, weights = grid._corners(grid.to_grid(points))
-                sigma = grid.sigma(grid._interp(grid.density_grid.detach(), index, weights)[:, 0])
+                g = grid.to_grid(points)
+                sigma = grid.sigma(grid.raw_density_sampled(g))
                 optical = sigma * delta
                 trans = packed.transmittance(optical, ray, n_rays)
                 alive = ((trans > self.config.termination) & (optical > 1e-7)).nonzero().squeeze(1)
-            ray, t, delta, index, weights = ray[alive], t[alive], delta[alive], index[alive], weights[alive]
+            ray, t, delta, g = ray[alive], t[alive], delta[alive], g[alive]
             first_sigma = sigma[alive]
         else:
-            index = torch.zeros(0, 8, dtype=torch.long, device=origins.device)
-            weights = torch.zeros(0, 8, device=origins.device)
+            g = torch.zeros(0, 3, device=origins.device)
             first_sigma = torch.zeros(0, device=origins.device)
         # pass 2 (with gradient) on the surviving samples; the total variation's grid pairs are looked
         # up in the same call, so the density grid gets one sparse gradient (adding two costs a sort)
         tv = self.training and self.config.tv_density > 0
+        rendering = not torch.is_grad_enabled()
+        if not rendering:
+            index, weights = grid._corners(g)
         if tv:
             pairs, signs = grid.tv_pairs(
                 generator if generator is not None and generator.device == origins.device else None
@@ -601,18 +619,18 @@ class FastModel(RadianceModel):
             )[:, 0]
             raw, differences = lookup[: len(index)], lookup[len(index) :]
             sigma = grid.sigma(raw)
-        elif torch.is_grad_enabled():
+        elif not rendering:
             sigma = grid.sigma(grid._interp(grid.density_grid, index, weights)[:, 0])
-        else:  # rendering only: pass 1's densities are these (same grid, same corners)
+        else:  # rendering only: pass 1's densities are these (same grid, same points)
             sigma = first_sigma
         w, trans, optical = packed.compositing_weights(sigma, delta, ray, n_rays)
         acc = packed.sum_per_ray(w, ray, n_rays)
-        if torch.is_grad_enabled():
+        if not rendering:
             rgb_samples = grid._colour(index, weights, directions[ray])
             rgb = packed.sum_per_ray(w[:, None] * rgb_samples, ray, n_rays)
-        else:  # rendering only: samples of negligible weight cannot change the colour (< 1e-4 · samples)
+        else:  # samples of negligible weight cannot change the colour (< 1e-4 · samples): no corners, no colour
             seen = (w > COLOUR_MIN_WEIGHT).nonzero().squeeze(1)
-            rgb_samples = grid._colour(index[seen], weights[seen], directions[ray[seen]])
+            rgb_samples = grid._colour(*grid._corners(g[seen]), directions[ray[seen]])
             rgb = packed.sum_per_ray(w[seen, None] * rgb_samples, ray[seen], n_rays)
         rgb = rgb + (1.0 - acc)[:, None] * background
         depth = packed.expected_depth(w, t, ray, acc, near, far)

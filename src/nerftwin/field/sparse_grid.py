@@ -91,26 +91,27 @@ class LazyAdam(torch.optim.Optimizer):
                 step = float(state["step"])
                 grad = p.grad
                 if grad.is_sparse:
-                    dense = torch.zeros_like(p) if "scratch" not in state else state.pop("scratch")
+                    dense = state.pop("scratch") if "scratch" in state else torch.zeros_like(p)
                     rows_grad = grad._indices()[0]
-                    dense.index_add_(0, rows_grad, grad._values())
+                    dense.index_put_((rows_grad,), grad._values(), accumulate=True)  # faster than index_add_
                     touched = torch.zeros(p.shape[0], dtype=torch.bool, device=p.device)
                     touched[rows_grad] = True
                     rows = touched.nonzero().squeeze(1)
-                    g = dense[rows]
-                    dense[rows] = 0.0
+                    g = dense.index_select(0, rows)
+                    dense.index_fill_(0, rows, 0.0)
                     state["scratch"] = dense  # kept all-zero for the next step (not checkpointed)
                 else:
                     rows = torch.arange(p.shape[0], device=p.device)
                     g = grad
-                m = state["exp_avg"][rows].mul_(beta1).add_(g, alpha=1 - beta1)
-                v = state["exp_avg_sq"][rows].mul_(beta2).addcmul_(g, g, value=1 - beta2)
-                state["exp_avg"][rows] = m
-                state["exp_avg_sq"][rows] = v
+                # index_select / index_copy_ rather than advanced indexing: the same values, a fraction of the time
+                m = state["exp_avg"].index_select(0, rows).mul_(beta1).add_(g, alpha=1 - beta1)
+                v = state["exp_avg_sq"].index_select(0, rows).mul_(beta2).addcmul_(g, g, value=1 - beta2)
+                state["exp_avg"].index_copy_(0, rows, m)
+                state["exp_avg_sq"].index_copy_(0, rows, v)
                 bias1 = 1 - beta1**step
                 bias2 = 1 - beta2**step
-                update = (m / bias1) / ((v / bias2).sqrt() + group["eps"])
-                p[rows] -= group["lr"] * update
+                update = m.div(bias1).div_(v.div(bias2).sqrt_().add_(group["eps"]))
+                p.index_copy_(0, rows, p.index_select(0, rows).add_(update, alpha=-group["lr"]))
 
     def state_dict(self) -> dict[str, Any]:  # the scratch buffer is always zero: do not save it
         state = super().state_dict()
