@@ -140,13 +140,13 @@ def record(
     return row
 
 
-UNRECORDED_OPTIONS = ("--record", "--output")
+UNRECORDED_OPTIONS = ("--record", "--output", "--keep")
 """Options left out of a row's command: they say where this run's results went, not what was measured."""
 
 
 def command_text(argv: list[str]) -> str:
     """The command line ``argv`` (the script's path first) as a row records it: the script's name and the options
-    that make the measurement (``UNRECORDED_OPTIONS`` left out, with the value ``--output`` takes)."""
+    that make the measurement (``UNRECORDED_OPTIONS`` left out, with the values ``--output`` and ``--keep`` take)."""
     words, rest = [Path(argv[0]).name], iter(argv[1:])
     for word in rest:
         name = word.split("=", 1)[0]

@@ -119,3 +119,4 @@ def test_a_recorded_command_leaves_out_where_the_results_went():
     argv = ["/w/benchmarks/poses_quality.py", "--synthetic", "20", "--output", "/tmp/r.json", "--record", "--path-fov"]
     assert table.command_text(argv) == "poses_quality.py --synthetic 20 --path-fov"
     assert table.command_text(["b.py", "--output=/tmp/r.json", "--real", "none"]) == "b.py --real none"
+    assert table.command_text(["b.py", "--keep", "/tmp/k", "--seconds", "300"]) == "b.py --seconds 300"
