@@ -27,11 +27,14 @@ from scipy.spatial.transform import Rotation
 
 from nerftwin.capture.verify import (
     Check,
+    FittedLens,
     TwoViewPairs,
     VerifyConfig,
     cheirality_check,
     epipolar_errors,
+    corner_distortion,
     fit_plane,
+    lens_check,
     loop_closure_check,
     model_relative_poses,
     path_position_check,
@@ -137,6 +140,16 @@ def verify(orbit: Orbit, c2w: np.ndarray, **changes) -> dict[str, Check]:  # noq
     return {c.name: c for c in result.checks}
 
 
+def _lens(n: int, width: int, height: int, focal: float, k1: float = 0.0, model: str = "OPENCV") -> FittedLens:
+    """n cameras of one fitted SIMPLE_RADIAL lens (principal point at the centre)."""
+    distortion = np.zeros((n, 6))
+    distortion[:, 0] = k1
+    full = lambda v: np.full(n, float(v))  # noqa: E731
+    return FittedLens(
+        full(focal), full(focal), full(width / 2), full(height / 2), full(width), full(height), distortion, model
+    )
+
+
 # ------------------------------------------------------------------------------ the correct orbit
 def test_the_correct_orbit_passes_every_check(orbit):
     result = verify_reconstruction(
@@ -148,6 +161,7 @@ def test_the_correct_orbit_passes_every_check(orbit):
         observations=orbit.observations,
         pairs=orbit.pairs,
         n_images=N,
+        lens=_lens(N, SIZE, SIZE, orbit.focal),
     )
     assert result.verdict == "ok" and result.reasons == [] and result.flagged == []
     assert [c.name for c in result.checks] == [
@@ -157,6 +171,7 @@ def test_the_correct_orbit_passes_every_check(orbit):
         "plane_side",
         "registration",
         "loop_closure",
+        "lens",
     ]
     assert all(c.passed and not c.skipped for c in result.checks), [c.line() for c in result.checks]
     checks = {c.name: c for c in result.checks}
@@ -168,7 +183,8 @@ def test_the_correct_orbit_passes_every_check(orbit):
     assert checks["registration"].value == 1.0
     assert checks["loop_closure"].details["n_pairs"] == sum(j - i > WINDOW for i in range(N) for j in range(i + 1, N))
     record = json.loads(json.dumps(result.to_json()))
-    assert record["verdict"] == "ok" and len(record["checks"]) == 6
+    assert record["verdict"] == "ok" and len(record["checks"]) == 7
+    assert checks["lens"].value == 0.0
     assert set(record["checks"][0]) >= {"name", "passed", "skipped", "value", "limit", "flagged", "message"}
 
 
@@ -269,6 +285,14 @@ def test_a_fragment_of_the_capture_is_suspect(orbit):
     assert f"{N} of {int(3.5 * N)} frames registered (29 %, under 40 %)" in check.message
 
 
+def test_a_lens_traded_against_the_focal_length_is_suspect(orbit):
+    # the true orbit with the lens the wrong walk-through model fitted (focal length ×1.85, k1 0.59)
+    checks = verify(orbit, orbit.c2w, lens=_lens(N, SIZE, SIZE, 1.85 * orbit.focal, 0.588))
+    verdict, reasons = verdict_of(list(checks.values()))
+    assert verdict == "suspect" and [r.split(":")[0] for r in reasons] == ["lens"]
+    assert checks["lens"].flagged == orbit.names
+
+
 def test_registration_by_hand():
     assert registration_check(4, 10).passed and registration_check(4, 10).value == 0.4  # the bound itself passes
     assert not registration_check(3, 10).passed
@@ -280,6 +304,30 @@ def test_registration_by_hand():
             registration_check(*bad)
     with pytest.raises(InputError, match="min_registered_share"):
         VerifyConfig(min_registered_share=1.5).validate()
+
+
+def test_lens_by_hand():
+    names = ["a", "b"]
+    # fern as SfM fits it: 504 × 378, f 420 px, k1 0.0251; the corner's normalised radius² is 0.6² + 0.45² = 0.5625
+    fern = lens_check(_lens(2, 504, 378, 420.0, 0.0251), names)
+    assert fern.passed and fern.value == pytest.approx(0.5625 * 0.0251) and fern.limit == 0.05
+    # the wrong walk-through model: 256², f 309 px, k1 0.588 → 2 · (128 / 309)² · 0.588 = 20 % outwards
+    wrong = lens_check(_lens(2, 256, 256, 309.0, 0.588), names)
+    assert not wrong.passed and wrong.flagged == names and wrong.value == pytest.approx(2 * (128 / 309) ** 2 * 0.588)
+    assert "+20.2 % of their radius (f = 309 px)" in wrong.message and "--focal-px" in wrong.message
+    # barrel is allowed further (wide lenses): −25 % passes, −35 % does not
+    assert lens_check(_lens(2, 200, 200, 100.0, -0.125), names).passed  # 2 · 1² · −0.125 = −25 %
+    barrel = lens_check(_lens(2, 200, 200, 100.0, -0.175), names)
+    assert not barrel.passed and barrel.value == pytest.approx(-0.35) and barrel.limit == -0.3
+    # only the camera past the bound is flagged; k2 counts with r⁴
+    mixed = _lens(2, 200, 200, 100.0)
+    mixed.distortion[1, 1] = 0.02  # k2: 2² · 0.02 = 8 %
+    assert corner_distortion(mixed) == pytest.approx([0.0, 0.08])
+    assert lens_check(mixed, names).flagged == ["b"]
+    assert lens_check(_lens(2, 200, 200, 100.0, 0.5, model="OPENCV_FISHEYE"), names).skipped
+    assert lens_check(_lens(2, 200, 200, 100.0, model="PINHOLE"), names).value == 0.0
+    with pytest.raises(InputError, match="max_pincushion"):
+        VerifyConfig(max_pincushion=-0.1).validate()
 
 
 # ----------------------------------------------------------------------------- values by hand
@@ -386,6 +434,7 @@ def test_checks_without_data_are_skipped_and_say_why(orbit):
         "plane_side": "skipped: not a bounded scene (preset room or endoscope)",
         "registration": "skipped: no count of the frames given (known poses, or a model without its frame list)",
         "loop_closure": "skipped: no two-view geometries (no COLMAP database)",
+        "lens": "skipped: the cameras were given, not fitted",
     }
     empty = TwoViewPairs(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3, 3)), [], np.zeros(0))
     assert "beyond the sequence window of 10" in loop_closure_check(orbit.c2w, orbit.names, empty).message
@@ -497,10 +546,10 @@ def test_poses_accepts_the_correct_model(orbit, tmp_path):
     model = _write_colmap_text_model(tmp_path / "truth", orbit, orbit.c2w)
     run = cli("poses", data, "--skip-sfm", "--colmap-model", model)
     assert run.returncode == 0, run.stderr
-    assert "verdict" in run.stdout and "ok (5 of 5 checks passed, 1 without data)" in run.stdout
+    assert "verdict" in run.stdout and "ok (6 of 6 checks passed, 1 without data)" in run.stdout
     poses = json.loads((data / "transforms.json").read_text())["nerftwin_poses"]
     assert poses["verdict"] == "ok" and poses["reasons"] == [] and poses["accepted"] is False
-    assert [c["passed"] for c in poses["checks"]] == [True] * 6 and "verify" in poses["timings_s"]
+    assert [c["passed"] for c in poses["checks"]] == [True] * 7 and "verify" in poses["timings_s"]
     # the room preset leaves the plane out
     room = cli("poses", data, "--skip-sfm", "--colmap-model", model, "--preset", "room")
     assert room.returncode == 0, room.stderr

@@ -57,10 +57,12 @@ def test_the_pipeline_writes_verdict_ok_and_the_checks(posed):
         "plane_side",
         "registration",
         "loop_closure",
+        "lens",
     ]
     assert all(c["passed"] for c in checks.values())
     assert not any(c["skipped"] for c in checks.values())
     assert checks["registration"]["value"] >= 0.9
+    assert abs(checks["lens"]["value"]) < 0.01  # rendered through a pinhole: the fitted k1 bends the corners < 1 %
     assert checks["cheirality"]["value"] > 0.99 and checks["plane_side"]["details"]["plane_share"] > 0.4
     # the first and last frames are neighbours on the orbit, 39 apart in time: only loop detection pairs them
     # (test_poses_sfm), so the database gives the loop check pairs, and the correct model agrees with them

@@ -45,7 +45,7 @@ from nerftwin.capture.sfm import (
     run_sfm,
     temporary_work_dir,
 )
-from nerftwin.capture.verify import Verification, VerifyConfig, verify_reconstruction
+from nerftwin.capture.verify import FittedLens, Verification, VerifyConfig, verify_reconstruction
 from nerftwin.errors import DatasetError, FormatError, InputError, NerftwinError, PoseError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.colmap import ColmapModel, copy_model, read_colmap_model
@@ -333,6 +333,16 @@ def verify_model(
         observations=observations,
         pairs=pairs,
         n_images=len(files) if files is not None else None,
+        lens=FittedLens(
+            model.fx[sel],
+            model.fy[sel],
+            model.cx[sel],
+            model.cy[sel],
+            model.width[sel],
+            model.height[sel],
+            model.distortion[sel],
+            model.camera_model,
+        ),
     )
     verification.seconds = time.perf_counter() - start
     return verification

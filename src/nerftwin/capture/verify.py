@@ -47,6 +47,7 @@ CHECK_NAMES = (
     "plane_side",
     "registration",
     "loop_closure",
+    "lens",
     "global_fallback",
 )
 """Every check a verification may hold; ``global_fallback`` is the repair's (:mod:`nerftwin.capture.repair`)."""
@@ -94,6 +95,11 @@ class VerifyConfig:
     (median Sampson distance, pixels; COLMAP's own verification allows 4)."""
     loop_max_share: float = 0.1
     """``loop_closure`` fails when more than this share of the non-sequential pairs disagree (and at least 2)."""
+    max_pincushion: float = 0.05
+    """``lens``: the fitted distortion may push the farthest image corner outwards by at most this share of its
+    distance from the principal point ..."""
+    max_barrel: float = 0.3
+    """... and pull it inwards by at most this share (wide lenses bend inwards; sceaux's fits 5.9 %)."""
     seed: int = 0
     """Seed of the plane fit's RANSAC."""
 
@@ -111,7 +117,15 @@ class VerifyConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise InputError(f"verification threshold {name} must be positive, got {getattr(self, name)}")
-        names = ("min_front_share", "plane_min_share", "plane_min_span", "loop_max_share", "min_registered_share")
+        names = (
+            "min_front_share",
+            "plane_min_share",
+            "plane_min_span",
+            "loop_max_share",
+            "min_registered_share",
+            "max_pincushion",
+            "max_barrel",
+        )
         for name in names:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError(f"verification threshold {name} must be between 0 and 1, got {getattr(self, name)}")
@@ -616,6 +630,80 @@ def registration_check(n_registered: int, n_images: int | None, config: VerifyCo
     return Check("registration", passed, share, config.min_registered_share, [], text, details=details)
 
 
+@dataclass
+class FittedLens:
+    """The intrinsics structure from motion fitted, per registered camera (N,) each.
+
+    Attributes:
+        fx, fy, cx, cy, width, height: (N,) pixels.
+        distortion: (N, 6) (k1, k2, k3, k4, p1, p2), as ``Cameras``.
+        camera_model: "PINHOLE", "OPENCV" or "OPENCV_FISHEYE" (``Cameras.camera_model``).
+    """
+
+    fx: np.ndarray
+    fy: np.ndarray
+    cx: np.ndarray
+    cy: np.ndarray
+    width: np.ndarray
+    height: np.ndarray
+    distortion: np.ndarray
+    camera_model: str
+
+
+def corner_distortion(lens: FittedLens) -> np.ndarray:
+    """(N,) how far each camera's radial distortion moves its farthest image corner along its radius, as a share
+    of the corner's distance from the principal point: > 0 outwards (pincushion), < 0 inwards (barrel); 0 for
+    PINHOLE. Evaluated at the corner's normalised radius (the distortion's own effect there is second order)."""
+    n = len(lens.fx)
+    if lens.camera_model != "OPENCV":
+        return np.zeros(n)
+    corners_x = np.stack([-lens.cx, lens.width - lens.cx], axis=1) / lens.fx[:, None]
+    corners_y = np.stack([-lens.cy, lens.height - lens.cy], axis=1) / lens.fy[:, None]
+    r2 = (np.abs(corners_x).max(axis=1)) ** 2 + (np.abs(corners_y).max(axis=1)) ** 2
+    k1, k2, k3 = np.asarray(lens.distortion, dtype=np.float64)[:, :3].T
+    return r2 * (k1 + r2 * (k2 + r2 * k3))
+
+
+def lens_check(lens: FittedLens | None, names: list[str], config: VerifyConfig | None = None) -> Check:
+    """The distortion SfM fitted is one a lens can have: the farthest corner moves outwards by at most
+    ``max_pincushion`` and inwards by at most ``max_barrel`` of its radius.
+
+    A mapper that settles in a wrong model trades the focal length against the distortion: a room walk-through
+    (true pinhole, 167 px) came out at 309 px with k1 = 0.59, its corners pushed out 20 %, and 4° off after the
+    best rotation; another at 135 px for 104 px, 16 %. Correct models of the same scenes fit under 0.1 %; fern,
+    temple and sceaux fit +1.4 %, −0.5 % and −5.9 %. Fisheye lenses are not judged.
+
+    Returns:
+        ``lens``: value the largest outward share (or inward, when that is further past its limit), limit the
+        matching bound; flagged the frames whose camera is past it; skipped for known cameras (``lens`` None).
+    """
+    config = config or VerifyConfig()
+    if lens is None:
+        return _skip("lens", "the cameras were given, not fitted")
+    if lens.camera_model == "OPENCV_FISHEYE":
+        return _skip("lens", "a fisheye lens: its distortion is its design")
+    share = corner_distortion(lens)
+    if len(share) != len(names):
+        raise InputError(f"{len(share)} fitted cameras for {len(names)} frames")
+    outward, inward = float(share.max(initial=0.0)), float(-share.min(initial=0.0))
+    bad = (share > config.max_pincushion) | (share < -config.max_barrel)
+    over_out, over_in = outward / config.max_pincushion, inward / config.max_barrel
+    value, limit = (outward, config.max_pincushion) if over_out >= over_in else (-inward, -config.max_barrel)
+    flagged = [names[i] for i in np.flatnonzero(bad)]
+    k = int(np.argmax(np.abs(share))) if len(share) else 0
+    focal = float(lens.fx[k]) if len(share) else float("nan")
+    if not bad.any():
+        text = f"the fitted lens moves the image corners by {100 * value:+.1f} % of their radius"
+    else:
+        text = (
+            f"the fitted lens moves the image corners by {100 * float(share[k]):+.1f} % of their radius (f = "
+            f"{focal:.0f} px), beyond what a lens bends: the focal length was traded against the distortion, and "
+            "such a model is usually wrong; give the focal length (--focal-px or --fov-deg) if you know it"
+        )
+    details = {"largest_outward": round(outward, 6), "largest_inward": round(inward, 6), "focal_px": round(focal, 2)}
+    return Check("lens", not bad.any(), value, limit, flagged, text, details=details)
+
+
 def loop_closure_check(
     c2w: np.ndarray, names: list[str], pairs: TwoViewPairs | None, config: VerifyConfig | None = None
 ) -> Check:
@@ -785,6 +873,7 @@ def verify_reconstruction(
     observations: np.ndarray | None = None,
     pairs: TwoViewPairs | None = None,
     n_images: int | None = None,
+    lens: FittedLens | None = None,
 ) -> Verification:
     """Run every check that applies and give the verdict.
 
@@ -797,6 +886,7 @@ def verify_reconstruction(
         observations: (K, 2) rows (camera index, point index), or None.
         pairs: non-sequential pairs' two-view rotations, or None.
         n_images: frames given to SfM (the ``registration`` check), or None (known poses).
+        lens: the intrinsics SfM fitted, per camera (the ``lens`` check), or None (known cameras).
     """
     import time
 
@@ -817,6 +907,7 @@ def verify_reconstruction(
         plane_side_check(c2w, names, points, observations, config),
         registration_check(len(c2w), n_images, config),
         loop_closure_check(c2w, names, pairs, config),
+        lens_check(lens, names, config),
     ]
     verdict, reasons = verdict_of(checks)
     return Verification(verdict, reasons, checks, seconds=time.perf_counter() - start)
