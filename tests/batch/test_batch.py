@@ -99,7 +99,7 @@ def _run_alone(captures: list[Path], outs: list[Path]) -> list[dict]:
 
 def _kill_after_training(run_dir: Path, record: dict) -> None:
     """SIGKILL the job's `nerftwin run` process once its training is done (its eval / cloud / isolate are left)."""
-    deadline = time.time() + 240
+    deadline = time.time() + 600  # a slow or loaded machine: the job itself trains for seconds
     while time.time() < deadline:
         try:
             manifest = json.loads((run_dir / "manifest.json").read_text())

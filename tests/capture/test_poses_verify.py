@@ -25,14 +25,14 @@ import pytest
 from robust_helpers import CliResult, run_cli
 from scipy.spatial.transform import Rotation
 
+from nerftwin.cameras import Cameras
 from nerftwin.capture.verify import (
     Check,
-    FittedLens,
     TwoViewPairs,
     VerifyConfig,
     cheirality_check,
-    epipolar_errors,
     corner_distortion,
+    epipolar_errors,
     fit_plane,
     lens_check,
     loop_closure_check,
@@ -140,14 +140,11 @@ def verify(orbit: Orbit, c2w: np.ndarray, **changes) -> dict[str, Check]:  # noq
     return {c.name: c for c in result.checks}
 
 
-def _lens(n: int, width: int, height: int, focal: float, k1: float = 0.0, model: str = "OPENCV") -> FittedLens:
-    """n cameras of one fitted SIMPLE_RADIAL lens (principal point at the centre)."""
+def _lens(n: int, width: int, height: int, focal: float, k1: float = 0.0, model: str = "OPENCV") -> Cameras:
+    """n cameras of one fitted SIMPLE_RADIAL lens (principal point at the centre; the poses do not matter)."""
     distortion = np.zeros((n, 6))
     distortion[:, 0] = k1
-    full = lambda v: np.full(n, float(v))  # noqa: E731
-    return FittedLens(
-        full(focal), full(focal), full(width / 2), full(height / 2), full(width), full(height), distortion, model
-    )
+    return Cameras(np.tile(np.eye(4), (n, 1, 1)), focal, focal, width / 2, height / 2, width, height, distortion, model)
 
 
 # ------------------------------------------------------------------------------ the correct orbit

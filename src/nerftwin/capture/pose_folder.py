@@ -45,7 +45,7 @@ from nerftwin.capture.sfm import (
     run_sfm,
     temporary_work_dir,
 )
-from nerftwin.capture.verify import FittedLens, Verification, VerifyConfig, verify_reconstruction
+from nerftwin.capture.verify import Verification, VerifyConfig, verify_reconstruction
 from nerftwin.errors import DatasetError, FormatError, InputError, NerftwinError, PoseError
 from nerftwin.io.atomic import atomic_path, write_json_atomic
 from nerftwin.io.colmap import ColmapModel, copy_model, read_colmap_model
@@ -220,18 +220,7 @@ def model_to_dataset(
     sel = np.asarray(order, dtype=np.int64)
     c2w = opencv_w2c_to_opengl_c2w(model.w2c[sel])
     transform = orient_and_centre(c2w)
-    c2w = apply_transform(transform, c2w)
-    cameras = Cameras(
-        c2w,
-        model.fx[sel],
-        model.fy[sel],
-        model.cx[sel],
-        model.cy[sel],
-        model.width[sel],
-        model.height[sel],
-        model.distortion[sel],
-        model.camera_model,
-    )
+    cameras = _model_cameras(model, sel, apply_transform(transform, c2w))
     points = transform_points(transform, model.points_xyz)
     cloud = PointCloud(
         points,
@@ -268,6 +257,21 @@ def model_to_dataset(
         frame_extras=[{"colmap_im_id": int(model.image_ids[i])} for i in order],
     )
     return path, unregistered, details
+
+
+def _model_cameras(model: ColmapModel, sel: np.ndarray, c2w: np.ndarray) -> Cameras:
+    """The model's cameras ``sel`` (M,) with their fitted intrinsics, posed at ``c2w`` (M, 4, 4)."""
+    return Cameras(
+        c2w,
+        model.fx[sel],
+        model.fy[sel],
+        model.cx[sel],
+        model.cy[sel],
+        model.width[sel],
+        model.height[sel],
+        model.distortion[sel],
+        model.camera_model,
+    )
 
 
 def registered_frames(
@@ -333,16 +337,7 @@ def verify_model(
         observations=observations,
         pairs=pairs,
         n_images=len(files) if files is not None else None,
-        lens=FittedLens(
-            model.fx[sel],
-            model.fy[sel],
-            model.cx[sel],
-            model.cy[sel],
-            model.width[sel],
-            model.height[sel],
-            model.distortion[sel],
-            model.camera_model,
-        ),
+        lens=_model_cameras(model, sel, c2w),
     )
     verification.seconds = time.perf_counter() - start
     return verification

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from nerftwin.cameras import Cameras
 from nerftwin.capture.pose_math import _as_poses, rotation_angle_deg
 from nerftwin.errors import InputError, PoseVerificationError
 
@@ -630,27 +631,7 @@ def registration_check(n_registered: int, n_images: int | None, config: VerifyCo
     return Check("registration", passed, share, config.min_registered_share, [], text, details=details)
 
 
-@dataclass
-class FittedLens:
-    """The intrinsics structure from motion fitted, per registered camera (N,) each.
-
-    Attributes:
-        fx, fy, cx, cy, width, height: (N,) pixels.
-        distortion: (N, 6) (k1, k2, k3, k4, p1, p2), as ``Cameras``.
-        camera_model: "PINHOLE", "OPENCV" or "OPENCV_FISHEYE" (``Cameras.camera_model``).
-    """
-
-    fx: np.ndarray
-    fy: np.ndarray
-    cx: np.ndarray
-    cy: np.ndarray
-    width: np.ndarray
-    height: np.ndarray
-    distortion: np.ndarray
-    camera_model: str
-
-
-def corner_distortion(lens: FittedLens) -> np.ndarray:
+def corner_distortion(lens: Cameras) -> np.ndarray:
     """(N,) how far each camera's radial distortion moves its farthest image corner along its radius, as a share
     of the corner's distance from the principal point: > 0 outwards (pincushion), < 0 inwards (barrel); 0 for
     PINHOLE. Evaluated at the corner's normalised radius (the distortion's own effect there is second order)."""
@@ -664,14 +645,14 @@ def corner_distortion(lens: FittedLens) -> np.ndarray:
     return r2 * (k1 + r2 * (k2 + r2 * k3))
 
 
-def lens_check(lens: FittedLens | None, names: list[str], config: VerifyConfig | None = None) -> Check:
+def lens_check(lens: Cameras | None, names: list[str], config: VerifyConfig | None = None) -> Check:
     """The distortion SfM fitted is one a lens can have: the farthest corner moves outwards by at most
     ``max_pincushion`` and inwards by at most ``max_barrel`` of its radius.
 
     A mapper that settles in a wrong model trades the focal length against the distortion: a room walk-through
     (true pinhole, 167 px) came out at 309 px with k1 = 0.59, its corners pushed out 20 %, and 4° off after the
-    best rotation; another at 135 px for 104 px, 16 %. Correct models of the same scenes fit under 0.1 %; fern,
-    temple and sceaux fit +1.4 %, −0.5 % and −5.9 %. Fisheye lenses are not judged.
+    best rotation; another at 135 px for 104 px, 16 %. Correct models of the same family fit under 1 %; fern,
+    fox, temple and sceaux fit +1.4 %, +0.2 %, −0.5 % and −5.9 %. Fisheye lenses are not judged.
 
     Returns:
         ``lens``: value the largest outward share (or inward, when that is further past its limit), limit the
@@ -687,7 +668,7 @@ def lens_check(lens: FittedLens | None, names: list[str], config: VerifyConfig |
         raise InputError(f"{len(share)} fitted cameras for {len(names)} frames")
     outward, inward = float(share.max(initial=0.0)), float(-share.min(initial=0.0))
     bad = (share > config.max_pincushion) | (share < -config.max_barrel)
-    over_out, over_in = outward / config.max_pincushion, inward / config.max_barrel
+    over_out, over_in = outward / max(config.max_pincushion, 1e-12), inward / max(config.max_barrel, 1e-12)
     value, limit = (outward, config.max_pincushion) if over_out >= over_in else (-inward, -config.max_barrel)
     flagged = [names[i] for i in np.flatnonzero(bad)]
     k = int(np.argmax(np.abs(share))) if len(share) else 0
@@ -873,7 +854,7 @@ def verify_reconstruction(
     observations: np.ndarray | None = None,
     pairs: TwoViewPairs | None = None,
     n_images: int | None = None,
-    lens: FittedLens | None = None,
+    lens: Cameras | None = None,
 ) -> Verification:
     """Run every check that applies and give the verdict.
 
@@ -886,7 +867,8 @@ def verify_reconstruction(
         observations: (K, 2) rows (camera index, point index), or None.
         pairs: non-sequential pairs' two-view rotations, or None.
         n_images: frames given to SfM (the ``registration`` check), or None (known poses).
-        lens: the intrinsics SfM fitted, per camera (the ``lens`` check), or None (known cameras).
+        lens: the cameras SfM fitted, in the order of ``c2w`` (their intrinsics: the ``lens`` check), or None
+            (known cameras).
     """
     import time
 
