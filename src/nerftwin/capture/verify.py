@@ -39,6 +39,7 @@ import numpy as np
 from nerftwin.cameras import Cameras
 from nerftwin.capture.pose_math import _as_poses, rotation_angle_deg
 from nerftwin.errors import InputError, PoseVerificationError
+from nerftwin.scene.rays import distort
 
 VERDICTS = ("ok", "repaired", "suspect", "failed")
 CHECK_NAMES = (
@@ -632,17 +633,15 @@ def registration_check(n_registered: int, n_images: int | None, config: VerifyCo
 
 
 def corner_distortion(lens: Cameras) -> np.ndarray:
-    """(N,) how far each camera's radial distortion moves its farthest image corner along its radius, as a share
-    of the corner's distance from the principal point: > 0 outwards (pincushion), < 0 inwards (barrel); 0 for
-    PINHOLE. Evaluated at the corner's normalised radius (the distortion's own effect there is second order)."""
-    n = len(lens.fx)
-    if lens.camera_model != "OPENCV":
-        return np.zeros(n)
-    corners_x = np.stack([-lens.cx, lens.width - lens.cx], axis=1) / lens.fx[:, None]
-    corners_y = np.stack([-lens.cy, lens.height - lens.cy], axis=1) / lens.fy[:, None]
-    r2 = (np.abs(corners_x).max(axis=1)) ** 2 + (np.abs(corners_y).max(axis=1)) ** 2
-    k1, k2, k3 = np.asarray(lens.distortion, dtype=np.float64)[:, :3].T
-    return r2 * (k1 + r2 * (k2 + r2 * k3))
+    """(N,) how far each camera's distortion (``scene.rays.distort``) moves its farthest image corner from the
+    principal point, as a share of that distance: > 0 outwards (pincushion), < 0 inwards (barrel); 0 for PINHOLE.
+    Evaluated at the corner's normalised position (the distortion's own effect there is second order)."""
+    corner = np.stack(
+        [np.maximum(lens.cx, lens.width - lens.cx) / lens.fx, np.maximum(lens.cy, lens.height - lens.cy) / lens.fy],
+        axis=1,
+    )
+    bent = distort(corner, lens.distortion, lens.camera_model)
+    return np.linalg.norm(bent, axis=1) / np.linalg.norm(corner, axis=1) - 1.0
 
 
 def lens_check(lens: Cameras | None, names: list[str], config: VerifyConfig | None = None) -> Check:
