@@ -122,13 +122,16 @@ class Dataset:
             )
         return image
 
-    def image(self, index: int) -> np.ndarray:
-        """(H, W, 3) float32 RGB of frame ``index`` (RGBA composited on ``background``), cached."""
+    def image(self, index: int, cache: bool = True) -> np.ndarray:
+        """(H, W, 3) float32 RGB of frame ``index`` (RGBA composited on ``background``), cached unless ``cache`` is
+        False (a pass over more frames than the cache holds, which would only push out what others reuse)."""
         index = int(index)
         if index in self._image_cache:
             self._image_cache.move_to_end(index)
             return self._image_cache[index]
         image = self._load_image(index)
+        if not cache:
+            return image
         self._image_cache[index] = image
         while sum(a.nbytes for a in self._image_cache.values()) > IMAGE_CACHE_BYTES and len(self._image_cache) > 1:
             self._image_cache.popitem(last=False)

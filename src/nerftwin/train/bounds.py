@@ -283,7 +283,7 @@ def coarse_pass_box(
     side = int(max(dataset.cameras.width.max(), dataset.cameras.height.max()))
     downscale = max(1, math.ceil(side / COARSE_MAX_SIDE))
     pool = build_ray_pool(dataset, dataset.split("train"), frame, downscale, mask_mode, device)
-    opaque = bool(torch.all(pool.alpha > 0.999))
+    opaque = pool.opaque
     background = "learned" if opaque else (background if background in ("white", "black") else "white")
     torch.manual_seed(seed)
     model = FastModel(
