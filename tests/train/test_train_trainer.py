@@ -1,5 +1,6 @@
 """The trainer: outputs, reproducibility, exact resume after an interruption, masks, clear errors."""
 
+import gc
 import json
 import shutil
 
@@ -14,7 +15,7 @@ from nerftwin.errors import CheckpointError, DatasetError, FormatError, InputErr
 from nerftwin.render.frame import make_frame
 from nerftwin.scene.dataset import load_dataset
 from nerftwin.train.checkpoint import load_checkpoint
-from nerftwin.train.rays import build_ray_pool
+from nerftwin.train.rays import RayPool, build_ray_pool
 from nerftwin.train.trainer import TrainConfig, learning_rate, train
 
 
@@ -216,3 +217,17 @@ def test_learned_background_is_trained_and_used_for_rendering(data, tmp_path):
     learned = torch.sigmoid(ckpt.model.background_logit.detach())
     assert not torch.allclose(learned, torch.full((3,), 0.5))  # it moved from its initial grey
     assert torch.equal(ckpt.render_background(), learned)
+
+
+def test_training_leaves_no_pool_behind(data, tmp_path):
+    """The pool, model and optimiser sit in reference cycles: ``train`` frees them before it returns, so an
+    evaluation that follows in the same process does not carry them (fox: 0.8 GB)."""
+    dataset = load_dataset(data)
+    gc.collect()
+    gc.disable()  # only train's own collection may free them
+    try:
+        train(dataset, tmp_path / "run", _config(max_steps=2, model="fast"))
+        left = [o for o in gc.get_objects() if isinstance(o, RayPool)]
+    finally:
+        gc.enable()
+    assert left == []

@@ -10,6 +10,7 @@ random generators are checkpointed with the weights.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gc
 import json
 import os
@@ -94,6 +95,21 @@ def _read_log(path: Path, upto_step: int) -> list[str]:
     return lines
 
 
+def _collects_garbage(function: Callable[..., TrainResult]) -> Callable[..., TrainResult]:
+    """``function`` followed by a garbage collection: training's pool, model and optimiser sit in reference cycles,
+    and are freed before the caller goes on (an evaluation in the same process)."""
+
+    @functools.wraps(function)
+    def wrapped(*args: Any, **kwargs: Any) -> TrainResult:
+        try:
+            return function(*args, **kwargs)
+        finally:
+            gc.collect()
+
+    return wrapped
+
+
+@_collects_garbage
 def train(
     dataset: Dataset,
     run: str | os.PathLike[str],
@@ -129,27 +145,6 @@ def train(
         DatasetError / PoseError: missing or mis-sized images, NaN poses, an empty train split.
         CheckpointError: ``resume`` without a usable checkpoint.
     """
-    try:
-        return _train(
-            dataset, run, config, model_overrides, resume, overwrite, on_step, on_status, distributed, on_state
-        )
-    finally:  # the pool, the model and its optimiser sit in reference cycles: free them before the caller goes on
-        gc.collect()
-
-
-def _train(
-    dataset: Dataset,
-    run: str | os.PathLike[str],
-    config: TrainConfig | None = None,
-    model_overrides: dict[str, Any] | None = None,
-    resume: bool = False,
-    overwrite: bool = False,
-    on_step: Callable[[int, int, dict[str, float]], None] | None = None,
-    on_status: Callable[[str], None] | None = None,
-    distributed: DistContext | None = None,
-    on_state: Callable[[int, dict[str, float], Checkpoint], None] | None = None,
-) -> TrainResult:
-    """``train``'s body (its arguments in order)."""
     config = config or TrainConfig()
     ctx = distributed or SINGLE
     run = Path(run)
