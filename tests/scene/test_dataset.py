@@ -43,6 +43,24 @@ def test_rgba_composited_on_background(tmp_path):
     assert load_dataset(root).alpha(0).shape == (6, 8)
 
 
+@pytest.mark.parametrize("rgba", [False, True])
+def test_alpha_after_image_decodes_an_opaque_file_once(tmp_path, monkeypatch, rgba):
+    from nerftwin.scene import dataset as dataset_module
+
+    dataset = load_dataset(_data(tmp_path, rgba=rgba))
+    reads = []
+    real = dataset_module.read_image
+    monkeypatch.setattr(dataset_module, "read_image", lambda path: reads.append(path) or real(path))
+    dataset.image(1, cache=False)
+    first, second = dataset.alpha(1), dataset.alpha(1)
+    if rgba:  # the alpha channel is read from the file each time
+        assert len(reads) == 3 and np.allclose(first, 0.25, atol=1 / 255) and np.array_equal(first, second)
+    else:  # the first decode found no alpha channel: no second one
+        assert len(reads) == 1 and first is None and second is None
+    if not rgba:  # a frame not decoded yet: alpha reads it once, then knows
+        assert dataset.alpha(2) is None and dataset.alpha(2) is None and len(reads) == 2
+
+
 def test_masks_and_splits(tmp_path):
     data = load_dataset(_data(tmp_path, n=9, masks=True))
     mask = data.mask(0)

@@ -89,6 +89,7 @@ class Dataset:
             if len(index) and (index.min() < 0 or index.max() >= n):
                 raise DatasetError(f"split {name!r} refers to frames outside 0..{n - 1}")
         self._image_cache: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._no_alpha: set[int] = set()  # frames whose file was decoded and has no alpha channel
 
     def __len__(self) -> int:
         return len(self.cameras)
@@ -114,7 +115,10 @@ class Dataset:
         path = self.image_paths[index]
         if not path.is_file():
             raise DatasetError(f"image {index} is missing: {path}")
-        image = composite(read_image(path), self.background)
+        decoded = read_image(path)
+        if decoded.shape[2] != 4:
+            self._no_alpha.add(index)
+        image = composite(decoded, self.background)
         expected = (int(self.cameras.height[index]), int(self.cameras.width[index]))
         if image.shape[:2] != expected:
             raise DatasetError(
@@ -138,9 +142,16 @@ class Dataset:
         return image
 
     def alpha(self, index: int) -> np.ndarray | None:
-        """(H, W) float32 alpha of frame ``index`` when the file has one, else None."""
+        """(H, W) float32 alpha of frame ``index`` when the file has one, else None (without decoding the file
+        again when ``image`` found it has none)."""
+        index = int(index)
+        if index in self._no_alpha:
+            return None
         image = read_image(self.image_paths[index])
-        return image[:, :, 3] if image.shape[2] == 4 else None
+        if image.shape[2] != 4:
+            self._no_alpha.add(index)
+            return None
+        return image[:, :, 3]
 
     def mask(self, index: int) -> np.ndarray | None:
         """(H, W) bool mask of frame ``index`` (True = use the pixel), or None when it has none."""
