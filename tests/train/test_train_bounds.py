@@ -22,6 +22,7 @@ from nerftwin.train.bounds import (
     find_bounds,
     grid_resolution,
     ndc_resolution,
+    seen_by_views,
 )
 
 
@@ -100,6 +101,76 @@ def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
     assert _holds(box, extent, spacing)  # within a coarse voxel of holding the object
     assert np.all((box[1] - box[0]) < size + 4 * spacing)  # and no more than two voxels each side larger
     assert (box[1] - box[0]).max() < 0.5 * (region[1] - region[0]).max()
+
+
+@pytest.mark.slow(30)
+def test_the_coarse_box_holds_a_tabletop_floor_to_its_rim(tmp_path) -> None:
+    """The floor of a tabletop reaches past the ring of cameras: its rim is seen by few views at grazing
+    angles, and ends few of the coarse pass's rays (under 1 % per side). The box found must still hold
+    every surface the training views see, or the field paints the rim on the box's faces."""
+    from nerftwin.evaluate.visibility import visible_mask
+    from nerftwin.io.ply import read_ply
+    from nerftwin.train.bounds import coarse_pass_box
+
+    capture = write_capture("tabletop", tmp_path / "tab", fmt="blender", size=64, views=30, texture=True, supersample=1)
+    dataset = load_dataset(capture.root)
+    train = dataset.split("train")
+    truth = read_ply(capture.root / "gt" / "points.ply").xyz.astype(np.float64)
+    depth = np.load(capture.root / "gt" / "depth.npz")["depth"][train]
+    seen = truth[visible_mask(truth, dataset.cameras[train], depth)]
+    extent = np.stack([seen.min(axis=0), seen.max(axis=0)])  # the floor to ±0.6 m, the wall's foot
+
+    def coarse(region: np.ndarray) -> np.ndarray | None:
+        return coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu"))
+
+    choice = find_bounds(dataset, coarse=coarse)
+    assert choice.method == "coarse_pass"
+    size = extent[1] - extent[0]
+    assert _holds(choice.box, extent, 0.01 * size.max())  # within 1.2 cm of the rim on every side
+    assert np.all(choice.box[1] - choice.box[0] < 1.5 * size.max())  # and not the loose region (2.9 m)
+
+
+def test_seen_by_views_by_hand() -> None:
+    points = np.array(
+        [
+            [0.0, 0.0, 0.0],  # a surface: views 0, 1 and 2 within 0.1 of one another
+            [0.05, 0.0, 0.0],
+            [0.0, 0.09, 0.09],  # 0.09 from the first on two axes: within 0.1 per axis
+            [5.0, 5.0, 5.0],  # a floater: three ends of view 7
+            [5.01, 5.0, 5.0],
+            [5.0, 5.02, 5.0],
+            [0.14, 0.0, 0.0],  # view 3: within 0.1 of the second only (views 1, 3)
+        ]
+    )
+    views = np.array([0, 1, 2, 7, 7, 7, 3])
+    got = seen_by_views(points, views, 0.1, 3)
+    assert got.tolist() == [True, True, True, False, False, False, False]
+    # the second point sees views 0, 1, 2 and 3 within 0.1; the last sees 1 and 3
+    assert seen_by_views(points, views, 0.1, 4).tolist() == [False, True, False, False, False, False, False]
+    assert seen_by_views(np.zeros((0, 3)), np.zeros(0, int), 0.1, 3).shape == (0,)
+
+
+def test_the_coarse_pass_backdrop_is_the_flat_sky_not_the_textured_floor(tmp_path) -> None:
+    """Border pixels: a textured green floor (most of them) under a flat grey sky. The median is the floor's
+    colour; the backdrop the coarse pass starts from is the sky's."""
+    from nerftwin.io.images import write_image
+    from nerftwin.render.frame import make_frame
+    from nerftwin.scene.bounds import loose_region
+    from nerftwin.train.rays import build_ray_pool
+    from nerftwin.train.step import backdrop_colour, border_colour
+
+    capture = write_capture("object", tmp_path / "ns", fmt="nerfstudio", size=32, views=6, supersample=1)
+    rng = np.random.default_rng(0)
+    sky = np.array([0.8, 0.82, 0.85], np.float32)
+    for path in sorted((capture.root / "images").glob("*.png")):
+        image = np.clip(np.array([0.2, 0.55, 0.35]) + rng.uniform(-0.1, 0.1, (32, 32, 3)), 0, 1).astype(np.float32)
+        image[:10] = sky  # the top 10 rows: a third of the image, under half of its border
+        write_image(path, image)
+    dataset = load_dataset(capture.root)
+    frame = make_frame(dataset.cameras.c2w, loose_region(dataset.cameras), None, "none")
+    pool = build_ray_pool(dataset, dataset.split("train"), frame, 1, "loss", torch.device("cpu"))
+    np.testing.assert_allclose(backdrop_colour(pool).numpy(), sky, atol=3 / 255)
+    assert float((border_colour(pool) - torch.from_numpy(sky)).abs().max()) > 0.1  # the median is no sky
 
 
 def test_backdrop_silhouettes(tmp_path) -> None:

@@ -55,8 +55,16 @@ COARSE_RAYS = 16384
 COARSE_UNLIKE = 0.1
 """Only rays whose colour differs from the background by more than this (in any channel) count: a dark
 fog renders a black backdrop as well as the background does, and says nothing about the scene."""
-COARSE_PERCENTILE = 2.0
-"""The coarse box leaves out this percentage of the ray ends on each side of each axis (floaters)."""
+COARSE_PERCENTILE = 0.1
+"""The coarse box leaves out this percentage of the ray ends on each side of each axis. Kept small: the rim of
+a tabletop's floor, beyond the ring of cameras, is seen by few views at grazing angles and ends under 1 % of
+the rays on a side (at 2 % the box cut a 1.2 m floor to 0.93 m, and the field painted the rest on its faces)."""
+COARSE_SUPPORT_VIEWS = 3
+"""A ray end counts only where ends of rays from at least this many views lie within one coarse grid spacing:
+a floater fitted to one or two views' pixels is not a surface."""
+COARSE_REFINE_SHARE = 0.75
+"""When the first coarse pass's box is shorter than this share of the region searched (its grid spent mostly
+on empty space: fewer than 24 of its 32 points along the scene), a second pass searches that box again."""
 COARSE_MARGIN_VOXELS = 1.0
 """The coarse box is grown by this many coarse grid spacings on every side (a surface is a voxel thick)."""
 BOX_MARGIN = 0.03
@@ -236,6 +244,11 @@ def find_bounds(
     if coarse is not None:
         status(f"finding the scene: a {COARSE_STEPS}-step coarse pass")
         box = coarse(region)
+        if box is not None and (box[1] - box[0]).max() < COARSE_REFINE_SHARE * (region[1] - region[0]).max():
+            status(f"finding the scene: a second {COARSE_STEPS}-step coarse pass over the box the first found")
+            searched = _grow(box, region)  # the first pass's grid was mostly empty space: search its box again
+            again = coarse(searched)
+            box = box if again is None else np.stack([np.maximum(again[0], box[0]), np.minimum(again[1], box[1])])
         if box is not None:
             return BoundsChoice(_grow(box, region), "coarse_pass", layout, region, time.perf_counter() - start)
     if method in ("cameras", "near_far"):
@@ -265,9 +278,9 @@ def coarse_pass_box(
 ) -> np.ndarray | None:
     """DVGO's coarse geometry search: a coarse grid over ``region`` trained for ``COARSE_STEPS`` steps on
     shrunk images; the (2, 3) world box of where ``COARSE_RAYS`` of its training rays end (their median
-    depth, on rays it renders at least half opaque whose colour is not the background's), between the
-    ``COARSE_PERCENTILE``-th and
-    (100 − it)-th point on each axis; None when no ray does.
+    depth, on rays it renders at least half opaque whose colour is not the background's, where rays of
+    ``COARSE_SUPPORT_VIEWS`` views end), between the ``COARSE_PERCENTILE``-th and (100 − it)-th point on each
+    axis; None when fewer than 4 rays do.
 
     Opaque images are fitted with a learned background colour (so the box's faces need not paint
     the world beyond); images with alpha with ``background``. Where rays end, not what is dense, is
@@ -276,7 +289,7 @@ def coarse_pass_box(
     from nerftwin.field.fast import FastConfig, FastModel
     from nerftwin.train.config import DEFAULT_LR
     from nerftwin.train.rays import build_ray_pool
-    from nerftwin.train.step import border_colour, train_step
+    from nerftwin.train.step import backdrop_colour, train_step
 
     region = np.asarray(region, dtype=np.float64)
     frame = make_frame(dataset.cameras.c2w, region, None, "none")
@@ -296,7 +309,7 @@ def coarse_pass_box(
     model = model.to(device)
     if opaque:
         with torch.no_grad():
-            model.background_logit.copy_(torch.logit(border_colour(pool).clamp(0.02, 0.98)))
+            model.background_logit.copy_(torch.logit(backdrop_colour(pool).clamp(0.02, 0.98)))
     optimizer = model.make_optimizer(DEFAULT_LR)
     batch_gen = torch.Generator().manual_seed(seed)
     sample_gen = torch.Generator(device=device).manual_seed(seed + 1)
@@ -323,14 +336,27 @@ def coarse_pass_box(
     target = pool.target(index, behind.expand(len(index), 3))
     unlike = (target - behind).abs().amax(dim=1) > COARSE_UNLIKE  # a pixel the background cannot explain
     ends = (out["accumulation"] >= 0.5) & unlike
-    if int(ends.sum()) < 4:
-        return None
     points = origins[ends] + directions[ends] * out["depth_median"][ends][:, None]
     world = frame.points_to_world(points.cpu().numpy().astype(np.float64))
-    lo, hi = np.percentile(world, COARSE_PERCENTILE, axis=0), np.percentile(world, 100.0 - COARSE_PERCENTILE, axis=0)
     spacing = float((region[1] - region[0]).max()) / (COARSE_RESOLUTION - 1)
+    views = pool.locate(index[ends])[0].cpu().numpy()
+    world = world[seen_by_views(world, views, spacing, COARSE_SUPPORT_VIEWS)]
+    if len(world) < 4:
+        return None
+    lo, hi = np.percentile(world, COARSE_PERCENTILE, axis=0), np.percentile(world, 100.0 - COARSE_PERCENTILE, axis=0)
     lo, hi = lo - COARSE_MARGIN_VOXELS * spacing, hi + COARSE_MARGIN_VOXELS * spacing
     return np.stack([np.maximum(lo, region[0]), np.minimum(hi, region[1])])
+
+
+def seen_by_views(points: np.ndarray, views: np.ndarray, radius: float, need: int) -> np.ndarray:
+    """(N,) True where the points (N, 3) within ``radius`` (per axis) of a point, itself included, come from at
+    least ``need`` distinct ``views`` (N,) int."""
+    from scipy.spatial import cKDTree
+
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    near = cKDTree(points).query_ball_point(points, radius, p=np.inf)
+    return np.array([len(np.unique(views[n])) >= need for n in near], dtype=bool)
 
 
 def grid_resolution(

@@ -11,21 +11,51 @@ from nerftwin.train.distributed import SINGLE, DistContext
 from nerftwin.train.losses import radiance_loss
 from nerftwin.train.rays import RayPool
 
-__all__ = ["DEFAULT_LR", "border_colour", "train_step"]
+__all__ = ["DEFAULT_LR", "backdrop_colour", "border_colour", "train_step"]
 
 
 BORDER_SAMPLES = 1 << 20
 """At most this many border pixels (evenly spread through the pool) give the border colour's median."""
 
 
-def border_colour(pool: RayPool) -> torch.Tensor:
-    """(3,) per-channel median colour of the pixels near the images' border (``centrality`` ≥ 0.9):
-    the first guess of a learned background (white for an object on a white backdrop)."""
+def _border_pixels(pool: RayPool, samples: int) -> torch.Tensor:
+    """(K, 3) colours of at most ``samples`` pixels near the images' border (``centrality`` ≥ 0.9), evenly spread."""
     ring = pool.where_centrality(0.9, float("inf"))
     if len(ring) == 0:
         ring = torch.arange(len(pool), device=pool.device)
-    ring = ring[:: max(1, len(ring) // BORDER_SAMPLES)]
-    return pool.target(ring, pool.dataset_background.expand(len(ring), 3)).median(dim=0).values
+    ring = ring[:: max(1, len(ring) // samples)]
+    return pool.target(ring, pool.dataset_background.expand(len(ring), 3))
+
+
+def border_colour(pool: RayPool) -> torch.Tensor:
+    """(3,) per-channel median colour of the pixels near the images' border (``centrality`` ≥ 0.9):
+    the first guess of a learned background (white for an object on a white backdrop)."""
+    return _border_pixels(pool, BORDER_SAMPLES).median(dim=0).values
+
+
+BACKDROP_SAMPLES = 20_000
+"""Border pixels the backdrop colour is picked among."""
+BACKDROP_CANDIDATES = 512
+"""Colours among them tried as the backdrop's."""
+BACKDROP_TOLERANCE = 0.01
+"""A border pixel shows the backdrop when each channel lies within this of its colour: a flat sky or screen
+does, a textured floor's pixels spread wider."""
+
+
+def backdrop_colour(pool: RayPool) -> torch.Tensor:
+    """(3,) the colour shared, within ``BACKDROP_TOLERANCE``, by the most pixels near the images' border: the
+    flat sky above a tabletop's textured floor, where the median is the floor's (the floor fills more of the
+    border). The median colour of those pixels."""
+    colours = _border_pixels(pool, BACKDROP_SAMPLES)
+    candidates = colours[:: max(1, len(colours) // BACKDROP_CANDIDATES)]
+    counts = torch.cat(
+        [
+            ((colours[None, :, :] - chunk[:, None, :]).abs().amax(dim=2) <= BACKDROP_TOLERANCE).sum(dim=1)
+            for chunk in candidates.split(64)
+        ]
+    )
+    best = candidates[int(counts.argmax())]
+    return colours[(colours - best).abs().amax(dim=1) <= BACKDROP_TOLERANCE].median(dim=0).values
 
 
 def train_step(
