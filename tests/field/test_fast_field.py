@@ -190,6 +190,16 @@ def test_upsampling_keeps_the_field_and_checkpoints_reload():
     torch.testing.assert_close(fresh.grid.density(points), after)
 
 
+def test_a_skipped_growth_keeps_the_grid_and_the_next_goes_to_its_own_resolution():
+    config = FastConfig(resolution_start=10, resolution=40, upsample_steps=(5, 9))  # schedule 10 → 20 → 40
+    model = FastModel(config, "none")
+    assert model.growth_at(4) == 1.0 and model.growth_at(5) == pytest.approx(2.0)
+    assert model.before_step(5, grow=False) is False
+    assert int(model.grid.shape.max()) == 10
+    assert model.growth_at(9) == pytest.approx(4.0)  # from 10 straight to 40
+    assert model.before_step(9) is True and int(model.grid.shape.max()) == 40
+
+
 def test_config_errors():
     with pytest.raises(InputError):
         FastConfig(resolution_start=200, resolution=100)

@@ -150,6 +150,25 @@ def test_seen_by_views_by_hand() -> None:
     assert seen_by_views(np.zeros((0, 3)), np.zeros(0, int), 0.1, 3).shape == (0,)
 
 
+def _seen_by_views_reference(points: np.ndarray, views: np.ndarray, radius: float, need: int) -> np.ndarray:
+    """Every neighbour within ``radius`` (per axis) listed, its distinct views counted: the slow, obvious rule."""
+    from scipy.spatial import cKDTree
+
+    near = cKDTree(points).query_ball_point(points, radius, p=np.inf)
+    return np.array([len(np.unique(views[n])) >= need for n in near], dtype=bool)
+
+
+def test_seen_by_views_matches_listing_every_neighbour() -> None:
+    rng = np.random.default_rng(3)
+    points = np.round(rng.uniform(0, 1, (3000, 3)), 2)  # on a 0.01 lattice: many neighbours 0.005 inside the radius
+    views = rng.integers(0, 40, len(points))
+    for radius, need in ((0.055, 3), (0.035, 2), (0.105, 12)):
+        got = seen_by_views(points, views, radius, need)
+        want = _seen_by_views_reference(points, views, radius, need)
+        assert 0.05 < want.mean() < 0.95  # the case splits the points
+        np.testing.assert_array_equal(got, want)
+
+
 def test_the_coarse_pass_backdrop_is_the_flat_sky_not_the_textured_floor(tmp_path) -> None:
     """Border pixels: a textured green floor (most of them) under a flat grey sky. The median is the floor's
     colour; the backdrop the coarse pass starts from is the sky's."""
@@ -231,3 +250,39 @@ def test_sparse_points_bound_a_capture_that_has_them(tmp_path) -> None:
     lo, hi = np.percentile(xyz, 1, axis=0), np.percentile(xyz, 99, axis=0)
     pad = 0.1 * (hi - lo).max()
     np.testing.assert_allclose(choice.box, np.stack([lo - pad, hi + pad]), rtol=1e-5, atol=1e-6)
+
+
+def test_a_box_under_three_quarters_of_the_region_is_searched_again(blender_object) -> None:
+    """The second pass searches the first box grown by 3 % of its longest side; the box is where both agree, grown
+    the same way."""
+    dataset = load_dataset(blender_object.root)
+    searched = []
+
+    def inside(region: np.ndarray, lo: float, hi: float) -> np.ndarray:
+        return region[0] + np.array([[lo], [hi]]) * (region[1] - region[0])
+
+    def coarse(region: np.ndarray) -> np.ndarray:
+        searched.append(region)
+        return inside(searched[0], 0.2, 0.7) if len(searched) == 1 else inside(searched[0], 0.3, 0.8)
+
+    choice = find_bounds(dataset, coarse=coarse)
+    assert len(searched) == 2 and choice.passes == 2 and "two 100-step coarse passes" in choice.describe()
+    region, first = searched[0], inside(searched[0], 0.2, 0.7)
+    pad = 0.03 * (first[1] - first[0]).max()
+    np.testing.assert_allclose(searched[1], first + np.array([[-pad], [pad]]), atol=1e-9)
+    both = inside(region, 0.3, 0.7)
+    pad = 0.03 * (both[1] - both[0]).max()
+    np.testing.assert_allclose(choice.box, both + np.array([[-pad], [pad]]), atol=1e-9)
+    assert choice.to_dict()["passes"] == 2
+
+
+def test_a_box_filling_the_region_is_searched_once(blender_object) -> None:
+    dataset = load_dataset(blender_object.root)
+    searched = []
+
+    def coarse(region: np.ndarray) -> np.ndarray:
+        searched.append(region)
+        return region.copy()
+
+    choice = find_bounds(dataset, coarse=coarse)
+    assert len(searched) == 1 and choice.passes == 1 and "a 100-step coarse pass" in choice.describe()

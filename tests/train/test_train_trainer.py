@@ -231,3 +231,21 @@ def test_training_leaves_no_pool_behind(data, tmp_path):
     finally:
         gc.enable()
     assert left == []
+
+
+def test_a_growth_the_budget_cannot_follow_is_skipped(data, tmp_path):
+    """With a time budget, a grid growth is skipped when fewer than ``growth_min_steps`` steps are expected after
+    it (here: always, or never); without one, the schedule is kept whatever the setting."""
+    from nerftwin.train.trainer import steps_after_growth
+
+    fast = {"resolution_start": 12, "resolution": 24, "upsample_steps": (4,)}
+    shapes = {}
+    for name, seconds, least in (("skip", 1e6, 10**9), ("grow", 1e6, 0), ("no_budget", 0.0, 10**9)):
+        config = _config(model="fast", max_steps=6, batch_size=256, max_seconds=seconds, growth_min_steps=least)
+        train(load_dataset(data), tmp_path / name, config, dict(fast))
+        shapes[name] = int(load_checkpoint(tmp_path / name).model.grid.shape.max())
+    assert shapes == {"skip": 12, "grow": 24, "no_budget": 24}
+    assert steps_after_growth(10.0, 0.2, 4.0) == pytest.approx(25.0)  # 10 s at 0.4 s a step once grown ×4 (√4 = 2)
+    assert steps_after_growth(-1.0, 0.2, 4.0) == 0.0
+    with pytest.raises(InputError):
+        TrainConfig(growth_min_steps=-1)

@@ -273,6 +273,38 @@ class FastField(nn.Module):
         coords = unit.flip(-1).reshape(1, 1, 1, -1, 3)  # grid_sample wants (z, y, x) for a (X, Y, Z) volume
         return F.grid_sample(volume, coords, mode="bilinear", padding_mode="border", align_corners=True).view(-1)
 
+    # ------------------------------------------------------------------ whole-grid values (a warm start)
+    def grid_points(self) -> torch.Tensor:
+        """(V, 3) every grid point in the grid frame, in the tables' row order (x slowest, then y, then z)."""
+        axes = [
+            torch.linspace(float(lo), float(hi), int(n), device=self.box_min.device)
+            for lo, hi, n in zip(self.box_min, self.box_max, self.shape)
+        ]
+        return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1).reshape(-1, 3)
+
+    @torch.no_grad()
+    def values_at(self, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Grid-frame points g (N, 3) → density σ (N,) and colour SH coefficients (N, 3, n_sh): trilinear, no
+        gradient, clamped to the box like ``raw_density_sampled``."""
+        shape = tuple(int(n) for n in self.shape)
+        volume = torch.cat([self.density_grid, self.colour_grid], dim=1).T.reshape(1, -1, *shape)
+        unit = (g - self.box_min) / (self.box_max - self.box_min) * 2.0 - 1.0
+        coords = unit.flip(-1).reshape(1, 1, 1, -1, 3)
+        table = F.grid_sample(volume, coords, mode="bilinear", padding_mode="border", align_corners=True)
+        table = table.reshape(volume.shape[1], -1).T
+        return self.sigma(table[:, 0]), table[:, 1:].reshape(-1, 3, self.n_sh)
+
+    @torch.no_grad()
+    def assign(self, sigma: torch.Tensor, coeffs: torch.Tensor, floor_alpha: float = 0.0) -> None:
+        """Set every grid point's density σ (V,) (per unit of the grid frame; at least ``floor_alpha`` opacity per
+        sample step) and SH coefficients (V, 3, k): the first min(k, n_sh) of its own, the rest zero."""
+        floor = -math.log(1.0 - floor_alpha) / self.step_size if floor_alpha > 0 else 0.0
+        self.density_grid[:, 0] = self.raw_for(sigma.clamp_min(max(floor, 1e-8)))
+        k = min(coeffs.shape[2], self.n_sh)
+        colour = torch.zeros(len(coeffs), 3, self.n_sh, dtype=self.colour_grid.dtype, device=self.colour_grid.device)
+        colour[:, :, :k] = coeffs[:, :, :k]
+        self.colour_grid.copy_(colour.reshape(len(coeffs), -1))
+
     # ------------------------------------------------------------------------- the field
     def density(self, x: torch.Tensor) -> torch.Tensor:
         """(N, 3) normalised-frame points → (N,) density (per unit of the grid frame)."""
@@ -418,12 +450,20 @@ class FastModel(RadianceModel):
             )
         return MultiOptimizer(opts)
 
-    def before_step(self, step: int) -> bool:
-        """Grow the grid and refresh occupancy on schedule; True when parameters were replaced."""
+    def growth_at(self, step: int) -> float:
+        """The scheduled resolution at ``step`` over the grid's present one (1 between growths)."""
+        for k, at in enumerate(self.config.upsample_steps):
+            if step == at:
+                return self.schedule[k + 1] / self.grid._longest_resolution()
+        return 1.0
+
+    def before_step(self, step: int, grow: bool = True) -> bool:
+        """Grow the grid (unless ``grow`` is False: it then stays as it is until the next growth, which goes
+        straight to that one's resolution) and refresh occupancy on schedule; True when parameters were replaced."""
         changed = False
         self.current_step = step
         for k, at in enumerate(self.config.upsample_steps):
-            if step == at:
+            if step == at and grow:
                 self.grid.upsample(self.schedule[k + 1], occupancy=step >= self.config.occupancy_start)
                 changed = True
         if step > 0 and step >= self.config.occupancy_start and step % self.config.occupancy_every == 0 and not changed:

@@ -96,7 +96,12 @@ class RadianceModel(nn.Module, ABC):
         sets each group's rate to ``base_lr`` (else ``lr``) times the decay of the schedule."""
         return torch.optim.Adam(self.param_groups(lr))
 
-    def before_step(self, step: int) -> bool:
-        """Called before each training step; return True when parameters were replaced (the
-        trainer then makes a new optimiser). The default does nothing."""
+    def growth_at(self, step: int) -> float:
+        """How many times finer the model's grid gets before ``step`` (1: it does not grow then). The default never
+        grows."""
+        return 1.0
+
+    def before_step(self, step: int, grow: bool = True) -> bool:
+        """Called before each training step (``grow`` False: skip the growth ``growth_at`` announces); return True
+        when parameters were replaced (the trainer then makes a new optimiser). The default does nothing."""
         return False

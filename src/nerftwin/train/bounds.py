@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from nerftwin.errors import InputError
-from nerftwin.render.frame import make_frame
+from nerftwin.render.frame import SceneFrame, make_frame
 from nerftwin.scene.bounds import (
     camera_layout,
     frusta_box,
@@ -48,6 +48,8 @@ COARSE_RESOLUTION = 32
 """Grid points along the longest side of the loose region in the coarse pass."""
 COARSE_BATCH = 2048
 """Rays per step of the coarse pass."""
+COARSE_STEP_RATIO = 0.5
+"""Sample spacing along rays of the coarse pass, as a fraction of its grid spacing."""
 COARSE_MAX_SIDE = 128
 """The coarse pass trains on images shrunk (by a whole factor) to at most this many pixels a side."""
 COARSE_RAYS = 16384
@@ -101,6 +103,7 @@ class BoundsChoice:
         layout: the camera layout (``scene.bounds.LAYOUTS``).
         region: (2, 3) the loose world box searched (visual hull, coarse pass), else None.
         seconds: time spent finding it.
+        passes: coarse passes run (``coarse_pass``: 1 or 2).
     """
 
     box: np.ndarray | None
@@ -108,6 +111,7 @@ class BoundsChoice:
     layout: str
     region: np.ndarray | None = None
     seconds: float = 0.0
+    passes: int = 0
 
     def describe(self) -> str:
         """One line for people: the box and its source."""
@@ -116,7 +120,11 @@ class BoundsChoice:
             "data_set": "the data set's scene_box",
             "sparse_points": "the extent of the sparse SfM points",
             "visual_hull": "the visual hull of the silhouettes (alpha, masks or a uniform backdrop)",
-            "coarse_pass": f"a {COARSE_STEPS}-step coarse pass over the loose region",
+            "coarse_pass": (
+                f"a {COARSE_STEPS}-step coarse pass over the loose region"
+                if self.passes < 2
+                else f"two {COARSE_STEPS}-step coarse passes (the loose region, then the first one's box)"
+            ),
             "near_far": "forward-facing cameras: between the depth bounds",
             "cameras": "cameras looking outwards: the cameras' box, the rest contracted",
         }
@@ -136,6 +144,7 @@ class BoundsChoice:
             "layout": self.layout,
             "region": None if self.region is None else self.region.tolist(),
             "seconds": round(self.seconds, 3),
+            "passes": self.passes,
         }
 
 
@@ -243,14 +252,15 @@ def find_bounds(
             region, method = _grow(hull, region), "visual_hull"
     if coarse is not None:
         status(f"finding the scene: a {COARSE_STEPS}-step coarse pass")
-        box = coarse(region)
+        box, passes = coarse(region), 1
         if box is not None and (box[1] - box[0]).max() < COARSE_REFINE_SHARE * (region[1] - region[0]).max():
             status(f"finding the scene: a second {COARSE_STEPS}-step coarse pass over the box the first found")
             searched = _grow(box, region)  # the first pass's grid was mostly empty space: search its box again
-            again = coarse(searched)
+            again, passes = coarse(searched), 2
             box = box if again is None else np.stack([np.maximum(again[0], box[0]), np.minimum(again[1], box[1])])
         if box is not None:
-            return BoundsChoice(_grow(box, region), "coarse_pass", layout, region, time.perf_counter() - start)
+            took = time.perf_counter() - start
+            return BoundsChoice(_grow(box, region), "coarse_pass", layout, region, took, passes)
     if method in ("cameras", "near_far"):
         return BoundsChoice(None, method, layout)
     return BoundsChoice(region, method, layout, region, time.perf_counter() - start)
@@ -273,14 +283,31 @@ def _grow(box: np.ndarray, region: np.ndarray) -> np.ndarray:
     return np.stack([np.maximum(box[0] - pad, region[0]), np.minimum(box[1] + pad, region[1])])
 
 
+@dataclass
+class CoarsePass:
+    """What a coarse pass found: ``box`` (2, 3) world box or None, and the trained coarse ``model`` (a ``FastModel``)
+    in its normalised ``frame`` (the fine grid starts from it: ``train.warm_start``)."""
+
+    box: np.ndarray | None
+    model: Any
+    frame: SceneFrame
+
+
 def coarse_pass_box(
     dataset: Dataset, region: np.ndarray, mask_mode: str, background: str, device: torch.device, seed: int = 0
 ) -> np.ndarray | None:
+    """The box of ``coarse_pass``."""
+    return coarse_pass(dataset, region, mask_mode, background, device, seed).box
+
+
+def coarse_pass(
+    dataset: Dataset, region: np.ndarray, mask_mode: str, background: str, device: torch.device, seed: int = 0
+) -> CoarsePass:
     """DVGO's coarse geometry search: a coarse grid over ``region`` trained for ``COARSE_STEPS`` steps on
     shrunk images; the (2, 3) world box of where ``COARSE_RAYS`` of its training rays end (their median
     depth, on rays it renders at least half opaque whose colour is not the background's, where rays of
     ``COARSE_SUPPORT_VIEWS`` views end), between the ``COARSE_PERCENTILE``-th and (100 − it)-th point on each
-    axis; None when fewer than 4 rays do.
+    axis (None when fewer than 4 rays do), with the trained model.
 
     Opaque images are fitted with a learned background colour (so the box's faces need not paint
     the world beyond); images with alpha with ``background``. Where rays end, not what is dense, is
@@ -301,7 +328,11 @@ def coarse_pass_box(
     torch.manual_seed(seed)
     model = FastModel(
         FastConfig(
-            resolution=COARSE_RESOLUTION, resolution_start=COARSE_RESOLUTION, upsample_steps=(), keep_faces=False
+            resolution=COARSE_RESOLUTION,
+            resolution_start=COARSE_RESOLUTION,
+            upsample_steps=(),
+            keep_faces=False,
+            step_ratio=COARSE_STEP_RATIO,
         ),
         "none",
     )
@@ -342,21 +373,29 @@ def coarse_pass_box(
     views = pool.locate(index[ends])[0].cpu().numpy()
     world = world[seen_by_views(world, views, spacing, COARSE_SUPPORT_VIEWS)]
     if len(world) < 4:
-        return None
+        return CoarsePass(None, model, frame)
     lo, hi = np.percentile(world, COARSE_PERCENTILE, axis=0), np.percentile(world, 100.0 - COARSE_PERCENTILE, axis=0)
     lo, hi = lo - COARSE_MARGIN_VOXELS * spacing, hi + COARSE_MARGIN_VOXELS * spacing
-    return np.stack([np.maximum(lo, region[0]), np.minimum(hi, region[1])])
+    return CoarsePass(np.stack([np.maximum(lo, region[0]), np.minimum(hi, region[1])]), model, frame)
 
 
 def seen_by_views(points: np.ndarray, views: np.ndarray, radius: float, need: int) -> np.ndarray:
     """(N,) True where the points (N, 3) within ``radius`` (per axis) of a point, itself included, come from at
-    least ``need`` distinct ``views`` (N,) int."""
+    least ``need`` distinct ``views`` (N,) int.
+
+    One nearest-neighbour query of every point against each view's points, counting the views with one within
+    ``radius``: a fixed cost per point, where listing every neighbour (a floor seen by 70 views) took 4 s for
+    16 k points."""
     from scipy.spatial import cKDTree
 
-    if len(points) == 0:
-        return np.zeros(0, dtype=bool)
-    near = cKDTree(points).query_ball_point(points, radius, p=np.inf)
-    return np.array([len(np.unique(views[n])) >= need for n in near], dtype=bool)
+    points = np.asarray(points, dtype=np.float64)
+    count = np.zeros(len(points), dtype=np.int64)
+    bound = radius * (1.0 + 1e-9)  # the query keeps distances below its bound: keep those equal to radius
+    for view in np.unique(views):
+        mine = points[views == view]
+        distance, _ = cKDTree(mine).query(points, k=1, p=np.inf, distance_upper_bound=bound)
+        count += np.isfinite(distance)
+    return count >= need
 
 
 def grid_resolution(

@@ -24,6 +24,10 @@ class TrainConfig:
     """Stop after this many optimisation steps (None: the model's; fast 5000, vanilla 50 000 as 003)."""
     max_seconds: float = 0.0
     """Also stop after this much training time in seconds (0: no time limit)."""
+    growth_min_steps: int = 20
+    """With ``max_seconds``: a grid growth (coarse-to-fine) is skipped when fewer than this many steps are expected
+    after it (``train.trainer.steps_after_growth``): a field just grown renders softer than the one before for its
+    first ~20 steps at the new resolution (0: always grow)."""
     batch_size: int | None = None
     """Rays per step, drawn at random across all training images (None: the model's; fast 4096, vanilla 1024)."""
     lr: float = DEFAULT_LR
@@ -95,6 +99,8 @@ class TrainConfig:
             )
         if self.max_seconds < 0:
             raise InputError(f"max_seconds must be ≥ 0, got {self.max_seconds}")
+        if self.growth_min_steps < 0:
+            raise InputError(f"growth_min_steps must be ≥ 0, got {self.growth_min_steps}")
         if self.lr <= 0 or self.lr_decay_steps < 1 or not 0 < self.lr_decay_factor <= 1:
             raise InputError("need lr > 0, lr_decay_steps ≥ 1 and 0 < lr_decay_factor ≤ 1")
         if self.background not in BACKGROUNDS + ("auto",):

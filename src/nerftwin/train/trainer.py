@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import gc
 import json
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -29,6 +30,7 @@ from nerftwin.io.atomic import write_text_atomic
 from nerftwin.io.runfile import CHECKPOINT_NAME
 from nerftwin.render.frame import SceneFrame, make_frame
 from nerftwin.scene.dataset import Dataset
+from nerftwin.train.bounds import CoarsePass
 from nerftwin.train.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from nerftwin.train.config import TrainConfig
 from nerftwin.train.distributed import SINGLE, DistContext
@@ -36,6 +38,7 @@ from nerftwin.train.interrupt import DeferredInterrupt
 from nerftwin.train.losses import psnr_from_mse
 from nerftwin.train.rays import build_ray_pool
 from nerftwin.train.step import border_colour, train_step
+from nerftwin.train.warm_start import can_warm_start, warm_start
 
 LOG_NAME = "train_log.jsonl"
 CURVES_NAME = "curves.png"
@@ -64,6 +67,17 @@ class TrainResult:
     psnr: float
     stopped: str
     """"max_steps", "max_seconds" or "interrupted"."""
+
+
+PACE_SMOOTHING = 0.8
+"""Weight of the previous pace in the smoothed seconds a step (about the last 5 steps count)."""
+
+
+def steps_after_growth(seconds_left: float, pace: float, growth: float) -> float:
+    """Steps a budget of ``seconds_left`` holds after a grid growth ×``growth`` at ``pace`` seconds a step before it:
+    a step is taken to cost √growth times more after it (samples grow with the resolution only where the occupancy
+    holds something: 1.34–1.44× for a ×1.8 growth, measured on two tabletops)."""
+    return max(seconds_left, 0.0) / (pace * math.sqrt(growth))
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -168,6 +182,7 @@ def train(
 
     train_index = dataset.split("train")
     dataset.check_images()
+    coarse = None  # the coarse pass the box came from, if any: the fine grid starts from its field
     if previous is not None:
         frame: SceneFrame = previous.frame
         if len(previous.cameras) != len(dataset):
@@ -177,7 +192,7 @@ def train(
             )
         mconfig = previous.model_config
     else:
-        frame, mconfig = _choose_frame(dataset, config, model_overrides, device, status, ctx)
+        frame, mconfig, coarse = _choose_frame(dataset, config, model_overrides, device, status, ctx)
     if config.background == "auto":  # resolved once; the checkpoint keeps the choice (and a resume reuses it)
         chosen = auto_background(dataset, config.mask_mode, frame.contraction, frame.is_ndc)
         config = dataclasses.replace(config, background=chosen)
@@ -193,6 +208,11 @@ def train(
     model = build_model(config.model, mconfig, frame.contraction)
     model.set_box(frame.box_min, frame.box_max)
     model = model.to(device)
+    if coarse is not None and can_warm_start(model, frame, coarse.model, coarse.frame):
+        warm_start(model, frame, coarse.model, coarse.frame)
+        frame.choice["warm_start"] = "coarse_pass"
+        status("the fine grid starts from the coarse pass's field")
+    coarse = None
     if previous is None and config.background == "learned":  # start from the images' border colour, not grey
         with torch.no_grad():
             model.background_logit.copy_(torch.logit(border_colour(pool).clamp(0.02, 0.98)))
@@ -267,6 +287,7 @@ def train(
     clock = time.perf_counter()
     elapsed = elapsed0
     agreed_stop = False
+    pace = None  # seconds a step, smoothed over the last steps
     interrupt = DeferredInterrupt().install()  # Ctrl-C stops between steps, so the last checkpoint is consistent
     try:
         while step < config.max_steps:
@@ -276,7 +297,14 @@ def train(
             if config.max_seconds and ctx.agree(elapsed >= config.max_seconds):
                 stopped = "max_seconds"
                 break
-            if model.before_step(step):
+            grow = True
+            growth = model.growth_at(step)
+            if growth > 1.0 and config.max_seconds and pace is not None:
+                after = steps_after_growth(config.max_seconds - elapsed, pace, growth)
+                grow = not ctx.agree(after < config.growth_min_steps)
+                if not grow:
+                    status(f"step {step}: grid growth ×{growth:.2f} skipped, ~{after:.0f} steps of the budget left")
+            if model.before_step(step, grow):
                 optimizer = model.make_optimizer(config.lr)
             lr = learning_rate(config, step)
             for group in optimizer.param_groups:
@@ -298,7 +326,8 @@ def train(
                 ctx,
             )
             step += 1
-            elapsed = elapsed0 + time.perf_counter() - clock
+            took, elapsed = elapsed, elapsed0 + time.perf_counter() - clock
+            pace = elapsed - took if pace is None else PACE_SMOOTHING * pace + (1 - PACE_SMOOTHING) * (elapsed - took)
             loss_value, rgb_mse = ctx.average(
                 (float(loss), terms["rgb"]), ctx.local_batch(config.batch_size) / config.batch_size
             )
@@ -339,18 +368,25 @@ def _choose_frame(
     device: torch.device,
     status: Callable[[str], None],
     ctx: DistContext = SINGLE,
-) -> tuple[SceneFrame, Any]:
+) -> tuple[SceneFrame, Any, CoarsePass | None]:
     """The normalised frame (box found by ``train.bounds.find_bounds``) and the model config, whose
-    grid resolution follows the pixel footprint unless the user set it; both recorded in ``frame.choice``.
-    In a distributed run every rank takes rank 0's box (a coarse pass on a GPU need not repeat exactly)."""
-    from nerftwin.train.bounds import coarse_pass_box, find_bounds, grid_memory_bytes, grid_resolution, ndc_resolution
+    grid resolution follows the pixel footprint unless the user set it; both recorded in ``frame.choice``;
+    and the last coarse pass where the box came from one. In a distributed run every rank takes rank 0's box
+    (a coarse pass on a GPU need not repeat exactly) and, through the model's broadcast, rank 0's warm start."""
+    from nerftwin.train.bounds import coarse_pass, find_bounds, grid_memory_bytes, grid_resolution, ndc_resolution
 
     given = None if config.scene_box is None else np.reshape(np.asarray(config.scene_box, dtype=np.float64), (2, 3))
 
+    passes: list[CoarsePass] = []
+
     def coarse(region: np.ndarray) -> np.ndarray | None:
-        return coarse_pass_box(dataset, region, config.mask_mode, config.background, device, config.seed)
+        passes.append(coarse_pass(dataset, region, config.mask_mode, config.background, device, config.seed))
+        return passes[-1].box
 
     choice = find_bounds(dataset, config.mask_mode, given, coarse, status)
+    found = [p for p in passes if p.box is not None] if choice.method == "coarse_pass" else []
+    last = found[-1] if found else None
+    passes.clear()
     if choice.box is not None:
         choice.box = ctx.broadcast_array(choice.box)
     near_far = dataset.near_far if choice.method == "near_far" else None
@@ -409,7 +445,7 @@ def _choose_frame(
     else:
         grid = ""
     status(choice.describe() + grid)
-    return frame, mconfig
+    return frame, mconfig, last
 
 
 def auto_background(dataset: Dataset, mask_mode: str, contraction: str = "none", ndc: bool = False) -> str:
