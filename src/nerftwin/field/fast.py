@@ -269,9 +269,14 @@ class FastField(nn.Module):
         interpolation as the corner gather (coordinates clamped to the box alike), about 4× faster on a CPU.
         """
         volume = self.density_grid.detach().view(1, 1, *(int(n) for n in self.shape))
+        return self._grid_sample(volume, g).view(-1)
+
+    def _grid_sample(self, volume: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """(1, C, 1, 1, N) trilinear values of a (1, C, X, Y, Z) ``volume`` over the box at grid-frame points g (N, 3),
+        coordinates clamped to the box."""
         unit = (g - self.box_min) / (self.box_max - self.box_min) * 2.0 - 1.0
         coords = unit.flip(-1).reshape(1, 1, 1, -1, 3)  # grid_sample wants (z, y, x) for a (X, Y, Z) volume
-        return F.grid_sample(volume, coords, mode="bilinear", padding_mode="border", align_corners=True).view(-1)
+        return F.grid_sample(volume, coords, mode="bilinear", padding_mode="border", align_corners=True)
 
     # ------------------------------------------------------------------ whole-grid values (a warm start)
     def grid_points(self) -> torch.Tensor:
@@ -288,18 +293,14 @@ class FastField(nn.Module):
         gradient, clamped to the box like ``raw_density_sampled``."""
         shape = tuple(int(n) for n in self.shape)
         volume = torch.cat([self.density_grid, self.colour_grid], dim=1).T.reshape(1, -1, *shape)
-        unit = (g - self.box_min) / (self.box_max - self.box_min) * 2.0 - 1.0
-        coords = unit.flip(-1).reshape(1, 1, 1, -1, 3)
-        table = F.grid_sample(volume, coords, mode="bilinear", padding_mode="border", align_corners=True)
-        table = table.reshape(volume.shape[1], -1).T
+        table = self._grid_sample(volume, g).reshape(volume.shape[1], -1).T
         return self.sigma(table[:, 0]), table[:, 1:].reshape(-1, 3, self.n_sh)
 
     @torch.no_grad()
-    def assign(self, sigma: torch.Tensor, coeffs: torch.Tensor, floor_alpha: float = 0.0) -> None:
-        """Set every grid point's density σ (V,) (per unit of the grid frame; at least ``floor_alpha`` opacity per
-        sample step) and SH coefficients (V, 3, k): the first min(k, n_sh) of its own, the rest zero."""
-        floor = -math.log(1.0 - floor_alpha) / self.step_size if floor_alpha > 0 else 0.0
-        self.density_grid[:, 0] = self.raw_for(sigma.clamp_min(max(floor, 1e-8)))
+    def assign(self, sigma: torch.Tensor, coeffs: torch.Tensor, floor_sigma: float = 0.0) -> None:
+        """Set every grid point's density σ (V,) (per unit of the grid frame; at least ``floor_sigma``) and SH
+        coefficients (V, 3, k): the first min(k, n_sh) of its own, the rest zero."""
+        self.density_grid[:, 0] = self.raw_for(sigma.clamp_min(max(floor_sigma, 1e-8)))
         k = min(coeffs.shape[2], self.n_sh)
         colour = torch.zeros(len(coeffs), 3, self.n_sh, dtype=self.colour_grid.dtype, device=self.colour_grid.device)
         colour[:, :, :k] = coeffs[:, :, :k]
@@ -325,6 +326,10 @@ class FastField(nn.Module):
         return torch.sigmoid((coeffs * sh_basis(d, self.config.sh_degree)[:, None, :]).sum(dim=-1))
 
     # ------------------------------------------------------------------ occupancy and growth
+    def empty_sigma(self) -> float:
+        """The density empty space is cleared to (``clear_empty``): a tenth of ``occupancy_alpha`` a sample step."""
+        return -math.log(1.0 - 0.1 * self.config.occupancy_alpha) / self.step_size
+
     @torch.no_grad()
     def update_occupancy(self) -> None:
         """Occupied = a step at the grid point is ≥ ``occupancy_alpha`` opaque, dilated by one point."""
@@ -336,8 +341,7 @@ class FastField(nn.Module):
         occ = F.max_pool3d(occ[None, None].float(), kernel_size=3, stride=1, padding=1)[0, 0] > 0
         self.occupancy = occ
         if self.config.clear_empty and self.config.occupancy_alpha > 0:
-            empty_sigma = -math.log(1.0 - 0.1 * self.config.occupancy_alpha) / self.step_size
-            raw = float(self.raw_for(empty_sigma))
+            raw = float(self.raw_for(self.empty_sigma()))
             flat = self.density_grid.data[:, 0]
             flat[~occ.reshape(-1)] = flat[~occ.reshape(-1)].clamp_max(raw)
         if occ.any():

@@ -326,8 +326,9 @@ def train(
                 ctx,
             )
             step += 1
-            took, elapsed = elapsed, elapsed0 + time.perf_counter() - clock
-            pace = elapsed - took if pace is None else PACE_SMOOTHING * pace + (1 - PACE_SMOOTHING) * (elapsed - took)
+            before, elapsed = elapsed, elapsed0 + time.perf_counter() - clock
+            took = elapsed - before
+            pace = took if pace is None else PACE_SMOOTHING * pace + (1 - PACE_SMOOTHING) * took
             loss_value, rgb_mse = ctx.average(
                 (float(loss), terms["rgb"]), ctx.local_batch(config.batch_size) / config.batch_size
             )

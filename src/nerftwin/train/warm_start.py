@@ -27,8 +27,8 @@ def can_warm_start(model: Any, frame: SceneFrame, coarse_model: Any, coarse_fram
 def warm_start(model: Any, frame: SceneFrame, coarse_model: Any, coarse_frame: SceneFrame) -> None:
     """Set ``model``'s grids (a ``FastModel`` over ``frame``) from ``coarse_model``'s field over ``coarse_frame``:
     density and colour at each grid point's world position (clamped to the coarse box), no density below the level
-    the fine model's own clearing of empty space leaves (a tenth of its ``occupancy_alpha`` a step, so emptied space
-    can fill again). Its occupancy is left full, to be refreshed on its own schedule: the coarse field's surfaces are
+    the fine model's own clearing of empty space leaves (``FastField.empty_sigma``, so emptied space can fill
+    again). Its occupancy is left full, to be refreshed on its own schedule: the coarse field's surfaces are
     soft slabs, which a threshold per (shorter) fine step would cut."""
     if not can_warm_start(model, frame, coarse_model, coarse_frame):
         raise ValueError("a warm start needs two grid fields over bounded frames")
@@ -39,4 +39,4 @@ def warm_start(model: Any, frame: SceneFrame, coarse_model: Any, coarse_frame: S
     sigma, coeffs = coarse.values_at(g)
     sigma = sigma * (coarse_frame.scale / frame.scale)
     device = fine.density_grid.device
-    fine.assign(sigma.to(device), coeffs.to(device), 0.1 * fine.config.occupancy_alpha)
+    fine.assign(sigma.to(device), coeffs.to(device), fine.empty_sigma())
