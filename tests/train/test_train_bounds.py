@@ -85,6 +85,36 @@ def test_forward_llff_of_an_object_on_a_backdrop_is_searched_like_one(tmp_path) 
     assert _holds(choice.box, capture.extent, 0.05 * size.max())
 
 
+def test_forward_views_without_depth_bounds_of_an_object_on_a_backdrop_are_searched_like_one(tmp_path) -> None:
+    """nerfstudio files carry no near/far: the region is the cube around where the optical axes meet."""
+    capture = write_capture(
+        "object", tmp_path / "ns", fmt="nerfstudio", layout="forward", size=32, views=12, supersample=1
+    )
+    dataset = load_dataset(capture.root)
+    assert dataset.near_far is None and dataset.scene_box is None
+    choice = find_bounds(dataset)
+    assert (choice.method, choice.layout) == ("visual_hull", "forward")
+    size = capture.extent[1] - capture.extent[0]
+    assert _holds(choice.box, capture.extent, 0.05 * size.max())
+    assert np.all(choice.box[1] - choice.box[0] < 3.0 * size.max())  # not the region (3 camera distances)
+
+
+def test_forward_views_without_depth_bounds_that_do_not_converge_stay_unbounded(tmp_path) -> None:
+    """Parallel optical axes (a scan along a wall) meet nowhere in front: no region to search, contracted."""
+    capture = write_capture(
+        "object", tmp_path / "ns", fmt="nerfstudio", layout="forward", size=32, views=12, supersample=1
+    )
+    meta = json.loads((capture.root / "transforms.json").read_text())
+    first = np.asarray(meta["frames"][0]["transform_matrix"], dtype=np.float64)
+    for k, frame in enumerate(meta["frames"]):
+        pose = first.copy()
+        pose[:3, 3] += first[:3, 0] * 0.05 * k  # the first camera's orientation, moved along its x axis
+        frame["transform_matrix"] = pose.tolist()
+    (capture.root / "transforms.json").write_text(json.dumps(meta))
+    choice = find_bounds(load_dataset(capture.root))
+    assert (choice.method, choice.layout, choice.box) == ("cameras", "forward", None)
+
+
 @pytest.mark.slow(20)
 def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
     """Opaque images on a uniform white backdrop (nerfstudio format, no box): the coarse pass alone."""
@@ -201,6 +231,23 @@ def test_backdrop_silhouettes(tmp_path) -> None:
     labels = truth if truth.ndim == 2 else truth[..., 0]
     agree = np.mean(silhouette(3) == (labels > 0))
     assert agree > 0.97
+
+
+def test_a_textured_floor_filling_the_border_is_no_backdrop(tmp_path) -> None:
+    """A green-screen floor is a surface the views show: pixels of its colour are not empty space. Mottled by
+    ±0.06 it is no backdrop; the same floor flat (or with ±0.01 of sensor noise) is one."""
+    from nerftwin.io.images import write_image
+
+    capture = write_capture("object", tmp_path / "ns", fmt="nerfstudio", size=32, views=8, supersample=1)
+    paths = sorted((capture.root / "images").glob("*.png"))
+    rng = np.random.default_rng(0)
+    green = np.array([0.2, 0.6, 0.3], np.float32)
+    for amplitude, expected in ((0.06, False), (0.01, True), (0.0, True)):
+        for path in paths:
+            image = np.clip(green + rng.uniform(-amplitude, amplitude, (32, 32, 3)), 0, 1).astype(np.float32)
+            image[12:20, 12:20] = [0.9, 0.1, 0.1]  # a red part in the middle
+            write_image(path, image)
+        assert (backdrop_silhouettes(load_dataset(capture.root)) is not None) == expected, amplitude
 
 
 def test_grid_resolution_by_hand() -> None:

@@ -26,6 +26,9 @@ FORWARD_SPREAD_DEG = 40.0
 """Cameras whose viewing directions all lie within this angle of their mean look forward (LLFF)."""
 INWARD_MAX_MISS = 0.35
 """Inward: the optical axes pass the convergence point within this fraction of the camera distance (median)."""
+MIN_AXIS_SPREAD_DEG = 3.0
+"""Optical axes must spread by at least this angle (root mean square, about their mean) to meet at a point:
+LLFF's fern spreads 6°, the synthetic forward paths 9°."""
 HULL_RESOLUTION = 48
 """Voxels along the longest side of each of the visual hull's two passes."""
 HULL_REJECT_FRACTION = 0.05
@@ -68,17 +71,23 @@ def camera_layout(cameras: Cameras) -> str:
     d = viewing_directions(cameras)
     mean = d.mean(axis=0)
     if len(cameras) < 2 or np.linalg.norm(mean) < 1e-9:
-        return "forward" if len(cameras) < 2 else "inward" if _converges(cameras) else "outward"
+        return "forward" if len(cameras) < 2 else "inward" if converges(cameras) else "outward"
     mean /= np.linalg.norm(mean)
     spread = np.degrees(np.arccos(np.clip(d @ mean, -1.0, 1.0))).max()
     if spread <= FORWARD_SPREAD_DEG:
         return "forward"
-    return "inward" if _converges(cameras) else "outward"
+    return "inward" if converges(cameras) else "outward"
 
 
-def _converges(cameras: Cameras) -> bool:
-    point = convergence_point(cameras)
+def converges(cameras: Cameras) -> bool:
+    """True when the optical axes meet in front of the cameras (``convergence_point`` in front of 90 % of them)
+    within ``INWARD_MAX_MISS`` of the camera distance (median): they film one region. Axes closer to parallel
+    than ``MIN_AXIS_SPREAD_DEG`` (a scan along a wall) meet nowhere in particular: False."""
     d = viewing_directions(cameras)
+    across = (np.eye(3)[None] - d[:, :, None] * d[:, None, :]).mean(axis=0)  # its least eigenvalue: sin² of the spread
+    if np.linalg.eigvalsh(across)[0] < np.sin(np.radians(MIN_AXIS_SPREAD_DEG)) ** 2:
+        return False
+    point = convergence_point(cameras)
     offset = point - cameras.centers
     along = np.einsum("ij,ij->i", offset, d)
     if np.mean(along > 0) < 0.9:

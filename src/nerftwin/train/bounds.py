@@ -12,7 +12,9 @@ set has (issue 25):
 6. ``near_far`` / ``cameras``: forward-facing captures (LLFF's depth bounds) of a scene that reaches
    to the horizon (no uniform backdrop) and captures whose cameras look outwards keep the unbounded
    set-up (NDC; contraction: ``render.frame.make_frame``). A forward-facing capture of an object on a
-   uniform backdrop is searched as above, inside the box of its views between the depth bounds.
+   uniform backdrop is searched as above: inside the box of its views between the depth bounds, or,
+   without depth bounds (nerfstudio, instant-ngp without ``aabb_scale``), inside the cube around the point
+   its optical axes meet (``scene.bounds.converges``); views that do not converge stay unbounded.
 
 The loose region is the format's default box where it has one, else a cube around the point the
 cameras look at (``scene.bounds.loose_region``). The grid resolution follows the pixel footprint
@@ -33,6 +35,7 @@ from nerftwin.errors import InputError
 from nerftwin.render.frame import SceneFrame, make_frame
 from nerftwin.scene.bounds import (
     camera_layout,
+    converges,
     frusta_box,
     loose_region,
     pixel_footprint,
@@ -168,11 +171,16 @@ BACKDROP_UNIFORM = 0.8
 of the border's median colour (a sweep, velvet, a rendered background): the rest is a silhouette."""
 BACKDROP_TOLERANCE = 0.1
 """Largest channel difference from the backdrop colour of a backdrop pixel."""
+BACKDROP_FLAT = 0.02
+"""A backdrop is a colour, not a surface, when its border pixels lie (median, largest channel) within this of
+its colour: a rendered background or a studio's sweep is flat (0; temple's black velvet 0), a textured
+green-screen floor is not (0.03), and carving it away as empty space cuts the scene its views show."""
 
 
 def backdrop_silhouettes(dataset: Dataset, frames: np.ndarray | None = None) -> Callable[[int], np.ndarray] | None:
-    """frame → (H, W) bool pixels unlike the backdrop, when the images' borders show one uniform
-    backdrop (``BACKDROP_UNIFORM``); else None. Looks at ``frames`` (default: every 4th frame) to decide."""
+    """frame → (H, W) bool pixels unlike the backdrop, when the images' borders show one uniform, flat
+    backdrop (``BACKDROP_UNIFORM``, ``BACKDROP_FLAT``); else None. Looks at ``frames`` (default: every 4th
+    frame) to decide."""
     frames = np.arange(0, len(dataset), 4) if frames is None else frames
     ring = []
     for i in frames:
@@ -180,7 +188,9 @@ def backdrop_silhouettes(dataset: Dataset, frames: np.ndarray | None = None) -> 
         ring.append(np.concatenate([image[0], image[-1], image[:, 0], image[:, -1]]))
     border = np.concatenate(ring)
     colour = np.median(border, axis=0)
-    if np.mean(np.abs(border - colour).max(axis=1) <= BACKDROP_TOLERANCE) < BACKDROP_UNIFORM:
+    difference = np.abs(border - colour).max(axis=1)
+    backdrop = difference <= BACKDROP_TOLERANCE
+    if np.mean(backdrop) < BACKDROP_UNIFORM or np.median(difference[backdrop]) > BACKDROP_FLAT:
         return None
     return lambda i: np.abs(dataset.image(i) - colour).max(axis=2) > BACKDROP_TOLERANCE
 
@@ -232,10 +242,13 @@ def find_bounds(
     if dataset.scene_box is not None and not dataset.scene_box_is_loose:
         return BoundsChoice(np.asarray(dataset.scene_box, dtype=np.float64), "data_set", layout)
     forward = layout == "forward" and dataset.near_far is not None  # with a uniform backdrop, searched like an object
-    silhouettes = silhouette_source(dataset, mask_mode) if forward else None
+    # forward views with neither depth bounds nor a box: an object on a backdrop they converge on is searched like one
+    open_ended = layout == "forward" and dataset.near_far is None and dataset.scene_box is None
+    looked_at = open_ended and converges(dataset.cameras)
+    silhouettes = silhouette_source(dataset, mask_mode) if forward or looked_at else None
     if forward and silhouettes is None:
         return BoundsChoice(None, "near_far", layout)  # a scene reaching to the horizon: NDC
-    if not forward and layout != "inward" and dataset.scene_box is None:
+    if (open_ended and silhouettes is None) or (layout == "outward" and dataset.scene_box is None):
         return BoundsChoice(None, "cameras", layout)
     start = time.perf_counter()
     sparse = sparse_points_file(dataset)
