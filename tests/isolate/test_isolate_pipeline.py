@@ -233,3 +233,37 @@ def test_eps_from_density_splits_what_the_papers_eps_merges():
         ).mean() > 0.99  # the skins are noise (no recovery here)
     with pytest.raises(InputError, match="eps-density"):
         IsolateConfig(eps_density=-1.0).validate()
+
+
+def test_floaters_beside_a_part_are_not_recovered_into_it():
+    """Lone floaters 8–18 mm off a part are local outliers: kept out of DBSCAN, and no longer put back by recovery
+    (within τ = 2 cm); the part's own points all stay."""
+    rng = np.random.default_rng(3)
+    floor = np.c_[rng.uniform(-0.1, 0.1, 8000), rng.uniform(-0.1, 0.1, 8000), rng.normal(0.0, 0.0005, 8000)]
+    floor = floor[np.abs(floor[:, :2]).max(axis=1) > 0.021]  # the box stands on it
+    side = rng.integers(0, 4, 1500)
+    along, up = rng.uniform(-0.02, 0.02, 1500), rng.uniform(0.0, 0.04, 1500)
+    walls = np.where(side[:, None] < 2, np.c_[np.where(side == 0, -0.02, 0.02), along, up], 0.0)
+    walls[side >= 2] = np.c_[along, np.where(side == 2, -0.02, 0.02), up][side >= 2]
+    lid = np.c_[rng.uniform(-0.02, 0.02, 400), rng.uniform(-0.02, 0.02, 400), np.full(400, 0.04)]
+    part = np.concatenate([walls, lid])
+    angle = np.arange(8) * np.pi / 4 + 0.2  # lone floaters, 3 cm and more apart
+    reach = 0.02 + rng.uniform(0.008, 0.018, 8)
+    air = np.c_[reach * np.cos(angle) / np.abs(np.cos(angle)).clip(0.7), reach * np.sin(angle), np.full(8, 0.02)]
+    xyz = np.concatenate([floor, part, air])
+    rgb = np.concatenate(
+        [
+            np.tile([[40, 180, 60]], (len(floor), 1)),
+            np.tile([[200, 40, 40]], (len(part), 1)),
+            rng.integers(60, 255, size=(len(air), 3)) * np.array([1, 0, 1]),  # magenta to red: no backdrop
+        ]
+    )
+    rgb = np.clip(rgb + rng.normal(0.0, 4.0, rgb.shape), 0, 255).astype(np.uint8)  # a field's colour noise
+    result = isolate_objects(xyz, rgb)
+    objects = result.objects
+    n_floor, n_part = len(floor), len(part)
+    assert result.n_objects == 1
+    assert (objects[n_floor : n_floor + n_part] == 0).mean() > 0.995
+    floaters = objects[n_floor + n_part :]
+    assert result.outliers[n_floor + n_part :].all()  # the LOF test kept them out of DBSCAN
+    assert (floaters == NOISE).all(), floaters

@@ -142,6 +142,30 @@ def test_recovery_errors():
     np.testing.assert_array_equal(recover_radius(xyz, np.full(3, NOISE), 0.02), np.full(3, NOISE))
 
 
+def test_an_outlier_comes_back_only_on_the_surface_by_hand():
+    from nerftwin.isolate.recover import recover_outliers
+
+    # A wall of object 0 in the plane x = 0, points 2 mm apart (spacing 2 mm: reach 4 mm).
+    y, z = np.meshgrid(np.arange(0.0, 0.04, 0.002), np.arange(0.01, 0.05, 0.002))
+    wall = np.c_[np.zeros(y.size), y.ravel(), z.ravel()]
+    probes = np.array(
+        [
+            [0.003, 0.02, 0.03],  # 3 mm off the wall: its own outlier (an edge, noise)
+            [0.012, 0.02, 0.03],  # 12 mm off: within τ, a floater
+            [0.0, 0.045, 0.03],  # 5 mm past the wall's edge, in its plane: beyond the reach
+            [0.003, 0.01, 0.02],  # on the surface, but no outlier: left to the other rules
+        ]
+    )
+    xyz = np.concatenate([wall, probes])
+    objects = np.r_[np.zeros(len(wall)), np.full(len(probes), NOISE)].astype(np.int64)
+    outliers = np.r_[np.zeros(len(wall), bool), [True, True, True, False]]
+    out = recover_outliers(xyz, objects, outliers, tau=0.02)
+    assert out[len(wall) :].tolist() == [0, NOISE, NOISE, NOISE]
+    assert (out[: len(wall)] == 0).all()
+    # the reach never exceeds τ: with τ = 2 mm the outlier 3 mm off stays out
+    assert recover_outliers(xyz, objects, outliers, tau=0.002)[len(wall)] == NOISE
+
+
 def test_feet_stand_raised_under_the_part_by_hand():
     from nerftwin.isolate.recover import recover_feet
 

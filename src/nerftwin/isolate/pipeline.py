@@ -40,6 +40,7 @@ from nerftwin.isolate.recover import (
     on_planes,
     painted_anchors,
     recover_feet,
+    recover_outliers,
     recover_radius,
     rejoin_objects,
 )
@@ -340,6 +341,8 @@ def isolate_objects(
         candidates = np.ones(len(xyz), dtype=bool)
         if config.recover == "plane" and planes:  # never the backdrop, nor what lies behind it
             candidates = ~in_band & ~behind
+            stray = outliers & candidates  # local outliers come back only on a surface (recover_outliers)
+            candidates &= ~outliers
         objects = recover_radius(xyz, objects, config.recover_radius, candidates=candidates, steps=config.recover_steps)
         if config.recover == "plane" and config.rejoin:
             objects = chain_recover(
@@ -366,6 +369,8 @@ def isolate_objects(
                 anchors=anchors,
             )
             objects = recover_feet(xyz, objects, planes, in_band & background, config.recover_radius, background)
+        if config.recover == "plane" and planes:
+            objects = recover_outliers(xyz, objects, stray, config.recover_radius)
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object
     rejoins = [replace(join, object=_final_index(objects, joined == join.clusters[0])) for join in rejoins]

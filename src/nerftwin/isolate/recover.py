@@ -248,6 +248,39 @@ def recover_radius(
     return out
 
 
+OUTLIER_REACH_SPACINGS = 2.0
+"""A local outlier comes back to an object only within this many point spacings of its clustered points."""
+
+
+def recover_outliers(xyz: np.ndarray, objects: np.ndarray, outliers: np.ndarray, tau: float) -> np.ndarray:
+    """Re-add the local outliers (kept out of DBSCAN by the LOF test) that lie on an object's surface.
+
+    The radius rule would re-add every one within τ: most are floaters in the air beside a part (on
+    layouts of ``isolate_quality.py``, 792 of 869 recovered outliers were floaters). A part's own
+    outliers (a thin rod's tip, an edge of a sparse cloud) lie within a point spacing or two of its
+    other points, floaters rarely do: an outlier comes back only within ``OUTLIER_REACH_SPACINGS``
+    spacings (median nearest-neighbour distance of the objects' points), at most τ, of an object's
+    point that is no outlier.
+
+    Args:
+        xyz: (N, 3) positions.
+        objects: (N,) object index per point, ``NOISE`` for none.
+        outliers: (N,) bool, the candidates (local outliers that may come back).
+        tau: recovery radius τ, the reach's upper bound.
+
+    Returns:
+        (N,) int64 object index per point.
+    """
+    out = np.asarray(objects, dtype=np.int64).copy()
+    outliers = np.asarray(outliers, dtype=bool)
+    owned = np.flatnonzero((out != NOISE) & ~outliers)
+    if len(owned) < 2 or not (outliers & (out == NOISE)).any():
+        return out
+    xyz = np.asarray(xyz, dtype=np.float64)
+    reach = min(tau, OUTLIER_REACH_SPACINGS * neighbour_distance(xyz[owned], 2))
+    return recover_radius(xyz, out, reach, candidates=outliers, steps=1, frontier=owned)
+
+
 def recover_off_planes(
     xyz: np.ndarray, objects: np.ndarray, tau: float, planes: list[Plane], steps: int = 1
 ) -> np.ndarray:
