@@ -456,6 +456,7 @@ def pose_with_sfm(
         "device": result.device,
         "model_sizes": result.model_sizes,
         "median_features": result.median_features,
+        "sift_peak_threshold": result.peak_threshold,
         "focal_start": None if result.focal_start is None else result.focal_start.to_json(),
         "mapper": result.mapper,
         "repair": repair.to_json(),

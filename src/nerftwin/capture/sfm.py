@@ -34,6 +34,14 @@ MIN_REGISTERED = 3
 """Fewer registered images than this is a failure."""
 MIN_FEATURES_PER_IMAGE = 30
 """A median below this many SIFT features per image means the images are (nearly) textureless."""
+SIFT_PEAK_THRESHOLD = 0.02 / 3
+"""COLMAP's SIFT peak threshold (contrast of a difference-of-Gaussian extremum, 0.02 over 3 levels an octave)."""
+LOW_CONTRAST_FEATURES = 256
+"""A median below this many SIFT features per image at COLMAP's peak threshold: the images are low in contrast (a
+dark floor, matte parts at a few hundred pixels), and extraction runs again at ``LOW_CONTRAST_PEAK_THRESHOLD``."""
+LOW_CONTRAST_PEAK_THRESHOLD = 0.001
+"""SIFT peak threshold of the second extraction. On a 192-pixel tabletop video on a black floor (55 frames): 38
+features an image and no model at COLMAP's threshold; 161 and 54 frames registered (two models) at this one."""
 THREADS_VARIABLE = "NERFTWIN_COLMAP_THREADS"
 """Environment variable with COLMAP's default CPU threads (unset: all cores). One thread makes a run repeatable
 whatever else the machine does: with several, bundle adjustment sums in an order that depends on timing."""
@@ -133,6 +141,8 @@ class SfmResult:
     loop_detection: bool = False
     focal_start: FocalStart | None = None
     map_error: str | None = None
+    peak_threshold: float = SIFT_PEAK_THRESHOLD
+    """SIFT peak threshold the features were found at (``extract_features``)."""
 
 
 def check_config(config: SfmConfig) -> None:
@@ -283,7 +293,9 @@ def run_sfm(
         start = time.perf_counter()
         if on_step:
             on_step("extract")
-        median_features = extract_features(image_dir, image_names, database, config, on_progress=on_progress)
+        median_features, peak_threshold = extract_features(
+            image_dir, image_names, database, config, on_progress=on_progress
+        )
         timings["extract"] = time.perf_counter() - start
         start = time.perf_counter()
         if on_step:
@@ -317,6 +329,7 @@ def run_sfm(
         matcher=matcher,
         device=device_name,
         median_features=median_features,
+        peak_threshold=peak_threshold,
         timings=timings,
         mapper=mapper,
         loop_detection=loop_detection,
@@ -332,20 +345,58 @@ def extract_features(
     config: SfmConfig,
     per_image_camera: bool = False,
     on_progress: Callable[[int, int], None] | None = None,
-) -> float:
+) -> tuple[float, float]:
     """SIFT features of ``image_names`` into ``database`` (one shared camera of ``config.camera_model``, or one
-    camera per image with ``per_image_camera``); returns the median features per image.
+    camera per image with ``per_image_camera``); returns the median features per image and the SIFT peak threshold
+    they were found at: COLMAP's, or ``LOW_CONTRAST_PEAK_THRESHOLD`` when COLMAP's found fewer than
+    ``LOW_CONTRAST_FEATURES`` an image (median) and the lower one more.
 
     Raises:
         PoseError: an image could not be read, or the images are (nearly) textureless.
     """
+    median_features = _extract(
+        image_dir, image_names, database, config, per_image_camera, SIFT_PEAK_THRESHOLD, on_progress
+    )
+    threshold = SIFT_PEAK_THRESHOLD
+    if median_features < min(LOW_CONTRAST_FEATURES, config.max_features):
+        again = database.with_name(database.stem + "_low_contrast" + database.suffix)
+        low = _extract(
+            image_dir, image_names, again, config, per_image_camera, LOW_CONTRAST_PEAK_THRESHOLD, on_progress
+        )
+        if low > median_features:
+            again.replace(database)
+            median_features, threshold = low, LOW_CONTRAST_PEAK_THRESHOLD
+        else:
+            again.unlink(missing_ok=True)
+    if median_features < MIN_FEATURES_PER_IMAGE:
+        raise PoseError(
+            f"the images have only {median_features:.0f} SIFT features each (median); "
+            "they look textureless or blurred. "
+            "Film a textured scene (or add texture), use sharper or larger frames, "
+            "or give known poses with --from-csv"
+        )
+    return median_features, threshold
+
+
+def _extract(
+    image_dir: str | os.PathLike[str],
+    image_names: list[str],
+    database: Path,
+    config: SfmConfig,
+    per_image_camera: bool,
+    peak_threshold: float,
+    on_progress: Callable[[int, int], None] | None,
+) -> float:
+    """One SIFT extraction into a new ``database`` at ``peak_threshold``; the median features per image."""
     import pycolmap
 
+    database.unlink(missing_ok=True)
     device_name = colmap_device(config.device)
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = config.camera_model.upper()
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.sift.max_num_features = config.max_features
+    extraction.sift.peak_threshold = peak_threshold
     extraction.max_image_size = config.max_image_size
     extraction.num_threads = colmap_threads(config.num_threads)
     extraction.use_gpu = device_name == "cuda"
@@ -366,15 +417,7 @@ def extract_features(
         raise PoseError(
             f"COLMAP could not read {len(skipped)} image(s), first {Path(image_dir) / skipped[0]}; check or remove them"
         )
-    median_features = float(np.median(list(counts.values())))
-    if median_features < MIN_FEATURES_PER_IMAGE:
-        raise PoseError(
-            f"the images have only {median_features:.0f} SIFT features each (median); "
-            "they look textureless or blurred. "
-            "Film a textured scene (or add texture), use sharper or larger frames, "
-            "or give known poses with --from-csv"
-        )
-    return median_features
+    return float(np.median(list(counts.values())))
 
 
 def match_features(
