@@ -256,7 +256,7 @@ def recover_outliers(xyz: np.ndarray, objects: np.ndarray, outliers: np.ndarray,
     """Re-add the local outliers (kept out of DBSCAN by the LOF test) that lie on an object's surface.
 
     The radius rule would re-add every one within τ: most are floaters in the air beside a part (on
-    layouts of ``isolate_quality.py``, 792 of 869 recovered outliers were floaters). A part's own
+    seeds 9000–9029 of ``isolate_quality.py``, 792 of 869 recovered outliers were floaters). A part's own
     outliers (a thin rod's tip, an edge of a sparse cloud) lie within a point spacing or two of its
     other points, floaters rarely do: an outlier comes back only within ``OUTLIER_REACH_SPACINGS``
     spacings (median nearest-neighbour distance of the objects' points), at most τ, of an object's
