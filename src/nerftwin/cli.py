@@ -20,7 +20,7 @@ from rich.table import Table
 from nerftwin import __version__
 from nerftwin.capture.frames import FramesConfig
 from nerftwin.capture.hsv_masks import MasksConfig
-from nerftwin.capture.sfm import SfmConfig
+from nerftwin.capture.sfm import SIFT_PEAK_THRESHOLD, SfmConfig
 from nerftwin.cli_options import Flag, with_config
 from nerftwin.errors import NerftwinError, NerftwinWarning, NotAvailableError
 from nerftwin.evaluate.compare import CompareConfig
@@ -528,6 +528,14 @@ def poses(
         if report.details.get(key) is not None:
             value = report.details[key]
             table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
+    if report.details.get("median_features") is not None:
+        threshold = report.details.get("sift_peak_threshold")
+        lowered = threshold is not None and threshold < SIFT_PEAK_THRESHOLD
+        table.add_row(
+            "median_features",
+            f"{report.details['median_features']:.0f} an image"
+            + (f" (low contrast: SIFT peak threshold lowered to {threshold:g})" if lowered else ""),
+        )
     sparse = report.details.get("sparse_points")
     if sparse is not None:
         made = f"{sparse['n_points']} triangulated with the poses fixed ({sparse.get('seconds', 0):.1f} s)"

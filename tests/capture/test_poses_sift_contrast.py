@@ -1,6 +1,9 @@
 """SIFT on low-contrast images: extraction runs again at a lower peak threshold (``capture.sfm.extract_features``)."""
 
+import re
+
 import numpy as np
+import pytest
 
 from nerftwin.capture.sfm import (
     LOW_CONTRAST_FEATURES,
@@ -46,3 +49,30 @@ def test_contrasted_images_keep_colmaps_threshold(tmp_path):
     median, threshold = extract_features(image_dir, names, tmp_path / "database.db", SfmConfig(num_threads=1))
     assert threshold == SIFT_PEAK_THRESHOLD
     assert median >= LOW_CONTRAST_FEATURES
+
+
+def test_poses_prints_the_lowered_threshold(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from nerftwin import cli
+    from nerftwin.capture import pose_folder
+    from nerftwin.capture.pose_folder import PoseReport
+
+    for k in range(3):
+        write_image(tmp_path / "images" / f"{k}.png", _texture(k, 1.0))
+    printed = {}
+    for threshold in (LOW_CONTRAST_PEAK_THRESHOLD, SIFT_PEAK_THRESHOLD):
+        details = {"median_features": 161.0, "sift_peak_threshold": threshold}
+
+        def made(*args, details=details, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            return PoseReport(tmp_path / "transforms.json", 3, 3, [], "colmap", details=details)
+
+        monkeypatch.setattr(pose_folder, "pose_with_sfm", made)
+        monkeypatch.setattr(sys, "argv", ["nerftwin", "poses", str(tmp_path)])
+        with pytest.raises(SystemExit) as exited:
+            cli.main()
+        assert exited.value.code in (0, None)
+        printed[threshold] = re.sub(r"[\s│]", "", capsys.readouterr().out)  # the table's text, however it wraps
+    low, plain = printed[LOW_CONTRAST_PEAK_THRESHOLD], printed[SIFT_PEAK_THRESHOLD]
+    assert "median_features161animage(lowcontrast:SIFTpeakthresholdloweredto0.001)" in low
+    assert "median_features161animagemetric" in plain  # the next row follows: nothing said of a threshold
