@@ -339,9 +339,10 @@ def isolate_objects(
     if config.recover != "none":
         step("recovery")
         candidates = np.ones(len(xyz), dtype=bool)
+        stray = np.zeros(len(xyz), dtype=bool)  # local outliers that may come back, on a surface only
         if config.recover == "plane" and planes:  # never the backdrop, nor what lies behind it
             candidates = ~in_band & ~behind
-            stray = outliers & candidates  # local outliers come back only on a surface (recover_outliers)
+            stray = outliers & candidates
             candidates &= ~outliers
         objects = recover_radius(xyz, objects, config.recover_radius, candidates=candidates, steps=config.recover_steps)
         if config.recover == "plane" and config.rejoin:
@@ -369,8 +370,7 @@ def isolate_objects(
                 anchors=anchors,
             )
             objects = recover_feet(xyz, objects, planes, in_band & background, config.recover_radius, background)
-        if config.recover == "plane" and planes:
-            objects = recover_outliers(xyz, objects, stray, config.recover_radius)
+        objects = recover_outliers(xyz, objects, stray, config.recover_radius)  # none without the planes
     joined = objects
     objects = select_objects(objects, config.min_object_points, config.objects)  # 0 is the largest object
     rejoins = [replace(join, object=_final_index(objects, joined == join.clusters[0])) for join in rejoins]
