@@ -204,6 +204,15 @@ def orientation_aligned_errors(estimated_c2w: np.ndarray, reference_c2w: np.ndar
     return rotation_angle_deg(turn @ est, ref)
 
 
+def _split_half(verification: Any) -> list[float] | None:
+    """The chosen model's split-half figures (rotation degrees, centre share), or None without them."""
+    checks = {c.name: c for c in verification.checks} if verification is not None else {}
+    check = checks.get("precision")
+    if check is None or check.skipped:
+        return None
+    return [check.details["rotation_deg"], check.details["centre_rel"]]
+
+
 def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str, Any]:
     """Pose one capture in ``work`` and measure it against its true cameras."""
     from nerftwin.capture.pose_folder import pose_with_sfm
@@ -259,6 +268,7 @@ def measure(capture: Capture, work: Path, args: argparse.Namespace) -> dict[str,
             "registered_fraction": round(report.registered_fraction, 4),
             "verdict": poses["verdict"],
             "failed_checks": [c.name for c in report.verification.failed_checks] if report.verification else [],
+            "split_half": _split_half(report.verification),
             "repair_attempt": repair.get("attempt"),
             "attempts": [[a["name"], a["verdict"]] for a in repair.get("attempts", [])],
             "mapper": poses.get("mapper"),

@@ -26,6 +26,7 @@ from robust_helpers import CliResult, run_cli
 from scipy.spatial.transform import Rotation
 
 from nerftwin.cameras import Cameras
+from nerftwin.capture.precision import SplitHalf
 from nerftwin.capture.verify import (
     Check,
     TwoViewPairs,
@@ -159,6 +160,7 @@ def test_the_correct_orbit_passes_every_check(orbit):
         pairs=orbit.pairs,
         n_images=N,
         lens=_lens(N, SIZE, SIZE, orbit.focal),
+        precision=SplitHalf(0.2, 0.004, np.array([[0.2, 0.004]]), len(orbit.points), 0.1),
     )
     assert result.verdict == "ok" and result.reasons == [] and result.flagged == []
     assert [c.name for c in result.checks] == [
@@ -169,6 +171,7 @@ def test_the_correct_orbit_passes_every_check(orbit):
         "registration",
         "loop_closure",
         "lens",
+        "precision",
     ]
     assert all(c.passed and not c.skipped for c in result.checks), [c.line() for c in result.checks]
     checks = {c.name: c for c in result.checks}
@@ -180,7 +183,7 @@ def test_the_correct_orbit_passes_every_check(orbit):
     assert checks["registration"].value == 1.0
     assert checks["loop_closure"].details["n_pairs"] == sum(j - i > WINDOW for i in range(N) for j in range(i + 1, N))
     record = json.loads(json.dumps(result.to_json()))
-    assert record["verdict"] == "ok" and len(record["checks"]) == 7
+    assert record["verdict"] == "ok" and len(record["checks"]) == 8
     assert checks["lens"].value == 0.0
     assert set(record["checks"][0]) >= {"name", "passed", "skipped", "value", "limit", "flagged", "message"}
 
@@ -432,6 +435,7 @@ def test_checks_without_data_are_skipped_and_say_why(orbit):
         "registration": "skipped: no count of the frames given (known poses, or a model without its frame list)",
         "loop_closure": "skipped: no two-view geometries (no COLMAP database)",
         "lens": "skipped: the cameras were given, not fitted",
+        "precision": "skipped: no split-half adjustment (known poses, or too few sparse points)",
     }
     empty = TwoViewPairs(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3, 3)), [], np.zeros(0))
     assert "beyond the sequence window of 10" in loop_closure_check(orbit.c2w, orbit.names, empty).message
@@ -543,10 +547,10 @@ def test_poses_accepts_the_correct_model(orbit, tmp_path):
     model = _write_colmap_text_model(tmp_path / "truth", orbit, orbit.c2w)
     run = cli("poses", data, "--skip-sfm", "--colmap-model", model)
     assert run.returncode == 0, run.stderr
-    assert "verdict" in run.stdout and "ok (6 of 6 checks passed, 1 without data)" in run.stdout
+    assert "verdict" in run.stdout and "ok (7 of 7 checks passed, 1 without data)" in run.stdout
     poses = json.loads((data / "transforms.json").read_text())["nerftwin_poses"]
     assert poses["verdict"] == "ok" and poses["reasons"] == [] and poses["accepted"] is False
-    assert [c["passed"] for c in poses["checks"]] == [True] * 7 and "verify" in poses["timings_s"]
+    assert [c["passed"] for c in poses["checks"]] == [True] * 8 and "verify" in poses["timings_s"]
     # the room preset leaves the plane out
     room = cli("poses", data, "--skip-sfm", "--colmap-model", model, "--preset", "room")
     assert room.returncode == 0, room.stderr

@@ -58,6 +58,7 @@ def test_the_pipeline_writes_verdict_ok_and_the_checks(posed):
         "registration",
         "loop_closure",
         "lens",
+        "precision",
     ]
     assert all(c["passed"] for c in checks.values())
     assert not any(c["skipped"] for c in checks.values())
@@ -80,10 +81,14 @@ def test_the_pipeline_writes_verdict_ok_and_the_checks(posed):
 
 
 def test_verification_costs_under_five_percent_of_sfm(posed):
+    """The checks on poses and points under 5 % of SfM; the split-half adjustments (``precision``) under 15 %."""
     _, out, _ = posed
-    timings = json.loads((out / "transforms.json").read_text())["nerftwin_poses"]["timings_s"]
+    poses = json.loads((out / "transforms.json").read_text())["nerftwin_poses"]
+    timings = poses["timings_s"]
     sfm = timings["extract"] + timings["match"] + timings["map"]
-    assert timings["verify"] < 0.05 * sfm, timings
+    precision = next(c for c in poses["checks"] if c["name"] == "precision")["details"]["seconds"]
+    assert 0 < precision < 0.15 * sfm, timings
+    assert timings["verify"] - precision < 0.05 * sfm, timings
 
 
 def test_the_report_shows_the_verdict(posed):

@@ -35,6 +35,7 @@ from nerftwin.capture.pose_math import (
     scale_transform,
     transform_points,
 )
+from nerftwin.capture.precision import split_half
 from nerftwin.capture.repair import RepairResult, repair_reconstruction
 from nerftwin.capture.sfm import (
     SfmConfig,
@@ -338,6 +339,7 @@ def verify_model(
         pairs=pairs,
         n_images=len(files) if files is not None else None,
         lens=_model_cameras(model, sel, c2w),
+        precision=split_half(model.path),
     )
     verification.seconds = time.perf_counter() - start
     return verification

@@ -190,8 +190,9 @@ def quiet_colmap(level: int = 2) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _stderr_to_devnull() -> Iterator[None]:
-    """Redirect the process's C-level stderr (faiss prints clustering advice there)."""
+def stderr_to_devnull() -> Iterator[None]:
+    """Redirect the process's C-level stderr (faiss prints clustering advice there; COLMAP's bundle adjuster logs
+    its INFO lines there whatever glog's level)."""
     try:
         fd = os.dup(2)
     except OSError:
@@ -237,7 +238,7 @@ def build_vocabulary(database_path: Path, out_path: Path, config: SfmConfig) -> 
     options.num_checks = min(256, words)
     options.num_threads = colmap_threads(config.num_threads)
     pycolmap.set_random_seed(config.seed)
-    with _stderr_to_devnull():
+    with stderr_to_devnull():
         index.build(
             options, pycolmap.FeatureDescriptorsFloat(pycolmap.FeatureExtractorType.SIFT, data.astype(np.float32))
         )

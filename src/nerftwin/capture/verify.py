@@ -20,12 +20,17 @@ error) and shows here instead:
   reconstructed cameras', or inlier matches the model's relative pose explains (a rotation
   decomposed from few, nearly coplanar matches is ambiguous).
 
+- ``precision`` (SfM): two random halves of the sparse points, each bundle-adjusted alone, put the
+  cameras close to each other (:mod:`nerftwin.capture.precision`): a model that fits its matches to a
+  fraction of a pixel can still leave its cameras loose by a degree.
+
 A mirror fold turns cameras about the scene, so they still face it: cheirality cannot see one
 (it catches cameras turned away from their points); the path and plane checks do.
 
 The verdict is ``ok`` (every check passed or had no data), ``failed`` (a geometric check failed),
-``suspect`` (only ``registration`` or ``loop_closure`` failed, or a failed model accepted with ``--accept-suspect``)
-or ``repaired`` (the first model did not verify, a repair attempt's did: :mod:`nerftwin.capture.repair`).
+``suspect`` (only ``registration``, ``loop_closure``, ``lens`` or ``precision`` failed, or a failed model
+accepted with ``--accept-suspect``) or ``repaired`` (the first model did not verify, a repair attempt's did:
+:mod:`nerftwin.capture.repair`).
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ CHECK_NAMES = (
     "registration",
     "loop_closure",
     "lens",
+    "precision",
     "global_fallback",
 )
 """Every check a verification may hold; ``global_fallback`` is the repair's (:mod:`nerftwin.capture.repair`)."""
@@ -102,6 +108,12 @@ class VerifyConfig:
     distance from the principal point ..."""
     max_barrel: float = 0.3
     """... and pull it inwards by at most this share (wide lenses bend inwards; sceaux's fits 5.9 %)."""
+    precision_max_deg: float = 1.5
+    """``precision``: two halves of the sparse points, each bundle-adjusted alone, may put the cameras at most this
+    far apart (median rotation, degrees; about twice the model's own error: :mod:`nerftwin.capture.precision`;
+    1° also flagged 128-pixel models 0.23° from the truth in one run of three) ..."""
+    precision_max_centre: float = 0.03
+    """... and their centres at most this share of the cameras' radius apart."""
     seed: int = 0
     """Seed of the plane fit's RANSAC."""
 
@@ -115,6 +127,8 @@ class VerifyConfig:
             "plane_tolerance",
             "loop_max_deg",
             "loop_max_px",
+            "precision_max_deg",
+            "precision_max_centre",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -133,6 +147,27 @@ class VerifyConfig:
                 raise InputError(f"verification threshold {name} must be between 0 and 1, got {getattr(self, name)}")
         if self.window < 1:
             raise InputError(f"the sequence window must be at least 1, got {self.window}")
+
+
+@dataclass
+class SplitHalf:
+    """How far apart two halves of the sparse points put the cameras (medians over the splits of
+    :mod:`nerftwin.capture.precision`).
+
+    Attributes:
+        rotation_deg: median over cameras of the rotation between the halves' cameras, in degrees.
+        centre_rel: median over cameras of the distance between the halves' camera centres, as a share of the
+            cameras' radius (the largest distance of a camera centre from their mean).
+        splits: (S, 2) each split's rotation_deg and centre_rel.
+        n_points: sparse points split.
+        seconds: time taken.
+    """
+
+    rotation_deg: float
+    centre_rel: float
+    splits: np.ndarray
+    n_points: int
+    seconds: float
 
 
 @dataclass
@@ -684,6 +719,42 @@ def lens_check(lens: Cameras | None, names: list[str], config: VerifyConfig | No
     return Check("lens", not bad.any(), value, limit, flagged, text, details=details)
 
 
+def precision_check(split: SplitHalf | None, config: VerifyConfig | None = None) -> Check:
+    """The sparse points fix the cameras: two random halves of them, each bundle-adjusted alone, put the cameras
+    within ``precision_max_deg`` and ``precision_max_centre`` of each other (:mod:`nerftwin.capture.precision`).
+
+    A model can fit its matches to a fraction of a pixel and still leave its cameras loose: on 128–320 px
+    captures with a few hundred points, models 0.55–1.7° from the truth passed every other check. Their
+    halves disagreed by 0.6–3.8°; models within 0.2° of the truth, by 0.2–0.4°.
+
+    Returns:
+        ``precision``: value the halves' median rotation apart (degrees), limit ``precision_max_deg``; skipped
+        without a split (known poses, or too few points).
+    """
+    config = config or VerifyConfig()
+    if split is None:
+        return _skip("precision", "no split-half adjustment (known poses, or too few sparse points)")
+    rotation, centre = float(split.rotation_deg), float(split.centre_rel)
+    passed = rotation <= config.precision_max_deg and centre <= config.precision_max_centre
+    text = (
+        f"two halves of the {split.n_points} sparse points, each adjusted alone, put the cameras {rotation:.2f}° and "
+        f"{100 * centre:.1f} % of their radius apart"
+    )
+    if not passed:
+        text += (
+            f" (limits {config.precision_max_deg:g}° and {100 * config.precision_max_centre:g} %): the matches leave "
+            "the cameras loose; more texture, larger images or more views fix them better"
+        )
+    details = {
+        "rotation_deg": round(rotation, 4),
+        "centre_rel": round(centre, 5),
+        "n_points": int(split.n_points),
+        "splits": [[round(float(a), 4), round(float(b), 5)] for a, b in np.asarray(split.splits)],
+        "seconds": round(float(split.seconds), 3),
+    }
+    return Check("precision", passed, rotation, config.precision_max_deg, [], text, details=details)
+
+
 def loop_closure_check(
     c2w: np.ndarray, names: list[str], pairs: TwoViewPairs | None, config: VerifyConfig | None = None
 ) -> Check:
@@ -854,6 +925,7 @@ def verify_reconstruction(
     pairs: TwoViewPairs | None = None,
     n_images: int | None = None,
     lens: Cameras | None = None,
+    precision: SplitHalf | None = None,
 ) -> Verification:
     """Run every check that applies and give the verdict.
 
@@ -868,6 +940,7 @@ def verify_reconstruction(
         n_images: frames given to SfM (the ``registration`` check), or None (known poses).
         lens: the cameras SfM fitted, in the order of ``c2w`` (their intrinsics: the ``lens`` check), or None
             (known cameras).
+        precision: the model's split-half adjustment (the ``precision`` check), or None (known poses).
     """
     import time
 
@@ -889,6 +962,7 @@ def verify_reconstruction(
         registration_check(len(c2w), n_images, config),
         loop_closure_check(c2w, names, pairs, config),
         lens_check(lens, names, config),
+        precision_check(precision, config),
     ]
     verdict, reasons = verdict_of(checks)
     return Verification(verdict, reasons, checks, seconds=time.perf_counter() - start)
