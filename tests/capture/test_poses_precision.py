@@ -79,7 +79,7 @@ def test_the_halves_disagree_by_about_twice_the_models_own_error(tmp_path):
     own = pose_errors(opencv_w2c_to_opengl_c2w(w2c), opencv_w2c_to_opengl_c2w(truth)).summary()["median_rotation_deg"]
     split = split_half(tmp_path / "model", splits=5)
     assert own > 0.02  # the noise does move the cameras
-    assert 1.0 * own < split.rotation_deg < 4.0 * own
+    assert own < split.rotation_deg < 4.0 * own
     # and it grows with the noise: a quarter of it gives about a quarter of the disagreement
     write_model(tmp_path / "quiet", n_cameras=8, n_points=60, noise_px=0.5, seed=3)
     quiet = split_half(tmp_path / "quiet", splits=5)

@@ -52,6 +52,8 @@ def split_half(model_path: str | Path, splits: int = SPLITS, seed: int = 0) -> S
     point_ids = np.array(sorted(int(p) for p in whole.point3D_ids()), dtype=np.int64)
     if len(image_ids) < 3 or len(point_ids) < MIN_POINTS:
         return None
+    options = pycolmap.BundleAdjustmentOptions()  # poses, focal length and distortion refined, as the mapper does
+    options.print_summary = False
     rng = np.random.default_rng(seed)
     figures = []
     for _ in range(splits):
@@ -61,8 +63,6 @@ def split_half(model_path: str | Path, splits: int = SPLITS, seed: int = 0) -> S
             half = pycolmap.Reconstruction(whole)
             for point_id in point_ids[~keep]:
                 half.delete_point3D(int(point_id))
-            options = pycolmap.BundleAdjustmentOptions()
-            options.print_summary = False
             try:
                 with quiet_colmap(), stderr_to_devnull():
                     pycolmap.bundle_adjustment(half, options)
