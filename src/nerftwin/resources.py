@@ -1,4 +1,5 @@
-"""Memory limits: how many points a stage may hold for a given ``--max-memory``.
+"""What the machine gives nerftwin: memory limits (how many points a stage may hold for a given
+``--max-memory``) and the cache folder.
 
 The per-point costs are measured peaks (``benchmarks/memory_peak.py``, ``benchmarks/isolate_speed.py``)
 rounded up, so staying under the point count keeps the stage under the limit with some margin.
@@ -7,6 +8,7 @@ rounded up, so staying under the point count keeps the stage under the limit wit
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 from nerftwin.errors import InputError
 
@@ -16,6 +18,16 @@ CLOUD_BYTES_PER_CANDIDATE = 48
 """Bytes per back-projected pixel held by ``nerftwin export cloud`` before subsampling (xyz, rgb, eye, masks)."""
 BASELINE_BYTES = 400 * 2**20
 """Memory of the interpreter, numpy, torch and the model before any points are held."""
+CACHE_ENV = "NERFTWIN_CACHE"
+
+
+def cache_dir() -> Path:
+    """Where nerftwin keeps what setup fetched and what it built: ``$NERFTWIN_CACHE``, else
+    ``$XDG_CACHE_HOME/nerftwin``, else ``~/.cache/nerftwin``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "nerftwin"
 
 
 def memory_limit_bytes(max_memory_gb: float) -> int:

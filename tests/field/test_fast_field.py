@@ -9,12 +9,16 @@ import torch
 from nerftwin.errors import InputError
 from nerftwin.field.fast import FastConfig, FastModel, sh_basis
 from nerftwin.field.sparse_grid import (
+    KERNEL,
     LazyAdam,
+    _weighted_rows_native,
+    _weighted_rows_torch,
     gather_trilinear,
     gather_trilinear_reference,
     trilinear_lookup,
     trilinear_lookup_reference,
 )
+from nerftwin.render import native
 from nerftwin.render.volume import volume_render
 
 
@@ -31,6 +35,25 @@ def test_gather_matches_the_dense_reference():
     (ref * upstream).sum().backward()
     assert table.grad.is_sparse
     torch.testing.assert_close(table.grad.to_dense(), ref_table.grad)
+
+
+@pytest.mark.skipif(native.load(KERNEL) is None, reason="no C compiler: the gather kernel cannot be built")
+def test_gather_kernel_equals_index_select_and_bmm():
+    generator = torch.Generator().manual_seed(2)
+    table = torch.randn(3000, 12, generator=generator)
+    for corners in (8, 2):  # trilinear corners; the total variation's pairs
+        index = torch.randint(0, 3000, (20000, corners), generator=generator)
+        weights = torch.randn(20000, corners, generator=generator)
+        kernel = _weighted_rows_native(table, index, weights)
+        assert kernel is not None
+        torch.testing.assert_close(kernel, _weighted_rows_torch(table, index, weights), rtol=1e-5, atol=1e-5)
+    with pytest.raises(IndexError):
+        _weighted_rows_native(table, torch.tensor([[0, 3000]]), torch.ones(1, 2))
+    # a gradient to carry through the weights: the kernel declines, and PyTorch's gather carries it
+    weights = torch.rand(5, 8, requires_grad=True)
+    assert _weighted_rows_native(table, torch.randint(0, 3000, (5, 8)), weights) is None
+    gather_trilinear(table, torch.randint(0, 3000, (5, 8)), weights).sum().backward()
+    assert weights.grad is not None
 
 
 def test_trilinear_lookup_equals_the_per_corner_reference():
@@ -66,6 +89,36 @@ def test_lazy_adam_equals_adam_on_touched_rows_and_leaves_the_rest():
     lazy.step()
     changed = (a.detach() != before).any(dim=1)
     assert changed.tolist() == [i == 3 for i in range(40)]
+
+
+@pytest.mark.skipif(native.load(KERNEL) is None, reason="no C compiler: the LazyAdam kernel cannot be built")
+def test_lazy_adam_kernel_equals_the_pytorch_step(monkeypatch):
+    # sparse gradients with repeated rows on part of a (5000, 12) table, three steps, each way
+    generator = torch.Generator().manual_seed(3)
+    start = torch.randn(5000, 12, generator=generator)
+    steps = []
+    for _ in range(3):
+        rows = torch.randint(0, 2000, (2500, 8), generator=generator)
+        steps.append((rows, torch.rand(2500, 8, generator=generator), torch.randn(2500, 12, generator=generator)))
+    results = {}
+    for flag in ("1", "0"):
+        monkeypatch.setenv(native.NATIVE_ENV, flag)
+        table = start.clone().requires_grad_(True)
+        optimizer = LazyAdam([table], lr=0.05)
+        for rows, weights, upstream in steps:
+            optimizer.zero_grad()
+            (gather_trilinear(table, rows, weights) * upstream).sum().backward()
+            optimizer.step()
+        state = optimizer.state[table]
+        results[flag] = (table.detach(), state["exp_avg"], state["exp_avg_sq"])
+        if flag == "1":
+            assert "touched" in state
+            assert int(state["touched"].sum()) == 0  # left clear for the next step
+            assert float(state["scratch"].abs().sum()) == 0.0
+            assert "touched" not in optimizer.state_dict()["state"][0]
+    for kernel, reference in zip(results["1"], results["0"]):
+        torch.testing.assert_close(kernel, reference, rtol=1e-5, atol=1e-6)
+    assert torch.equal(results["1"][0][2000:], start[2000:])  # rows never touched never move
 
 
 def test_sh_basis_values():

@@ -17,21 +17,12 @@ import torch
 from torch import nn
 
 from nerftwin.errors import CheckpointError, InputError
+from nerftwin.resources import CACHE_ENV, cache_dir  # noqa: F401 - CACHE_ENV: the name callers know it by
 
 LPIPS_FORMAT = "nerftwin-lpips"
 LPIPS_VERSION = 1
 ENV_VAR = "NERFTWIN_LPIPS_WEIGHTS"
-CACHE_ENV = "NERFTWIN_CACHE"
 WEIGHTS_NAME = "lpips_alex.pt"
-
-
-def cache_dir() -> Path:
-    """Where nerftwin keeps what setup fetched: ``$NERFTWIN_CACHE``, else ``$XDG_CACHE_HOME/nerftwin``,
-    else ``~/.cache/nerftwin``."""
-    if os.environ.get(CACHE_ENV):
-        return Path(os.environ[CACHE_ENV])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "nerftwin"
 
 
 def default_weights_path() -> Path:

@@ -8,6 +8,9 @@ as Plenoxels) over the scene box, with:
   density every few steps and dilated by one cell, says something may be;
 - **early ray termination**: a cheap no-gradient density pass finds where each ray's
   transmittance falls below ``termination``; only samples before that are evaluated with gradients;
+- **C kernels** (bounded grids on the CPU): rendering without gradients ray by ray, and a training step's
+  march and pass 1, by ``render.grid_march`` (the same samples and outputs; the PyTorch code below is
+  their reference and fallback);
 - **coarse-to-fine**: the grids start coarse and are upsampled (trilinearly) at chosen steps;
 - **sparse updates**: grid look-ups (``field.sparse_grid.gather_trilinear``) return sparse
   gradients and ``LazyAdam`` updates only the grid points a batch touched;
@@ -31,7 +34,7 @@ from torch import nn
 
 from nerftwin.errors import InputError
 from nerftwin.field.sparse_grid import LazyAdam, gather_trilinear, grid_shape, trilinear_lookup
-from nerftwin.render import packed
+from nerftwin.render import grid_march, packed
 from nerftwin.render.contraction import contract
 from nerftwin.render.model import RadianceModel
 from nerftwin.render.samplers import ray_aabb
@@ -500,10 +503,7 @@ class FastModel(RadianceModel):
             t_enter, t_exit = ray_aabb(origins, directions, box[0], box[1])  # t_enter ≥ 0; near is too
             lo = torch.maximum(near, t_enter)
             hi = torch.minimum(far, t_exit)
-            if perturb:
-                jitter = torch.rand(len(origins), generator=generator, device=device)
-            else:
-                jitter = torch.full((len(origins),), 0.5, device=device)
+            jitter = self._jitter(origins, perturb, generator)
             # samples lo + (k + jitter) · step < hi, packed ray after ray without an (R, S) array
             counts = torch.ceil((hi - lo) / step - jitter).clamp_min(0).long()
             coarse = self._segment_occupancy() if skip else None
@@ -542,17 +542,24 @@ class FastModel(RadianceModel):
         midpoint on every axis, so their nearest grid points differ from the midpoint's by at most
         ⌊h⌋ + 1: dilating by that many points is exact (conservative) for the midpoint test.
         """
+
+        def dilate(occ: torch.Tensor) -> torch.Tensor | None:
+            reach = int(math.floor((SEGMENT - 1) / 2 * self.config.step_ratio)) + 1
+            if self.grid.contraction != "none" or float(occ.float().mean()) >= 0.5:
+                return None
+            return F.max_pool3d(occ[None, None].float(), kernel_size=2 * reach + 1, stride=1, padding=reach)[0, 0] > 0
+
+        return self._from_occupancy("segments", dilate)
+
+    def _from_occupancy(self, name: str, make: Any) -> Any:
+        """``make(occupancy)``, kept under ``name`` until the occupancy changes (it is replaced, or changed in
+        place)."""
         occ = self.grid.occupancy
         key = (id(occ), occ._version, tuple(occ.shape))
-        if getattr(self, "_segment_cache", (None,))[0] != key:
-            reach = int(math.floor((SEGMENT - 1) / 2 * self.config.step_ratio)) + 1
-            dilated = None
-            if self.grid.contraction == "none" and float(occ.float().mean()) < 0.5:
-                dilated = (
-                    F.max_pool3d(occ[None, None].float(), kernel_size=2 * reach + 1, stride=1, padding=reach)[0, 0] > 0
-                )
-            self._segment_cache = (key, dilated)
-        return self._segment_cache[1]
+        cache = self.__dict__.setdefault("_occupancy_cache", {})
+        if name not in cache or cache[name][0] != key:
+            cache[name] = (key, make(occ))
+        return cache[name][1]
 
     def _occupied_segments(
         self,
@@ -615,6 +622,30 @@ class FastModel(RadianceModel):
         valid = delta > 0
         return t, delta, valid
 
+    def _pass_one(
+        self, ray: torch.Tensor, t: torch.Tensor, delta: torch.Tensor, points: torch.Tensor, n_rays: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Pass 1 (no gradient, density only, one fused look-up) of marched samples (M,): the transmittance, to
+        drop samples behind opaque surfaces (T ≤ ``termination``) and empty ones (σδ ≤ 1e-7); the survivors'
+        ray (K,), t (K,), delta (K,), grid-frame points (K, 3) and density (K,)."""
+        if not len(ray):
+            empty = torch.zeros(0, device=points.device)
+            return ray, t, delta, torch.zeros(0, 3, device=points.device), empty
+        grid = self.grid
+        with torch.no_grad():
+            g = grid.to_grid(points)
+            sigma = grid.sigma(grid.raw_density_sampled(g))
+            optical = sigma * delta
+            trans = packed.transmittance(optical, ray, n_rays)
+            alive = ((trans > self.config.termination) & (optical > 1e-7)).nonzero().squeeze(1)
+        return ray[alive], t[alive], delta[alive], g[alive], sigma[alive]
+
+    def _jitter(self, origins: torch.Tensor, perturb: bool, generator: torch.Generator | None) -> torch.Tensor:
+        """(R,) each ray's first sample offset, in steps: random in training (``perturb``), else 0.5."""
+        if perturb:
+            return torch.rand(len(origins), generator=generator, device=origins.device)
+        return torch.full((len(origins),), 0.5, device=origins.device)
+
     # --------------------------------------------------------------------------- rendering
     def render_rays(
         self,
@@ -630,21 +661,19 @@ class FastModel(RadianceModel):
         """See ``RadianceModel.render_rays``; adds "n_samples" (samples evaluated) and, in training, "loss_tv"."""
         n_rays = len(origins)
         grid = self.grid
-        ray, t, delta, points = self._march(origins, directions, near, far, perturb, generator)
-        # pass 1 (no gradient, density only, one fused look-up): transmittance, to drop samples behind opaque
-        # surfaces; the corners of pass 2 are only found for the samples that survive it
-        if len(ray):
-            with torch.no_grad():
-                g = grid.to_grid(points)
-                sigma = grid.sigma(grid.raw_density_sampled(g))
-                optical = sigma * delta
-                trans = packed.transmittance(optical, ray, n_rays)
-                alive = ((trans > self.config.termination) & (optical > 1e-7)).nonzero().squeeze(1)
-            ray, t, delta, g = ray[alive], t[alive], delta[alive], g[alive]
-            first_sigma = sigma[alive]
+        if self._native_rendering(origins):
+            return self._render_native(origins, directions, near, far, background)
+        if self._native_march(origins):  # the march and pass 1 in C (the same samples survive)
+            ray, t = grid_march.march_grid_rays(
+                self._grid_arrays(), origins, directions, near, far, self._jitter(origins, perturb, generator)
+            )
+            delta = torch.full_like(t, grid.step_size)
+            g = grid.to_grid(torch.addcmul(origins[ray], directions[ray], t[:, None]))
+            first_sigma = None  # only rendering reuses it, and rendering has no gradient
         else:
-            g = torch.zeros(0, 3, device=origins.device)
-            first_sigma = torch.zeros(0, device=origins.device)
+            ray, t, delta, g, first_sigma = self._pass_one(
+                *self._march(origins, directions, near, far, perturb, generator), n_rays
+            )
         # pass 2 (with gradient) on the surviving samples; the total variation's grid pairs are looked
         # up in the same call, so the density grid gets one sparse gradient (adding two costs a sort)
         tv = self.training and self.config.tv_density > 0
@@ -705,4 +734,53 @@ class FastModel(RadianceModel):
             and self.current_step >= self.config.distortion_start
         ):
             out["loss_distortion"] = self.config.distortion * packed.distortion_loss(w, t, delta, ray, n_rays)
+        return out
+
+    def _native(self, origins: torch.Tensor) -> bool:
+        """Whether the C kernels can take these rays: a bounded grid on the CPU, the kernels built
+        (``NERFTWIN_NATIVE=0`` keeps the PyTorch code)."""
+        return self.grid.contraction == "none" and origins.device.type == "cpu" and grid_march.available()
+
+    def _native_rendering(self, origins: torch.Tensor) -> bool:
+        """Whether ``render_rays`` renders in C: rendering (eval mode, no gradient) where ``_native``."""
+        return not self.training and not torch.is_grad_enabled() and self._native(origins)
+
+    def _native_march(self, origins: torch.Tensor) -> bool:
+        """Whether ``render_rays`` marches in C (``render.grid_march.march_grid_rays``): a step with gradient
+        where ``_native``."""
+        return torch.is_grad_enabled() and self._native(origins)
+
+    def _grid_arrays(self) -> grid_march.GridArrays:
+        """The grid as ``render.grid_march`` reads it."""
+        grid = self.grid
+        return grid_march.GridArrays(
+            density=grid.density_grid.detach()[:, 0],
+            colour=grid.colour_grid.detach(),
+            n_sh=grid.n_sh,
+            occupancy=grid.occupancy,
+            blocks=self._block_occupancy(),
+            box_min=grid.box_min,
+            box_max=grid.box_max,
+            occupied_box=grid.occupied_box,
+            step=grid.step_size,
+            shift=grid._shift(),
+            unit=grid._unit(),
+            termination=self.config.termination,
+            colour_min_weight=COLOUR_MIN_WEIGHT,
+        )
+
+    def _block_occupancy(self) -> torch.Tensor:
+        """``grid_march.block_occupancy`` of the occupancy, kept until the occupancy changes."""
+        return self._from_occupancy("blocks", grid_march.block_occupancy)
+
+    def _render_native(
+        self, origins: torch.Tensor, directions: torch.Tensor, near: torch.Tensor, far: torch.Tensor, background: Any
+    ) -> dict[str, torch.Tensor]:
+        """``render_rays`` without gradient by ``render.grid_march`` (the same outputs)."""
+        out = grid_march.render_grid_rays(
+            self._grid_arrays(), origins, directions, near, far, torch.as_tensor(background).expand(len(origins), 3)
+        )
+        samples = out.pop("samples")
+        out["n_samples"] = torch.tensor(float(samples.sum()))
+        self.last_samples_per_ray = float(samples.sum()) / max(len(origins), 1)
         return out

@@ -5,14 +5,23 @@ returns an *uncoalesced* sparse gradient (the 8·N rows looked up, no sorting). 
 such gradients into a dense scratch buffer, finds the touched rows with a boolean mask (no sort)
 and applies the Adam update to those rows only, with the global step's bias correction — on rows
 that are touched every step it equals ``torch.optim.Adam``. Reference: ``gather_trilinear_reference``
-(plain indexing, dense autograd) and ``torch.optim.Adam``; tests check that they agree.
+(plain indexing, dense autograd) and ``torch.optim.Adam``; tests check that they agree. On the CPU the
+gather's forward pass and the sparse step run in the C kernels of ``sparse_grid.c`` (the same sums and
+update, in threads), whose reference and fallback are the PyTorch code here.
 """
 
 from __future__ import annotations
 
+import ctypes
+from pathlib import Path
 from typing import Any
 
 import torch
+
+from nerftwin.render import native
+
+KERNEL = Path(__file__).with_suffix(".c")
+"""The C kernels of the gather's forward pass and of LazyAdam's sparse step (CPU, float32)."""
 
 
 class _GatherTrilinear(torch.autograd.Function):
@@ -51,7 +60,47 @@ def gather_trilinear(table: torch.Tensor, index: torch.Tensor, weights: torch.Te
 
 
 def _weighted_rows(table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """Σ_k w[n, k] · table[index[n, k]] with one ``index_select`` (much faster than advanced indexing)."""
+    """Σ_k w[n, k] · table[index[n, k]]: by ``sparse_grid.c`` on the CPU, else with one ``index_select`` (much faster
+    than advanced indexing) and a batched product."""
+    out = _weighted_rows_native(table, index, weights)
+    if out is not None:
+        return out
+    return _weighted_rows_torch(table, index, weights)
+
+
+def _weighted_rows_native(table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor | None:
+    """``_weighted_rows`` by the C kernel; None where it cannot take the arguments: not float32 on the CPU, a
+    gradient to carry (the kernel makes none), or the kernel not built."""
+    tensors = (table, index, weights)
+    if any(t.device.type != "cpu" for t in tensors) or table.dtype != torch.float32 or table.dim() != 2:
+        return None
+    if torch.is_grad_enabled() and (table.requires_grad or weights.requires_grad):
+        return None
+    library = _library()
+    if library is None:
+        return None
+    table = table.detach().contiguous()
+    index = index.to(torch.int64).contiguous()
+    weights = weights.detach().to(torch.float32).contiguous()
+    out = torch.empty(index.shape[0], table.shape[1], dtype=torch.float32)
+    status = library.nerftwin_gather(
+        table.shape[0],
+        table.shape[1],
+        table.data_ptr(),
+        index.shape[0],
+        index.shape[1],
+        index.data_ptr(),
+        weights.data_ptr(),
+        out.data_ptr(),
+        torch.get_num_threads(),
+    )
+    if status != 0:
+        raise IndexError(f"a grid index outside the table of {table.shape[0]} rows")
+    return out
+
+
+def _weighted_rows_torch(table: torch.Tensor, index: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """``_weighted_rows`` in PyTorch: the kernel's reference and fallback."""
     n, k = index.shape
     rows = torch.index_select(table, 0, index.reshape(-1)).view(n, k, table.shape[1])
     return torch.bmm(weights.view(n, 1, k), rows).view(n, table.shape[1])
@@ -90,6 +139,8 @@ class LazyAdam(torch.optim.Optimizer):
                 state["step"] += 1
                 step = float(state["step"])
                 grad = p.grad
+                if grad.is_sparse and _adam_step_native(p, grad, state, group, step):
+                    continue
                 if grad.is_sparse:
                     dense = state.pop("scratch") if "scratch" in state else torch.zeros_like(p)
                     rows_grad = grad._indices()[0]
@@ -113,11 +164,63 @@ class LazyAdam(torch.optim.Optimizer):
                 update = m.div(bias1).div_(v.div(bias2).sqrt_().add_(group["eps"]))
                 p.index_copy_(0, rows, p.index_select(0, rows).add_(update, alpha=-group["lr"]))
 
-    def state_dict(self) -> dict[str, Any]:  # the scratch buffer is always zero: do not save it
+    def state_dict(self) -> dict[str, Any]:  # the scratch buffers are always zero: do not save them
         state = super().state_dict()
         for entry in state["state"].values():
             entry.pop("scratch", None)
+            entry.pop("touched", None)
         return state
+
+
+def _library() -> ctypes.CDLL | None:
+    library = native.load(KERNEL)
+    if library is not None and not getattr(library, "_nerftwin_typed", False):
+        pointer, i64, f32 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_float
+        function = library.nerftwin_lazy_adam
+        function.argtypes = [i64, i64, *[pointer] * 5, i64, pointer, pointer, *[f32] * 6, ctypes.c_int]
+        function.restype = ctypes.c_int
+        library.nerftwin_gather.argtypes = [i64, i64, pointer, i64, i64, pointer, pointer, pointer, ctypes.c_int]
+        library.nerftwin_gather.restype = ctypes.c_int
+        library._nerftwin_typed = True
+    return library
+
+
+def _adam_step_native(p: torch.Tensor, grad: torch.Tensor, state: dict[str, Any], group: dict, step: float) -> bool:
+    """LazyAdam's sparse step on ``p`` (V, C) by ``sparse_grid.c``; False (nothing done) where the kernel cannot
+    take it: not on the CPU, not float32, or the kernel not built."""
+    if p.device.type != "cpu" or p.dtype != torch.float32 or p.dim() != 2 or not p.is_contiguous():
+        return False
+    library = _library()
+    if library is None:
+        return False
+    if "scratch" not in state:
+        state["scratch"] = torch.zeros_like(p)
+    if "touched" not in state:
+        state["touched"] = torch.zeros(p.shape[0], dtype=torch.uint8)
+    rows = grad._indices()[0].contiguous()
+    values = grad._values().to(torch.float32).contiguous()
+    beta1, beta2 = group["betas"]
+    buffers = (p, state["exp_avg"], state["exp_avg_sq"], state["scratch"], state["touched"])
+    if not all(b.is_contiguous() for b in buffers):
+        return False
+    status = library.nerftwin_lazy_adam(
+        p.shape[0],
+        p.shape[1],
+        *(b.data_ptr() for b in buffers),
+        len(rows),
+        rows.data_ptr(),
+        values.data_ptr(),
+        group["lr"],
+        beta1,
+        beta2,
+        group["eps"],
+        1 - beta1**step,
+        1 - beta2**step,
+        torch.get_num_threads(),
+    )
+    if status != 0:
+        raise ValueError(f"LazyAdam: a sparse gradient row outside the table of {p.shape[0]} rows")
+    return True
 
 
 _CORNERS = torch.tensor([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])
