@@ -333,3 +333,21 @@ def test_a_box_filling_the_region_is_searched_once(blender_object) -> None:
 
     choice = find_bounds(dataset, coarse=coarse)
     assert len(searched) == 1 and choice.passes == 1 and "a 100-step coarse pass" in choice.describe()
+
+
+def test_forward_blender_views_are_searched_where_they_meet_not_in_the_formats_cube(tmp_path) -> None:
+    """A forward-facing tabletop in Blender format, 2.7 m across and centred 1.3 m off the origin: Blender's
+    ±1.5 m cube leaves 44 % of it out along x; the region where the cameras' axes meet holds it."""
+    from nerftwin.synthetic.formats import random_capture, write_spec_capture
+    from nerftwin.train.bounds import _loose_region
+
+    spec = random_capture(538)
+    assert (spec.scene, spec.layout) == ("tabletop", "forward")
+    capture = write_spec_capture(tmp_path / "forward", spec, "blender", size=24, views=8, supersample=1)
+    dataset = load_dataset(capture.root)
+    extent = capture.extent
+    cube = np.asarray(dataset.scene_box)
+    assert dataset.scene_box_is_loose and not _holds(cube, extent, 0.0)  # the case: the convention cuts it
+    region = _loose_region(dataset, "forward")
+    assert _holds(region, extent, 0.0)
+    assert np.all(region[1] - region[0] < 3.5 * (extent[1] - extent[0]).max())  # about the scene, not 3 m around it

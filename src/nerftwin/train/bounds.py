@@ -280,12 +280,15 @@ def find_bounds(
 
 
 def _loose_region(dataset: Dataset, layout: str) -> np.ndarray:
-    """Where to look: instant-ngp's ``aabb_scale`` cube; for forward cameras with depth bounds, the box
-    of their views between them; for inward cameras, else, the cube they film (Blender's default cube
-    is a convention its own scenes keep, not evidence about this one)."""
+    """Where to look: for forward cameras with depth bounds, the box of their views between them;
+    instant-ngp's ``aabb_scale`` cube; else the cube the cameras film, where their axes meet (Blender's
+    default cube is a convention its own scenes keep, not evidence about this one: of a forward Blender
+    capture 2.6 m across and 1.3 m off the origin, 44 % lay outside it along x; one 0.29 m across spanned a
+    tenth of its side)."""
     if layout == "forward" and dataset.near_far is not None:
         return frusta_box(dataset.cameras, dataset.near_far)
-    if dataset.scene_box is not None and (dataset.format != "blender" or layout != "inward"):
+    convention = dataset.format == "blender" and (layout == "inward" or converges(dataset.cameras))
+    if dataset.scene_box is not None and not convention:
         return np.asarray(dataset.scene_box, dtype=np.float64)
     return loose_region(dataset.cameras)
 
