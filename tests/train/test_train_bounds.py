@@ -351,3 +351,22 @@ def test_forward_blender_views_are_searched_where_they_meet_not_in_the_formats_c
     region = _loose_region(dataset, "forward")
     assert _holds(region, extent, 0.0)
     assert np.all(region[1] - region[0] < 3.5 * (extent[1] - extent[0]).max())  # about the scene, not 3 m around it
+
+
+def test_a_textured_floor_to_the_border_is_no_flat_backdrop_for_the_coarse_pass(tmp_path) -> None:
+    """The coarse pass learns a background only where the borders show a flat one: the sky above an orbit's
+    tabletop is flat; a forward view whose green floor fills the border is not (its floor went empty)."""
+    from nerftwin.render.frame import make_frame
+    from nerftwin.synthetic.formats import write_random_capture
+    from nerftwin.train.rays import build_ray_pool
+    from nerftwin.train.step import backdrop_colour, backdrop_is_flat
+
+    found = {}
+    for seed, fmt in ((546, "instant_ngp"), (547, "nerfstudio")):  # a forward tabletop, an orbit tabletop
+        capture = write_random_capture(tmp_path / str(seed), seed, fmt, size=48, views=8, supersample=1)
+        dataset = load_dataset(capture.root)
+        frame = make_frame(dataset.cameras.c2w, capture.scene_box, None, "none")
+        pool = build_ray_pool(dataset, dataset.split("train"), frame, 1, "loss", torch.device("cpu"))
+        assert pool.opaque
+        found[(capture.spec.layout, fmt)] = backdrop_is_flat(pool, backdrop_colour(pool))
+    assert found == {("forward", "instant_ngp"): False, ("orbit", "nerfstudio"): True}

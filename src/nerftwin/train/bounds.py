@@ -325,22 +325,25 @@ def coarse_pass(
     ``COARSE_SUPPORT_VIEWS`` views end), between the ``COARSE_PERCENTILE``-th and (100 − it)-th point on each
     axis (None when fewer than 4 rays do), with the trained model.
 
-    Opaque images are fitted with a learned background colour (so the box's faces need not paint
-    the world beyond); images with alpha with ``background``. Where rays end, not what is dense, is
+    Opaque images whose borders show a flat backdrop are fitted with a learned background colour, started
+    from it (so the box's faces need not paint the world beyond); images with alpha, and opaque ones whose
+    borders show only the scene (a textured floor to the edges: ``backdrop_is_flat``), with ``background``,
+    so that what they show must be in the grid. Where rays end, not what is dense, is
     the evidence: fog the images never see through (behind a floor, outside every view) stays out.
     """
     from nerftwin.field.fast import FastConfig, FastModel
     from nerftwin.train.config import DEFAULT_LR
     from nerftwin.train.rays import build_ray_pool
-    from nerftwin.train.step import backdrop_colour, train_step
+    from nerftwin.train.step import backdrop_colour, backdrop_is_flat, train_step
 
     region = np.asarray(region, dtype=np.float64)
     frame = make_frame(dataset.cameras.c2w, region, None, "none")
     side = int(max(dataset.cameras.width.max(), dataset.cameras.height.max()))
     downscale = max(1, math.ceil(side / COARSE_MAX_SIDE))
     pool = build_ray_pool(dataset, dataset.split("train"), frame, downscale, mask_mode, device)
-    opaque = pool.opaque
-    background = "learned" if opaque else (background if background in ("white", "black") else "white")
+    colour = backdrop_colour(pool) if pool.opaque else None
+    flat_backdrop = colour is not None and backdrop_is_flat(pool, colour)  # else every pixel shows the scene
+    background = "learned" if flat_backdrop else (background if background in ("white", "black") else "white")
     torch.manual_seed(seed)
     model = FastModel(
         FastConfig(
@@ -354,9 +357,9 @@ def coarse_pass(
     )
     model.set_box(frame.box_min, frame.box_max)
     model = model.to(device)
-    if opaque:
+    if flat_backdrop:
         with torch.no_grad():
-            model.background_logit.copy_(torch.logit(backdrop_colour(pool).clamp(0.02, 0.98)))
+            model.background_logit.copy_(torch.logit(colour.clamp(0.02, 0.98)))
     optimizer = model.make_optimizer(DEFAULT_LR)
     batch_gen = torch.Generator().manual_seed(seed)
     sample_gen = torch.Generator(device=device).manual_seed(seed + 1)
@@ -379,7 +382,7 @@ def coarse_pass(
             perturb=False,
         )
     fixed = torch.full((3,), 0.0 if background == "black" else 1.0, device=device)
-    behind = model.learned_background() if opaque else fixed
+    behind = model.learned_background() if flat_backdrop else fixed
     target = pool.target(index, behind.expand(len(index), 3))
     unlike = (target - behind).abs().amax(dim=1) > COARSE_UNLIKE  # a pixel the background cannot explain
     ends = (out["accumulation"] >= 0.5) & unlike
