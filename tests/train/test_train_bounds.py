@@ -358,8 +358,9 @@ def test_a_textured_floor_to_the_border_is_no_flat_backdrop_for_the_coarse_pass(
     tabletop is flat; a forward view whose green floor fills the border is not (its floor went empty)."""
     from nerftwin.render.frame import make_frame
     from nerftwin.synthetic.formats import write_random_capture
+    from nerftwin.train.bounds import backdrop_is_flat
     from nerftwin.train.rays import build_ray_pool
-    from nerftwin.train.step import backdrop_colour, backdrop_is_flat
+    from nerftwin.train.step import backdrop_colour
 
     found = {}
     for seed, fmt in ((546, "instant_ngp"), (547, "nerfstudio")):  # a forward tabletop, an orbit tabletop

@@ -189,10 +189,26 @@ def backdrop_silhouettes(dataset: Dataset, frames: np.ndarray | None = None) -> 
     border = np.concatenate(ring)
     colour = np.median(border, axis=0)
     difference = np.abs(border - colour).max(axis=1)
-    backdrop = difference <= BACKDROP_TOLERANCE
-    if np.mean(backdrop) < BACKDROP_UNIFORM or np.median(difference[backdrop]) > BACKDROP_FLAT:
+    if np.mean(difference <= BACKDROP_TOLERANCE) < BACKDROP_UNIFORM or not _flat(difference):
         return None
     return lambda i: np.abs(dataset.image(i) - colour).max(axis=2) > BACKDROP_TOLERANCE
+
+
+def _flat(difference: np.ndarray) -> bool:
+    """True when the border pixels within ``BACKDROP_TOLERANCE`` of a colour (their largest channel differences
+    from it, (N,)) lie within ``BACKDROP_FLAT`` of it (median): the colour is a backdrop's, not a textured surface's."""
+    near = difference[difference <= BACKDROP_TOLERANCE]
+    return len(near) > 0 and float(np.median(near)) <= BACKDROP_FLAT
+
+
+def backdrop_is_flat(pool: Any, colour: torch.Tensor) -> bool:
+    """True when ``colour`` (3,), the colour most border pixels of a ``RayPool`` share (``train.step.backdrop_colour``),
+    is a flat backdrop's (``_flat``): a forward view of a tabletop whose floor fills every border has none, and a
+    learned background started from the floor's colour lets the floor go empty."""
+    from nerftwin.train.step import BACKDROP_SAMPLES, _border_pixels
+
+    difference = (_border_pixels(pool, BACKDROP_SAMPLES) - colour).abs().amax(dim=1)
+    return _flat(difference.cpu().numpy())
 
 
 def _alpha_or_full(dataset: Dataset, i: int) -> np.ndarray:
@@ -334,7 +350,7 @@ def coarse_pass(
     from nerftwin.field.fast import FastConfig, FastModel
     from nerftwin.train.config import DEFAULT_LR
     from nerftwin.train.rays import build_ray_pool
-    from nerftwin.train.step import backdrop_colour, backdrop_is_flat, train_step
+    from nerftwin.train.step import backdrop_colour, train_step
 
     region = np.asarray(region, dtype=np.float64)
     frame = make_frame(dataset.cameras.c2w, region, None, "none")

@@ -58,21 +58,6 @@ def backdrop_colour(pool: RayPool) -> torch.Tensor:
     return colours[(colours - best).abs().amax(dim=1) <= BACKDROP_TOLERANCE].median(dim=0).values
 
 
-BACKDROP_SPREAD = 0.02
-"""A backdrop is flat when the border pixels within ``BACKDROP_NEAR`` of its colour lie (median, largest channel)
-within this of it: a sky or a sweep does (0), a textured floor that fills the whole border does not (0.03)."""
-BACKDROP_NEAR = 0.1
-
-
-def backdrop_is_flat(pool: RayPool, colour: torch.Tensor) -> bool:
-    """True when ``colour`` (3,) (``backdrop_colour``) is a flat backdrop's, not a textured surface's: a forward view
-    of a tabletop whose floor fills the border has no backdrop, and starting a learned background from the floor's
-    colour lets the floor go empty."""
-    difference = (_border_pixels(pool, BACKDROP_SAMPLES) - colour).abs().amax(dim=1)
-    near = difference[difference <= BACKDROP_NEAR]
-    return len(near) > 0 and float(near.median()) <= BACKDROP_SPREAD
-
-
 def train_step(
     model: torch.nn.Module,
     optimizer: torch.optim.Optimizer,
