@@ -234,7 +234,7 @@ def temple(base: Path) -> dict:
     import torch
 
     from nerftwin.scene.dataset import load_dataset
-    from nerftwin.train.bounds import coarse_pass_box, find_bounds
+    from nerftwin.train.bounds import CoarseSearch, find_bounds
 
     data = base / "temple"
     shutil.copytree(SHARED / "temple", data)
@@ -245,10 +245,7 @@ def temple(base: Path) -> dict:
     )
     dataset = load_dataset(data)
 
-    def coarse(region: np.ndarray) -> np.ndarray | None:
-        return coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu"))
-
-    choice = find_bounds(dataset, coarse=coarse)
+    choice = find_bounds(dataset, coarse=CoarseSearch(dataset, "loss", "white", torch.device("cpu")))
     row = {
         "capture": "temple",
         "method": choice.method,

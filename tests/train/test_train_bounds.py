@@ -18,7 +18,7 @@ from nerftwin.train.bounds import (
     POINTS_PER_FOOTPRINT,
     RESOLUTION_MIN,
     backdrop_silhouettes,
-    coarse_pass_box,
+    coarse_pass,
     find_bounds,
     grid_resolution,
     ndc_resolution,
@@ -123,7 +123,7 @@ def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
     from nerftwin.scene.bounds import loose_region
 
     region = loose_region(dataset.cameras)
-    box = coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu"))
+    box = coarse_pass(dataset, region, "loss", "white", torch.device("cpu")).box
     assert box is not None
     extent = capture.extent
     size = extent[1] - extent[0]
@@ -134,13 +134,38 @@ def test_coarse_pass_finds_an_opaque_object(tmp_path) -> None:
 
 
 @pytest.mark.slow(30)
+def test_a_second_coarse_pass_starts_from_the_first_ones_field(tmp_path) -> None:
+    """The second pass searches the first one's box with a finer grid, starting from the first one's field: before
+    any step of its own it already renders the object (a pass from scratch renders nothing), and after its
+    ``COARSE_REFINE_STEPS`` its box holds the object within one of its grid spacings."""
+    from nerftwin.scene.bounds import loose_region
+    from nerftwin.train.bounds import CoarseSearch
+
+    capture = write_capture("object", tmp_path / "opaque", fmt="nerfstudio", size=40, views=24, supersample=1)
+    dataset = load_dataset(capture.root)
+    search = CoarseSearch(dataset, "loss", "white", torch.device("cpu"))
+    first = search(loose_region(dataset.cameras))
+    assert first is not None
+    searched = first + np.array([[-0.05], [0.05]])  # a finer grid over the first box and a margin
+    second = search(searched)
+    assert len(search.passes) == 2 and second is not None
+    spacing = (searched[1] - searched[0]).max() / 31
+    extent, size = capture.extent, capture.extent[1] - capture.extent[0]
+    assert _holds(second, extent, spacing) and np.all((second[1] - second[0]) < size + 4 * spacing)
+    device = torch.device("cpu")
+    started = coarse_pass(dataset, searched, "loss", "white", device, start=search.passes[0], steps=0).box
+    assert started is not None and _holds(started, extent, spacing)
+    assert coarse_pass(dataset, searched, "loss", "white", device, steps=0).box is None
+
+
+@pytest.mark.slow(30)
 def test_the_coarse_box_holds_a_tabletop_floor_to_its_rim(tmp_path) -> None:
     """The floor of a tabletop reaches past the ring of cameras: its rim is seen by few views at grazing
     angles, and ends few of the coarse pass's rays (under 1 % per side). The box found must still hold
     every surface the training views see, or the field paints the rim on the box's faces."""
     from nerftwin.evaluate.visibility import visible_mask
     from nerftwin.io.ply import read_ply
-    from nerftwin.train.bounds import coarse_pass_box
+    from nerftwin.train.bounds import CoarseSearch
 
     capture = write_capture("tabletop", tmp_path / "tab", fmt="blender", size=64, views=30, texture=True, supersample=1)
     dataset = load_dataset(capture.root)
@@ -150,10 +175,7 @@ def test_the_coarse_box_holds_a_tabletop_floor_to_its_rim(tmp_path) -> None:
     seen = truth[visible_mask(truth, dataset.cameras[train], depth)]
     extent = np.stack([seen.min(axis=0), seen.max(axis=0)])  # the floor to ±0.6 m, the wall's foot
 
-    def coarse(region: np.ndarray) -> np.ndarray | None:
-        return coarse_pass_box(dataset, region, "loss", "white", torch.device("cpu"))
-
-    choice = find_bounds(dataset, coarse=coarse)
+    choice = find_bounds(dataset, coarse=CoarseSearch(dataset, "loss", "white", torch.device("cpu")))
     assert choice.method == "coarse_pass"
     size = extent[1] - extent[0]
     assert _holds(choice.box, extent, 0.01 * size.max())  # within 1.2 cm of the rim on every side
@@ -313,7 +335,8 @@ def test_a_box_under_three_quarters_of_the_region_is_searched_again(blender_obje
         return inside(searched[0], 0.2, 0.7) if len(searched) == 1 else inside(searched[0], 0.3, 0.8)
 
     choice = find_bounds(dataset, coarse=coarse)
-    assert len(searched) == 2 and choice.passes == 2 and "two 100-step coarse passes" in choice.describe()
+    assert len(searched) == 2 and choice.passes == 2
+    assert "a 100-step coarse pass over the loose region, then 30 steps over its box" in choice.describe()
     region, first = searched[0], inside(searched[0], 0.2, 0.7)
     pad = 0.03 * (first[1] - first[0]).max()
     np.testing.assert_allclose(searched[1], first + np.array([[-pad], [pad]]), atol=1e-9)
@@ -371,3 +394,48 @@ def test_a_textured_floor_to_the_border_is_no_flat_backdrop_for_the_coarse_pass(
         assert pool.opaque
         found[(capture.spec.layout, fmt)] = backdrop_is_flat(pool, backdrop_colour(pool))
     assert found == {("forward", "instant_ngp"): False, ("orbit", "nerfstudio"): True}
+
+
+@pytest.mark.slow(30)
+def test_converging_forward_views_of_a_floor_to_the_borders_are_searched_and_bounded(tmp_path) -> None:
+    """A forward tabletop in nerfstudio format: no depth bounds, no box, and a textured floor in every image
+    border, so no backdrop to cut the scene out with. Its views converge, and the coarse pass finds the scene
+    well inside the cube they meet in: bounded (it was left contracted, 26.0 dB against 35.7 with its box)."""
+    from nerftwin.train.bounds import CoarseSearch
+
+    capture = write_capture(
+        "tabletop", tmp_path / "tab", fmt="nerfstudio", layout="forward", size=48, views=20, texture=True, supersample=1
+    )
+    dataset = load_dataset(capture.root)
+    assert dataset.near_far is None and dataset.scene_box is None
+    assert backdrop_silhouettes(dataset) is None  # the floor fills the borders: nothing to cut out
+    choice = find_bounds(dataset, coarse=CoarseSearch(dataset, "loss", "white", torch.device("cpu")))
+    assert (choice.method, choice.layout) == ("coarse_pass", "forward")
+    objects = json.loads((capture.root / "gt" / "scene.json").read_text())["objects"]
+    parts = [o for o in objects if o["name"] not in ("floor", "wall")]
+    lo = np.min([o["bbox_min"] for o in parts], axis=0)
+    hi = np.max([o["bbox_max"] for o in parts], axis=0)
+    assert _holds(choice.box, np.stack([lo, hi]), 0.01 * (hi - lo).max())  # the parts on the floor are inside
+    assert (choice.box[1] - choice.box[0]).max() < 0.75 * (choice.region[1] - choice.region[0]).max()
+
+
+@pytest.mark.slow(20)
+def test_fern_without_its_depth_bounds_fills_the_cube_its_views_meet_in_and_stays_unbounded(tmp_path) -> None:
+    """Fern's photos and poses written as nerfstudio's transforms.json, which has no near/far: its views converge,
+    but the scene reaches far back, so the coarse pass's box fills the cube and the capture stays contracted."""
+    from conftest import shared_capture
+    from nerftwin.io.transforms import write_transforms
+    from nerftwin.train.bounds import CoarseSearch
+
+    fern = load_dataset(shared_capture("fern"))
+    (tmp_path / "images").mkdir()
+    paths = []
+    for path in fern.image_paths:
+        (tmp_path / "images" / path.name).symlink_to(path)
+        paths.append(f"images/{path.name}")
+    write_transforms(tmp_path / "transforms.json", fern.cameras, paths)
+    dataset = load_dataset(tmp_path)
+    assert dataset.near_far is None and dataset.scene_box is None
+    choice = find_bounds(dataset, coarse=CoarseSearch(dataset, "loss", "white", torch.device("cpu")))
+    assert (choice.method, choice.box, choice.passes) == ("cameras", None, 1)
+    assert "filling the cube" in choice.describe()

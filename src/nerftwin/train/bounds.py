@@ -47,6 +47,8 @@ from nerftwin.scene.dataset import Dataset
 METHODS = ("given", "data_set", "sparse_points", "visual_hull", "coarse_pass", "near_far", "cameras")
 COARSE_STEPS = 100
 """Optimisation steps of the coarse pass."""
+COARSE_REFINE_STEPS = 30
+"""Steps of a second pass, which starts from the first one's field over the smaller box (``CoarseSearch``)."""
 COARSE_RESOLUTION = 32
 """Grid points along the longest side of the loose region in the coarse pass."""
 COARSE_BATCH = 2048
@@ -126,13 +128,20 @@ class BoundsChoice:
             "coarse_pass": (
                 f"a {COARSE_STEPS}-step coarse pass over the loose region"
                 if self.passes < 2
-                else f"two {COARSE_STEPS}-step coarse passes (the loose region, then the first one's box)"
+                else f"a {COARSE_STEPS}-step coarse pass over the loose region, then {COARSE_REFINE_STEPS} steps"
+                " over its box from its field"
             ),
             "near_far": "forward-facing cameras: between the depth bounds",
-            "cameras": "cameras looking outwards: the cameras' box, the rest contracted",
+            "cameras": (
+                "cameras looking outwards: the cameras' box, the rest contracted"
+                if self.passes == 0
+                else "a coarse pass found it filling the cube the cameras look into: the cameras' box, the rest"
+                " contracted"
+            ),
         }
         if self.box is None:
-            return f"scene: {reasons[self.method]} ({self.layout} cameras)"
+            took = f", {self.seconds:.1f} s" if self.seconds >= 0.05 else ""
+            return f"scene: {reasons[self.method]} ({self.layout} cameras{took})"
         size = self.box[1] - self.box[0]
         sides = " × ".join(f"{s:.3g}" for s in size)
         text = f"scene box {_fmt(self.box[0])} – {_fmt(self.box[1])} ({sides}) from {reasons[self.method]}"
@@ -244,8 +253,8 @@ def find_bounds(
 
     Args:
         given: (2, 3) world box from the user (``--scene-box``), or None.
-        coarse: region (2, 3) → box found by a coarse pass (``coarse_pass_box`` bound to the run's
-            settings), or None to skip that step.
+        coarse: region (2, 3) → box found by a coarse pass (a ``CoarseSearch`` with the run's settings),
+            or None to skip that step.
     """
     layout = camera_layout(dataset.cameras)
     if given is not None:
@@ -261,17 +270,20 @@ def find_bounds(
     # forward views with neither depth bounds nor a box: an object on a backdrop they converge on is searched like one
     open_ended = layout == "forward" and dataset.near_far is None and dataset.scene_box is None
     looked_at = open_ended and converges(dataset.cameras)
-    silhouettes = silhouette_source(dataset, mask_mode) if forward or looked_at else None
+    read = forward or looked_at
+    silhouettes = silhouette_source(dataset, mask_mode) if read else None
     if forward and silhouettes is None:
         return BoundsChoice(None, "near_far", layout)  # a scene reaching to the horizon: NDC
-    if (open_ended and silhouettes is None) or (layout == "outward" and dataset.scene_box is None):
+    if (open_ended and not looked_at) or (layout == "outward" and dataset.scene_box is None):
         return BoundsChoice(None, "cameras", layout)
+    # converging views with no backdrop to cut the scene out: bounded only where it lies inside the cube they meet in
+    must_fit = open_ended and silhouettes is None
     start = time.perf_counter()
     sparse = sparse_points_file(dataset)
     if sparse is not None:
         return BoundsChoice(sparse_points_box(sparse), "sparse_points", layout, seconds=time.perf_counter() - start)
     region = _loose_region(dataset, layout)
-    if silhouettes is None and layout != "outward":  # read only now: SfM points, where present, need no images
+    if silhouettes is None and not read and layout != "outward":  # read only now: SfM points need no images
         silhouettes = silhouette_source(dataset, mask_mode)
     method = "data_set" if dataset.scene_box is not None else "near_far" if forward else "cameras"
     if silhouettes is not None:
@@ -282,8 +294,11 @@ def find_bounds(
     if coarse is not None:
         status(f"finding the scene: a {COARSE_STEPS}-step coarse pass")
         box, passes = coarse(region), 1
-        if box is not None and (box[1] - box[0]).max() < COARSE_REFINE_SHARE * (region[1] - region[0]).max():
-            status(f"finding the scene: a second {COARSE_STEPS}-step coarse pass over the box the first found")
+        inside = box is not None and (box[1] - box[0]).max() < COARSE_REFINE_SHARE * (region[1] - region[0]).max()
+        if must_fit and not inside:  # the scene fills the cube the views meet in, and may reach the horizon
+            return BoundsChoice(None, "cameras", layout, seconds=time.perf_counter() - start, passes=1)
+        if inside:
+            status(f"finding the scene: a second {COARSE_REFINE_STEPS}-step coarse pass over the box the first found")
             searched = _grow(box, region)  # the first pass's grid was mostly empty space: search its box again
             again, passes = coarse(searched), 2
             box = box if again is None else np.stack([np.maximum(again[0], box[0]), np.minimum(again[1], box[1])])
@@ -325,21 +340,47 @@ class CoarsePass:
     frame: SceneFrame
 
 
-def coarse_pass_box(
-    dataset: Dataset, region: np.ndarray, mask_mode: str, background: str, device: torch.device, seed: int = 0
-) -> np.ndarray | None:
-    """The box of ``coarse_pass``."""
-    return coarse_pass(dataset, region, mask_mode, background, device, seed).box
+class CoarseSearch:
+    """``find_bounds``'s ``coarse`` step: region (2, 3) → box (2, 3) or None. The first pass trains
+    ``COARSE_STEPS`` from scratch; a later one starts from the pass before's field over the smaller box it
+    found and trains ``COARSE_REFINE_STEPS`` (the geometry is known, only the finer grid is new: its box
+    meets the 100-step pass's in an IoU of 0.85–0.91 where two seeds of that pass meet in 0.94–0.97, for
+    a third of the time). ``passes`` keeps every pass, the fine grid starts from the last one's field."""
+
+    def __init__(self, dataset: Dataset, mask_mode: str, background: str, device: torch.device, seed: int = 0):
+        self.dataset, self.mask_mode, self.background, self.device, self.seed = (
+            dataset,
+            mask_mode,
+            background,
+            device,
+            seed,
+        )
+        self.passes: list[CoarsePass] = []
+
+    def __call__(self, region: np.ndarray) -> np.ndarray | None:
+        start = self.passes[-1] if self.passes else None
+        steps = COARSE_STEPS if start is None else COARSE_REFINE_STEPS
+        found = coarse_pass(self.dataset, region, self.mask_mode, self.background, self.device, self.seed, start, steps)
+        self.passes.append(found)
+        return found.box
 
 
 def coarse_pass(
-    dataset: Dataset, region: np.ndarray, mask_mode: str, background: str, device: torch.device, seed: int = 0
+    dataset: Dataset,
+    region: np.ndarray,
+    mask_mode: str,
+    background: str,
+    device: torch.device,
+    seed: int = 0,
+    start: CoarsePass | None = None,
+    steps: int = COARSE_STEPS,
 ) -> CoarsePass:
-    """DVGO's coarse geometry search: a coarse grid over ``region`` trained for ``COARSE_STEPS`` steps on
-    shrunk images; the (2, 3) world box of where ``COARSE_RAYS`` of its training rays end (their median
-    depth, on rays it renders at least half opaque whose colour is not the background's, where rays of
-    ``COARSE_SUPPORT_VIEWS`` views end), between the ``COARSE_PERCENTILE``-th and (100 − it)-th point on each
-    axis (None when fewer than 4 rays do), with the trained model.
+    """DVGO's coarse geometry search: a coarse grid over ``region`` trained for ``steps`` steps on shrunk images
+    (from scratch, or from ``start``'s field: ``train.warm_start``); the (2, 3) world box of where
+    ``COARSE_RAYS`` of its training rays end (their median depth, on rays it renders at least half opaque whose
+    colour is not the background's, where rays of ``COARSE_SUPPORT_VIEWS`` views end), between the
+    ``COARSE_PERCENTILE``-th and (100 − it)-th point on each axis (None when fewer than 4 rays do), with the
+    trained model.
 
     Opaque images whose borders show a flat backdrop are fitted with a learned background colour, started
     from it (so the box's faces need not paint the world beyond); images with alpha, and opaque ones whose
@@ -376,11 +417,18 @@ def coarse_pass(
     if flat_backdrop:
         with torch.no_grad():
             model.background_logit.copy_(torch.logit(colour.clamp(0.02, 0.98)))
+    if start is not None:
+        from nerftwin.train.warm_start import warm_start
+
+        warm_start(model, frame, start.model, start.frame)
+        if flat_backdrop and hasattr(start.model, "background_logit"):
+            with torch.no_grad():
+                model.background_logit.copy_(start.model.background_logit)
     optimizer = model.make_optimizer(DEFAULT_LR)
     batch_gen = torch.Generator().manual_seed(seed)
     sample_gen = torch.Generator(device=device).manual_seed(seed + 1)
     model.train()
-    for step in range(COARSE_STEPS):
+    for step in range(steps):
         model.before_step(step)
         train_step(model, optimizer, pool, None, COARSE_BATCH, background, frame, batch_gen, sample_gen, device)
     model.eval()

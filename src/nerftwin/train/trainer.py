@@ -374,16 +374,12 @@ def _choose_frame(
     grid resolution follows the pixel footprint unless the user set it; both recorded in ``frame.choice``;
     and the last coarse pass where the box came from one. In a distributed run every rank takes rank 0's box
     (a coarse pass on a GPU need not repeat exactly) and, through the model's broadcast, rank 0's warm start."""
-    from nerftwin.train.bounds import coarse_pass, find_bounds, grid_memory_bytes, grid_resolution, ndc_resolution
+    from nerftwin.train.bounds import CoarseSearch, find_bounds, grid_memory_bytes, grid_resolution, ndc_resolution
 
     given = None if config.scene_box is None else np.reshape(np.asarray(config.scene_box, dtype=np.float64), (2, 3))
 
-    passes: list[CoarsePass] = []
-
-    def coarse(region: np.ndarray) -> np.ndarray | None:
-        passes.append(coarse_pass(dataset, region, config.mask_mode, config.background, device, config.seed))
-        return passes[-1].box
-
+    coarse = CoarseSearch(dataset, config.mask_mode, config.background, device, config.seed)
+    passes = coarse.passes
     choice = find_bounds(dataset, config.mask_mode, given, coarse, status)
     found = [p for p in passes if p.box is not None] if choice.method == "coarse_pass" else []
     last = found[-1] if found else None
