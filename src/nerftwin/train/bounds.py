@@ -348,13 +348,11 @@ class CoarseSearch:
     a third of the time). ``passes`` keeps every pass, the fine grid starts from the last one's field."""
 
     def __init__(self, dataset: Dataset, mask_mode: str, background: str, device: torch.device, seed: int = 0):
-        self.dataset, self.mask_mode, self.background, self.device, self.seed = (
-            dataset,
-            mask_mode,
-            background,
-            device,
-            seed,
-        )
+        self.dataset = dataset
+        self.mask_mode = mask_mode
+        self.background = background
+        self.device = device
+        self.seed = seed
         self.passes: list[CoarsePass] = []
 
     def __call__(self, region: np.ndarray) -> np.ndarray | None:
